@@ -1,0 +1,71 @@
+"""Open-loop demo: adult#001 over 2 days with meals, CR boluses, the paper's k_IS and a noisy CGM.
+
+Writes ``demo.csv`` (the simulation) and ``open_loop_demo.png``/``.pdf`` (drawn from that CSV only).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import pandas as pd
+
+from study.atomic import write_csv
+from study.patients import load_patient
+from study.scenario import Bolus, Meal
+from study.simulate import OpenLoopConfig, simulate_open_loop
+
+
+def demo_config() -> OpenLoopConfig:
+    p = load_patient("adult#001")
+    daily = ((480, 50.0), (780, 80.0), (1140, 70.0))
+    meals = tuple(Meal(d * 1440 + t, g) for d in range(2) for t, g in daily)
+    return OpenLoopConfig(
+        patient=p.name,
+        days=2,
+        meals=meals,
+        boluses=tuple(Bolus(m.minute, m.grams / p.CR) for m in meals),
+        sensitivity="paper",
+        cgm_seed=1,
+    )
+
+
+def plot(frame: pd.DataFrame, out: Path) -> None:
+    """Draw BG/CGM, insulin and k_IS from the demo CSV."""
+    hours = frame.minute / 60.0
+    fig, ax = plt.subplots(3, 1, sharex=True, figsize=(8, 6), height_ratios=[3, 1.5, 1])
+    ax[0].axhspan(70, 180, color="0.92")
+    ax[0].plot(hours, frame.bg, label="BG")
+    ax[0].plot(hours, frame.cgm, lw=0.8, alpha=0.7, label="CGM")
+    ax[0].set_ylabel("glucose [mg/dl]")
+    ax[0].legend(loc="upper right")
+    ax[1].plot(hours, frame.insulin * 1000)
+    ax[1].set_yscale("log")
+    ax[1].set_ylabel("insulin [mU/min]")
+    ax[2].plot(hours, frame.k_is)
+    ax[2].set_ylabel("k_IS [1]")
+    ax[2].set_xlabel("time [h]")
+    fig.suptitle("adult#001 open loop: meals with CR boluses, paper k_IS profile")
+    fig.tight_layout()
+    for ext in ("png", "pdf"):
+        fig.savefig(out / f"open_loop_demo.{ext}", dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("build/demo"))
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    csv_path = args.out / "demo.csv"
+    write_csv(simulate_open_loop(demo_config()), csv_path)
+    plot(pd.read_csv(csv_path), args.out)
+    print(f"wrote {csv_path} and {args.out}/open_loop_demo.png")
+
+
+if __name__ == "__main__":
+    main()

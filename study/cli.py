@@ -1,0 +1,191 @@
+"""Command-line interface: ``study`` / ``python -m study``.
+
+Every user error ends with one line on stderr naming the field and what is allowed, exit status 2,
+no traceback, and no output file written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections.abc import Callable, Sequence
+from typing import NoReturn
+
+from study.errors import InputError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are a single line (argparse prints usage + message)."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(EXIT_USAGE)
+
+
+def parse_time(text: str, field: str) -> int:
+    """Minutes since 00:00 of day 1 from ``"MINUTES"`` or ``"HH:MM"`` (on day 1)."""
+    m = re.fullmatch(r"(\d{1,2}):(\d{2})", text.strip())
+    if m:
+        hh, mm = int(m.group(1)), int(m.group(2))
+        if hh > 23 or mm > 59:
+            raise InputError(field, f"time {text!r}: HH:MM must be 00:00-23:59")
+        return hh * 60 + mm
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(field, f"time {text!r}: use minutes since the start or HH:MM") from None
+    if not value.is_integer() or value < 0:
+        raise InputError(field, f"time {text!r}: minutes must be a whole number >= 0")
+    return int(value)
+
+
+def parse_event(text: str, field: str) -> tuple[int, float]:
+    """``T=AMOUNT`` -> (minute, amount)."""
+    if "=" not in text:
+        raise InputError(field, f"{text!r}: expected T=AMOUNT, e.g. 07:30=50")
+    t, _, amount = text.partition("=")
+    try:
+        value = float(amount)
+    except ValueError:
+        raise InputError(field, f"{text!r}: amount {amount!r} is not a number") from None
+    if not (value > 0 and value < float("inf")):
+        raise InputError(field, f"{text!r}: amount must be a positive number")
+    return parse_time(t, field), value
+
+
+def _seed_or_off(text: str) -> int | None:
+    if text.lower() == "off":
+        return None
+    try:
+        seed = int(text)
+    except ValueError:
+        raise InputError("cgm-noise", f"{text!r}: use an integer seed >= 0 or 'off'") from None
+    if seed < 0:
+        raise InputError("cgm-noise", f"{text!r}: seed must be >= 0")
+    return seed
+
+
+def _positive_float(field: str) -> Callable[[str], float]:
+    def conv(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{field}: {text!r} is not a number") from None
+        if not (v > 0 and v < float("inf")):
+            raise argparse.ArgumentTypeError(f"{field}: {text!r} must be a positive number")
+        return v
+
+    return conv
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from study.atomic import check_writable, write_csv
+    from study.scenario import Bolus, Meal
+    from study.simulate import OpenLoopConfig, simulate_open_loop
+
+    meals = tuple(Meal(*parse_event(m, "meal")) for m in args.meal)
+    boluses = tuple(Bolus(*parse_event(b, "bolus")) for b in args.bolus)
+    basal = args.basal
+    if basal is not None and not (0 <= basal < float("inf")):
+        raise InputError("basal", f"{basal}: must be a finite rate >= 0 U/min")
+    cfg = OpenLoopConfig(
+        patient=args.patient,
+        days=args.days,
+        meals=meals,
+        boluses=boluses,
+        basal_u_per_min=basal,
+        sensitivity=args.sensitivity,
+        cgm_seed=_seed_or_off(args.cgm_noise),
+    )
+    try:
+        out = check_writable(args.out)
+    except OSError as exc:
+        raise InputError("out", f"{args.out}: not writable ({exc.strerror or exc})") from None
+    frame = simulate_open_loop(cfg)
+    write_csv(frame, out)
+    return 0
+
+
+def _cmd_patients(args: argparse.Namespace) -> int:
+    from study.patients import load_patient, patient_names
+
+    print("name,BW_kg,Gb_mg_dl,basal_U_per_min,CR_g_per_U")
+    for n in patient_names():
+        p = load_patient(n)
+        print(f"{n},{p.BW:g},{p.Gb:g},{p.basal_u_per_min:.5f},{p.CR:g}")
+    return 0
+
+
+def _cmd_profiles(args: argparse.Namespace) -> int:
+    from study.sensitivity import builtin_profiles
+
+    for name, prof in builtin_profiles().items():
+        nodes = ", ".join(f"{h:05.2f}h:{v:g}" for h, v in zip(prof.hours, prof.levels, strict=True))
+        print(f"{name}: {nodes} (transition {prof.transition_h:g} h)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with all subcommands."""
+    parser = _Parser(prog="study", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sim = sub.add_parser("simulate", help="open-loop simulation of one virtual patient")
+    sim.add_argument("--patient", required=True, help="e.g. adult#001 (see `study patients`)")
+    sim.add_argument("--days", type=_positive_float("days"), default=1.0, help="length in days")
+    sim.add_argument(
+        "--meal",
+        action="append",
+        default=[],
+        metavar="T=GRAMS",
+        help="meal of GRAMS g carbohydrate at T (minutes or HH:MM on day 1); repeatable",
+    )
+    sim.add_argument(
+        "--bolus",
+        action="append",
+        default=[],
+        metavar="T=UNITS",
+        help="insulin bolus of UNITS U at T; repeatable",
+    )
+    sim.add_argument(
+        "--basal",
+        type=float,
+        default=None,
+        metavar="U_PER_MIN",
+        help="basal rate in U/min (default: the patient's own)",
+    )
+    sim.add_argument(
+        "--sensitivity",
+        default="constant",
+        help="k_IS profile name (see `study profiles`) or CSV file hour,k_is",
+    )
+    sim.add_argument("--cgm-noise", default="off", metavar="SEED|off", help="CGM noise seed or off")
+    sim.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV, one row per minute")
+    sim.set_defaults(func=_cmd_simulate)
+
+    pat = sub.add_parser("patients", help="list the 30 virtual patients")
+    pat.set_defaults(func=_cmd_patients)
+    prof = sub.add_parser("profiles", help="list the named insulin-sensitivity profiles")
+    prof.set_defaults(func=_cmd_profiles)
+
+    from study.cli_run import add_run_commands
+
+    add_run_commands(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except InputError as exc:
+        sys.stderr.write(f"study {args.command}: error: {exc}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write("study: interrupted\n")
+        return 130

@@ -1,0 +1,165 @@
+"""Diurnal insulin-sensitivity profiles k_IS(t) (paper section III-A, eq. 8).
+
+The simulator scales two patient parameters by the profile, following Visentin et al. (2015) and
+the paper: ``Vmx(t) = Vmx * k_IS(t)`` and ``kp3(t) = kp3 * k_IS(t)`` (dimensionless multiplier).
+
+A profile is data: a table of nodes (hour of day, level, transition width). The level holds from
+one node to the next, periodically over 24 h, and each change is a quintic smoothstep
+``S(s) = 6 s^5 - 15 s^4 + 10 s^3`` over ``transition_h`` hours centred on the node. The quintic is
+chosen because it has continuous first and second derivatives, so the plant sees no kink.
+
+Named profiles live in ``data/sensitivity_profiles.csv``:
+
+``constant``
+    k_IS = 1.
+``paper`` (the study default)
+    Nodes (00:00, 1.2), (04:00, 0.7), (10:00, 1.0), (20:00, 1.2): more sensitive at night, dawn
+    resistance, nominal by day. The paper's own curve is not published (its figure is missing from
+    the source); its shape follows Toffanin et al. (2013) as the paper says. The night level was
+    calibrated so that the MPC baseline approaches the paper's MPC column (overnight <70 mg/dl
+    7.8 %), see README; DESIGN.md reports that 1.3 gave 20 % and 1.10-1.15 gave 0 %.
+``design-prototype``
+    The same shape with a night level of 1.3 (the first prototype's choice, DESIGN.md).
+``visentin-low-breakfast`` / ``-lunch`` / ``-dinner``
+    Three-period profiles of the Visentin kind, with levels switching at 04:00, 11:00 and 17:00.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import io
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from study.errors import InputError
+
+MINUTES_PER_DAY = 1440.0
+
+
+@dataclass(frozen=True)
+class SensitivityProfile:
+    """A 24-h periodic insulin-sensitivity multiplier.
+
+    Attributes
+    ----------
+    name : str
+        Profile name (or file path it was read from).
+    hours : tuple of float
+        Node hours in [0, 24), strictly increasing.
+    levels : tuple of float
+        Level (dimensionless, > 0) that starts at each node.
+    transition_h : float
+        Width in hours of each smoothstep transition, centred on the node.
+    """
+
+    name: str
+    hours: tuple[float, ...]
+    levels: tuple[float, ...]
+    transition_h: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not self.hours or len(self.hours) != len(self.levels):
+            raise InputError("sensitivity", f"profile {self.name!r} needs at least one node")
+        if any(not (0.0 <= h < 24.0) for h in self.hours):
+            raise InputError("sensitivity.hour", f"profile {self.name!r}: hours must be in [0, 24)")
+        if any(b <= a for a, b in zip(self.hours, self.hours[1:], strict=False)):
+            raise InputError("sensitivity.hour", f"profile {self.name!r}: hours must increase")
+        if any(not (math.isfinite(v) and 0.05 <= v <= 5.0) for v in self.levels):
+            raise InputError("sensitivity.k_is", f"profile {self.name!r}: levels must be in [0.05, 5]")
+        if not (0.0 < self.transition_h <= 12.0):
+            raise InputError("sensitivity.transition_h", "must be in (0, 12] hours")
+        if len(self.hours) > 1:
+            gaps = np.diff(np.r_[self.hours, self.hours[0] + 24.0])
+            if gaps.min() < self.transition_h:
+                raise InputError(
+                    "sensitivity.hour",
+                    f"profile {self.name!r}: nodes must be at least transition_h "
+                    f"({self.transition_h} h) apart",
+                )
+
+    def at_minutes(self, minutes: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Evaluate k_IS at times in minutes since 00:00 of day 1 (vectorised)."""
+        t_h = (np.asarray(minutes, dtype=float) / 60.0) % 24.0
+        hours = np.asarray(self.hours)
+        levels = np.asarray(self.levels)
+        if len(hours) == 1:
+            return np.full_like(t_h, levels[0])
+        # piecewise-constant level: the last node at or before t (cyclically)
+        idx = np.searchsorted(hours, t_h, side="right") - 1  # -1 means "before first" = last
+        out = levels[idx]
+        half = self.transition_h / 2.0
+        prev_levels = np.roll(levels, 1)
+        for h, lvl, prev in zip(hours, levels, prev_levels, strict=True):
+            tau = (t_h - h + 12.0) % 24.0 - 12.0  # signed distance to the node in (-12, 12]
+            near = np.abs(tau) < half
+            if np.any(near):
+                s = (tau[near] + half) / self.transition_h
+                out[near] = prev + (lvl - prev) * (s * s * s * (s * (6.0 * s - 15.0) + 10.0))
+        return out
+
+
+def _parse(name: str, text: str, select: str | None) -> dict[str, SensitivityProfile]:
+    rows = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    reader = csv.DictReader(io.StringIO("\n".join(rows)))
+    fields = set(reader.fieldnames or [])
+    if not {"hour", "k_is"} <= fields:
+        raise InputError("sensitivity", f"{name}: a profile table needs columns hour,k_is")
+    nodes: dict[str, list[tuple[float, float, float]]] = {}
+    for i, row in enumerate(reader, start=2):
+        prof = row.get("profile") or select or name
+        try:
+            hour, level = float(row["hour"]), float(row["k_is"])
+            width = float(row.get("transition_h") or 2.0)
+        except (TypeError, ValueError):
+            raise InputError("sensitivity", f"{name} line {i}: hour, k_is must be numbers") from None
+        nodes.setdefault(prof, []).append((hour, level, width))
+    out = {}
+    for prof, rows_ in nodes.items():
+        rows_.sort()
+        widths = {w for _, _, w in rows_}
+        if len(widths) != 1:
+            raise InputError("sensitivity.transition_h", f"{prof}: one width per profile")
+        out[prof] = SensitivityProfile(
+            prof, tuple(r[0] for r in rows_), tuple(r[1] for r in rows_), widths.pop()
+        )
+    return out
+
+
+@functools.cache
+def builtin_profiles() -> dict[str, SensitivityProfile]:
+    """The named profiles shipped in ``data/sensitivity_profiles.csv``."""
+    text = resources.files("study.data").joinpath("sensitivity_profiles.csv").read_text()
+    return _parse("sensitivity_profiles.csv", text, None)
+
+
+def load_profile(spec: str) -> SensitivityProfile:
+    """Return a named profile, or read one from a CSV file with columns ``hour,k_is``.
+
+    Raises
+    ------
+    InputError
+        Unknown name, unreadable file, or a malformed table.
+    """
+    named = builtin_profiles()
+    if spec in named:
+        return named[spec]
+    path = Path(spec)
+    if not path.is_file():
+        raise InputError(
+            "sensitivity",
+            f"{spec!r} is neither a profile name ({', '.join(named)}) nor a readable CSV file",
+        )
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError("sensitivity", f"cannot read {spec}: {exc}") from None
+    profiles = _parse(str(path), text, path.stem)
+    if len(profiles) != 1:
+        raise InputError("sensitivity", f"{spec}: a profile file must hold exactly one profile")
+    return next(iter(profiles.values()))

@@ -1,0 +1,98 @@
+"""The open-loop command end to end, and its handling of bad input."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+
+def _study(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "study", *args], capture_output=True, text=True)
+
+
+def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
+    out = tmp_path / "o.csv"
+    r = _study(
+        "simulate",
+        "--patient",
+        "adult#001",
+        "--days",
+        "1",
+        "--meal",
+        "07:00=50",
+        "--bolus",
+        "420=5.5",
+        "--sensitivity",
+        "paper",
+        "--cgm-noise",
+        "3",
+        "--out",
+        str(out),
+    )
+    assert r.returncode == 0, r.stderr
+    df = pd.read_csv(out)
+    assert len(df) == 1440
+    assert {"minute", "bg", "cgm", "insulin", "cho", "k_is"} <= set(df.columns)
+    assert df.cho.sum() == pytest.approx(50.0)
+    assert df.insulin[420] == pytest.approx(5.5 + df.insulin[0])
+    assert df.bg.max() > 160 and (df.cgm >= 39).all()
+    # same inputs give the same file
+    out2 = tmp_path / "o2.csv"
+    _study(
+        "simulate",
+        "--patient",
+        "adult#001",
+        "--days",
+        "1",
+        "--meal",
+        "07:00=50",
+        "--bolus",
+        "420=5.5",
+        "--sensitivity",
+        "paper",
+        "--cgm-noise",
+        "3",
+        "--out",
+        str(out2),
+    )
+    assert out.read_bytes() == out2.read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("args", "field"),
+    [
+        (["--patient", "adult#099"], "patient"),
+        (["--patient", "adult#001", "--meal", "10=-5"], "meal"),
+        (["--patient", "adult#001", "--meal", "5000=20"], "meal"),
+        (["--patient", "adult#001", "--meal", "25:00=20"], "meal"),
+        (["--patient", "adult#001", "--meal", "lunch"], "meal"),
+        (["--patient", "adult#001", "--bolus", "10=abc"], "bolus"),
+        (["--patient", "adult#001", "--days", "-1"], "days"),
+        (["--patient", "adult#001", "--basal", "-0.1"], "basal"),
+        (["--patient", "adult#001", "--sensitivity", "no-such-profile"], "sensitivity"),
+        (["--patient", "adult#001", "--cgm-noise", "x"], "cgm-noise"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_no_file(tmp_path: Path, args: list[str], field: str) -> None:
+    out = tmp_path / "o.csv"
+    r = _study("simulate", *args, "--out", str(out))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in r.stderr
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unwritable_output(tmp_path: Path) -> None:
+    r = _study("simulate", "--patient", "adult#001", "--out", str(tmp_path / "missing" / "o.csv"))
+    assert r.returncode == 2 and "out" in r.stderr
+
+
+def test_help_on_every_subcommand() -> None:
+    for cmd in ([], ["simulate"], ["patients"], ["profiles"]):
+        r = _study(*cmd, "--help")
+        assert r.returncode == 0 and "usage" in r.stdout
