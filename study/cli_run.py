@@ -1,10 +1,117 @@
-"""Closed-loop subcommands (``study run``), registered by :mod:`study.cli`."""
+"""Closed-loop subcommand ``study run``, registered by :mod:`study.cli`."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import shutil
+import tempfile
+import warnings
+from pathlib import Path
+
+from study.errors import InputError
+
+
+def _reference(text: str) -> float | None:
+    if text.lower() == "gb":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputError("reference", f"{text!r}: use a glucose in mg/dl (40-300) or 'gb'") from None
+    if not (40.0 <= v <= 300.0):
+        raise InputError("reference", f"{text!r}: must be in [40, 300] mg/dl or 'gb'")
+    return v
+
+
+def _int_arg(text: str, field: str, lo: int, hi: int) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise InputError(field, f"{text!r}: must be a whole number in [{lo}, {hi}]") from None
+    if not (lo <= v <= hi):
+        raise InputError(field, f"{text!r}: must be a whole number in [{lo}, {hi}]")
+    return v
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from study.controller import ControllerConfig
+    from study.loop import ClosedLoopConfig
+    from study.patients import load_patient
+    from study.results import write_run
+    from study.sensitivity import load_profile
+
+    load_patient(args.patient)
+    load_profile(args.sensitivity)
+    cfg = ClosedLoopConfig(
+        patient=args.patient,
+        controller=args.controller,
+        scenario=args.scenario,
+        seed=_int_arg(args.seed, "seed", 0, 2**63 - 1),
+        days=_int_arg(args.days, "days", 1, 365),
+        solver=args.solver.upper(),
+        terminal=args.terminal,
+        sensitivity=args.sensitivity,
+        cgm_noise=args.cgm_noise == "on",
+        controller_settings=dataclasses.replace(
+            ControllerConfig(), reference_mg_dl=_reference(args.reference)
+        ),
+    )
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError("out", f"{out} exists and is not a folder")
+    parent = out.resolve().parent
+    if not parent.is_dir():
+        raise InputError("out", f"{out}: parent folder {parent} does not exist")
+    # validate the solver before running
+    import cvxpy as cp
+
+    if cfg.solver not in cp.installed_solvers():
+        raise InputError("solver", f"{args.solver!r}: installed are {', '.join(cp.installed_solvers())}")
+    from study.loop import run_closed_loop
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = run_closed_loop(cfg)
+    # write into a temporary sibling folder, then move the files in: never a half-written run
+    with tempfile.TemporaryDirectory(dir=parent, prefix=f".{out.name}.") as tmp:
+        write_run(result, cfg, Path(tmp))
+        out.mkdir(exist_ok=True)
+        for f in Path(tmp).iterdir():
+            shutil.move(str(f), out / f.name)
+    m = result.metrics.set_index(["window", "metric"]).value
+    print(
+        f"{cfg.controller} {cfg.scenario} {cfg.patient}: <70 {m['day_and_night', 'pct_lt_70']:.1f} %, "
+        f"70-180 {m['day_and_night', 'pct_70_180']:.1f} %, mean {m['day_and_night', 'mean']:.1f}, "
+        f"SD {m['day_and_night', 'sd']:.1f} mg/dl; overnight <70 {m['overnight', 'pct_lt_70']:.1f} % "
+        f"({result.wall_time_s:.1f} s) -> {out}"
+    )
+    return 0
 
 
 def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Register the closed-loop subcommands (added with the closed loop)."""
-    return None
+    """Register ``study run``."""
+    run = sub.add_parser("run", help="closed-loop MPC / GP-MPC run (paper section V)")
+    run.add_argument("--patient", default="adult#001", help="virtual patient (default adult#001)")
+    run.add_argument("--controller", choices=["mpc", "gp-mpc"], required=True)
+    run.add_argument("--scenario", choices=["paper", "paper-unannounced", "random"], default="paper")
+    run.add_argument("--seed", default="1", help="seed of the CGM noise and random meals (default 1)")
+    run.add_argument("--days", default="7", help="length in days (paper scenarios: at most 7)")
+    run.add_argument("--solver", default="CLARABEL", help="any installed cvxpy QP solver (default CLARABEL)")
+    run.add_argument(
+        "--terminal",
+        choices=["soft", "hard"],
+        default="soft",
+        help="terminal condition: soft exact-L1 penalty (default) or the paper's hard y_N = 0",
+    )
+    run.add_argument(
+        "--reference",
+        default="122",
+        help="glucose set point in mg/dl, or 'gb' for the patient's fasting glucose (default 122)",
+    )
+    run.add_argument("--sensitivity", default="paper", help="k_IS profile name or CSV (default paper)")
+    run.add_argument("--cgm-noise", choices=["on", "off"], default="on")
+    run.add_argument(
+        "--out", required=True, metavar="DIR", help="output folder (trace.csv, metrics.csv, run.json)"
+    )
+    run.set_defaults(func=_cmd_run)

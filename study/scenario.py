@@ -62,3 +62,70 @@ def intake_per_minute(meals: Iterable[Meal], minutes: int) -> npt.NDArray[np.flo
             out[t] = eat
             queue = max(0.0, queue - eat)
     return out
+
+
+SCENARIOS = ("paper", "paper-unannounced", "random")
+
+#: The paper's rules for random meals (section V): (name, earliest, latest minute of day, min g, max g).
+RANDOM_MEAL_RULES = (
+    ("breakfast", 7 * 60, 9 * 60, 40.0, 60.0),
+    ("lunch", 12 * 60, 14 * 60, 60.0, 90.0),
+    ("dinner", 18 * 60, 20 * 60, 60.0, 90.0),
+)
+
+
+@dataclass(frozen=True)
+class TableMeal:
+    """A row of the meal table: ``day`` (1-based), ``name``, ``minute`` since the start, ``grams``."""
+
+    day: int
+    name: str
+    minute: int
+    grams: float
+
+
+def paper_meal_table() -> list[TableMeal]:
+    """Table III as shipped in ``data/paper_meals.csv``."""
+    import csv
+    import io
+    from importlib import resources
+
+    text = resources.files("study.data").joinpath("paper_meals.csv").read_text()
+    rows = [ln for ln in text.splitlines() if ln and not ln.startswith("#")]
+    out = []
+    for r in csv.DictReader(io.StringIO("\n".join(rows))):
+        hh, mm = (int(v) for v in r["time"].split(":"))
+        day = int(r["day"])
+        out.append(TableMeal(day, r["meal"], (day - 1) * 1440 + hh * 60 + mm, float(r["grams"])))
+    return out
+
+
+def scenario_meals(name: str, days: int, rng: np.random.Generator | None = None) -> tuple[Meal, ...]:
+    """Meals of a named scenario for ``days`` days.
+
+    ``paper``: Table III, all announced. ``paper-unannounced``: the same, with the 60 g breakfast of
+    day 3 not announced (no bolus, not in the controller model). ``random``: each day a breakfast,
+    lunch and dinner drawn by the paper's rules, times uniform on a 5-min grid (the controller's
+    tick, so that a meal and its bolus are seen at the tick they start), sizes uniform in whole
+    grams; needs ``rng``.
+    """
+    if name in ("paper", "paper-unannounced"):
+        table = [m for m in paper_meal_table() if m.day <= days]
+        if days > 7:
+            raise InputError("days", f"{days}: the paper scenario has 7 days")
+        return tuple(
+            Meal(
+                m.minute, m.grams, not (name == "paper-unannounced" and m.day == 3 and m.name == "breakfast")
+            )
+            for m in table
+        )
+    if name == "random":
+        if rng is None:
+            raise ValueError("the random scenario needs a generator")
+        meals = []
+        for d in range(days):
+            for _, lo, hi, g_lo, g_hi in RANDOM_MEAL_RULES:
+                minute = d * 1440 + 5 * int(rng.integers(lo // 5, hi // 5 + 1))
+                meals.append(Meal(minute, float(rng.integers(int(g_lo), int(g_hi) + 1))))
+        return tuple(meals)
+    raise InputError("scenario", f"{name!r}: allowed are {', '.join(SCENARIOS)}")

@@ -1,0 +1,105 @@
+"""The state estimator of the controller: a UKF on the Lunze model augmented with the sensitivity
+disturbance as a random-walk state.
+
+Filter state ``z = [x_1 .. x_12, d]``::
+
+    x+ = A_d x + B_d u + B^kIS_d d + w_x,    d+ = d + w_d,    y = x_1 + G_b + v
+
+Why the augmentation: with process noise spread over the 12 model states, the filter explains every
+model error a little everywhere and the training data of eq. 4 stay within +-0.06 mg/dl/min, too
+small for the GP to learn from (DESIGN.md). With a disturbance state that enters through row 4
+(where the paper's k_IS acts) and carries most of the process noise, unexplained glucose dynamics are
+attributed to the sensitivity channel, which is what eq. 4 then reads back out.
+
+The paper's UKF runs on a reduced-order nonlinear Lunze model that is not published; here the filter
+model is the printed linear one, so the UKF's sigma-point machinery is exact (equal to the Kalman
+filter, which the tests check) and the choice of model is one place to change.
+
+Measurement noise: the CGM noise of the UVA/Padova sensor model has SD 11.7 mg/dl but is strongly
+autocorrelated (0.69 at 15 min); a white-noise filter cannot tell it from glucose. ``r_mg_dl`` sets
+the white-noise SD the filter assumes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from study.lunze import NX, Array, DiscreteLunze
+from study.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Noise model of the filter.
+
+    ``q_state`` variance per step on each of the 12 model states, ``q_disturbance`` on ``d``
+    ((mg/dl/min)^2 per step), ``r_mg_dl`` measurement SD (mg/dl), ``p0_glucose`` initial SD of
+    ``x_1`` (mg/dl), ``p0_disturbance`` initial SD of ``d``.
+    """
+
+    q_state: float = 1e-6
+    q_disturbance: float = 3e-2
+    r_mg_dl: float = 8.0
+    p0_glucose: float = 10.0
+    p0_state: float = 1e-2
+    p0_disturbance: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("q_state", "q_disturbance", "r_mg_dl", "p0_glucose", "p0_state", "p0_disturbance"):
+            if not (getattr(self, name) > 0):
+                raise ValueError(f"FilterConfig.{name} must be positive")
+
+
+class DisturbanceEstimator:
+    """UKF over ``[x, d]``; inputs and measurements in the controller's units."""
+
+    def __init__(
+        self, model: DiscreteLunze, basal_glucose_mg_dl: float, cfg: FilterConfig = FilterConfig()
+    ) -> None:
+        self.model = model
+        self.basal_glucose = basal_glucose_mg_dl
+        n = NX + 1
+        q = np.full(n, cfg.q_state)
+        q[NX] = cfg.q_disturbance
+        self.ukf = UnscentedKalmanFilter(n, np.diag(q), np.array([[cfg.r_mg_dl**2]]), SigmaWeights())
+        p0 = np.full(n, cfg.p0_state**2)
+        p0[0] = cfg.p0_glucose**2
+        p0[NX] = cfg.p0_disturbance**2
+        self.state = GaussianState(np.zeros(n), np.diag(p0))
+        # transition of the augmented state, applied to all sigma points at once
+        f = np.zeros((n, n))
+        f[:NX, :NX] = model.a
+        f[:NX, NX] = model.bk
+        f[NX, NX] = 1.0
+        self._f_t = f.T
+        self._b = np.r_[model.b, 0.0]
+
+    @property
+    def x(self) -> Array:
+        """Estimate of the 12 model states."""
+        return self.state.x[:NX]
+
+    @property
+    def disturbance(self) -> float:
+        """Estimate of ``d`` (mg/dl/min)."""
+        return float(self.state.x[NX])
+
+    def predict(self, u_mU_per_min: float) -> None:
+        """Time update over one step with insulin ``u`` (mU/min above basal) held."""
+        bu = self._b * u_mU_per_min
+        self.state = self.ukf.predict(self.state, lambda pts: pts @ self._f_t + bu)
+
+    def add_impulse(self, dx: Array) -> None:
+        """Known jump of the model states at this tick (announced meal, bolus)."""
+        x = self.state.x.copy()
+        x[:NX] += dx
+        self.state = GaussianState(x, self.state.P)
+
+    def update(self, cgm_mg_dl: float) -> float:
+        """Measurement update with a CGM reading (mg/dl); returns the innovation (mg/dl)."""
+        gb = self.basal_glucose
+        res = self.ukf.update(self.state, cgm_mg_dl, lambda pts: pts[:, 0] + gb)
+        self.state = res.state
+        return float(res.innovation[0])

@@ -1,0 +1,104 @@
+"""Glycaemic metrics of paper Table II, plus LBGI/HBGI and GMI.
+
+All metrics take a glucose series (mg/dl) sampled on a regular grid, so "% time" is the share of
+samples. Windows: day-and-night (all samples) and overnight (00:00 <= time of day < 06:00).
+
+* % time < 54, < 60, < 70, in [70, 140], in [70, 180], > 180, > 250, > 300 mg/dl;
+* mean, median, SD (population, ddof = 0), CV = SD / mean;
+* mean glucose at 07:00 (the samples at exactly 07:00 of each day);
+* LBGI, HBGI (Kovatchev et al. 1997): ``f = 1.509 (ln(G)^1.084 - 5.381)``, ``r = 10 f^2``,
+  ``LBGI = mean(r [f < 0])``, ``HBGI = mean(r [f > 0])``;
+* GMI (Bergenstal et al. 2018): ``GMI[%] = 3.31 + 0.02392 * mean``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+Array = npt.NDArray[Any]
+
+#: (metric name, paper's row label), in Table II's order, then the extras.
+METRICS = (
+    ("pct_lt_54", "% time <54 mg/dl"),
+    ("pct_lt_60", "% time <60 mg/dl"),
+    ("pct_lt_70", "% time <70 mg/dl"),
+    ("pct_70_140", "% time 70-140 mg/dl"),
+    ("pct_70_180", "% time 70-180 mg/dl"),
+    ("pct_gt_180", "% time >180 mg/dl"),
+    ("pct_gt_250", "% time >250 mg/dl"),
+    ("pct_gt_300", "% time >300 mg/dl"),
+    ("mean", "Mean glucose [mg/dl]"),
+    ("median", "Median glucose [mg/dl]"),
+    ("sd", "SD glucose [mg/dl]"),
+    ("cv", "Coefficient of glucose variation"),
+    ("mean_at_0700", "Mean glucose at 7:00am [mg/dl]"),
+    ("lbgi", "LBGI"),
+    ("hbgi", "HBGI"),
+    ("gmi", "GMI [%]"),
+)
+WINDOWS = ("day_and_night", "overnight")
+
+
+def risk(g: Array) -> tuple[float, float]:
+    """LBGI and HBGI of a glucose series (mg/dl)."""
+    f = 1.509 * (np.log(np.maximum(g, 1.0)) ** 1.084 - 5.381)
+    r = 10.0 * f * f
+    return float(np.mean(np.where(f < 0, r, 0.0))), float(np.mean(np.where(f > 0, r, 0.0)))
+
+
+def glucose_metrics(g: Array, time_min: Array | None = None) -> dict[str, float]:
+    """All metrics of one window of glucose ``g`` (mg/dl); ``time_min`` locates 07:00 samples."""
+    g = np.asarray(g, dtype=float)
+    if len(g) == 0:
+        return {name: float("nan") for name, _ in METRICS}
+
+    def pct(mask: Array) -> float:
+        return float(100.0 * np.mean(mask))
+
+    lbgi, hbgi = risk(g)
+    mean = float(np.mean(g))
+    at7 = float("nan")
+    if time_min is not None:
+        tod = np.asarray(time_min) % 1440
+        sel = tod == 7 * 60
+        if np.any(sel):
+            at7 = float(np.mean(g[sel]))
+    return {
+        "pct_lt_54": pct(g < 54),
+        "pct_lt_60": pct(g < 60),
+        "pct_lt_70": pct(g < 70),
+        "pct_70_140": pct((g >= 70) & (g <= 140)),
+        "pct_70_180": pct((g >= 70) & (g <= 180)),
+        "pct_gt_180": pct(g > 180),
+        "pct_gt_250": pct(g > 250),
+        "pct_gt_300": pct(g > 300),
+        "mean": mean,
+        "median": float(np.median(g)),
+        "sd": float(np.std(g)),
+        "cv": float(np.std(g) / mean),
+        "mean_at_0700": at7,
+        "lbgi": lbgi,
+        "hbgi": hbgi,
+        "gmi": 3.31 + 0.02392 * mean,
+    }
+
+
+def overnight_mask(time_min: Array) -> Array:
+    """Samples with 00:00 <= time of day < 06:00."""
+    return (np.asarray(time_min) % 1440) < 6 * 60
+
+
+def metrics_table(time_min: Array, g: Array) -> pd.DataFrame:
+    """Long table ``window, metric, value`` for day-and-night and overnight."""
+    time_min = np.asarray(time_min)
+    g = np.asarray(g, dtype=float)
+    night = overnight_mask(time_min)
+    rows = []
+    for window, sel in (("day_and_night", np.ones_like(night)), ("overnight", night)):
+        values = glucose_metrics(g[sel], time_min[sel] if window == "day_and_night" else None)
+        rows += [{"window": window, "metric": k, "value": v} for k, v in values.items()]
+    return pd.DataFrame(rows)

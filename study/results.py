@@ -1,0 +1,57 @@
+"""Writing and reading the result files of a closed-loop run.
+
+A run folder holds ``trace.csv`` (one row per 5-min tick), ``metrics.csv`` (window, metric, value)
+and ``run.json`` (full configuration, meals, seed, versions, commit). Every file is written
+atomically. The same configuration gives identical files, except the two timing columns of
+``trace.csv`` (``solve_time_s``, ``solver_time_s``), which measure the machine.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from study.atomic import write_csv, write_json
+from study.loop import ClosedLoopConfig, ClosedLoopResult
+from study.provenance import git_commit, package_versions
+
+#: Columns that every trace must have (issue 3), with their units in the README.
+TRACE_COLUMNS = (
+    "time_min", "bg", "cgm", "insulin", "bolus", "cho", "announced", "k_is", "gp_mean", "gp_std",
+    "train_value", "train_kept", "solver_status", "solve_time_s",
+)  # fmt: skip
+TIMING_COLUMNS = ("solve_time_s", "solver_time_s")
+
+
+def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
+    """The configuration as plain JSON-able data."""
+    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+
+
+def write_run(result: ClosedLoopResult, cfg: ClosedLoopConfig, folder: Path) -> None:
+    """Write ``trace.csv``, ``metrics.csv`` and ``run.json`` into ``folder``."""
+    write_csv(result.trace, folder / "trace.csv")
+    write_csv(result.metrics, folder / "metrics.csv")
+    write_json(
+        {
+            "config": config_dict(cfg),
+            "seed": cfg.seed,
+            "meals": [dataclasses.asdict(m) for m in result.meals],
+            "versions": package_versions(),
+            "git_commit": git_commit(),
+        },
+        folder / "run.json",
+    )
+
+
+def read_trace(path: Path) -> pd.DataFrame:
+    """Read a ``trace.csv`` and check its schema."""
+    frame = pd.read_csv(path)
+    missing = [c for c in TRACE_COLUMNS if c not in frame.columns]
+    if missing:
+        raise ValueError(f"{path}: missing columns {missing}")
+    return frame
