@@ -21,8 +21,10 @@ Two equivalent forms (same solution, tested):
 
 The hard terminal ``y_N = 0`` is infeasible on many steps of this plant (glucose below the
 reference at night, insulin cannot go below 0; DESIGN.md measured 29 %). The default softens it by
-an exact L1 penalty ``rho |y_N|`` (rho = 1e3): for rho larger than the terminal constraint's
-multiplier the soft solution equals the hard one whenever the hard one is feasible (tested).
+an exact L1 penalty ``rho |y_N|``: for rho larger than the terminal constraint's multiplier the soft
+solution equals the hard one whenever the hard one is feasible (tested). rho = 1e5, because the
+multipliers measured on reachable states reach 1.15e4 (median 3.3e3), so DESIGN.md's 1e3 was not
+exact; 3e4 and 1e5 gave identical closed loops on ``paper``.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ class CFTOCConfig:
     R: float = 10.0
     u_max_mU_per_min: float = 100.0
     terminal: Literal["soft", "hard"] = "soft"
-    soft_weight: float = 1e3
+    soft_weight: float = 1e5
     form: Literal["condensed", "state-space"] = "condensed"
     solver: str = "CLARABEL"
     solver_options: tuple[tuple[str, object], ...] = field(default_factory=tuple)

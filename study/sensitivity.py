@@ -13,13 +13,14 @@ Named profiles live in ``data/sensitivity_profiles.csv``:
 ``constant``
     k_IS = 1.
 ``paper`` (the study default)
-    Nodes (00:00, 1.175), (04:00, 0.7), (10:00, 1.0), (20:00, 1.175): more sensitive at night, dawn
+    Nodes (00:00, 1.18), (04:00, 0.7), (10:00, 1.0), (20:00, 1.18): more sensitive at night, dawn
     resistance, nominal by day. The paper's own curve is not published (its figure is missing from
     the source); its shape follows Toffanin et al. (2013) as the paper says. The night level was
     calibrated on the MPC baseline alone (adult#001, ``paper`` scenario, seed 1, CGM noise on) so
     that MPC's time < 70 mg/dl approaches the paper's MPC column (2.4 % day and night, 7.8 %
-    overnight): measured 1.15 -> 0.8 / 3.2 %, 1.175 -> 2.3 / 9.1 %, 1.2 -> 4.4 / 17.7 %,
-    1.25 -> 7.2 / 28.8 %. GP-MPC was judged only after this was fixed.
+    overnight): measured 1.18 -> 1.7 / 6.9 %, 1.19 -> 2.7 / 10.7 %, 1.2 -> 3.7 / 14.7 %
+    (and, before the soft-terminal weight was raised to 1e5, 1.15 -> 0.8 / 3.2 %,
+    1.25 -> 7.2 / 28.8 %). GP-MPC was judged only after this was fixed.
 ``design-prototype``
     The same shape with a night level of 1.3 (the first prototype's choice, DESIGN.md).
 ``visentin-low-breakfast`` / ``-lunch`` / ``-dinner``
