@@ -15,6 +15,7 @@ Each call of :meth:`Controller.step` is one control tick (every ``Ts = 5`` min):
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -117,6 +118,8 @@ class Controller:
         self._plan: Array | None = None
         self._u_last = 0.0
         self._last_meal_min = -math.inf
+        #: wall time spent per block (s), for the closed-loop benchmark
+        self.phase_time_s = {"filter": 0.0, "training": 0.0, "gp": 0.0, "cftoc": 0.0}
 
     def _fallback(self, cgm: float) -> tuple[float, str]:
         if self._plan is not None and len(self._plan) > 1 and np.all(np.isfinite(self._plan[1:])):
@@ -131,6 +134,8 @@ class Controller:
     def step(self, tick: TickInput) -> TickOutput:
         """One control tick; returns the pump rate (U/min) to hold until the next tick."""
         est = self.estimator
+        clock = time.perf_counter
+        t0 = clock()
         first = self._prev is None
         if not first:
             est.predict(self._u_last)
@@ -146,6 +151,7 @@ class Controller:
             est.add_impulse(impulse)
         if math.isfinite(tick.cgm_mg_dl):
             est.update(tick.cgm_mg_dl)
+        t1 = clock()
         ra_now = self.meal_ra.ra_mg_per_min
         point = None
         if self._prev is not None:
@@ -153,15 +159,25 @@ class Controller:
             value = extract(self.model, x_prev, est.x, u_prev)
             reason = classify(value, ra_prev, ra_now, self.cfg.training, t_prev - self._last_meal_min)
             point = TrainingPoint(t_prev, value, reason)
+            t2 = clock()
             if point.reason == KEPT and math.isfinite(tick.cgm_mg_dl):
                 self.gp.add(point.time_min, point.value)
+        else:
+            t2 = clock()
         times = tick.time_min + self.ts * np.arange(self._N, dtype=float)
         if self.cfg.use_gp:
             pred = self.gp.predict(times, std_points=1)
             w, gp_mean, gp_std = pred.mean, float(pred.mean[0]), float(pred.std[0])
         else:
             w, gp_mean, gp_std = np.zeros(self._N), 0.0, 0.0
+        t3 = clock()
         sol = self.cftoc.solve(est.x, w)
+        t4 = clock()
+        pt = self.phase_time_s
+        pt["filter"] += t1 - t0
+        pt["training"] += t2 - t1
+        pt["gp"] += t3 - t2
+        pt["cftoc"] += t4 - t3
         if sol.applied:
             u = float(np.clip(sol.u[0], self._u_lo, self._u_hi))
             self._plan = sol.u

@@ -87,6 +87,8 @@ class IncrementalGP:
         self._y = np.zeros(capacity)
         self._z = np.zeros(capacity)
         self.n = 0
+        self._alpha = np.zeros(0)
+        self._alpha_n = -1
 
     @property
     def times(self) -> Array:
@@ -149,10 +151,12 @@ class IncrementalGP:
             return GPPrediction(times, np.zeros(m), std)
         n = self.n
         Ks = kernel(self._t[:n], times, self.hp)
-        z = np.zeros(len(self._t))
-        z[:n] = self._z[:n]
-        alpha = self._backward(z)[:n]
-        mean = Ks.T @ alpha
+        if self._alpha_n != n:  # alpha changes only when a point is added (not on discarded steps)
+            z = np.zeros(len(self._t))
+            z[:n] = self._z[:n]
+            self._alpha = self._backward(z)[:n]
+            self._alpha_n = n
+        mean = Ks.T @ self._alpha
         for j in range(k_std):
             col = np.zeros(len(self._t))
             col[:n] = Ks[:, j]

@@ -86,6 +86,7 @@ class ClosedLoopResult:
     metrics: pd.DataFrame
     meals: tuple[Meal, ...]
     wall_time_s: float
+    phase_time_s: dict[str, float] = field(default_factory=dict)
 
 
 def run_closed_loop(cfg: ClosedLoopConfig) -> ClosedLoopResult:
@@ -118,6 +119,7 @@ def run_closed_loop(cfg: ClosedLoopConfig) -> ClosedLoopResult:
     rows: list[dict[str, object]] = []
     rate = params.basal_u_per_min
     bolus_u = 0.0
+    plant_s = 0.0
     for t in range(minutes):
         if t % TS_MIN == 0:
             grams = announce.get(t, 0.0)
@@ -155,7 +157,9 @@ def run_closed_loop(cfg: ClosedLoopConfig) -> ClosedLoopResult:
         row["insulin"] = row.get("insulin", 0.0) + delivered_basal / TS_MIN  # type: ignore[operator]
         row["bolus"] = row.get("bolus", 0.0) + delivered_bolus  # type: ignore[operator]
         row["cho"] = row.get("cho", 0.0) + cho[t]  # type: ignore[operator]
+        tp0 = time.perf_counter()
         plant.step(cho[t], delivered_basal + delivered_bolus, k_is[t])
+        plant_s += time.perf_counter() - tp0
     trace = pd.DataFrame(rows)
     assert len(trace) == n_ticks
     order = [
@@ -166,4 +170,5 @@ def run_closed_loop(cfg: ClosedLoopConfig) -> ClosedLoopResult:
     ]  # fmt: skip
     trace = trace[order]
     metrics = metrics_table(trace.time_min.to_numpy(), trace.bg.to_numpy())
-    return ClosedLoopResult(trace, metrics, meals, time.perf_counter() - t_start)
+    phases = {"plant": plant_s, **controller.phase_time_s}
+    return ClosedLoopResult(trace, metrics, meals, time.perf_counter() - t_start, phases)

@@ -1,0 +1,50 @@
+"""Do CLARABEL, PIQP, PROXQP and OSQP give the same closed loop on ``paper``? (issue 3)
+
+Runs MPC and GP-MPC on the ``paper`` scenario (adult#001, 7 days, CGM noise seed 1) with each solver
+through cvxpy at its default settings, and prints, per solver, the largest difference of any
+Table II metric from CLARABEL's (percentage points for the % rows, mg/dl for the rest), the number
+of steps whose status was not optimal, and the median per-step solve time.
+Usage: ``python -m solvers_bench.compare_solvers [--jobs 2]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+
+import pandas as pd
+
+from study.loop import ClosedLoopConfig, run_closed_loop
+
+SOLVERS = ("CLARABEL", "PIQP", "PROXQP", "OSQP")
+CONTROLLERS = ("mpc", "gp-mpc")
+
+
+def _one(job: tuple[str, str]) -> tuple[str, str, pd.DataFrame, int, float]:
+    solver, controller = job
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run_closed_loop(ClosedLoopConfig(controller=controller, scenario="paper", solver=solver))  # type: ignore[arg-type]
+    tr = res.trace
+    return solver, controller, res.metrics, int((tr.solver_status != "optimal").sum()), float(tr.solve_time_s.median())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args()
+    jobs = [(s, c) for s in SOLVERS for c in CONTROLLERS]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        results = list(pool.map(_one, jobs))
+    metrics = {(s, c): m.set_index(["window", "metric"]).value for s, c, m, _, _ in results}
+    print("| solver | controller | max abs metric diff vs CLARABEL | metric | non-optimal steps | median solve (ms) |")
+    print("|---|---|---|---|---|---|")
+    for s, c, _, bad, t in results:
+        diff = (metrics[s, c] - metrics["CLARABEL", c]).abs()
+        worst = diff.idxmax()
+        print(f"| {s} | {c} | {diff.max():.3f} | {worst[1]} ({worst[0]}) | {bad} | {1e3 * t:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
