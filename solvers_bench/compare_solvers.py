@@ -27,7 +27,13 @@ def _one(job: tuple[str, str]) -> tuple[str, str, pd.DataFrame, int, float]:
         warnings.simplefilter("ignore")
         res = run_closed_loop(ClosedLoopConfig(controller=controller, scenario="paper", solver=solver))  # type: ignore[arg-type]
     tr = res.trace
-    return solver, controller, res.metrics, int((tr.solver_status != "optimal").sum()), float(tr.solve_time_s.median())
+    return (
+        solver,
+        controller,
+        res.metrics,
+        int((tr.solver_status != "optimal").sum()),
+        float(tr.solve_time_s.median()),
+    )
 
 
 def main() -> None:
@@ -38,12 +44,14 @@ def main() -> None:
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, jobs))
     metrics = {(s, c): m.set_index(["window", "metric"]).value for s, c, m, _, _ in results}
-    print("| solver | controller | max abs metric diff vs CLARABEL | metric | non-optimal steps | median solve (ms) |")
+    print(
+        "| solver | controller | max metric diff vs CLARABEL | metric | non-optimal steps | median solve (ms) |"
+    )
     print("|---|---|---|---|---|---|")
     for s, c, _, bad, t in results:
         diff = (metrics[s, c] - metrics["CLARABEL", c]).abs()
-        worst = diff.idxmax()
-        print(f"| {s} | {c} | {diff.max():.3f} | {worst[1]} ({worst[0]}) | {bad} | {1e3 * t:.2f} |")
+        window, metric = diff.idxmax()  # type: ignore[misc]
+        print(f"| {s} | {c} | {diff.max():.3f} | {metric} ({window}) | {bad} | {1e3 * t:.2f} |")
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ independent streams for the CGM noise and the random meals.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Literal
 
@@ -89,8 +90,13 @@ class ClosedLoopResult:
     phase_time_s: dict[str, float] = field(default_factory=dict)
 
 
-def run_closed_loop(cfg: ClosedLoopConfig) -> ClosedLoopResult:
-    """Run one closed loop (see module docstring)."""
+def run_closed_loop(
+    cfg: ClosedLoopConfig, progress: Callable[[int, int], None] | None = None
+) -> ClosedLoopResult:
+    """Run one closed loop (see module docstring).
+
+    ``progress(step, total)`` is called at every control tick if given (for a progress display).
+    """
     t_start = time.perf_counter()
     params = load_patient(cfg.patient)
     minutes = cfg.days * 1440
@@ -128,6 +134,8 @@ def run_closed_loop(cfg: ClosedLoopConfig) -> ClosedLoopResult:
             out = controller.step(TickInput(float(t), reading, grams, bolus_u))
             rate = out.rate_u_per_min
             tp = out.training
+            if progress is not None:
+                progress(t // TS_MIN + 1, n_ticks)
             rows.append(
                 {
                     "time_min": t,

@@ -25,8 +25,8 @@ def _run(**kw: object) -> ClosedLoopResult:
 
 
 @pytest.fixture(scope="module")
-def paper_runs() -> dict[str, ClosedLoopResult]:
-    return {c: _run(controller=c, scenario="paper") for c in ("mpc", "gp-mpc")}
+def paper_runs(paper_results: dict[tuple[str, str], ClosedLoopResult]) -> dict[str, ClosedLoopResult]:
+    return {c: paper_results["paper", c] for c in ("mpc", "gp-mpc")}
 
 
 def _metric(res: ClosedLoopResult, window: str, metric: str) -> float:
@@ -61,9 +61,9 @@ def test_trace_schema_and_bookkeeping(paper_runs: dict[str, ClosedLoopResult]) -
 
 
 def test_unannounced_meal_is_discarded_and_does_not_change_next_day(
-    paper_runs: dict[str, ClosedLoopResult],
+    paper_runs: dict[str, ClosedLoopResult], paper_results: dict[tuple[str, str], ClosedLoopResult]
 ) -> None:
-    un = _run(controller="gp-mpc", scenario="paper-unannounced")
+    un = paper_results["paper-unannounced", "gp-mpc"]
     tr = un.trace
     meal = next(m for m in un.meals if not m.announced)
     assert meal.minute == 2 * 1440 + 9 * 60 and meal.grams == 60

@@ -1,0 +1,15 @@
+"""Fig. 6: close-up of the period after the unannounced meal (day 3 09:00 to the end of day 4)."""
+
+from paper_figures.plotting import glucose_insulin_figure, load_run, save
+
+
+def main() -> None:
+    runs = {c: load_run("paper-unannounced", c) for c in ("mpc", "gp-mpc")}
+    fig = glucose_insulin_figure(
+        runs, "Fig. 6: after the unannounced meal", 2 * 1440 + 6 * 60, 4 * 1440, mark_unannounced=True
+    )
+    save(fig, "fig6_unannounced_closeup")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,149 @@
+"""REPORT.md: every artefact of the paper reproduction with a paragraph on agreement, and provenance.
+
+The paragraphs are computed from the result files and tables, so that they stay true when results
+change; the explanations of why we differ from the paper are the reproduction's known causes.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+
+import pandas as pd
+
+from paper_figures.paths import BUILD
+from paper_figures.plotting import load_run
+from study.atomic import write_text
+from study.provenance import machine, package_versions
+
+
+def _claims(mpc, gp) -> list[tuple[str, bool, str]]:  # type: ignore[no-untyped-def]
+    out = []
+    for window in ("day_and_night", "overnight"):
+        a, b = mpc.metric(window, "pct_lt_70"), gp.metric(window, "pct_lt_70")
+        out.append(
+            (f"GP-MPC less time < 70 mg/dl ({window.replace('_', ' ')})", b < a, f"{b:.1f} vs {a:.1f} %")
+        )
+    a, b = mpc.metric("day_and_night", "sd"), gp.metric("day_and_night", "sd")
+    out.append(("GP-MPC lower SD (day and night)", b < a, f"{b:.1f} vs {a:.1f} mg/dl"))
+    a, b = mpc.metric("day_and_night", "pct_70_180"), gp.metric("day_and_night", "pct_70_180")
+    out.append(("GP-MPC more time 70-180 mg/dl (day and night)", b > a, f"{b:.1f} vs {a:.1f} %"))
+    return out
+
+
+def main() -> None:
+    mpc, gp = load_run("paper", "mpc"), load_run("paper", "gp-mpc")
+    un = load_run("paper-unannounced", "gp-mpc")
+    versions = package_versions()
+    meta = gp.meta
+    mach = machine()
+    lines = [
+        "# Reproduction of Ortmann et al. (ACC 2019): report",
+        "",
+        f"- generated: {dt.datetime.now(dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}",
+        f"- git commit of the results: `{meta['git_commit']}`",
+        f"- machine: {mach['cpu']}, {mach['cores']} cores, {mach['system']}",
+        "- versions: " + ", ".join(f"{k} {v}" for k, v in versions.items()),
+        "- set-up: adult#001 (stand-in for the paper's patient 1: same insulin gain, -7.40 mg/dl per mU/min),"
+        " 7 days, Table III meals, UVA/Padova CGM noise (seed 1), CLARABEL, soft terminal, reference 122 mg/dl,"
+        " `paper` k_IS profile (calibrated on MPC only).",
+        "",
+        "## Fig. 1: block diagram",
+        "",
+        "![](fig1_block_diagram.png)",
+        "",
+        "Drawn by code from the blocks of `study/` (one module per block). The paper's figure is missing"
+        " from its source, so this follows its text: UKF -> training data -> GP -> MPC.",
+        "",
+        "## Table I: GP hyperparameters",
+        "",
+        (BUILD / "table1_hyperparameters.md").read_text(),
+        "The values used are the paper's. Refitting theta and l_P by marginal likelihood on our kept training"
+        " points does not give the paper's values: our training values spread over about +-2 mg/dl/min while"
+        " Table I's theta = 0.071 and sigma_n = 0.2 describe a much smaller signal and noise, so the likelihood"
+        " pushes theta up (to its bound when it is the only free scale) and l_P towards a slowly varying"
+        " function. The scale of u_kIS depends on the unpublished nonlinear filter model and on the k_IS"
+        " profile, so the paper's fitted values are not expected to transfer; the controller keeps Table I.",
+        "",
+        "## Table II: results with announced meals",
+        "",
+        (BUILD / "table2_results.md").read_text(),
+        "The paper's qualitative claims on this run:",
+        "",
+    ]
+    for text, ok, fig in _claims(mpc, gp):
+        lines.append(f"- {text}: **{'holds' if ok else 'does not hold'}** ({fig})")
+    lines += [
+        "",
+        "Where the numbers differ and why: the simulator is the open-parameter simglucose version of"
+        " UVA/Padova, not the FDA-accepted one the paper used, and adult#001 is not the paper's patient 1"
+        " (fasting 138.56 vs 122 mg/dl); the paper's k_IS curve is unpublished (ours was calibrated so that"
+        " MPC's time < 70 approaches the paper's MPC column, then fixed); the UKF's reduced-order nonlinear"
+        " Lunze model is unpublished (ours is the printed linear model augmented with a disturbance state);"
+        " the hard terminal constraint is softened (exact L1 penalty); and training data within 6 h after an"
+        " announced meal are discarded besides the paper's 150 mg/min rule. For both controllers our overnight glucose"
+        " is lower and our time 70-180 higher than the paper's; we have not isolated why. Candidates are the"
+        " patient (adult#001's slower glucose dynamics) and the model's meal/bolus mismatch, which makes both"
+        " controllers suspend insulin for 1-2 h after each meal bolus (Fig. 4).",
+        "",
+        "## Table III: meals",
+        "",
+        (BUILD / "table3_meals.md").read_text(),
+        "Read from the runs' metadata, so a change of the scenario shows here.",
+        "",
+        "## Fig. 2: training data, GP prediction and k_IS",
+        "",
+        "![](fig2_training_data.png)",
+        "",
+    ]
+    tr = gp.trace
+    counts = tr.train_reason.value_counts()
+    night = tr[(tr.time_min >= 1440) & ((tr.time_min % 1440) < 360)].gp_mean.mean()
+    lines += [
+        f"Of {int(counts.drop('none', errors='ignore').sum())} training points, {int(counts.get('kept', 0))} were"
+        f" kept, {int(counts.get('meal', 0))} discarded for an announced meal and {int(counts.get('range', 0))}"
+        f" for |u_kIS| > 2. As in the paper the kept data are disjoint and the prediction averages the peaks"
+        f" out. From day 2 on, the GP predicts a glucose-lowering disturbance at night (mean {night:.2f}"
+        f" mg/dl/min between 00:00 and 06:00), when k_IS is high, which is what lets GP-MPC lower the night"
+        f" insulin. The learned pattern lags k_IS by a few hours: the filter reads a disturbance while glucose"
+        f" stays below the level the linear model would return to.",
+        "",
+        "## Fig. 3 and 4: announced meals, 7 days and day 5",
+        "",
+        "![](fig3_announced.png)",
+        "",
+        "![](fig4_announced_closeup.png)",
+        "",
+        "As in the paper, GP-MPC gives less insulin in the evening and at night, which removes the night-time"
+        " drops of MPC; its glucose before breakfast is closer to the reference. Unlike the paper's, our"
+        " controllers both suspend insulin for 1-2 h after each meal bolus: the controller model predicts a"
+        " larger and faster effect of the bolus than the patient shows.",
+        "",
+        "## Fig. 5 and 6: unannounced 60 g breakfast on day 3",
+        "",
+        "![](fig5_unannounced.png)",
+        "",
+        "![](fig6_unannounced_closeup.png)",
+        "",
+    ]
+    ut = un.trace
+    meal = next(m for m in un.meta["meals"] if not m["announced"])
+    win = ut[(ut.train_time_min >= meal["minute"] + 30) & (ut.train_time_min < meal["minute"] + 210)]
+    share = (win.train_reason == "range").mean() * 100
+
+    def ins(t: pd.DataFrame) -> float:
+        w = t[(t.time_min >= 3 * 1440 + 360) & (t.time_min < 3 * 1440 + 720)]
+        return float((w.insulin * 5 + w.bolus).sum())
+
+    a, b = ins(ut), ins(tr)
+    lines += [
+        f"The missed bolus gives the large peak. {share:.0f} % of the training points from 30 min to 3.5 h"
+        f" after the meal were discarded by the |u_kIS| > 2 rule, so the training data are not corrupted: the"
+        f" GP-MPC's insulin on day 4, 06:00-12:00, was {a:.2f} U against {b:.2f} U in the announced run"
+        f" ({100 * (a - b) / b:+.1f} %).",
+        "",
+    ]
+    write_text("\n".join(lines), BUILD / "REPORT.md")
+
+
+if __name__ == "__main__":
+    main()

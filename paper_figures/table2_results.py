@@ -1,0 +1,40 @@
+"""Table II: results with announced meals, each cell "ours (paper)"."""
+
+import pandas as pd
+
+from paper_figures.paper_values import TABLE_II
+from paper_figures.plotting import load_run
+from paper_figures.tables import write_table
+from study.metrics import METRICS
+
+COLUMNS = (
+    ("day_and_night", "mpc"),
+    ("day_and_night", "gp-mpc"),
+    ("overnight", "mpc"),
+    ("overnight", "gp-mpc"),
+)
+HEADERS = ("Day and night MPC", "Day and night GP-MPC", "Overnight MPC", "Overnight GP-MPC")
+
+
+def main() -> None:
+    runs = {c: load_run("paper", c) for c in ("mpc", "gp-mpc")}
+    labels = dict(METRICS)
+    rows, raw = [], []
+    for metric, paper in TABLE_II.items():
+        digits = 2 if metric == "cv" else 1
+        row = {"Metric": labels[metric]}
+        for (window, ctrl), header, ref in zip(COLUMNS, HEADERS, paper, strict=True):
+            ours = runs[ctrl].metric(window, metric)
+            row[header] = "---" if ref is None else f"{ours:.{digits}f} ({ref:g})"
+            raw.append({"metric": metric, "window": window, "controller": ctrl, "ours": ours, "paper": ref})
+        rows.append(row)
+    write_table(
+        pd.DataFrame(rows), "table2_results", 'Table II: results with announced meals, "ours (paper)"'
+    )
+    pd.DataFrame(raw).to_csv(
+        __import__("paper_figures.paths").paths.BUILD / "table2_results_long.csv", index=False
+    )
+
+
+if __name__ == "__main__":
+    main()
