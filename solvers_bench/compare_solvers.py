@@ -44,14 +44,13 @@ def main() -> None:
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, jobs))
     metrics = {(s, c): m.set_index(["window", "metric"]).value for s, c, m, _, _ in results}
-    print(
-        "| solver | controller | max metric diff vs CLARABEL | metric | non-optimal steps | median solve (ms) |"
-    )
+    header = "| solver | controller | max metric diff vs CLARABEL | metric | non-optimal steps |"
+    print(header + " median solve (ms) |")
     print("|---|---|---|---|---|---|")
     for s, c, _, bad, t in results:
         diff = (metrics[s, c] - metrics["CLARABEL", c]).abs()
-        window, metric = diff.idxmax()  # type: ignore[misc]
-        print(f"| {s} | {c} | {diff.max():.3f} | {metric} ({window}) | {bad} | {1e3 * t:.2f} |")
+        worst: tuple[str, str] = diff.idxmax()  # type: ignore[assignment]
+        print(f"| {s} | {c} | {diff.max():.3f} | {worst[1]} ({worst[0]}) | {bad} | {1e3 * t:.2f} |")
 
 
 if __name__ == "__main__":
