@@ -13,7 +13,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -50,6 +50,9 @@ class ClosedLoopConfig:
     pump: str = "Insulet"
     controller_settings: ControllerConfig = field(default_factory=ControllerConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
+    qp_path: Literal["cvxpy", "native"] = "cvxpy"
+    #: settings of the native fast path's adapter (generic keys ``eps_abs``, ``eps_rel``)
+    native_settings: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.controller not in ("mpc", "gp-mpc"):
@@ -64,6 +67,8 @@ class ClosedLoopConfig:
             raise InputError("seed", f"{self.seed}: must be an integer >= 0")
         if self.terminal not in ("soft", "hard"):
             raise InputError("terminal", f"{self.terminal!r}: allowed are soft, hard")
+        if self.qp_path not in ("cvxpy", "native"):
+            raise InputError("path", f"{self.qp_path!r}: allowed are cvxpy, native")
 
     def controller_config(self) -> ControllerConfig:
         """The controller settings with this run's GP switch, solver and terminal applied."""
@@ -91,11 +96,15 @@ class ClosedLoopResult:
 
 
 def run_closed_loop(
-    cfg: ClosedLoopConfig, progress: Callable[[int, int], None] | None = None
+    cfg: ClosedLoopConfig,
+    progress: Callable[[int, int], None] | None = None,
+    wrap_cftoc: Callable[[Any], Any] | None = None,
 ) -> ClosedLoopResult:
     """Run one closed loop (see module docstring).
 
-    ``progress(step, total)`` is called at every control tick if given (for a progress display).
+    ``progress(step, total)`` is called at every control tick if given (for a progress display);
+    ``wrap_cftoc(cftoc)`` may wrap the controller's CFTOC (e.g. to record its inputs) and must
+    return an object with the same ``solve(x0, w)``.
     """
     t_start = time.perf_counter()
     params = load_patient(cfg.patient)
@@ -106,6 +115,13 @@ def run_closed_loop(
     reference = params.Gb if ccfg.reference_mg_dl is None else ccfg.reference_mg_dl
     model = discretise(TS_MIN, params.Vg, params.BW)
     controller = Controller(model, params.basal_u_per_min, params.Gb, reference, ccfg)
+    if cfg.qp_path == "native":
+        # the fast path is compiled from the controller's own cvxpy problem (solvers_bench.native)
+        from solvers_bench.native import NativeCFTOC
+
+        controller.cftoc = NativeCFTOC(controller.cftoc, cfg.solver, dict(cfg.native_settings))  # type: ignore[assignment]
+    if wrap_cftoc is not None:
+        controller.cftoc = wrap_cftoc(controller.cftoc)
     plant = Plant(params, cfg.plant)
     cgm = CGM(load_sensor(cfg.sensor), minutes, int(cgm_ss.generate_state(1)[0]) if cfg.cgm_noise else None)
     pump = Pump(load_pump(cfg.pump))

@@ -1,0 +1,483 @@
+"""Native fast path for the CFTOC, compiled from the cvxpy problem (the single source of truth).
+
+Compilation: cvxpy canonicalises the DPP problem once into the QP
+
+    min 1/2 x^T P x + q(p)^T x   s.t.  A x = b(p),  F x <= g(p)
+
+whose vectors are affine in the parameter values ``p = [x0; w]`` (cvxpy's parameter-to-problem-data
+map) and whose matrices do not depend on ``p``. :func:`compile_qp` reads that map out of cvxpy
+itself: it asks cvxpy for the problem data at ``p = 0`` and at every unit vector (``1 + dim p``
+calls to ``Problem.get_problem_data``, once), checks that the matrices stay fixed and that the map is
+affine at a random point, and keeps ``q0 + M_q p`` etc. as dense arrays, plus where the variable
+``u`` sits in ``x``. Every step then costs three small mat-vecs and the solver's own update and
+solve through its Python API, with no cvxpy in the loop.
+
+Adapters (one per solver, behind a registry, guarded imports):
+
+* PROXQP: dense ProxQP, set up once; each step ``update(g, u)`` (matrices reused) and a warm start
+  from the previous primal solution shifted by one step and the previous duals.
+* PIQP: dense PIQP, set up once, ``update(c, h_u)``; interior point, so no warm start.
+* CLARABEL: set up once in conic form (``[A; F] x + s = [b; g]``, ``s`` in zero x nonnegative
+  cones), ``update(q, b)``; interior point, no warm start.
+* OSQP: set up once, ``update(q, l, u)`` and ``warm_start`` from the shifted primal and previous dual.
+* DAQP: dense dual active-set, a stateless call per step (its set-up is the factorisation).
+
+Sign convention of the returned duals (for the residuals): ``L = 1/2 x'Px + q'x + y'(Ax - b) +
+z'(Fx - g)`` with ``z >= 0``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+from study.cftoc import CFTOC, CFTOCSolution
+
+Array = npt.NDArray[np.float64]
+INF = 1e20
+
+
+@dataclass(frozen=True)
+class CompiledQP:
+    """The CFTOC's QP with its parameter map (see module docstring). Dense arrays."""
+
+    P: Array
+    A: Array
+    F: Array
+    q0: Array
+    Mq: Array
+    b0: Array
+    Mb: Array
+    g0: Array
+    Mg: Array
+    u_index: npt.NDArray[np.int64]
+    n_params: int
+    lb: Array
+    ub: Array
+
+    @property
+    def n(self) -> int:
+        return self.P.shape[0]
+
+    def general_with_bounds(self) -> tuple[Array, Array, Array]:
+        """``F`` and ``g0``, ``Mg`` with the finite variable bounds appended as rows (for solvers
+        without native bounds)."""
+        eye = np.eye(self.n)
+        up, lo = np.isfinite(self.ub), np.isfinite(self.lb)
+        F = np.vstack([self.F, eye[up], -eye[lo]])
+        g0 = np.r_[self.g0, self.ub[up], -self.lb[lo]]
+        Mg = np.vstack([self.Mg, np.zeros((up.sum() + lo.sum(), self.n_params))])
+        return F, g0, Mg
+
+    def vectors(self, p: Array) -> tuple[Array, Array, Array]:
+        """``q(p)``, ``b(p)``, ``g(p)``."""
+        return self.q0 + self.Mq @ p, self.b0 + self.Mb @ p, self.g0 + self.Mg @ p
+
+
+def _data(problem: cp.Problem) -> dict[str, Any]:
+    data, _, _ = problem.get_problem_data(cp.OSQP)  # the QP form, shared by all QP solvers
+    return data
+
+
+def _dense(m: Any) -> Array:
+    out: Array = np.asarray(m.toarray() if sp.issparse(m) else m, dtype=np.float64)  # type: ignore[union-attr]
+    return out
+
+
+def compile_qp(cftoc: CFTOC, seed: int = 0) -> CompiledQP:
+    """Read the QP and its affine parameter map out of ``cftoc.problem`` (see module docstring)."""
+    params = [cftoc.x0, cftoc.w]
+    sizes = [p.size for p in params]
+    k = sum(sizes)
+
+    def at(p: Array) -> dict[str, Any]:
+        off = 0
+        for par, size in zip(params, sizes, strict=True):
+            par.value = p[off : off + size].reshape(par.shape)
+            off += size
+        return _data(cftoc.problem)
+
+    base = at(np.zeros(k))
+    P, A, F = _dense(base["P"]), _dense(base["A"]), _dense(base["F"])
+    q0, b0, g0 = (np.asarray(base[key], dtype=float) for key in ("q", "b", "G"))
+    Mq, Mb, Mg = np.zeros((len(q0), k)), np.zeros((len(b0), k)), np.zeros((len(g0), k))
+    for i in range(k):
+        e = np.zeros(k)
+        e[i] = 1.0
+        d = at(e)
+        if not (np.array_equal(_dense(d["P"]), P) and np.array_equal(_dense(d["F"]), F)):
+            raise RuntimeError("the CFTOC's matrices depend on a parameter: no fixed-matrix fast path")
+        Mq[:, i] = d["q"] - q0
+        Mb[:, i] = d["b"] - b0
+        Mg[:, i] = d["G"] - g0
+    # check the map is affine where it matters: at a random point
+    p = np.random.default_rng(seed).normal(size=k)
+    d = at(p)
+    for got, want in ((d["q"], q0 + Mq @ p), (d["b"], b0 + Mb @ p), (d["G"], g0 + Mg @ p)):
+        if not np.allclose(got, want, rtol=1e-10, atol=1e-9):
+            raise RuntimeError("cvxpy's parameter map is not affine")
+    param_prob = base["param_prob"]
+    col = param_prob.var_id_to_col[cftoc.u.id]
+    u_index = np.arange(col, col + cftoc.u.size)
+    # Rows of F that bound a single variable with a parameter-free right-hand side become variable
+    # bounds, so that solvers with native box handling (ProxQP l_box/u_box, PIQP x_l/x_u, DAQP's
+    # simple bounds) get the structure instead of 2 x 30 general rows.
+    n = P.shape[0]
+    lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+    keep = np.ones(len(g0), dtype=bool)
+    for i, row in enumerate(F):
+        nz = np.flatnonzero(row)
+        if len(nz) == 1 and not Mg[i].any():
+            j, a = nz[0], row[nz[0]]
+            if a > 0:
+                ub[j] = min(ub[j], g0[i] / a)
+            else:
+                lb[j] = max(lb[j], g0[i] / a)
+            keep[i] = False
+    return CompiledQP(P, A, F[keep], q0, Mq, b0, Mb, g0[keep], Mg[keep], u_index, k, lb, ub)
+
+
+@dataclass
+class NativeResult:
+    """A native solve: primal ``x``, duals ``y`` (equalities) and the inequality duals as parts
+    (``z_parts``, joined on demand by :attr:`z`, so that the hot path does not pay for them), whether
+    the solver reported success, its status text, its own solve time (s) and iterations."""
+
+    x: Array
+    y: Array
+    z_parts: tuple[Array, ...]
+    ok: bool
+    status: str
+    solver_time_s: float
+    iterations: int
+
+    @property
+    def z(self) -> Array:
+        """Inequality duals in the order of :meth:`CompiledQP.general_with_bounds`'s rows."""
+        return np.concatenate(self.z_parts)
+
+
+class NativeAdapter:
+    """One solver behind the fast path: ``setup(qp, settings)`` once, ``solve(q, b, g, warm)`` per step."""
+
+    name = ""
+
+    def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        raise NotImplementedError
+
+    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        raise NotImplementedError
+
+
+class ProxQPAdapter(NativeAdapter):
+    """Dense ProxQP. The bounds stay general rows: proxsuite 0.8's warm start with box constraints
+    checks the inequality duals against ``n_in`` but stores ``n_in + n`` of them, and a shifted warm
+    start then corrupts the heap (seen here: "free(): invalid pointer"), so box handling is off."""
+
+    name = "PROXQP"
+
+    def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        import proxsuite
+
+        self._px = proxsuite.proxqp
+        F, g0, _ = qp.general_with_bounds()
+        self._bounds = g0[len(qp.g0) :]
+        n, p, m = qp.n, qp.A.shape[0], F.shape[0]
+        self.s = proxsuite.proxqp.dense.QP(n, p, m)
+        self._l = np.full(m, -INF)
+        q, b, g = qp.vectors(np.zeros(qp.n_params))
+        self.s.init(qp.P, q, qp.A if p else None, b if p else None, F, self._l, np.r_[g, self._bounds])
+        self.s.settings.compute_timings = True
+        self.s.settings.eps_abs = settings.get("eps_abs", 1e-8)
+        self.s.settings.eps_rel = 0.0
+        if "eps_abs" in settings:
+            self.s.settings.check_duality_gap = True
+            self.s.settings.eps_duality_gap_abs = settings["eps_abs"]
+            self.s.settings.eps_duality_gap_rel = settings["eps_abs"]
+        self.s.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+        self._y = np.zeros(p)
+        self._z = np.zeros(m)
+        self._p = p
+        self._u_buf = np.r_[g, self._bounds]
+
+    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        u = self._u_buf
+        u[: len(g)] = g
+        if self._p:
+            self.s.update(g=q, b=b, u=u)
+        else:
+            self.s.update(g=q, u=u)
+        if warm is not None:
+            self.s.solve(warm, self._y, self._z)
+        else:
+            self.s.solve()
+        r = self.s.results
+        ok = r.info.status == self._px.QPSolverOutput.PROXQP_SOLVED
+        self._y, self._z = r.y.copy(), r.z.copy()  # copies: ProxQP writes into its result arrays
+        return NativeResult(r.x.copy(), self._y, (self._z,), ok, str(r.info.status).split(".")[-1],
+                            r.info.solve_time * 1e-6, int(r.info.iter))  # fmt: skip
+
+
+class PIQPAdapter(NativeAdapter):
+    """Dense PIQP with native variable bounds (``x_l``, ``x_u``); ``settings["bounds"] = "rows"``
+    passes them as inequality rows instead, which is how cvxpy hands them to PIQP."""
+
+    name = "PIQP"
+
+    def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        import piqp
+
+        self._piqp = piqp
+        self.s = piqp.DenseSolver()
+        self.s.settings.compute_timings = True
+        for key in ("eps_abs", "eps_rel"):
+            if key in settings:
+                setattr(self.s.settings, key, settings[key])
+                setattr(self.s.settings, key.replace("eps_", "eps_duality_gap_"), settings[key])
+                self.s.settings.check_duality_gap = True
+        q, b, g = qp.vectors(np.zeros(qp.n_params))
+        p = qp.A.shape[0]
+        self._p = p
+        self._rows = settings.get("bounds") == "rows"
+        if self._rows:
+            F, g0, _ = qp.general_with_bounds()
+            self._bounds = g0[len(qp.g0) :]
+            self._h = np.r_[g, self._bounds]
+            lb = ub = None
+            self._up = self._lo = np.zeros(qp.n, dtype=bool)
+        else:
+            F, self._h, lb, ub = qp.F, g, qp.lb, qp.ub
+            self._up, self._lo = np.isfinite(qp.ub), np.isfinite(qp.lb)
+        self.s.setup(np.asfortranarray(qp.P), q, np.asfortranarray(qp.A) if p else None, b if p else None,
+                     np.asfortranarray(F), None, self._h.copy(), lb, ub)  # fmt: skip
+
+    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        h = self._h
+        h[: len(g)] = g
+        if self._p:
+            self.s.update(c=q, b=b, h_u=h)
+        else:
+            self.s.update(c=q, h_u=h)
+        status = self.s.solve()
+        r = self.s.result
+        ok = status == self._piqp.PIQP_SOLVED
+        z = (r.z_u - r.z_l, np.asarray(r.z_bu)[self._up], np.asarray(r.z_bl)[self._lo])
+        return NativeResult(r.x.copy(), r.y.copy(), z, ok, str(status).split(".")[-1],
+                            float(r.info.solve_time), int(r.info.iter))  # fmt: skip
+
+
+class ClarabelAdapter(NativeAdapter):
+    name = "CLARABEL"
+
+    def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        import clarabel
+
+        self._clarabel = clarabel
+        st = clarabel.DefaultSettings()
+        st.verbose = False
+        for src, dst in (("eps_abs", "tol_gap_abs"), ("eps_rel", "tol_gap_rel"), ("eps_abs", "tol_feas")):
+            if src in settings:
+                setattr(st, dst, settings[src])
+        F, g0, _ = qp.general_with_bounds()
+        self._bounds = g0[len(qp.g0) :]
+        self._p, self._m = qp.A.shape[0], F.shape[0]
+        q, b, g = qp.vectors(np.zeros(qp.n_params))
+        cones = ([clarabel.ZeroConeT(self._p)] if self._p else []) + [clarabel.NonnegativeConeT(self._m)]
+        self._b_buf = np.r_[b, g, self._bounds]
+        self.s = clarabel.DefaultSolver(sp.csc_matrix(np.triu(qp.P)), q, sp.csc_matrix(np.vstack([qp.A, F])),
+                                        self._b_buf.copy(), cones, st)  # fmt: skip
+
+    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        buf = self._b_buf
+        buf[: self._p] = b
+        buf[self._p : self._p + len(g)] = g
+        self.s.update(q=q, b=buf)
+        r = self.s.solve()
+        ok = str(r.status) == "Solved"
+        z = np.asarray(r.z)
+        x = np.asarray(r.x)
+        return NativeResult(
+            x, z[: self._p], (z[self._p :],), ok, str(r.status), float(r.solve_time), int(r.iterations)
+        )
+
+
+class OSQPAdapter(NativeAdapter):
+    name = "OSQP"
+
+    def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        import osqp
+
+        F, g0, _ = qp.general_with_bounds()
+        self._bounds = g0[len(qp.g0) :]
+        self._p, self._m = qp.A.shape[0], F.shape[0]
+        q, b, g = qp.vectors(np.zeros(qp.n_params))
+        self.s = osqp.OSQP()
+        opts: dict[str, Any] = {"verbose": False, "warm_starting": True, "polishing": True}
+        if "eps_abs" in settings:
+            opts |= {"eps_abs": settings["eps_abs"], "eps_rel": settings.get("eps_rel", settings["eps_abs"]),
+                     "max_iter": 100_000}  # fmt: skip
+        rows = sp.csc_matrix(np.vstack([qp.A, F]))
+        lower = np.r_[b, np.full(self._m, -np.inf)]
+        self.s.setup(sp.csc_matrix(qp.P), q, rows, lower, np.r_[b, g, self._bounds], **opts)
+        self._yw: Array | None = None
+        self._l_buf = np.r_[b, np.full(self._m, -np.inf)]
+        self._u_buf = np.r_[b, g, self._bounds]
+
+    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        lo, up = self._l_buf, self._u_buf
+        lo[: self._p] = b
+        up[: self._p] = b
+        up[self._p : self._p + len(g)] = g
+        self.s.update(q=q, l=lo, u=up)
+        if warm is not None and self._yw is not None:
+            self.s.warm_start(x=warm, y=self._yw)
+        r = self.s.solve()
+        ok = r.info.status == "solved"
+        y = np.asarray(r.y)
+        self._yw = y.copy() if ok else None
+        return NativeResult(np.asarray(r.x), y[: self._p], (y[self._p :],), ok, str(r.info.status),
+                            float(r.info.solve_time), int(r.info.iter))  # fmt: skip
+
+
+class DAQPAdapter(NativeAdapter):
+    """DAQP's reusable workspace (``daqp.Model``): set up once, ``update(f, bupper, blower)`` per
+    step. Simple bounds are the first ``n`` entries of the bound vectors (DAQP's convention when the
+    constraint matrix has fewer rows than bounds), then equalities, then ``F``. As a dual active-set
+    method it warm-starts from its previous working set by itself."""
+
+    name = "DAQP"
+
+    def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        import daqp
+
+        self._p, self._m, self._n = qp.A.shape[0], qp.F.shape[0], qp.n
+        sense = np.zeros(self._n + self._p + self._m, dtype=np.intc)
+        sense[self._n : self._n + self._p] = 5  # equality constraints in DAQP's sense flags
+        self._up_buf = np.r_[np.minimum(qp.ub, 1e30), np.zeros(self._p + self._m)]
+        self._lo_buf = np.r_[np.maximum(qp.lb, -1e30), np.zeros(self._p), np.full(self._m, -1e30)]
+        q, b, g = qp.vectors(np.zeros(qp.n_params))
+        self._fill(b, g)
+        self.s = daqp.Model()
+        self.s.setup(np.ascontiguousarray(qp.P), q, np.ascontiguousarray(np.vstack([qp.A, qp.F])),
+                     self._up_buf, self._lo_buf, sense)  # fmt: skip
+        if "eps_abs" in settings:
+            self.s.settings = {
+                **self.s.settings,
+                "primal_tol": settings["eps_abs"],
+                "dual_tol": settings["eps_abs"],
+            }
+        self._up, self._lo = np.isfinite(qp.ub), np.isfinite(qp.lb)
+
+    def _fill(self, b: Array, g: Array) -> None:
+        n, p = self._n, self._p
+        self._up_buf[n : n + p] = b
+        self._lo_buf[n : n + p] = b
+        self._up_buf[n + p :] = g
+
+    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        self._fill(b, g)
+        self.s.update(f=q, bupper=self._up_buf, blower=self._lo_buf)
+        x, _, flag, info = self.s.solve()
+        lam = np.asarray(info["lam"])
+        n, p = self._n, self._p
+        box = lam[:n]
+        z = (lam[n + p :], np.maximum(box[self._up], 0.0), np.maximum(-box[self._lo], 0.0))
+        return NativeResult(np.asarray(x), lam[n : n + p], z, flag == 1, f"exitflag {flag}",
+                            float(info["solve_time"]), int(info["iterations"]))  # fmt: skip
+
+
+ADAPTERS: dict[str, Callable[[], NativeAdapter]] = {
+    "PROXQP": ProxQPAdapter,
+    "PIQP": PIQPAdapter,
+    "CLARABEL": ClarabelAdapter,
+    "OSQP": OSQPAdapter,
+    "DAQP": DAQPAdapter,
+}
+
+
+def available() -> list[str]:
+    """Adapters whose solver package imports."""
+    import importlib
+
+    mods = {"PROXQP": "proxsuite", "PIQP": "piqp", "CLARABEL": "clarabel", "OSQP": "osqp", "DAQP": "daqp"}
+    out = []
+    for name, mod in mods.items():
+        try:
+            importlib.import_module(mod)
+        except ImportError:
+            continue
+        out.append(name)
+    return out
+
+
+def residuals(qp: CompiledQP, q: Array, b: Array, g: Array, res: NativeResult) -> tuple[float, float, float]:
+    """Primal residual, dual residual and duality gap of a returned point, computed from the QP data
+    (as qpbenchmark does), with the bounds as rows (:meth:`CompiledQP.general_with_bounds`):
+    ``max(|Ax - b|, (Fx - g)+)``, ``|Px + q + A'y + F'z|_inf`` and ``|x'Px + q'x + b'y + g'z|``."""
+    F, g0, _ = qp.general_with_bounds()
+    g_all = np.r_[g, g0[len(qp.g0) :]]
+    x, y, z = res.x, res.y, res.z
+    prim = max(float(np.max(np.abs(qp.A @ x - b), initial=0.0)), float(np.max(F @ x - g_all, initial=0.0)))
+    dual = float(np.max(np.abs(qp.P @ x + q + qp.A.T @ y + F.T @ z)))
+    gap = abs(float(x @ qp.P @ x + q @ x + b @ y + g_all @ z))
+    return max(prim, 0.0), dual, gap
+
+
+@dataclass
+class NativeCFTOC:
+    """Drop-in for :class:`study.cftoc.CFTOC` solving through a native adapter.
+
+    ``solve(x0, w)`` evaluates the compiled parameter map, updates the solver, warm-starts it from
+    the previous solution shifted by one step, solves, and checks the status.
+    """
+
+    cftoc: CFTOC
+    solver: str
+    settings: dict[str, Any] = field(default_factory=dict)
+    last: NativeResult | None = None
+    last_vectors: tuple[Array, Array, Array] | None = None
+
+    def __post_init__(self) -> None:
+        if self.solver not in ADAPTERS:
+            raise ValueError(f"no native adapter for {self.solver!r}; available: {', '.join(ADAPTERS)}")
+        self.qp = compile_qp(self.cftoc)
+        self.adapter = ADAPTERS[self.solver]()
+        self.adapter.setup(self.qp, self.settings)
+        self.cfg = self.cftoc.cfg
+        self._warm: Array | None = None
+        self._params = np.zeros(self.qp.n_params)
+        n_u = len(self.qp.u_index)
+        self._shift = np.arange(self.qp.n)
+        ui = self.qp.u_index
+        self._shift[ui[: n_u - 1]] = ui[1:]
+
+    def solve(self, x0: Array, w: Array) -> CFTOCSolution:
+        t0 = time.perf_counter()
+        p = self._params
+        p[: len(x0)] = x0
+        p[len(x0) :] = w
+        q, b, g = self.qp.vectors(p)
+        try:
+            res = self.adapter.solve(q, b, g, self._warm)
+        except (ValueError, RuntimeError, ArithmeticError) as exc:
+            wall = time.perf_counter() - t0
+            self._warm = None
+            return CFTOCSolution(
+                np.full(self.cfg.N, np.nan), f"solver_error: {exc}", False, wall, math.nan, -1
+            )
+        u = res.x[self.qp.u_index]
+        applied = res.ok and bool(np.all(np.isfinite(u)))
+        self._warm = res.x[self._shift] if applied else None
+        wall = time.perf_counter() - t0
+        self.last, self.last_vectors = res, (q, b, g)
+        status = "optimal" if applied else f"native: {res.status}"
+        plan = np.asarray(u, dtype=float) if applied else np.full(self.cfg.N, np.nan)
+        return CFTOCSolution(plan, status, applied, wall, res.solver_time_s, res.iterations)

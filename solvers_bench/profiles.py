@@ -1,0 +1,50 @@
+"""Named solver-setting profiles, for the cvxpy path (each solver's own option names) and for the
+native path (generic ``eps_abs``/``eps_rel``, mapped by each adapter).
+
+PIQP's high profile also selects its dense backend through cvxpy (cvxpy's default is the sparse
+one), the backend of the native adapter: PIQP's stopping test is relative to the objective's scale
+(about 1e5 here, from the exact-penalty weight), so two backends stop 1e-2 mU/min apart and only
+the same backend reproduces the same u.
+
+``default``: each solver as it comes (through cvxpy: cvxpy's defaults for it; natively: the
+solver's own defaults, except ProxQP, whose eps_abs is set to cvxpy's 1e-8 so both paths solve the
+same problem). ``high``: eps 1e-9 on the absolute and relative tolerances (gap and feasibility).
+"""
+
+from __future__ import annotations
+
+PROFILES = ("default", "high")
+EPS_HIGH = 1e-9
+
+_CVXPY_HIGH: dict[str, tuple[tuple[str, object], ...]] = {
+    "CLARABEL": (("tol_gap_abs", EPS_HIGH), ("tol_gap_rel", EPS_HIGH), ("tol_feas", EPS_HIGH)),
+    "PIQP": (
+        ("eps_abs", EPS_HIGH),
+        ("eps_rel", EPS_HIGH),
+        ("eps_duality_gap_abs", EPS_HIGH),
+        ("eps_duality_gap_rel", EPS_HIGH),
+        ("check_duality_gap", True),
+        ("backend", "dense"),
+    ),
+    "PROXQP": (
+        ("eps_abs", EPS_HIGH),
+        ("eps_rel", 0.0),
+        ("check_duality_gap", True),
+        ("eps_duality_gap_abs", EPS_HIGH),
+        ("eps_duality_gap_rel", EPS_HIGH),
+    ),
+    "OSQP": (("eps_abs", EPS_HIGH), ("eps_rel", EPS_HIGH), ("max_iter", 200_000), ("polish", True)),
+    "DAQP": (("primal_tol", EPS_HIGH), ("dual_tol", EPS_HIGH)),
+}
+
+
+def cvxpy_options(solver: str, profile: str) -> tuple[tuple[str, object], ...]:
+    """Options passed to ``Problem.solve`` for ``solver`` under ``profile``."""
+    if profile == "default":
+        return ()
+    return _CVXPY_HIGH.get(solver, ())
+
+
+def native_settings(profile: str) -> tuple[tuple[str, float], ...]:
+    """Settings passed to the native adapters under ``profile``."""
+    return () if profile == "default" else (("eps_abs", EPS_HIGH), ("eps_rel", EPS_HIGH))
