@@ -88,7 +88,7 @@ def _data(problem: cp.Problem) -> dict[str, Any]:
 
 
 def _dense(m: Any) -> Array:
-    out: Array = np.asarray(m.toarray() if sp.issparse(m) else m, dtype=np.float64)  # type: ignore[union-attr]
+    out: Array = np.asarray(m.toarray() if sp.issparse(m) else m, dtype=np.float64)  # type: ignore[attr-defined]
     return out
 
 
