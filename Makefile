@@ -20,7 +20,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures test lint bench bench-solvers golden clean
+.PHONY: figures test lint bench bench-quick bench-solvers golden clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -66,6 +66,11 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m solvers_bench.bench_plant
 	$(PY) -m solvers_bench.bench_closed_loop
+	$(PY) -m solvers_bench.bench_closed_loop --path native --solver PROXQP
+	$(PY) -m solvers_bench.bench_solvers --out build/bench
+
+bench-quick: $(STAMP)
+	$(PY) -m solvers_bench.bench_solvers --quick --out build/bench-quick
 
 bench-solvers: $(STAMP)
 	$(PY) -m solvers_bench.compare_solvers

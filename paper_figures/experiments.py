@@ -11,8 +11,10 @@ import hashlib
 import json
 from pathlib import Path
 
+from study.controller import ControllerConfig
 from study.loop import ClosedLoopConfig
 from study.results import config_dict
+from study.safety import SafetyConfig
 
 #: experiment name -> scenario. Both use adult#001, seed 1, CLARABEL, soft terminal, CGM noise.
 EXPERIMENTS = {"paper": "paper", "paper-unannounced": "paper-unannounced"}
@@ -34,6 +36,8 @@ def experiment_config(experiment: str, controller: str) -> ClosedLoopConfig:
         terminal="soft",
         sensitivity="paper",
         cgm_noise=True,
+        # the paper's controller: no safety layer (it would suspend on low CGM and cap hourly insulin)
+        controller_settings=ControllerConfig(safety=SafetyConfig(enabled=False)),
     )
 
 

@@ -19,8 +19,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--solver", default="CLARABEL")
     ap.add_argument("--controller", default="gp-mpc", choices=["mpc", "gp-mpc"])
+    ap.add_argument("--path", default="cvxpy", choices=["cvxpy", "native"])
     args = ap.parse_args()
-    cfg = ClosedLoopConfig(controller=args.controller, scenario="paper", solver=args.solver)
+    cfg = ClosedLoopConfig(
+        controller=args.controller, scenario="paper", solver=args.solver, qp_path=args.path
+    )
     walls, phases = [], []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -30,7 +33,7 @@ def main() -> None:
             phases.append(res.phase_time_s)
     med = statistics.median(walls)
     print(
-        f"7-day {args.controller} closed loop, paper scenario, {args.solver} through cvxpy: "
+        f"7-day {args.controller} closed loop, paper scenario, {args.solver} ({args.path} path): "
         f"median {med:.2f} s over {args.repeats} runs (min {min(walls):.2f}, max {max(walls):.2f})"
     )
     names = list(phases[0])

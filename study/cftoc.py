@@ -143,6 +143,7 @@ class CFTOC:
         self.u_basal = u_basal_mU_per_min
         self.g_ss, h_ss = steady_state_input_gain(model)
         r = reference_offset_mg_dl
+        self.reference_offset = r
         u_off = h_ss * r
         N = cfg.N
         self.x0 = cp.Parameter(NX, name="x0")

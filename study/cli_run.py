@@ -68,6 +68,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if cfg.solver not in cp.installed_solvers():
         raise InputError("solver", f"{args.solver!r}: installed are {', '.join(cp.installed_solvers())}")
+    if cfg.qp_path == "native":
+        from solvers_bench.native import ADAPTERS
+
+        if cfg.solver not in ADAPTERS:
+            raise InputError(
+                "path", f"no native path for {cfg.solver}; native solvers: {', '.join(ADAPTERS)}"
+            )
     from study.loop import run_closed_loop
 
     with warnings.catch_warnings():
@@ -111,6 +118,24 @@ def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     )
     run.add_argument("--sensitivity", default="paper", help="k_IS profile name or CSV (default paper)")
     run.add_argument("--cgm-noise", choices=["on", "off"], default="on")
+    run.add_argument(
+        "--safety",
+        choices=["on", "off"],
+        default="on",
+        help="safety layer (low-glucose suspend, hourly limit, sensor guard); off = the paper's controller",
+    )
+    run.add_argument(
+        "--path",
+        choices=["cvxpy", "native"],
+        default="cvxpy",
+        help="QP path: through cvxpy (default) or the native fast path compiled from it",
+    )
+    run.add_argument(
+        "--faults",
+        default="none",
+        metavar="SPEC",
+        help="fault injection, KIND=COUNT,... or all=COUNT (kinds: see study.faults)",
+    )
     run.add_argument(
         "--out", required=True, metavar="DIR", help="output folder (trace.csv, metrics.csv, run.json)"
     )

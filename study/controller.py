@@ -16,15 +16,18 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from study.cftoc import CFTOC, CFTOCConfig
+from study.cftoc import CFTOC, CFTOCConfig, CFTOCSolution
 from study.estimator import DisturbanceEstimator, FilterConfig
 from study.gp import GPHyperparameters, IncrementalGP
-from study.lunze import Array, DiscreteLunze
+from study.lunze import GUT_IN, GUT_OUT, Array, DiscreteLunze
+from study.safety import OK, SafetyConfig, SafetyLayer, SensorGuard
 from study.training import KEPT, AnnouncedMealAppearance, TrainingConfig, TrainingPoint, classify, extract
+
+SENSOR = "sensor"  # training-point reason: no accepted CGM reading at this tick
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,7 @@ class ControllerConfig:
     gp: GPHyperparameters = field(default_factory=GPHyperparameters)
     filter: FilterConfig = field(default_factory=FilterConfig)
     training: TrainingConfig = field(default_factory=TrainingConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
 
 @dataclass(frozen=True)
@@ -74,6 +78,9 @@ class TickOutput:
     disturbance: float
     glucose_estimate: float
     plan: Array
+    sensor: str = OK
+    safety: str = ""
+    glucose_predicted: float = math.nan
 
 
 class Controller:
@@ -118,18 +125,66 @@ class Controller:
         self._plan: Array | None = None
         self._u_last = 0.0
         self._last_meal_min = -math.inf
+        self.guard = SensorGuard(cfg.safety)
+        self.safety = SafetyLayer(cfg.safety, cfg.cftoc.u_max_mU_per_min / 1000.0, self.ts)
+        self._last_good_min = -math.inf
+        # (1) of the solver-fault chain: the softened problem, when the primary one is the hard one
+        self.soft_cftoc = (
+            CFTOC(
+                model,
+                self.basal_mU,
+                replace(cfg.cftoc, terminal="soft"),
+                reference_mg_dl - basal_glucose_mg_dl,
+            )
+            if cfg.cftoc.terminal == "hard"
+            else None
+        )
         #: wall time spent per block (s), for the closed-loop benchmark
         self.phase_time_s = {"filter": 0.0, "training": 0.0, "gp": 0.0, "cftoc": 0.0}
 
-    def _fallback(self, cgm: float) -> tuple[float, str]:
+    def _fallback(self, glucose: float) -> tuple[float, str]:
+        """(2) the previous plan shifted by one step, else (3) a glucose-dependent safe rate: suspend
+        below the reference (or when glucose is unknown), basal otherwise."""
         if self._plan is not None and len(self._plan) > 1 and np.all(np.isfinite(self._plan[1:])):
             u = float(self._plan[1])
             self._plan = self._plan[1:]
             return u, "fallback_shifted_plan"
         self._plan = None
-        if math.isfinite(cgm) and cgm >= self.reference:
+        if math.isfinite(glucose) and glucose >= self.reference:
             return 0.0, "fallback_basal"
         return self._u_lo, "fallback_suspend"
+
+    def _solve(self, x: Array, w: Array) -> CFTOCSolution:
+        """The CFTOC; any exception of a solver or its interface becomes a non-applied solution."""
+        try:
+            return self.cftoc.solve(x, w)
+        except Exception as exc:
+            return CFTOCSolution(
+                np.full(self._N, np.nan), f"exception: {type(exc).__name__}", False, 0.0, math.nan, -1
+            )
+
+    def cancel_meal(self, grams: float, announced_min: float, now_min: float) -> None:
+        """Remove an announced meal that was not eaten (its bolus confirmation failed) from the
+        filter's gut states and from the Ra tracker: the meal impulse ``meal_scale * grams`` into
+        ``x12``, propagated through the gut block from the announcement to now."""
+        steps = round((now_min - announced_min) / self.ts)
+        idx = [GUT_OUT, GUT_IN]
+        gut = self.model.a[np.ix_(idx, idx)]
+        x = np.array([0.0, self.model.meal_scale * grams])
+        for _ in range(steps):
+            x = gut @ x
+        dx = np.zeros(len(self.estimator.x))
+        dx[GUT_OUT], dx[GUT_IN] = -x[0], -x[1]
+        self.estimator.add_impulse(dx)
+        self.meal_ra.cancel(x)
+
+    def _predict_glucose(self, u: float, minutes: float) -> float:
+        """The filter's glucose (mg/dl) ``minutes`` ahead with ``u`` held and the disturbance kept."""
+        est = self.estimator
+        x = est.x.copy()
+        for _ in range(round(minutes / self.ts)):
+            x = self.model.a @ x + self.model.b * u + self.model.bk * est.disturbance
+        return float(x[0] + self.basal_glucose)
 
     def step(self, tick: TickInput) -> TickOutput:
         """One control tick; returns the pump rate (U/min) to hold until the next tick."""
@@ -149,8 +204,12 @@ class Controller:
             impulse += self.model.bolus_impulse * tick.bolus_u
         if np.any(impulse):
             est.add_impulse(impulse)
-        if math.isfinite(tick.cgm_mg_dl):
-            est.update(tick.cgm_mg_dl)
+        verdict = self.guard.check(tick.time_min, tick.cgm_mg_dl)
+        good = verdict == OK
+        cgm = tick.cgm_mg_dl if good else math.nan
+        if good:
+            est.update(cgm)
+            self._last_good_min = tick.time_min
         t1 = clock()
         ra_now = self.meal_ra.ra_mg_per_min
         point = None
@@ -171,23 +230,37 @@ class Controller:
         else:
             w, gp_mean, gp_std = np.zeros(self._N), 0.0, 0.0
         t3 = clock()
-        sol = self.cftoc.solve(est.x, w)
+        if good or self._prev is None:
+            sol = self._solve(est.x, w)
+            if not sol.applied and self.soft_cftoc is not None:
+                soft = self.soft_cftoc.solve(est.x, w)
+                if soft.applied:
+                    sol = replace(soft, status=f"{sol.status}->soft")
+        else:
+            sol = CFTOCSolution(np.full(self._N, np.nan), f"no_cgm:{verdict}", False, 0.0, math.nan, -1)
         t4 = clock()
         pt = self.phase_time_s
         pt["filter"] += t1 - t0
         pt["training"] += t2 - t1
         pt["gp"] += t3 - t2
         pt["cftoc"] += t4 - t3
+        glucose = float(est.x[0] + self.basal_glucose)
         if sol.applied:
             u = float(np.clip(sol.u[0], self._u_lo, self._u_hi))
             self._plan = sol.u
-            source = "cftoc"
+            source = "cftoc" if "->soft" not in sol.status else "fallback_soft"
+        elif not good and tick.time_min - self._last_good_min > self.cfg.safety.plan_hold_max_min:
+            # sensor out for longer than the plan may be trusted: the safe rate on the estimate
+            self._plan = None
+            u, source = self._fallback(glucose if math.isfinite(self._last_good_min) else math.nan)
         else:
-            u, source = self._fallback(tick.cgm_mg_dl)
-        u = float(np.clip(u, self._u_lo, self._u_hi))
+            u, source = self._fallback(glucose)
+        u = float(np.clip(u, self._u_lo, self._u_hi)) if math.isfinite(u) else self._u_lo
+        predicted = self._predict_glucose(u, self.cfg.safety.prediction_min)
+        rate, intervention = self.safety.apply((self.basal_mU + u) / 1000.0, cgm, predicted)
+        u = rate * 1000.0 - self.basal_mU
         self._u_last = u
         self._prev = (tick.time_min, est.x.copy(), u, ra_now)
-        rate = (self.basal_mU + u) / 1000.0
         return TickOutput(
             rate_u_per_min=rate,
             source=source,
@@ -199,6 +272,9 @@ class Controller:
             gp_std=gp_std,
             training=point,
             disturbance=est.disturbance,
-            glucose_estimate=float(est.x[0] + self.basal_glucose),
+            glucose_estimate=glucose,
             plan=sol.u,
+            sensor=verdict,
+            safety=intervention,
+            glucose_predicted=predicted,
         )

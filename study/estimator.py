@@ -86,10 +86,21 @@ class DisturbanceEstimator:
         """Estimate of ``d`` (mg/dl/min)."""
         return float(self.state.x[NX])
 
+    @staticmethod
+    def _valid(state: GaussianState) -> bool:
+        return bool(
+            np.all(np.isfinite(state.x)) and np.all(np.isfinite(state.P)) and np.all(np.diag(state.P) > 0)
+        )
+
     def predict(self, u_mU_per_min: float) -> None:
         """Time update over one step with insulin ``u`` (mU/min above basal) held."""
         bu = self._b * u_mU_per_min
-        self.state = self.ukf.predict(self.state, lambda pts: pts @ self._f_t + bu)
+        try:
+            new = self.ukf.predict(self.state, lambda pts: pts @ self._f_t + bu)
+        except np.linalg.LinAlgError:
+            new = self.state
+        if self._valid(new):
+            self.state = new
 
     def add_impulse(self, dx: Array) -> None:
         """Known jump of the model states at this tick (announced meal, bolus)."""
@@ -98,8 +109,15 @@ class DisturbanceEstimator:
         self.state = GaussianState(x, self.state.P)
 
     def update(self, cgm_mg_dl: float) -> float:
-        """Measurement update with a CGM reading (mg/dl); returns the innovation (mg/dl)."""
+        """Measurement update with a CGM reading (mg/dl); returns the innovation (mg/dl), or NaN if
+        the update was rejected because it would leave a non-finite or non-positive covariance (a
+        numerical guard: with the sensor guard off an absurd reading can reach the filter)."""
         gb = self.basal_glucose
-        res = self.ukf.update(self.state, cgm_mg_dl, lambda pts: pts[:, 0] + gb)
+        try:
+            res = self.ukf.update(self.state, cgm_mg_dl, lambda pts: pts[:, 0] + gb)
+        except np.linalg.LinAlgError:
+            return float("nan")
+        if not self._valid(res.state):
+            return float("nan")
         self.state = res.state
         return float(res.innovation[0])

@@ -10,22 +10,24 @@ independent streams for the CGM noise and the random meals.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
 
-from study.cftoc import CFTOCConfig
 from study.controller import Controller, ControllerConfig, TickInput
 from study.errors import InputError
+from study.faults import FaultSpec, FaultyCFTOC, apply_meal_faults, draw_plan
 from study.lunze import discretise
 from study.metrics import metrics_table
 from study.patients import load_patient
 from study.plant import Plant, PlantConfig
 from study.pump import Pump, load_pump
+from study.safety import BolusGuard
 from study.scenario import SCENARIOS, Meal, intake_per_minute, scenario_meals
 from study.sensitivity import load_profile
 from study.sensor import CGM, load_sensor
@@ -53,6 +55,7 @@ class ClosedLoopConfig:
     qp_path: Literal["cvxpy", "native"] = "cvxpy"
     #: settings of the native fast path's adapter (generic keys ``eps_abs``, ``eps_rel``)
     native_settings: tuple[tuple[str, float], ...] = ()
+    faults: FaultSpec = field(default_factory=FaultSpec)
 
     def __post_init__(self) -> None:
         if self.controller not in ("mpc", "gp-mpc"):
@@ -73,15 +76,8 @@ class ClosedLoopConfig:
     def controller_config(self) -> ControllerConfig:
         """The controller settings with this run's GP switch, solver and terminal applied."""
         base = self.controller_settings
-        cftoc = CFTOCConfig(**{**asdict(base.cftoc), "solver": self.solver, "terminal": self.terminal})
-        return ControllerConfig(
-            use_gp=self.controller == "gp-mpc",
-            reference_mg_dl=base.reference_mg_dl,
-            cftoc=cftoc,
-            gp=base.gp,
-            filter=base.filter,
-            training=base.training,
-        )
+        cftoc = replace(base.cftoc, solver=self.solver, terminal=self.terminal)
+        return replace(base, use_gp=self.controller == "gp-mpc", cftoc=cftoc)
 
 
 @dataclass(frozen=True)
@@ -109,8 +105,11 @@ def run_closed_loop(
     t_start = time.perf_counter()
     params = load_patient(cfg.patient)
     minutes = cfg.days * 1440
-    cgm_ss, meal_ss = np.random.SeedSequence(cfg.seed).spawn(2)
+    cgm_ss, meal_ss, fault_ss = np.random.SeedSequence(cfg.seed).spawn(3)
     meals = scenario_meals(cfg.scenario, cfg.days, np.random.default_rng(meal_ss))
+    fault_rng = np.random.default_rng(fault_ss)
+    plan = draw_plan(cfg.faults, cfg.days * 1440, TS_MIN, fault_rng)
+    meals = apply_meal_faults(meals, plan, fault_rng)
     ccfg = cfg.controller_config()
     reference = params.Gb if ccfg.reference_mg_dl is None else ccfg.reference_mg_dl
     model = discretise(TS_MIN, params.Vg, params.BW)
@@ -120,6 +119,9 @@ def run_closed_loop(
         from solvers_bench.native import NativeCFTOC
 
         controller.cftoc = NativeCFTOC(controller.cftoc, cfg.solver, dict(cfg.native_settings))  # type: ignore[assignment]
+    clock = [0]
+    if plan.solver:
+        controller.cftoc = FaultyCFTOC(controller.cftoc, plan, lambda: clock[0])  # type: ignore[assignment]
     if wrap_cftoc is not None:
         controller.cftoc = wrap_cftoc(controller.cftoc)
     plant = Plant(params, cfg.plant)
@@ -131,22 +133,42 @@ def run_closed_loop(
     # announced meals (and their boluses) are given at the first tick at or after their start
     announce: dict[int, float] = {}
     for m in meals:
-        if m.announced:
+        if m.told_grams > 0:
             tick = -(-m.minute // TS_MIN) * TS_MIN
             if tick < minutes:
-                announce[tick] = announce.get(tick, 0.0) + m.grams
-    unannounced = {(-(-m.minute // TS_MIN) * TS_MIN): m.grams for m in meals if not m.announced}
+                announce[tick] = announce.get(tick, 0.0) + m.told_grams
+    unannounced = {(-(-m.minute // TS_MIN) * TS_MIN): m.grams for m in meals if not m.announced and m.eaten}
 
     n_ticks = minutes // TS_MIN
     rows: list[dict[str, object]] = []
     rate = params.basal_u_per_min
     bolus_u = 0.0
     plant_s = 0.0
+    held: dict[int, float] = {}
+    boluses = BolusGuard(ccfg.safety, TS_MIN)
     for t in range(minutes):
         if t % TS_MIN == 0:
+            clock[0] = t
             grams = announce.get(t, 0.0)
-            bolus_u = grams / params.CR if grams > 0 else 0.0
             reading = cgm.read(t, plant.sensor_glucose)
+            fault = plan.cgm.get(t)
+            if fault is not None:
+                kind, value = fault
+                if kind == "cgm_gap":
+                    reading = math.nan
+                elif kind == "cgm_jump":
+                    reading += value
+                elif kind == "cgm_range":
+                    reading = value
+                else:
+                    reading = held.get(int(value), reading)
+            held[t] = reading
+            screened = reading if controller.guard.check(float(t), reading) == "ok" else math.nan
+            bolus_u = boluses.announce(t, grams / params.CR, screened, grams) if grams > 0 else 0.0
+            deferred, withheld, not_eaten_g, announced_at = boluses.due(t, screened)
+            bolus_u += deferred
+            if not_eaten_g > 0:
+                controller.cancel_meal(not_eaten_g, announced_at, t)
             out = controller.step(TickInput(float(t), reading, grams, bolus_u))
             rate = out.rate_u_per_min
             tp = out.training
@@ -173,6 +195,10 @@ def run_closed_loop(
                     "iterations": out.iterations,
                     "disturbance_est": out.disturbance,
                     "glucose_est": out.glucose_estimate,
+                    "glucose_pred_30": out.glucose_predicted,
+                    "sensor": out.sensor,
+                    "safety": withheld or out.safety,
+                    "fault": plan.solver.get(t) or (fault[0] if fault else ""),
                 }
             )
         delivered_basal = pump.deliver(rate)
@@ -190,7 +216,7 @@ def run_closed_loop(
         "time_min", "bg", "cgm", "insulin", "bolus", "cho", "announced", "unannounced", "k_is",
         "gp_mean", "gp_std", "train_time_min", "train_value", "train_kept", "train_reason",
         "solver_status", "command_source", "solve_time_s", "solver_time_s", "iterations",
-        "disturbance_est", "glucose_est",
+        "disturbance_est", "glucose_est", "glucose_pred_30", "sensor", "safety", "fault",
     ]  # fmt: skip
     trace = trace[order]
     metrics = metrics_table(trace.time_min.to_numpy(), trace.bg.to_numpy())

@@ -19,11 +19,21 @@ from study.plant import EAT_RATE_G_PER_MIN
 
 @dataclass(frozen=True)
 class Meal:
-    """A meal: start ``minute``, carbohydrate ``grams``, and whether it is announced."""
+    """A meal: start ``minute``, carbohydrate ``grams``, whether it is announced, the grams the
+    announcement says (``announced_grams``; None means ``grams``), and whether it is eaten."""
 
     minute: int
     grams: float
     announced: bool = True
+    announced_grams: float | None = None
+    eaten: bool = True
+
+    @property
+    def told_grams(self) -> float:
+        """Carbohydrate the controller is told of (0 if not announced)."""
+        if not self.announced:
+            return 0.0
+        return self.grams if self.announced_grams is None else self.announced_grams
 
 
 @dataclass(frozen=True)
@@ -52,7 +62,8 @@ def intake_per_minute(meals: Iterable[Meal], minutes: int) -> npt.NDArray[np.flo
     """Carbohydrate eaten in each minute, g/min, with simglucose's 5 g/min queue."""
     planned = np.zeros(minutes)
     for m in meals:
-        planned[m.minute] += m.grams
+        if m.eaten:
+            planned[m.minute] += m.grams
     out = np.zeros(minutes)
     queue = 0.0
     for t in range(minutes):

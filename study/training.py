@@ -84,6 +84,10 @@ class AnnouncedMealAppearance:
         """An announced meal of ``grams`` at the current tick."""
         self._x[1] += self._scale * grams
 
+    def cancel(self, x_gut: Array) -> None:
+        """Remove a meal's remaining gut content ``[x11, x12]`` (a meal that was not eaten)."""
+        self._x = np.maximum(self._x - x_gut, 0.0)
+
     def advance(self) -> None:
         """One controller step."""
         self._x = self._a @ self._x

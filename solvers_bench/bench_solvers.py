@@ -1,0 +1,256 @@
+"""QP solvers inside the full UKF + GP closed loop: every solver x path (cvxpy, native) x setting
+profile (default, high), on the ``paper`` scenario (GP-MPC and MPC) and ``random`` seeds.
+
+Per step it records the wall time of the whole solve call, the solver's own reported time,
+iterations, status, the primal/dual residuals and duality gap of the returned point (native path;
+computed from the QP data), and |u - u_ref| against a high-accuracy reference solve (native Clarabel,
+eps 1e-9) of the same step. Per run it records the clinical metrics. The report
+(``build/bench/REPORT.md`` + ``steps.csv`` + ``runs.csv`` + ``ecdf.png``) gives per solver, path
+and profile the median / p95 / max per-step time, the overhead share (wall minus solver time), the
+success rate, iterations, failures by kind, the shifted geometric mean relative to the best, whether
+the solver changed any clinical metric, and the hard-terminal robustness table.
+
+Usage: ``python -m solvers_bench.bench_solvers [--quick] [--jobs 2] [--out build/bench]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from paper_figures.tables import markdown
+from solvers_bench.native import NativeCFTOC, available, residuals
+from solvers_bench.profiles import PROFILES, cvxpy_options, native_settings
+from study.atomic import write_csv, write_text
+from study.cftoc import CFTOC, CFTOCConfig
+from study.controller import ControllerConfig
+from study.loop import ClosedLoopConfig, run_closed_loop
+from study.provenance import git_commit, machine, package_versions
+
+SOLVERS = ("CLARABEL", "PIQP", "PROXQP", "OSQP", "DAQP")
+#: a point succeeds if the status is optimal and (native path) its residuals, scaled by the data,
+#: are within this, or (cvxpy path, which gives no duals in one convention) |u - u_ref| <= U_TOL
+RES_TOL = 1e-6
+U_TOL = 1e-2  # mU/min, against inputs spanning 100 mU/min
+
+
+@dataclass
+class StepRecorder:
+    """Wraps the loop's CFTOC: times and checks every solve against a high-accuracy reference."""
+
+    inner: Any
+    ref: NativeCFTOC
+    rows: list[dict[str, Any]] = field(default_factory=list)
+
+    def solve(self, x0: np.ndarray, w: np.ndarray) -> Any:
+        sol = self.inner.solve(x0, w)
+        ref = self.ref.solve(x0, w)
+        row: dict[str, Any] = {
+            "wall_s": sol.wall_time_s, "solver_s": sol.solver_time_s, "iterations": sol.iterations,
+            "status": sol.status, "applied": sol.applied,
+            "du": float(np.max(np.abs(sol.u - ref.u))) if sol.applied and ref.applied else math.nan,
+            "prim": math.nan, "dual": math.nan, "gap": math.nan,
+        }  # fmt: skip
+        if isinstance(self.inner, NativeCFTOC) and self.inner.last is not None and self.inner.last_vectors:
+            q, b, g = self.inner.last_vectors
+            prim, dual, gap = residuals(self.inner.qp, q, b, g, self.inner.last)
+            obj = abs(
+                float(self.inner.last.x @ self.inner.qp.P @ self.inner.last.x / 2 + q @ self.inner.last.x)
+            )
+            row |= {"prim": prim / (1 + np.max(np.abs(g))), "dual": dual / (1 + np.max(np.abs(q))),
+                    "gap": gap / (1 + obj)}  # fmt: skip
+        self.rows.append(row)
+        return sol
+
+
+def _job(job: tuple[str, str, str, str, str, int, int, str]) -> tuple[pd.DataFrame, dict[str, Any]]:
+    solver, path, profile, scenario, controller, seed, days, terminal = job
+    cfg = ClosedLoopConfig(
+        controller=controller, scenario=scenario, seed=seed, days=days, solver=solver, terminal=terminal,  # type: ignore[arg-type]
+        controller_settings=ControllerConfig(cftoc=CFTOCConfig(solver_options=cvxpy_options(solver, profile))),
+        qp_path=path, native_settings=native_settings(profile),  # type: ignore[arg-type]
+    )  # fmt: skip
+    holder: list[StepRecorder] = []
+
+    def wrap(cftoc: Any) -> StepRecorder:
+        base = cftoc.cftoc if isinstance(cftoc, NativeCFTOC) else cftoc
+        ref_cftoc = CFTOC(
+            base.model, base.u_basal, replace(base.cfg, solver="CLARABEL"), base.reference_offset
+        )
+        holder.append(StepRecorder(cftoc, NativeCFTOC(ref_cftoc, "CLARABEL", dict(native_settings("high")))))
+        return holder[0]
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        t0 = time.perf_counter()
+        res = run_closed_loop(cfg, wrap_cftoc=wrap)
+        wall = time.perf_counter() - t0
+    steps = pd.DataFrame(holder[0].rows)
+    keys: dict[str, Any] = {"solver": solver, "path": path, "profile": profile, "scenario": scenario,
+                            "controller": controller, "seed": seed, "terminal": terminal}  # fmt: skip
+    steps = steps.assign(**keys, step=np.arange(len(steps)))
+    run = dict(keys)
+    for r in res.metrics.itertuples(index=False):
+        run[f"{r.window}:{r.metric}"] = float(str(r.value))
+    run["loop_wall_s"] = wall
+    run |= {f"source:{k}": int(v) for k, v in res.trace.command_source.value_counts().items()}
+    run["insulin"] = res.trace.insulin.to_numpy()
+    return steps, run
+
+
+def shifted_geomean(x: np.ndarray, shift: float = 1e-5) -> float:
+    """Shifted geometric mean (qpbenchmark's aggregate), shift 10 us."""
+    return float(np.exp(np.mean(np.log(np.asarray(x) + shift))) - shift)
+
+
+def build_jobs(quick: bool, solvers: list[str]) -> list[tuple[str, str, str, str, str, int, int, str]]:
+    runs = [("random", "gp-mpc", 1, 1)] if quick else [
+        ("paper", "gp-mpc", 1, 7), ("paper", "mpc", 1, 7), ("random", "gp-mpc", 2, 7), ("random", "gp-mpc", 3, 7)]  # fmt: skip
+    jobs = [(s, p, prof, sc, c, seed, d, "soft") for s in solvers for p in ("cvxpy", "native") for prof in PROFILES
+            for sc, c, seed, d in runs]  # fmt: skip
+    hard_days = 1 if quick else 7
+    jobs += [(s, "cvxpy", "default", "paper", "mpc", 1, hard_days, "hard") for s in solvers]
+    return jobs
+
+
+def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> str:
+    soft = steps[steps.terminal == "soft"].copy()
+    native = soft.path == "native"
+    ok_native = (soft.prim <= RES_TOL) & (soft.dual <= RES_TOL) & (soft.gap <= RES_TOL)
+    ok_cvxpy = soft.du <= U_TOL
+    soft["success"] = soft.applied & np.where(native, ok_native, ok_cvxpy)
+    soft["overhead_s"] = soft.wall_s - soft.solver_s
+    g = soft.groupby(["solver", "path", "profile"])
+    table = pd.DataFrame({
+        "median_us": g.wall_s.median() * 1e6, "p95_us": g.wall_s.quantile(0.95) * 1e6, "max_us": g.wall_s.max() * 1e6,
+        "solver_median_us": g.solver_s.median() * 1e6,
+        "overhead_share": (g.overhead_s.sum() / g.wall_s.sum()).where(g.solver_s.count() > 0),
+        "success_pct": g.success.mean() * 100, "iter_median": g.iterations.median(),
+        "du_max": g.du.max(), "sgm_s": g.wall_s.apply(lambda x: shifted_geomean(x.to_numpy())),
+    })  # fmt: skip
+    table["sgm_rel"] = table.sgm_s / table.sgm_s.min()
+    table["wall_over_solver"] = table.median_us / table.solver_median_us
+    fails = (
+        soft[~soft.applied]
+        .groupby(["solver", "path", "profile", "status"])
+        .size()
+        .rename("steps")
+        .reset_index()
+    )
+    # clinical metrics against CLARABEL, cvxpy, high accuracy, same run
+    keycols = ["scenario", "controller", "seed"]
+    mcols = [c for c in runs.columns if c.startswith(("day_and_night:", "overnight:"))]
+    base = runs[
+        (runs.solver == "CLARABEL")
+        & (runs.path == "cvxpy")
+        & (runs.profile == "high")
+        & (runs.terminal == "soft")
+    ]
+    clin = []
+    for _, r in runs[runs.terminal == "soft"].iterrows():
+        b = base[(base[keycols] == r[keycols]).all(axis=1)]
+        if b.empty:
+            continue
+        b0 = b.iloc[0]
+        diff = max(abs(float(r[c]) - float(b0[c])) for c in mcols if not (pd.isna(r[c]) and pd.isna(b0[c])))
+        ins_a, ins_b = np.asarray(r["insulin"]), np.asarray(b0["insulin"])
+        div = np.flatnonzero(np.abs(ins_a - ins_b) > 1e-6)
+        st = soft[(soft.solver == r.solver) & (soft.path == r.path) & (soft.profile == r.profile) & (soft.scenario == r.scenario)
+                  & (soft.controller == r.controller) & (soft.seed == r.seed)]  # fmt: skip
+        first = int(div[0]) if len(div) else -1
+        why = ""
+        if first >= 0:
+            s = st[st.step == first]
+            why = f"status {s.status.iloc[0]}, |u-u_ref| {s.du.iloc[0]:.2g} mU/min" if len(s) else ""
+        clin.append({"solver": r.solver, "path": r.path, "profile": r.profile, "run": f"{r.scenario}/{r.controller}/s{r.seed}",
+                     "max_metric_diff": diff, "first_divergent_step": first, "why": why})  # fmt: skip
+    clin_df = pd.DataFrame(clin)
+    hard = runs[runs.terminal == "hard"]
+    hsteps = steps[steps.terminal == "hard"]
+    hard_rows = []
+    for _, r in hard.iterrows():
+        st = hsteps[hsteps.solver == r.solver]
+        statuses = ", ".join(f"{k} {v}" for k, v in st.status.value_counts().items())
+        fb = ", ".join(
+            f"{c.split(':', 1)[1]} {int(r[c])}"
+            for c in runs.columns
+            if c.startswith("source:") and not pd.isna(r[c])
+        )
+        hard_rows.append({"solver": r.solver, "statuses": statuses, "commands": fb,
+                          "<70 %": round(r["day_and_night:pct_lt_70"], 1), "70-180 %": round(r["day_and_night:pct_70_180"], 1),
+                          "mean": round(r["day_and_night:mean"], 1)})  # fmt: skip
+    # ECDF
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for (solver, path, profile), grp in soft.groupby(["solver", "path", "profile"]):
+        x = np.sort(grp.wall_s.to_numpy() * 1e6)
+        ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", ls="-" if path == "native" else "--",
+                lw=1.0 if profile == "default" else 0.6, label=f"{solver} {path} {profile}")  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_xlabel("per-step wall time of the solve call [us]")
+    ax.set_ylabel("fraction of steps")
+    ax.legend(fontsize=5, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out / "ecdf.png", dpi=140)
+    plt.close(fig)
+    v = package_versions()
+    mach = machine()
+    fmt = table.reset_index().round({"median_us": 0, "p95_us": 0, "max_us": 0, "solver_median_us": 1, "overhead_share": 2,
+                                     "success_pct": 1, "du_max": 6, "sgm_rel": 2, "wall_over_solver": 2})  # fmt: skip
+    lines = [
+        "# QP solvers inside the GP-MPC closed loop", "",
+        f"- commit `{git_commit()}`; {mach['cpu']}, {mach['cores']} cores; " + ", ".join(f"{k} {x}" for k, x in v.items()),
+        f"- mode: {'quick (1 day, random seed 1)' if quick else 'full (paper GP-MPC + MPC, random seeds 2, 3; 7 days each)'}",
+        f"- success: status optimal and, natively, scaled primal/dual residual and gap <= {RES_TOL:g}; through cvxpy"
+        f" (no duals in one convention) |u - u_ref| <= {U_TOL:g} mU/min against a high-accuracy Clarabel solve",
+        "- times: wall time of the whole solve call (cvxpy: `Problem.solve`; native: parameter map + update + solve);"
+        " solver time as the solver reports it (ProxQP and PIQP with their timings switched on)", "",
+        "## Per-step time and accuracy", "", markdown(fmt), "",
+        "![](ecdf.png)", "", "## Failures by kind", "",
+        markdown(fails) if len(fails) else "none", "",
+        "## Did the solver change the clinical outcome? (against CLARABEL, cvxpy, high accuracy)", "",
+        markdown(clin_df.round(4)) if len(clin_df) else "n/a", "",
+        "## Hard terminal constraint y_N = 0 (the paper's formulation), MPC on `paper`, cvxpy path", "",
+        markdown(pd.DataFrame(hard_rows)) if hard_rows else "n/a", "",
+    ]  # fmt: skip
+    text = "\n".join(lines)
+    write_text(text, out / "REPORT.md")
+    write_csv(table.reset_index(), out / "summary.csv")
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="one day, one seed (CI)")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=Path("build/bench"))
+    args = ap.parse_args(argv)
+    solvers = [s for s in SOLVERS if s in available()]
+    jobs = build_jobs(args.quick, solvers)
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.jobs) as pool:
+        results = list(pool.map(_job, jobs))
+    steps = pd.concat([r[0] for r in results], ignore_index=True)
+    runs = pd.DataFrame([r[1] for r in results])
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_csv(steps, args.out / "steps.csv")
+    write_csv(runs.drop(columns=["insulin"]), args.out / "runs.csv")
+    report(steps, runs, args.out, args.quick)
+    print(f"{len(jobs)} closed-loop runs in {time.perf_counter() - t0:.0f} s -> {args.out}/REPORT.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

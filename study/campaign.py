@@ -1,0 +1,104 @@
+"""Fault campaign (issue 7): GP-MPC with the safety layer on three patients, 7 days each, with every
+fault kind injected, against the same runs without faults.
+
+Prints a Markdown table: per patient the faults injected by kind (events), crashes, non-finite or
+out-of-range pump commands, the commands' sources, and time < 54 / < 70 mg/dl of the faulted and
+fault-free runs. Usage: ``python -m study.campaign [--jobs 2]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import traceback
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from typing import Any
+
+from study.faults import KINDS, FaultSpec
+from study.loop import ClosedLoopConfig, run_closed_loop
+
+PATIENTS = ("adult#001", "adolescent#001", "child#001")
+#: 20 of every sensor and solver fault per run; 7 of each meal fault per run (21 meals a week, each
+#: faulted once), so 21 per meal kind over the three patients
+SPEC = FaultSpec.parse(
+    "cgm_gap=20,cgm_jump=20,cgm_range=20,cgm_stuck=20,solver_exception=20,solver_status=20,"
+    "solver_timeout=20,solver_nan=20,meal_forgot=7,meal_phantom=7,meal_size=7"
+)
+U_MAX = 0.1
+
+
+def _config(patient: str, faulted: bool) -> ClosedLoopConfig:
+    base = ClosedLoopConfig(patient=patient, controller="gp-mpc", scenario="paper", seed=1)
+    if patient != "adult#001":  # the paper's 122 mg/dl is adult#001's stand-in set point
+        base = replace(base, controller_settings=replace(base.controller_settings, reference_mg_dl=None))
+    return replace(base, faults=SPEC if faulted else FaultSpec())
+
+
+def _run(job: tuple[str, bool]) -> dict[str, Any]:
+    patient, faulted = job
+    out: dict[str, Any] = {"patient": patient, "faulted": faulted}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = run_closed_loop(_config(patient, faulted))
+    except Exception:
+        out["crash"] = traceback.format_exc(limit=3)
+        return out
+    tr = res.trace
+    m = res.metrics.set_index(["window", "metric"]).value
+    rate = tr.insulin
+    out |= {
+        "crash": "",
+        "bad_commands": int((~rate.apply(math.isfinite) | (rate < 0) | (rate > U_MAX + 1e-12)).sum()),
+        "lt54": float(m["day_and_night", "pct_lt_54"]),
+        "lt70": float(m["day_and_night", "pct_lt_70"]),
+        "tir": float(m["day_and_night", "pct_70_180"]),
+        "sources": tr.command_source.value_counts().to_dict(),
+        "safety": tr.safety[tr.safety != ""].value_counts().to_dict(),
+    }
+    starts = tr.fault.ne(tr.fault.shift()) & tr.fault.ne("")
+    events = tr[starts].fault.value_counts().to_dict()
+    events |= {"meal_forgot": sum(not x.announced for x in res.meals),
+               "meal_phantom": sum(not x.eaten for x in res.meals),
+               "meal_size": sum(x.announced_grams is not None for x in res.meals)}  # fmt: skip
+    out["events"] = events
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args(argv)
+    jobs = [(p, f) for p in PATIENTS for f in (True, False)]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        results = {(r["patient"], r["faulted"]): r for r in pool.map(_run, jobs)}
+    print(
+        "| patient | faults injected (events) | crashes | bad commands | commands by source | <54 % faulted / fault-free | <70 % faulted / fault-free | 70-180 % faulted / fault-free |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    totals = dict.fromkeys(KINDS, 0)
+    ok = True
+    for p in PATIENTS:
+        f, c = results[p, True], results[p, False]
+        if f["crash"] or c["crash"]:
+            print(f"| {p} | - | CRASH | - | - | - | - | - |")
+            ok = False
+            continue
+        for k, v in f["events"].items():
+            totals[k] = totals.get(k, 0) + v
+        ev = ", ".join(f"{k} {v}" for k, v in sorted(f["events"].items()))
+        src = ", ".join(f"{k} {v}" for k, v in f["sources"].items())
+        ok &= f["bad_commands"] == 0 and f["lt54"] <= c["lt54"] + 0.5
+        print(f"| {p} | {ev} | 0 | {f['bad_commands']} | {src} | {f['lt54']:.2f} / {c['lt54']:.2f} |"
+              f" {f['lt70']:.2f} / {c['lt70']:.2f} | {f['tir']:.1f} / {c['tir']:.1f} |")  # fmt: skip
+    print()
+    print("events per kind over the campaign: " + ", ".join(f"{k} {v}" for k, v in totals.items()))
+    least = min(totals.values())
+    print(f"every kind >= 20: {least >= 20}; zero crashes and bad commands, <54 within +0.5 pp: {ok}")
+    return 0 if ok and least >= 20 else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,176 @@
+"""Fault injection: sensor, solver and meal-announcement faults at seeded random times.
+
+A fault specification is ``KIND=COUNT[,KIND=COUNT...]`` (or ``all=COUNT``), with kinds
+
+* ``cgm_gap``: the CGM reports nothing (NaN) for 5-60 min;
+* ``cgm_jump``: one reading off by 35-120 mg/dl (either sign);
+* ``cgm_range``: one reading outside [39, 400] (0, negative, 500-10^6);
+* ``cgm_stuck``: the reading freezes for 45-90 min;
+* ``solver_exception``, ``solver_status``, ``solver_timeout``, ``solver_nan``: at one tick the
+  CFTOC raises, returns a non-optimal status, hits its time limit, or returns non-finite numbers;
+* ``meal_forgot``: a meal eaten but not announced (no bolus);
+* ``meal_phantom``: a meal announced (with its bolus) but not eaten;
+* ``meal_size``: a meal announced at +-50 % of what is eaten.
+
+Times are drawn from ``numpy.random.default_rng`` seeded with the run's seed (its own stream), so a
+configuration gives the same faults every time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from study.cftoc import CFTOCSolution
+from study.errors import InputError
+from study.scenario import Meal
+
+CGM_KINDS = ("cgm_gap", "cgm_jump", "cgm_range", "cgm_stuck")
+SOLVER_KINDS = ("solver_exception", "solver_status", "solver_timeout", "solver_nan")
+MEAL_KINDS = ("meal_forgot", "meal_phantom", "meal_size")
+KINDS = CGM_KINDS + SOLVER_KINDS + MEAL_KINDS
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """How many faults of each kind to inject (``counts`` as sorted (kind, n) pairs)."""
+
+    counts: tuple[tuple[str, int], ...] = ()
+
+    @classmethod
+    def parse(cls, text: str) -> FaultSpec:
+        """Parse ``KIND=COUNT,...`` (see module docstring); ``none`` or empty for no faults."""
+        text = text.strip()
+        if text in ("", "none", "off"):
+            return cls()
+        counts: dict[str, int] = {}
+        for part in text.split(","):
+            key, sep, value = part.strip().partition("=")
+            if not sep:
+                raise InputError("faults", f"{part!r}: expected KIND=COUNT")
+            try:
+                n = int(value)
+            except ValueError:
+                raise InputError("faults", f"{part!r}: count must be a whole number") from None
+            if not (0 <= n <= 10_000):
+                raise InputError("faults", f"{part!r}: count must be in [0, 10000]")
+            keys = KINDS if key == "all" else (key,)
+            for k in keys:
+                if k not in KINDS:
+                    raise InputError("faults", f"unknown kind {key!r}; allowed: all, {', '.join(KINDS)}")
+                counts[k] = n
+        return cls(tuple(sorted(counts.items())))
+
+    def count(self, kind: str) -> int:
+        return dict(self.counts).get(kind, 0)
+
+    def __bool__(self) -> bool:
+        return any(n for _, n in self.counts)
+
+
+@dataclass
+class FaultPlan:
+    """The faults of one run, drawn once: CGM overrides per tick, solver faults per tick, meals."""
+
+    cgm: dict[int, tuple[str, float]] = field(default_factory=dict)  # tick minute -> (kind, value/NaN/hold)
+    solver: dict[int, str] = field(default_factory=dict)
+    meal_faults: list[tuple[int, str]] = field(default_factory=list)
+
+
+def draw_plan(spec: FaultSpec, minutes: int, ts_min: int, rng: np.random.Generator) -> FaultPlan:
+    """Place the faults of ``spec`` at random ticks of a run of ``minutes``."""
+    plan = FaultPlan()
+    ticks = np.arange(ts_min * 12, minutes, ts_min)  # not in the first hour: the filter settles
+    for kind in CGM_KINDS:
+        placed = 0
+        for t0 in rng.permutation(ticks):
+            if placed == spec.count(kind):
+                break
+            t0 = int(t0)
+            # keep faults apart (one clean reading between), so that each is its own event
+            if any(t in plan.cgm for t in range(t0 - ts_min, t0 + 2 * ts_min, ts_min)):
+                continue
+            if kind == "cgm_gap":
+                span = range(t0, t0 + ts_min * int(rng.integers(1, 13)), ts_min)
+                entry: tuple[str, float] = ("cgm_gap", math.nan)
+            elif kind == "cgm_jump":
+                span, entry = (
+                    range(t0, t0 + 1),
+                    ("cgm_jump", float(rng.choice([-1, 1]) * rng.uniform(35, 120))),
+                )
+            elif kind == "cgm_range":
+                span, entry = range(t0, t0 + 1), ("cgm_range", float(rng.choice([0.0, -5.0, 500.0, 1e6])))
+            else:
+                span = range(t0 + ts_min, t0 + ts_min * int(rng.integers(10, 19)), ts_min)
+                entry = ("cgm_stuck", float(t0))  # hold the reading taken at t0
+            if any(t in plan.cgm or t >= minutes for t in span):
+                continue
+            for t in span:
+                plan.cgm[t] = entry
+            placed += 1
+    # solver faults on ticks with a good reading, where the controller does call the solver
+    free = np.array([t for t in ticks if int(t) not in plan.cgm and int(t) - ts_min not in plan.cgm])
+    n_solver = sum(spec.count(k) for k in SOLVER_KINDS)
+    chosen: list[int] = (
+        rng.choice(free, size=min(n_solver, len(free)), replace=False).tolist() if n_solver else []
+    )
+    kinds = [k for k in SOLVER_KINDS for _ in range(spec.count(k))]
+    for t, kind in zip(chosen, kinds, strict=False):
+        plan.solver[int(t)] = kind
+    # meal faults on distinct meals (the draw is taken modulo the number of meals)
+    order = rng.permutation(10**6)
+    k = 0
+    for kind in MEAL_KINDS:
+        for _ in range(spec.count(kind)):
+            plan.meal_faults.append((int(k), kind))
+            k += 1
+    plan.meal_faults = [(int(order[0]) + i, kind) for i, kind in plan.meal_faults]
+    return plan
+
+
+def apply_meal_faults(meals: tuple[Meal, ...], plan: FaultPlan, rng: np.random.Generator) -> tuple[Meal, ...]:
+    """Meals with the plan's announcement faults applied (each picks a meal by its draw)."""
+    out = list(meals)
+    if not out:
+        return meals
+    for draw, kind in plan.meal_faults:
+        i = draw % len(out)
+        m = out[i]
+        if kind == "meal_forgot":
+            out[i] = replace(m, announced=False)
+        elif kind == "meal_phantom":
+            out[i] = replace(m, eaten=False)
+        else:
+            out[i] = replace(m, announced_grams=m.grams * float(rng.choice([0.5, 1.5])))
+    return tuple(out)
+
+
+class FaultyCFTOC:
+    """Wraps a CFTOC and injects the plan's solver faults at their ticks (``now()`` is the loop's
+    current minute)."""
+
+    def __init__(self, inner: Any, plan: FaultPlan, now: Callable[[], int]) -> None:
+        self.inner = inner
+        self.plan = plan
+        self.now = now
+        self.cfg = inner.cfg
+
+    def solve(self, x0: Any, w: Any) -> CFTOCSolution:
+        kind = self.plan.solver.get(self.now())
+        if kind == "solver_exception":
+            raise RuntimeError("injected solver fault")
+        sol: CFTOCSolution = self.inner.solve(x0, w)
+        N = len(sol.u)
+        if kind == "solver_status":
+            return replace(sol, status="infeasible_inaccurate", applied=False, u=np.full(N, np.nan))
+        if kind == "solver_timeout":
+            return replace(sol, status="user_limit", applied=False, u=np.full(N, np.nan))
+        if kind == "solver_nan":
+            # a solver that claims success with non-finite numbers: the CFTOC's own check must catch it
+            bad = np.full(N, np.nan)
+            return replace(sol, u=bad, applied=bool(np.all(np.isfinite(bad))))
+        return sol

@@ -1,0 +1,144 @@
+"""Safety: the sensor guard, the safety layer, the split bolus, the solver-fault chain, and a
+property test that no CGM sequence can make the controller command a non-finite or out-of-range rate."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from study.controller import Controller, ControllerConfig, TickInput
+from study.errors import InputError
+from study.faults import KINDS, FaultSpec, FaultyCFTOC, draw_plan
+from study.loop import ClosedLoopConfig, run_closed_loop
+from study.lunze import discretise
+from study.safety import JUMP, MISSING, OK, RANGE, STUCK, BolusGuard, SafetyConfig, SafetyLayer, SensorGuard
+
+U_MAX = 0.1
+
+
+def test_sensor_guard_verdicts() -> None:
+    g = SensorGuard(SafetyConfig())
+    assert g.check(0, 120.0) == OK
+    assert g.check(5, math.nan) == MISSING
+    assert g.check(10, 20.0) == RANGE and g.check(15, 450.0) == RANGE
+    assert g.check(20, 125.0) == OK
+    assert g.check(25, 190.0) == JUMP  # +65 in 5 min
+    assert g.check(25, 190.0) == JUMP  # the same reading asked again: same verdict, not counted twice
+    assert g.check(30, 195.0) == OK  # the new level confirmed
+    for t in range(35, 35 + 45, 5):
+        g.check(t, 150.0)
+    assert g.check(85, 150.0) == STUCK
+
+
+def test_sensor_guard_off_only_drops_nonfinite() -> None:
+    g = SensorGuard(SafetyConfig(enabled=False))
+    assert g.check(0, -5.0) == OK and g.check(5, math.inf) == MISSING
+
+
+def test_safety_layer_rules() -> None:
+    layer = SafetyLayer(SafetyConfig(), U_MAX, 5.0)
+    assert layer.apply(math.nan, 120, 120) == (0.0, "nonfinite")
+    assert layer.apply(0.5, 120, 120)[0] == U_MAX
+    assert layer.apply(0.05, 65, 120) == (0.0, "low_glucose_suspend")
+    assert layer.apply(0.05, 120, 60) == (0.0, "low_glucose_suspend")
+    limited = SafetyLayer(SafetyConfig(max_u_per_hour=1.0), U_MAX, 5.0)
+    rates = [limited.apply(0.1, 150, 150)[0] for _ in range(24)]
+    for i in range(len(rates) - 11):
+        assert 5 * sum(rates[i : i + 12]) <= 1.0 + 1e-12
+    off = SafetyLayer(SafetyConfig(enabled=False), U_MAX, 5.0)
+    assert off.apply(0.05, 40, 40) == (0.05, "")
+    assert off.apply(-1.0, 40, 40)[0] == 0.0
+
+
+def test_bolus_guard_splits_and_withholds() -> None:
+    g = BolusGuard(SafetyConfig(), 5.0)
+    assert g.announce(100, 5.0, 120.0, 50.0) == pytest.approx(3.0)
+    assert g.due(125, 200.0)[0] == 0.0  # not due yet
+    assert g.due(130, 150.0)[:2] == (pytest.approx(2.0), "")  # +30 mg/dl: eaten
+    g.announce(200, 5.0, 120.0, 50.0)
+    units, reason, grams, at = g.due(230, 110.0)
+    assert (units, reason, grams, at) == (0.0, "bolus_withheld_no_rise", 50.0, 200)
+    g.announce(300, 5.0, math.nan)
+    assert g.due(330, 150.0)[1] == "bolus_withheld_no_cgm"
+    assert BolusGuard(SafetyConfig(enabled=False), 5.0).announce(0, 5.0, 100.0) == 5.0
+
+
+def _controller(**kw: object) -> Controller:
+    return Controller(discretise(), 0.02112, 138.56, 122.0, ControllerConfig(**kw))  # type: ignore[arg-type]
+
+
+readings = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0.0, -5.0, 1e9, 39.0, 400.0, math.nan]),
+    st.floats(40.0, 400.0),
+)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seq=st.lists(readings, min_size=1, max_size=40), safety=st.booleans())
+def test_no_cgm_sequence_gives_an_unsafe_command(seq: list[float], safety: bool) -> None:
+    ctl = _controller(safety=SafetyConfig(enabled=safety))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for k, value in enumerate(seq):
+            out = ctl.step(TickInput(5.0 * k, value))
+            assert math.isfinite(out.rate_u_per_min) and 0.0 <= out.rate_u_per_min <= U_MAX
+
+
+def test_every_solver_fault_falls_back_to_a_safe_command() -> None:
+    ctl = _controller()
+    plan = draw_plan(FaultSpec(), 100, 5, np.random.default_rng(0))
+    now = [0]
+    for k, kind in enumerate(("solver_exception", "solver_status", "solver_timeout", "solver_nan")):
+        plan.solver[5 * (k + 1)] = kind
+    ctl.cftoc = FaultyCFTOC(ctl.cftoc, plan, lambda: now[0])  # type: ignore[assignment]
+    sources = []
+    for k in range(8):
+        now[0] = 5 * k
+        out = ctl.step(TickInput(5.0 * k, 130.0))
+        sources.append(out.source)
+        assert 0.0 <= out.rate_u_per_min <= U_MAX
+    assert sources[0] == "cftoc" and all(s.startswith("fallback") for s in sources[1:5])
+
+
+def test_hard_terminal_falls_back_to_the_softened_problem() -> None:
+    res = run_closed_loop(ClosedLoopConfig(controller="mpc", days=1, terminal="hard"))
+    assert (res.trace.command_source == "fallback_soft").sum() > 0
+
+
+def test_phantom_meal_bolus_is_withheld_and_forgotten_meal_gets_none() -> None:
+    spec = FaultSpec.parse("meal_phantom=1,meal_forgot=1")
+    res = run_closed_loop(
+        ClosedLoopConfig(controller="gp-mpc", days=2, scenario="random", seed=3, faults=spec)
+    )
+    phantom = [m for m in res.meals if not m.eaten]
+    forgot = [m for m in res.meals if not m.announced]
+    assert len(phantom) == 1 and len(forgot) == 1
+    tr = res.trace.set_index("time_min")
+    assert tr.bolus[forgot[0].minute] == 0.0
+    assert tr.safety[phantom[0].minute + 30] == "bolus_withheld_no_rise"
+    assert tr.bolus[phantom[0].minute + 30] == 0.0
+
+
+def test_fault_runs_are_deterministic() -> None:
+    spec = FaultSpec.parse("all=3")
+    a = run_closed_loop(ClosedLoopConfig(days=1, faults=spec, seed=9)).trace
+    b = run_closed_loop(ClosedLoopConfig(days=1, faults=spec, seed=9)).trace
+    assert a.fault.tolist() == b.fault.tolist() and np.allclose(a.insulin, b.insulin)
+
+
+@pytest.mark.parametrize("text", ["cgm_gap", "cgm_gap=x", "cgm_gap=-1", "teleport=3", "all=99999"])
+def test_bad_fault_spec(text: str) -> None:
+    with pytest.raises(InputError, match="faults"):
+        FaultSpec.parse(text)
+
+
+def test_fault_spec_all() -> None:
+    spec = FaultSpec.parse("all=2,cgm_gap=5")
+    assert spec.count("cgm_gap") == 5 and all(spec.count(k) >= 2 for k in KINDS)
+    assert not FaultSpec.parse("none")
