@@ -20,7 +20,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures test lint bench bench-quick bench-solvers golden clean
+.PHONY: figures test lint bench bench-quick bench-solvers golden population campaign clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -53,6 +53,17 @@ $(OUT)/table3_meals.md: paper_figures/table3_meals.py $(TABLEDEPS) $(PAPER) $(UN
 $(OUT)/REPORT.md: paper_figures/report.py $(ARTEFACTS) $(RESULTS) $(COMMON)
 	$(PY) -m paper_figures.report
 	@echo "wrote $@"
+
+# Population study (issue 6): the sweep is resumable and keyed, the report a pure function of it.
+results/population/summary.csv: experiments/population.toml $(STUDY_SRC) | $(STAMP)
+	$(PY) -m study sweep experiments/population.toml --out results/population
+build/population/REPORT.md: paper_figures/population_report.py results/population/summary.csv $(COMMON)
+	$(PY) -m paper_figures.population_report --results results/population --out build/population
+population: build/population/REPORT.md
+
+# Fault campaign (issue 7)
+campaign: $(STAMP)
+	$(PY) -m study.campaign
 
 # The golden metrics are written by this rule only (tests/golden/paper_metrics.csv).
 golden: $(RESULTS) paper_figures/make_golden.py | $(STAMP)

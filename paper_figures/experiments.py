@@ -1,20 +1,15 @@
-"""The paper's experiments, their configurations, and the key that identifies their results.
-
-A result is keyed by a hash of its full configuration and of the code version (the content of every
-file of the ``study`` package, code and data), so that a changed configuration or a changed model
-reruns exactly the runs that depend on it and nothing else.
-"""
+"""The paper's experiments and their configurations. Results are keyed by
+:func:`study.results.result_key` (configuration + code version), so that a changed configuration or
+a changed model reruns exactly the runs that depend on it and nothing else."""
 
 from __future__ import annotations
 
-import hashlib
-import json
-from pathlib import Path
-
 from study.controller import ControllerConfig
 from study.loop import ClosedLoopConfig
-from study.results import config_dict
+from study.results import code_version, result_key
 from study.safety import SafetyConfig
+
+__all__ = ["CONTROLLERS", "EXPERIMENTS", "RUNS", "code_version", "experiment_config", "result_key"]
 
 #: experiment name -> scenario. Both use adult#001, seed 1, CLARABEL, soft terminal, CGM noise.
 EXPERIMENTS = {"paper": "paper", "paper-unannounced": "paper-unannounced"}
@@ -39,19 +34,3 @@ def experiment_config(experiment: str, controller: str) -> ClosedLoopConfig:
         # the paper's controller: no safety layer (it would suspend on low CGM and cap hourly insulin)
         controller_settings=ControllerConfig(safety=SafetyConfig(enabled=False)),
     )
-
-
-def code_version() -> str:
-    """SHA-256 of every file of the ``study`` package (sorted by path)."""
-    root = Path(__file__).resolve().parent.parent / "study"
-    h = hashlib.sha256()
-    for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
-        h.update(str(path.relative_to(root)).encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def result_key(cfg: ClosedLoopConfig) -> str:
-    """Hash of the configuration and the code version."""
-    blob = json.dumps({"config": config_dict(cfg), "code": code_version()}, sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]

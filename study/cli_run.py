@@ -96,8 +96,38 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from study.sweep import load_sweep, run_sweep
+
+    spec = load_sweep(args.config)
+    jobs = _int_arg(args.jobs, "jobs", 1, 256) if args.jobs is not None else None
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError("out", f"{out} exists and is not a folder")
+    if not out.resolve().parent.is_dir():
+        raise InputError("out", f"{out}: parent folder does not exist")
+    if args.dask and not (args.dask.startswith(("tcp://", "tls://")) or args.dask.startswith("local:")):
+        raise InputError("dask", f"{args.dask!r}: use tcp://HOST:PORT or local:N")
+    res = run_sweep(spec, out, jobs=jobs, dask=args.dask)
+    print(
+        f"sweep: {res['total']} runs ({res['ran']} ran, {len(res['failed'])} failed) in {res['wall_s']:.1f} s"
+        f" (median {res['median_run_s']:.2f} s per run) -> {out}"
+    )
+    for key, err in res["failed"].items():
+        print(f"  failed {key}: {err}")
+    return 1 if res["failed"] else 0
+
+
 def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Register ``study run``."""
+    """Register ``study run`` and ``study sweep``."""
+    sw = sub.add_parser("sweep", help="run a sweep (TOML) locally in processes or on a Dask cluster")
+    sw.add_argument("config", help="sweep file, e.g. experiments/population.toml")
+    sw.add_argument("--jobs", default=None, help="local worker processes (default: the number of cores)")
+    sw.add_argument(
+        "--dask", default=None, metavar="ADDRESS", help="tcp://host:8786, or local:N for a LocalCluster"
+    )
+    sw.add_argument("--out", required=True, metavar="DIR", help="results folder (resumable)")
+    sw.set_defaults(func=_cmd_sweep)
     run = sub.add_parser("run", help="closed-loop MPC / GP-MPC run (paper section V)")
     run.add_argument("--patient", default="adult#001", help="virtual patient (default adult#001)")
     run.add_argument("--controller", choices=["mpc", "gp-mpc"], required=True)

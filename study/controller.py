@@ -49,6 +49,9 @@ class ControllerConfig:
     filter: FilterConfig = field(default_factory=FilterConfig)
     training: TrainingConfig = field(default_factory=TrainingConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    #: "paper" (the printed model, fitted to the paper's patient 1) or "per-patient" (``B`` scaled so
+    #: that the model's insulin gain equals the patient's, measured on the plant)
+    model: str = "paper"
 
 
 @dataclass(frozen=True)

@@ -112,7 +112,12 @@ def run_closed_loop(
     meals = apply_meal_faults(meals, plan, fault_rng)
     ccfg = cfg.controller_config()
     reference = params.Gb if ccfg.reference_mg_dl is None else ccfg.reference_mg_dl
-    model = discretise(TS_MIN, params.Vg, params.BW)
+    scale = 1.0
+    if ccfg.model == "per-patient":
+        from study.patient_gain import insulin_gain
+
+        scale = insulin_gain(params.name) / discretise().dc_gain
+    model = discretise(TS_MIN, params.Vg, params.BW, scale)
     controller = Controller(model, params.basal_u_per_min, params.Gb, reference, ccfg)
     if cfg.qp_path == "native":
         # the fast path is compiled from the controller's own cvxpy problem (solvers_bench.native)

@@ -101,12 +101,17 @@ class DiscreteLunze:
         return float(self.c @ np.linalg.solve(np.eye(NX) - self.a, self.b))
 
 
-def discretise(ts_min: float = 5.0, vg_dl_per_kg: float = 1.9152, bw_kg: float = 102.32) -> DiscreteLunze:
+def discretise(
+    ts_min: float = 5.0, vg_dl_per_kg: float = 1.9152, bw_kg: float = 102.32, insulin_gain_scale: float = 1.0
+) -> DiscreteLunze:
     """Zero-order-hold discretisation of eq. 9 at ``ts_min`` (``scipy.linalg.expm``).
 
     ``vg_dl_per_kg`` and ``bw_kg`` set the meal scaling and the Ra conversion (defaults: adult#001).
+    ``insulin_gain_scale`` multiplies ``B`` (a per-patient model: the DC gain becomes
+    ``-7.40 * scale``); 1 is the paper's model.
     """
     a, b, bk, c = continuous_model(1.0)
+    b = b * insulin_gain_scale
     m = np.zeros((NX + 2, NX + 2))
     m[:NX, :NX] = a
     m[:NX, NX] = b

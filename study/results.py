@@ -9,6 +9,7 @@ atomically. The same configuration gives identical files, except the two timing 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,23 @@ TIMING_COLUMNS = ("solve_time_s", "solver_time_s")
 def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
     """The configuration as plain JSON-able data."""
     return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+
+
+def code_version() -> str:
+    """SHA-256 (16 hex digits) of every file of the ``study`` package, code and data, by path."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def result_key(cfg: ClosedLoopConfig) -> str:
+    """Hash (16 hex digits) of the run's full configuration and the code version: the name under
+    which its results are stored, so that a rerun of an unchanged configuration recomputes nothing."""
+    blob = json.dumps({"config": config_dict(cfg), "code": code_version()}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 def write_run(result: ClosedLoopResult, cfg: ClosedLoopConfig, folder: Path) -> None:

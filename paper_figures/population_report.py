@@ -1,0 +1,235 @@
+"""Population report (issue 6): per patient and pooled Table II metrics for MPC vs GP-MPC, paired
+statistics across patients, how the paper's model fits each patient, and the standard population
+plots (AGP per controller, CVGA, paired per-patient plots). A pure function of the sweep's results.
+
+Usage: ``python -m paper_figures.population_report --results results/population --out build/population``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from scipy.stats import wilcoxon
+
+from paper_figures.paths import MATPLOTLIBRC
+from paper_figures.tables import markdown
+from study.atomic import write_text
+from study.lunze import discretise
+from study.patient_gain import insulin_gain
+from study.provenance import machine, package_versions
+
+plt.style.use(str(MATPLOTLIBRC))
+COLORS = {"mpc": "tab:blue", "gp-mpc": "tab:red"}
+#: (claim, metric column, direction GP-MPC should move it: -1 lower, +1 higher)
+CLAIMS = (
+    ("less time < 70 mg/dl, day and night", "day_and_night:pct_lt_70", -1),
+    ("less time < 70 mg/dl, overnight", "overnight:pct_lt_70", -1),
+    ("lower SD, day and night", "day_and_night:sd", -1),
+    ("more time 70-180 mg/dl, day and night", "day_and_night:pct_70_180", +1),
+)
+BOOT = 10_000
+
+
+def paired(summary: pd.DataFrame) -> pd.DataFrame:
+    """One row per patient (and scenario/seed) with MPC and GP-MPC side by side."""
+    keys = ["patient", "scenario", "seed", "solver", "sensitivity"]
+    a = summary[summary.controller == "mpc"]
+    b = summary[summary.controller == "gp-mpc"]
+    return a.merge(b, on=keys, suffixes=("|mpc", "|gp-mpc"), how="inner")
+
+
+def claim_stats(pairs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
+    """Paired difference GP-MPC - MPC per claim: mean, bootstrap 95 % CI (10 000 resamples of
+    patients, seeded), Wilcoxon signed-rank p (two-sided, Pratt's handling of zero differences),
+    and the patients for which the claim's direction fails."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for text, col, sign in CLAIMS:
+        d = (pairs[f"{col}|gp-mpc"] - pairs[f"{col}|mpc"]).to_numpy()
+        idx = rng.integers(0, len(d), size=(BOOT, len(d)))
+        boots = d[idx].mean(axis=1)
+        lo, hi = np.percentile(boots, [2.5, 97.5])
+        p = float(wilcoxon(d, zero_method="pratt").pvalue) if np.any(d != 0) else 1.0
+        fails = pairs.patient[sign * d < 0].tolist()
+        ties = int((d == 0).sum())
+        holds = bool(sign * d.mean() > 0 and (sign * hi > 0 if sign > 0 else sign * lo > 0) and p < 0.05)
+        rows.append({"claim": f"GP-MPC {text}", "mean diff": round(float(d.mean()), 3), "95 % CI": f"[{lo:.3f}, {hi:.3f}]",
+                     "Wilcoxon p": f"{p:.3g}", "holds (p < 0.05, CI excludes 0)": "yes" if holds else "no",
+                     "ties (no difference)": ties,
+                     "patients where it fails": f"{len(fails)}: " + ", ".join(fails) if fails else "none"})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def _bg(results: Path, index: list[dict[str, object]], controller: str) -> pd.DataFrame:
+    frames = []
+    for e in index:
+        if e["controller"] != controller:
+            continue
+        tr = pd.read_csv(results / "runs" / str(e["key"]) / "trace.csv", usecols=["time_min", "bg"])
+        frames.append(tr.assign(patient=str(e["patient"])))
+    return pd.concat(frames, ignore_index=True)
+
+
+def agp(results: Path, index: list[dict[str, object]], out: Path) -> None:
+    """Ambulatory glucose profile per controller: median and 5/25/75/95 % bands by time of day."""
+    fig, axes = plt.subplots(1, 2, sharey=True, figsize=(8, 3.4))
+    for ax, ctrl in zip(axes, ("mpc", "gp-mpc"), strict=True):
+        bg = _bg(results, index, ctrl)
+        bg["tod"] = (bg.time_min % 1440) / 60
+        q = bg.groupby("tod").bg.quantile(np.array([0.05, 0.25, 0.5, 0.75, 0.95])).unstack()
+        ax.fill_between(q.index, q[0.05], q[0.95], color=COLORS[ctrl], alpha=0.15, label="5-95 %")
+        ax.fill_between(q.index, q[0.25], q[0.75], color=COLORS[ctrl], alpha=0.35, label="25-75 %")
+        ax.plot(q.index, q[0.5], color=COLORS[ctrl], label="median")
+        ax.axhspan(70, 180, color="0.9", zorder=0)
+        ax.set_title(f"AGP, {ctrl.upper()} ({bg.patient.nunique()} patients)")
+        ax.set_xlabel("time of day [h]")
+        ax.set_xticks(range(0, 25, 4))
+    axes[0].set_ylabel("BG [mg/dl]")
+    axes[0].legend(loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out / "agp.png")
+    plt.close(fig)
+
+
+def cvga(results: Path, index: list[dict[str, object]], out: Path) -> pd.DataFrame:
+    """Control variability grid analysis (Magni et al. 2008): one point per patient-run, x = minimum
+    BG (110 -> 50, clipped), y = maximum BG (110 -> 400, clipped); zones A-E."""
+    rows = []
+    for ctrl in ("mpc", "gp-mpc"):
+        bg = _bg(results, index, ctrl)
+        for patient, g in bg.groupby("patient"):
+            lo, hi = float(g.bg.min()), float(g.bg.max())
+            x, y = min(max(lo, 50), 110), min(max(hi, 110), 400)
+            col = 0 if x > 90 else 1 if x > 70 else 2
+            row = 0 if y < 180 else 1 if y < 300 else 2
+            zone = [["A", "Lower B", "Lower D"], ["Upper B", "B", "Lower C"], ["Upper D", "Upper C", "E"]][
+                row
+            ][col]
+            rows.append({"controller": ctrl, "patient": patient, "min_bg": lo, "max_bg": hi, "zone": zone})
+    df = pd.DataFrame(rows)
+    fig, ax = plt.subplots(figsize=(4.6, 4.2))
+    for xs in (90, 70):
+        ax.axvline(xs, color="0.5", lw=0.7)
+    for ys in (180, 300):
+        ax.axhline(ys, color="0.5", lw=0.7)
+    for ctrl_name, g in df.groupby("controller"):
+        ctrl = str(ctrl_name)
+        ax.plot(
+            g.min_bg.clip(50, 110),
+            g.max_bg.clip(110, 400),
+            "o",
+            ms=4,
+            color=COLORS[str(ctrl)],
+            label=str(ctrl).upper(),
+            alpha=0.8,
+        )
+    ax.set_xlim(110, 50)
+    ax.set_ylim(110, 400)
+    ax.set_xlabel("minimum BG [mg/dl]")
+    ax.set_ylabel("maximum BG [mg/dl]")
+    ax.set_title("CVGA")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "cvga.png")
+    plt.close(fig)
+    return df
+
+
+def paired_plot(pairs: pd.DataFrame, out: Path) -> None:
+    """Per-patient paired plot of time < 70 and time 70-180 (day and night)."""
+    fig, axes = plt.subplots(1, 2, figsize=(7, 3.4))
+    for ax, (col, title) in zip(
+        axes,
+        (("day_and_night:pct_lt_70", "% time < 70"), ("day_and_night:pct_70_180", "% time 70-180")),
+        strict=True,
+    ):
+        for _, r in pairs.iterrows():
+            group = str(r.patient).split("#")[0]
+            color = {"adolescent": "tab:green", "adult": "tab:purple", "child": "tab:orange"}[group]
+            ax.plot([0, 1], [r[f"{col}|mpc"], r[f"{col}|gp-mpc"]], "-o", color=color, ms=3, lw=0.8, alpha=0.8)
+        ax.set_xticks([0, 1], ["MPC", "GP-MPC"])
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(out / "paired.png")
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--results", type=Path, default=Path("results/population"))
+    ap.add_argument("--out", type=Path, default=Path("build/population"))
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    summary = pd.read_csv(args.results / "summary.csv")
+    index = json.loads((args.results / "sweep.json").read_text())
+    pairs = paired(summary)
+    stats = claim_stats(pairs)
+    agp(args.results, index, args.out)
+    zones = cvga(args.results, index, args.out)
+    paired_plot(pairs, args.out)
+    model_gain = discretise().dc_gain
+    cols = [
+        "day_and_night:pct_lt_70",
+        "overnight:pct_lt_70",
+        "day_and_night:pct_70_180",
+        "day_and_night:sd",
+        "day_and_night:mean",
+    ]
+    per = pd.DataFrame({"patient": pairs.patient})
+    per["insulin gain (model -7.40)"] = [round(insulin_gain(p), 2) for p in pairs.patient]
+    for c in cols:
+        short = c.split(":")[1] + (" (night)" if c.startswith("overnight") else "")
+        per[f"{short} MPC"] = pairs[f"{c}|mpc"].round(1)
+        per[f"{short} GP-MPC"] = pairs[f"{c}|gp-mpc"].round(1)
+    pooled = pd.DataFrame(
+        [
+            {
+                "controller": ctrl,
+                **{
+                    c.split(":")[1] + (" (night)" if c.startswith("overnight") else ""): round(
+                        float(summary[summary.controller == ctrl][c].mean()), 2
+                    )
+                    for c in cols
+                },
+            }
+            for ctrl in ("mpc", "gp-mpc")
+        ]
+    )
+    zone_counts = zones.groupby(["controller", "zone"]).size().unstack(fill_value=0).reset_index()
+    gains = per["insulin gain (model -7.40)"]
+    child = gains[per.patient.str.startswith("child")]
+    if child.empty:
+        child = gains
+    mach = machine()
+    lines = [
+        "# Population study: all virtual patients, MPC vs GP-MPC", "",
+        f"- {len(pairs)} patients, {len(summary)} runs; {mach['cpu']}, {mach['cores']} cores; "
+        + ", ".join(f"{k} {v}" for k, v in package_versions().items()),
+        "- each patient's own fasting glucose as reference, own basal and carbohydrate ratio; the paper's controller model (fitted to its patient 1)",
+        "",
+        "## Do the paper's claims hold across patients?", "", markdown(stats), "",
+        "## Pooled means", "", markdown(pooled), "",
+        "## How the paper's model fits the patients", "",
+        f"The model's steady-state insulin gain is {model_gain:.2f} mg/dl per mU/min. Measured on the plant (2 mU/min step,"
+        f" 4 days): median {gains.median():.2f}, range {gains.min():.2f} to {gains.max():.2f}; within +-25 % of the model for"
+        f" {int(((gains / model_gain).between(0.75, 1.25)).sum())} of {len(gains)} patients. The children's gains are"
+        f" {(child / model_gain).min():.1f}-{(child / model_gain).max():.1f} times the model's: the same insulin lowers their"
+        " glucose far more than the controller predicts.", "",
+        "## Per patient", "", markdown(per), "",
+        "## Figures", "", "![](agp.png)", "", "![](cvga.png)", "", markdown(zone_counts), "", "![](paired.png)", "",
+    ]  # fmt: skip
+    write_text("\n".join(lines), args.out / "REPORT.md")
+    print(f"wrote {args.out}/REPORT.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

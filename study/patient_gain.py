@@ -1,0 +1,28 @@
+"""A patient's steady-state insulin-to-glucose gain, measured on the plant (mg/dl per mU/min).
+
+Step test: from the basal steady state, insulin ``+step`` mU/min held for 4 days (k_IS = 1, no
+meals); the gain is the BG change over the step. 2 mU/min is about 10 % of an adult's basal, small
+enough for the nonlinear model to answer linearly and large enough to dominate rounding. This is
+the number the paper's model matches for adult#001 (-7.40) and that the population report compares.
+"""
+
+from __future__ import annotations
+
+import functools
+
+from study.patients import load_patient
+from study.plant import Plant
+
+STEP_MU_PER_MIN = 2.0
+MINUTES = 4 * 1440
+
+
+@functools.cache
+def insulin_gain(name: str) -> float:
+    """Steady-state dBG/du of patient ``name`` (mg/dl per mU/min above basal)."""
+    p = load_patient(name)
+    plant = Plant(p)
+    u = p.basal_u_per_min + STEP_MU_PER_MIN / 1000.0
+    for _ in range(MINUTES):
+        plant.step(0.0, u, 1.0)
+    return (plant.bg - p.Gb) / STEP_MU_PER_MIN
