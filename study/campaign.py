@@ -18,6 +18,7 @@ from typing import Any
 
 from study.faults import KINDS, FaultSpec
 from study.loop import ClosedLoopConfig, run_closed_loop
+from study.safety import SafetyConfig
 
 PATIENTS = ("adult#001", "adolescent#001", "child#001")
 #: 20 of every sensor and solver fault per run; 7 of each meal fault per run (21 meals a week, each
@@ -29,10 +30,17 @@ SPEC = FaultSpec.parse(
 U_MAX = 0.1
 
 
+#: the safety layer as shipped, plus the split meal bolus (60 % now, the rest after a confirmed rise),
+#: which is what protects against meals announced but not eaten
+SAFETY = SafetyConfig(bolus_upfront_fraction=0.6)
+
+
 def _config(patient: str, faulted: bool) -> ClosedLoopConfig:
     base = ClosedLoopConfig(patient=patient, controller="gp-mpc", scenario="paper", seed=1)
+    settings = replace(base.controller_settings, safety=SAFETY)
     if patient != "adult#001":  # the paper's 122 mg/dl is adult#001's stand-in set point
-        base = replace(base, controller_settings=replace(base.controller_settings, reference_mg_dl=None))
+        settings = replace(settings, reference_mg_dl=None)
+    base = replace(base, controller_settings=settings)
     return replace(base, faults=SPEC if faulted else FaultSpec())
 
 

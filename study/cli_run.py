@@ -24,6 +24,16 @@ def _reference(text: str) -> float | None:
     return v
 
 
+def _fraction(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputError("split-bolus", f"{text!r}: a fraction in (0, 1]") from None
+    if not (0.0 < v <= 1.0):
+        raise InputError("split-bolus", f"{text!r}: a fraction in (0, 1]")
+    return v
+
+
 def _int_arg(text: str, field: str, lo: int, hi: int) -> int:
     try:
         v = int(text)

@@ -16,13 +16,16 @@
   is below ``suspend_below_mg_dl`` (70);
 * at most ``max_u_per_hour`` of controller insulin (basal-rate channel) in any 60-min window.
 
-:class:`BolusGuard` splits each meal bolus: ``bolus_upfront_fraction`` (0.6) at the announcement,
+:class:`BolusGuard` can split each meal bolus (opt-in, ``bolus_upfront_fraction`` < 1; the fault
+campaign uses 0.6): that fraction at the announcement,
 the rest ``bolus_confirm_min`` (30) min later only if the CGM has risen by
 ``bolus_confirm_rise_mg_dl`` (15) since, i.e. the meal is being absorbed; otherwise the rest is
 withheld and logged, and the meal is taken out of the controller model (it was not eaten, so the
 MPC must not dose for it). Why: a meal announced but not eaten, or announced too large, otherwise delivers
 a full meal bolus into a patient without the food, which no basal suspension can undo (measured on
 adult#001 with 7 such meals a week: time < 54 mg/dl 1.2 % and 1.0 % against 0.0 % fault-free).
+Why opt-in: it costs post-meal control when meals are announced correctly (adult#001, ``paper``,
+GP-MPC, fault-free: 70-180 mg/dl 68.3 % with the split against 85.2 % without).
 
 Each intervention is returned with its reason, for the trace.
 """
@@ -51,7 +54,7 @@ class SafetyConfig:
     prediction_min: float = 30.0
     max_u_per_hour: float = 4.0
     plan_hold_max_min: float = 30.0
-    bolus_upfront_fraction: float = 0.6
+    bolus_upfront_fraction: float = 1.0
     bolus_confirm_min: float = 30.0
     bolus_confirm_rise_mg_dl: float = 15.0
 

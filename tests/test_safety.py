@@ -56,7 +56,8 @@ def test_safety_layer_rules() -> None:
 
 
 def test_bolus_guard_splits_and_withholds() -> None:
-    g = BolusGuard(SafetyConfig(), 5.0)
+    assert BolusGuard(SafetyConfig(), 5.0).announce(0, 5.0, 100.0) == 5.0  # off by default
+    g = BolusGuard(SafetyConfig(bolus_upfront_fraction=0.6), 5.0)
     assert g.announce(100, 5.0, 120.0, 50.0) == pytest.approx(3.0)
     assert g.due(125, 200.0)[0] == 0.0  # not due yet
     assert g.due(130, 150.0)[:2] == (pytest.approx(2.0), "")  # +30 mg/dl: eaten
@@ -113,8 +114,11 @@ def test_hard_terminal_falls_back_to_the_softened_problem() -> None:
 
 def test_phantom_meal_bolus_is_withheld_and_forgotten_meal_gets_none() -> None:
     spec = FaultSpec.parse("meal_phantom=1,meal_forgot=1")
+    settings = ControllerConfig(safety=SafetyConfig(bolus_upfront_fraction=0.6))
     res = run_closed_loop(
-        ClosedLoopConfig(controller="gp-mpc", days=2, scenario="random", seed=3, faults=spec)
+        ClosedLoopConfig(
+            controller="gp-mpc", days=2, scenario="random", seed=3, faults=spec, controller_settings=settings
+        )
     )
     phantom = [m for m in res.meals if not m.eaten]
     forgot = [m for m in res.meals if not m.announced]
