@@ -26,6 +26,7 @@ from typing import Any
 
 from study.controller import ControllerConfig
 from study.errors import InputError
+from study.faults import FaultSpec
 from study.loop import ClosedLoopConfig, run_closed_loop
 from study.patients import patient_names
 from study.results import result_key, write_run
@@ -35,7 +36,7 @@ from study.sensitivity import load_profile
 
 KEYS = {
     "patients", "controllers", "scenarios", "seeds", "solvers", "days", "sensitivity", "reference",
-    "model", "path", "safety",
+    "model", "path", "safety", "faults",
 }  # fmt: skip
 GROUPS = ("adolescent", "adult", "child")
 FILES = ("trace.csv", "metrics.csv", "run.json")
@@ -128,6 +129,7 @@ def parse_sweep(text: str, source: str = "sweep") -> SweepSpec:
     safety = table.get("safety", False)
     if not isinstance(safety, bool):
         raise InputError("sweep.safety", f"{safety!r}: true or false")
+    fault_specs = [FaultSpec.parse(f) for f in _list(table, "faults", ["none"], str)]
     import cvxpy as cp
 
     for s in solvers:
@@ -135,8 +137,8 @@ def parse_sweep(text: str, source: str = "sweep") -> SweepSpec:
             raise InputError("sweep.solvers", f"{s!r}: installed are {', '.join(cp.installed_solvers())}")
     settings = ControllerConfig(reference_mg_dl=ref, model=model, safety=SafetyConfig(enabled=safety))
     configs = []
-    for patient, controller, scenario, seed, solver, profile in itertools.product(
-        patients, controllers, scenarios, seeds, solvers, profiles
+    for patient, controller, scenario, seed, solver, profile, faults in itertools.product(
+        patients, controllers, scenarios, seeds, solvers, profiles, fault_specs
     ):
         if scenario != "random" and days > 7:
             raise InputError("sweep.days", f"{days}: the {scenario} scenario has at most 7 days")
@@ -151,6 +153,7 @@ def parse_sweep(text: str, source: str = "sweep") -> SweepSpec:
                 sensitivity=profile,
                 controller_settings=settings,
                 qp_path=path,
+                faults=faults,
             )
         )
     return SweepSpec(tuple(configs))
@@ -306,8 +309,11 @@ def run_sweep(
 
 
 def _labels(cfg: ClosedLoopConfig) -> dict[str, Any]:
-    return {"patient": cfg.patient, "controller": cfg.controller, "scenario": cfg.scenario, "seed": cfg.seed,
-            "solver": cfg.solver, "sensitivity": cfg.sensitivity, "days": cfg.days}  # fmt: skip
+    faults = ",".join(f"{k}={n}" for k, n in cfg.faults.counts) or "none"
+    return {
+        "patient": cfg.patient, "controller": cfg.controller, "scenario": cfg.scenario, "seed": cfg.seed,
+        "solver": cfg.solver, "sensitivity": cfg.sensitivity, "days": cfg.days, "faults": faults,
+    }  # fmt: skip
 
 
 def write_summary(out: Path, index: list[dict[str, Any]]) -> None:

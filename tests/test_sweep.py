@@ -32,6 +32,13 @@ def test_population_file_expands_to_60_runs() -> None:
     assert all(c.controller_settings.reference_mg_dl is None for c in spec.configs)
 
 
+def test_faults_are_a_sweep_axis() -> None:
+    spec = parse_sweep(
+        '[sweep]\npatients = ["adult#001"]\ncontrollers = ["mpc"]\nfaults = ["none", "all=2"]\n'
+    )
+    assert [bool(c.faults) for c in spec.configs] == [False, True]
+
+
 def test_groups_expand() -> None:
     spec = parse_sweep('[sweep]\npatients = ["child"]\ncontrollers = ["mpc"]\n')
     assert [c.patient for c in spec.configs] == [f"child#{i:03d}" for i in range(1, 11)]
@@ -55,6 +62,7 @@ def test_groups_expand() -> None:
         ("[other]\nx = 1\n", "sweep"),
         ("[sweep\n", "sweep"),
         ("[sweep]\nsensitivity = ['nope']\n", "sensitivity"),
+        ("[sweep]\nfaults = ['teleport=3']\n", "faults"),
     ],
 )
 def test_bad_sweep_names_the_key(text: str, field: str) -> None:
