@@ -10,8 +10,10 @@ from __future__ import annotations
 import argparse
 import statistics
 import warnings
+from dataclasses import replace
 
-from study.loop import ClosedLoopConfig, run_closed_loop
+from paper_figures.experiments import experiment_config
+from study.loop import run_closed_loop
 
 
 def main() -> None:
@@ -21,9 +23,8 @@ def main() -> None:
     ap.add_argument("--controller", default="gp-mpc", choices=["mpc", "gp-mpc"])
     ap.add_argument("--path", default="cvxpy", choices=["cvxpy", "native"])
     args = ap.parse_args()
-    cfg = ClosedLoopConfig(
-        controller=args.controller, scenario="paper", solver=args.solver, qp_path=args.path
-    )
+    # the paper study's configuration (the paper's controller: no safety layer), with this solver/path
+    cfg = replace(experiment_config("paper", args.controller), solver=args.solver, qp_path=args.path)
     walls, phases = [], []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

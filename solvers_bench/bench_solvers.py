@@ -39,6 +39,7 @@ from study.cftoc import CFTOC, CFTOCConfig
 from study.controller import ControllerConfig
 from study.loop import ClosedLoopConfig, run_closed_loop
 from study.provenance import git_commit, machine, package_versions
+from study.safety import SafetyConfig
 
 SOLVERS = ("CLARABEL", "PIQP", "PROXQP", "OSQP", "DAQP")
 #: a point succeeds if the status is optimal and (native path) its residuals, scaled by the data,
@@ -80,7 +81,8 @@ def _job(job: tuple[str, str, str, str, str, int, int, str]) -> tuple[pd.DataFra
     solver, path, profile, scenario, controller, seed, days, terminal = job
     cfg = ClosedLoopConfig(
         controller=controller, scenario=scenario, seed=seed, days=days, solver=solver, terminal=terminal,  # type: ignore[arg-type]
-        controller_settings=ControllerConfig(cftoc=CFTOCConfig(solver_options=cvxpy_options(solver, profile))),
+        controller_settings=ControllerConfig(cftoc=CFTOCConfig(solver_options=cvxpy_options(solver, profile)),
+                                             safety=SafetyConfig(enabled=False)),  # the paper's controller
         qp_path=path, native_settings=native_settings(profile),  # type: ignore[arg-type]
     )  # fmt: skip
     holder: list[StepRecorder] = []

@@ -1,6 +1,7 @@
 """Do CLARABEL, PIQP, PROXQP and OSQP give the same closed loop on ``paper``? (issue 3)
 
-Runs MPC and GP-MPC on the ``paper`` scenario (adult#001, 7 days, CGM noise seed 1) with each solver
+Runs MPC and GP-MPC on the ``paper`` study (adult#001, 7 days, CGM noise seed 1, the paper's
+controller as ``make figures`` runs it) with each solver
 through cvxpy at its default settings, and prints, per solver, the largest difference of any
 Table II metric from CLARABEL's (percentage points for the % rows, mg/dl for the rest), the number
 of steps whose status was not optimal, and the median per-step solve time.
@@ -12,10 +13,12 @@ from __future__ import annotations
 import argparse
 import warnings
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 
 import pandas as pd
 
-from study.loop import ClosedLoopConfig, run_closed_loop
+from paper_figures.experiments import experiment_config
+from study.loop import run_closed_loop
 
 SOLVERS = ("CLARABEL", "PIQP", "PROXQP", "OSQP")
 CONTROLLERS = ("mpc", "gp-mpc")
@@ -25,7 +28,7 @@ def _one(job: tuple[str, str]) -> tuple[str, str, pd.DataFrame, int, float]:
     solver, controller = job
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = run_closed_loop(ClosedLoopConfig(controller=controller, scenario="paper", solver=solver))  # type: ignore[arg-type]
+        res = run_closed_loop(replace(experiment_config("paper", controller), solver=solver))
     tr = res.trace
     return (
         solver,
