@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
-
-
-def _study(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "study", *args], capture_output=True, text=True)
+from cli_helpers import assert_bad_input, study
 
 
 def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
     out = tmp_path / "o.csv"
-    r = _study(
+    r = study(
         "simulate",
         "--patient",
         "adult#001",
@@ -42,7 +37,7 @@ def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
     assert df.bg.max() > 160 and (df.cgm >= 39).all()
     # same inputs give the same file
     out2 = tmp_path / "o2.csv"
-    _study(
+    study(
         "simulate",
         "--patient",
         "adult#001",
@@ -79,20 +74,18 @@ def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
 )
 def test_bad_input_is_one_line_exit_2_no_file(tmp_path: Path, args: list[str], field: str) -> None:
     out = tmp_path / "o.csv"
-    r = _study("simulate", *args, "--out", str(out))
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in r.stderr
+    r = study("simulate", *args, "--out", str(out))
+    assert_bad_input(r, field)
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []
 
 
 def test_unwritable_output(tmp_path: Path) -> None:
-    r = _study("simulate", "--patient", "adult#001", "--out", str(tmp_path / "missing" / "o.csv"))
+    r = study("simulate", "--patient", "adult#001", "--out", str(tmp_path / "missing" / "o.csv"))
     assert r.returncode == 2 and "out" in r.stderr
 
 
 def test_help_on_every_subcommand() -> None:
     for cmd in ([], ["simulate"], ["patients"], ["profiles"]):
-        r = _study(*cmd, "--help")
+        r = study(*cmd, "--help")
         assert r.returncode == 0 and "usage" in r.stdout

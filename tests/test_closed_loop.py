@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from cli_helpers import assert_bad_input, study
 
 from study.controller import Controller, ControllerConfig, TickInput
 from study.loop import ClosedLoopConfig, ClosedLoopResult, run_closed_loop
@@ -124,13 +123,9 @@ def test_controller_survives_missing_and_absurd_readings() -> None:
         assert math.isfinite(out.rate_u_per_min) and 0.0 <= out.rate_u_per_min <= 0.1
 
 
-def _study(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "study", *args], capture_output=True, text=True)
-
-
 def test_cli_run_writes_the_three_files(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    r = _study("run", "--controller", "mpc", "--scenario", "random", "--days", "1", "--out", str(out))
+    r = study("run", "--controller", "mpc", "--scenario", "random", "--days", "1", "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["metrics.csv", "run.json", "trace.csv"]
     assert len(pd.read_csv(out / "trace.csv")) == 288
@@ -153,8 +148,6 @@ def test_cli_run_writes_the_three_files(tmp_path: Path) -> None:
 )
 def test_cli_run_bad_input(tmp_path: Path, args: list[str], field: str) -> None:
     out = tmp_path / "run"
-    r = _study("run", *args, "--out", str(out))
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in r.stderr
+    r = study("run", *args, "--out", str(out))
+    assert_bad_input(r, field)
     assert not out.exists()

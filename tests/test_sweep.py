@@ -3,12 +3,11 @@ local-process results."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from cli_helpers import assert_bad_input, study
 
 from study.errors import InputError
 from study.results import TIMING_COLUMNS
@@ -107,10 +106,11 @@ def test_interrupted_sweep_resumes(tmp_path: Path) -> None:
 def test_cli_sweep_bad_input(tmp_path: Path) -> None:
     cfg = tmp_path / "s.toml"
     cfg.write_text("[sweep]\ncontrollers = ['pid']\n")
-    r = subprocess.run([sys.executable, "-m", "study", "sweep", str(cfg), "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True)  # fmt: skip
-    assert r.returncode == 2 and "sweep.controllers" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert_bad_input(study("sweep", str(cfg), "--out", str(tmp_path / "o")), "sweep.controllers")
     assert not (tmp_path / "o").exists()
-    r = subprocess.run([sys.executable, "-m", "study", "sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True)  # fmt: skip
-    assert r.returncode == 2 and "config" in r.stderr
+    assert_bad_input(study("sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")), "config")
+    good = tmp_path / "good.toml"
+    good.write_text(SMALL)
+    assert_bad_input(study("sweep", str(good), "--dask", "nowhere", "--out", str(tmp_path / "o")), "dask")
+    assert_bad_input(study("sweep", str(good), "--jobs", "0", "--out", str(tmp_path / "o")), "jobs")
+    assert not (tmp_path / "o").exists()
