@@ -40,7 +40,9 @@ BOOT = 10_000
 
 def paired(summary: pd.DataFrame) -> pd.DataFrame:
     """One row per patient (and scenario/seed) with MPC and GP-MPC side by side."""
-    keys = [k for k in ("patient", "scenario", "seed", "solver", "sensitivity", "faults") if k in summary.columns]
+    keys = [
+        k for k in ("patient", "scenario", "seed", "solver", "sensitivity", "faults") if k in summary.columns
+    ]
     a = summary[summary.controller == "mpc"]
     b = summary[summary.controller == "gp-mpc"]
     return a.merge(b, on=keys, suffixes=("|mpc", "|gp-mpc"), how="inner")

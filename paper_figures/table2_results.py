@@ -3,8 +3,10 @@
 import pandas as pd
 
 from paper_figures.paper_values import TABLE_II
+from paper_figures.paths import BUILD
 from paper_figures.plotting import load_run
 from paper_figures.tables import write_table
+from study.atomic import write_csv
 from study.metrics import METRICS
 
 COLUMNS = (
@@ -31,9 +33,7 @@ def main() -> None:
     write_table(
         pd.DataFrame(rows), "table2_results", 'Table II: results with announced meals, "ours (paper)"'
     )
-    pd.DataFrame(raw).to_csv(
-        __import__("paper_figures.paths").paths.BUILD / "table2_results_long.csv", index=False
-    )
+    write_csv(pd.DataFrame(raw), BUILD / "table2_results_long.csv")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,8 @@ by more than 0.5 mg/dl within a day).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -17,7 +19,7 @@ from study.patients import load_patient
 from study.plant import Plant
 from study.scenario import Meal, intake_per_minute
 
-REF = pd.read_csv(__import__("pathlib").Path(__file__).parent / "data" / "simglucose_reference.csv")
+REF = pd.read_csv(Path(__file__).parent / "data" / "simglucose_reference.csv")
 
 
 def _replay(name: str) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
