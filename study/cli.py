@@ -7,6 +7,7 @@ no traceback, and no output file written.
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 from collections.abc import Callable, Sequence
@@ -56,16 +57,34 @@ def parse_event(text: str, field: str) -> tuple[int, float]:
     return parse_time(t, field), value
 
 
-def _seed_or_off(text: str) -> int | None:
-    if text.lower() == "off":
+def parse_number(
+    text: str, field: str, lo: float, hi: float, *, integer: bool = False, words: tuple[str, ...] = ()
+) -> float | int | None:
+    """A number typed by a user, checked to lie in ``[lo, hi]``; one of ``words`` gives None.
+    With ``integer`` the value is parsed and returned as an ``int`` (exact for large seeds).
+
+    Raises
+    ------
+    InputError
+        Naming ``field`` and what is allowed.
+    """
+    allowed = f"{'a whole number' if integer else 'a number'} in [{lo:g}, {hi:g}]"
+    if words:
+        allowed += " or " + " or ".join(repr(w) for w in words)
+    if text.strip().lower() in words:
         return None
     try:
-        seed = int(text)
+        value: float | int = int(text) if integer else float(text)
     except ValueError:
-        raise InputError("cgm-noise", f"{text!r}: use an integer seed >= 0 or 'off'") from None
-    if seed < 0:
-        raise InputError("cgm-noise", f"{text!r}: seed must be >= 0")
-    return seed
+        raise InputError(field, f"{text!r}: must be {allowed}") from None
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise InputError(field, f"{text!r}: must be {allowed}")
+    return value
+
+
+def _seed_or_off(text: str) -> int | None:
+    seed = parse_number(text, "cgm-noise", 0, 2**63 - 1, integer=True, words=("off",))
+    return None if seed is None else int(seed)
 
 
 def _positive_float(field: str) -> Callable[[str], float]:

@@ -9,39 +9,21 @@ import tempfile
 import warnings
 from pathlib import Path
 
+from study.cli import parse_number
 from study.errors import InputError
 
 
 def _reference(text: str) -> float | None:
-    if text.lower() == "gb":
-        return None
-    try:
-        v = float(text)
-    except ValueError:
-        raise InputError("reference", f"{text!r}: use a glucose in mg/dl (40-300) or 'gb'") from None
-    if not (40.0 <= v <= 300.0):
-        raise InputError("reference", f"{text!r}: must be in [40, 300] mg/dl or 'gb'")
-    return v
+    value = parse_number(text, "reference", 40.0, 300.0, words=("gb",))
+    return None if value is None else float(value)
 
 
 def _fraction(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise InputError("split-bolus", f"{text!r}: a fraction in (0, 1]") from None
-    if not (0.0 < v <= 1.0):
-        raise InputError("split-bolus", f"{text!r}: a fraction in (0, 1]")
-    return v
+    return float(parse_number(text, "split-bolus", 0.01, 1.0))  # type: ignore[arg-type]
 
 
 def _int_arg(text: str, field: str, lo: int, hi: int) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise InputError(field, f"{text!r}: must be a whole number in [{lo}, {hi}]") from None
-    if not (lo <= v <= hi):
-        raise InputError(field, f"{text!r}: must be a whole number in [{lo}, {hi}]")
-    return v
+    return int(parse_number(text, field, lo, hi, integer=True))  # type: ignore[arg-type]
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
