@@ -194,7 +194,12 @@ class ProxQPAdapter(NativeAdapter):
         self.s = proxsuite.proxqp.dense.QP(n, p, m)
         self._l = np.full(m, -INF)
         q, b, g = qp.vectors(np.zeros(qp.n_params))
-        self.s.init(qp.P, q, qp.A if p else None, b if p else None, F, self._l, np.r_[g, self._bounds])
+        mu = {k: settings[k] for k in ("mu_in", "mu_eq") if k in settings}
+        self.s.init(qp.P, q, qp.A if p else None, b if p else None, F, self._l, np.r_[g, self._bounds], **mu)
+        if "mu_in" in mu:
+            self.s.settings.default_mu_in = mu["mu_in"]
+        if "mu_eq" in mu:
+            self.s.settings.default_mu_eq = mu["mu_eq"]
         self.s.settings.compute_timings = True
         self.s.settings.eps_abs = settings.get("eps_abs", 1e-8)
         self.s.settings.eps_rel = 0.0

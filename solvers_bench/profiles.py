@@ -6,6 +6,10 @@ one), the backend of the native adapter: PIQP's stopping test is relative to the
 (about 1e5 here, from the exact-penalty weight), so two backends stop 1e-2 mU/min apart and only
 the same backend reproduces the same u.
 
+``tuned``: the default profile plus what was found to matter for this QP: ProxQP starts its
+proximal parameters at mu_in = mu_eq = 1e-4 instead of 1e-1 / 1e-3 (measured natively: 4 instead of
+9 iterations, 71 instead of 144 us of solver time, same clinical outcome); the others as default.
+
 ``default``: each solver as it comes (through cvxpy: cvxpy's defaults for it; natively: the
 solver's own defaults, except ProxQP, whose eps_abs is set to cvxpy's 1e-8 so both paths solve the
 same problem). ``high``: eps 1e-9 on the absolute and relative tolerances (gap and feasibility).
@@ -13,7 +17,7 @@ same problem). ``high``: eps 1e-9 on the absolute and relative tolerances (gap a
 
 from __future__ import annotations
 
-PROFILES = ("default", "high")
+PROFILES = ("default", "high", "tuned")
 EPS_HIGH = 1e-9
 
 _CVXPY_HIGH: dict[str, tuple[tuple[str, object], ...]] = {
@@ -38,13 +42,22 @@ _CVXPY_HIGH: dict[str, tuple[tuple[str, object], ...]] = {
 }
 
 
+TUNED_MU = 1e-4
+
+
 def cvxpy_options(solver: str, profile: str) -> tuple[tuple[str, object], ...]:
     """Options passed to ``Problem.solve`` for ``solver`` under ``profile``."""
-    if profile == "default":
-        return ()
-    return _CVXPY_HIGH.get(solver, ())
+    if profile == "high":
+        return _CVXPY_HIGH.get(solver, ())
+    if profile == "tuned" and solver == "PROXQP":
+        return (("mu_in", TUNED_MU), ("mu_eq", TUNED_MU))
+    return ()
 
 
 def native_settings(profile: str) -> tuple[tuple[str, float], ...]:
-    """Settings passed to the native adapters under ``profile``."""
-    return () if profile == "default" else (("eps_abs", EPS_HIGH), ("eps_rel", EPS_HIGH))
+    """Settings passed to the native adapters under ``profile`` (adapters ignore keys not theirs)."""
+    if profile == "high":
+        return (("eps_abs", EPS_HIGH), ("eps_rel", EPS_HIGH))
+    if profile == "tuned":
+        return (("mu_in", TUNED_MU), ("mu_eq", TUNED_MU))
+    return ()
