@@ -89,6 +89,7 @@ class IncrementalGP:
         self.n = 0
         self._alpha = np.zeros(0)
         self._alpha_n = -1
+        self._ks_cache: tuple[Array, int, Array] | None = None
 
     @property
     def times(self) -> Array:
@@ -136,6 +137,35 @@ class IncrementalGP:
         """``L^-T b`` for a right-hand side padded to the capacity."""
         return np.asarray(dtrsv(self._L.T, b, lower=0, trans=0))
 
+    def _cross_kernel(self, times: Array) -> Array:
+        """``k(t_train, times)``, reusing the previous call's matrix when the horizon has moved
+        on by one point (the controller's case: the same grid one step later) or not at all, so
+        that only the new column and the rows of newly added points are evaluated. Every entry is
+        computed by the same formula as a fresh evaluation, so the result is identical."""
+        n = self.n
+        cache = self._ks_cache
+        if cache is not None:
+            old_times, old_n, old = cache
+            m = len(times)
+            if len(old_times) == m and old_n <= n:
+                if np.array_equal(old_times, times):
+                    ks = np.empty((n, m))
+                    ks[:old_n] = old
+                elif m > 1 and np.array_equal(old_times[1:], times[:-1]):
+                    ks = np.empty((n, m))
+                    ks[:old_n, :-1] = old[:, 1:]
+                    ks[:old_n, -1:] = kernel(self._t[:old_n], times[-1:], self.hp)
+                else:
+                    ks = None
+                if ks is not None:
+                    if n > old_n:
+                        ks[old_n:] = kernel(self._t[old_n:n], times, self.hp)
+                    self._ks_cache = (times.copy(), n, ks)
+                    return ks
+        ks = kernel(self._t[:n], times, self.hp)
+        self._ks_cache = (times.copy(), n, ks)
+        return ks
+
     def predict(self, times: Array, std_points: int | None = None) -> GPPrediction:
         """Posterior mean at ``times``; std for the first ``std_points`` of them (all if None).
 
@@ -150,7 +180,7 @@ class IncrementalGP:
             std[:k_std] = self.hp.theta
             return GPPrediction(times, np.zeros(m), std)
         n = self.n
-        Ks = kernel(self._t[:n], times, self.hp)
+        Ks = self._cross_kernel(times)
         if self._alpha_n != n:  # alpha changes only when a point is added (not on discarded steps)
             z = np.zeros(len(self._t))
             z[:n] = self._z[:n]

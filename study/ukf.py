@@ -81,10 +81,14 @@ class UnscentedKalmanFilter:
         self.wm, self.wc = wm, wc
 
     def sigma_points(self, state: GaussianState) -> Array:
-        """The 2n+1 sigma points, shape (2n+1, n)."""
-        sym = 0.5 * (state.P + state.P.T)
-        root = np.linalg.cholesky(self._scale * sym)
-        return np.vstack([state.x, state.x + root.T, state.x - root.T])
+        """The 2n+1 sigma points, shape (2n+1, n). ``P`` is kept symmetric by every update here."""
+        root = np.linalg.cholesky(self._scale * state.P).T
+        n = self.n
+        pts = np.empty((2 * n + 1, n))
+        pts[0] = state.x
+        np.add(state.x, root, out=pts[1 : n + 1])
+        np.subtract(state.x, root, out=pts[n + 1 :])
+        return pts
 
     def predict(self, state: GaussianState, f: BatchFn) -> GaussianState:
         """Time update through ``f`` (vectorised over sigma points)."""
@@ -105,7 +109,8 @@ class UnscentedKalmanFilter:
         dx = pts - state.x
         S = (dz.T * self.wc) @ dz + self.R
         Pxz = (dx.T * self.wc) @ dz
-        K = np.linalg.solve(S.T, Pxz.T).T
+        # K = Pxz S^-1; a scalar measurement (the CGM) needs no factorisation
+        K = Pxz / S[0, 0] if S.shape == (1, 1) else np.linalg.solve(S.T, Pxz.T).T
         innov = np.atleast_1d(np.asarray(y, dtype=float)) - z
         x = state.x + K @ innov
         P = state.P - K @ S @ K.T

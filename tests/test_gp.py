@@ -97,3 +97,29 @@ def test_fit_improves_the_marginal_likelihood() -> None:
 def test_bad_hyperparameters() -> None:
     with pytest.raises(ValueError, match="sigma_n"):
         GPHyperparameters(sigma_n=0.0)
+
+
+def test_moving_horizon_cache_gives_identical_predictions() -> None:
+    """The controller's pattern (horizon moves on by 5 min, points added on some steps) must give
+    exactly what a fresh GP computes."""
+    hp = GPHyperparameters()
+    cached = IncrementalGP(hp)
+    rng = np.random.default_rng(5)
+    t_all, y_all = [], []
+    for k in range(300):
+        t = 5.0 * k
+        if rng.random() < 0.4:
+            cached.add(t, float(rng.normal()))
+            t_all.append(t)
+            y_all.append(cached.values[-1])
+        horizon = t + 5.0 * np.arange(30)
+        if k % 7 == 3:
+            horizon = horizon + 1.0  # an off-grid request must not reuse the cache wrongly
+        got = cached.predict(horizon, std_points=1)
+        if k % 50 == 0 and t_all:
+            fresh = IncrementalGP(hp)
+            for a, b in zip(t_all, y_all, strict=True):
+                fresh.add(a, b)
+            want = fresh.predict(horizon, std_points=1)
+            np.testing.assert_array_equal(got.mean, want.mean)
+            np.testing.assert_array_equal(got.std[:1], want.std[:1])
