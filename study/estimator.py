@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from study.errors import require_positive
 from study.lunze import NX, Array, DiscreteLunze
 from study.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
 
@@ -47,9 +48,9 @@ class FilterConfig:
     p0_disturbance: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("q_state", "q_disturbance", "r_mg_dl", "p0_glucose", "p0_state", "p0_disturbance"):
-            if not (getattr(self, name) > 0):
-                raise ValueError(f"FilterConfig.{name} must be positive")
+        require_positive(
+            self, "q_state", "q_disturbance", "r_mg_dl", "p0_glucose", "p0_state", "p0_disturbance"
+        )
 
 
 class DisturbanceEstimator:

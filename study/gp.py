@@ -32,6 +32,8 @@ from scipy.linalg import cho_solve
 from scipy.linalg.blas import dtrsv
 from scipy.optimize import minimize
 
+from study.errors import require_positive
+
 Array = npt.NDArray[np.float64]
 
 
@@ -47,10 +49,7 @@ class GPHyperparameters:
     sigma_n: float = 0.2
 
     def __post_init__(self) -> None:
-        for name in ("theta", "period_min", "l_p", "l_e_min", "sigma_n"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"GPHyperparameters.{name} must be a positive number, got {v}")
+        require_positive(self, "theta", "period_min", "l_p", "l_e_min", "sigma_n")
 
 
 def kernel(t1: Array, t2: Array, hp: GPHyperparameters) -> Array:

@@ -36,6 +36,8 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from study.errors import require_positive
+
 OK, MISSING, RANGE, JUMP, STUCK = "ok", "missing", "range", "jump", "stuck"
 
 
@@ -61,9 +63,9 @@ class SafetyConfig:
     def __post_init__(self) -> None:
         if not (0 < self.plausible_lo_mg_dl < self.plausible_hi_mg_dl):
             raise ValueError("SafetyConfig: plausible range must be 0 < lo < hi")
-        for name in ("max_jump_mg_dl_per_5min", "stuck_window_min", "max_u_per_hour", "plan_hold_max_min"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"SafetyConfig.{name} must be positive")
+        require_positive(
+            self, "max_jump_mg_dl_per_5min", "stuck_window_min", "max_u_per_hour", "plan_hold_max_min"
+        )
         if not (0.0 < self.bolus_upfront_fraction <= 1.0):
             raise ValueError("SafetyConfig.bolus_upfront_fraction must be in (0, 1]")
 
