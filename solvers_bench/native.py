@@ -77,9 +77,42 @@ class CompiledQP:
         Mg = np.vstack([self.Mg, np.zeros((up.sum() + lo.sum(), self.n_params))])
         return F, g0, Mg
 
+    def two_sided(self) -> tuple[Array, Array, Array, npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+        """``F`` with one row per bounded variable appended, for solvers with two-sided rows
+        ``l <= C x <= u``: ``C``, the fixed lower and upper row bounds ``l``, ``u`` (the first
+        ``len(g0)`` entries of ``u`` are ``g(p)``, to be filled per step), and which appended rows
+        have a finite upper and a finite lower bound (for :func:`two_sided_duals`). 30 + 2
+        rows here instead of 60 + 2 one-sided ones."""
+        bounded = np.isfinite(self.lb) | np.isfinite(self.ub)
+        C = np.vstack([self.F, np.eye(self.n)[bounded]])
+        lb, ub = self.lb[bounded], self.ub[bounded]
+        low = np.r_[np.full(len(self.g0), -INF), np.where(np.isfinite(lb), lb, -INF)]
+        up = np.r_[self.g0, np.where(np.isfinite(ub), ub, INF)]
+        return C, low, up, np.isfinite(ub), np.isfinite(lb)
+
     def vectors(self, p: Array) -> tuple[Array, Array, Array]:
         """``q(p)``, ``b(p)``, ``g(p)``."""
         return self.q0 + self.Mq @ p, self.b0 + self.Mb @ p, self.g0 + self.Mg @ p
+
+
+class StackedMap:
+    """``[q; b; g] = c + M p`` as one stacked mat-vec into a reused buffer: the hot path's form of
+    :meth:`CompiledQP.vectors` (one BLAS call and no allocation instead of three of each; measured
+    in the closed loop, every numpy call there costs 1-3 us because the rest of the step has evicted
+    the caches). The returned ``q``, ``b``, ``g`` are views into the buffer, valid until the next call.
+    """
+
+    def __init__(self, qp: CompiledQP) -> None:
+        self.M = np.ascontiguousarray(np.vstack([qp.Mq, qp.Mb, qp.Mg]))
+        self.c = np.r_[qp.q0, qp.b0, qp.g0]
+        self.buf = np.empty_like(self.c)
+        nq, nb = len(qp.q0), len(qp.b0)
+        self.q, self.b, self.g = self.buf[:nq], self.buf[nq : nq + nb], self.buf[nq + nb :]
+
+    def __call__(self, p: Array) -> tuple[Array, Array, Array]:
+        np.dot(self.M, p, out=self.buf)
+        self.buf += self.c
+        return self.q, self.b, self.g
 
 
 def _data(problem: cp.Problem) -> dict[str, Any]:
@@ -158,11 +191,29 @@ class NativeResult:
     status: str
     solver_time_s: float
     iterations: int
+    #: turns ``z_parts`` into the one-sided convention, if the solver's differs (two-sided rows)
+    dual_map: Callable[[tuple[Array, ...]], tuple[Array, ...]] | None = None
 
     @property
     def z(self) -> Array:
         """Inequality duals in the order of :meth:`CompiledQP.general_with_bounds`'s rows."""
-        return np.concatenate(self.z_parts)
+        parts = self.dual_map(self.z_parts) if self.dual_map is not None else self.z_parts
+        return np.concatenate(parts)
+
+
+def two_sided_duals(
+    n_general: int, up_rows: npt.NDArray[np.bool_], lo_rows: npt.NDArray[np.bool_]
+) -> Callable[[tuple[Array, ...]], tuple[Array, ...]]:
+    """The :attr:`NativeResult.dual_map` of the two-sided rows of :meth:`CompiledQP.two_sided`:
+    ProxQP's and OSQP's multiplier of such a row is positive at its upper and negative at its lower
+    bound; the residuals want one nonnegative multiplier per one-sided row."""
+
+    def one_sided(parts: tuple[Array, ...]) -> tuple[Array, ...]:
+        z = parts[0]
+        box = z[n_general:]
+        return z[:n_general], np.maximum(box[up_rows], 0.0), np.maximum(-box[lo_rows], 0.0)
+
+    return one_sided
 
 
 class NativeAdapter:
@@ -178,24 +229,25 @@ class NativeAdapter:
 
 
 class ProxQPAdapter(NativeAdapter):
-    """Dense ProxQP. The bounds stay general rows: proxsuite 0.8's warm start with box constraints
-    checks the inequality duals against ``n_in`` but stores ``n_in + n`` of them, and a shifted warm
-    start then corrupts the heap (seen here: "free(): invalid pointer"), so box handling is off."""
+    """Dense ProxQP with the bounds as two-sided rows ``l <= C x <= u`` (one row per input, not two:
+    measured 44 instead of 58 us of solver time per warm solve). Not ProxQP's box mode: proxsuite
+    0.8's warm start with box constraints checks the inequality duals against ``n_in`` but stores
+    ``n_in + n`` of them, and a shifted warm start then corrupts the heap (seen here: "free():
+    invalid pointer"); box mode with a primal-only warm start takes 7 instead of 4 iterations."""
 
     name = "PROXQP"
 
     def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
         import proxsuite
 
-        self._px = proxsuite.proxqp
-        F, g0, _ = qp.general_with_bounds()
-        self._bounds = g0[len(qp.g0) :]
-        n, p, m = qp.n, qp.A.shape[0], F.shape[0]
+        C, low, self._u_buf, up_rows, lo_rows = qp.two_sided()
+        n, p, m = qp.n, qp.A.shape[0], C.shape[0]
+        mg = len(qp.g0)
         self.s = proxsuite.proxqp.dense.QP(n, p, m)
-        self._l = np.full(m, -INF)
         q, b, g = qp.vectors(np.zeros(qp.n_params))
+        self._u_buf[:mg] = g
         mu = {k: settings[k] for k in ("mu_in", "mu_eq") if k in settings}
-        self.s.init(qp.P, q, qp.A if p else None, b if p else None, F, self._l, np.r_[g, self._bounds], **mu)
+        self.s.init(qp.P, q, qp.A if p else None, b if p else None, C, low, self._u_buf, **mu)
         if "mu_in" in mu:
             self.s.settings.default_mu_in = mu["mu_in"]
         if "mu_eq" in mu:
@@ -208,14 +260,21 @@ class ProxQPAdapter(NativeAdapter):
             self.s.settings.eps_duality_gap_abs = settings["eps_abs"]
             self.s.settings.eps_duality_gap_rel = settings["eps_abs"]
         self.s.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+        self._solved = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+        # proxsuite's results are live views of its own buffers (pybind11 reference_internal; they
+        # are allocated once, in the constructor), taken here once: in the closed loop each
+        # attribute access across pybind11 costs 2-3 us, measured.
+        r = self.s.results
+        self._x_view, self._y_view, self._z_view, self._info = r.x, r.y, r.z, r.info
         self._y = np.zeros(p)
         self._z = np.zeros(m)
-        self._p = p
-        self._u_buf = np.r_[g, self._bounds]
+        self._p, self._mg = p, mg
+
+        self._one_sided = two_sided_duals(self._mg, up_rows, lo_rows)
 
     def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
         u = self._u_buf
-        u[: len(g)] = g
+        u[: self._mg] = g
         if self._p:
             self.s.update(g=q, b=b, u=u)
         else:
@@ -224,11 +283,14 @@ class ProxQPAdapter(NativeAdapter):
             self.s.solve(warm, self._y, self._z)
         else:
             self.s.solve()
-        r = self.s.results
-        ok = r.info.status == self._px.QPSolverOutput.PROXQP_SOLVED
-        self._y, self._z = r.y.copy(), r.z.copy()  # copies: ProxQP writes into its result arrays
-        return NativeResult(r.x.copy(), self._y, (self._z,), ok, str(r.info.status).split(".")[-1],
-                            r.info.solve_time * 1e-6, int(r.info.iter))  # fmt: skip
+        info = self._info
+        ok = info.status == self._solved
+        # copies: the views are live (the next solve overwrites them) and the duals are the next
+        # step's warm start
+        self._y, self._z = self._y_view.copy(), self._z_view.copy()
+        status = "PROXQP_SOLVED" if ok else str(info.status).split(".")[-1]
+        return NativeResult(self._x_view.copy(), self._y, (self._z,), ok, status, info.solve_time * 1e-6,
+                            info.iter, self._one_sided)  # fmt: skip
 
 
 class PIQPAdapter(NativeAdapter):
@@ -263,6 +325,12 @@ class PIQPAdapter(NativeAdapter):
             self._up, self._lo = np.isfinite(qp.ub), np.isfinite(qp.lb)
         self.s.setup(np.asfortranarray(qp.P), q, np.asfortranarray(qp.A) if p else None, b if p else None,
                      np.asfortranarray(F), None, self._h.copy(), lb, ub)  # fmt: skip
+        # live views of PIQP's result buffers, read once (as for ProxQP: pybind11 accesses are the
+        # fast path's overhead in the closed loop)
+        r = self.s.result
+        self._views = (r.x, r.y, r.z_u, r.z_l, r.z_bu, r.z_bl)
+        self._info = r.info
+        self._solved = piqp.PIQP_SOLVED
 
     def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
         h = self._h
@@ -272,11 +340,13 @@ class PIQPAdapter(NativeAdapter):
         else:
             self.s.update(c=q, h_u=h)
         status = self.s.solve()
-        r = self.s.result
-        ok = status == self._piqp.PIQP_SOLVED
-        z = (r.z_u - r.z_l, np.asarray(r.z_bu)[self._up], np.asarray(r.z_bl)[self._lo])
-        return NativeResult(r.x.copy(), r.y.copy(), z, ok, str(status).split(".")[-1],
-                            float(r.info.solve_time), int(r.info.iter))  # fmt: skip
+        x, y, z_u, z_l, z_bu, z_bl = self._views
+        ok = status == self._solved
+        # copies of what the next solve overwrites; the bound duals joined only when asked for
+        z = (z_u - z_l, z_bu[self._up], z_bl[self._lo])
+        info = self._info
+        return NativeResult(x.copy(), y.copy(), z, ok, "PIQP_SOLVED" if ok else str(status).split(".")[-1],
+                            info.solve_time, info.iter)  # fmt: skip
 
 
 class ClarabelAdapter(NativeAdapter):
@@ -315,32 +385,35 @@ class ClarabelAdapter(NativeAdapter):
 
 
 class OSQPAdapter(NativeAdapter):
+    """OSQP with the bounds as two-sided rows (:meth:`CompiledQP.two_sided`), as for ProxQP."""
+
     name = "OSQP"
 
     def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
         import osqp
 
-        F, g0, _ = qp.general_with_bounds()
-        self._bounds = g0[len(qp.g0) :]
-        self._p, self._m = qp.A.shape[0], F.shape[0]
+        C, low, up, up_rows, lo_rows = qp.two_sided()
+        self._p, self._mg = qp.A.shape[0], len(qp.g0)
         q, b, g = qp.vectors(np.zeros(qp.n_params))
         self.s = osqp.OSQP()
         opts: dict[str, Any] = {"verbose": False, "warm_starting": True, "polishing": True}
         if "eps_abs" in settings:
             opts |= {"eps_abs": settings["eps_abs"], "eps_rel": settings.get("eps_rel", settings["eps_abs"]),
                      "max_iter": 100_000}  # fmt: skip
-        rows = sp.csc_matrix(np.vstack([qp.A, F]))
-        lower = np.r_[b, np.full(self._m, -np.inf)]
-        self.s.setup(sp.csc_matrix(qp.P), q, rows, lower, np.r_[b, g, self._bounds], **opts)
+        self._l_buf = np.r_[b, low]
+        self._u_buf = np.r_[b, up]
+        self._u_buf[self._p : self._p + self._mg] = g
+        rows = sp.csc_matrix(np.vstack([qp.A, C]))
+        self.s.setup(sp.csc_matrix(qp.P), q, rows, self._l_buf.copy(), self._u_buf.copy(), **opts)
         self._yw: Array | None = None
-        self._l_buf = np.r_[b, np.full(self._m, -np.inf)]
-        self._u_buf = np.r_[b, g, self._bounds]
+        self._one_sided = two_sided_duals(self._mg, up_rows, lo_rows)
 
     def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
         lo, up = self._l_buf, self._u_buf
-        lo[: self._p] = b
-        up[: self._p] = b
-        up[self._p : self._p + len(g)] = g
+        p = self._p
+        lo[:p] = b
+        up[:p] = b
+        up[p : p + self._mg] = g
         self.s.update(q=q, l=lo, u=up)
         if warm is not None and self._yw is not None:
             self.s.warm_start(x=warm, y=self._yw)
@@ -348,8 +421,8 @@ class OSQPAdapter(NativeAdapter):
         ok = r.info.status == "solved"
         y = np.asarray(r.y)
         self._yw = y.copy() if ok else None
-        return NativeResult(np.asarray(r.x), y[: self._p], (y[self._p :],), ok, str(r.info.status),
-                            float(r.info.solve_time), int(r.info.iter))  # fmt: skip
+        return NativeResult(np.asarray(r.x), y[:p], (y[p:],), ok, str(r.info.status),
+                            float(r.info.solve_time), int(r.info.iter), self._one_sided)  # fmt: skip
 
 
 class DAQPAdapter(NativeAdapter):
@@ -454,6 +527,7 @@ class NativeCFTOC:
         if self.solver not in ADAPTERS:
             raise ValueError(f"no native adapter for {self.solver!r}; available: {', '.join(ADAPTERS)}")
         self.qp = compile_qp(self.cftoc)
+        self._map = StackedMap(self.qp)
         self.adapter = ADAPTERS[self.solver]()
         self.adapter.setup(self.qp, self.settings)
         self.cfg = self.cftoc.cfg
@@ -463,13 +537,18 @@ class NativeCFTOC:
         self._shift = np.arange(self.qp.n)
         ui = self.qp.u_index
         self._shift[ui[: n_u - 1]] = ui[1:]
+        # u is one contiguous block of cvxpy's variable vector, so a slice (no fancy indexing)
+        if not np.array_equal(ui, np.arange(ui[0], ui[0] + n_u)):
+            raise RuntimeError("cvxpy placed u non-contiguously")
+        self._u_slice = slice(int(ui[0]), int(ui[0]) + n_u)
+        self._warm_buf = np.empty(self.qp.n)  # the solvers copy the warm start in, so one buffer
 
     def solve(self, x0: Array, w: Array) -> CFTOCSolution:
         t0 = time.perf_counter()
         p = self._params
         p[: len(x0)] = x0
         p[len(x0) :] = w
-        q, b, g = self.qp.vectors(p)
+        q, b, g = self._map(p)
         try:
             res = self.adapter.solve(q, b, g, self._warm)
         except (ValueError, RuntimeError, ArithmeticError) as exc:
@@ -478,11 +557,16 @@ class NativeCFTOC:
             return CFTOCSolution(
                 np.full(self.cfg.N, np.nan), f"solver_error: {exc}", False, wall, math.nan, -1
             )
-        u = res.x[self.qp.u_index]
-        applied = res.ok and bool(np.all(np.isfinite(u)))
-        self._warm = res.x[self._shift] if applied else None
+        u = res.x[self._u_slice]
+        # one reduction instead of isfinite + all: a NaN or inf anywhere makes the sum non-finite, and
+        # finite plans (|u| <= u_max ~ 1e2) cannot overflow it
+        applied = res.ok and math.isfinite(u.sum())
+        if applied:
+            self._warm = np.take(res.x, self._shift, out=self._warm_buf)
+        else:
+            self._warm = None
         wall = time.perf_counter() - t0
         self.last, self.last_vectors = res, (q, b, g)
         status = "optimal" if applied else f"native: {res.status}"
-        plan = np.asarray(u, dtype=float) if applied else np.full(self.cfg.N, np.nan)
+        plan = u.copy() if applied else np.full(self.cfg.N, np.nan)  # not a view into the result
         return CFTOCSolution(plan, status, applied, wall, res.solver_time_s, res.iterations)

@@ -113,8 +113,12 @@ def test_native_equals_cvxpy_on_every_step(
             assert a.applied, a.status
             assert b.applied, b.status
             worst = max(worst, float(np.max(np.abs(a.u - b.u))))
-            prim, _, _ = residuals(native.qp, *native.last_vectors, native.last)  # type: ignore[misc]
+            q, bv, g = native.last_vectors  # type: ignore[misc]
+            prim, dual, _ = residuals(native.qp, q, bv, g, native.last)  # type: ignore[arg-type]
             assert prim <= 1e-6
+            # the duals too: this checks each adapter's dual convention (two-sided rows for ProxQP
+            # and OSQP, native bounds for PIQP and DAQP), relative to the cost vector's scale
+            assert dual <= 1e-6 * (1.0 + float(np.max(np.abs(q)))), dual
     # OSQP, a first-order method, stops within eps of the optimum relative to the data's scale
     # (1e5 here, the exact-penalty weight); the two paths warm-start differently and land up to
     # 1.4e-6 apart at eps 1e-9 (1e-10 exceeds 100 000 iterations on some steps). Everyone else: 1e-6.
