@@ -1,9 +1,15 @@
 """Fault campaign (issue 7): GP-MPC with the safety layer on three patients, 7 days each, with every
 fault kind injected, against the same runs without faults.
 
+The controller as it would be set up for each patient: the per-patient model (the paper's model is
+adult#001's; child#001's insulin gain is 5.9 times it) and the glucose-gated meal bolus
+(``bolus_fasting_floor_mg_dl`` 90, :class:`study.safety.BolusGuard`), which is what protects
+against meals announced but not eaten. A third run per patient, fault-free without the gate, shows
+what the gate costs when every announcement is right.
+
 Prints a Markdown table: per patient the faults injected by kind (events), crashes, non-finite or
-out-of-range pump commands, the commands' sources, and time < 54 / < 70 mg/dl of the faulted and
-fault-free runs. Usage: ``python -m study.campaign [--jobs 2]``.
+out-of-range pump commands, the commands' sources, and time < 54 / < 70 / 70-180 mg/dl of the
+faulted and fault-free runs. Usage: ``python -m study.campaign [--jobs 2]``.
 """
 
 from __future__ import annotations
@@ -30,27 +36,31 @@ SPEC = FaultSpec.parse(
 U_MAX = 0.1
 
 
-#: the safety layer as shipped, plus the split meal bolus (60 % now, the rest after a confirmed rise),
-#: which is what protects against meals announced but not eaten
-SAFETY = SafetyConfig(bolus_upfront_fraction=0.6)
+#: the safety layer as shipped, plus the glucose-gated meal bolus. Floor 90 mg/dl, measured over
+#: seeds 1-3 on the three patients: time < 54 0.00 % faulted and fault-free at 70, 90 and 110;
+#: < 70 up to 1.9 % faulted at 70 and up to 1.24 % at 90; fault-free 70-180 on adult#001 84.5 /
+#: 81.1 / 73.6 % (seed 1) at 70 / 90 / 110, so 90 is the compromise.
+SAFETY = SafetyConfig(bolus_fasting_floor_mg_dl=90.0)
 
 
-def _config(patient: str, faulted: bool) -> ClosedLoopConfig:
+def _config(patient: str, faulted: bool, gated: bool = True) -> ClosedLoopConfig:
     base = ClosedLoopConfig(patient=patient, controller="gp-mpc", scenario="paper", seed=1)
-    settings = replace(base.controller_settings, safety=SAFETY)
+    settings = replace(
+        base.controller_settings, safety=SAFETY if gated else SafetyConfig(), model="per-patient"
+    )
     if patient != "adult#001":  # the paper's 122 mg/dl is adult#001's stand-in set point
         settings = replace(settings, reference_mg_dl=None)
     base = replace(base, controller_settings=settings)
     return replace(base, faults=SPEC if faulted else FaultSpec())
 
 
-def _run(job: tuple[str, bool]) -> dict[str, Any]:
-    patient, faulted = job
-    out: dict[str, Any] = {"patient": patient, "faulted": faulted}
+def _run(job: tuple[str, bool, bool]) -> dict[str, Any]:
+    patient, faulted, gated = job
+    out: dict[str, Any] = {"patient": patient, "faulted": faulted, "gated": gated}
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = run_closed_loop(_config(patient, faulted))
+            res = run_closed_loop(_config(patient, faulted, gated))
     except Exception:
         out["crash"] = traceback.format_exc(limit=3)
         return out
@@ -79,18 +89,18 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
-    jobs = [(p, f) for p in PATIENTS for f in (True, False)]
+    jobs = [(p, f, g) for p in PATIENTS for f, g in ((True, True), (False, True), (False, False))]
     with ProcessPoolExecutor(args.jobs) as pool:
-        results = {(r["patient"], r["faulted"]): r for r in pool.map(_run, jobs)}
+        results = {(r["patient"], r["faulted"], r["gated"]): r for r in pool.map(_run, jobs)}
     print(
-        "| patient | faults injected (events) | crashes | bad commands | commands by source | <54 % faulted / fault-free | <70 % faulted / fault-free | 70-180 % faulted / fault-free |"
+        "| patient | faults injected (events) | crashes | bad commands | commands by source | <54 % faulted / fault-free | <70 % faulted / fault-free | 70-180 % faulted / fault-free / fault-free without the gate |"
     )
     print("|---|---|---|---|---|---|---|---|")
     totals = dict.fromkeys(KINDS, 0)
     ok = True
     for p in PATIENTS:
-        f, c = results[p, True], results[p, False]
-        if f["crash"] or c["crash"]:
+        f, c, u = results[p, True, True], results[p, False, True], results[p, False, False]
+        if f["crash"] or c["crash"] or u["crash"]:
             print(f"| {p} | - | CRASH | - | - | - | - | - |")
             ok = False
             continue
@@ -100,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         src = ", ".join(f"{k} {v}" for k, v in f["sources"].items())
         ok &= f["bad_commands"] == 0 and f["lt54"] <= c["lt54"] + 0.5
         print(f"| {p} | {ev} | 0 | {f['bad_commands']} | {src} | {f['lt54']:.2f} / {c['lt54']:.2f} |"
-              f" {f['lt70']:.2f} / {c['lt70']:.2f} | {f['tir']:.1f} / {c['tir']:.1f} |")  # fmt: skip
+              f" {f['lt70']:.2f} / {c['lt70']:.2f} | {f['tir']:.1f} / {c['tir']:.1f} / {u['tir']:.1f} |")  # fmt: skip
     print()
     print("events per kind over the campaign: " + ", ".join(f"{k} {v}" for k, v in totals.items()))
     least = min(totals.values())

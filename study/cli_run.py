@@ -22,19 +22,31 @@ def _fraction(text: str) -> float:
     return float(parse_number(text, "split-bolus", 0.01, 1.0))  # type: ignore[arg-type]
 
 
+def _bolus_floor(text: str) -> float:
+    value = parse_number(text, "bolus-floor", 40.0, 300.0, words=("off",))
+    return 0.0 if value is None else float(value)
+
+
 def _int_arg(text: str, field: str, lo: int, hi: int) -> int:
     return int(parse_number(text, field, lo, hi, integer=True))  # type: ignore[arg-type]
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from study.controller import ControllerConfig
+    from study.faults import FaultSpec
     from study.loop import ClosedLoopConfig
     from study.patients import load_patient
     from study.results import write_run
+    from study.safety import SafetyConfig
     from study.sensitivity import load_profile
 
     load_patient(args.patient)
     load_profile(args.sensitivity)
+    safety = SafetyConfig(
+        enabled=args.safety == "on",
+        bolus_upfront_fraction=_fraction(args.split_bolus),
+        bolus_fasting_floor_mg_dl=_bolus_floor(args.bolus_floor),
+    )
     cfg = ClosedLoopConfig(
         patient=args.patient,
         controller=args.controller,
@@ -45,8 +57,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         terminal=args.terminal,
         sensitivity=args.sensitivity,
         cgm_noise=args.cgm_noise == "on",
+        qp_path=args.path,
+        faults=FaultSpec.parse(args.faults),
         controller_settings=dataclasses.replace(
-            ControllerConfig(), reference_mg_dl=_reference(args.reference)
+            ControllerConfig(),
+            reference_mg_dl=_reference(args.reference),
+            model=args.model,
+            safety=safety,
         ),
     )
     out = Path(args.out)
@@ -145,6 +162,24 @@ def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         choices=["on", "off"],
         default="on",
         help="safety layer (low-glucose suspend, hourly limit, sensor guard); off = the paper's controller",
+    )
+    run.add_argument(
+        "--model",
+        choices=["paper", "per-patient"],
+        default="paper",
+        help="controller model: the paper's (fitted to adult#001) or B scaled to the patient's gain",
+    )
+    run.add_argument(
+        "--split-bolus",
+        default="1",
+        metavar="FRACTION",
+        help="give this fraction of each meal bolus now, the rest after a confirmed rise (default 1)",
+    )
+    run.add_argument(
+        "--bolus-floor",
+        default="off",
+        metavar="MG_DL",
+        help="gate meal boluses so that without food glucose stays above this (e.g. 90; default off)",
     )
     run.add_argument(
         "--path",

@@ -24,6 +24,7 @@ from study.errors import InputError
 from study.faults import FaultSpec, FaultyCFTOC, apply_meal_faults, draw_plan
 from study.lunze import discretise
 from study.metrics import metrics_table
+from study.patient_gain import bolus_drop_per_unit
 from study.patients import load_patient
 from study.plant import Plant, PlantConfig
 from study.pump import Pump, load_pump
@@ -150,7 +151,8 @@ def run_closed_loop(
     bolus_u = 0.0
     plant_s = 0.0
     held: dict[int, float] = {}
-    boluses = BolusGuard(ccfg.safety, TS_MIN)
+    drop = bolus_drop_per_unit(cfg.patient) if ccfg.safety.bolus_fasting_floor_mg_dl > 0 else math.inf
+    boluses = BolusGuard(ccfg.safety, TS_MIN, drop)
     for t in range(minutes):
         if t % TS_MIN == 0:
             clock[0] = t

@@ -26,3 +26,21 @@ def insulin_gain(name: str) -> float:
     for _ in range(MINUTES):
         plant.step(0.0, u, 1.0)
     return (plant.bg - p.Gb) / STEP_MU_PER_MIN
+
+
+@functools.cache
+def bolus_drop_per_unit(name: str) -> float:
+    """Deepest glucose drop (mg/dl) after 1 U of bolus insulin with no food, from the basal steady
+    state, over 10 h: the correction factor measured on the plant (mg/dl/U).
+
+    Why measured, not the ``CF`` of simglucose's patient table: for child#001 the plant drops
+    101 mg/dl per unit against a tabulated CF of 42.7 (adult#001: 9.4 vs 8.8), so a cap built on
+    the table would let 2.4x too much insulin through for that child.
+    """
+    p = load_patient(name)
+    plant = Plant(p)
+    lowest = p.Gb
+    for t in range(600):
+        plant.step(0.0, p.basal_u_per_min + (1.0 if t == 0 else 0.0), 1.0)
+        lowest = min(lowest, plant.bg)
+    return p.Gb - lowest

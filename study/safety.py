@@ -16,16 +16,23 @@
   is below ``suspend_below_mg_dl`` (70);
 * at most ``max_u_per_hour`` of controller insulin (basal-rate channel) in any 60-min window.
 
-:class:`BolusGuard` can split each meal bolus (opt-in, ``bolus_upfront_fraction`` < 1; the fault
-campaign uses 0.6): that fraction at the announcement,
-the rest ``bolus_confirm_min`` (30) min later only if the CGM has risen by
-``bolus_confirm_rise_mg_dl`` (15) since, i.e. the meal is being absorbed; otherwise the rest is
-withheld and logged, and the meal is taken out of the controller model (it was not eaten, so the
-MPC must not dose for it). Why: a meal announced but not eaten, or announced too large, otherwise delivers
-a full meal bolus into a patient without the food, which no basal suspension can undo (measured on
-adult#001 with 7 such meals a week: time < 54 mg/dl 1.2 % and 1.0 % against 0.0 % fault-free).
-Why opt-in: it costs post-meal control when meals are announced correctly (adult#001, ``paper``,
-GP-MPC, fault-free: 70-180 mg/dl 68.3 % with the split against 85.2 % without).
+:class:`BolusGuard` guards meal boluses (opt-in; the fault campaign uses the gate):
+
+* split (``bolus_upfront_fraction`` < 1): that fraction at the announcement, the rest
+  ``bolus_confirm_min`` (30) min later only if the CGM has risen by ``bolus_confirm_rise_mg_dl``
+  (15) since, i.e. the meal is being absorbed; otherwise the rest is withheld and logged, and the
+  meal is taken out of the controller model (it was not eaten, so the MPC must not dose for it);
+* glucose gate (``bolus_fasting_floor_mg_dl`` > 0): the units given for a meal never exceed what
+  the current glucose can absorb without food, ``(CGM - floor) / drop per unit``; before the
+  confirmation and, after it, as the meal raises glucose (details in :class:`BolusGuard`).
+
+Why: a meal announced but not eaten, or announced too large, otherwise delivers a meal bolus into a
+patient without the food, which no basal suspension can undo (measured on adult#001 with 7 such
+meals a week: time < 54 mg/dl 1.2 % against 0.0 % fault-free; on child#001, whose plant drops
+101 mg/dl per unit, the split alone left 8.5 % against 0.0 %, the gate at 90 mg/dl 0.00 %).
+Why opt-in: both cost post-meal control when meals are announced correctly (fault-free GP-MPC,
+70-180 mg/dl, adult#001 ``paper``: 85.2 % without, 68.3 % with the 0.6 split; per-patient model:
+85.8 % without, 81.1 % with the gate at 90 mg/dl; child#001 72.8 % and 63.8 %).
 
 Each intervention is returned with its reason, for the trace.
 """
@@ -59,15 +66,24 @@ class SafetyConfig:
     bolus_upfront_fraction: float = 1.0
     bolus_confirm_min: float = 30.0
     bolus_confirm_rise_mg_dl: float = 15.0
+    bolus_fasting_floor_mg_dl: float = 0.0
+    bolus_release_window_min: float = 120.0
 
     def __post_init__(self) -> None:
         if not (0 < self.plausible_lo_mg_dl < self.plausible_hi_mg_dl):
             raise ValueError("SafetyConfig: plausible range must be 0 < lo < hi")
         require_positive(
-            self, "max_jump_mg_dl_per_5min", "stuck_window_min", "max_u_per_hour", "plan_hold_max_min"
+            self,
+            "max_jump_mg_dl_per_5min",
+            "stuck_window_min",
+            "max_u_per_hour",
+            "plan_hold_max_min",
+            "bolus_release_window_min",
         )
         if not (0.0 < self.bolus_upfront_fraction <= 1.0):
             raise ValueError("SafetyConfig.bolus_upfront_fraction must be in (0, 1]")
+        if not (0.0 <= self.bolus_fasting_floor_mg_dl < self.plausible_hi_mg_dl):
+            raise ValueError("SafetyConfig.bolus_fasting_floor_mg_dl must be in [0, plausible_hi)")
 
 
 class SensorGuard:
@@ -117,36 +133,94 @@ class SensorGuard:
         return OK
 
 
-class BolusGuard:
-    """Split meal bolus with a confirmation (see module docstring)."""
+@dataclass
+class _Deferred:
+    """The deferred part of one meal bolus: ``rest`` units still held, the CGM at the announcement,
+    the grams and minute of the announcement, the units given so far and whether the CGM has
+    confirmed the meal."""
 
-    def __init__(self, cfg: SafetyConfig, ts_min: float) -> None:
+    rest: float
+    before: float
+    grams: float
+    at: int
+    given: float
+    confirmed: bool = False
+
+
+class BolusGuard:
+    """Split meal bolus with a confirmation (see module docstring).
+
+    ``drop_per_unit_mg_dl`` is the patient's glucose drop per unit of bolus insulin without food
+    (mg/dl/U; see :func:`study.patient_gain.bolus_drop_per_unit`). With
+    ``bolus_fasting_floor_mg_dl`` > 0 the meal's bolus is also gated by glucose: at every tick the
+    units given for the meal so far stay within what the current glucose can absorb without food,
+
+        given <= max(0, CGM - floor) / drop_per_unit,
+
+    before the confirmation (the upfront part) and after it (the rest comes as the meal raises
+    glucose, until ``bolus_release_window_min`` after the announcement; what is left then is
+    withheld and logged). Why after it too: the CGM's noise (SD 11.7 mg/dl, autocorrelated over
+    tens of minutes) passes a 15 mg/dl rise test for some meals not eaten (seen on child#001: a
+    +37 mg/dl CGM rise over 30 min while the blood glucose rose 5 mg/dl), and a child's full
+    remainder then costs 190 mg/dl.
+    """
+
+    def __init__(self, cfg: SafetyConfig, ts_min: float, drop_per_unit_mg_dl: float = math.inf) -> None:
         self.cfg = cfg
         self.ts = ts_min
-        # due minute -> (units, CGM at announcement, grams, announcement minute)
-        self._pending: dict[int, tuple[float, float, float, int]] = {}
+        self.drop_per_unit = drop_per_unit_mg_dl
+        self._pending: list[_Deferred] = []
+
+    def _room(self, cgm_mg_dl: float, given: float) -> float:
+        """Units that may still go in now for a meal that has had ``given`` (inf without a floor)."""
+        floor = self.cfg.bolus_fasting_floor_mg_dl
+        if floor <= 0:
+            return math.inf
+        if not math.isfinite(cgm_mg_dl):  # no reading: nothing until there is one
+            return 0.0
+        return max(max(cgm_mg_dl - floor, 0.0) / self.drop_per_unit - given, 0.0)
 
     def announce(self, time_min: int, units: float, cgm_mg_dl: float, grams: float = 0.0) -> float:
         """Units to deliver now for a meal bolus of ``units`` announced at ``time_min``."""
-        if units <= 0 or not self.cfg.enabled or self.cfg.bolus_upfront_fraction >= 1.0:
+        cfg = self.cfg
+        guarded = cfg.bolus_upfront_fraction < 1.0 or cfg.bolus_fasting_floor_mg_dl > 0
+        if units <= 0 or not cfg.enabled or not guarded:
             return units
-        now = units * self.cfg.bolus_upfront_fraction
-        due = time_min + round(self.cfg.bolus_confirm_min / self.ts) * round(self.ts)
-        rest, _, g, _ = self._pending.get(due, (0.0, math.nan, 0.0, time_min))
-        self._pending[due] = (rest + units - now, cgm_mg_dl, g + grams, time_min)
+        now = min(units * cfg.bolus_upfront_fraction, self._room(cgm_mg_dl, 0.0))
+        self._pending.append(_Deferred(units - now, cgm_mg_dl, grams, time_min, now))
         return now
 
     def due(self, time_min: int, cgm_mg_dl: float) -> tuple[float, str, float, int]:
-        """Deferred units due now (0 if none or withheld), the reason if withheld, and when withheld
-        for want of a rise the grams and announcement minute of the meal taken as not eaten."""
-        if time_min not in self._pending:
-            return 0.0, "", 0.0, time_min
-        units, before, grams, at = self._pending.pop(time_min)
-        if not (math.isfinite(before) and math.isfinite(cgm_mg_dl)):
-            return 0.0, "bolus_withheld_no_cgm", 0.0, at
-        if cgm_mg_dl - before < self.cfg.bolus_confirm_rise_mg_dl:
-            return 0.0, "bolus_withheld_no_rise", grams, at
-        return units, "", 0.0, at
+        """Deferred units due now (0 if none or withheld), the reason if some are withheld, and when
+        withheld for want of a rise the grams and announcement minute of the meal taken as not
+        eaten."""
+        units, reason, not_eaten, at_out = 0.0, "", 0.0, time_min
+        confirm = round(self.cfg.bolus_confirm_min / self.ts) * round(self.ts)
+        keep: list[_Deferred] = []
+        for d in self._pending:
+            if time_min < d.at + confirm:
+                keep.append(d)
+                continue
+            if not d.confirmed:
+                if not (math.isfinite(d.before) and math.isfinite(cgm_mg_dl)):
+                    reason = "bolus_withheld_no_cgm"
+                    continue
+                if cgm_mg_dl - d.before < self.cfg.bolus_confirm_rise_mg_dl:
+                    reason, not_eaten, at_out = "bolus_withheld_no_rise", d.grams, d.at
+                    continue
+                d.confirmed = True
+            release = min(d.rest, self._room(cgm_mg_dl, d.given))
+            d.rest -= release
+            d.given += release
+            units += release
+            if d.rest <= 1e-12:
+                continue
+            if time_min >= d.at + self.cfg.bolus_release_window_min:
+                reason = "bolus_withheld_cap"
+                continue
+            keep.append(d)
+        self._pending = keep
+        return units, reason, not_eaten, at_out
 
 
 class SafetyLayer:

@@ -131,6 +131,27 @@ def test_cli_run_writes_the_three_files(tmp_path: Path) -> None:
     assert len(pd.read_csv(out / "trace.csv")) == 288
 
 
+def test_cli_run_options_reach_the_run(tmp_path: Path) -> None:
+    """Faults, safety, bolus gate, model and QP path typed on the command line are what ran."""
+    out = tmp_path / "run"
+    r = study(
+        "run", "--controller", "gp-mpc", "--scenario", "random", "--days", "1", "--faults", "cgm_gap=3",
+        "--bolus-floor", "90", "--model", "per-patient", "--path", "native", "--solver", "PROXQP",
+        "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    tr = pd.read_csv(out / "trace.csv", keep_default_na=False)
+    assert (tr.fault == "cgm_gap").sum() >= 3
+    run = (out / "run.json").read_text()
+    for text in ('"per-patient"', '"native"', '"bolus_fasting_floor_mg_dl": 90.0', '"cgm_gap"'):
+        assert text in run, text
+    off = tmp_path / "off"
+    r = study("run", "--controller", "mpc", "--scenario", "random", "--days", "1", "--safety", "off",
+              "--out", str(off))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert '"enabled": false' in (off / "run.json").read_text()
+
+
 @pytest.mark.parametrize(
     ("args", "field"),
     [
@@ -144,6 +165,14 @@ def test_cli_run_writes_the_three_files(tmp_path: Path) -> None:
         (["--controller", "mpc", "--reference", "999"], "reference"),
         (["--controller", "mpc", "--patient", "adult#077"], "patient"),
         (["--controller", "mpc", "--sensitivity", "nope"], "sensitivity"),
+        (["--controller", "mpc", "--faults", "cgm_gap=x"], "faults"),
+        (["--controller", "mpc", "--faults", "teleport=3"], "faults"),
+        (["--controller", "mpc", "--split-bolus", "0"], "split-bolus"),
+        (["--controller", "mpc", "--bolus-floor", "10"], "bolus-floor"),
+        (["--controller", "mpc", "--model", "magic"], "model"),
+        (["--controller", "mpc", "--path", "gpu"], "path"),
+        (["--controller", "mpc", "--path", "native", "--solver", "SCS"], "path"),
+        (["--controller", "mpc", "--safety", "maybe"], "safety"),
     ],
 )
 def test_cli_run_bad_input(tmp_path: Path, args: list[str], field: str) -> None:

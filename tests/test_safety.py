@@ -69,6 +69,50 @@ def test_bolus_guard_splits_and_withholds() -> None:
     assert BolusGuard(SafetyConfig(enabled=False), 5.0).announce(0, 5.0, 100.0) == 5.0
 
 
+GATED = SafetyConfig(bolus_fasting_floor_mg_dl=90.0)
+
+
+def test_gated_bolus_gives_what_glucose_can_absorb_and_the_rest_as_it_rises() -> None:
+    g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=100.0)
+    assert g.announce(0, 3.0, 140.0, 75.0) == pytest.approx(0.5)  # (140 - 90) / 100
+    assert g.due(25, 200.0)[0] == 0.0  # before the confirmation nothing more
+    units, reason, _, _ = g.due(30, 160.0)  # +20: confirmed; room (160 - 90) / 100 - 0.5
+    assert (units, reason) == (pytest.approx(0.2), "")
+    assert g.due(35, 150.0)[0] == 0.0  # glucose fell: nothing more
+    assert g.due(40, 250.0)[0] == pytest.approx(0.9)  # 1.6 - 0.7
+    assert g.due(120, 400.0)[0] == pytest.approx(1.4)  # room 1.5, but only 3 - 1.6 U are left
+    assert g.due(125, 400.0) == (0.0, "", 0.0, 125)  # nothing pending
+    # a meal whose glucose never rises far enough: the rest is withheld at the window's end
+    g.announce(200, 3.0, 100.0, 75.0)
+    assert g.due(230, 130.0)[0] == pytest.approx(0.3)
+    assert g.due(320, 130.0)[1] == "bolus_withheld_cap"
+    # no reading at the announcement: nothing before confirmation, and no confirmation possible
+    assert g.announce(400, 3.0, math.nan) == 0.0
+    assert g.due(430, 150.0)[:2] == (0.0, "bolus_withheld_no_cgm")
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    units=st.floats(0.1, 20.0),
+    drop=st.floats(5.0, 200.0),
+    cgm=st.lists(st.one_of(st.floats(0.0, 600.0), st.just(math.nan)), min_size=30, max_size=30),
+)
+def test_gated_bolus_never_exceeds_what_the_highest_glucose_allows(
+    units: float, drop: float, cgm: list[float]
+) -> None:
+    """Whatever the CGM does, the insulin given for a meal stays within the bolus and within
+    (highest CGM so far - floor) / drop: a meal not eaten costs at most what glucose can absorb."""
+    g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=drop)
+    given_u = g.announce(0, units, cgm[0], 50.0)
+    highest = cgm[0] if math.isfinite(cgm[0]) else -math.inf
+    for k, value in enumerate(cgm[1:], start=1):
+        given_u += g.due(5 * k, value)[0]
+        if math.isfinite(value):
+            highest = max(highest, value)
+        assert given_u <= units + 1e-12
+        assert given_u <= max(highest - 90.0, 0.0) / drop + 1e-12
+
+
 def _controller(**kw: object) -> Controller:
     return Controller(discretise(), 0.02112, 138.56, 122.0, ControllerConfig(**kw))  # type: ignore[arg-type]
 
