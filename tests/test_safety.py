@@ -190,3 +190,21 @@ def test_fault_spec_all() -> None:
     spec = FaultSpec.parse("all=2,cgm_gap=5")
     assert spec.count("cgm_gap") == 5 and all(spec.count(k) >= 2 for k in KINDS)
     assert not FaultSpec.parse("none")
+
+
+def test_gate_keeps_a_child_out_of_hypoglycaemia_when_meals_are_not_eaten() -> None:
+    """child#001 (the plant drops 101 mg/dl per unit), 3 days, 4 meals announced but not eaten:
+    without the gate their boluses cause time < 54 (measured 21.6 %); with it, none (0.0 %, as
+    fault-free)."""
+
+    def lt54(safety: SafetyConfig, faults: str) -> float:
+        settings = ControllerConfig(model="per-patient", reference_mg_dl=None, safety=safety)
+        cfg = ClosedLoopConfig(patient="child#001", controller="gp-mpc", days=3, seed=1,
+                               faults=FaultSpec.parse(faults), controller_settings=settings)  # fmt: skip
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            m = run_closed_loop(cfg).metrics.set_index(["window", "metric"]).value
+        return float(m["day_and_night", "pct_lt_54"])
+
+    assert lt54(SafetyConfig(), "meal_phantom=4") > 1.0
+    assert lt54(GATED, "meal_phantom=4") <= lt54(GATED, "none") + 0.5
