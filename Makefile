@@ -78,7 +78,8 @@ bench: $(STAMP)
 	$(PY) -m solvers_bench.bench_plant
 	$(PY) -m solvers_bench.bench_closed_loop
 	$(PY) -m solvers_bench.bench_closed_loop --path native --solver PROXQP
-	$(PY) -m solvers_bench.bench_solvers --out build/bench
+	# one run at a time: per-step times without a second closed loop on the other core
+	$(PY) -m solvers_bench.bench_solvers --jobs 1 --out build/bench
 
 bench-quick: $(STAMP)
 	$(PY) -m solvers_bench.bench_solvers --quick --out build/bench-quick

@@ -50,31 +50,43 @@ U_TOL = 1e-2  # mU/min, against inputs spanning 100 mU/min
 
 @dataclass
 class StepRecorder:
-    """Wraps the loop's CFTOC: times and checks every solve against a high-accuracy reference."""
+    """Wraps the loop's CFTOC and records every solve; :meth:`rows` then checks each one against a
+    high-accuracy reference and computes its residuals, after the run: doing that between two
+    solves (a reference Clarabel solve and the residual algebra each step) put other work into the
+    caches the next measured solve found, and is not what the controller does."""
 
     inner: Any
     ref: NativeCFTOC
-    rows: list[dict[str, Any]] = field(default_factory=list)
+    records: list[tuple[Any, ...]] = field(default_factory=list)
 
     def solve(self, x0: np.ndarray, w: np.ndarray) -> Any:
         sol = self.inner.solve(x0, w)
-        ref = self.ref.solve(x0, w)
-        row: dict[str, Any] = {
-            "wall_s": sol.wall_time_s, "solver_s": sol.solver_time_s, "iterations": sol.iterations,
-            "status": sol.status, "applied": sol.applied,
-            "du": float(np.max(np.abs(sol.u - ref.u))) if sol.applied and ref.applied else math.nan,
-            "prim": math.nan, "dual": math.nan, "gap": math.nan,
-        }  # fmt: skip
+        last = vectors = None
         if isinstance(self.inner, NativeCFTOC) and self.inner.last is not None and self.inner.last_vectors:
-            q, b, g = self.inner.last_vectors
-            prim, dual, gap = residuals(self.inner.qp, q, b, g, self.inner.last)
-            obj = abs(
-                float(self.inner.last.x @ self.inner.qp.P @ self.inner.last.x / 2 + q @ self.inner.last.x)
-            )
-            row |= {"prim": prim / (1 + np.max(np.abs(g))), "dual": dual / (1 + np.max(np.abs(q))),
-                    "gap": gap / (1 + obj)}  # fmt: skip
-        self.rows.append(row)
+            last = self.inner.last
+            vectors = tuple(v.copy() for v in self.inner.last_vectors)  # views into a reused buffer
+        self.records.append((np.array(x0), np.array(w), sol, last, vectors))
         return sol
+
+    def rows(self) -> list[dict[str, Any]]:
+        out = []
+        for x0, w, sol, last, vectors in self.records:
+            ref = self.ref.solve(x0, w)
+            row: dict[str, Any] = {
+                "wall_s": sol.wall_time_s, "solver_s": sol.solver_time_s, "iterations": sol.iterations,
+                "status": sol.status, "applied": sol.applied,
+                "du": float(np.max(np.abs(sol.u - ref.u))) if sol.applied and ref.applied else math.nan,
+                "prim": math.nan, "dual": math.nan, "gap": math.nan,
+            }  # fmt: skip
+            if last is not None and vectors is not None:
+                q, b, g = vectors
+                qp = self.inner.qp
+                prim, dual, gap = residuals(qp, q, b, g, last)
+                obj = abs(float(last.x @ qp.P @ last.x / 2 + q @ last.x))
+                row |= {"prim": prim / (1 + np.max(np.abs(g))), "dual": dual / (1 + np.max(np.abs(q))),
+                        "gap": gap / (1 + obj)}  # fmt: skip
+            out.append(row)
+        return out
 
 
 def _job(job: tuple[str, str, str, str, str, int, int, str]) -> tuple[pd.DataFrame, dict[str, Any]]:
@@ -100,7 +112,7 @@ def _job(job: tuple[str, str, str, str, str, int, int, str]) -> tuple[pd.DataFra
         t0 = time.perf_counter()
         res = run_closed_loop(cfg, wrap_cftoc=wrap)
         wall = time.perf_counter() - t0
-    steps = pd.DataFrame(holder[0].rows)
+    steps = pd.DataFrame(holder[0].rows())
     keys: dict[str, Any] = {"solver": solver, "path": path, "profile": profile, "scenario": scenario,
                             "controller": controller, "seed": seed, "terminal": terminal}  # fmt: skip
     steps = steps.assign(**keys, step=np.arange(len(steps)))

@@ -1,0 +1,67 @@
+"""The solver benchmark's quick mode (the CI form of ``make bench``): it runs every solver, path and
+profile in the closed loop and its report says what the full one says, in figures we can assert on
+(no wall-time asserts: those are the benchmark's output, not a test's)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from solvers_bench.bench_solvers import SOLVERS, U_TOL, main
+from solvers_bench.native import available
+from solvers_bench.profiles import PROFILES
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("bench")
+    assert main(["--quick", "--jobs", "2", "--out", str(out)]) == 0
+    return out
+
+
+def test_every_solver_path_and_profile_is_measured(bench: Path) -> None:
+    summary = pd.read_csv(bench / "summary.csv")
+    want = {
+        (s, p, prof) for s in SOLVERS if s in available() for p in ("cvxpy", "native") for prof in PROFILES
+    }
+    assert set(zip(summary.solver, summary.path, summary.profile, strict=True)) == want
+    assert (summary.median_us > 0).all() and (summary.iter_median > 0).all()
+    steps = pd.read_csv(bench / "steps.csv", keep_default_na=False)
+    assert len(steps) > 0 and set(steps.columns) >= {"wall_s", "solver_s", "prim", "dual", "gap", "du"}
+
+
+def test_high_accuracy_solvers_agree_with_the_reference(bench: Path) -> None:
+    """At eps 1e-9 every solver but OSQP (first-order; see test_native) returns, on every step, a
+    plan within U_TOL of the high-accuracy Clarabel reference, and succeeds on every step."""
+    s = pd.read_csv(bench / "summary.csv").set_index(["solver", "path", "profile"])
+    for solver in ("CLARABEL", "PIQP", "PROXQP"):
+        for path in ("cvxpy", "native"):
+            row = s.loc[(solver, path, "high")]
+            assert row.du_max <= U_TOL, (solver, path, row.du_max)
+            assert row.success_pct == 100.0, (solver, path, row.success_pct)
+
+
+def test_report_names_clinical_divergence_and_the_hard_terminal_outcome(bench: Path) -> None:
+    text = (bench / "REPORT.md").read_text()
+    for heading in ("## Per-step time and accuracy", "## Failures by kind", "## Did the solver change",
+                    "## Hard terminal constraint"):  # fmt: skip
+        assert heading in text
+    # the interior-point and ProxQP runs give the reference's clinical metrics
+    clin = text.split("## Did the solver change")[1].split("## Hard terminal")[0]
+    for line in clin.splitlines():
+        cells = [c.strip() for c in line.split("|")[1:-1]]
+        if len(cells) == 7 and cells[0] in ("CLARABEL", "PIQP", "PROXQP"):
+            assert float(cells[4]) <= 0.01, line
+    # every solver reports the same infeasible steps of the hard problem, all taken by the soft one
+    hard = [
+        line
+        for line in text.split("## Hard terminal")[1].splitlines()
+        if line.startswith("| ") and "infeasible" in line
+    ]
+    assert len(hard) == len([x for x in SOLVERS if x in available()])
+    counts = {line.split("infeasible ")[1].split(" ")[0].rstrip(",|") for line in hard}
+    assert len(counts) == 1, counts
+    (n,) = counts
+    assert all(f"fallback_soft {n}" in line for line in hard)
