@@ -20,7 +20,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures test lint bench bench-quick bench-solvers golden population campaign clean
+.PHONY: figures test lint bench bench-quick bench-solvers golden population faults-population campaign clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -60,6 +60,13 @@ results/population/summary.csv: experiments/population.toml $(STUDY_SRC) | $(STA
 build/population/REPORT.md: paper_figures/population_report.py results/population/summary.csv $(COMMON)
 	$(PY) -m paper_figures.population_report --results results/population --out build/population
 population: build/population/REPORT.md
+
+# Fault robustness across all 30 patients (beyond issue 7's three)
+results/faults_population/summary.csv: experiments/faults_population.toml $(STUDY_SRC) | $(STAMP)
+	$(PY) -m study sweep experiments/faults_population.toml --out results/faults_population
+build/faults_population/REPORT.md: paper_figures/faults_population_report.py results/faults_population/summary.csv $(COMMON)
+	$(PY) -m paper_figures.faults_population_report --results results/faults_population --out build/faults_population
+faults-population: build/faults_population/REPORT.md
 
 # Fault campaign (issue 7)
 campaign: $(STAMP)

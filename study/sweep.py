@@ -36,7 +36,7 @@ from study.sensitivity import load_profile
 
 KEYS = {
     "patients", "controllers", "scenarios", "seeds", "solvers", "days", "sensitivity", "reference",
-    "model", "path", "safety", "faults",
+    "model", "path", "safety", "faults", "bolus_floor", "bolus_split",
 }  # fmt: skip
 GROUPS = ("adolescent", "adult", "child")
 FILES = ("trace.csv", "metrics.csv", "run.json")
@@ -129,13 +129,28 @@ def parse_sweep(text: str, source: str = "sweep") -> SweepSpec:
     safety = table.get("safety", False)
     if not isinstance(safety, bool):
         raise InputError("sweep.safety", f"{safety!r}: true or false")
+    floor = table.get("bolus_floor", "off")
+    if floor == "off":
+        floor = 0.0
+    elif not (isinstance(floor, int | float) and not isinstance(floor, bool) and 40 <= floor <= 300):
+        raise InputError("sweep.bolus_floor", f"{floor!r}: 'off' or a glucose in [40, 300] mg/dl")
+    elif not safety:
+        raise InputError("sweep.bolus_floor", "the bolus gate is part of the safety layer: set safety = true")
+    split = table.get("bolus_split", 1.0)
+    if not (isinstance(split, int | float) and not isinstance(split, bool) and 0.01 <= split <= 1.0):
+        raise InputError("sweep.bolus_split", f"{split!r}: the fraction given at once, in [0.01, 1]")
+    if split < 1.0 and not safety:
+        raise InputError("sweep.bolus_split", "the split is part of the safety layer: set safety = true")
     fault_specs = [FaultSpec.parse(f) for f in _list(table, "faults", ["none"], str)]
     import cvxpy as cp
 
     for s in solvers:
         if s not in cp.installed_solvers():
             raise InputError("sweep.solvers", f"{s!r}: installed are {', '.join(cp.installed_solvers())}")
-    settings = ControllerConfig(reference_mg_dl=ref, model=model, safety=SafetyConfig(enabled=safety))
+    safety_cfg = SafetyConfig(
+        enabled=safety, bolus_fasting_floor_mg_dl=float(floor), bolus_upfront_fraction=float(split)
+    )
+    settings = ControllerConfig(reference_mg_dl=ref, model=model, safety=safety_cfg)
     configs = []
     for patient, controller, scenario, seed, solver, profile, faults in itertools.product(
         patients, controllers, scenarios, seeds, solvers, profiles, fault_specs

@@ -3,6 +3,7 @@ local-process results."""
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import pandas as pd
@@ -11,7 +12,7 @@ from cli_helpers import assert_bad_input, study
 
 from study.errors import InputError
 from study.results import TIMING_COLUMNS
-from study.sweep import parse_sweep, run_sweep
+from study.sweep import load_sweep, parse_sweep, run_sweep
 
 SMALL = """
 [sweep]
@@ -38,6 +39,16 @@ def test_faults_are_a_sweep_axis() -> None:
     assert [bool(c.faults) for c in spec.configs] == [False, True]
 
 
+def test_fault_population_file_pairs_every_patient_with_and_without_faults() -> None:
+    spec = parse_sweep(Path("experiments/faults_population.toml").read_text())
+    assert len(spec.configs) == 60
+    assert {c.patient for c in spec.configs if c.faults} == {c.patient for c in spec.configs if not c.faults}
+    safety = {c.controller_settings.safety for c in spec.configs}
+    assert len(safety) == 1
+    (s,) = safety
+    assert s.enabled and s.bolus_fasting_floor_mg_dl == 90.0 and s.bolus_upfront_fraction == 1.0
+
+
 def test_groups_expand() -> None:
     spec = parse_sweep('[sweep]\npatients = ["child"]\ncontrollers = ["mpc"]\n')
     assert [c.patient for c in spec.configs] == [f"child#{i:03d}" for i in range(1, 11)]
@@ -62,6 +73,10 @@ def test_groups_expand() -> None:
         ("[sweep\n", "sweep"),
         ("[sweep]\nsensitivity = ['nope']\n", "sensitivity"),
         ("[sweep]\nfaults = ['teleport=3']\n", "faults"),
+        ("[sweep]\nsafety = true\nbolus_floor = 10\n", "sweep.bolus_floor"),
+        ("[sweep]\nbolus_floor = 90\n", "sweep.bolus_floor"),  # the gate needs the safety layer
+        ("[sweep]\nsafety = true\nbolus_split = 0\n", "sweep.bolus_split"),
+        ("[sweep]\nbolus_split = 0.5\n", "sweep.bolus_split"),
     ],
 )
 def test_bad_sweep_names_the_key(text: str, field: str) -> None:
@@ -114,3 +129,28 @@ def test_cli_sweep_bad_input(tmp_path: Path) -> None:
     assert_bad_input(study("sweep", str(good), "--dask", "nowhere", "--out", str(tmp_path / "o")), "dask")
     assert_bad_input(study("sweep", str(good), "--jobs", "0", "--out", str(tmp_path / "o")), "jobs")
     assert not (tmp_path / "o").exists()
+
+
+def test_fault_population_report_pairs_and_judges_each_patient(tmp_path: Path) -> None:
+    """The report of a real (1-day, 2-patient) fault sweep: one row per patient, faulted beside
+    fault-free, the criterion judged from the two, and every command checked in the traces."""
+    from paper_figures.faults_population_report import bad_commands, main, per_patient
+
+    text = (
+        '[sweep]\npatients = ["adult#001", "child#001"]\ncontrollers = ["gp-mpc"]\ndays = 1\n'
+        'model = "per-patient"\npath = "native"\nsafety = true\nbolus_floor = 90\n'
+        'faults = ["none", "meal_phantom=2,cgm_gap=5"]\n'
+    )
+    (tmp_path / "s.toml").write_text(text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        run_sweep(load_sweep(tmp_path / "s.toml"), tmp_path / "r", jobs=1)
+    summary = pd.read_csv(tmp_path / "r" / "summary.csv", keep_default_na=False)
+    table = per_patient(summary)
+    assert list(table.patient) == ["adult#001", "child#001"]
+    for _, row in table.iterrows():
+        holds = row["<54 % faulted"] <= row["<54 % fault-free"] + 0.5
+        assert row.holds == ("yes" if holds else "no")
+    assert bad_commands(tmp_path / "r", summary.key.astype(str).tolist()) == 0
+    assert main(["--results", str(tmp_path / "r"), "--out", str(tmp_path / "b")]) == 0
+    assert "of 2** patients" in (tmp_path / "b" / "REPORT.md").read_text()
