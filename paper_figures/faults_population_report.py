@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         f"- {len(table)} patients, {len(summary)} runs; {mach['cpu']}, {mach['cores']} cores; "
         + ", ".join(f"{k} {x}" for k, x in v.items()),
         f"- faults: `{summary[summary.faults != 'none'].faults.iloc[0]}`",
-        "- GP-MPC, safety layer, per-patient model, glucose-gated meal bolus (floor 90 mg/dl), "
+        "- GP-MPC, safety layer, per-patient model, glucose-gated meal bolus (floor 70 mg/dl), "
         "each patient's own fasting glucose as reference", "",
         f"Criterion (issue 7: time < 54 faulted at most {MARGIN_PP} pp above fault-free) holds for "
         f"**{n_ok} of {len(table)}** patients; fails for {', '.join(failing.patient) or 'none'}. "

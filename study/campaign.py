@@ -3,7 +3,7 @@ fault kind injected, against the same runs without faults.
 
 The controller as it would be set up for each patient: the per-patient model (the paper's model is
 adult#001's; child#001's insulin gain is 5.9 times it) and the glucose-gated meal bolus
-(``bolus_fasting_floor_mg_dl`` 90, :class:`study.safety.BolusGuard`), which is what protects
+(``bolus_fasting_floor_mg_dl`` 70, :class:`study.safety.BolusGuard`), which is what protects
 against meals announced but not eaten. A third run per patient, fault-free without the gate, shows
 what the gate costs when every announcement is right.
 
@@ -36,11 +36,13 @@ SPEC = FaultSpec.parse(
 U_MAX = 0.1
 
 
-#: the safety layer as shipped, plus the glucose-gated meal bolus. Floor 90 mg/dl, measured over
-#: seeds 1-3 on the three patients: time < 54 0.00 % faulted and fault-free at 70, 90 and 110;
-#: < 70 up to 1.9 % faulted at 70 and up to 1.24 % at 90; fault-free 70-180 on adult#001 84.5 /
-#: 81.1 / 73.6 % (seed 1) at 70 / 90 / 110, so 90 is the compromise.
-SAFETY = SafetyConfig(bolus_fasting_floor_mg_dl=90.0)
+#: the safety layer as shipped, plus the glucose-gated meal bolus with its floor at the suspend
+#: threshold, 70 mg/dl (Loop's rule for boluses, applied to the glucose the meal accounts for).
+#: Measured on seeds 1-2, three patients: time < 54 0.00 % faulted and fault-free at 70 and 90;
+#: < 70 faulted up to 2.3 % at 70, 0.45 % at 90; fault-free 70-180 adult#001 83.8 / 74.7 % and
+#: adolescent#001 99.4 / 91.7 % at 70 / 90. On all 30 patients the < 54 criterion held for 25 at
+#: 70 and 26 at 90, with mean fault-free 70-180 53.8 and 51.0 %: 70 is the better balance.
+SAFETY = SafetyConfig(bolus_fasting_floor_mg_dl=70.0)
 
 
 def _config(patient: str, faulted: bool, gated: bool = True) -> ClosedLoopConfig:

@@ -152,7 +152,7 @@ def run_closed_loop(
     plant_s = 0.0
     held: dict[int, float] = {}
     drop = bolus_drop_per_unit(cfg.patient) if ccfg.safety.bolus_fasting_floor_mg_dl > 0 else math.inf
-    boluses = BolusGuard(ccfg.safety, TS_MIN, drop)
+    boluses = BolusGuard(ccfg.safety, TS_MIN, drop, params.Gb)
     for t in range(minutes):
         if t % TS_MIN == 0:
             clock[0] = t

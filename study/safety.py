@@ -23,16 +23,17 @@
   (15) since, i.e. the meal is being absorbed; otherwise the rest is withheld and logged, and the
   meal is taken out of the controller model (it was not eaten, so the MPC must not dose for it);
 * glucose gate (``bolus_fasting_floor_mg_dl`` > 0): the units given for a meal never exceed what
-  the current glucose can absorb without food, ``(CGM - floor) / drop per unit``; before the
-  confirmation and, after it, as the meal raises glucose (details in :class:`BolusGuard`).
+  the glucose the meal accounts for can absorb without food, ``(G_meal - floor) / drop per unit``;
+  before the confirmation and, after it, as the meal raises glucose (details in
+  :class:`BolusGuard`; the campaign's floor is the suspend threshold, 70 mg/dl).
 
 Why: a meal announced but not eaten, or announced too large, otherwise delivers a meal bolus into a
 patient without the food, which no basal suspension can undo (measured on adult#001 with 7 such
 meals a week: time < 54 mg/dl 1.2 % against 0.0 % fault-free; on child#001, whose plant drops
-101 mg/dl per unit, the split alone left 8.5 % against 0.0 %, the gate at 90 mg/dl 0.00 %).
+101 mg/dl per unit, the split alone left 8.5 % against 0.0 %, the gate at 70 mg/dl 0.00 %).
 Why opt-in: both cost post-meal control when meals are announced correctly (fault-free GP-MPC,
 70-180 mg/dl, adult#001 ``paper``: 85.2 % without, 68.3 % with the 0.6 split; per-patient model:
-85.8 % without, 81.1 % with the gate at 90 mg/dl; child#001 72.8 % and 63.8 %).
+85.8 % without, 83.8 % with the gate at 70 mg/dl; child#001 72.8 % and 63.6 %).
 
 Each intervention is returned with its reason, for the trace.
 """
@@ -151,33 +152,54 @@ class BolusGuard:
     """Split meal bolus with a confirmation (see module docstring).
 
     ``drop_per_unit_mg_dl`` is the patient's glucose drop per unit of bolus insulin without food
-    (mg/dl/U; see :func:`study.patient_gain.bolus_drop_per_unit`). With
-    ``bolus_fasting_floor_mg_dl`` > 0 the meal's bolus is also gated by glucose: at every tick the
-    units given for the meal so far stay within what the current glucose can absorb without food,
+    (mg/dl/U; see :func:`study.patient_gain.bolus_drop_per_unit`), ``fasting_mg_dl`` the
+    patient's fasting glucose. With ``bolus_fasting_floor_mg_dl`` > 0 the meal's bolus is also
+    gated by glucose: at every tick the units given for the meal so far stay within what the
+    glucose the meal itself accounts for can absorb without food,
 
-        given <= max(0, CGM - floor) / drop_per_unit,
+        given <= max(0, G_meal - floor) / drop_per_unit,
+        G_meal = min(CGM, min(CGM_0, G_fasting) + max(0, CGM - CGM_0)),
 
-    before the confirmation (the upfront part) and after it (the rest comes as the meal raises
-    glucose, until ``bolus_release_window_min`` after the announcement; what is left then is
-    withheld and logged). Why after it too: the CGM's noise (SD 11.7 mg/dl, autocorrelated over
-    tens of minutes) passes a 15 mg/dl rise test for some meals not eaten (seen on child#001: a
-    +37 mg/dl CGM rise over 30 min while the blood glucose rose 5 mg/dl), and a child's full
-    remainder then costs 190 mg/dl.
+    ``CGM_0`` the reading at the announcement: before the confirmation (the upfront part) and
+    after it (the rest comes as the meal raises glucose, until ``bolus_release_window_min`` after
+    the announcement; what is left then is withheld and logged). Why after the confirmation too:
+    the CGM's noise (SD 11.7 mg/dl, autocorrelated over tens of minutes) passes a 15 mg/dl rise
+    test for some meals not eaten (seen on child#001: a +37 mg/dl CGM rise over 30 min while the
+    blood glucose rose 5 mg/dl), and a child's full remainder then costs 190 mg/dl. Why only the
+    meal's own rise (G_meal, not the CGM): glucose already high at the announcement is the
+    controller's to correct, and counting it let a meal announced but not eaten after a forgotten
+    one through in full (adolescent#002: 13 U at 271 mg/dl took it to 27; the plant's response at
+    high glucose is larger than the drop per unit measured at basal). Measured on all 30
+    patients with the campaign's faults and the floor at 90: the < 54 criterion held for 22 with
+    the CGM, 26 with G_meal; fault-free 70-180 fell 3.8 pp on average (adult#001 81.1 -> 74.7 %).
     """
 
-    def __init__(self, cfg: SafetyConfig, ts_min: float, drop_per_unit_mg_dl: float = math.inf) -> None:
+    def __init__(
+        self,
+        cfg: SafetyConfig,
+        ts_min: float,
+        drop_per_unit_mg_dl: float = math.inf,
+        fasting_mg_dl: float = math.inf,
+    ) -> None:
+        self.fasting = fasting_mg_dl
         self.cfg = cfg
         self.ts = ts_min
         self.drop_per_unit = drop_per_unit_mg_dl
         self._pending: list[_Deferred] = []
 
-    def _room(self, cgm_mg_dl: float, given: float) -> float:
+    def _room(self, cgm_mg_dl: float, given: float, before: float = math.nan) -> float:
         """Units that may still go in now for a meal that has had ``given`` (inf without a floor)."""
         floor = self.cfg.bolus_fasting_floor_mg_dl
         if floor <= 0:
             return math.inf
         if not math.isfinite(cgm_mg_dl):  # no reading: nothing until there is one
             return 0.0
+        if math.isfinite(before):
+            # only the meal's own rise counts: glucose already high when it is announced is the
+            # controller's to correct, not the meal bolus's
+            cgm_mg_dl = min(cgm_mg_dl, min(before, self.fasting) + max(cgm_mg_dl - before, 0.0))
+        else:
+            cgm_mg_dl = min(cgm_mg_dl, self.fasting)
         return max(max(cgm_mg_dl - floor, 0.0) / self.drop_per_unit - given, 0.0)
 
     def announce(self, time_min: int, units: float, cgm_mg_dl: float, grams: float = 0.0) -> float:
@@ -209,7 +231,7 @@ class BolusGuard:
                     reason, not_eaten, at_out = "bolus_withheld_no_rise", d.grams, d.at
                     continue
                 d.confirmed = True
-            release = min(d.rest, self._room(cgm_mg_dl, d.given))
+            release = min(d.rest, self._room(cgm_mg_dl, d.given, d.before))
             d.rest -= release
             d.given += release
             units += release

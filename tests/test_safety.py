@@ -91,6 +91,13 @@ def test_gated_bolus_gives_what_glucose_can_absorb_and_the_rest_as_it_rises() ->
     assert g.due(430, 150.0)[:2] == (0.0, "bolus_withheld_no_cgm")
 
 
+def test_gate_gives_no_credit_for_glucose_already_high_at_the_announcement() -> None:
+    g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=10.0, fasting_mg_dl=140.0)
+    assert g.announce(0, 13.0, 271.0, 90.0) == pytest.approx(5.0)  # (140 - 90) / 10, not 18.1
+    assert g.due(30, 300.0)[0] == pytest.approx(2.9)  # rise 29: (140 + 29 - 90) / 10 - 5
+    assert g.due(35, 250.0)[0] == 0.0  # below the announcement's reading: no more
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     units=st.floats(0.1, 20.0),

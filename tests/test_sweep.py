@@ -46,7 +46,7 @@ def test_fault_population_file_pairs_every_patient_with_and_without_faults() -> 
     safety = {c.controller_settings.safety for c in spec.configs}
     assert len(safety) == 1
     (s,) = safety
-    assert s.enabled and s.bolus_fasting_floor_mg_dl == 90.0 and s.bolus_upfront_fraction == 1.0
+    assert s.enabled and s.bolus_fasting_floor_mg_dl == 70.0 and s.bolus_upfront_fraction == 1.0
 
 
 def test_groups_expand() -> None:
