@@ -42,10 +42,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     load_patient(args.patient)
     load_profile(args.sensitivity)
+    fraction, floor = _fraction(args.split_bolus), _bolus_floor(args.bolus_floor)
+    if args.safety == "off":  # the bolus guards belong to the safety layer: off would ignore them
+        if floor > 0:
+            raise InputError("bolus-floor", "the bolus gate is part of the safety layer: drop --safety off")
+        if fraction < 1.0:
+            raise InputError("split-bolus", "the split is part of the safety layer: drop --safety off")
     safety = SafetyConfig(
-        enabled=args.safety == "on",
-        bolus_upfront_fraction=_fraction(args.split_bolus),
-        bolus_fasting_floor_mg_dl=_bolus_floor(args.bolus_floor),
+        enabled=args.safety == "on", bolus_upfront_fraction=fraction, bolus_fasting_floor_mg_dl=floor
     )
     cfg = ClosedLoopConfig(
         patient=args.patient,

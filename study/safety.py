@@ -187,20 +187,18 @@ class BolusGuard:
         self.drop_per_unit = drop_per_unit_mg_dl
         self._pending: list[_Deferred] = []
 
-    def _room(self, cgm_mg_dl: float, given: float, before: float = math.nan) -> float:
-        """Units that may still go in now for a meal that has had ``given`` (inf without a floor)."""
+    def _room(self, cgm_mg_dl: float, before: float, given: float) -> float:
+        """Units that may still go in now for a meal announced at reading ``before`` that has had
+        ``given`` (inf without a floor)."""
         floor = self.cfg.bolus_fasting_floor_mg_dl
         if floor <= 0:
             return math.inf
-        if not math.isfinite(cgm_mg_dl):  # no reading: nothing until there is one
+        if not (math.isfinite(cgm_mg_dl) and math.isfinite(before)):  # nothing without readings
             return 0.0
-        if math.isfinite(before):
-            # only the meal's own rise counts: glucose already high when it is announced is the
-            # controller's to correct, not the meal bolus's
-            cgm_mg_dl = min(cgm_mg_dl, min(before, self.fasting) + max(cgm_mg_dl - before, 0.0))
-        else:
-            cgm_mg_dl = min(cgm_mg_dl, self.fasting)
-        return max(max(cgm_mg_dl - floor, 0.0) / self.drop_per_unit - given, 0.0)
+        # only the meal's own rise counts: glucose already high when it is announced is the
+        # controller's to correct, not the meal bolus's
+        g_meal = min(cgm_mg_dl, min(before, self.fasting) + max(cgm_mg_dl - before, 0.0))
+        return max(max(g_meal - floor, 0.0) / self.drop_per_unit - given, 0.0)
 
     def announce(self, time_min: int, units: float, cgm_mg_dl: float, grams: float = 0.0) -> float:
         """Units to deliver now for a meal bolus of ``units`` announced at ``time_min``."""
@@ -208,7 +206,7 @@ class BolusGuard:
         guarded = cfg.bolus_upfront_fraction < 1.0 or cfg.bolus_fasting_floor_mg_dl > 0
         if units <= 0 or not cfg.enabled or not guarded:
             return units
-        now = min(units * cfg.bolus_upfront_fraction, self._room(cgm_mg_dl, 0.0))
+        now = min(units * cfg.bolus_upfront_fraction, self._room(cgm_mg_dl, cgm_mg_dl, 0.0))
         self._pending.append(_Deferred(units - now, cgm_mg_dl, grams, time_min, now))
         return now
 
@@ -231,7 +229,7 @@ class BolusGuard:
                     reason, not_eaten, at_out = "bolus_withheld_no_rise", d.grams, d.at
                     continue
                 d.confirmed = True
-            release = min(d.rest, self._room(cgm_mg_dl, d.given, d.before))
+            release = min(d.rest, self._room(cgm_mg_dl, d.before, d.given))
             d.rest -= release
             d.given += release
             units += release

@@ -173,6 +173,8 @@ def test_cli_run_options_reach_the_run(tmp_path: Path) -> None:
         (["--controller", "mpc", "--path", "gpu"], "path"),
         (["--controller", "mpc", "--path", "native", "--solver", "SCS"], "path"),
         (["--controller", "mpc", "--safety", "maybe"], "safety"),
+        (["--controller", "mpc", "--safety", "off", "--bolus-floor", "70"], "bolus-floor"),
+        (["--controller", "mpc", "--safety", "off", "--split-bolus", "0.5"], "split-bolus"),
     ],
 )
 def test_cli_run_bad_input(tmp_path: Path, args: list[str], field: str) -> None:
