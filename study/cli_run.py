@@ -183,7 +183,7 @@ def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         "--bolus-floor",
         default="off",
         metavar="MG_DL",
-        help="gate meal boluses so that without food glucose stays above this (e.g. 90; default off)",
+        help="gate meal boluses so that without food glucose stays above this (e.g. 70; default off)",
     )
     run.add_argument(
         "--path",
