@@ -70,7 +70,7 @@ faults-population: build/faults_population/REPORT.md
 
 # Fault campaign (issue 7)
 campaign: $(STAMP)
-	$(PY) -m study.campaign
+	$(PY) -m study.experiments.campaign
 
 # The golden metrics are written by this rule only (tests/golden/paper_metrics.csv).
 golden: $(RESULTS) paper_figures/make_golden.py | $(STAMP)

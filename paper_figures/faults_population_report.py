@@ -19,9 +19,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from paper_figures.tables import markdown
-from study.atomic import write_text
-from study.provenance import machine, package_versions
+from study.common.atomic import write_text
+from study.common.provenance import machine, package_versions
+from study.common.report import markdown
 
 #: the pump's limit (U/min), as in the campaign
 U_MAX = 0.1

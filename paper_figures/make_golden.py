@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import pandas as pd
 
-from paper_figures.experiments import RUNS
 from paper_figures.paths import GOLDEN, run_dir
-from study.atomic import write_csv
+from study.common.atomic import write_csv
+from study.experiments.paper import RUNS
 
 #: metric -> (atol, why)
 TOLERANCES = {

@@ -14,10 +14,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import pandas as pd
 
-from study.atomic import write_csv
-from study.patients import load_patient
-from study.scenario import Bolus, Meal
-from study.simulate import OpenLoopConfig, simulate_open_loop
+from study.common.atomic import write_csv
+from study.patient.patients import load_patient
+from study.sim.open_loop import OpenLoopConfig, simulate_open_loop
+from study.sim.scenario import Bolus, Meal
 
 
 def demo_config() -> OpenLoopConfig:

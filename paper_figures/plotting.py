@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 from paper_figures.paths import BUILD, MATPLOTLIBRC, run_dir
-from study.results import read_trace
+from study.sim.results import read_trace
 
 plt.style.use(str(MATPLOTLIBRC))
 

@@ -20,11 +20,11 @@ import pandas as pd
 from scipy.stats import wilcoxon
 
 from paper_figures.paths import MATPLOTLIBRC
-from paper_figures.tables import markdown
-from study.atomic import write_text
-from study.lunze import discretise
-from study.patient_gain import insulin_gain
-from study.provenance import machine, package_versions
+from study.common.atomic import write_text
+from study.common.provenance import machine, package_versions
+from study.common.report import markdown
+from study.control.lunze import discretise
+from study.patient.gain import insulin_gain
 
 plt.style.use(str(MATPLOTLIBRC))
 COLORS = {"mpc": "tab:blue", "gp-mpc": "tab:red"}

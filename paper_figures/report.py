@@ -12,8 +12,8 @@ import pandas as pd
 
 from paper_figures.paths import BUILD
 from paper_figures.plotting import load_run
-from study.atomic import write_text
-from study.provenance import machine, package_versions
+from study.common.atomic import write_text
+from study.common.provenance import machine, package_versions
 
 
 def _claims(mpc, gp) -> list[tuple[str, bool, str]]:  # type: ignore[no-untyped-def]

@@ -18,11 +18,11 @@ import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from paper_figures.experiments import RUNS, experiment_config, result_key
 from paper_figures.paths import run_dir
-from study.atomic import write_json
-from study.loop import run_closed_loop
-from study.results import write_run
+from study.common.atomic import write_json
+from study.experiments.paper import RUNS, experiment_config, result_key
+from study.sim.loop import run_closed_loop
+from study.sim.results import write_run
 
 FILES = ("trace.csv", "metrics.csv", "run.json")
 

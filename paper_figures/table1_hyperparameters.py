@@ -7,7 +7,7 @@ import pandas as pd
 from paper_figures.paper_values import TABLE_I
 from paper_figures.plotting import load_run
 from paper_figures.tables import write_table
-from study.gp import GPHyperparameters, fit_theta_lp, log_marginal_likelihood
+from study.control.gp import GPHyperparameters, fit_theta_lp, log_marginal_likelihood
 
 UNITS = {"theta": "1", "period_min": "min", "l_p": "1", "l_e_min": "min", "sigma_n": "1"}
 SYMBOLS = {"theta": "theta", "period_min": "lambda", "l_p": "l_P", "l_e_min": "l_E", "sigma_n": "sigma_n"}

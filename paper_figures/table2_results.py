@@ -6,8 +6,8 @@ from paper_figures.paper_values import TABLE_II
 from paper_figures.paths import BUILD
 from paper_figures.plotting import load_run
 from paper_figures.tables import write_table
-from study.atomic import write_csv
-from study.metrics import METRICS
+from study.common.atomic import write_csv
+from study.sim.metrics import METRICS
 
 COLUMNS = (
     ("day_and_night", "mpc"),

@@ -7,15 +7,8 @@ from pathlib import Path
 import pandas as pd
 
 from paper_figures.paths import BUILD
-from study.atomic import write_csv, write_text
-
-
-def markdown(frame: pd.DataFrame) -> str:
-    """A GitHub-flavoured Markdown table of ``frame`` (all cells as text)."""
-    cols = [str(c) for c in frame.columns]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in frame.itertuples(index=False)]
-    return "\n".join(lines) + "\n"
+from study.common.atomic import write_csv, write_text
+from study.common.report import markdown
 
 
 def write_table(frame: pd.DataFrame, name: str, title: str, out: Path = BUILD) -> None:

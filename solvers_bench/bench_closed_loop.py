@@ -12,8 +12,8 @@ import statistics
 import warnings
 from dataclasses import replace
 
-from paper_figures.experiments import experiment_config
-from study.loop import run_closed_loop
+from study.experiments.paper import experiment_config
+from study.sim.loop import run_closed_loop
 
 
 def main() -> None:

@@ -10,9 +10,9 @@ import argparse
 import statistics
 import time
 
-from study.patients import load_patient
-from study.scenario import Bolus, Meal
-from study.simulate import OpenLoopConfig, simulate_open_loop
+from study.patient.patients import load_patient
+from study.sim.open_loop import OpenLoopConfig, simulate_open_loop
+from study.sim.scenario import Bolus, Meal
 
 #: (minute of day, grams): breakfast, lunch, dinner.
 DAILY_MEALS = ((8 * 60, 50.0), (13 * 60, 80.0), (19 * 60, 70.0))

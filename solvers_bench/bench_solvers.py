@@ -31,15 +31,15 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from paper_figures.tables import markdown
-from solvers_bench.native import NativeCFTOC, available, residuals
 from solvers_bench.profiles import PROFILES, cvxpy_options, native_settings
-from study.atomic import write_csv, write_text
-from study.cftoc import CFTOC, CFTOCConfig
-from study.controller import ControllerConfig
-from study.loop import ClosedLoopConfig, run_closed_loop
-from study.provenance import git_commit, machine, package_versions
-from study.safety import SafetyConfig
+from study.common.atomic import write_csv, write_text
+from study.common.provenance import git_commit, machine, package_versions
+from study.common.report import markdown
+from study.control.cftoc import CFTOC, CFTOCConfig
+from study.control.controller import ControllerConfig
+from study.control.native import NativeCFTOC, available, residuals
+from study.safety.layer import SafetyConfig
+from study.sim.loop import ClosedLoopConfig, run_closed_loop
 
 SOLVERS = ("CLARABEL", "PIQP", "PROXQP", "OSQP", "DAQP")
 #: a point succeeds if the status is optimal and (native path) its residuals, scaled by the data,

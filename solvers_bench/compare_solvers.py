@@ -17,8 +17,8 @@ from dataclasses import replace
 
 import pandas as pd
 
-from paper_figures.experiments import experiment_config
-from study.loop import run_closed_loop
+from study.experiments.paper import experiment_config
+from study.sim.loop import run_closed_loop
 
 SOLVERS = ("CLARABEL", "PIQP", "PROXQP", "OSQP")
 CONTROLLERS = ("mpc", "gp-mpc")

@@ -1,5 +1,5 @@
 """Entry point for ``python -m study``."""
 
-from study.cli import main
+from study.cli.main import main
 
 raise SystemExit(main())

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from paper_figures.experiments import RUNS, experiment_config
-from study.loop import ClosedLoopResult, run_closed_loop
+from study.experiments.paper import RUNS, experiment_config
+from study.sim.loop import ClosedLoopResult, run_closed_loop
 
 DATA = Path(__file__).parent / "data"
 

@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 
 from solvers_bench.bench_solvers import SOLVERS, U_TOL, main
-from solvers_bench.native import available
 from solvers_bench.profiles import PROFILES
+from study.control.native import available
 
 
 @pytest.fixture(scope="module")

@@ -8,9 +8,9 @@ import warnings
 import numpy as np
 import pytest
 
-from study.cftoc import CFTOC, CFTOCConfig
-from study.errors import InputError
-from study.lunze import NX, discretise, steady_state_input_gain
+from study.common.errors import InputError
+from study.control.cftoc import CFTOC, CFTOCConfig
+from study.control.lunze import NX, discretise, steady_state_input_gain
 
 MODEL = discretise()
 BASAL = 21.12  # adult#001, mU/min

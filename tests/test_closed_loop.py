@@ -11,10 +11,10 @@ import pandas as pd
 import pytest
 from cli_helpers import assert_bad_input, study
 
-from study.controller import Controller, ControllerConfig, TickInput
-from study.loop import ClosedLoopConfig, ClosedLoopResult, run_closed_loop
-from study.lunze import discretise
-from study.results import TIMING_COLUMNS, TRACE_COLUMNS
+from study.control.controller import Controller, ControllerConfig, TickInput
+from study.control.lunze import discretise
+from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, run_closed_loop
+from study.sim.results import TIMING_COLUMNS, TRACE_COLUMNS
 
 
 def _run(**kw: object) -> ClosedLoopResult:

@@ -8,9 +8,9 @@ import dataclasses
 import pandas as pd
 import pytest
 
-from paper_figures.experiments import RUNS, experiment_config, result_key
 from paper_figures.paths import GOLDEN
-from study.loop import ClosedLoopResult
+from study.experiments.paper import RUNS, experiment_config, result_key
+from study.sim.loop import ClosedLoopResult
 
 GOLD = pd.read_csv(GOLDEN)
 

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import ConstantKernel, ExpSineSquared, Matern, WhiteKernel
 
-from study.gp import GPHyperparameters, IncrementalGP, fit_theta_lp, kernel, log_marginal_likelihood
+from study.control.gp import GPHyperparameters, IncrementalGP, fit_theta_lp, kernel, log_marginal_likelihood
 
 
 def _sklearn(hp: GPHyperparameters) -> GaussianProcessRegressor:

@@ -6,8 +6,16 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from study.lunze import GUT_IN, GUT_OUT, NX, ROW_KIS, continuous_model, discretise, steady_state_input_gain
-from study.patients import load_patient
+from study.control.lunze import (
+    GUT_IN,
+    GUT_OUT,
+    NX,
+    ROW_KIS,
+    continuous_model,
+    discretise,
+    steady_state_input_gain,
+)
+from study.patient.patients import load_patient
 
 
 def test_matrices_as_printed() -> None:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from study.metrics import glucose_metrics, metrics_table, overnight_mask, risk
+from study.sim.metrics import glucose_metrics, metrics_table, overnight_mask, risk
 
 
 def test_hand_computed_percentages_and_moments() -> None:

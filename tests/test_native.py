@@ -10,13 +10,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from solvers_bench.native import ADAPTERS, NativeCFTOC, available, compile_qp, residuals
 from solvers_bench.profiles import cvxpy_options, native_settings
-from study.cftoc import CFTOC, CFTOCConfig
-from study.controller import ControllerConfig
-from study.loop import ClosedLoopConfig, run_closed_loop
-from study.lunze import discretise
-from study.safety import SafetyConfig
+from study.control.cftoc import CFTOC, CFTOCConfig
+from study.control.controller import ControllerConfig
+from study.control.lunze import discretise
+from study.control.native import ADAPTERS, NativeCFTOC, available, compile_qp, residuals
+from study.safety.layer import SafetyConfig
+from study.sim.loop import ClosedLoopConfig, run_closed_loop
 
 MODEL = discretise()
 

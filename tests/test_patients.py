@@ -4,8 +4,8 @@ import dataclasses
 
 import pytest
 
-from study.errors import InputError
-from study.patients import N_STATES, load_patient, patient_names
+from study.common.errors import InputError
+from study.patient.patients import N_STATES, load_patient, patient_names
 
 
 def test_thirty_patients_in_three_groups() -> None:

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from study.patients import load_patient, patient_names
-from study.plant import X_INDEX, Plant
-from study.scenario import Meal, intake_per_minute
+from study.patient.patients import load_patient, patient_names
+from study.patient.plant import X_INDEX, Plant
+from study.sim.scenario import Meal, intake_per_minute
 
 
 def _run_constant(name: str, insulin_factor: float, k_is: float, minutes: int) -> Plant:

@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from study.patients import load_patient
-from study.plant import Plant
-from study.scenario import Meal, intake_per_minute
+from study.patient.patients import load_patient
+from study.patient.plant import Plant
+from study.sim.scenario import Meal, intake_per_minute
 
 REF = pd.read_csv(Path(__file__).parent / "data" / "simglucose_reference.csv")
 

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from study.errors import InputError
-from study.pump import Pump, load_pump
-from study.scenario import Bolus, Meal, intake_per_minute, validate_events
+from study.common.errors import InputError
+from study.devices.pump import Pump, load_pump
+from study.sim.scenario import Bolus, Meal, intake_per_minute, validate_events
 
 
 def test_pump_clips_and_never_passes_nan() -> None:

@@ -11,12 +11,22 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from study.controller import Controller, ControllerConfig, TickInput
-from study.errors import InputError
-from study.faults import KINDS, FaultSpec, FaultyCFTOC, draw_plan
-from study.loop import ClosedLoopConfig, run_closed_loop
-from study.lunze import discretise
-from study.safety import JUMP, MISSING, OK, RANGE, STUCK, BolusGuard, SafetyConfig, SafetyLayer, SensorGuard
+from study.common.errors import InputError
+from study.control.controller import Controller, ControllerConfig, TickInput
+from study.control.lunze import discretise
+from study.safety.layer import (
+    JUMP,
+    MISSING,
+    OK,
+    RANGE,
+    STUCK,
+    BolusGuard,
+    SafetyConfig,
+    SafetyLayer,
+    SensorGuard,
+)
+from study.sim.faults import KINDS, FaultSpec, FaultyCFTOC, draw_plan
+from study.sim.loop import ClosedLoopConfig, run_closed_loop
 
 U_MAX = 0.1
 

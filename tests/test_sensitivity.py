@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from study.errors import InputError
-from study.sensitivity import SensitivityProfile, builtin_profiles, load_profile
+from study.common.errors import InputError
+from study.patient.sensitivity import SensitivityProfile, builtin_profiles, load_profile
 
 
 def test_builtin_profiles_present() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from study.sensor import CGM, SensorParams, load_sensor, noise_sequence
+from study.devices.sensor import CGM, SensorParams, load_sensor, noise_sequence
 
 
 def test_sensor_table_matches_the_issue() -> None:

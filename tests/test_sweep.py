@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 from cli_helpers import assert_bad_input, study
 
-from study.errors import InputError
-from study.results import TIMING_COLUMNS
-from study.sweep import load_sweep, parse_sweep, run_sweep
+from study.common.errors import InputError
+from study.experiments.sweep import load_sweep, parse_sweep, run_sweep
+from study.sim.results import TIMING_COLUMNS
 
 SMALL = """
 [sweep]

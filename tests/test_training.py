@@ -3,8 +3,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from study.lunze import NX, discretise
-from study.training import (
+from study.control.lunze import NX, discretise
+from study.control.training import (
     KEPT,
     MEAL,
     RANGE,

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import chi2
 
-from study.estimator import DisturbanceEstimator
-from study.lunze import NX, discretise
-from study.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
+from study.control.estimator import DisturbanceEstimator
+from study.control.lunze import NX, discretise
+from study.control.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
 
 
 def kalman_step(x, P, F, Q, H, R, y):  # type: ignore[no-untyped-def]
-    """Textbook linear Kalman filter (predict + update), written independently of study.ukf."""
+    """Textbook linear Kalman filter (predict + update), written independently of study.control.ukf."""
     x = F @ x
     P = F @ P @ F.T + Q
     S = H @ P @ H.T + R

@@ -5,7 +5,7 @@
            y_N = 0  (hard terminal),   -u_basal <= u_k <= u_max - u_basal
 
 with ``w_k`` the GP's prediction of ``u_kIS`` and ``u_ss_k = g w_k + h r`` from eq. 7 (``g``, ``h``
-from :func:`study.lunze.steady_state_input_gain`). Units: ``u`` mU/min above basal, ``x`` deviations
+from :func:`study.control.lunze.steady_state_input_gain`). Units: ``u`` mU/min above basal, ``x`` deviations
 from the patient's basal state, ``y = C x - r`` mg/dl above the reference, where
 ``r = reference - Gb`` (0 when the reference is the patient's fasting glucose, the paper's choice).
 The problem is built once with ``cp.Parameter`` for ``x_0`` and ``w`` and is DPP, so a re-solve
@@ -36,8 +36,8 @@ from typing import Literal
 import cvxpy as cp
 import numpy as np
 
-from study.errors import InputError
-from study.lunze import NX, Array, DiscreteLunze, steady_state_input_gain
+from study.common.errors import InputError
+from study.control.lunze import NX, Array, DiscreteLunze, steady_state_input_gain
 
 #: cvxpy statuses after which the solution is applied. Anything else (including
 #: ``optimal_inaccurate`` and ``user_limit``, which cvxpy reports with a solution present) is not.

@@ -7,13 +7,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from study.errors import InputError
-from study.patients import load_patient
-from study.plant import Plant, PlantConfig
-from study.pump import Pump, load_pump
-from study.scenario import Bolus, Meal, intake_per_minute, validate_events
-from study.sensitivity import load_profile
-from study.sensor import CGM, load_sensor
+from study.common.errors import InputError
+from study.devices.pump import Pump, load_pump
+from study.devices.sensor import CGM, load_sensor
+from study.patient.patients import load_patient
+from study.patient.plant import Plant, PlantConfig
+from study.patient.sensitivity import load_profile
+from study.sim.scenario import Bolus, Meal, intake_per_minute, validate_events
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Closed-loop subcommand ``study run``, registered by :mod:`study.cli`."""
+"""Closed-loop subcommand ``study run``, registered by :mod:`study.cli.main`."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import tempfile
 import warnings
 from pathlib import Path
 
-from study.cli import parse_number
-from study.errors import InputError
+from study.cli.main import parse_number
+from study.common.errors import InputError
 
 
 def _reference(text: str) -> float | None:
@@ -32,13 +32,13 @@ def _int_arg(text: str, field: str, lo: int, hi: int) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from study.controller import ControllerConfig
-    from study.faults import FaultSpec
-    from study.loop import ClosedLoopConfig
-    from study.patients import load_patient
-    from study.results import write_run
-    from study.safety import SafetyConfig
-    from study.sensitivity import load_profile
+    from study.control.controller import ControllerConfig
+    from study.patient.patients import load_patient
+    from study.patient.sensitivity import load_profile
+    from study.safety.layer import SafetyConfig
+    from study.sim.faults import FaultSpec
+    from study.sim.loop import ClosedLoopConfig
+    from study.sim.results import write_run
 
     load_patient(args.patient)
     load_profile(args.sensitivity)
@@ -82,13 +82,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if cfg.solver not in cp.installed_solvers():
         raise InputError("solver", f"{args.solver!r}: installed are {', '.join(cp.installed_solvers())}")
     if cfg.qp_path == "native":
-        from solvers_bench.native import ADAPTERS
+        from study.control.native import ADAPTERS
 
         if cfg.solver not in ADAPTERS:
             raise InputError(
                 "path", f"no native path for {cfg.solver}; native solvers: {', '.join(ADAPTERS)}"
             )
-    from study.loop import run_closed_loop
+    from study.sim.loop import run_closed_loop
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -110,7 +110,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from study.sweep import load_sweep, run_sweep
+    from study.experiments.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.config)
     jobs = _int_arg(args.jobs, "jobs", 1, 256) if args.jobs is not None else None
@@ -195,7 +195,7 @@ def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         "--faults",
         default="none",
         metavar="SPEC",
-        help="fault injection, KIND=COUNT,... or all=COUNT (kinds: see study.faults)",
+        help="fault injection, KIND=COUNT,... or all=COUNT (kinds: see study.sim.faults)",
     )
     run.add_argument(
         "--out", required=True, metavar="DIR", help="output folder (trace.csv, metrics.csv, run.json)"

@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from study.cftoc import CFTOCSolution
-from study.errors import InputError
-from study.scenario import Meal
+from study.common.errors import InputError
+from study.control.cftoc import CFTOCSolution
+from study.sim.scenario import Meal
 
 CGM_KINDS = ("cgm_gap", "cgm_jump", "cgm_range", "cgm_stuck")
 SOLVER_KINDS = ("solver_exception", "solver_status", "solver_timeout", "solver_nan")

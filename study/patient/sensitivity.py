@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from study.errors import InputError
+from study.common.errors import InputError
 
 MINUTES_PER_DAY = 1440.0
 

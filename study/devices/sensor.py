@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.interpolate import CubicSpline
 
-from study.errors import InputError
+from study.common.errors import InputError
 
 NOISE_GRID_MIN = 15.0
 

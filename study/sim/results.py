@@ -16,9 +16,9 @@ from typing import Any
 
 import pandas as pd
 
-from study.atomic import write_csv, write_json
-from study.loop import ClosedLoopConfig, ClosedLoopResult
-from study.provenance import git_commit, package_versions
+from study.common.atomic import write_csv, write_json
+from study.common.provenance import git_commit, package_versions
+from study.sim.loop import ClosedLoopConfig, ClosedLoopResult
 
 #: Columns that every trace must have (issue 3), with their units in the README.
 TRACE_COLUMNS = (

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from study.errors import require_positive
-from study.lunze import NX, Array, DiscreteLunze
-from study.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
+from study.common.errors import require_positive
+from study.control.lunze import NX, Array, DiscreteLunze
+from study.control.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
 
 
 @dataclass(frozen=True)

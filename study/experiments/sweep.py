@@ -2,7 +2,7 @@
 run in local processes or on a Dask cluster, each stored at once under its configuration hash.
 
 A sweep is a TOML file with one ``[sweep]`` table (see ``experiments/population.toml``). Unknown
-keys and bad values are an :class:`~study.errors.InputError` naming the key. ``run_sweep`` skips
+keys and bad values are an :class:`~study.common.errors.InputError` naming the key. ``run_sweep`` skips
 runs whose folder already holds a complete result with the same key, so an interrupted sweep
 resumes where it stopped and a rerun recomputes nothing; results are the same whichever executor
 ran them, because each run is a deterministic function of its configuration.
@@ -24,15 +24,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from study.controller import ControllerConfig
-from study.errors import InputError
-from study.faults import FaultSpec
-from study.loop import ClosedLoopConfig, run_closed_loop
-from study.patients import patient_names
-from study.results import result_key, write_run
-from study.safety import SafetyConfig
-from study.scenario import SCENARIOS
-from study.sensitivity import load_profile
+from study.common.errors import InputError
+from study.control.controller import ControllerConfig
+from study.patient.patients import patient_names
+from study.patient.sensitivity import load_profile
+from study.safety.layer import SafetyConfig
+from study.sim.faults import FaultSpec
+from study.sim.loop import ClosedLoopConfig, run_closed_loop
+from study.sim.results import result_key, write_run
+from study.sim.scenario import SCENARIOS
 
 KEYS = {
     "patients", "controllers", "scenarios", "seeds", "solvers", "days", "sensitivity", "reference",
@@ -335,7 +335,7 @@ def write_summary(out: Path, index: list[dict[str, Any]]) -> None:
     """``summary.csv``: one row per stored run with its labels and every metric (window:metric)."""
     import pandas as pd
 
-    from study.atomic import write_csv
+    from study.common.atomic import write_csv
 
     rows = []
     for entry in index:

@@ -39,7 +39,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
-from study.cftoc import CFTOC, CFTOCSolution
+from study.control.cftoc import CFTOC, CFTOCSolution
 
 Array = npt.NDArray[np.float64]
 INF = 1e20
@@ -511,7 +511,7 @@ def residuals(qp: CompiledQP, q: Array, b: Array, g: Array, res: NativeResult) -
 
 @dataclass
 class NativeCFTOC:
-    """Drop-in for :class:`study.cftoc.CFTOC` solving through a native adapter.
+    """Drop-in for :class:`study.control.cftoc.CFTOC` solving through a native adapter.
 
     ``solve(x0, w)`` evaluates the compiled parameter map, updates the solver, warm-starts it from
     the previous solution shifted by one step, solves, and checks the status.

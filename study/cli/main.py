@@ -13,7 +13,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import NoReturn
 
-from study.errors import InputError
+from study.common.errors import InputError
 
 EXIT_USAGE = 2
 
@@ -101,9 +101,9 @@ def _positive_float(field: str) -> Callable[[str], float]:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from study.atomic import check_writable, write_csv
-    from study.scenario import Bolus, Meal
-    from study.simulate import OpenLoopConfig, simulate_open_loop
+    from study.common.atomic import check_writable, write_csv
+    from study.sim.open_loop import OpenLoopConfig, simulate_open_loop
+    from study.sim.scenario import Bolus, Meal
 
     meals = tuple(Meal(*parse_event(m, "meal")) for m in args.meal)
     boluses = tuple(Bolus(*parse_event(b, "bolus")) for b in args.bolus)
@@ -129,7 +129,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_patients(args: argparse.Namespace) -> int:
-    from study.patients import load_patient, patient_names
+    from study.patient.patients import load_patient, patient_names
 
     print("name,BW_kg,Gb_mg_dl,basal_U_per_min,CR_g_per_U")
     for n in patient_names():
@@ -139,7 +139,7 @@ def _cmd_patients(args: argparse.Namespace) -> int:
 
 
 def _cmd_profiles(args: argparse.Namespace) -> int:
-    from study.sensitivity import builtin_profiles
+    from study.patient.sensitivity import builtin_profiles
 
     for name, prof in builtin_profiles().items():
         nodes = ", ".join(f"{h:05.2f}h:{v:g}" for h, v in zip(prof.hours, prof.levels, strict=True))
@@ -190,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     prof = sub.add_parser("profiles", help="list the named insulin-sensitivity profiles")
     prof.set_defaults(func=_cmd_profiles)
 
-    from study.cli_run import add_run_commands
+    from study.cli.run import add_run_commands
 
     add_run_commands(sub)
     return parser

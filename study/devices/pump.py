@@ -8,7 +8,7 @@ import math
 from dataclasses import dataclass
 from importlib import resources
 
-from study.errors import InputError
+from study.common.errors import InputError
 
 
 @dataclass(frozen=True)

@@ -19,19 +19,19 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
-from study.controller import Controller, ControllerConfig, TickInput
-from study.errors import InputError
-from study.faults import FaultSpec, FaultyCFTOC, apply_meal_faults, draw_plan
-from study.lunze import discretise
-from study.metrics import metrics_table
-from study.patient_gain import bolus_drop_per_unit
-from study.patients import load_patient
-from study.plant import Plant, PlantConfig
-from study.pump import Pump, load_pump
-from study.safety import BolusGuard
-from study.scenario import SCENARIOS, Meal, intake_per_minute, scenario_meals
-from study.sensitivity import load_profile
-from study.sensor import CGM, load_sensor
+from study.common.errors import InputError
+from study.control.controller import Controller, ControllerConfig, TickInput
+from study.control.lunze import discretise
+from study.devices.pump import Pump, load_pump
+from study.devices.sensor import CGM, load_sensor
+from study.patient.gain import bolus_drop_per_unit
+from study.patient.patients import load_patient
+from study.patient.plant import Plant, PlantConfig
+from study.patient.sensitivity import load_profile
+from study.safety.layer import BolusGuard
+from study.sim.faults import FaultSpec, FaultyCFTOC, apply_meal_faults, draw_plan
+from study.sim.metrics import metrics_table
+from study.sim.scenario import SCENARIOS, Meal, intake_per_minute, scenario_meals
 
 TS_MIN = 5
 
@@ -115,14 +115,14 @@ def run_closed_loop(
     reference = params.Gb if ccfg.reference_mg_dl is None else ccfg.reference_mg_dl
     scale = 1.0
     if ccfg.model == "per-patient":
-        from study.patient_gain import insulin_gain
+        from study.patient.gain import insulin_gain
 
         scale = insulin_gain(params.name) / discretise().dc_gain
     model = discretise(TS_MIN, params.Vg, params.BW, scale)
     controller = Controller(model, params.basal_u_per_min, params.Gb, reference, ccfg)
     if cfg.qp_path == "native":
-        # the fast path is compiled from the controller's own cvxpy problem (solvers_bench.native)
-        from solvers_bench.native import NativeCFTOC
+        # the fast path is compiled from the controller's own cvxpy problem (study.control.native)
+        from study.control.native import NativeCFTOC
 
         controller.cftoc = NativeCFTOC(controller.cftoc, cfg.solver, dict(cfg.native_settings))  # type: ignore[assignment]
     clock = [0]

@@ -32,7 +32,7 @@ from scipy.linalg import cho_solve
 from scipy.linalg.blas import dtrsv
 from scipy.optimize import minimize
 
-from study.errors import require_positive
+from study.common.errors import require_positive
 
 Array = npt.NDArray[np.float64]
 

@@ -14,7 +14,7 @@ import functools
 from dataclasses import dataclass
 from importlib import resources
 
-from study.errors import InputError
+from study.common.errors import InputError
 
 #: Number of states of the Dalla Man model as simglucose orders them.
 N_STATES = 13

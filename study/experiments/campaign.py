@@ -3,13 +3,13 @@ fault kind injected, against the same runs without faults.
 
 The controller as it would be set up for each patient: the per-patient model (the paper's model is
 adult#001's; child#001's insulin gain is 5.9 times it) and the glucose-gated meal bolus
-(``bolus_fasting_floor_mg_dl`` 70, :class:`study.safety.BolusGuard`), which is what protects
+(``bolus_fasting_floor_mg_dl`` 70, :class:`study.safety.layer.BolusGuard`), which is what protects
 against meals announced but not eaten. A third run per patient, fault-free without the gate, shows
 what the gate costs when every announcement is right.
 
 Prints a Markdown table: per patient the faults injected by kind (events), crashes, non-finite or
 out-of-range pump commands, the commands' sources, and time < 54 / < 70 / 70-180 mg/dl of the
-faulted and fault-free runs. Usage: ``python -m study.campaign [--jobs 2]``.
+faulted and fault-free runs. Usage: ``python -m study.experiments.campaign [--jobs 2]``.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from typing import Any
 
-from study.faults import KINDS, FaultSpec
-from study.loop import ClosedLoopConfig, run_closed_loop
-from study.safety import SafetyConfig
+from study.safety.layer import SafetyConfig
+from study.sim.faults import KINDS, FaultSpec
+from study.sim.loop import ClosedLoopConfig, run_closed_loop
 
 PATIENTS = ("adult#001", "adolescent#001", "child#001")
 #: 20 of every sensor and solver fault per run; 7 of each meal fault per run (21 meals a week, each

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from study.lunze import GUT_IN, GUT_OUT, ROW_KIS, Array, DiscreteLunze
+from study.control.lunze import GUT_IN, GUT_OUT, ROW_KIS, Array, DiscreteLunze
 
 KEPT, MEAL, RANGE = "kept", "meal", "range"
 

@@ -28,7 +28,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from study.patients import PatientParams
+from study.patient.patients import PatientParams
 
 #: simglucose's meal-eating rate, g/min.
 EAT_RATE_G_PER_MIN = 5.0

@@ -20,12 +20,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from study.cftoc import CFTOC, CFTOCConfig, CFTOCSolution
-from study.estimator import DisturbanceEstimator, FilterConfig
-from study.gp import GPHyperparameters, IncrementalGP
-from study.lunze import GUT_IN, GUT_OUT, Array, DiscreteLunze
-from study.safety import OK, SafetyConfig, SafetyLayer, SensorGuard
-from study.training import KEPT, AnnouncedMealAppearance, TrainingConfig, TrainingPoint, classify, extract
+from study.control.cftoc import CFTOC, CFTOCConfig, CFTOCSolution
+from study.control.estimator import DisturbanceEstimator, FilterConfig
+from study.control.gp import GPHyperparameters, IncrementalGP
+from study.control.lunze import GUT_IN, GUT_OUT, Array, DiscreteLunze
+from study.control.training import (
+    KEPT,
+    AnnouncedMealAppearance,
+    TrainingConfig,
+    TrainingPoint,
+    classify,
+    extract,
+)
+from study.safety.layer import OK, SafetyConfig, SafetyLayer, SensorGuard
 
 SENSOR = "sensor"  # training-point reason: no accepted CGM reading at this tick
 
@@ -39,7 +46,7 @@ class ControllerConfig:
     fasting glucose), because adult#001, the stand-in for patient 1, has ``Gb`` = 138.56 mg/dl, and
     with that set point the whole day sits 16 mg/dl higher: measured on ``paper`` (seed 1), MPC
     70-180 % 74.3 vs GP-MPC 70.5 with ``Gb``, against 85.4 vs 86.7 with 122. The model stays
-    linearised at the patient's basal state; the offset enters the CFTOC (see :mod:`study.cftoc`).
+    linearised at the patient's basal state; the offset enters the CFTOC (see :mod:`study.control.cftoc`).
     """
 
     use_gp: bool = True

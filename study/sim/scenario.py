@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from study.errors import InputError
-from study.plant import EAT_RATE_G_PER_MIN
+from study.common.errors import InputError
+from study.patient.plant import EAT_RATE_G_PER_MIN
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,13 @@
 """The paper's experiments and their configurations. Results are keyed by
-:func:`study.results.result_key` (configuration + code version), so that a changed configuration or
+:func:`study.sim.results.result_key` (configuration + code version), so that a changed configuration or
 a changed model reruns exactly the runs that depend on it and nothing else."""
 
 from __future__ import annotations
 
-from study.controller import ControllerConfig
-from study.loop import ClosedLoopConfig
-from study.results import code_version, result_key
-from study.safety import SafetyConfig
+from study.control.controller import ControllerConfig
+from study.safety.layer import SafetyConfig
+from study.sim.loop import ClosedLoopConfig
+from study.sim.results import code_version, result_key
 
 __all__ = ["CONTROLLERS", "EXPERIMENTS", "RUNS", "code_version", "experiment_config", "result_key"]
 

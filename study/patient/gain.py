@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import functools
 
-from study.patients import load_patient
-from study.plant import Plant
+from study.patient.patients import load_patient
+from study.patient.plant import Plant
 
 STEP_MU_PER_MIN = 2.0
 MINUTES = 4 * 1440

@@ -1,0 +1,1 @@
+"""The devices between patient and controller: the CGM (with its noise model) and the pump."""

@@ -1,0 +1,1 @@
+"""Experiments built on the loop: the paper study's configurations, sweeps and the fault campaign."""

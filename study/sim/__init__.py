@@ -1,0 +1,1 @@
+"""Simulation: scenarios, fault injection, the open and closed loops, metrics and run folders."""
