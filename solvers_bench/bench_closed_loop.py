@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import warnings
-from dataclasses import replace
 
 from study.experiments.paper import experiment_config
 from study.sim.loop import run_closed_loop
@@ -24,7 +23,7 @@ def main() -> None:
     ap.add_argument("--path", default="cvxpy", choices=["cvxpy", "native"])
     args = ap.parse_args()
     # the paper study's configuration (the paper's controller: no safety layer), with this solver/path
-    cfg = replace(experiment_config("paper", args.controller), solver=args.solver, qp_path=args.path)
+    cfg = experiment_config("paper", args.controller).with_cftoc(solver=args.solver, path=args.path)
     walls, phases = [], []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

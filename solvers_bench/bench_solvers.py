@@ -36,7 +36,7 @@ from study.common.atomic import write_csv, write_text
 from study.common.provenance import git_commit, machine, package_versions
 from study.common.report import markdown
 from study.control.cftoc import CFTOC, CFTOCConfig
-from study.control.controller import ControllerConfig
+from study.control.mpc import ControllerConfig
 from study.control.native import NativeCFTOC, available, residuals
 from study.safety.layer import SafetyConfig
 from study.sim.loop import ClosedLoopConfig, run_closed_loop
@@ -58,6 +58,13 @@ class StepRecorder:
     inner: Any
     ref: NativeCFTOC
     records: list[tuple[Any, ...]] = field(default_factory=list)
+
+    @property
+    def cfg(self) -> Any:
+        return self.inner.cfg
+
+    def solve_raw(self, x0: np.ndarray, w: np.ndarray) -> Any:
+        return self.inner.solve_raw(x0, w)
 
     def solve(self, x0: np.ndarray, w: np.ndarray) -> Any:
         sol = self.inner.solve(x0, w)
@@ -91,21 +98,23 @@ class StepRecorder:
 
 def _job(job: tuple[str, str, str, str, str, int, int, str]) -> tuple[pd.DataFrame, dict[str, Any]]:
     solver, path, profile, scenario, controller, seed, days, terminal = job
+    options = native_settings(profile) if path == "native" else cvxpy_options(solver, profile)
+    cftoc_cfg = CFTOCConfig(solver=solver, path=path, terminal=terminal, solver_options=options)  # type: ignore[arg-type]
     cfg = ClosedLoopConfig(
-        controller=controller, scenario=scenario, seed=seed, days=days, solver=solver, terminal=terminal,  # type: ignore[arg-type]
-        controller_settings=ControllerConfig(cftoc=CFTOCConfig(solver_options=cvxpy_options(solver, profile)),
-                                             safety=SafetyConfig(enabled=False)),  # the paper's controller
-        qp_path=path, native_settings=native_settings(profile),  # type: ignore[arg-type]
+        controller=controller, scenario=scenario, seed=seed, days=days,  # type: ignore[arg-type]
+        controller_settings=ControllerConfig(cftoc=cftoc_cfg),
+        safety=SafetyConfig(enabled=False),  # the paper's controller
     )  # fmt: skip
     holder: list[StepRecorder] = []
 
     def wrap(cftoc: Any) -> StepRecorder:
+        # called for the primary problem, then (hard terminal) for the softened one: record both,
+        # measure the primary
         base = cftoc.cftoc if isinstance(cftoc, NativeCFTOC) else cftoc
-        ref_cftoc = CFTOC(
-            base.model, base.u_basal, replace(base.cfg, solver="CLARABEL"), base.reference_offset
-        )
-        holder.append(StepRecorder(cftoc, NativeCFTOC(ref_cftoc, "CLARABEL", dict(native_settings("high")))))
-        return holder[0]
+        high = replace(base.cfg, solver="CLARABEL", path="native", solver_options=native_settings("high"))
+        ref_cftoc = CFTOC(base.model, base.u_basal, high, base.reference_offset)
+        holder.append(StepRecorder(cftoc, NativeCFTOC(ref_cftoc)))
+        return holder[-1]
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

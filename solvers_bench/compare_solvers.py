@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import warnings
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 
 import pandas as pd
 
@@ -28,7 +27,7 @@ def _one(job: tuple[str, str]) -> tuple[str, str, pd.DataFrame, int, float]:
     solver, controller = job
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = run_closed_loop(replace(experiment_config("paper", controller), solver=solver))
+        res = run_closed_loop(experiment_config("paper", controller).with_cftoc(solver=solver))
     tr = res.trace
     return (
         solver,

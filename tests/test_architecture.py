@@ -82,7 +82,7 @@ def test_every_subpackage_has_a_layer() -> None:
 
 
 #: known violations being removed (the safety layer moves out of the controller into the loop)
-PENDING = {"study/control/controller.py"}
+PENDING: set[str] = set()
 
 
 def test_imports_follow_the_layers() -> None:

@@ -11,8 +11,9 @@ import pandas as pd
 import pytest
 from cli_helpers import assert_bad_input, study
 
-from study.control.controller import Controller, ControllerConfig, TickInput
+from study.control.interface import Tick
 from study.control.lunze import discretise
+from study.control.mpc import ControllerConfig, MPCController
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, run_closed_loop
 from study.sim.results import TIMING_COLUMNS, TRACE_COLUMNS
 
@@ -105,7 +106,11 @@ def test_random_scenario_follows_the_papers_rules() -> None:
 
 
 def test_hard_terminal_falls_back_safely() -> None:
-    res = _run(controller="mpc", scenario="paper", days=2, terminal="hard")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = run_closed_loop(
+            ClosedLoopConfig(controller="mpc", scenario="paper", days=2).with_cftoc(terminal="hard")
+        )
     tr = res.trace
     fallback = tr[tr.command_source != "cftoc"]
     assert len(fallback) > 0 and (tr.solver_status[tr.command_source != "cftoc"] != "optimal").all()
@@ -117,9 +122,9 @@ def test_hard_terminal_falls_back_safely() -> None:
 
 def test_controller_survives_missing_and_absurd_readings() -> None:
     model = discretise()
-    ctl = Controller(model, 0.02112, 138.56, 122.0, ControllerConfig())
+    ctl = MPCController(model, 0.02112, 138.56, 122.0, ControllerConfig())
     for k, cgm in enumerate([120.0, math.nan, 130.0, math.inf, -5.0, 1e6, 90.0]):
-        out = ctl.step(TickInput(5.0 * k, cgm))
+        out = ctl.step(Tick(5.0 * k, cgm, "ok" if math.isfinite(cgm) else "missing"))
         assert math.isfinite(out.rate_u_per_min) and 0.0 <= out.rate_u_per_min <= 0.1
 
 
@@ -173,8 +178,8 @@ def test_cli_run_options_reach_the_run(tmp_path: Path) -> None:
         (["--controller", "mpc", "--path", "gpu"], "path"),
         (["--controller", "mpc", "--path", "native", "--solver", "SCS"], "path"),
         (["--controller", "mpc", "--safety", "maybe"], "safety"),
-        (["--controller", "mpc", "--safety", "off", "--bolus-floor", "70"], "bolus-floor"),
-        (["--controller", "mpc", "--safety", "off", "--split-bolus", "0.5"], "split-bolus"),
+        (["--controller", "mpc", "--safety", "off", "--bolus-floor", "70"], "bolus_fasting_floor"),
+        (["--controller", "mpc", "--safety", "off", "--split-bolus", "0.5"], "bolus_upfront_fraction"),
     ],
 )
 def test_cli_run_bad_input(tmp_path: Path, args: list[str], field: str) -> None:

@@ -12,7 +12,6 @@ import pytest
 
 from solvers_bench.profiles import cvxpy_options, native_settings
 from study.control.cftoc import CFTOC, CFTOCConfig
-from study.control.controller import ControllerConfig
 from study.control.lunze import discretise
 from study.control.native import ADAPTERS, NativeCFTOC, available, compile_qp, residuals
 from study.safety.layer import SafetyConfig
@@ -49,7 +48,7 @@ def recorded() -> list[tuple[np.ndarray, np.ndarray]]:
             scenario="random",
             days=1,
             seed=4,
-            controller_settings=ControllerConfig(safety=SafetyConfig(enabled=False)),
+            safety=SafetyConfig(enabled=False),
         )
         run_closed_loop(cfg, wrap_cftoc=wrap)
     return holder[0].calls

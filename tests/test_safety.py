@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,8 +13,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from study.common.errors import InputError
-from study.control.controller import Controller, ControllerConfig, TickInput
+from study.control.interface import Tick
 from study.control.lunze import discretise
+from study.control.mpc import ControllerConfig, MPCController, cvxpy_backend
 from study.safety.layer import (
     JUMP,
     MISSING,
@@ -21,6 +23,7 @@ from study.safety.layer import (
     RANGE,
     STUCK,
     BolusGuard,
+    RateGuard,
     SafetyConfig,
     SafetyLayer,
     SensorGuard,
@@ -38,7 +41,6 @@ def test_sensor_guard_verdicts() -> None:
     assert g.check(10, 20.0) == RANGE and g.check(15, 450.0) == RANGE
     assert g.check(20, 125.0) == OK
     assert g.check(25, 190.0) == JUMP  # +65 in 5 min
-    assert g.check(25, 190.0) == JUMP  # the same reading asked again: same verdict, not counted twice
     assert g.check(30, 195.0) == OK  # the new level confirmed
     for t in range(35, 35 + 45, 5):
         g.check(t, 150.0)
@@ -51,16 +53,16 @@ def test_sensor_guard_off_only_drops_nonfinite() -> None:
 
 
 def test_safety_layer_rules() -> None:
-    layer = SafetyLayer(SafetyConfig(), U_MAX, 5.0)
+    layer = RateGuard(SafetyConfig(), U_MAX, 5.0)
     assert layer.apply(math.nan, 120, 120) == (0.0, "nonfinite")
     assert layer.apply(0.5, 120, 120)[0] == U_MAX
     assert layer.apply(0.05, 65, 120) == (0.0, "low_glucose_suspend")
     assert layer.apply(0.05, 120, 60) == (0.0, "low_glucose_suspend")
-    limited = SafetyLayer(SafetyConfig(max_u_per_hour=1.0), U_MAX, 5.0)
+    limited = RateGuard(SafetyConfig(max_u_per_hour=1.0), U_MAX, 5.0)
     rates = [limited.apply(0.1, 150, 150)[0] for _ in range(24)]
     for i in range(len(rates) - 11):
         assert 5 * sum(rates[i : i + 12]) <= 1.0 + 1e-12
-    off = SafetyLayer(SafetyConfig(enabled=False), U_MAX, 5.0)
+    off = RateGuard(SafetyConfig(enabled=False), U_MAX, 5.0)
     assert off.apply(0.05, 40, 40) == (0.05, "")
     assert off.apply(-1.0, 40, 40)[0] == 0.0
 
@@ -130,8 +132,8 @@ def test_gated_bolus_never_exceeds_what_the_highest_glucose_allows(
         assert given_u <= max(highest - 90.0, 0.0) / drop + 1e-12
 
 
-def _controller(**kw: object) -> Controller:
-    return Controller(discretise(), 0.02112, 138.56, 122.0, ControllerConfig(**kw))  # type: ignore[arg-type]
+def _controller(backend: Any = cvxpy_backend) -> MPCController:
+    return MPCController(discretise(), 0.02112, 138.56, 122.0, ControllerConfig(), backend=backend)
 
 
 readings = st.one_of(
@@ -141,46 +143,56 @@ readings = st.one_of(
 )
 
 
+def _through_the_layer(ctl: MPCController, layer: SafetyLayer, k: int, value: float) -> float:
+    """One tick as the loop runs it: screen, controller, rate checks."""
+    screened = layer.screen(5.0 * k, value)
+    cmd = ctl.step(Tick(5.0 * k, screened.value, screened.verdict))
+    return layer.command(cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl)[0]
+
+
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seq=st.lists(readings, min_size=1, max_size=40), safety=st.booleans())
 def test_no_cgm_sequence_gives_an_unsafe_command(seq: list[float], safety: bool) -> None:
-    ctl = _controller(safety=SafetyConfig(enabled=safety))
+    ctl = _controller()
+    layer = SafetyLayer(SafetyConfig(enabled=safety), U_MAX, 5.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for k, value in enumerate(seq):
-            out = ctl.step(TickInput(5.0 * k, value))
-            assert math.isfinite(out.rate_u_per_min) and 0.0 <= out.rate_u_per_min <= U_MAX
+            rate = _through_the_layer(ctl, layer, k, value)
+            assert math.isfinite(rate) and 0.0 <= rate <= U_MAX
 
 
 def test_every_solver_fault_falls_back_to_a_safe_command() -> None:
-    ctl = _controller()
     plan = draw_plan(FaultSpec(), 100, 5, np.random.default_rng(0))
     now = [0]
     for k, kind in enumerate(("solver_exception", "solver_status", "solver_timeout", "solver_nan")):
         plan.solver[5 * (k + 1)] = kind
-    ctl.cftoc = FaultyCFTOC(ctl.cftoc, plan, lambda: now[0])  # type: ignore[assignment]
-    sources = []
+    ctl = _controller(lambda problem: FaultyCFTOC(problem, plan, lambda: now[0]))
+    sources, statuses = [], []
     for k in range(8):
         now[0] = 5 * k
-        out = ctl.step(TickInput(5.0 * k, 130.0))
+        out = ctl.step(Tick(5.0 * k, 130.0))
         sources.append(out.source)
+        statuses.append(out.solver_status)
         assert 0.0 <= out.rate_u_per_min <= U_MAX
     assert sources[0] == "cftoc" and all(s.startswith("fallback") for s in sources[1:5])
+    # the NaN fault is caught by the solution check, not by the injector
+    assert statuses[4] == "optimal:nonfinite"
 
 
 def test_hard_terminal_falls_back_to_the_softened_problem() -> None:
-    res = run_closed_loop(ClosedLoopConfig(controller="mpc", days=1, terminal="hard"))
+    res = run_closed_loop(ClosedLoopConfig(controller="mpc", days=1).with_cftoc(terminal="hard"))
     assert (res.trace.command_source == "fallback_soft").sum() > 0
 
 
 def test_phantom_meal_bolus_is_withheld_and_forgotten_meal_gets_none() -> None:
     spec = FaultSpec.parse("meal_phantom=1,meal_forgot=1")
-    settings = ControllerConfig(safety=SafetyConfig(bolus_upfront_fraction=0.6))
     res = run_closed_loop(
         ClosedLoopConfig(
-            controller="gp-mpc", days=2, scenario="random", seed=3, faults=spec, controller_settings=settings
+            controller="gp-mpc", days=2, scenario="random", seed=3, faults=spec,
+            safety=SafetyConfig(bolus_upfront_fraction=0.6),
         )
-    )
+    )  # fmt: skip
     phantom = [m for m in res.meals if not m.eaten]
     forgot = [m for m in res.meals if not m.announced]
     assert len(phantom) == 1 and len(forgot) == 1
@@ -191,10 +203,10 @@ def test_phantom_meal_bolus_is_withheld_and_forgotten_meal_gets_none() -> None:
 
 
 def test_fault_runs_are_deterministic() -> None:
-    spec = FaultSpec.parse("all=3")
+    spec = FaultSpec.parse("all=1,cgm_gap=3,solver_nan=3")  # one fault per meal: 3 meals in a day
     a = run_closed_loop(ClosedLoopConfig(days=1, faults=spec, seed=9)).trace
     b = run_closed_loop(ClosedLoopConfig(days=1, faults=spec, seed=9)).trace
-    assert a.fault.tolist() == b.fault.tolist() and np.allclose(a.insulin, b.insulin)
+    assert a.fault.tolist() == b.fault.tolist() and a.insulin.tolist() == b.insulin.tolist()
 
 
 @pytest.mark.parametrize("text", ["cgm_gap", "cgm_gap=x", "cgm_gap=-1", "teleport=3", "all=99999"])
@@ -215,9 +227,10 @@ def test_gate_keeps_a_child_out_of_hypoglycaemia_when_meals_are_not_eaten() -> N
     fault-free)."""
 
     def lt54(safety: SafetyConfig, faults: str) -> float:
-        settings = ControllerConfig(model="per-patient", reference_mg_dl=None, safety=safety)
+        settings = ControllerConfig(model="per-patient", reference_mg_dl=None)
         cfg = ClosedLoopConfig(patient="child#001", controller="gp-mpc", days=3, seed=1,
-                               faults=FaultSpec.parse(faults), controller_settings=settings)  # fmt: skip
+                               faults=FaultSpec.parse(faults), controller_settings=settings,
+                               safety=safety)  # fmt: skip
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             m = run_closed_loop(cfg).metrics.set_index(["window", "metric"]).value

@@ -43,7 +43,7 @@ def test_fault_population_file_pairs_every_patient_with_and_without_faults() -> 
     spec = parse_sweep(Path("experiments/faults_population.toml").read_text())
     assert len(spec.configs) == 60
     assert {c.patient for c in spec.configs if c.faults} == {c.patient for c in spec.configs if not c.faults}
-    safety = {c.controller_settings.safety for c in spec.configs}
+    safety = {c.safety for c in spec.configs}
     assert len(safety) == 1
     (s,) = safety
     assert s.enabled and s.bolus_fasting_floor_mg_dl == 70.0 and s.bolus_upfront_fraction == 1.0

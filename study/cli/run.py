@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import shutil
 import tempfile
 import warnings
@@ -32,7 +31,8 @@ def _int_arg(text: str, field: str, lo: int, hi: int) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from study.control.controller import ControllerConfig
+    from study.control.cftoc import CFTOCConfig
+    from study.control.mpc import ControllerConfig
     from study.patient.patients import load_patient
     from study.patient.sensitivity import load_profile
     from study.safety.layer import SafetyConfig
@@ -43,32 +43,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
     load_patient(args.patient)
     load_profile(args.sensitivity)
     fraction, floor = _fraction(args.split_bolus), _bolus_floor(args.bolus_floor)
-    if args.safety == "off":  # the bolus guards belong to the safety layer: off would ignore them
-        if floor > 0:
-            raise InputError("bolus-floor", "the bolus gate is part of the safety layer: drop --safety off")
-        if fraction < 1.0:
-            raise InputError("split-bolus", "the split is part of the safety layer: drop --safety off")
     safety = SafetyConfig(
         enabled=args.safety == "on", bolus_upfront_fraction=fraction, bolus_fasting_floor_mg_dl=floor
     )
+    cftoc = CFTOCConfig(solver=args.solver.upper(), terminal=args.terminal, path=args.path)
     cfg = ClosedLoopConfig(
         patient=args.patient,
         controller=args.controller,
         scenario=args.scenario,
         seed=_int_arg(args.seed, "seed", 0, 2**63 - 1),
         days=_int_arg(args.days, "days", 1, 365),
-        solver=args.solver.upper(),
-        terminal=args.terminal,
         sensitivity=args.sensitivity,
         cgm_noise=args.cgm_noise == "on",
-        qp_path=args.path,
         faults=FaultSpec.parse(args.faults),
-        controller_settings=dataclasses.replace(
-            ControllerConfig(),
-            reference_mg_dl=_reference(args.reference),
-            model=args.model,
-            safety=safety,
+        controller_settings=ControllerConfig(
+            reference_mg_dl=_reference(args.reference), model=args.model, cftoc=cftoc
         ),
+        safety=safety,
     )
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -76,18 +67,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     parent = out.resolve().parent
     if not parent.is_dir():
         raise InputError("out", f"{out}: parent folder {parent} does not exist")
-    # validate the solver before running
-    import cvxpy as cp
-
-    if cfg.solver not in cp.installed_solvers():
-        raise InputError("solver", f"{args.solver!r}: installed are {', '.join(cp.installed_solvers())}")
-    if cfg.qp_path == "native":
-        from study.control.native import ADAPTERS
-
-        if cfg.solver not in ADAPTERS:
-            raise InputError(
-                "path", f"no native path for {cfg.solver}; native solvers: {', '.join(ADAPTERS)}"
-            )
     from study.sim.loop import run_closed_loop
 
     with warnings.catch_warnings():
@@ -143,7 +122,7 @@ def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     sw.set_defaults(func=_cmd_sweep)
     run = sub.add_parser("run", help="closed-loop MPC / GP-MPC run (paper section V)")
     run.add_argument("--patient", default="adult#001", help="virtual patient (default adult#001)")
-    run.add_argument("--controller", choices=["mpc", "gp-mpc"], required=True)
+    run.add_argument("--controller", choices=["mpc", "gp-mpc", "basal-bolus"], required=True)
     run.add_argument("--scenario", choices=["paper", "paper-unannounced", "random"], default="paper")
     run.add_argument("--seed", default="1", help="seed of the CGM noise and random meals (default 1)")
     run.add_argument("--days", default="7", help="length in days (paper scenarios: at most 7)")

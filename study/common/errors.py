@@ -1,8 +1,13 @@
-"""The one error type for bad user input.
+"""The one error type for bad user input, and the checks every configuration dataclass uses.
 
 The CLI turns a :class:`InputError` into a one-line message on stderr and exit status 2, so every
-validation anywhere in the package raises this with the field name and what is allowed.
+validation anywhere in the package raises this with the field name, the value and what is allowed.
 """
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
 
 
 class InputError(ValueError):
@@ -13,12 +18,25 @@ class InputError(ValueError):
         self.field = field
 
 
-def require_positive(config: object, *names: str) -> None:
-    """Raise ``ValueError`` naming the first of ``names`` whose value on ``config`` is not a finite
-    number > 0 (the shared check of the configuration dataclasses)."""
-    import math
-
+def check_positive(config: object, section: str, *names: str) -> None:
+    """Raise :class:`InputError` for the first of ``names`` whose value on ``config`` is not a
+    finite number > 0; the field is reported as ``section.name``."""
     for name in names:
         value = getattr(config, name)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{type(config).__name__}.{name} must be a positive number, got {value!r}")
+        if isinstance(value, bool) or not (
+            isinstance(value, int | float) and math.isfinite(value) and value > 0
+        ):
+            raise InputError(f"{section}.{name}", f"{value!r}: must be a finite number > 0")
+
+
+def check_range(field: str, value: object, lo: float, hi: float) -> None:
+    """Raise :class:`InputError` unless ``value`` is a finite number in ``[lo, hi]``."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (lo <= value <= hi):
+        raise InputError(field, f"{value!r}: must be a number in [{lo:g}, {hi:g}]")
+
+
+def check_choice(field: str, value: object, allowed: Iterable[str]) -> None:
+    """Raise :class:`InputError` unless ``value`` is one of ``allowed``."""
+    options = tuple(allowed)
+    if value not in options:
+        raise InputError(field, f"{value!r}: allowed are {', '.join(options)}")

@@ -20,23 +20,30 @@ Two equivalent forms (same solution, tested):
     States as variables with the dynamics as equality constraints (the paper's form as written).
 
 The hard terminal ``y_N = 0`` is infeasible on many steps of this plant (glucose below the
-reference at night, insulin cannot go below 0; DESIGN.md measured 29 %). The default softens it by
-an exact L1 penalty ``rho |y_N|``: for rho larger than the terminal constraint's multiplier the soft
-solution equals the hard one whenever the hard one is feasible (tested). rho = 1e5, because the
-multipliers measured on reachable states reach 1.15e4 (median 3.3e3), so DESIGN.md's 1e3 was not
-exact; 3e4 and 1e5 gave identical closed loops on ``paper``.
+reference at night, insulin cannot go below 0). The default softens it by an exact L1 penalty
+``rho |y_N|``: for rho larger than the terminal constraint's multiplier the soft solution equals
+the hard one whenever the hard one is feasible (tested). rho = 1e5, because the multipliers
+measured on reachable states reach 1.15e4 (median 3.3e3), so a weight of 1e3 is not exact.
+
+Backends: :class:`CFTOC` is the cvxpy path and the single definition of the problem;
+:class:`study.control.native.NativeCFTOC` is compiled from it. Both implement
+:class:`CFTOCBackend`: ``solve_raw`` returns what the solver returned, and ``solve`` passes it
+through :func:`checked`, the one place that decides whether a plan may be applied (solver status
+and finiteness), so that a fault injector can hand a real non-finite solution to that check.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, Protocol
 
 import cvxpy as cp
 import numpy as np
 
-from study.common.errors import InputError
+from study.common.errors import InputError, check_choice, check_positive
 from study.control.lunze import NX, Array, DiscreteLunze, steady_state_input_gain
 
 #: cvxpy statuses after which the solution is applied. Anything else (including
@@ -48,14 +55,74 @@ APPLIED_STATUSES = frozenset({cp.OPTIMAL})
 #: warm start cvxpy builds a new ProxQP object each solve, which works.
 NO_CVXPY_WARM_START = frozenset({"PROXQP"})
 
+#: Options each solver accepts through cvxpy (its own setting names, passed to ``Problem.solve``).
+#: A key outside this table is refused, because cvxpy passes unknown keys on and most solvers
+#: ignore them silently.
+CVXPY_OPTIONS: dict[str, frozenset[str]] = {
+    "CLARABEL": frozenset({
+        "max_iter", "time_limit", "verbose", "tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_infeas_abs",
+        "tol_infeas_rel", "tol_ktratio", "reduced_tol_gap_abs", "reduced_tol_gap_rel", "reduced_tol_feas",
+        "equilibrate_enable", "equilibrate_max_iter", "static_regularization_enable",
+        "dynamic_regularization_enable", "iterative_refinement_enable", "presolve_enable",
+        "direct_solve_method", "max_threads", "chordal_decomposition_enable",
+    }),
+    "PIQP": frozenset({
+        "backend", "verbose", "max_iter", "eps_abs", "eps_rel", "check_duality_gap", "eps_duality_gap_abs",
+        "eps_duality_gap_rel", "reg_lower_limit", "reg_finetune_lower_limit", "max_factor_retires",
+        "preconditioner_scale_cost", "preconditioner_iter", "tau", "iterative_refinement_always_enabled",
+        "compute_timings", "rho_init", "delta_init",
+    }),
+    "PROXQP": frozenset({
+        "backend", "verbose", "max_iter", "eps_abs", "eps_rel", "rho", "mu_eq", "mu_in", "check_duality_gap",
+        "eps_duality_gap_abs", "eps_duality_gap_rel", "compute_timings",
+    }),
+    "OSQP": frozenset({
+        "verbose", "max_iter", "eps_abs", "eps_rel", "eps_prim_inf", "eps_dual_inf", "rho", "sigma", "alpha",
+        "scaling", "adaptive_rho", "adaptive_rho_interval", "adaptive_rho_tolerance", "polish",
+        "polish_refine_iter", "time_limit", "check_termination", "scaled_termination", "linsys_solver",
+    }),
+    "DAQP": frozenset({
+        "primal_tol", "dual_tol", "zero_tol", "pivot_tol", "progress_tol", "cycle_tol", "iter_limit",
+        "fval_bound", "eps_prox", "eta_prox", "rho_soft", "rel_subopt", "abs_subopt",
+    }),
+}  # fmt: skip
+#: Solvers with a native fast path (:mod:`study.control.native` has one adapter for each).
+NATIVE_SOLVERS = ("PROXQP", "PIQP", "CLARABEL", "OSQP", "DAQP")
+#: Options of the native fast path: generic names each adapter maps to its solver's own.
+NATIVE_OPTIONS = frozenset({"eps_abs", "eps_rel", "mu_in", "mu_eq", "bounds"})
+
+
+@functools.cache
+def installed_solvers() -> tuple[str, ...]:
+    """cvxpy's installed solvers (asked once per process)."""
+    return tuple(cp.installed_solvers())
+
+
+@functools.cache
+def solves_qps(solver: str) -> bool:
+    """Whether ``solver`` solves a QP of the CFTOC's class (quadratic cost, an absolute-value
+    term, bounds and an equality) through cvxpy: a tiny stand-in problem, solved once per process,
+    so that the CFTOC's own problem keeps no state from the probe (a warm start, say)."""
+    x = cp.Variable(3)
+    prob = cp.Problem(
+        cp.Minimize(cp.sum_squares(x) + cp.abs(x[0] - 1.0)), [x >= -1.0, x <= 1.0, cp.sum(x) == 0.5]
+    )
+    try:
+        prob.solve(solver=solver, warm_start=False)
+    except (cp.error.SolverError, ValueError, TypeError, ArithmeticError):
+        return False
+    return prob.status == cp.OPTIMAL
+
 
 @dataclass(frozen=True)
 class CFTOCConfig:
     """CFTOC settings (paper section II-B): horizon ``N``, weights ``Q`` and ``R``, ``u_max`` (mU/min).
 
     ``terminal`` is ``"soft"`` (exact L1 penalty with weight ``soft_weight``) or ``"hard"`` (the
-    paper's ``y_N = 0``). ``solver`` is any installed cvxpy QP solver name; ``solver_options`` are
-    passed to it.
+    paper's ``y_N = 0``). ``solver`` is a cvxpy QP solver name; ``path`` is ``"cvxpy"`` (through
+    ``Problem.solve``) or ``"native"`` (the fast path compiled from the same problem);
+    ``solver_options`` are the solver's own option names on the cvxpy path
+    (:data:`CVXPY_OPTIONS`) and the generic :data:`NATIVE_OPTIONS` on the native one.
     """
 
     N: int = 30
@@ -66,24 +133,45 @@ class CFTOCConfig:
     soft_weight: float = 1e5
     form: Literal["condensed", "state-space"] = "condensed"
     solver: str = "CLARABEL"
+    path: Literal["cvxpy", "native"] = "cvxpy"
     solver_options: tuple[tuple[str, object], ...] = field(default_factory=tuple)
 
     def __post_init__(self) -> None:
-        if not (1 <= self.N <= 500):
-            raise InputError("cftoc.N", f"{self.N}: must be in [1, 500]")
-        if self.terminal not in ("soft", "hard"):
-            raise InputError("terminal", f"{self.terminal!r}: allowed are soft, hard")
-        if self.form not in ("condensed", "state-space"):
-            raise InputError("cftoc.form", f"{self.form!r}: allowed are condensed, state-space")
-        if not (self.Q > 0 and self.R > 0 and self.soft_weight > 0 and self.u_max_mU_per_min > 0):
-            raise InputError("cftoc", "Q, R, soft_weight and u_max must be positive")
+        if not (isinstance(self.N, int) and 1 <= self.N <= 500):
+            raise InputError("cftoc.N", f"{self.N!r}: must be a whole number in [1, 500]")
+        check_positive(self, "cftoc", "Q", "R", "u_max_mU_per_min", "soft_weight")
+        check_choice("cftoc.terminal", self.terminal, ("soft", "hard"))
+        check_choice("cftoc.form", self.form, ("condensed", "state-space"))
+        check_choice("cftoc.path", self.path, ("cvxpy", "native"))
+        installed = installed_solvers()
+        if self.solver not in installed:
+            raise InputError(
+                "cftoc.solver", f"{self.solver!r}: installed cvxpy solvers are {', '.join(installed)}"
+            )
+        if not solves_qps(self.solver):
+            capable = [s for s in installed if solves_qps(s)]
+            raise InputError(
+                "cftoc.solver", f"{self.solver} cannot solve this QP; solvers that can: {', '.join(capable)}"
+            )
+        if self.path == "native" and self.solver not in NATIVE_SOLVERS:
+            raise InputError(
+                "cftoc.path", f"no native path for {self.solver}; native solvers: {', '.join(NATIVE_SOLVERS)}"
+            )
+        allowed = NATIVE_OPTIONS if self.path == "native" else CVXPY_OPTIONS.get(self.solver, frozenset())
+        for key, _ in self.solver_options:
+            if key not in allowed:
+                raise InputError(
+                    "cftoc.solver_options",
+                    f"{key!r} is not an option of {self.solver} on the {self.path} path; allowed: "
+                    + (", ".join(sorted(allowed)) or "none"),
+                )
 
 
 @dataclass(frozen=True)
 class CFTOCSolution:
     """Result of one solve: the input plan ``u`` (mU/min above basal, N values, NaN if none), the
-    cvxpy ``status``, whether it may be ``applied``, the wall time of the solve call and the solver's
-    own reported time (s; NaN if it reports none) and iteration count (-1 if unknown)."""
+    ``status``, whether it may be ``applied``, the wall time of the solve call and the solver's own
+    reported time (s; NaN if it reports none) and iteration count (-1 if unknown)."""
 
     u: Array
     status: str
@@ -91,6 +179,49 @@ class CFTOCSolution:
     wall_time_s: float
     solver_time_s: float
     iterations: int
+
+
+@dataclass(frozen=True)
+class RawSolve:
+    """What a solver returned, before :func:`checked` decides whether it may be applied: its plan
+    (None if it returned none; may hold non-finite numbers), whether it reported success, its
+    status text, and the timings and iterations as in :class:`CFTOCSolution`."""
+
+    u: Array | None
+    solver_ok: bool
+    status: str
+    wall_time_s: float
+    solver_time_s: float
+    iterations: int
+
+
+def checked(raw: RawSolve, horizon: int) -> CFTOCSolution:
+    """The solution of a solve: applied only if the solver reported success and returned ``N``
+    finite inputs; a success with non-finite numbers gets the status ``<status>:nonfinite``."""
+    u = raw.u
+    finite = u is not None and len(u) == horizon and math.isfinite(float(np.sum(u)))
+    applied = raw.solver_ok and finite
+    status = raw.status if applied or not raw.solver_ok else f"{raw.status}:nonfinite"
+    plan = np.array(u, dtype=float) if applied and u is not None else np.full(horizon, np.nan)
+    return CFTOCSolution(plan, status, applied, raw.wall_time_s, raw.solver_time_s, raw.iterations)
+
+
+class CFTOCBackend(Protocol):
+    """A way of solving the CFTOC: the cvxpy path, the native fast path, or a wrapper of either
+    (fault injection, recording). ``cfg`` is the problem's configuration."""
+
+    @property
+    def cfg(self) -> CFTOCConfig:
+        """The problem's settings."""
+        ...
+
+    def solve_raw(self, x0: Array, w: Array) -> RawSolve:
+        """Solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,); the solver's answer."""
+        ...
+
+    def solve(self, x0: Array, w: Array) -> CFTOCSolution:
+        """``checked(solve_raw(x0, w))``."""
+        ...
 
 
 def prediction_matrices(model: DiscreteLunze, N: int) -> tuple[Array, Array, Array]:
@@ -112,7 +243,7 @@ def prediction_matrices(model: DiscreteLunze, N: int) -> tuple[Array, Array, Arr
 
 
 class CFTOC:
-    """The parametric CFTOC problem, built once.
+    """The parametric CFTOC problem, built once; also the cvxpy path (a :class:`CFTOCBackend`).
 
     Parameters
     ----------
@@ -120,37 +251,45 @@ class CFTOC:
         Controller model.
     u_basal_mU_per_min : float
         The patient's basal rate (mU/min): the input bounds are relative to it.
-    cfg : CFTOCConfig
-        Problem settings.
+    cfg : CFTOCConfig, optional
+        Problem settings (default: the paper's).
     reference_offset_mg_dl : float
         ``r = reference - Gb`` (mg/dl).
+
+    The solver is checked by the configuration (:class:`CFTOCConfig`): installed, able to solve
+    this class of QP, and with a native adapter where the native path is asked for.
     """
 
     def __init__(
         self,
         model: DiscreteLunze,
         u_basal_mU_per_min: float,
-        cfg: CFTOCConfig = CFTOCConfig(),
+        cfg: CFTOCConfig | None = None,
         reference_offset_mg_dl: float = 0.0,
     ) -> None:
-        if cfg.solver not in cp.installed_solvers():
-            raise InputError(
-                "solver",
-                f"{cfg.solver!r} is not an installed cvxpy solver ({', '.join(cp.installed_solvers())})",
-            )
-        self.cfg = cfg
+        cfg = CFTOCConfig() if cfg is None else cfg
+        self._cfg = cfg
         self.model = model
         self.u_basal = u_basal_mU_per_min
         self.g_ss, h_ss = steady_state_input_gain(model)
-        r = reference_offset_mg_dl
-        self.reference_offset = r
-        u_off = h_ss * r
-        N = cfg.N
+        self.reference_offset = reference_offset_mg_dl
         self.x0 = cp.Parameter(NX, name="x0")
-        self.w = cp.Parameter(N, name="w")
-        self.u = cp.Variable(N, name="u")
-        u_ss = self.g_ss * self.w + u_off
-        cons = [self.u >= -u_basal_mU_per_min, self.u <= cfg.u_max_mU_per_min - u_basal_mU_per_min]
+        self.w = cp.Parameter(cfg.N, name="w")
+        self.u = cp.Variable(cfg.N, name="u")
+        cost, cons = self._objective(h_ss * reference_offset_mg_dl)
+        self.problem = cp.Problem(cp.Minimize(cost), cons)
+        self._options = dict(cfg.solver_options)
+        self._warm = cfg.solver not in NO_CVXPY_WARM_START
+
+    @property
+    def cfg(self) -> CFTOCConfig:
+        """The problem's settings."""
+        return self._cfg
+
+    def _objective(self, u_off: float) -> tuple[cp.Expression, list[cp.Constraint]]:
+        """Cost and constraints of eq. 5-6 in the configured form (module docstring)."""
+        cfg, model, r, N = self._cfg, self.model, self.reference_offset, self._cfg.N
+        cons = [self.u >= -self.u_basal, self.u <= cfg.u_max_mU_per_min - self.u_basal]
         if cfg.form == "condensed":
             # y = Phi x0 + G_u U + G_w W; the running cost expanded in U so that cvxpy sees a fixed
             # Hessian and a linear term affine in the parameters (no auxiliary variables):
@@ -171,39 +310,36 @@ class CFTOC:
                 x[:, k + 1] == model.a @ x[:, k] + model.b * self.u[k] + model.bk * self.w[k]
                 for k in range(N)
             ]
+            u_ss = self.g_ss * self.w + u_off
             y_run, y_term = model.c @ x[:, :N] - r, model.c @ x[:, N] - r
             running = cfg.Q * cp.sum_squares(y_run) + cfg.R * cp.sum_squares(self.u - u_ss)
-        cost = running
         if cfg.terminal == "hard":
-            cons.append(y_term == 0)
-        else:
-            cost = cost + cfg.soft_weight * cp.abs(y_term)
-        self.problem = cp.Problem(cp.Minimize(cost), cons)
-        if not self.problem.is_dpp():
-            raise RuntimeError("the CFTOC must be DPP")
-        self._options = dict(cfg.solver_options)
-        self._warm = cfg.solver not in NO_CVXPY_WARM_START
+            return running, [*cons, y_term == 0]
+        return running + cfg.soft_weight * cp.abs(y_term), cons
 
-    def solve(self, x0: Array, w: Array) -> CFTOCSolution:
-        """Solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,)."""
+    def solve_raw(self, x0: Array, w: Array) -> RawSolve:
+        """One cvxpy re-solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,)."""
         self.x0.value = np.asarray(x0, dtype=float)
         self.w.value = np.asarray(w, dtype=float)
         t0 = time.perf_counter()
         try:
-            self.problem.solve(solver=self.cfg.solver, warm_start=self._warm, **self._options)
+            self.problem.solve(solver=self._cfg.solver, warm_start=self._warm, **self._options)
             status = str(self.problem.status)
         except cp.error.SolverError as exc:
             status = f"solver_error: {str(exc).splitlines()[0][:80]}"
         wall = time.perf_counter() - t0
         u = self.u.value
-        applied = status in APPLIED_STATUSES and u is not None and bool(np.all(np.isfinite(u)))
-        stats = self.problem.solver_stats if status in APPLIED_STATUSES or u is not None else None
-        solver_time = float("nan")
-        iters = -1
+        ok = status in APPLIED_STATUSES
+        stats = self.problem.solver_stats if ok or u is not None else None
+        solver_time, iters = math.nan, -1
         if stats is not None:
             if stats.solve_time:
                 solver_time = float(stats.solve_time)
             if stats.num_iters is not None:
                 iters = int(stats.num_iters)
-        plan = np.asarray(u, dtype=float) if applied else np.full(self.cfg.N, np.nan)
-        return CFTOCSolution(plan, status, applied, wall, solver_time, iters)
+        plan = None if u is None else np.asarray(u, dtype=float)
+        return RawSolve(plan, ok, status, wall, solver_time, iters)
+
+    def solve(self, x0: Array, w: Array) -> CFTOCSolution:
+        """Solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,)."""
+        return checked(self.solve_raw(x0, w), self._cfg.N)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from study.common.errors import require_positive
+from study.common.errors import check_positive
 from study.control.lunze import NX, Array, DiscreteLunze
 from study.control.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
 
@@ -48,8 +48,8 @@ class FilterConfig:
     p0_disturbance: float = 0.1
 
     def __post_init__(self) -> None:
-        require_positive(
-            self, "q_state", "q_disturbance", "r_mg_dl", "p0_glucose", "p0_state", "p0_disturbance"
+        check_positive(
+            self, "filter", "q_state", "q_disturbance", "r_mg_dl", "p0_glucose", "p0_state", "p0_disturbance"
         )
 
 

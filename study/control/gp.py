@@ -32,7 +32,7 @@ from scipy.linalg import cho_solve
 from scipy.linalg.blas import dtrsv
 from scipy.optimize import minimize
 
-from study.common.errors import require_positive
+from study.common.errors import check_positive
 
 Array = npt.NDArray[np.float64]
 
@@ -49,7 +49,7 @@ class GPHyperparameters:
     sigma_n: float = 0.2
 
     def __post_init__(self) -> None:
-        require_positive(self, "theta", "period_min", "l_p", "l_e_min", "sigma_n")
+        check_positive(self, "gp", "theta", "period_min", "l_p", "l_e_min", "sigma_n")
 
 
 def kernel(t1: Array, t2: Array, hp: GPHyperparameters) -> Array:

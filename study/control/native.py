@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import cvxpy as cp
@@ -39,7 +39,8 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
-from study.control.cftoc import CFTOC, CFTOCSolution
+from study.common.errors import InputError
+from study.control.cftoc import CFTOC, NATIVE_SOLVERS, CFTOCConfig, CFTOCSolution, RawSolve, checked
 
 Array = npt.NDArray[np.float64]
 INF = 1e20
@@ -481,6 +482,10 @@ ADAPTERS: dict[str, Callable[[], NativeAdapter]] = {
 }
 
 
+if tuple(ADAPTERS) != NATIVE_SOLVERS:
+    raise RuntimeError("the native adapters and cftoc.NATIVE_SOLVERS must list the same solvers")
+
+
 def available() -> list[str]:
     """Adapters whose solver package imports."""
     import importlib
@@ -509,28 +514,42 @@ def residuals(qp: CompiledQP, q: Array, b: Array, g: Array, res: NativeResult) -
     return max(prim, 0.0), dual, gap
 
 
-@dataclass
 class NativeCFTOC:
-    """Drop-in for :class:`study.control.cftoc.CFTOC` solving through a native adapter.
+    """The native fast path: a :class:`study.control.cftoc.CFTOCBackend` compiled from the cvxpy
+    problem, solving through a native adapter.
 
-    ``solve(x0, w)`` evaluates the compiled parameter map, updates the solver, warm-starts it from
-    the previous solution shifted by one step, solves, and checks the status.
+    ``solve_raw(x0, w)`` evaluates the compiled parameter map, updates the solver, warm-starts it
+    from the previous solution shifted by one step and solves; ``solve`` checks the answer with
+    :func:`study.control.cftoc.checked`, as the cvxpy path does.
+
+    Parameters
+    ----------
+    cftoc : CFTOC
+        The problem (its definition and its configuration).
+    solver : str, optional
+        Adapter to use; default the problem's ``cfg.solver``.
+    settings : dict, optional
+        Generic adapter settings (:data:`study.control.cftoc.NATIVE_OPTIONS`); default the
+        problem's ``cfg.solver_options``.
     """
 
-    cftoc: CFTOC
-    solver: str
-    settings: dict[str, Any] = field(default_factory=dict)
-    last: NativeResult | None = None
-    last_vectors: tuple[Array, Array, Array] | None = None
-
-    def __post_init__(self) -> None:
+    def __init__(
+        self, cftoc: CFTOC, solver: str | None = None, settings: dict[str, Any] | None = None
+    ) -> None:
+        self.cftoc = cftoc
+        self.solver = cftoc.cfg.solver if solver is None else solver
+        self.settings = dict(cftoc.cfg.solver_options) if settings is None else dict(settings)
         if self.solver not in ADAPTERS:
-            raise ValueError(f"no native adapter for {self.solver!r}; available: {', '.join(ADAPTERS)}")
-        self.qp = compile_qp(self.cftoc)
+            raise InputError(
+                "cftoc.solver",
+                f"no native adapter for {self.solver!r}; native solvers: {', '.join(ADAPTERS)}",
+            )
+        self.last: NativeResult | None = None
+        self.last_vectors: tuple[Array, Array, Array] | None = None
+        self.qp = compile_qp(cftoc)
         self._map = StackedMap(self.qp)
         self.adapter = ADAPTERS[self.solver]()
         self.adapter.setup(self.qp, self.settings)
-        self.cfg = self.cftoc.cfg
         self._warm: Array | None = None
         self._params = np.zeros(self.qp.n_params)
         n_u = len(self.qp.u_index)
@@ -543,7 +562,13 @@ class NativeCFTOC:
         self._u_slice = slice(int(ui[0]), int(ui[0]) + n_u)
         self._warm_buf = np.empty(self.qp.n)  # the solvers copy the warm start in, so one buffer
 
-    def solve(self, x0: Array, w: Array) -> CFTOCSolution:
+    @property
+    def cfg(self) -> CFTOCConfig:
+        """The problem's settings."""
+        return self.cftoc.cfg
+
+    def solve_raw(self, x0: Array, w: Array) -> RawSolve:
+        """One native solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,)."""
         t0 = time.perf_counter()
         p = self._params
         p[: len(x0)] = x0
@@ -552,21 +577,25 @@ class NativeCFTOC:
         try:
             res = self.adapter.solve(q, b, g, self._warm)
         except (ValueError, RuntimeError, ArithmeticError) as exc:
-            wall = time.perf_counter() - t0
             self._warm = None
-            return CFTOCSolution(
-                np.full(self.cfg.N, np.nan), f"solver_error: {exc}", False, wall, math.nan, -1
-            )
+            return RawSolve(None, False, f"solver_error: {exc}", time.perf_counter() - t0, math.nan, -1)
         u = res.x[self._u_slice]
         # one reduction instead of isfinite + all: a NaN or inf anywhere makes the sum non-finite, and
         # finite plans (|u| <= u_max ~ 1e2) cannot overflow it
-        applied = res.ok and math.isfinite(u.sum())
-        if applied:
+        if res.ok and math.isfinite(u.sum()):
             self._warm = np.take(res.x, self._shift, out=self._warm_buf)
         else:
             self._warm = None
         wall = time.perf_counter() - t0
         self.last, self.last_vectors = res, (q, b, g)
-        status = "optimal" if applied else f"native: {res.status}"
-        plan = u.copy() if applied else np.full(self.cfg.N, np.nan)  # not a view into the result
-        return CFTOCSolution(plan, status, applied, wall, res.solver_time_s, res.iterations)
+        status = "optimal" if res.ok else f"native: {res.status}"
+        return RawSolve(u.copy(), res.ok, status, wall, res.solver_time_s, res.iterations)
+
+    def solve(self, x0: Array, w: Array) -> CFTOCSolution:
+        """Solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,)."""
+        return checked(self.solve_raw(x0, w), self.cftoc.cfg.N)
+
+
+def native_backend(problem: CFTOC) -> NativeCFTOC:
+    """The native fast path for ``problem`` (its solver and options), as a backend factory."""
+    return NativeCFTOC(problem)

@@ -33,9 +33,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from study.common.errors import check_positive, check_range
 from study.control.lunze import GUT_IN, GUT_OUT, ROW_KIS, Array, DiscreteLunze
 
 KEPT, MEAL, RANGE = "kept", "meal", "range"
+#: reason of a point whose step ended on a reading the safety layer rejected (nothing was measured)
+SENSOR = "sensor"
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,10 @@ class TrainingConfig:
     ra_limit_mg_per_min: float = 150.0
     max_abs: float = 2.0
     post_meal_holdoff_min: float = 360.0
+
+    def __post_init__(self) -> None:
+        check_positive(self, "training", "ra_limit_mg_per_min", "max_abs")
+        check_range("training.post_meal_holdoff_min", self.post_meal_holdoff_min, 0.0, 7 * 1440.0)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import math
 from dataclasses import dataclass
 from importlib import resources
 
-from study.common.errors import InputError
+from study.common.errors import InputError, check_positive
 
 
 @dataclass(frozen=True)
@@ -18,6 +18,9 @@ class PumpLimits:
     name: str = "Insulet"
     max_basal_u_per_min: float = 0.5
     max_bolus_u: float = 30.0
+
+    def __post_init__(self) -> None:
+        check_positive(self, "pump", "max_basal_u_per_min", "max_bolus_u")
 
 
 def load_pump(name: str = "Insulet") -> PumpLimits:

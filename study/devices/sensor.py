@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.interpolate import CubicSpline
 
-from study.common.errors import InputError
+from study.common.errors import InputError, check_positive, check_range
 
 NOISE_GRID_MIN = 15.0
 
@@ -43,6 +43,12 @@ class SensorParams:
     sample_time_min: int = 5
     lo: float = 39.0
     hi: float = 600.0
+
+    def __post_init__(self) -> None:
+        check_range("sensor.pacf", self.pacf, 0.0, 0.99)
+        check_positive(self, "sensor", "lam", "delta", "sample_time_min", "lo")
+        if not self.lo < self.hi:
+            raise InputError("sensor.hi", f"{self.hi!r}: must be above lo = {self.lo!r}")
 
     def stationary_stats(self) -> tuple[float, float, float]:
         """Mean (mg/dl), SD (mg/dl) and lag-15-min autocorrelation of the stationary noise.

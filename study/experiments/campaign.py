@@ -47,12 +47,10 @@ SAFETY = SafetyConfig(bolus_fasting_floor_mg_dl=70.0)
 
 def _config(patient: str, faulted: bool, gated: bool = True) -> ClosedLoopConfig:
     base = ClosedLoopConfig(patient=patient, controller="gp-mpc", scenario="paper", seed=1)
-    settings = replace(
-        base.controller_settings, safety=SAFETY if gated else SafetyConfig(), model="per-patient"
-    )
+    settings = replace(base.controller_settings, model="per-patient")
     if patient != "adult#001":  # the paper's 122 mg/dl is adult#001's stand-in set point
         settings = replace(settings, reference_mg_dl=None)
-    base = replace(base, controller_settings=settings)
+    base = replace(base, controller_settings=settings, safety=SAFETY if gated else SafetyConfig())
     return replace(base, faults=SPEC if faulted else FaultSpec())
 
 

@@ -4,7 +4,8 @@ a changed model reruns exactly the runs that depend on it and nothing else."""
 
 from __future__ import annotations
 
-from study.control.controller import ControllerConfig
+from study.control.cftoc import CFTOCConfig
+from study.control.mpc import ControllerConfig
 from study.safety.layer import SafetyConfig
 from study.sim.loop import ClosedLoopConfig
 from study.sim.results import code_version, result_key
@@ -27,10 +28,9 @@ def experiment_config(experiment: str, controller: str) -> ClosedLoopConfig:
         scenario=EXPERIMENTS[experiment],
         seed=1,
         days=7,
-        solver="CLARABEL",
-        terminal="soft",
         sensitivity="paper",
         cgm_noise=True,
+        controller_settings=ControllerConfig(cftoc=CFTOCConfig(solver="CLARABEL", terminal="soft")),
         # the paper's controller: no safety layer (it would suspend on low CGM and cap hourly insulin)
-        controller_settings=ControllerConfig(safety=SafetyConfig(enabled=False)),
+        safety=SafetyConfig(enabled=False),
     )

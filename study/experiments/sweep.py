@@ -20,12 +20,12 @@ import tomllib
 import warnings
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from study.common.errors import InputError
-from study.control.controller import ControllerConfig
+from study.control.mpc import ControllerConfig
 from study.patient.patients import patient_names
 from study.patient.sensitivity import load_profile
 from study.safety.layer import SafetyConfig
@@ -150,7 +150,7 @@ def parse_sweep(text: str, source: str = "sweep") -> SweepSpec:
     safety_cfg = SafetyConfig(
         enabled=safety, bolus_fasting_floor_mg_dl=float(floor), bolus_upfront_fraction=float(split)
     )
-    settings = ControllerConfig(reference_mg_dl=ref, model=model, safety=safety_cfg)
+    settings = ControllerConfig(reference_mg_dl=ref, model=model)
     configs = []
     for patient, controller, scenario, seed, solver, profile, faults in itertools.product(
         patients, controllers, scenarios, seeds, solvers, profiles, fault_specs
@@ -164,10 +164,11 @@ def parse_sweep(text: str, source: str = "sweep") -> SweepSpec:
                 scenario=scenario,
                 seed=seed,
                 days=days,
-                solver=solver,
                 sensitivity=profile,
-                controller_settings=settings,
-                qp_path=path,
+                controller_settings=replace(
+                    settings, cftoc=replace(settings.cftoc, solver=solver, path=path)
+                ),
+                safety=safety_cfg,
                 faults=faults,
             )
         )
@@ -327,7 +328,8 @@ def _labels(cfg: ClosedLoopConfig) -> dict[str, Any]:
     faults = ",".join(f"{k}={n}" for k, n in cfg.faults.counts) or "none"
     return {
         "patient": cfg.patient, "controller": cfg.controller, "scenario": cfg.scenario, "seed": cfg.seed,
-        "solver": cfg.solver, "sensitivity": cfg.sensitivity, "days": cfg.days, "faults": faults,
+        "solver": cfg.controller_settings.cftoc.solver, "sensitivity": cfg.sensitivity, "days": cfg.days,
+        "faults": faults,
     }  # fmt: skip
 
 

@@ -28,6 +28,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from study.common.errors import InputError
 from study.patient.patients import PatientParams
 
 #: simglucose's meal-eating rate, g/min.
@@ -118,8 +119,10 @@ class PlantConfig:
     substeps: int = 1
 
     def __post_init__(self) -> None:
-        if not (1 <= self.substeps <= 64):
-            raise ValueError("PlantConfig.substeps must be in [1, 64]")
+        if isinstance(self.substeps, bool) or not (
+            isinstance(self.substeps, int) and 1 <= self.substeps <= 64
+        ):
+            raise InputError("plant.substeps", f"{self.substeps!r}: must be a whole number in [1, 64]")
 
 
 class Plant:

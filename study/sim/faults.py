@@ -21,12 +21,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 
 from study.common.errors import InputError
-from study.control.cftoc import CFTOCSolution
+from study.control.cftoc import CFTOCBackend, CFTOCConfig, CFTOCSolution, RawSolve, checked
+from study.control.lunze import Array
 from study.sim.scenario import Meal
 
 CGM_KINDS = ("cgm_gap", "cgm_jump", "cgm_range", "cgm_stuck")
@@ -112,12 +112,18 @@ def draw_plan(spec: FaultSpec, minutes: int, ts_min: int, rng: np.random.Generat
             for t in span:
                 plan.cgm[t] = entry
             placed += 1
+        if placed < spec.count(kind):
+            raise InputError(
+                "faults", f"{kind}={spec.count(kind)}: only {placed} fit in a run of {minutes // 1440} day(s)"
+            )
     # solver faults on ticks with a good reading, where the controller does call the solver
     free = np.array([t for t in ticks if int(t) not in plan.cgm and int(t) - ts_min not in plan.cgm])
     n_solver = sum(spec.count(k) for k in SOLVER_KINDS)
     chosen: list[int] = (
         rng.choice(free, size=min(n_solver, len(free)), replace=False).tolist() if n_solver else []
     )
+    if n_solver > len(free):
+        raise InputError("faults", f"{n_solver} solver faults: at most {len(free)} fit in this run")
     kinds = [k for k in SOLVER_KINDS for _ in range(spec.count(k))]
     for t, kind in zip(chosen, kinds, strict=False):
         plan.solver[int(t)] = kind
@@ -133,8 +139,20 @@ def draw_plan(spec: FaultSpec, minutes: int, ts_min: int, rng: np.random.Generat
 
 
 def apply_meal_faults(meals: tuple[Meal, ...], plan: FaultPlan, rng: np.random.Generator) -> tuple[Meal, ...]:
-    """Meals with the plan's announcement faults applied (each picks a meal by its draw)."""
+    """Meals with the plan's announcement faults applied, each to a distinct meal (consecutive draws
+    modulo the number of meals).
+
+    Raises
+    ------
+    InputError
+        If there are more meal faults than meals.
+    """
     out = list(meals)
+    if len(plan.meal_faults) > len(out):
+        raise InputError(
+            "faults",
+            f"{len(plan.meal_faults)} meal faults, but the run has {len(out)} meals (one fault per meal)",
+        )
     if not out:
         return meals
     for draw, kind in plan.meal_faults:
@@ -149,28 +167,69 @@ def apply_meal_faults(meals: tuple[Meal, ...], plan: FaultPlan, rng: np.random.G
     return tuple(out)
 
 
-class FaultyCFTOC:
-    """Wraps a CFTOC and injects the plan's solver faults at their ticks (``now()`` is the loop's
-    current minute)."""
+class CGMFaults:
+    """The plan's sensor faults applied to the readings: a gap reads NaN, a jump adds its offset,
+    an out-of-range fault replaces the reading, a stuck sensor repeats the reading it froze at."""
 
-    def __init__(self, inner: Any, plan: FaultPlan, now: Callable[[], int]) -> None:
+    def __init__(self, plan: FaultPlan) -> None:
+        self.plan = plan
+        self._held: dict[int, float] = {}
+
+    def apply(self, t: int, reading: float) -> float:
+        """The reading at tick ``t`` after its fault, if any."""
+        fault = self.plan.cgm.get(t)
+        if fault is not None:
+            kind, value = fault
+            if kind == "cgm_gap":
+                reading = math.nan
+            elif kind == "cgm_jump":
+                reading += value
+            elif kind == "cgm_range":
+                reading = value
+            else:
+                reading = self._held.get(int(value), reading)
+        self._held[t] = reading
+        return reading
+
+    def kind(self, t: int) -> str:
+        """The sensor fault at tick ``t`` (empty if none)."""
+        fault = self.plan.cgm.get(t)
+        return fault[0] if fault else ""
+
+
+class FaultyCFTOC:
+    """A :class:`~study.control.cftoc.CFTOCBackend` that wraps another and injects the plan's
+    solver faults at their ticks (``now()`` is the loop's current minute).
+
+    ``solver_nan`` hands the wrapped backend's own answer, with its plan replaced by NaN and its
+    success flag kept, to :func:`~study.control.cftoc.checked`, the check both paths use, so the
+    fault exercises that check rather than bypassing it.
+    """
+
+    def __init__(self, inner: CFTOCBackend, plan: FaultPlan, now: Callable[[], int]) -> None:
         self.inner = inner
         self.plan = plan
         self.now = now
-        self.cfg = inner.cfg
 
-    def solve(self, x0: Any, w: Any) -> CFTOCSolution:
+    @property
+    def cfg(self) -> CFTOCConfig:
+        """The wrapped problem's settings."""
+        return self.inner.cfg
+
+    def solve_raw(self, x0: Array, w: Array) -> RawSolve:
+        """The wrapped backend's answer, with this tick's fault applied."""
         kind = self.plan.solver.get(self.now())
         if kind == "solver_exception":
             raise RuntimeError("injected solver fault")
-        sol: CFTOCSolution = self.inner.solve(x0, w)
-        N = len(sol.u)
+        raw = self.inner.solve_raw(x0, w)
         if kind == "solver_status":
-            return replace(sol, status="infeasible_inaccurate", applied=False, u=np.full(N, np.nan))
+            return replace(raw, status="infeasible_inaccurate", solver_ok=False)
         if kind == "solver_timeout":
-            return replace(sol, status="user_limit", applied=False, u=np.full(N, np.nan))
+            return replace(raw, status="user_limit", solver_ok=False)
         if kind == "solver_nan":
-            # a solver that claims success with non-finite numbers: the CFTOC's own check must catch it
-            bad = np.full(N, np.nan)
-            return replace(sol, u=bad, applied=bool(np.all(np.isfinite(bad))))
-        return sol
+            return replace(raw, u=np.full(self.cfg.N, np.nan))
+        return raw
+
+    def solve(self, x0: Array, w: Array) -> CFTOCSolution:
+        """``checked(solve_raw(x0, w))``."""
+        return checked(self.solve_raw(x0, w), self.cfg.N)

@@ -1,11 +1,15 @@
 """The closed loop: virtual patient (with k_IS(t) and CGM noise) minute by minute, controller every
-``Ts`` minutes (paper section V).
+``Ts`` minutes (paper section V), in the order of the block diagram::
 
-At each tick the controller reads the CGM and learns of meals announced since the last tick (with
-their bolus ``G / CR``, the patient's carbohydrate ratio); the pump then holds the commanded rate
-until the next tick, and delivers the bolus within the tick's minute. Unannounced meals give neither
-bolus nor announcement. Seeds: one ``seed`` per run feeds, through ``numpy.random.SeedSequence``,
-independent streams for the CGM noise and the random meals.
+    meals -> patient -> CGM (+ sensor faults) -> safety: screen -> controller -> safety: limit -> pump
+
+At each tick the safety layer screens the CGM reading once; the meal announced since the last tick
+gets its bolus ``G / CR`` (the patient's carbohydrate ratio) through the safety layer's bolus
+guard; the controller sees only the screened reading, the announcement, the bolus and what the pump
+delivered; its request passes the safety layer's rate checks; the pump then holds that rate until
+the next tick and delivers the bolus within the tick's minute. Unannounced meals give neither bolus
+nor announcement. Seeds: one ``seed`` per run feeds, through ``numpy.random.SeedSequence``,
+independent streams for the CGM noise, the random meals and the faults.
 """
 
 from __future__ import annotations
@@ -19,213 +23,273 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
-from study.common.errors import InputError
-from study.control.controller import Controller, ControllerConfig, TickInput
+from study.common.errors import InputError, check_choice
+from study.control.basal_bolus import BasalBolusController
+from study.control.cftoc import CFTOC, CFTOCBackend
+from study.control.interface import Command, Controller, PatientContext, Tick
 from study.control.lunze import discretise
+from study.control.mpc import BackendFactory, ControllerConfig, MPCController, cvxpy_backend
+from study.control.native import native_backend
 from study.devices.pump import Pump, load_pump
 from study.devices.sensor import CGM, load_sensor
-from study.patient.gain import bolus_drop_per_unit
-from study.patient.patients import load_patient
+from study.patient.gain import bolus_drop_per_unit, insulin_gain
+from study.patient.patients import PatientParams, load_patient, patient_names
 from study.patient.plant import Plant, PlantConfig
 from study.patient.sensitivity import load_profile
-from study.safety.layer import BolusGuard
-from study.sim.faults import FaultSpec, FaultyCFTOC, apply_meal_faults, draw_plan
+from study.safety.layer import SafetyConfig, SafetyLayer
+from study.sim.faults import CGMFaults, FaultPlan, FaultSpec, FaultyCFTOC, apply_meal_faults, draw_plan
 from study.sim.metrics import metrics_table
 from study.sim.scenario import SCENARIOS, Meal, intake_per_minute, scenario_meals
+from study.sim.trace import TraceRecorder
 
 TS_MIN = 5
+CONTROLLERS = ("mpc", "gp-mpc", "basal-bolus")
+MEAL_SIZES = ("paper", "weight")
+MEALS_PER_DAY = 3
+
+#: ``wrap_cftoc``: wraps each CFTOC backend the controller builds (e.g. to record its steps)
+BackendWrapper = Callable[[CFTOCBackend], CFTOCBackend]
+#: ``controller_factory``: builds a controller of one's own from the patient's context
+ControllerFactory = Callable[[PatientContext, "ClosedLoopConfig", BackendFactory], Controller]
 
 
 @dataclass(frozen=True)
 class ClosedLoopConfig:
-    """One closed-loop run. ``cgm_noise`` False gives a noise-free sensor."""
+    """One closed-loop run.
+
+    ``controller`` is the kind (``mpc``, ``gp-mpc``, ``basal-bolus``); everything about how the MPC
+    is set up and solved (model, reference, horizon, weights, terminal, solver, QP path, options,
+    GP, filter, training rules) is in ``controller_settings`` and nowhere else; the safety layer's
+    rules are ``safety``. ``cgm_noise`` False gives a noise-free sensor. ``meal_size``: the
+    scenario's meal sizes as they are (``paper``, an adult's), or scaled by the patient's body
+    weight relative to the cohort's mean adult weight (``weight``; see :func:`meal_size_factor`).
+    """
 
     patient: str = "adult#001"
-    controller: Literal["mpc", "gp-mpc"] = "gp-mpc"
+    controller: Literal["mpc", "gp-mpc", "basal-bolus"] = "gp-mpc"
     scenario: str = "paper"
     seed: int = 1
     days: int = 7
-    solver: str = "CLARABEL"
-    terminal: Literal["soft", "hard"] = "soft"
     sensitivity: str = "paper"
+    meal_size: Literal["paper", "weight"] = "paper"
     cgm_noise: bool = True
     sensor: str = "GuardianRT"
     pump: str = "Insulet"
     controller_settings: ControllerConfig = field(default_factory=ControllerConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
-    qp_path: Literal["cvxpy", "native"] = "cvxpy"
-    #: settings of the native fast path's adapter (generic keys ``eps_abs``, ``eps_rel``)
-    native_settings: tuple[tuple[str, float], ...] = ()
     faults: FaultSpec = field(default_factory=FaultSpec)
 
     def __post_init__(self) -> None:
-        if self.controller not in ("mpc", "gp-mpc"):
-            raise InputError("controller", f"{self.controller!r}: allowed are mpc, gp-mpc")
-        if self.scenario not in SCENARIOS:
-            raise InputError("scenario", f"{self.scenario!r}: allowed are {', '.join(SCENARIOS)}")
-        if not (isinstance(self.days, int) and 1 <= self.days <= 365):
-            raise InputError("days", f"{self.days}: must be a whole number of days in [1, 365]")
+        check_choice("controller", self.controller, CONTROLLERS)
+        check_choice("scenario", self.scenario, SCENARIOS)
+        check_choice("meal_size", self.meal_size, MEAL_SIZES)
+        if isinstance(self.days, bool) or not (isinstance(self.days, int) and 1 <= self.days <= 365):
+            raise InputError("days", f"{self.days!r}: must be a whole number of days in [1, 365]")
         if self.scenario != "random" and self.days > 7:
             raise InputError("days", f"{self.days}: the {self.scenario} scenario has at most 7 days")
-        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**63):
-            raise InputError("seed", f"{self.seed}: must be an integer >= 0")
-        if self.terminal not in ("soft", "hard"):
-            raise InputError("terminal", f"{self.terminal!r}: allowed are soft, hard")
-        if self.qp_path not in ("cvxpy", "native"):
-            raise InputError("path", f"{self.qp_path!r}: allowed are cvxpy, native")
+        if isinstance(self.seed, bool) or not (isinstance(self.seed, int) and 0 <= self.seed < 2**63):
+            raise InputError("seed", f"{self.seed!r}: must be a whole number >= 0")
+        if not isinstance(self.cgm_noise, bool):
+            raise InputError("cgm_noise", f"{self.cgm_noise!r}: true or false")
+        meal_faults = sum(n for k, n in self.faults.counts if k.startswith("meal_"))
+        if meal_faults > MEALS_PER_DAY * self.days:
+            meals = MEALS_PER_DAY * self.days
+            raise InputError("faults", f"{meal_faults} meal faults, but {meals} meals (one fault per meal)")
 
-    def controller_config(self) -> ControllerConfig:
-        """The controller settings with this run's GP switch, solver and terminal applied."""
-        base = self.controller_settings
-        cftoc = replace(base.cftoc, solver=self.solver, terminal=self.terminal)
-        return replace(base, use_gp=self.controller == "gp-mpc", cftoc=cftoc)
+    def with_cftoc(self, **changes: Any) -> ClosedLoopConfig:
+        """This configuration with the CFTOC settings changed (solver, path, terminal, N...)."""
+        cs = self.controller_settings
+        return replace(self, controller_settings=replace(cs, cftoc=replace(cs.cftoc, **changes)))
 
 
 @dataclass(frozen=True)
 class ClosedLoopResult:
-    """The trace (one row per tick), the metrics table and the meals of the run."""
+    """The trace (one row per tick), the metrics table, the meals of the run, its wall time, the
+    wall time per block, and the share of ticks by command source (``cftoc``, each fallback)."""
 
     trace: pd.DataFrame
     metrics: pd.DataFrame
     meals: tuple[Meal, ...]
     wall_time_s: float
     phase_time_s: dict[str, float] = field(default_factory=dict)
+    command_shares: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """What happens when: meals (after meal faults), announcements and unannounced meals per tick,
+    carbohydrate eaten and k_IS per minute, and the fault plan."""
+
+    meals: tuple[Meal, ...]
+    announced: dict[int, float]
+    unannounced: dict[int, float]
+    cho: list[float]
+    k_is: list[float]
+    faults: FaultPlan
+
+
+def _tick_of(minute: int) -> int:
+    """The first control tick at or after ``minute``."""
+    return -(-minute // TS_MIN) * TS_MIN
+
+
+def meal_size_factor(patient: str) -> float:
+    """The ``weight`` rule: the patient's body weight over the mean adult weight of the cohort
+    (86.1 kg). Why weight: the paper's meal ranges (40-90 g) are an adult's, about 1 g of
+    carbohydrate per kg per main meal, and a child's energy, hence carbohydrate, needs scale with
+    body mass; the adults' mean keeps the adults' meals as the paper has them on average."""
+    adults = [load_patient(n).BW for n in patient_names() if n.startswith("adult#")]
+    return load_patient(patient).BW / (sum(adults) / len(adults))
+
+
+def build_schedule(
+    cfg: ClosedLoopConfig, meal_ss: np.random.SeedSequence, fault_ss: np.random.SeedSequence
+) -> Schedule:
+    """The run's events from its configuration and seed streams; announced meals (and their
+    boluses) are given at the first tick at or after their start."""
+    minutes = cfg.days * 1440
+    meals = scenario_meals(cfg.scenario, cfg.days, np.random.default_rng(meal_ss))
+    if cfg.meal_size == "weight":
+        factor = meal_size_factor(cfg.patient)
+        meals = tuple(replace(m, grams=m.grams * factor) for m in meals)
+    fault_rng = np.random.default_rng(fault_ss)
+    plan = draw_plan(cfg.faults, minutes, TS_MIN, fault_rng)
+    meals = apply_meal_faults(meals, plan, fault_rng)
+    announced: dict[int, float] = {}
+    for m in meals:
+        if m.told_grams > 0 and _tick_of(m.minute) < minutes:
+            announced[_tick_of(m.minute)] = announced.get(_tick_of(m.minute), 0.0) + m.told_grams
+    unannounced = {_tick_of(m.minute): m.grams for m in meals if not m.announced and m.eaten}
+    k_is = load_profile(cfg.sensitivity).at_minutes(np.arange(minutes)).tolist()
+    return Schedule(meals, announced, unannounced, intake_per_minute(meals, minutes).tolist(), k_is, plan)
+
+
+def patient_context(params: PatientParams, cfg: ClosedLoopConfig) -> PatientContext:
+    """What the controller is told of the patient."""
+    return PatientContext(
+        name=params.name, basal_u_per_min=params.basal_u_per_min, fasting_mg_dl=params.Gb,
+        carb_ratio_g_per_u=params.CR, correction_factor_mg_dl_per_u=params.CF, weight_kg=params.BW,
+        glucose_volume_dl_per_kg=params.Vg, ts_min=TS_MIN,
+        u_max_u_per_min=cfg.controller_settings.cftoc.u_max_mU_per_min / 1000.0,
+    )  # fmt: skip
+
+
+def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: BackendFactory) -> Controller:
+    """The run's controller: the basal-bolus baseline, or the MPC / GP-MPC on the configured
+    model (the printed one, or ``B`` scaled to the patient's insulin gain measured on the plant)."""
+    settings = cfg.controller_settings
+    if cfg.controller == "basal-bolus":
+        return BasalBolusController(ctx, settings.basal_bolus)
+    scale = insulin_gain(ctx.name) / discretise().dc_gain if settings.model == "per-patient" else 1.0
+    model = discretise(TS_MIN, ctx.glucose_volume_dl_per_kg, ctx.weight_kg, scale)
+    reference = ctx.fasting_mg_dl if settings.reference_mg_dl is None else settings.reference_mg_dl
+    return MPCController(model, ctx.basal_u_per_min, ctx.fasting_mg_dl, reference, settings,
+                         use_gp=cfg.controller == "gp-mpc", backend=backend)  # fmt: skip
+
+
+def backend_factory(cfg: ClosedLoopConfig, plan: FaultPlan, now: Callable[[], int],
+                    wrap: BackendWrapper | None) -> BackendFactory:  # fmt: skip
+    """The configured QP path, wrapped by the fault injector (if the plan has solver faults) and by
+    ``wrap`` (if given), in that order."""
+    base: BackendFactory = native_backend if cfg.controller_settings.cftoc.path == "native" else cvxpy_backend
+
+    def make(problem: CFTOC) -> CFTOCBackend:
+        backend = base(problem)
+        if plan.solver:
+            backend = FaultyCFTOC(backend, plan, now)
+        return wrap(backend) if wrap is not None else backend
+
+    return make
+
+
+class ClosedLoop:
+    """The components of one run, stepped minute by minute (see module docstring)."""
+
+    def __init__(self, cfg: ClosedLoopConfig, wrap_cftoc: BackendWrapper | None = None,
+                 controller_factory: ControllerFactory | None = None) -> None:  # fmt: skip
+        self.cfg = cfg
+        params = load_patient(cfg.patient)
+        self.params = params
+        self.minutes = cfg.days * 1440
+        cgm_ss, meal_ss, fault_ss = np.random.SeedSequence(cfg.seed).spawn(3)
+        self.schedule = build_schedule(cfg, meal_ss, fault_ss)
+        self.now = 0
+        ctx = patient_context(params, cfg)
+        backend = backend_factory(cfg, self.schedule.faults, lambda: self.now, wrap_cftoc)
+        self.controller = (controller_factory or build_controller)(ctx, cfg, backend)
+        self.plant = Plant(params, cfg.plant)
+        seed = int(cgm_ss.generate_state(1)[0]) if cfg.cgm_noise else None
+        self.cgm = CGM(load_sensor(cfg.sensor), self.minutes, seed)
+        self.cgm_faults = CGMFaults(self.schedule.faults)
+        self.pump = Pump(load_pump(cfg.pump))
+        gated = cfg.safety.enabled and cfg.safety.bolus_fasting_floor_mg_dl > 0
+        drop = bolus_drop_per_unit(cfg.patient) if gated else math.inf
+        self.safety = SafetyLayer(cfg.safety, ctx.u_max_u_per_min, TS_MIN, drop, params.Gb)
+        self.recorder = TraceRecorder()
+        self.plant_s = 0.0
+
+    def tick(self, t: int, delivered: float) -> tuple[float, float]:
+        """One control tick at minute ``t``: the rate to hold (U/min) and the bolus to give now (U)."""
+        self.now = t
+        sched, safety = self.schedule, self.safety
+        reading = self.cgm_faults.apply(t, self.cgm.read(t, self.plant.sensor_glucose))
+        screened = safety.screen(float(t), reading)
+        grams = sched.announced.get(t, 0.0)
+        bolus = safety.meal_bolus(t, grams / self.params.CR, grams) if grams > 0 else 0.0
+        release = safety.bolus_due(t)
+        bolus += release.units
+        cmd: Command = self.controller.step(Tick(
+            float(t), screened.value, screened.verdict, grams, bolus, delivered, release.not_eaten_g,
+            float(release.announced_min),
+        ))  # fmt: skip
+        rate, reason = safety.command(cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl)
+        bolus += safety.extra_bolus(cmd.bolus_u)
+        fault = sched.faults.solver.get(t) or self.cgm_faults.kind(t)
+        self.recorder.tick(t, self.plant.bg, reading, grams, sched.unannounced.get(t, 0.0),
+                           sched.k_is[t], cmd, screened.verdict, release.reason or reason, fault)  # fmt: skip
+        return rate, bolus
+
+    def run(self, progress: Callable[[int, int], None] | None = None) -> None:
+        """All minutes of the run; ``progress(tick, ticks)`` after each control tick if given."""
+        rate, bolus, delivered = self.params.basal_u_per_min, 0.0, 0.0
+        n_ticks = self.minutes // TS_MIN
+        sched, pump = self.schedule, self.pump
+        for t in range(self.minutes):
+            on_tick = t % TS_MIN == 0
+            if on_tick:
+                rate, bolus = self.tick(t, delivered)
+                if progress is not None:
+                    progress(t // TS_MIN + 1, n_ticks)
+            delivered = pump.deliver(rate)
+            delivered_bolus = pump.deliver(0.0, bolus) if on_tick else 0.0
+            self.recorder.minute(delivered / TS_MIN, delivered_bolus, sched.cho[t])
+            t0 = time.perf_counter()
+            self.plant.step(sched.cho[t], delivered + delivered_bolus, sched.k_is[t])
+            self.plant_s += time.perf_counter() - t0
 
 
 def run_closed_loop(
     cfg: ClosedLoopConfig,
     progress: Callable[[int, int], None] | None = None,
-    wrap_cftoc: Callable[[Any], Any] | None = None,
+    wrap_cftoc: BackendWrapper | None = None,
+    controller_factory: ControllerFactory | None = None,
 ) -> ClosedLoopResult:
     """Run one closed loop (see module docstring).
 
-    ``progress(step, total)`` is called at every control tick if given (for a progress display);
-    ``wrap_cftoc(cftoc)`` may wrap the controller's CFTOC (e.g. to record its inputs) and must
-    return an object with the same ``solve(x0, w)``.
+    ``progress(step, total)`` is called at every control tick if given; ``wrap_cftoc(backend)``
+    wraps each CFTOC backend the controller builds (e.g. to record its inputs) and must return a
+    :class:`~study.control.cftoc.CFTOCBackend`; ``controller_factory(context, cfg, backend)``
+    builds one's own controller instead of the configured one.
     """
     t_start = time.perf_counter()
-    params = load_patient(cfg.patient)
-    minutes = cfg.days * 1440
-    cgm_ss, meal_ss, fault_ss = np.random.SeedSequence(cfg.seed).spawn(3)
-    meals = scenario_meals(cfg.scenario, cfg.days, np.random.default_rng(meal_ss))
-    fault_rng = np.random.default_rng(fault_ss)
-    plan = draw_plan(cfg.faults, cfg.days * 1440, TS_MIN, fault_rng)
-    meals = apply_meal_faults(meals, plan, fault_rng)
-    ccfg = cfg.controller_config()
-    reference = params.Gb if ccfg.reference_mg_dl is None else ccfg.reference_mg_dl
-    scale = 1.0
-    if ccfg.model == "per-patient":
-        from study.patient.gain import insulin_gain
-
-        scale = insulin_gain(params.name) / discretise().dc_gain
-    model = discretise(TS_MIN, params.Vg, params.BW, scale)
-    controller = Controller(model, params.basal_u_per_min, params.Gb, reference, ccfg)
-    if cfg.qp_path == "native":
-        # the fast path is compiled from the controller's own cvxpy problem (study.control.native)
-        from study.control.native import NativeCFTOC
-
-        controller.cftoc = NativeCFTOC(controller.cftoc, cfg.solver, dict(cfg.native_settings))  # type: ignore[assignment]
-    clock = [0]
-    if plan.solver:
-        controller.cftoc = FaultyCFTOC(controller.cftoc, plan, lambda: clock[0])  # type: ignore[assignment]
-    if wrap_cftoc is not None:
-        controller.cftoc = wrap_cftoc(controller.cftoc)
-    plant = Plant(params, cfg.plant)
-    cgm = CGM(load_sensor(cfg.sensor), minutes, int(cgm_ss.generate_state(1)[0]) if cfg.cgm_noise else None)
-    pump = Pump(load_pump(cfg.pump))
-    k_is = load_profile(cfg.sensitivity).at_minutes(np.arange(minutes)).tolist()
-    cho = intake_per_minute(meals, minutes).tolist()
-
-    # announced meals (and their boluses) are given at the first tick at or after their start
-    announce: dict[int, float] = {}
-    for m in meals:
-        if m.told_grams > 0:
-            tick = -(-m.minute // TS_MIN) * TS_MIN
-            if tick < minutes:
-                announce[tick] = announce.get(tick, 0.0) + m.told_grams
-    unannounced = {(-(-m.minute // TS_MIN) * TS_MIN): m.grams for m in meals if not m.announced and m.eaten}
-
-    n_ticks = minutes // TS_MIN
-    rows: list[dict[str, object]] = []
-    rate = params.basal_u_per_min
-    bolus_u = 0.0
-    plant_s = 0.0
-    held: dict[int, float] = {}
-    drop = bolus_drop_per_unit(cfg.patient) if ccfg.safety.bolus_fasting_floor_mg_dl > 0 else math.inf
-    boluses = BolusGuard(ccfg.safety, TS_MIN, drop, params.Gb)
-    for t in range(minutes):
-        if t % TS_MIN == 0:
-            clock[0] = t
-            grams = announce.get(t, 0.0)
-            reading = cgm.read(t, plant.sensor_glucose)
-            fault = plan.cgm.get(t)
-            if fault is not None:
-                kind, value = fault
-                if kind == "cgm_gap":
-                    reading = math.nan
-                elif kind == "cgm_jump":
-                    reading += value
-                elif kind == "cgm_range":
-                    reading = value
-                else:
-                    reading = held.get(int(value), reading)
-            held[t] = reading
-            screened = reading if controller.guard.check(float(t), reading) == "ok" else math.nan
-            bolus_u = boluses.announce(t, grams / params.CR, screened, grams) if grams > 0 else 0.0
-            deferred, withheld, not_eaten_g, announced_at = boluses.due(t, screened)
-            bolus_u += deferred
-            if not_eaten_g > 0:
-                controller.cancel_meal(not_eaten_g, announced_at, t)
-            out = controller.step(TickInput(float(t), reading, grams, bolus_u))
-            rate = out.rate_u_per_min
-            tp = out.training
-            if progress is not None:
-                progress(t // TS_MIN + 1, n_ticks)
-            rows.append(
-                {
-                    "time_min": t,
-                    "bg": plant.bg,
-                    "cgm": reading,
-                    "announced": grams,
-                    "unannounced": unannounced.get(t, 0.0),
-                    "k_is": k_is[t],
-                    "gp_mean": out.gp_mean,
-                    "gp_std": out.gp_std,
-                    "train_time_min": tp.time_min if tp else np.nan,
-                    "train_value": tp.value if tp else np.nan,
-                    "train_kept": bool(tp.kept) if tp else False,
-                    "train_reason": tp.reason if tp else "none",
-                    "solver_status": out.solver_status,
-                    "command_source": out.source,
-                    "solve_time_s": out.solve_time_s,
-                    "solver_time_s": out.solver_time_s,
-                    "iterations": out.iterations,
-                    "disturbance_est": out.disturbance,
-                    "glucose_est": out.glucose_estimate,
-                    "glucose_pred_30": out.glucose_predicted,
-                    "sensor": out.sensor,
-                    "safety": withheld or out.safety,
-                    "fault": plan.solver.get(t) or (fault[0] if fault else ""),
-                }
-            )
-        delivered_basal = pump.deliver(rate)
-        delivered_bolus = pump.deliver(0.0, bolus_u) if t % TS_MIN == 0 else 0.0
-        row = rows[-1]
-        row["insulin"] = row.get("insulin", 0.0) + delivered_basal / TS_MIN  # type: ignore[operator]
-        row["bolus"] = row.get("bolus", 0.0) + delivered_bolus  # type: ignore[operator]
-        row["cho"] = row.get("cho", 0.0) + cho[t]  # type: ignore[operator]
-        tp0 = time.perf_counter()
-        plant.step(cho[t], delivered_basal + delivered_bolus, k_is[t])
-        plant_s += time.perf_counter() - tp0
-    trace = pd.DataFrame(rows)
-    assert len(trace) == n_ticks
-    order = [
-        "time_min", "bg", "cgm", "insulin", "bolus", "cho", "announced", "unannounced", "k_is",
-        "gp_mean", "gp_std", "train_time_min", "train_value", "train_kept", "train_reason",
-        "solver_status", "command_source", "solve_time_s", "solver_time_s", "iterations",
-        "disturbance_est", "glucose_est", "glucose_pred_30", "sensor", "safety", "fault",
-    ]  # fmt: skip
-    trace = trace[order]
+    loop = ClosedLoop(cfg, wrap_cftoc, controller_factory)
+    loop.run(progress)
+    trace = loop.recorder.frame()
+    if len(trace) != loop.minutes // TS_MIN:
+        raise RuntimeError("the trace must have one row per tick")
     metrics = metrics_table(trace.time_min.to_numpy(), trace.bg.to_numpy())
-    phases = {"plant": plant_s, **controller.phase_time_s}
-    return ClosedLoopResult(trace, metrics, meals, time.perf_counter() - t_start, phases)
+    phases = {"plant": loop.plant_s, **loop.controller.phase_time_s}
+    shares = (trace.command_source.value_counts(normalize=True) * 100.0).round(4).to_dict()
+    return ClosedLoopResult(trace, metrics, loop.schedule.meals, time.perf_counter() - t_start, phases,
+                            {str(k): float(v) for k, v in sorted(shares.items())})  # fmt: skip

@@ -1,0 +1,312 @@
+"""The MPC and GP-MPC controllers (paper sections II-IV): filter, training data, GP, CFTOC.
+
+Each call of :meth:`MPCController.step` is one control tick (every ``Ts = 5`` min):
+
+1. time update of the filter with the insulin the pump delivered over the last step (and a meal
+   found not eaten taken out of the model);
+2. announced impulses at this tick (meal into ``x12``, bolus into the insulin depot);
+3. measurement update with the screened CGM reading (skipped if the safety layer rejected it);
+4. a training point from eq. 4, postprocessed (section IV-A), added to the GP if kept;
+5. the GP's prediction of ``u_kIS`` over the horizon (zero for plain MPC);
+6. the CFTOC; its first input is requested if the solve is optimal, otherwise a fallback: with the
+   hard terminal the softened problem (through the same backend), then the previous plan shifted
+   by one step, else suspend below the reference and basal above it; the reason is logged.
+
+The safety layer (low-glucose suspend, hourly limit) acts after the controller, in the loop; the
+controller learns what was delivered at the next tick.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+
+from study.common.errors import InputError, check_choice, check_range
+from study.control.basal_bolus import BasalBolusConfig
+from study.control.cftoc import CFTOC, CFTOCBackend, CFTOCConfig, CFTOCSolution
+from study.control.estimator import DisturbanceEstimator, FilterConfig
+from study.control.gp import GPHyperparameters, IncrementalGP
+from study.control.interface import Command, Tick
+from study.control.lunze import GUT_IN, GUT_OUT, Array, DiscreteLunze
+from study.control.training import (
+    KEPT,
+    SENSOR,
+    AnnouncedMealAppearance,
+    TrainingConfig,
+    TrainingPoint,
+    classify,
+    extract,
+)
+
+#: Controller models: the printed one, or the printed one with ``B`` scaled to the patient's gain.
+MODELS = ("paper", "per-patient")
+
+#: A way to solve a CFTOC problem: given the cvxpy problem (the definition), the backend to use.
+BackendFactory = Callable[[CFTOC], CFTOCBackend]
+
+
+def cvxpy_backend(problem: CFTOC) -> CFTOCBackend:
+    """The cvxpy path: the problem solves itself through ``Problem.solve``."""
+    return problem
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Settings of the MPC / GP-MPC (the controller kind itself is the run's ``controller``).
+
+    ``reference_mg_dl`` is the glucose set point; None means the patient's fasting glucose ``Gb``
+    (the paper's rule). The default is the paper's stated reference, 122 mg/dl (its patient 1's
+    fasting glucose), because adult#001, the stand-in for patient 1, has ``Gb`` = 138.56 mg/dl and
+    the printed model was identified on the paper's patient, not on adult#001 (see the README for
+    what each choice gives). The model stays linearised at the patient's basal state; the offset
+    enters the CFTOC (see :mod:`study.control.cftoc`).
+
+    ``model``: ``"paper"`` (the matrices printed in eq. 9, identified by the paper on its own
+    simulator's patient 1) or ``"per-patient"`` (``B`` scaled so that the model's insulin gain
+    equals the patient's, measured on the plant). ``basal_bolus``: the settings of the
+    standard-therapy baseline (used when the run's controller is ``basal-bolus``).
+    ``plan_hold_max_min``: how long the last plan may
+    be followed while the sensor is out (min). ``prediction_min``: horizon of the glucose
+    prediction handed to the safety layer (min).
+    """
+
+    reference_mg_dl: float | None = 122.0
+    model: Literal["paper", "per-patient"] = "paper"
+    cftoc: CFTOCConfig = field(default_factory=CFTOCConfig)
+    gp: GPHyperparameters = field(default_factory=GPHyperparameters)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    training: TrainingConfig = field(default_factory=TrainingConfig)
+    basal_bolus: BasalBolusConfig = field(default_factory=BasalBolusConfig)
+    plan_hold_max_min: float = 30.0
+    prediction_min: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.reference_mg_dl is not None:
+            check_range("reference_mg_dl", self.reference_mg_dl, 40.0, 300.0)
+        check_choice("model", self.model, MODELS)
+        check_range("plan_hold_max_min", self.plan_hold_max_min, 0.0, 1440.0)
+        check_range("prediction_min", self.prediction_min, 0.0, 240.0)
+        for name, kind in (("cftoc", CFTOCConfig), ("gp", GPHyperparameters), ("filter", FilterConfig),
+                           ("training", TrainingConfig), ("basal_bolus", BasalBolusConfig)):  # fmt: skip
+            if not isinstance(getattr(self, name), kind):
+                raise InputError(name, f"must be a {kind.__name__}")
+
+
+@dataclass
+class _Step:
+    """The filter's state at the last tick, for the next training point."""
+
+    time_min: float
+    x: Array
+    ra: float
+
+
+class MPCController:
+    """MPC / GP-MPC for one patient (see module docstring).
+
+    Parameters
+    ----------
+    model : DiscreteLunze
+        Controller model (discretised at ``model.ts_min``).
+    basal_u_per_min : float
+        The patient's basal rate (U/min); ``u`` is relative to it.
+    basal_glucose_mg_dl : float
+        The patient's basal glucose ``Gb`` (mg/dl), the model's linearisation point.
+    reference_mg_dl : float
+        The glucose reference (mg/dl).
+    cfg : ControllerConfig
+        Settings.
+    use_gp : bool
+        False is the paper's MPC (no GP prediction), True the GP-MPC.
+    backend : BackendFactory
+        How the CFTOC is solved (:func:`cvxpy_backend`, the native path, or a wrapper); the
+        softened fallback problem goes through the same factory.
+    """
+
+    def __init__(
+        self,
+        model: DiscreteLunze,
+        basal_u_per_min: float,
+        basal_glucose_mg_dl: float,
+        reference_mg_dl: float,
+        cfg: ControllerConfig,
+        use_gp: bool = True,
+        backend: BackendFactory = cvxpy_backend,
+    ) -> None:
+        self.cfg = cfg
+        self.use_gp = use_gp
+        self.model = model
+        self.ts = model.ts_min
+        self.basal_mU = basal_u_per_min * 1000.0
+        self.reference = reference_mg_dl
+        self.basal_glucose = basal_glucose_mg_dl
+        self.estimator = DisturbanceEstimator(model, basal_glucose_mg_dl, cfg.filter)
+        self.gp = IncrementalGP(cfg.gp)
+        offset = reference_mg_dl - basal_glucose_mg_dl
+        self.cftoc = backend(CFTOC(model, self.basal_mU, cfg.cftoc, offset))
+        # (1) of the solver-fault chain: the softened problem, when the primary one is the hard one
+        soft = replace(cfg.cftoc, terminal="soft")
+        self.soft_cftoc = (
+            backend(CFTOC(model, self.basal_mU, soft, offset)) if cfg.cftoc.terminal == "hard" else None
+        )
+        self.meal_ra = AnnouncedMealAppearance(model)
+        self._N = cfg.cftoc.N
+        self._u_lo = -self.basal_mU
+        self._u_hi = cfg.cftoc.u_max_mU_per_min - self.basal_mU
+        self._prev: _Step | None = None
+        self._plan: Array | None = None
+        self._last_meal_min = -math.inf
+        self._last_good_min = -math.inf
+        #: wall time spent per block (s), for the closed-loop benchmark
+        self.phase_time_s = {"filter": 0.0, "training": 0.0, "gp": 0.0, "cftoc": 0.0}
+
+    def cancel_meal(self, grams: float, announced_min: float, now_min: float) -> None:
+        """Remove an announced meal that was not eaten from the filter's gut states and from the Ra
+        tracker: the meal impulse ``meal_scale * grams`` into ``x12``, propagated through the gut
+        block from the announcement to now."""
+        steps = round((now_min - announced_min) / self.ts)
+        idx = [GUT_OUT, GUT_IN]
+        gut = self.model.a[np.ix_(idx, idx)]
+        x = np.array([0.0, self.model.meal_scale * grams])
+        for _ in range(steps):
+            x = gut @ x
+        dx = np.zeros(len(self.estimator.x))
+        dx[GUT_OUT], dx[GUT_IN] = -x[0], -x[1]
+        self.estimator.add_impulse(dx)
+        self.meal_ra.cancel(x)
+
+    def _time_update(self, tick: Tick) -> None:
+        """Steps 1-3 of the module docstring."""
+        est = self.estimator
+        if tick.not_eaten_g > 0:
+            self.cancel_meal(tick.not_eaten_g, tick.not_eaten_announced_min, tick.time_min)
+        if self._prev is not None:
+            est.predict(tick.delivered_u_per_min * 1000.0 - self.basal_mU)
+            self.meal_ra.advance()
+        impulse = np.zeros(len(est.x))
+        if tick.announced_g > 0:
+            impulse[11] += self.model.meal_scale * tick.announced_g
+            self.meal_ra.announce(tick.announced_g)
+            self._last_meal_min = tick.time_min
+        if tick.bolus_u > 0:
+            impulse += self.model.bolus_impulse * tick.bolus_u
+        if np.any(impulse):
+            est.add_impulse(impulse)
+        if tick.sensor == "ok":
+            est.update(tick.cgm_mg_dl)
+            self._last_good_min = tick.time_min
+
+    def _training_point(self, tick: Tick) -> TrainingPoint | None:
+        """Step 4: eq. 4 over the last step, postprocessed; added to the GP if kept. A step that
+        ends on a rejected reading gives no evidence (the filter only predicted): ``sensor``."""
+        prev = self._prev
+        if prev is None:
+            return None
+        u_prev = tick.delivered_u_per_min * 1000.0 - self.basal_mU
+        value = extract(self.model, prev.x, self.estimator.x, u_prev)
+        if tick.sensor != "ok":
+            return TrainingPoint(prev.time_min, value, SENSOR)
+        since = prev.time_min - self._last_meal_min
+        reason = classify(value, prev.ra, self.meal_ra.ra_mg_per_min, self.cfg.training, since)
+        if reason == KEPT:
+            self.gp.add(prev.time_min, value)
+        return TrainingPoint(prev.time_min, value, reason)
+
+    def _prediction(self, time_min: float) -> tuple[Array, float, float]:
+        """Step 5: the GP's ``u_kIS`` over the horizon, and its first mean and SD."""
+        if not self.use_gp:
+            return np.zeros(self._N), 0.0, 0.0
+        times = time_min + self.ts * np.arange(self._N, dtype=float)
+        pred = self.gp.predict(times, std_points=1)
+        return pred.mean, float(pred.mean[0]), float(pred.std[0])
+
+    def _guarded(self, backend: CFTOCBackend, x: Array, w: Array) -> CFTOCSolution:
+        """A solve; any exception of a solver or its interface becomes a non-applied solution."""
+        try:
+            return backend.solve(x, w)
+        except Exception as exc:
+            return CFTOCSolution(np.full(self._N, np.nan), f"exception: {type(exc).__name__}", False, 0.0,
+                                 math.nan, -1)  # fmt: skip
+
+    def _solve(self, tick: Tick, w: Array) -> CFTOCSolution:
+        """Step 6's solve: the primary problem, then the softened one (both guarded)."""
+        if tick.sensor != "ok" and self._prev is not None:
+            return CFTOCSolution(np.full(self._N, np.nan), f"no_cgm:{tick.sensor}", False, 0.0, math.nan, -1)
+        x = self.estimator.x
+        sol = self._guarded(self.cftoc, x, w)
+        if not sol.applied and self.soft_cftoc is not None:
+            soft = self._guarded(self.soft_cftoc, x, w)
+            if soft.applied:
+                sol = replace(soft, status=f"{sol.status}->soft")
+        return sol
+
+    def _fallback(self, glucose: float) -> tuple[float, str]:
+        """(2) the previous plan shifted by one step, else (3) a glucose-dependent safe rate: suspend
+        below the reference (or when glucose is unknown), basal otherwise."""
+        if self._plan is not None and len(self._plan) > 1 and np.all(np.isfinite(self._plan[1:])):
+            u = float(self._plan[1])
+            self._plan = self._plan[1:]
+            return u, "fallback_shifted_plan"
+        self._plan = None
+        if math.isfinite(glucose) and glucose >= self.reference:
+            return 0.0, "fallback_basal"
+        return self._u_lo, "fallback_suspend"
+
+    def _choose(self, sol: CFTOCSolution, tick: Tick) -> tuple[float, str]:
+        """The input (mU/min above basal) and its source: the plan's first input, or a fallback."""
+        glucose = float(self.estimator.x[0] + self.basal_glucose)
+        if sol.applied:
+            self._plan = sol.u
+            u, source = float(sol.u[0]), ("cftoc" if "->soft" not in sol.status else "fallback_soft")
+        elif tick.sensor != "ok" and tick.time_min - self._last_good_min > self.cfg.plan_hold_max_min:
+            # sensor out for longer than the plan may be trusted: the safe rate on the estimate
+            self._plan = None
+            u, source = self._fallback(glucose if math.isfinite(self._last_good_min) else math.nan)
+        else:
+            u, source = self._fallback(glucose)
+        return (float(np.clip(u, self._u_lo, self._u_hi)) if math.isfinite(u) else self._u_lo), source
+
+    def _predict_glucose(self, u: float, minutes: float) -> float:
+        """The filter's glucose (mg/dl) ``minutes`` ahead with ``u`` held and the disturbance kept."""
+        est = self.estimator
+        x = est.x.copy()
+        for _ in range(round(minutes / self.ts)):
+            x = self.model.a @ x + self.model.b * u + self.model.bk * est.disturbance
+        return float(x[0] + self.basal_glucose)
+
+    def step(self, tick: Tick) -> Command:
+        """One control tick (module docstring); the rate (U/min) to hold until the next tick."""
+        clock = time.perf_counter
+        t0 = clock()
+        self._time_update(tick)
+        t1 = clock()
+        point = self._training_point(tick)
+        t2 = clock()
+        w, gp_mean, gp_std = self._prediction(tick.time_min)
+        t3 = clock()
+        sol = self._solve(tick, w)
+        t4 = clock()
+        for name, dt in (("filter", t1 - t0), ("training", t2 - t1), ("gp", t3 - t2), ("cftoc", t4 - t3)):
+            self.phase_time_s[name] += dt
+        u, source = self._choose(sol, tick)
+        est = self.estimator
+        self._prev = _Step(tick.time_min, est.x.copy(), self.meal_ra.ra_mg_per_min)
+        return Command(
+            rate_u_per_min=(self.basal_mU + u) / 1000.0,
+            source=source,
+            glucose_predicted_mg_dl=self._predict_glucose(u, self.cfg.prediction_min),
+            solver_status=sol.status,
+            solve_time_s=sol.wall_time_s,
+            solver_time_s=sol.solver_time_s,
+            iterations=sol.iterations,
+            gp_mean=gp_mean,
+            gp_std=gp_std,
+            training=point,
+            disturbance=est.disturbance,
+            glucose_estimate_mg_dl=float(est.x[0] + self.basal_glucose),
+        )

@@ -1,0 +1,118 @@
+"""Meal-bolus guard: split bolus with a confirmation, and the glucose gate (see
+:mod:`study.safety.layer`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from study.safety.config import SafetyConfig
+
+
+@dataclass
+class _Deferred:
+    """The deferred part of one meal bolus: ``rest`` units still held, the CGM at the announcement,
+    the grams and minute of the announcement, the units given so far and whether the CGM has
+    confirmed the meal."""
+
+    rest: float
+    before: float
+    grams: float
+    at: int
+    given: float
+    confirmed: bool = False
+
+
+class BolusGuard:
+    """Split meal bolus with a confirmation (see module docstring).
+
+    ``drop_per_unit_mg_dl`` is the patient's glucose drop per unit of bolus insulin without food
+    (mg/dl/U; see :func:`study.patient.gain.bolus_drop_per_unit`), ``fasting_mg_dl`` the
+    patient's fasting glucose. With ``bolus_fasting_floor_mg_dl`` > 0 the meal's bolus is also
+    gated by glucose: at every tick the units given for the meal so far stay within what the
+    glucose the meal itself accounts for can absorb without food,
+
+        given <= max(0, G_meal - floor) / drop_per_unit,
+        G_meal = min(CGM, min(CGM_0, G_fasting) + max(0, CGM - CGM_0)),
+
+    ``CGM_0`` the reading at the announcement: before the confirmation (the upfront part) and
+    after it (the rest comes as the meal raises glucose, until ``bolus_release_window_min`` after
+    the announcement; what is left then is withheld and logged). Why after the confirmation too:
+    the CGM's noise (SD 11.7 mg/dl, autocorrelated over tens of minutes) passes a 15 mg/dl rise
+    test for some meals not eaten (seen on child#001: a +37 mg/dl CGM rise over 30 min while the
+    blood glucose rose 5 mg/dl), and a child's full remainder then costs 190 mg/dl. Why only the
+    meal's own rise (G_meal, not the CGM): glucose already high at the announcement is the
+    controller's to correct, and counting it let a meal announced but not eaten after a forgotten
+    one through in full (adolescent#002: 13 U at 271 mg/dl took it to 27; the plant's response at
+    high glucose is larger than the drop per unit measured at basal). Measured on all 30
+    patients with the campaign's faults and the floor at 90: the < 54 criterion held for 22 with
+    the CGM, 26 with G_meal; fault-free 70-180 fell 3.8 pp on average (adult#001 81.1 -> 74.7 %).
+    """
+
+    def __init__(
+        self,
+        cfg: SafetyConfig,
+        ts_min: float,
+        drop_per_unit_mg_dl: float = math.inf,
+        fasting_mg_dl: float = math.inf,
+    ) -> None:
+        self.fasting = fasting_mg_dl
+        self.cfg = cfg
+        self.ts = ts_min
+        self.drop_per_unit = drop_per_unit_mg_dl
+        self._pending: list[_Deferred] = []
+
+    def _room(self, cgm_mg_dl: float, before: float, given: float) -> float:
+        """Units that may still go in now for a meal announced at reading ``before`` that has had
+        ``given`` (inf without a floor)."""
+        floor = self.cfg.bolus_fasting_floor_mg_dl
+        if floor <= 0:
+            return math.inf
+        if not (math.isfinite(cgm_mg_dl) and math.isfinite(before)):  # nothing without readings
+            return 0.0
+        # only the meal's own rise counts: glucose already high when it is announced is the
+        # controller's to correct, not the meal bolus's
+        g_meal = min(cgm_mg_dl, min(before, self.fasting) + max(cgm_mg_dl - before, 0.0))
+        return max(max(g_meal - floor, 0.0) / self.drop_per_unit - given, 0.0)
+
+    def announce(self, time_min: int, units: float, cgm_mg_dl: float, grams: float = 0.0) -> float:
+        """Units to deliver now for a meal bolus of ``units`` announced at ``time_min``."""
+        cfg = self.cfg
+        guarded = cfg.bolus_upfront_fraction < 1.0 or cfg.bolus_fasting_floor_mg_dl > 0
+        if units <= 0 or not cfg.enabled or not guarded:
+            return units
+        now = min(units * cfg.bolus_upfront_fraction, self._room(cgm_mg_dl, cgm_mg_dl, 0.0))
+        self._pending.append(_Deferred(units - now, cgm_mg_dl, grams, time_min, now))
+        return now
+
+    def due(self, time_min: int, cgm_mg_dl: float) -> tuple[float, str, float, int]:
+        """Deferred units due now (0 if none or withheld), the reason if some are withheld, and when
+        withheld for want of a rise the grams and announcement minute of the meal taken as not
+        eaten."""
+        units, reason, not_eaten, at_out = 0.0, "", 0.0, time_min
+        confirm = round(self.cfg.bolus_confirm_min / self.ts) * round(self.ts)
+        keep: list[_Deferred] = []
+        for d in self._pending:
+            if time_min < d.at + confirm:
+                keep.append(d)
+                continue
+            if not d.confirmed:
+                if not (math.isfinite(d.before) and math.isfinite(cgm_mg_dl)):
+                    reason = "bolus_withheld_no_cgm"
+                    continue
+                if cgm_mg_dl - d.before < self.cfg.bolus_confirm_rise_mg_dl:
+                    reason, not_eaten, at_out = "bolus_withheld_no_rise", d.grams, d.at
+                    continue
+                d.confirmed = True
+            release = min(d.rest, self._room(cgm_mg_dl, d.before, d.given))
+            d.rest -= release
+            d.given += release
+            units += release
+            if d.rest <= 1e-12:
+                continue
+            if time_min >= d.at + self.cfg.bolus_release_window_min:
+                reason = "bolus_withheld_cap"
+                continue
+            keep.append(d)
+        self._pending = keep
+        return units, reason, not_eaten, at_out

@@ -1,0 +1,50 @@
+"""Settings of the safety layer (see :mod:`study.safety.layer` for what each rule does and why)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from study.common.errors import InputError, check_positive, check_range
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Limits of the guard and the safety layer. ``enabled`` False reproduces the paper exactly
+    (no guard beyond dropping non-finite readings, no suspend, no hourly limit; the command is still
+    clipped to ``[0, u_max]`` and never non-finite)."""
+
+    enabled: bool = True
+    plausible_lo_mg_dl: float = 39.0
+    plausible_hi_mg_dl: float = 400.0
+    max_jump_mg_dl_per_5min: float = 30.0
+    stuck_window_min: float = 45.0
+    suspend_below_mg_dl: float = 70.0
+    max_u_per_hour: float = 4.0
+    bolus_upfront_fraction: float = 1.0
+    bolus_confirm_min: float = 30.0
+    bolus_confirm_rise_mg_dl: float = 15.0
+    bolus_fasting_floor_mg_dl: float = 0.0
+    bolus_release_window_min: float = 120.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise InputError("safety.enabled", f"{self.enabled!r}: true or false")
+        check_range("safety.plausible_lo_mg_dl", self.plausible_lo_mg_dl, 1.0, 100.0)
+        check_range("safety.plausible_hi_mg_dl", self.plausible_hi_mg_dl, 200.0, 1000.0)
+        check_positive(
+            self, "safety", "max_jump_mg_dl_per_5min", "stuck_window_min", "max_u_per_hour",
+            "bolus_confirm_min", "bolus_release_window_min",
+        )  # fmt: skip
+        check_range("safety.suspend_below_mg_dl", self.suspend_below_mg_dl, 0.0, 200.0)
+        check_range("safety.bolus_confirm_rise_mg_dl", self.bolus_confirm_rise_mg_dl, 0.0, 200.0)
+        check_range("safety.bolus_upfront_fraction", self.bolus_upfront_fraction, 0.01, 1.0)
+        floor = self.bolus_fasting_floor_mg_dl
+        if floor != 0.0:
+            check_range("safety.bolus_fasting_floor_mg_dl", floor, 40.0, 300.0)
+        if not self.enabled:
+            # the bolus guards belong to the safety layer: switching it off would silently drop them
+            off = "with the safety layer off: the guard is part of it (enable it or drop the guard)"
+            if floor > 0.0:
+                raise InputError("safety.bolus_fasting_floor_mg_dl", f"{floor!r} {off}")
+            if self.bolus_upfront_fraction < 1.0:
+                raise InputError("safety.bolus_upfront_fraction", f"{self.bolus_upfront_fraction!r} {off}")

@@ -1,0 +1,210 @@
+"""Controllers behind one protocol, QP backends chosen at construction, and the bugs the
+architecture exposed (each test fails on the code before its fix)."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from study.common.errors import InputError
+from study.control.basal_bolus import BasalBolusConfig, BasalBolusController
+from study.control.cftoc import CFTOC, CFTOCConfig, CFTOCSolution, RawSolve
+from study.control.interface import Command, PatientContext, Tick
+from study.control.lunze import Array, discretise
+from study.control.mpc import BackendFactory, ControllerConfig, MPCController
+from study.control.native import native_backend
+from study.control.training import KEPT, SENSOR
+from study.patient.patients import load_patient
+from study.sim.faults import FaultSpec
+from study.sim.loop import ClosedLoopConfig, run_closed_loop
+
+CTX = PatientContext("adult#001", 0.02112, 138.56, 9.0, 8.8, 102.32, 1.9152)
+
+
+class _Raising:
+    """A backend whose solver always raises (as a broken solver interface does)."""
+
+    def __init__(self, problem: CFTOC) -> None:
+        self.problem = problem
+
+    @property
+    def cfg(self) -> CFTOCConfig:
+        return self.problem.cfg
+
+    def solve_raw(self, x0: Array, w: Array) -> RawSolve:
+        raise RuntimeError("broken solver")
+
+    def solve(self, x0: Array, w: Array) -> CFTOCSolution:
+        raise RuntimeError("broken solver")
+
+
+def _mpc(cfg: ControllerConfig | None = None, backend: BackendFactory | None = None) -> MPCController:
+    settings = ControllerConfig() if cfg is None else cfg
+    if backend is None:
+        return MPCController(discretise(), 0.02112, 138.56, 122.0, settings)
+    return MPCController(discretise(), 0.02112, 138.56, 122.0, settings, backend=backend)
+
+
+def test_softened_fallback_is_guarded_too() -> None:
+    """With the hard terminal, a solver that raises on the primary and on the softened problem
+    gives a fallback command; before the fix the softened solve's exception ended the run."""
+    hard = ControllerConfig(cftoc=CFTOCConfig(terminal="hard"))
+    ctl = _mpc(hard, _Raising)
+    assert ctl.soft_cftoc is not None
+    out = ctl.step(Tick(0.0, 130.0))
+    assert out.source.startswith("fallback") and out.solver_status.startswith("exception")
+    assert math.isfinite(out.rate_u_per_min)
+
+
+def test_rejected_reading_adds_no_training_point() -> None:
+    """A reading the safety layer rejected (here a jump) gives a ``sensor`` point and nothing is
+    added to the GP; before the fix the point was added whenever the raw reading was finite."""
+    ctl = _mpc()
+    for k in range(6):
+        ctl.step(Tick(5.0 * k, 138.56))
+    n = ctl.gp.n
+    out = ctl.step(Tick(30.0, math.nan, "jump"))
+    assert out.training is not None and out.training.reason == SENSOR and ctl.gp.n == n
+    out = ctl.step(Tick(35.0, math.nan, "missing"))
+    assert out.training is not None and not out.training.kept and ctl.gp.n == n
+    out = ctl.step(Tick(40.0, 138.56))
+    assert out.training is not None and out.training.reason == KEPT and ctl.gp.n == n + 1
+
+
+@pytest.mark.parametrize("path", ["cvxpy", "native"])
+def test_solver_nan_is_caught_by_the_paths_own_check(path: str) -> None:
+    """The injected NaN plan passes through the solution check both paths use: its status says
+    ``nonfinite`` and the tick falls back."""
+    cfg = replace(ClosedLoopConfig(days=1, controller="mpc", faults=FaultSpec.parse("solver_nan=5")))
+    cfg = cfg.with_cftoc(path=path, solver="PIQP")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        tr = run_closed_loop(cfg).trace
+    hit = tr[tr.fault == "solver_nan"]
+    assert len(hit) == 5
+    assert hit.solver_status.str.endswith(":nonfinite").all()
+    assert (hit.command_source != "cftoc").all()
+
+
+def test_a_solver_that_cannot_solve_the_qp_is_refused() -> None:
+    with pytest.raises(
+        InputError, match=r"cftoc.solver: SCIPY cannot solve this QP; solvers that can: .*CLARABEL"
+    ):
+        CFTOCConfig(solver="SCIPY")
+    with pytest.raises(InputError, match=r"cftoc\.solver"):
+        CFTOCConfig(solver="NOPE")
+    with pytest.raises(InputError, match=r"cftoc\.path: no native path for SCS"):
+        CFTOCConfig(solver="SCS", path="native")
+
+
+def test_unknown_solver_options_are_refused_naming_the_allowed() -> None:
+    with pytest.raises(InputError, match=r"'tol_gap' is not an option of CLARABEL.*allowed: .*tol_gap_abs"):
+        CFTOCConfig(solver_options=(("tol_gap", 1e-9),))
+    with pytest.raises(InputError, match=r"'polish' is not an option of OSQP on the native path"):
+        CFTOCConfig(solver="OSQP", path="native", solver_options=(("polish", True),))
+    assert CFTOCConfig(solver="OSQP", solver_options=(("polish", True),)).solver == "OSQP"
+
+
+@pytest.mark.parametrize(
+    ("faults", "days", "match"),
+    [
+        ("meal_phantom=50", 1, "50 meal faults, but 3 meals"),
+        ("meal_forgot=2,meal_size=2", 1, "4 meal faults"),
+    ],
+)
+def test_more_meal_faults_than_meals_are_refused(faults: str, days: int, match: str) -> None:
+    with pytest.raises(InputError, match=match):
+        ClosedLoopConfig(days=days, faults=FaultSpec.parse(faults))
+
+
+def test_more_sensor_faults_than_fit_are_refused() -> None:
+    with pytest.raises(InputError, match="cgm_stuck=500: only"):
+        run_closed_loop(ClosedLoopConfig(days=1, faults=FaultSpec.parse("cgm_stuck=500")))
+
+
+def test_model_and_controller_kinds_are_checked() -> None:
+    with pytest.raises(InputError, match="model: 'papr': allowed are paper"):
+        ControllerConfig(model="papr")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="controller: 'pid'"):
+        ClosedLoopConfig(controller="pid")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match=r"safety\.bolus_fasting_floor_mg_dl"):
+        from study.safety.config import SafetyConfig
+
+        SafetyConfig(enabled=False, bolus_fasting_floor_mg_dl=70.0)
+
+
+def test_the_backend_is_chosen_at_construction() -> None:
+    """The native path and the cvxpy path are given to the controller, not assigned afterwards,
+    and the softened fallback problem goes through the same backend."""
+    hard = ControllerConfig(cftoc=CFTOCConfig(terminal="hard", solver="PIQP", path="native"))
+    ctl = _mpc(hard, native_backend)
+    assert type(ctl.cftoc).__name__ == "NativeCFTOC" and type(ctl.soft_cftoc).__name__ == "NativeCFTOC"
+    assert ctl.soft_cftoc is not None and ctl.soft_cftoc.cfg.terminal == "soft"
+
+
+def test_basal_bolus_corrects_only_high_glucose_at_meals() -> None:
+    ctl = BasalBolusController(CTX, BasalBolusConfig())
+    assert ctl.step(Tick(0.0, 250.0)).bolus_u == 0.0  # no meal: basal only
+    at_meal = ctl.step(Tick(5.0, 250.0, announced_g=50.0))
+    assert at_meal.bolus_u == pytest.approx((250.0 - 140.0) / 8.8) and at_meal.rate_u_per_min == 0.02112
+    assert ctl.step(Tick(10.0, 140.0, announced_g=50.0)).bolus_u == 0.0
+    assert ctl.step(Tick(15.0, math.nan, "missing", announced_g=50.0)).bolus_u == 0.0
+
+
+def test_basal_bolus_in_the_loop_gives_basal_and_meal_plus_correction_boluses() -> None:
+    res = run_closed_loop(ClosedLoopConfig(controller="basal-bolus", days=1, scenario="random", seed=2))
+    tr = res.trace
+    assert np.allclose(tr.insulin, 0.02112, atol=1e-4)
+    meals = tr[tr.announced > 0]
+    cr = load_patient("adult#001").CR
+    assert len(meals) == 3 and (meals.bolus >= meals.announced / cr - 1e-9).all()
+    assert (meals.bolus > meals.announced / cr + 1e-9).sum() == (meals.cgm > 150).sum()
+    assert tr.bolus[tr.announced == 0].eq(0).all()
+    assert res.command_shares.keys() <= {"basal", "correction"}
+
+
+class _Constant:
+    """A user's own controller: a fixed rate, nothing else."""
+
+    def __init__(self, rate: float) -> None:
+        self.rate = rate
+        self.ticks = 0
+
+    @property
+    def phase_time_s(self) -> Mapping[str, float]:
+        return {}
+
+    def step(self, tick: Tick) -> Command:
+        self.ticks += 1
+        return Command(self.rate, "constant")
+
+
+def test_a_users_controller_plugs_into_the_loop() -> None:
+    made: list[_Constant] = []
+
+    def factory(ctx: PatientContext, cfg: ClosedLoopConfig, backend: BackendFactory) -> _Constant:
+        made.append(_Constant(ctx.basal_u_per_min * 1.5))
+        return made[0]
+
+    res = run_closed_loop(ClosedLoopConfig(days=1), controller_factory=factory)
+    assert made[0].ticks == 288 and (res.trace.command_source == "constant").all()
+    # the safety layer still acts on it: never above u_max, suspended when glucose is low
+    assert (res.trace.insulin <= 0.1 + 1e-12).all()
+    assert res.command_shares == {"constant": 100.0}
+
+
+def test_weight_rule_scales_meals_by_body_weight() -> None:
+    from study.sim.loop import meal_size_factor
+
+    child = ClosedLoopConfig(patient="child#001", days=1, controller="basal-bolus")
+    paper = run_closed_loop(child).meals
+    scaled = run_closed_loop(replace(child, meal_size="weight")).meals
+    factor = load_patient("child#001").BW / 86.0704
+    assert meal_size_factor("child#001") == pytest.approx(factor)
+    assert [m.grams * factor for m in paper] == pytest.approx([m.grams for m in scaled])
+    assert [m.minute for m in paper] == [m.minute for m in scaled]
