@@ -208,3 +208,61 @@ def test_weight_rule_scales_meals_by_body_weight() -> None:
     assert meal_size_factor("child#001") == pytest.approx(factor)
     assert [m.grams * factor for m in paper] == pytest.approx([m.grams for m in scaled])
     assert [m.minute for m in paper] == [m.minute for m in scaled]
+
+
+def _faulty(kinds: dict[int, str]) -> tuple[BackendFactory, list[int]]:
+    """A cvxpy backend with solver faults at the given minutes, and the clock that drives it."""
+    from study.sim.faults import FaultPlan, FaultyCFTOC
+
+    plan, now = FaultPlan(solver=dict(kinds)), [0]
+    return (lambda problem: FaultyCFTOC(problem, plan, lambda: now[0])), now
+
+
+def test_a_failed_solve_follows_the_previous_plan_shifted_by_one_step() -> None:
+    backend, now = _faulty({5: "solver_status", 10: "solver_status"})
+    ctl = _mpc(backend=backend)
+    first = ctl.step(Tick(0.0, 180.0))
+    assert first.source == "cftoc" and ctl._plan is not None
+    plan = ctl._plan.copy()
+    rates = []
+    for k in (1, 2):
+        now[0] = 5 * k
+        out = ctl.step(Tick(5.0 * k, 180.0, delivered_u_per_min=first.rate_u_per_min))
+        assert out.source == "fallback_shifted_plan"
+        rates.append(out.rate_u_per_min)
+    basal = 21.12
+    assert rates == pytest.approx([(basal + plan[1]) / 1000.0, (basal + plan[2]) / 1000.0])
+
+
+def test_the_plan_is_held_while_the_sensor_is_out_then_the_safe_rate() -> None:
+    ctl = _mpc()
+    for k in range(12):
+        ctl.step(Tick(5.0 * k, 80.0))
+    assert ctl.estimator.x[0] + 138.56 < 122.0
+    sources = [ctl.step(Tick(5.0 * k, math.nan, "missing")).source for k in range(12, 20)]
+    # 5..30 min since the last reading: the plan (ControllerConfig.plan_hold_max_min = 30), then the
+    # glucose-dependent safe rate: the estimate is below the reference, so suspend
+    assert sources[:6] == ["fallback_shifted_plan"] * 6
+    assert sources[6:] == ["fallback_suspend"] * 2
+
+
+def test_cancel_meal_removes_the_propagated_meal_exactly() -> None:
+    """The gut content removed equals the impulse propagated by the continuous gut block over the
+    elapsed steps (an independent computation with expm of eq. 9's two gut rows)."""
+    from scipy.linalg import expm
+
+    from study.control.lunze import GUT_IN, GUT_OUT, continuous_model
+
+    ctl = _mpc()
+    ctl.step(Tick(0.0, 138.56, announced_g=50.0))
+    for k in range(1, 7):
+        ctl.step(Tick(5.0 * k, 138.56))
+    before = ctl.estimator.x.copy()
+    ra_before = ctl.meal_ra.ra_mg_per_min
+    ctl.cancel_meal(50.0, 0.0, 30.0)
+    a = continuous_model()[0][np.ix_([GUT_OUT, GUT_IN], [GUT_OUT, GUT_IN])]
+    gut = expm(a * 30.0) @ np.array([0.0, ctl.model.meal_scale * 50.0])
+    removed = before - ctl.estimator.x
+    assert removed[[GUT_OUT, GUT_IN]] == pytest.approx(gut, rel=1e-9)
+    assert np.count_nonzero(removed) == 2
+    assert ra_before > 0 and ctl.meal_ra.ra_mg_per_min == pytest.approx(0.0, abs=1e-9)
