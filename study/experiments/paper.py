@@ -1,36 +1,107 @@
 """The paper's experiments and their configurations. Results are keyed by
 :func:`study.sim.results.result_key` (configuration + code version), so that a changed configuration or
-a changed model reruns exactly the runs that depend on it and nothing else."""
+a changed model reruns exactly the runs that depend on it and nothing else.
+
+A configuration of the study is a named column of the report: how the controller is set up where
+the paper is silent or where this suite departs from it. ``printed`` is the controller on the
+matrices printed in eq. 9 with the departures that model needs (reference 122 mg/dl, training
+points also discarded 6 h after a meal, Table I's hyperparameters); ``identified`` is the paper's
+own procedure on this suite's patient: the model identified on the patient's input-output data,
+the reference at its fasting glucose, the two training-data rules only, and theta and l_P by
+maximum likelihood on a first run (sigma_n from the training data's noise,
+:mod:`study.experiments.hyperparameters`).
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
+from typing import Literal
+
 from study.control.cftoc import CFTOCConfig
+from study.control.gp import GPHyperparameters
 from study.control.mpc import ControllerConfig
 from study.safety.layer import SafetyConfig
 from study.sim.loop import ClosedLoopConfig
 from study.sim.results import code_version, result_key
 
-__all__ = ["CONTROLLERS", "EXPERIMENTS", "RUNS", "code_version", "experiment_config", "result_key"]
+__all__ = [
+    "CONFIGURATIONS", "CONTROLLERS", "EXPERIMENTS", "FIGURE_SEED", "FIT_SEED", "RUNS", "SEEDS",
+    "PaperConfiguration", "code_version", "experiment_config", "fit_run_config", "result_key",
+]  # fmt: skip
 
-#: experiment name -> scenario. Both use adult#001, seed 1, CLARABEL, soft terminal, CGM noise.
+#: experiment name -> scenario. Both use adult#001, CLARABEL, soft terminal, CGM noise.
 EXPERIMENTS = {"paper": "paper", "paper-unannounced": "paper-unannounced"}
 CONTROLLERS = ("mpc", "gp-mpc")
 RUNS = tuple((e, c) for e in EXPERIMENTS for c in CONTROLLERS)
+#: CGM-noise seeds of the study; the figures show FIGURE_SEED; FIT_SEED is the first run that the
+#: ML hyperparameters are fitted on (none of the evaluated seeds)
+SEEDS = tuple(range(1, 11))
+FIGURE_SEED = 1
+FIT_SEED = 0
 
 
-def experiment_config(experiment: str, controller: str) -> ClosedLoopConfig:
-    """The configuration of one run of the paper study."""
+@dataclass(frozen=True)
+class PaperConfiguration:
+    """One column of the study: controller ``model``, ``reference_mg_dl`` (None: the patient's
+    fasting glucose), ``post_meal_holdoff_min`` (0: the paper's two training rules only) and how
+    the GP hyperparameters are chosen (``table-i`` or ``ml``, the paper's rule)."""
+
+    name: str
+    description: str
+    model: Literal["paper", "per-patient"]
+    reference_mg_dl: float | None
+    post_meal_holdoff_min: float
+    gp_rule: Literal["table-i", "ml"]
+
+
+CONFIGURATIONS: dict[str, PaperConfiguration] = {
+    "printed": PaperConfiguration(
+        "printed", "eq. 9's printed model; reference 122 mg/dl; 6-h post-meal hold-off; Table I",
+        "paper", 122.0, 360.0, "table-i",
+    ),
+}  # fmt: skip
+
+
+def _settings(conf: PaperConfiguration, gp: GPHyperparameters | None) -> ControllerConfig:
+    base = ControllerConfig(cftoc=CFTOCConfig(solver="CLARABEL", terminal="soft"))
+    return replace(
+        base, model=conf.model, reference_mg_dl=conf.reference_mg_dl,
+        training=replace(base.training, post_meal_holdoff_min=conf.post_meal_holdoff_min),
+        gp=base.gp if gp is None else gp,
+    )  # fmt: skip
+
+
+def experiment_config(
+    experiment: str,
+    controller: str,
+    configuration: str = "printed",
+    seed: int = FIGURE_SEED,
+    gp: GPHyperparameters | None = None,
+) -> ClosedLoopConfig:
+    """The configuration of one run of the paper study; ``gp`` the hyperparameters fitted by the
+    paper's rule where the configuration asks for them."""
     if experiment not in EXPERIMENTS:
         raise KeyError(f"unknown experiment {experiment!r}")
+    conf = CONFIGURATIONS[configuration]
+    if conf.gp_rule == "ml" and gp is None:
+        raise ValueError(f"configuration {configuration!r} needs the hyperparameters fitted on its first run")
     return ClosedLoopConfig(
         patient="adult#001",
         controller=controller,  # type: ignore[arg-type]
         scenario=EXPERIMENTS[experiment],
-        seed=1,
+        seed=seed,
         days=7,
         sensitivity="paper",
         cgm_noise=True,
-        controller_settings=ControllerConfig(cftoc=CFTOCConfig(solver="CLARABEL", terminal="soft")),
+        controller_settings=_settings(conf, gp),
         # the paper's controller: no safety layer (it would suspend on low CGM and cap hourly insulin)
         safety=SafetyConfig(enabled=False),
     )
+
+
+def fit_run_config(configuration: str) -> ClosedLoopConfig:
+    """The first run whose training data the ML hyperparameters are fitted on: MPC (it collects
+    training points without using them), the announced-meal scenario, seed :data:`FIT_SEED`."""
+    conf = CONFIGURATIONS[configuration]
+    cfg = experiment_config("paper", "mpc", "printed", FIT_SEED)
+    return replace(cfg, controller_settings=_settings(conf, None))
