@@ -92,10 +92,12 @@ class IncrementalGP:
 
     @property
     def times(self) -> Array:
+        """Times of the training points (min)."""
         return self._t[: self.n].copy()
 
     @property
     def values(self) -> Array:
+        """Values of the training points (mg/dl/min)."""
         return self._y[: self.n].copy()
 
     def _grow(self) -> None:

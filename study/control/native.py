@@ -32,7 +32,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import cvxpy as cp
 import numpy as np
@@ -66,6 +66,7 @@ class CompiledQP:
 
     @property
     def n(self) -> int:
+        """Number of variables."""
         return self.P.shape[0]
 
     def general_with_bounds(self) -> tuple[Array, Array, Array]:
@@ -111,6 +112,7 @@ class StackedMap:
         self.q, self.b, self.g = self.buf[:nq], self.buf[nq : nq + nb], self.buf[nq + nb :]
 
     def __call__(self, p: Array) -> tuple[Array, Array, Array]:
+        """``q``, ``b``, ``g`` at the parameter values ``p``."""
         np.dot(self.M, p, out=self.buf)
         self.buf += self.c
         return self.q, self.b, self.g
@@ -217,16 +219,18 @@ def two_sided_duals(
     return one_sided
 
 
-class NativeAdapter:
+class NativeAdapter(Protocol):
     """One solver behind the fast path: ``setup(qp, settings)`` once, ``solve(q, b, g, warm)`` per step."""
 
-    name = ""
+    name: str
 
     def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
-        raise NotImplementedError
+        """Set the solver up once for ``qp`` with the generic ``settings``."""
+        ...
 
     def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
-        raise NotImplementedError
+        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
+        ...
 
 
 class ProxQPAdapter(NativeAdapter):
@@ -239,6 +243,7 @@ class ProxQPAdapter(NativeAdapter):
     name = "PROXQP"
 
     def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        """Set the solver up once for ``qp`` with the generic ``settings``."""
         import proxsuite
 
         C, low, self._u_buf, up_rows, lo_rows = qp.two_sided()
@@ -274,6 +279,7 @@ class ProxQPAdapter(NativeAdapter):
         self._one_sided = two_sided_duals(self._mg, up_rows, lo_rows)
 
     def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
         u = self._u_buf
         u[: self._mg] = g
         if self._p:
@@ -301,6 +307,7 @@ class PIQPAdapter(NativeAdapter):
     name = "PIQP"
 
     def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        """Set the solver up once for ``qp`` with the generic ``settings``."""
         import piqp
 
         self._piqp = piqp
@@ -334,6 +341,7 @@ class PIQPAdapter(NativeAdapter):
         self._solved = piqp.PIQP_SOLVED
 
     def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
         h = self._h
         h[: len(g)] = g
         if self._p:
@@ -351,9 +359,12 @@ class PIQPAdapter(NativeAdapter):
 
 
 class ClarabelAdapter(NativeAdapter):
+    """Clarabel in conic form: ``[A; F] x + s = [b; g]`` with ``s`` in zero x nonnegative cones."""
+
     name = "CLARABEL"
 
     def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        """Set the solver up once for ``qp`` with the generic ``settings``."""
         import clarabel
 
         self._clarabel = clarabel
@@ -372,6 +383,7 @@ class ClarabelAdapter(NativeAdapter):
                                         self._b_buf.copy(), cones, st)  # fmt: skip
 
     def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
         buf = self._b_buf
         buf[: self._p] = b
         buf[self._p : self._p + len(g)] = g
@@ -391,6 +403,7 @@ class OSQPAdapter(NativeAdapter):
     name = "OSQP"
 
     def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        """Set the solver up once for ``qp`` with the generic ``settings``."""
         import osqp
 
         C, low, up, up_rows, lo_rows = qp.two_sided()
@@ -410,6 +423,7 @@ class OSQPAdapter(NativeAdapter):
         self._one_sided = two_sided_duals(self._mg, up_rows, lo_rows)
 
     def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
         lo, up = self._l_buf, self._u_buf
         p = self._p
         lo[:p] = b
@@ -435,6 +449,7 @@ class DAQPAdapter(NativeAdapter):
     name = "DAQP"
 
     def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
+        """Set the solver up once for ``qp`` with the generic ``settings``."""
         import daqp
 
         self._p, self._m, self._n = qp.A.shape[0], qp.F.shape[0], qp.n
@@ -462,6 +477,7 @@ class DAQPAdapter(NativeAdapter):
         self._up_buf[n + p :] = g
 
     def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
+        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
         self._fill(b, g)
         self.s.update(f=q, bupper=self._up_buf, blower=self._lo_buf)
         x, _, flag, info = self.s.solve()

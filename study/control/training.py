@@ -64,6 +64,7 @@ class TrainingPoint:
 
     @property
     def kept(self) -> bool:
+        """Whether the point was kept for the GP."""
         return self.reason == KEPT
 
 
@@ -101,6 +102,7 @@ class AnnouncedMealAppearance:
 
     @property
     def ra_mg_per_min(self) -> float:
+        """The model's rate of appearance of announced meals now (mg/min)."""
         return float(self._ra * self._x[0])
 
 

@@ -66,6 +66,7 @@ class FaultSpec:
         return cls(tuple(sorted(counts.items())))
 
     def count(self, kind: str) -> int:
+        """How many faults of ``kind``."""
         return dict(self.counts).get(kind, 0)
 
     def __bool__(self) -> bool:
