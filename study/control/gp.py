@@ -54,9 +54,10 @@ class GPHyperparameters:
 
 def kernel(t1: Array, t2: Array, hp: GPHyperparameters) -> Array:
     """Signal part ``theta^2 k_E k_P`` of the kernel between time vectors (no noise term)."""
-    d = np.subtract.outer(np.asarray(t1, dtype=float), np.asarray(t2, dtype=float))
+    d: Array = np.subtract.outer(np.asarray(t1, dtype=float), np.asarray(t2, dtype=float))
     s = np.sin(np.pi * d / hp.period_min)
-    return hp.theta**2 * np.exp(-np.abs(d) / hp.l_e_min - 2.0 * s * s / hp.l_p**2)
+    out: Array = hp.theta**2 * np.exp(-np.abs(d) / hp.l_e_min - 2.0 * s * s / hp.l_p**2)
+    return out
 
 
 @dataclass(frozen=True)

@@ -67,7 +67,7 @@ class CompiledQP:
     @property
     def n(self) -> int:
         """Number of variables."""
-        return self.P.shape[0]
+        return int(self.P.shape[0])
 
     def general_with_bounds(self) -> tuple[Array, Array, Array]:
         """``F`` and ``g0``, ``Mg`` with the finite variable bounds appended as rows (for solvers
@@ -120,7 +120,7 @@ class StackedMap:
 
 def _data(problem: cp.Problem) -> dict[str, Any]:
     data, _, _ = problem.get_problem_data(cp.OSQP)  # the QP form, shared by all QP solvers
-    return data
+    return dict(data)
 
 
 def _dense(m: Any) -> Array:
