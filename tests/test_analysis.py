@@ -1,0 +1,68 @@
+"""The paper study's measurements on traces, against hand-computed series."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from study.experiments.analysis import (
+    infeasible_steps,
+    seed_spread,
+    unannounced_effect,
+    zero_insulin_after_boluses,
+)
+
+
+def _trace(n: int = 12 * 24 * 2) -> pd.DataFrame:
+    t = 5.0 * np.arange(n)
+    return pd.DataFrame({
+        "time_min": t, "insulin": np.full(n, 0.02), "bolus": np.zeros(n), "gp_mean": np.zeros(n),
+        "train_time_min": t - 5.0, "train_value": np.zeros(n), "train_kept": np.ones(n, dtype=bool),
+        "train_reason": ["kept"] * n, "solver_status": ["optimal"] * n,
+    })  # fmt: skip
+
+
+def test_zero_insulin_after_boluses_counts_ticks_per_bolus() -> None:
+    tr = _trace()
+    tr.loc[[10, 100], "bolus"] = 5.0
+    tr.loc[12:17, "insulin"] = 0.0  # 6 ticks = 30 min within 3 h of the first bolus
+    tr.loc[100 + 36 :, "insulin"] = 0.0  # from 3 h after the second bolus on: not counted
+    assert zero_insulin_after_boluses(tr) == pytest.approx((30.0 + 0.0) / 2)
+    assert math.isnan(zero_insulin_after_boluses(_trace()))
+
+
+def test_infeasible_steps_count_non_optimal_primary_solves() -> None:
+    tr = _trace()
+    tr.loc[[3, 4, 9], "solver_status"] = ["infeasible->soft", "infeasible", "user_limit"]
+    assert infeasible_steps(tr) == 3
+
+
+def test_seed_spread() -> None:
+    rows = [("c", "mpc", s, "day_and_night", "pct_70_180", v) for s, v in ((1, 80.0), (2, 90.0), (3, 85.0))]
+    m = pd.DataFrame(rows, columns=["configuration", "controller", "seed", "window", "metric", "value"])
+    out = seed_spread(m).iloc[0]
+    assert (out["mean"], out["min"], out["max"], out["n"]) == (85.0, 80.0, 90.0, 3)
+    assert out["sd"] == pytest.approx(5.0)
+
+
+def test_unannounced_effect_excludes_boluses_and_lists_kept_corrupted_points() -> None:
+    a, u = _trace(), _trace()
+    meal = 540.0  # 09:00 of day 1; the next day starts at 1440
+    u.loc[u.time_min >= 1440, "insulin"] = 0.022  # +10 % controller insulin the next day
+    a.loc[a.time_min == 1800, "bolus"] = u.loc[u.time_min == 1800, "bolus"] = 7.0
+    u.loc[u.time_min >= 1440, "gp_mean"] = 0.3
+    after = (u.train_time_min >= meal) & (u.train_time_min < meal + 360)
+    u.loc[after, "train_value"] = 3.0
+    u.loc[after, "train_kept"] = False
+    u.loc[after, "train_reason"] = "range"
+    first = u.index[after][0]
+    u.loc[first, ["train_value", "train_kept", "train_reason"]] = [1.9, True, "kept"]
+    eff = unannounced_effect(a, u, meal)
+    assert eff["controller_insulin_u_announced"] == pytest.approx(0.02 * 1440)
+    assert eff["controller_insulin_change_pct"] == pytest.approx(10.0)
+    assert (eff["gp_mean_announced"], eff["gp_mean_unannounced"]) == (0.0, pytest.approx(0.3))
+    assert eff["points_after_meal"] == 72 and eff["points_discarded_range"] == 71
+    assert eff["corrupted_points_kept"] == 1 and eff["corrupted_values_kept"] == [1.9]
