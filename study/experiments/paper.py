@@ -29,7 +29,7 @@ __all__ = [
     "PaperConfiguration", "code_version", "experiment_config", "fit_run_config", "result_key",
 ]  # fmt: skip
 
-#: experiment name -> scenario. Both use adult#001, CLARABEL, soft terminal, CGM noise.
+#: experiment name -> scenario. Both use adult#001, the soft terminal and CGM noise.
 EXPERIMENTS = {"paper": "paper", "paper-unannounced": "paper-unannounced"}
 CONTROLLERS = ("mpc", "gp-mpc")
 RUNS = tuple((e, c) for e in EXPERIMENTS for c in CONTROLLERS)
@@ -62,8 +62,14 @@ CONFIGURATIONS: dict[str, PaperConfiguration] = {
 }  # fmt: skip
 
 
+#: The study's QP path: PIQP through the native fast path compiled from the cvxpy problem. Any QP
+#: solver gives the same closed loop here (the README's solver comparison), and this one is the
+#: fastest full-accuracy path, which the ten seeds per configuration need.
+STUDY_CFTOC = CFTOCConfig(solver="PIQP", path="native", terminal="soft")
+
+
 def _settings(conf: PaperConfiguration, gp: GPHyperparameters | None) -> ControllerConfig:
-    base = ControllerConfig(cftoc=CFTOCConfig(solver="CLARABEL", terminal="soft"))
+    base = ControllerConfig(cftoc=STUDY_CFTOC)
     return replace(
         base, model=conf.model, reference_mg_dl=conf.reference_mg_dl,
         training=replace(base.training, post_meal_holdoff_min=conf.post_meal_holdoff_min),
@@ -105,3 +111,30 @@ def fit_run_config(configuration: str) -> ClosedLoopConfig:
     conf = CONFIGURATIONS[configuration]
     cfg = experiment_config("paper", "mpc", "printed", FIT_SEED)
     return replace(cfg, controller_settings=_settings(conf, None))
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """One run of the paper study: which experiment, controller, configuration and CGM seed."""
+
+    experiment: str
+    controller: str
+    configuration: str
+    seed: int
+
+    @property
+    def label(self) -> str:
+        """``configuration/experiment/controller/seed<k>``, the run's folder under the results."""
+        return f"{self.configuration}/{self.experiment}/{self.controller}/seed{self.seed}"
+
+
+def study_runs(configurations: tuple[str, ...] | None = None) -> tuple[StudyRun, ...]:
+    """Every run of the study: the announced-meal experiment on all :data:`SEEDS`, the
+    unannounced one on the figures' seed, both controllers, for each configuration."""
+    confs = tuple(CONFIGURATIONS) if configurations is None else configurations
+    runs = []
+    for conf in confs:
+        for experiment in EXPERIMENTS:
+            seeds = SEEDS if experiment == "paper" else (FIGURE_SEED,)
+            runs += [StudyRun(experiment, c, conf, s) for c in CONTROLLERS for s in seeds]
+    return tuple(runs)
