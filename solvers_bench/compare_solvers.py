@@ -27,7 +27,7 @@ def _one(job: tuple[str, str]) -> tuple[str, str, pd.DataFrame, int, float]:
     solver, controller = job
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = run_closed_loop(experiment_config("paper", controller).with_cftoc(solver=solver))
+        res = run_closed_loop(experiment_config("paper", controller).with_cftoc(solver=solver, path="cvxpy"))
     tr = res.trace
     return (
         solver,
