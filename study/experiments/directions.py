@@ -36,7 +36,7 @@ def direction_table(
     wide = metrics.pivot_table(index=["window", "metric", "seed"], columns="controller", values="value")
     rows = []
     for (window, metric), (p_mpc, p_gp) in paper.items():
-        per_seed: pd.DataFrame = wide.loc[(window, metric)]
+        per_seed = pd.DataFrame(wide.xs((window, metric), level=("window", "metric")))
         mpc, gp = per_seed["mpc"].to_numpy(dtype=float), per_seed["gp-mpc"].to_numpy(dtype=float)
         ours = direction(float(mpc.mean()), float(gp.mean()), decimals)
         theirs = direction(p_mpc, p_gp, decimals)
