@@ -25,12 +25,28 @@ from study.sim.loop import ClosedLoopConfig
 from study.sim.results import code_version, result_key
 
 __all__ = [
-    "CONFIGURATIONS", "CONTROLLERS", "EXPERIMENTS", "FIGURE_SEED", "FIT_SEED", "RUNS", "SEEDS",
-    "PaperConfiguration", "code_version", "experiment_config", "fit_run_config", "result_key",
+    "CONFIGURATIONS",
+    "CONTROLLERS",
+    "EXPERIMENTS",
+    "FIGURE_SEED",
+    "FIT_SEED",
+    "RUNS",
+    "SEEDS",
+    "STUDY_EXPERIMENTS",
+    "PaperConfiguration",
+    "StudyRun",
+    "code_version",
+    "experiment_config",
+    "fit_run_config",
+    "result_key",
+    "study_runs",
 ]  # fmt: skip
 
 #: experiment name -> scenario. Both use adult#001, the soft terminal and CGM noise.
 EXPERIMENTS = {"paper": "paper", "paper-unannounced": "paper-unannounced"}
+#: the study's experiments: the two above, and the announced-meal one with the paper's hard
+#: terminal y_N = 0 (MPC only, the figures' seed), to count the steps it cannot solve
+STUDY_EXPERIMENTS = {**EXPERIMENTS, "paper-hard": "paper"}
 CONTROLLERS = ("mpc", "gp-mpc")
 RUNS = tuple((e, c) for e in EXPERIMENTS for c in CONTROLLERS)
 #: CGM-noise seeds of the study; the figures show FIGURE_SEED; FIT_SEED is the first run that the
@@ -68,8 +84,10 @@ CONFIGURATIONS: dict[str, PaperConfiguration] = {
 STUDY_CFTOC = CFTOCConfig(solver="PIQP", path="native", terminal="soft")
 
 
-def _settings(conf: PaperConfiguration, gp: GPHyperparameters | None) -> ControllerConfig:
-    base = ControllerConfig(cftoc=STUDY_CFTOC)
+def _settings(
+    conf: PaperConfiguration, gp: GPHyperparameters | None, terminal: str = "soft"
+) -> ControllerConfig:
+    base = ControllerConfig(cftoc=replace(STUDY_CFTOC, terminal=terminal))
     return replace(
         base, model=conf.model, reference_mg_dl=conf.reference_mg_dl,
         training=replace(base.training, post_meal_holdoff_min=conf.post_meal_holdoff_min),
@@ -86,7 +104,7 @@ def experiment_config(
 ) -> ClosedLoopConfig:
     """The configuration of one run of the paper study; ``gp`` the hyperparameters fitted by the
     paper's rule where the configuration asks for them."""
-    if experiment not in EXPERIMENTS:
+    if experiment not in STUDY_EXPERIMENTS:
         raise KeyError(f"unknown experiment {experiment!r}")
     conf = CONFIGURATIONS[configuration]
     if conf.gp_rule == "ml" and gp is None:
@@ -94,12 +112,12 @@ def experiment_config(
     return ClosedLoopConfig(
         patient="adult#001",
         controller=controller,  # type: ignore[arg-type]
-        scenario=EXPERIMENTS[experiment],
+        scenario=STUDY_EXPERIMENTS[experiment],
         seed=seed,
         days=7,
         sensitivity="paper",
         cgm_noise=True,
-        controller_settings=_settings(conf, gp),
+        controller_settings=_settings(conf, gp, "hard" if experiment == "paper-hard" else "soft"),
         # the paper's controller: no safety layer (it would suspend on low CGM and cap hourly insulin)
         safety=SafetyConfig(enabled=False),
     )
@@ -130,11 +148,13 @@ class StudyRun:
 
 def study_runs(configurations: tuple[str, ...] | None = None) -> tuple[StudyRun, ...]:
     """Every run of the study: the announced-meal experiment on all :data:`SEEDS`, the
-    unannounced one on the figures' seed, both controllers, for each configuration."""
+    unannounced one on the figures' seed, both controllers, for each configuration; and MPC with
+    the hard terminal on the figures' seed."""
     confs = tuple(CONFIGURATIONS) if configurations is None else configurations
     runs = []
     for conf in confs:
         for experiment in EXPERIMENTS:
             seeds = SEEDS if experiment == "paper" else (FIGURE_SEED,)
             runs += [StudyRun(experiment, c, conf, s) for c in CONTROLLERS for s in seeds]
+        runs.append(StudyRun("paper-hard", "mpc", conf, FIGURE_SEED))
     return tuple(runs)
