@@ -85,7 +85,7 @@ STUDY_CFTOC = CFTOCConfig(solver="PIQP", path="native", terminal="soft")
 
 
 def _settings(
-    conf: PaperConfiguration, gp: GPHyperparameters | None, terminal: str = "soft"
+    conf: PaperConfiguration, gp: GPHyperparameters | None, terminal: Literal["soft", "hard"] = "soft"
 ) -> ControllerConfig:
     base = ControllerConfig(cftoc=replace(STUDY_CFTOC, terminal=terminal))
     return replace(
