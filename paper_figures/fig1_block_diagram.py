@@ -4,6 +4,8 @@ with the virtual patient, the CGM and the pump; drawn by code."""
 import matplotlib.pyplot as plt
 from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
 
+from paper_figures.cli import parse_args, run_main
+from paper_figures.paths import BUILD
 from paper_figures.plotting import save
 
 BLOCKS = {
@@ -27,7 +29,14 @@ ARROWS = [
 ]
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parse_args(
+        __doc__,
+        __file__,
+        argv,
+        inputs=(),
+        outputs=[BUILD / "fig1_block_diagram.png", BUILD / "fig1_block_diagram.pdf"],
+    )
     fig, ax = plt.subplots(figsize=(7.0, 3.6))
     ax.set_axis_off()
     w, h = 0.2, 0.13
@@ -49,4 +58,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_main(main))

@@ -7,10 +7,19 @@ deviation for that tick's first horizon point (``gp_mean``, ``gp_std`` in the tr
 
 import matplotlib.pyplot as plt
 
+from paper_figures.cli import parse_args, run_main
+from paper_figures.paths import BUILD, run_dir
 from paper_figures.plotting import load_run, save
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parse_args(
+        __doc__,
+        __file__,
+        argv,
+        inputs=[run_dir("paper", "gp-mpc")],
+        outputs=[BUILD / "fig2_training_data.png", BUILD / "fig2_training_data.pdf"],
+    )
     tr = load_run("paper", "gp-mpc").trace
     fig, (ax, ax_k) = plt.subplots(2, 1, sharex=True, figsize=(7.0, 4.2), height_ratios=[2.2, 1])
     pts = tr[tr.train_reason != "none"]
@@ -39,4 +48,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_main(main))

@@ -1,9 +1,18 @@
 """Fig. 5: BG and insulin with the 60 g breakfast of day 3 unannounced (triangle), 7 days."""
 
+from paper_figures.cli import parse_args, run_main
+from paper_figures.paths import BUILD, run_dir
 from paper_figures.plotting import glucose_insulin_figure, load_run, save
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parse_args(
+        __doc__,
+        __file__,
+        argv,
+        inputs=[run_dir("paper-unannounced", "mpc"), run_dir("paper-unannounced", "gp-mpc")],
+        outputs=[BUILD / "fig5_unannounced.png", BUILD / "fig5_unannounced.pdf"],
+    )
     runs = {c: load_run("paper-unannounced", c) for c in ("mpc", "gp-mpc")}
     fig = glucose_insulin_figure(
         runs, "Fig. 5: unannounced breakfast (60 g) on day 3", 0, 7 * 1440, mark_unannounced=True
@@ -12,4 +21,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_main(main))

@@ -8,7 +8,6 @@ ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "results"
 BUILD = ROOT / "build" / "paper"
 GOLDEN = ROOT / "tests" / "golden" / "paper_metrics.csv"
-MATPLOTLIBRC = Path(__file__).with_name("matplotlibrc")
 
 
 def run_dir(experiment: str, controller: str) -> Path:

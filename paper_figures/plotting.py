@@ -2,24 +2,21 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import pandas as pd
 
-from paper_figures.paths import BUILD, MATPLOTLIBRC, run_dir
+from paper_figures.paths import BUILD, run_dir
+from study.common.plotstyle import COLORS, LABELS, save_figure, use_style
+from study.common.tables import read_frame, read_json
 from study.sim.results import read_trace
 
-plt.style.use(str(MATPLOTLIBRC))
+use_style()
+import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
 
-COLORS = {"mpc": "tab:blue", "gp-mpc": "tab:red"}
-LABELS = {"mpc": "MPC", "gp-mpc": "GP-MPC"}
+__all__ = ["COLORS", "LABELS", "Run", "glucose_insulin_figure", "load_run", "save"]
 
 
 @dataclass(frozen=True)
@@ -40,17 +37,14 @@ def load_run(experiment: str, controller: str) -> Run:
     folder = run_dir(experiment, controller)
     return Run(
         read_trace(folder / "trace.csv"),
-        pd.read_csv(folder / "metrics.csv"),
-        json.loads((folder / "run.json").read_text()),
+        read_frame(folder / "metrics.csv", ("window", "metric", "value")),
+        read_json(folder / "run.json", ("config", "meals")),
     )
 
 
 def save(fig: plt.Figure, name: str, out: Path = BUILD) -> None:
     """Write ``name.png`` and ``name.pdf``."""
-    out.mkdir(parents=True, exist_ok=True)
-    for ext in ("png", "pdf"):
-        fig.savefig(out / f"{name}.{ext}", metadata={"CreationDate": None} if ext == "pdf" else None)
-    plt.close(fig)
+    save_figure(fig, name, out)
 
 
 def glucose_insulin_figure(

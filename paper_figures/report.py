@@ -1,4 +1,7 @@
-"""REPORT.md: every artefact of the paper reproduction with a paragraph on agreement, and provenance.
+"""build/paper/REPORT.md: every artefact of the paper reproduction with a paragraph on agreement.
+
+Starts with the provenance header (date, commits, machine, versions); reads the four paper runs and
+the figures and tables the other paper_figures scripts wrote (run `make figures` for all of it).
 
 The paragraphs are computed from the result files and tables, so that they stay true when results
 change; the explanations of why we differ from the paper are the reproduction's known causes.
@@ -6,43 +9,49 @@ change; the explanations of why we differ from the paper are the reproduction's 
 
 from __future__ import annotations
 
-import datetime as dt
-
 import pandas as pd
 
-from paper_figures.paths import BUILD
-from paper_figures.plotting import load_run
+from paper_figures.cli import parse_args, run_main
+from paper_figures.paths import BUILD, run_dir
+from paper_figures.plotting import Run, load_run
 from study.common.atomic import write_text
-from study.common.provenance import machine, package_versions
+from study.common.errors import InputError
+from study.common.provenance import header_lines
+from study.experiments.claims import CLAIMS
+from study.experiments.paper import RUNS
 
 
-def _claims(mpc, gp) -> list[tuple[str, bool, str]]:  # type: ignore[no-untyped-def]
+def _claims(mpc: Run, gp: Run) -> list[tuple[str, bool, str]]:
+    """Each claim of :data:`CLAIMS` on the announced-meal runs: text, whether it holds, the values."""
     out = []
-    for window in ("day_and_night", "overnight"):
-        a, b = mpc.metric(window, "pct_lt_70"), gp.metric(window, "pct_lt_70")
-        out.append(
-            (f"GP-MPC less time < 70 mg/dl ({window.replace('_', ' ')})", b < a, f"{b:.1f} vs {a:.1f} %")
-        )
-    a, b = mpc.metric("day_and_night", "sd"), gp.metric("day_and_night", "sd")
-    out.append(("GP-MPC lower SD (day and night)", b < a, f"{b:.1f} vs {a:.1f} mg/dl"))
-    a, b = mpc.metric("day_and_night", "pct_70_180"), gp.metric("day_and_night", "pct_70_180")
-    out.append(("GP-MPC more time 70-180 mg/dl (day and night)", b > a, f"{b:.1f} vs {a:.1f} %"))
+    for claim in CLAIMS:
+        a, b = mpc.metric(claim.window, claim.metric), gp.metric(claim.window, claim.metric)
+        out.append((claim.text, claim.holds(a, b), f"{b:.1f} vs {a:.1f} {claim.unit}"))
     return out
 
 
-def main() -> None:
+ARTEFACTS = (
+    "fig1_block_diagram.png", "fig2_training_data.png", "fig3_announced.png", "fig4_announced_closeup.png",
+    "fig5_unannounced.png", "fig6_unannounced_closeup.png", "table1_hyperparameters.md",
+    "table2_results.md", "table3_meals.md",
+)  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> None:
+    parse_args(
+        __doc__, __file__, argv,
+        inputs=[run_dir(e, c) for e, c in RUNS] + [BUILD / a for a in ARTEFACTS],
+        outputs=[BUILD / "REPORT.md"],
+    )  # fmt: skip
+    missing = [a for a in ARTEFACTS if not (BUILD / a).is_file()]
+    if missing:
+        raise InputError("artefacts", f"missing {', '.join(missing)} in {BUILD} (make figures writes them)")
     mpc, gp = load_run("paper", "mpc"), load_run("paper", "gp-mpc")
     un = load_run("paper-unannounced", "gp-mpc")
-    versions = package_versions()
-    meta = gp.meta
-    mach = machine()
     lines = [
         "# Reproduction of Ortmann et al. (ACC 2019): report",
         "",
-        f"- generated: {dt.datetime.now(dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}",
-        f"- git commit of the results: `{meta['git_commit']}`",
-        f"- machine: {mach['cpu']}, {mach['cores']} cores, {mach['system']}",
-        "- versions: " + ", ".join(f"{k} {v}" for k, v in versions.items()),
+        *header_lines(results_commit=str(gp.meta.get("git_commit", "unknown"))),
         "- set-up: adult#001 (stand-in for the paper's patient 1: same insulin gain, -7.40 mg/dl per mU/min),"
         " 7 days, Table III meals, UVA/Padova CGM noise (seed 1), CLARABEL, soft terminal, reference 122 mg/dl,"
         " `paper` k_IS profile (calibrated on MPC only).",
@@ -146,4 +155,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_main(main))

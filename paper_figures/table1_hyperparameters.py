@@ -4,7 +4,9 @@ likelihood on the training data the GP-MPC collected in the announced-meal run."
 import numpy as np
 import pandas as pd
 
+from paper_figures.cli import parse_args, run_main
 from paper_figures.paper_values import TABLE_I
+from paper_figures.paths import BUILD, run_dir
 from paper_figures.plotting import load_run
 from paper_figures.tables import write_table
 from study.control.gp import GPHyperparameters, fit_theta_lp, log_marginal_likelihood
@@ -13,7 +15,14 @@ UNITS = {"theta": "1", "period_min": "min", "l_p": "1", "l_e_min": "min", "sigma
 SYMBOLS = {"theta": "theta", "period_min": "lambda", "l_p": "l_P", "l_e_min": "l_E", "sigma_n": "sigma_n"}
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parse_args(
+        __doc__,
+        __file__,
+        argv,
+        inputs=[run_dir("paper", "gp-mpc")],
+        outputs=[BUILD / "table1_hyperparameters.md", BUILD / "table1_hyperparameters.csv"],
+    )
     run = load_run("paper", "gp-mpc")
     used = GPHyperparameters(**run.meta["config"]["controller_settings"]["gp"])
     kept = run.trace[run.trace.train_kept]
@@ -45,4 +54,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_main(main))

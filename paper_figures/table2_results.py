@@ -2,8 +2,9 @@
 
 import pandas as pd
 
+from paper_figures.cli import parse_args, run_main
 from paper_figures.paper_values import TABLE_II
-from paper_figures.paths import BUILD
+from paper_figures.paths import BUILD, run_dir
 from paper_figures.plotting import load_run
 from paper_figures.tables import write_table
 from study.common.atomic import write_csv
@@ -18,7 +19,18 @@ COLUMNS = (
 HEADERS = ("Day and night MPC", "Day and night GP-MPC", "Overnight MPC", "Overnight GP-MPC")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parse_args(
+        __doc__,
+        __file__,
+        argv,
+        inputs=[run_dir("paper", "mpc"), run_dir("paper", "gp-mpc")],
+        outputs=[
+            BUILD / "table2_results.md",
+            BUILD / "table2_results.csv",
+            BUILD / "table2_results_long.csv",
+        ],
+    )
     runs = {c: load_run("paper", c) for c in ("mpc", "gp-mpc")}
     labels = dict(METRICS)
     rows, raw = [], []
@@ -37,4 +49,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_main(main))

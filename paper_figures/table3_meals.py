@@ -2,13 +2,22 @@
 
 import pandas as pd
 
+from paper_figures.cli import parse_args, run_main
+from paper_figures.paths import BUILD, run_dir
 from paper_figures.plotting import load_run
 from paper_figures.tables import write_table
 
 NAMES = ("Breakfast", "Lunch", "Dinner")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parse_args(
+        __doc__,
+        __file__,
+        argv,
+        inputs=[run_dir("paper", "gp-mpc"), run_dir("paper-unannounced", "gp-mpc")],
+        outputs=[BUILD / "table3_meals.md", BUILD / "table3_meals.csv"],
+    )
     meals = load_run("paper", "gp-mpc").meta["meals"]
     un = {m["minute"] for m in load_run("paper-unannounced", "gp-mpc").meta["meals"] if not m["announced"]}
     days = sorted({m["minute"] // 1440 + 1 for m in meals})
@@ -30,4 +39,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_main(main))

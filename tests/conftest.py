@@ -1,16 +1,34 @@
-"""Shared test helpers: the paper's closed-loop runs are computed once per test session."""
+"""Shared test helpers: the paper's closed-loop runs are computed once per test session; the
+``slow`` marker on every test that needs them; a fixed Hypothesis profile for CI."""
 
 from __future__ import annotations
 
+import os
 import warnings
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from study.experiments.paper import RUNS, experiment_config
 from study.sim.loop import ClosedLoopResult, run_closed_loop
 
 DATA = Path(__file__).parent / "data"
+
+#: Fixtures that run 7-day closed loops: a test using one is ``slow`` (``make test-fast`` skips it).
+SLOW_FIXTURES = frozenset({"paper_results"})
+
+# CI: derandomised (the examples follow from each test's source, the same on every run), no
+# example database carried between runs, no deadline (a shared CI machine's timing is not a test).
+settings.register_profile("ci", derandomize=True, database=None, deadline=None, print_blob=True)
+settings.register_profile("dev", deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "dev"))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if SLOW_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="session")

@@ -13,6 +13,7 @@ from solvers_bench.bench_solvers import SOLVERS, U_TOL, main
 from solvers_bench.profiles import PROFILES
 from study.control.native import available
 
+pytestmark = pytest.mark.slow  # every solver x path x profile in the closed loop
 
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory) -> Path:

@@ -93,6 +93,7 @@ def _frames(out: Path) -> dict[str, tuple[pd.DataFrame, pd.DataFrame]]:
     return runs
 
 
+@pytest.mark.slow  # starts a Dask LocalCluster
 def test_dask_local_cluster_equals_local_processes(tmp_path: Path) -> None:
     spec = parse_sweep(SMALL)
     local = run_sweep(spec, tmp_path / "local", jobs=2)

@@ -1,7 +1,10 @@
-"""Provenance of a result: package and solver versions, git commit, machine."""
+"""Provenance of a result: package and solver versions, git commit, machine, and the header every
+report carries."""
 
 from __future__ import annotations
 
+import datetime as dt
+import os
 import platform
 import subprocess
 from importlib import metadata
@@ -58,6 +61,24 @@ def machine() -> dict[str, str]:
                 break
     except OSError:
         pass
-    import os
-
     return {"cpu": cpu, "cores": str(os.cpu_count()), "system": platform.platform()}
+
+
+def header_lines(results_commit: str | None = None, now: dt.datetime | None = None) -> list[str]:
+    """The provenance block every generated report starts with, as Markdown list lines.
+
+    Generation time (UTC), the commit of the code writing the report, the commit that produced the
+    results it reads if known and different, the machine (CPU, cores, OS) and the package and solver
+    versions. ``now`` fixes the time (tests).
+    """
+    stamp = (now or dt.datetime.now(dt.UTC)).strftime("%Y-%m-%d %H:%M UTC")
+    commit = git_commit()
+    mach = machine()
+    lines = [f"- generated: {stamp}", f"- commit: `{commit}`"]
+    if results_commit is not None and results_commit != commit:
+        lines.append(f"- commit of the results: `{results_commit}`")
+    lines += [
+        f"- machine: {mach['cpu']}, {mach['cores']} cores, {mach['system']}",
+        "- versions: " + ", ".join(f"{k} {v}" for k, v in package_versions().items()),
+    ]
+    return lines

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import dataclass
-from importlib import resources
 
 from study.common.errors import InputError
+from study.common.tables import data_file, read_csv_table
 
 
 @dataclass(frozen=True)
@@ -22,9 +20,8 @@ class PumpLimits:
 
 def load_pump(name: str = "Insulet") -> PumpLimits:
     """Load pump limits by name from ``data/pumps.csv``."""
-    text = resources.files("study.data").joinpath("pumps.csv").read_text()
-    lines = [ln for ln in text.splitlines() if ln and not ln.startswith("#")]
-    rows = {r["name"]: r for r in csv.DictReader(io.StringIO("\n".join(lines)))}
+    table = read_csv_table(data_file("pumps.csv"), required=("name", "max_basal_u_per_min", "max_bolus_u"))
+    rows = {r["name"]: r for r in table.rows}
     if name not in rows:
         raise InputError("pump", f"unknown pump {name!r}; valid: {', '.join(rows)}")
     r = rows[name]

@@ -15,16 +15,15 @@ the whole run instead of simglucose's 150-min chunks, so there are no seams. Dra
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
-from importlib import resources
 
 import numpy as np
 import numpy.typing as npt
 from scipy.interpolate import CubicSpline
 
 from study.common.errors import InputError
+from study.common.tables import data_file, read_csv_table
 
 NOISE_GRID_MIN = 15.0
 
@@ -66,8 +65,7 @@ class SensorParams:
 
 def load_sensor(name: str = "GuardianRT") -> SensorParams:
     """Load sensor parameters by name from ``data/sensor_params.csv`` (simglucose's table)."""
-    with resources.files("study.data").joinpath("sensor_params.csv").open() as fh:
-        rows = {r["Name"]: r for r in csv.DictReader(fh)}
+    rows = {r["Name"]: r for r in read_csv_table(data_file("sensor_params.csv"), required=("Name",)).rows}
     if name not in rows:
         raise InputError("sensor", f"unknown sensor {name!r}; valid: {', '.join(rows)}")
     r = rows[name]

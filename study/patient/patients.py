@@ -8,13 +8,12 @@ dataclasses, so that the simulator's hot loop reads plain floats, never a pandas
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import functools
 from dataclasses import dataclass
-from importlib import resources
 
 from study.common.errors import InputError
+from study.common.tables import data_file, read_csv_table
 
 #: Number of states of the Dalla Man model as simglucose orders them.
 N_STATES = 13
@@ -99,8 +98,7 @@ _SCALAR_FIELDS = [f.name for f in dataclasses.fields(PatientParams) if f.name no
 
 
 def _read_csv(filename: str) -> list[dict[str, str]]:
-    with resources.files("study.data").joinpath(filename).open() as fh:
-        return list(csv.DictReader(fh))
+    return list(read_csv_table(data_file(filename), required=("Name",)).rows)
 
 
 @functools.cache

@@ -29,20 +29,19 @@ Named profiles live in ``data/sensitivity_profiles.csv``:
 
 from __future__ import annotations
 
-import csv
 import functools
-import io
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
 from study.common.errors import InputError
+from study.common.tables import CsvTable, data_file, read_csv_table
 
 MINUTES_PER_DAY = 1440.0
+_COLUMNS = ("hour", "k_is")
 
 
 @dataclass(frozen=True)
@@ -107,14 +106,9 @@ class SensitivityProfile:
         return out
 
 
-def _parse(name: str, text: str, select: str | None) -> dict[str, SensitivityProfile]:
-    rows = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    reader = csv.DictReader(io.StringIO("\n".join(rows)))
-    fields = set(reader.fieldnames or [])
-    if not {"hour", "k_is"} <= fields:
-        raise InputError("sensitivity", f"{name}: a profile table needs columns hour,k_is")
+def _parse(name: str, table: CsvTable, select: str | None) -> dict[str, SensitivityProfile]:
     nodes: dict[str, list[tuple[float, float, float]]] = {}
-    for i, row in enumerate(reader, start=2):
+    for i, row in zip(table.lines, table.rows, strict=True):
         prof = row.get("profile") or select or name
         try:
             hour, level = float(row["hour"]), float(row["k_is"])
@@ -137,8 +131,8 @@ def _parse(name: str, text: str, select: str | None) -> dict[str, SensitivityPro
 @functools.cache
 def builtin_profiles() -> dict[str, SensitivityProfile]:
     """The named profiles shipped in ``data/sensitivity_profiles.csv``."""
-    text = resources.files("study.data").joinpath("sensitivity_profiles.csv").read_text()
-    return _parse("sensitivity_profiles.csv", text, None)
+    table = read_csv_table(data_file("sensitivity_profiles.csv"), field="sensitivity", required=_COLUMNS)
+    return _parse("sensitivity_profiles.csv", table, None)
 
 
 def load_profile(spec: str) -> SensitivityProfile:
@@ -158,11 +152,8 @@ def load_profile(spec: str) -> SensitivityProfile:
             "sensitivity",
             f"{spec!r} is neither a profile name ({', '.join(named)}) nor a readable CSV file",
         )
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError("sensitivity", f"cannot read {spec}: {exc}") from None
-    profiles = _parse(str(path), text, path.stem)
+    table = read_csv_table(path, field="sensitivity", required=_COLUMNS)
+    profiles = _parse(str(path), table, path.stem)
     if len(profiles) != 1:
         raise InputError("sensitivity", f"{spec}: a profile file must hold exactly one profile")
     return next(iter(profiles.values()))

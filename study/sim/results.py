@@ -18,6 +18,7 @@ import pandas as pd
 
 from study.common.atomic import write_csv, write_json
 from study.common.provenance import git_commit, package_versions
+from study.common.tables import read_frame
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult
 
 #: Columns that every trace must have (issue 3), with their units in the README.
@@ -67,9 +68,5 @@ def write_run(result: ClosedLoopResult, cfg: ClosedLoopConfig, folder: Path) -> 
 
 
 def read_trace(path: Path) -> pd.DataFrame:
-    """Read a ``trace.csv`` and check its schema."""
-    frame = pd.read_csv(path)
-    missing = [c for c in TRACE_COLUMNS if c not in frame.columns]
-    if missing:
-        raise ValueError(f"{path}: missing columns {missing}")
-    return frame
+    """Read a ``trace.csv`` and check its schema (:class:`InputError` naming the file if not)."""
+    return read_frame(path, TRACE_COLUMNS, field="trace")

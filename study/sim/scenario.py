@@ -14,6 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from study.common.errors import InputError
+from study.common.tables import data_file, read_csv_table
 from study.patient.plant import EAT_RATE_G_PER_MIN
 
 
@@ -97,14 +98,9 @@ class TableMeal:
 
 def paper_meal_table() -> list[TableMeal]:
     """Table III as shipped in ``data/paper_meals.csv``."""
-    import csv
-    import io
-    from importlib import resources
-
-    text = resources.files("study.data").joinpath("paper_meals.csv").read_text()
-    rows = [ln for ln in text.splitlines() if ln and not ln.startswith("#")]
+    table = read_csv_table(data_file("paper_meals.csv"), required=("day", "meal", "time", "grams"))
     out = []
-    for r in csv.DictReader(io.StringIO("\n".join(rows))):
+    for r in table.rows:
         hh, mm = (int(v) for v in r["time"].split(":"))
         day = int(r["day"])
         out.append(TableMeal(day, r["meal"], (day - 1) * 1440 + hh * 60 + mm, float(r["grams"])))
