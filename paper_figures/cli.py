@@ -32,7 +32,8 @@ def parser(
 ) -> argparse.ArgumentParser:
     """An argument parser for the module file ``script`` whose help is ``doc`` plus a "reads /
     writes" epilog."""
-    epilog = f"reads: {_show(inputs)}\nwrites: {_show(outputs)}"
+    ins, outs = list(inputs), list(outputs)
+    epilog = f"reads: {_show(ins)}\nwrites: {_show(outs)}" if ins or outs else None
     prog = f"python -m {Path(script).parent.name}.{Path(script).stem}"
     return argparse.ArgumentParser(prog=prog, description=doc, epilog=epilog, formatter_class=_Formatter)
 

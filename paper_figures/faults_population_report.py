@@ -1,14 +1,12 @@
-"""Fault robustness across the population (beyond issue 7's three patients): for every patient the
-GP-MPC run with the campaign's faults against the same run without them (safety layer, per-patient
-model, glucose-gated meal bolus; ``experiments/faults_population.toml``). A pure function of the
-sweep's results.
+"""Fault robustness across the population: every patient's GP-MPC run with the fault campaign's
+faults against the same run without them.
 
-Reports per patient time < 54 / < 70 / 70-180 mg/dl faulted and fault-free, whether issue 7's
-criterion (time < 54 faulted at most 0.5 pp above fault-free) holds, and, from every trace, that
-no pump command was non-finite or outside [0, u_max].
-
-Usage: ``python -m paper_figures.faults_population_report --results results/faults_population
---out build/faults_population``.
+The sweep (experiments/faults_population.toml: safety layer, per-patient model, glucose-gated meal
+bolus) is run by `study sweep experiments/faults_population.toml --out results/faults_population`
+(`make faults-population` runs both). The report gives per patient the time < 54, < 70 and 70-180
+mg/dl faulted and fault-free, whether the criterion (time < 54 faulted at most 0.5 pp above
+fault-free) holds, and, read from every trace, how many pump commands were non-finite or outside
+[0, u_max]. A pure function of the sweep's results folder.
 """
 
 from __future__ import annotations
@@ -19,9 +17,11 @@ from pathlib import Path
 
 import pandas as pd
 
+from paper_figures.cli import parse_args, run_main
 from study.common.atomic import write_text
-from study.common.provenance import machine, package_versions
+from study.common.provenance import header_lines
 from study.common.report import markdown
+from study.common.tables import read_frame
 
 #: the pump's limit (U/min), as in the campaign
 U_MAX = 0.1
@@ -53,31 +53,43 @@ def bad_commands(results: Path, keys: list[str]) -> int:
     """Pump commands (basal channel, U/min) that are non-finite or outside [0, U_MAX], all runs."""
     bad = 0
     for key in keys:
-        rate = pd.read_csv(results / "runs" / key / "trace.csv", usecols=["insulin"]).insulin
+        rate = read_frame(results / "runs" / key / "trace.csv", ("insulin",)).insulin
         bad += int((~rate.apply(math.isfinite) | (rate < 0) | (rate > U_MAX + 1e-12)).sum())
     return bad
 
 
+def _options(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument(
+        "--results",
+        type=Path,
+        default=Path("results/faults_population"),
+        metavar="FOLDER",
+        help="results folder of the fault sweep (holds summary.csv and runs/)",
+    )
+    ap.add_argument("--out", type=Path, default=Path("build/faults_population"), metavar="FOLDER",
+                    help="where to write REPORT.md")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--results", type=Path, default=Path("results/faults_population"))
-    ap.add_argument("--out", type=Path, default=Path("build/faults_population"))
-    args = ap.parse_args(argv)
-    summary = pd.read_csv(args.results / "summary.csv", keep_default_na=False)
+    args = parse_args(__doc__, __file__, argv, add=_options)
+    summary = read_frame(
+        args.results / "summary.csv",
+        ("patient", "faults", "key", *METRICS.values()),
+        text_columns=("key", "faults"),
+    )
+    summary["faults"] = summary.faults.fillna("none").astype(str)
     table = per_patient(summary)
     n_ok = int((table.holds == "yes").sum())
     failing = table[table.holds == "no"]
     bad = bad_commands(args.results, summary.key.astype(str).tolist())
-    v = package_versions()
-    mach = machine()
     lines = [
         "# Fault robustness across the population", "",
-        f"- {len(table)} patients, {len(summary)} runs; {mach['cpu']}, {mach['cores']} cores; "
-        + ", ".join(f"{k} {x}" for k, x in v.items()),
+        *header_lines(),
+        f"- {len(table)} patients, {len(summary)} runs (results: `{args.results}`)",
         f"- faults: `{summary[summary.faults != 'none'].faults.iloc[0]}`",
         "- GP-MPC, safety layer, per-patient model, glucose-gated meal bolus (floor 70 mg/dl), "
         "each patient's own fasting glucose as reference", "",
-        f"Criterion (issue 7: time < 54 faulted at most {MARGIN_PP} pp above fault-free) holds for "
+        f"Criterion (time < 54 faulted at most {MARGIN_PP} pp above fault-free) holds for "
         f"**{n_ok} of {len(table)}** patients; fails for {', '.join(failing.patient) or 'none'}. "
         f"Non-finite or out-of-range pump commands over all runs: **{bad}**.", "",
         markdown(table), "",
@@ -90,4 +102,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

@@ -1,40 +1,36 @@
-"""Population report (issue 6): per patient and pooled Table II metrics for MPC vs GP-MPC, paired
-statistics across patients, how the paper's model fits each patient, and the standard population
-plots (AGP per controller, CVGA, paired per-patient plots). A pure function of the sweep's results.
+"""Population report: the paper's claims tested across all virtual patients, MPC against GP-MPC.
 
-Usage: ``python -m paper_figures.population_report --results results/population --out build/population``.
+Per patient and pooled Table II metrics, paired statistics across patients for each claim of
+study.experiments.claims (mean difference, bootstrap CI, Wilcoxon test, patients where it fails),
+how the paper's controller model fits each patient (insulin gain measured on the plant), and the
+standard population plots: ambulatory glucose profile per controller, control variability grid
+(CVGA) and paired per-patient plots. A pure function of a sweep's results folder, written by
+`study sweep experiments/population.toml --out results/population` (`make population` runs both).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from scipy.stats import wilcoxon
 
-from paper_figures.paths import MATPLOTLIBRC
+from paper_figures.cli import parse_args, run_main
 from study.common.atomic import write_text
-from study.common.provenance import machine, package_versions
+from study.common.errors import InputError
+from study.common.plotstyle import COLORS, use_style
+from study.common.provenance import header_lines
 from study.common.report import markdown
+from study.common.tables import load_json, read_frame
 from study.control.lunze import discretise
+from study.experiments.claims import CLAIMS
 from study.patient.gain import insulin_gain
 
-plt.style.use(str(MATPLOTLIBRC))
-COLORS = {"mpc": "tab:blue", "gp-mpc": "tab:red"}
-#: (claim, metric column, direction GP-MPC should move it: -1 lower, +1 higher)
-CLAIMS = (
-    ("less time < 70 mg/dl, day and night", "day_and_night:pct_lt_70", -1),
-    ("less time < 70 mg/dl, overnight", "overnight:pct_lt_70", -1),
-    ("lower SD, day and night", "day_and_night:sd", -1),
-    ("more time 70-180 mg/dl, day and night", "day_and_night:pct_70_180", +1),
-)
+use_style()
+import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
+
 BOOT = 10_000
 
 
@@ -54,7 +50,8 @@ def claim_stats(pairs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     and the patients for which the claim's direction fails."""
     rng = np.random.default_rng(seed)
     rows = []
-    for text, col, sign in CLAIMS:
+    for claim in CLAIMS:
+        col, sign, text = claim.column, claim.sign, claim.text
         d = (pairs[f"{col}|gp-mpc"] - pairs[f"{col}|mpc"]).to_numpy()
         idx = rng.integers(0, len(d), size=(BOOT, len(d)))
         boots = d[idx].mean(axis=1)
@@ -63,7 +60,7 @@ def claim_stats(pairs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
         fails = pairs.patient[sign * d < 0].tolist()
         ties = int((d == 0).sum())
         holds = bool(sign * d.mean() > 0 and (sign * hi > 0 if sign > 0 else sign * lo > 0) and p < 0.05)
-        rows.append({"claim": f"GP-MPC {text}", "mean diff": round(float(d.mean()), 3), "95 % CI": f"[{lo:.3f}, {hi:.3f}]",
+        rows.append({"claim": text, "mean diff": round(float(d.mean()), 3), "95 % CI": f"[{lo:.3f}, {hi:.3f}]",
                      "Wilcoxon p": f"{p:.3g}", "holds (p < 0.05, CI excludes 0)": "yes" if holds else "no",
                      "ties (no difference)": ties,
                      "patients where it fails": f"{len(fails)}: " + ", ".join(fails) if fails else "none"})  # fmt: skip
@@ -75,7 +72,9 @@ def _bg(results: Path, index: list[dict[str, object]], controller: str) -> pd.Da
     for e in index:
         if e["controller"] != controller:
             continue
-        tr = pd.read_csv(results / "runs" / str(e["key"]) / "trace.csv", usecols=["time_min", "bg"])
+        tr = read_frame(results / "runs" / str(e["key"]) / "trace.csv", ("time_min", "bg"))[
+            ["time_min", "bg"]
+        ]
         frames.append(tr.assign(patient=str(e["patient"])))
     return pd.concat(frames, ignore_index=True)
 
@@ -164,14 +163,31 @@ def paired_plot(pairs: pd.DataFrame, out: Path) -> None:
     plt.close(fig)
 
 
+def _options(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument(
+        "--results",
+        type=Path,
+        default=Path("results/population"),
+        metavar="FOLDER",
+        help="results folder of the population sweep (holds summary.csv, sweep.json, runs/)",
+    )
+    ap.add_argument("--out", type=Path, default=Path("build/population"), metavar="FOLDER",
+                    help="where to write REPORT.md, agp.png, cvga.png and paired.png")  # fmt: skip
+
+
+def read_json_list(path: Path) -> list[dict[str, object]]:
+    """The sweep's index (``sweep.json``: one object per run with its key and labels)."""
+    obj = load_json(path)
+    if not isinstance(obj, list) or not all(isinstance(e, dict) and "key" in e for e in obj):
+        raise InputError("results", f"{path}: expected a list of runs, each with a key")
+    return obj
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--results", type=Path, default=Path("results/population"))
-    ap.add_argument("--out", type=Path, default=Path("build/population"))
-    args = ap.parse_args(argv)
+    args = parse_args(__doc__, __file__, argv, add=_options)
+    summary = read_frame(args.results / "summary.csv", ("patient", "controller"), text_columns=("key",))
+    index = read_json_list(args.results / "sweep.json")
     args.out.mkdir(parents=True, exist_ok=True)
-    summary = pd.read_csv(args.results / "summary.csv")
-    index = json.loads((args.results / "sweep.json").read_text())
     pairs = paired(summary)
     stats = claim_stats(pairs)
     agp(args.results, index, args.out)
@@ -210,11 +226,10 @@ def main(argv: list[str] | None = None) -> int:
     child = gains[per.patient.str.startswith("child")]
     if child.empty:
         child = gains
-    mach = machine()
     lines = [
         "# Population study: all virtual patients, MPC vs GP-MPC", "",
-        f"- {len(pairs)} patients, {len(summary)} runs; {mach['cpu']}, {mach['cores']} cores; "
-        + ", ".join(f"{k} {v}" for k, v in package_versions().items()),
+        *header_lines(),
+        f"- {len(pairs)} patients, {len(summary)} runs (results: `{args.results}`)",
         "- each patient's own fasting glucose as reference, own basal and carbohydrate ratio; the paper's controller model (fitted to its patient 1)",
         "",
         "## Do the paper's claims hold across patients?", "", markdown(stats), "",
@@ -234,4 +249,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

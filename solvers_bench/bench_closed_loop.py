@@ -1,8 +1,9 @@
-"""Benchmark: the whole 7-day GP-MPC closed loop on ``paper`` (adult#001), through cvxpy.
+"""Benchmark: the whole 7-day closed loop of the paper study (adult#001, announced meals).
 
-Prints the median wall time of several runs and where the time goes (plant, filter, training-data
-extraction, GP, CFTOC, and the rest: CGM, pump, bookkeeping). Issue 3's target: <= 5 s.
-Usage: ``python -m solvers_bench.bench_closed_loop [--repeats N] [--solver NAME] [--controller C]``.
+Runs the paper's controller (no safety layer) with the chosen solver, either through cvxpy or on the
+native fast path (study.control.native), several times, and prints the median wall time and where
+the time goes (plant, filter, training-data extraction, GP, CFTOC, and the rest: CGM, pump,
+bookkeeping). Timings mean something only on a quiet machine.
 """
 
 from __future__ import annotations
@@ -15,14 +16,37 @@ from dataclasses import replace
 from study.experiments.paper import experiment_config
 from study.sim.loop import run_closed_loop
 
+SOLVERS = ("CLARABEL", "PIQP", "PROXQP", "OSQP", "DAQP")
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--solver", default="CLARABEL")
-    ap.add_argument("--controller", default="gp-mpc", choices=["mpc", "gp-mpc"])
-    ap.add_argument("--path", default="cvxpy", choices=["cvxpy", "native"])
-    args = ap.parse_args()
+
+class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    pass
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command line; ``--help`` describes every option and runs nothing."""
+    ap = argparse.ArgumentParser(prog="python -m solvers_bench.bench_closed_loop", description=__doc__,
+                                 formatter_class=_Formatter)  # fmt: skip
+    ap.add_argument(
+        "--repeats", type=int, default=5, metavar="N", help="closed-loop runs to take the median of"
+    )
+    ap.add_argument("--solver", default="CLARABEL", choices=SOLVERS, help="QP solver of the CFTOC")
+    ap.add_argument(
+        "--controller",
+        default="gp-mpc",
+        choices=["mpc", "gp-mpc"],
+        help="gp-mpc learns the disturbance with the GP; mpc is the nominal controller",
+    )
+    ap.add_argument("--path", default="cvxpy", choices=["cvxpy", "native"],
+                    help="cvxpy: the CFTOC through cvxpy's parametrised problem; native: the QP matrices "
+                    "built once and the solver called directly")  # fmt: skip
+    return ap
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parser().parse_args(argv)
+    if args.repeats < 1:
+        parser().error(f"argument --repeats: {args.repeats}: a whole number >= 1")
     # the paper study's configuration (the paper's controller: no safety layer), with this solver/path
     cfg = replace(experiment_config("paper", args.controller), solver=args.solver, qp_path=args.path)
     walls, phases = [], []

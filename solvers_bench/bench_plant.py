@@ -1,7 +1,7 @@
 """Benchmark: 7-day open-loop adult#001 run with three meals a day and CR boluses.
 
-Prints the median wall time of several runs (issue 2's target: <= 0.5 s on the 2-core machine).
-Usage: ``python -m solvers_bench.bench_plant [--repeats N]``.
+Prints the median wall time of several runs of the plant alone (RK4, 1-min step, noisy CGM, no
+controller). Timings mean something only on a quiet machine.
 """
 
 from __future__ import annotations
@@ -28,10 +28,15 @@ def seven_day_config() -> OpenLoopConfig:
     )
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=7)
-    args = ap.parse_args()
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(
+        prog="python -m solvers_bench.bench_plant", description=__doc__,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )  # fmt: skip
+    ap.add_argument("--repeats", type=int, default=7, metavar="N", help="runs to take the median of (>= 1)")
+    args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error(f"argument --repeats: {args.repeats}: a whole number >= 1")
     cfg = seven_day_config()
     times = []
     for _ in range(args.repeats):

@@ -1,5 +1,5 @@
 """QP solvers inside the full UKF + GP closed loop: every solver x path (cvxpy, native) x setting
-profile (default, high), on the ``paper`` scenario (GP-MPC and MPC) and ``random`` seeds.
+profile (default, high, tuned; see solvers_bench.profiles), on the ``paper`` scenario (GP-MPC and MPC) and ``random`` seeds.
 
 Per step it records the wall time of the whole solve call, the solver's own reported time,
 iterations, status, the primal/dual residuals and duality gap of the returned point (native path;
@@ -10,7 +10,9 @@ and profile the median / p95 / max per-step time, the overhead share (wall minus
 success rate, iterations, failures by kind, the shifted geometric mean relative to the best, whether
 the solver changed any clinical metric, and the hard-terminal robustness table.
 
-Usage: ``python -m solvers_bench.bench_solvers [--quick] [--jobs 2] [--out build/bench]``.
+Usage: ``python -m solvers_bench.bench_solvers [--quick] [--jobs 2] [--out build/bench]``. Progress
+(runs done/total, elapsed, remaining) goes to stderr. Timings mean something only on a quiet
+machine with ``--jobs 1`` (``make bench``).
 """
 
 from __future__ import annotations
@@ -19,21 +21,19 @@ import argparse
 import math
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
 from solvers_bench.profiles import PROFILES, cvxpy_options, native_settings
 from study.common.atomic import write_csv, write_text
-from study.common.provenance import git_commit, machine, package_versions
+from study.common.plotstyle import save_figure, use_style
+from study.common.progress import Progress
+from study.common.provenance import header_lines
 from study.common.report import markdown
 from study.control.cftoc import CFTOC, CFTOCConfig
 from study.control.controller import ControllerConfig
@@ -89,7 +89,15 @@ class StepRecorder:
         return out
 
 
-def _job(job: tuple[str, str, str, str, str, int, int, str]) -> tuple[pd.DataFrame, dict[str, Any]]:
+#: one closed-loop run: solver, path, profile, scenario, controller, seed, days, terminal
+Job = tuple[str, str, str, str, str, int, int, str]
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Keep the docstring's line breaks and show every option's default."""
+
+
+def _job(job: Job) -> tuple[pd.DataFrame, dict[str, Any]]:
     solver, path, profile, scenario, controller, seed, days, terminal = job
     cfg = ClosedLoopConfig(
         controller=controller, scenario=scenario, seed=seed, days=days, solver=solver, terminal=terminal,  # type: ignore[arg-type]
@@ -130,7 +138,7 @@ def shifted_geomean(x: np.ndarray, shift: float = 1e-5) -> float:
     return float(np.exp(np.mean(np.log(np.asarray(x) + shift))) - shift)
 
 
-def build_jobs(quick: bool, solvers: list[str]) -> list[tuple[str, str, str, str, str, int, int, str]]:
+def build_jobs(quick: bool, solvers: list[str]) -> list[Job]:
     runs = [("random", "gp-mpc", 1, 1)] if quick else [
         ("paper", "gp-mpc", 1, 7), ("paper", "mpc", 1, 7), ("random", "gp-mpc", 2, 7), ("random", "gp-mpc", 3, 7)]  # fmt: skip
     jobs = [(s, p, prof, sc, c, seed, d, "soft") for s in solvers for p in ("cvxpy", "native") for prof in PROFILES
@@ -138,6 +146,23 @@ def build_jobs(quick: bool, solvers: list[str]) -> list[tuple[str, str, str, str
     hard_days = 1 if quick else 7
     jobs += [(s, "cvxpy", "default", "paper", "mpc", 1, hard_days, "hard") for s in solvers]
     return jobs
+
+
+def ecdf(soft: pd.DataFrame, out: Path) -> None:
+    """``ecdf.png``: per solver, path and profile the empirical CDF of the per-step wall time."""
+    use_style()
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for (solver, path, profile), grp in soft.groupby(["solver", "path", "profile"]):
+        x = np.sort(grp.wall_s.to_numpy() * 1e6)
+        ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", ls="-" if path == "native" else "--",
+                lw=1.0 if profile == "default" else 0.6, label=f"{solver} {path} {profile}")  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_xlabel("per-step wall time of the solve call [us]")
+    ax.set_ylabel("fraction of steps")
+    ax.legend(fontsize=5, ncol=2)
+    save_figure(fig, "ecdf", out, formats=("png",))
 
 
 def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> str:
@@ -206,26 +231,11 @@ def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> s
         hard_rows.append({"solver": r.solver, "statuses": statuses, "commands": fb,
                           "<70 %": round(r["day_and_night:pct_lt_70"], 1), "70-180 %": round(r["day_and_night:pct_70_180"], 1),
                           "mean": round(r["day_and_night:mean"], 1)})  # fmt: skip
-    # ECDF
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for (solver, path, profile), grp in soft.groupby(["solver", "path", "profile"]):
-        x = np.sort(grp.wall_s.to_numpy() * 1e6)
-        ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", ls="-" if path == "native" else "--",
-                lw=1.0 if profile == "default" else 0.6, label=f"{solver} {path} {profile}")  # fmt: skip
-    ax.set_xscale("log")
-    ax.set_xlabel("per-step wall time of the solve call [us]")
-    ax.set_ylabel("fraction of steps")
-    ax.legend(fontsize=5, ncol=2)
-    fig.tight_layout()
-    fig.savefig(out / "ecdf.png", dpi=140)
-    plt.close(fig)
-    v = package_versions()
-    mach = machine()
+    ecdf(soft, out)
     fmt = table.reset_index().round({"median_us": 0, "p95_us": 0, "max_us": 0, "solver_median_us": 1, "overhead_share": 2,
                                      "success_pct": 1, "du_max": 6, "sgm_rel": 2, "wall_over_solver": 2})  # fmt: skip
     lines = [
-        "# QP solvers inside the GP-MPC closed loop", "",
-        f"- commit `{git_commit()}`; {mach['cpu']}, {mach['cores']} cores; " + ", ".join(f"{k} {x}" for k, x in v.items()),
+        "# QP solvers inside the GP-MPC closed loop", "", *header_lines(),
         f"- mode: {'quick (1 day, random seed 1)' if quick else 'full (paper GP-MPC + MPC, random seeds 2, 3; 7 days each)'}",
         f"- success: status optimal and, natively, scaled primal/dual residual and gap <= {RES_TOL:g}; through cvxpy"
         f" (no duals in one convention) |u - u_ref| <= {U_TOL:g} mU/min against a high-accuracy Clarabel solve",
@@ -245,17 +255,61 @@ def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> s
     return text
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: a whole number >= 1")
+    return value
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command line; ``--help`` describes every option and runs nothing."""
+    ap = argparse.ArgumentParser(
+        prog="python -m solvers_bench.bench_solvers", description=__doc__,
+        formatter_class=HelpFormatter,
+    )  # fmt: skip
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="1 day, random scenario seed 1 (and a 1-day hard-terminal run) instead of the full "
+        "7-day paper GP-MPC + MPC and random seeds 2, 3: the CI form, a few minutes",
+    )
+    ap.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=2,
+        metavar="N",
+        help="closed-loop runs in parallel processes (1 for timings: no second loop on the other core)",
+    )
+    ap.add_argument("--out", type=Path, default=Path("build/bench"), metavar="FOLDER",
+                    help="where to write REPORT.md, summary.csv, steps.csv, runs.csv and ecdf.png")  # fmt: skip
+    return ap
+
+
+def run_jobs(jobs: list[Job], n_jobs: int) -> list[tuple[pd.DataFrame, dict[str, Any]]]:
+    """Run every job (in ``n_jobs`` processes), reporting progress to stderr; results in job order."""
+    progress = Progress(len(jobs), "bench")
+    results: dict[int, tuple[pd.DataFrame, dict[str, Any]]] = {}
+    with ProcessPoolExecutor(n_jobs) as pool:
+        futures = {pool.submit(_job, j): i for i, j in enumerate(jobs)}
+        for f in as_completed(futures):
+            i = futures[f]
+            results[i] = f.result()
+            solver, path, profile, scenario, controller, seed, _, terminal = jobs[i]
+            progress.update(note=f"{solver} {path} {profile} {scenario}/{controller}/s{seed} {terminal}")
+    progress.close()
+    return [results[i] for i in range(len(jobs))]
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="one day, one seed (CI)")
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--out", type=Path, default=Path("build/bench"))
-    args = ap.parse_args(argv)
+    args = parser().parse_args(argv)
     solvers = [s for s in SOLVERS if s in available()]
     jobs = build_jobs(args.quick, solvers)
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(args.jobs) as pool:
-        results = list(pool.map(_job, jobs))
+    results = run_jobs(jobs, args.jobs)
     steps = pd.concat([r[0] for r in results], ignore_index=True)
     runs = pd.DataFrame([r[1] for r in results])
     args.out.mkdir(parents=True, exist_ok=True)

@@ -1,11 +1,11 @@
-"""Do CLARABEL, PIQP, PROXQP and OSQP give the same closed loop on ``paper``? (issue 3)
+"""Do CLARABEL, PIQP, PROXQP and OSQP give the same closed loop on the paper study?
 
 Runs MPC and GP-MPC on the ``paper`` study (adult#001, 7 days, CGM noise seed 1, the paper's
 controller as ``make figures`` runs it) with each solver
 through cvxpy at its default settings, and prints, per solver, the largest difference of any
 Table II metric from CLARABEL's (percentage points for the % rows, mg/dl for the rest), the number
 of steps whose status was not optimal, and the median per-step solve time.
-Usage: ``python -m solvers_bench.compare_solvers [--jobs 2]``.
+Prints a Markdown table to stdout.
 """
 
 from __future__ import annotations
@@ -39,10 +39,17 @@ def _one(job: tuple[str, str]) -> tuple[str, str, pd.DataFrame, int, float]:
     )
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--jobs", type=int, default=2)
-    args = ap.parse_args()
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(
+        prog="python -m solvers_bench.compare_solvers", description=__doc__,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )  # fmt: skip
+    ap.add_argument(
+        "--jobs", type=int, default=2, metavar="N", help="closed-loop runs in parallel processes (>= 1)"
+    )
+    args = ap.parse_args(argv)
+    if args.jobs < 1:
+        ap.error(f"argument --jobs: {args.jobs}: a whole number >= 1")
     jobs = [(s, c) for s in SOLVERS for c in CONTROLLERS]
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, jobs))

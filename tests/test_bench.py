@@ -15,6 +15,7 @@ from study.control.native import available
 
 pytestmark = pytest.mark.slow  # every solver x path x profile in the closed loop
 
+
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("bench")

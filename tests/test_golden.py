@@ -21,7 +21,6 @@ PER_RUN = GOLD[GOLD.controller != DIFFERENCE]
 PAIRED = GOLD[GOLD.controller == DIFFERENCE]
 
 
-
 def _metric(res: ClosedLoopResult, window: str, metric: str) -> float:
     return float(res.metrics.set_index(["window", "metric"]).value[window, metric])
 

@@ -132,9 +132,44 @@ def test_cli_sweep_bad_input(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
 
 
-def test_fault_population_report_pairs_and_judges_each_patient(tmp_path: Path) -> None:
-    """The report of a real (1-day, 2-patient) fault sweep: one row per patient, faulted beside
-    fault-free, the criterion judged from the two, and every command checked in the traces."""
+def _summary_row(patient: str, faults: str, lt54: float) -> dict[str, object]:
+    return {"patient": patient, "faults": faults, "key": f"{patient}-{faults}",
+            "day_and_night:pct_lt_54": lt54, "day_and_night:pct_lt_70": 2 * lt54,
+            "day_and_night:pct_70_180": 80.0}  # fmt: skip
+
+
+def test_fault_population_report_judges_the_criterion_from_known_values() -> None:
+    """Hand-made summary with known answers: the margin is 0.5 pp, inclusive; a patient without a
+    fault-free run is left out."""
+    from paper_figures.faults_population_report import per_patient
+
+    summary = pd.DataFrame(
+        [
+            _summary_row("a", "none", 0.0), _summary_row("a", "all=2", 0.5),  # exactly at the margin
+            _summary_row("b", "none", 0.25), _summary_row("b", "all=2", 1.0),  # 0.75 pp above
+            _summary_row("c", "none", 3.0), _summary_row("c", "all=2", 1.0),  # faults helped
+            _summary_row("d", "all=2", 0.0),  # no fault-free run
+        ]
+    )  # fmt: skip
+    table = per_patient(summary).set_index("patient")
+    assert list(table.index) == ["a", "b", "c"]
+    assert table.holds.to_dict() == {"a": "yes", "b": "no", "c": "yes"}
+    assert table.loc["b", "<54 % faulted"] == 1.0 and table.loc["b", "<54 % fault-free"] == 0.25
+
+
+def test_fault_population_report_counts_bad_commands(tmp_path: Path) -> None:
+    from paper_figures.faults_population_report import U_MAX, bad_commands
+
+    for key, rates in {"k1": [0.0, U_MAX, 0.05], "k2": [float("nan"), -0.01, U_MAX * 1.01, 0.02]}.items():
+        (tmp_path / "runs" / key).mkdir(parents=True)
+        pd.DataFrame({"insulin": rates}).to_csv(tmp_path / "runs" / key / "trace.csv", index=False)
+    assert bad_commands(tmp_path, ["k1"]) == 0
+    assert bad_commands(tmp_path, ["k1", "k2"]) == 3
+
+
+def test_fault_population_report_of_a_real_sweep(tmp_path: Path) -> None:
+    """The report of a real (1-day, 2-patient) fault sweep: one row per patient, every command of
+    the traces within the pump's range, and the report written with its provenance header."""
     from paper_figures.faults_population_report import bad_commands, main, per_patient
 
     text = (
@@ -146,12 +181,9 @@ def test_fault_population_report_pairs_and_judges_each_patient(tmp_path: Path) -
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         run_sweep(load_sweep(tmp_path / "s.toml"), tmp_path / "r", jobs=1)
-    summary = pd.read_csv(tmp_path / "r" / "summary.csv", keep_default_na=False)
-    table = per_patient(summary)
-    assert list(table.patient) == ["adult#001", "child#001"]
-    for _, row in table.iterrows():
-        holds = row["<54 % faulted"] <= row["<54 % fault-free"] + 0.5
-        assert row.holds == ("yes" if holds else "no")
-    assert bad_commands(tmp_path / "r", summary.key.astype(str).tolist()) == 0
+    summary = pd.read_csv(tmp_path / "r" / "summary.csv", keep_default_na=False, dtype={"key": str})
+    assert list(per_patient(summary).patient) == ["adult#001", "child#001"]
+    assert bad_commands(tmp_path / "r", summary.key.tolist()) == 0
     assert main(["--results", str(tmp_path / "r"), "--out", str(tmp_path / "b")]) == 0
-    assert "of 2** patients" in (tmp_path / "b" / "REPORT.md").read_text()
+    report = (tmp_path / "b" / "REPORT.md").read_text()
+    assert "of 2** patients" in report and "- commit: `" in report and "- generated: " in report

@@ -74,15 +74,22 @@ def read_csv_table(
     return CsvTable(name, header, tuple(rows), tuple(lines))
 
 
-def read_frame(path: str | Path, required: Sequence[str] = (), *, field: str = "results") -> pd.DataFrame:
+def read_frame(
+    path: str | Path,
+    required: Sequence[str] = (),
+    *,
+    field: str = "results",
+    text_columns: Sequence[str] = (),
+) -> pd.DataFrame:
     """Read a result CSV (``trace.csv``, ``metrics.csv``, ``summary.csv``...) as a data frame.
 
-    Raises :class:`InputError` naming the file if it is missing, not parseable as CSV, empty, or
-    lacks a column of ``required``.
+    ``text_columns`` are read as text, not inferred (a run key of 16 hex digits can look like a
+    number, e.g. ``12e4...``). Raises :class:`InputError` naming the file if it is missing, not
+    parseable as CSV, empty, or lacks a column of ``required``.
     """
     p = Path(path)
     try:
-        frame = pd.read_csv(p, keep_default_na=True)
+        frame = pd.read_csv(p, dtype=dict.fromkeys(text_columns, str) or None)
     except FileNotFoundError:
         raise InputError(field, f"{p}: no such file") from None
     except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
@@ -93,19 +100,24 @@ def read_frame(path: str | Path, required: Sequence[str] = (), *, field: str = "
     return frame
 
 
-def read_json(path: str | Path, required: Sequence[str] = (), *, field: str = "results") -> dict[str, Any]:
-    """Read a JSON object (``run.json``); :class:`InputError` naming the file if it is missing, not
-    JSON, not an object, or lacks a key of ``required``."""
+def load_json(path: str | Path, *, field: str = "results") -> Any:
+    """Read any JSON value; :class:`InputError` naming the file if it is missing or not JSON."""
     p = Path(path)
     try:
-        obj = json.loads(p.read_text())
+        return json.loads(p.read_text())
     except FileNotFoundError:
         raise InputError(field, f"{p}: no such file") from None
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise InputError(field, f"{p}: not valid JSON ({exc})") from None
+
+
+def read_json(path: str | Path, required: Sequence[str] = (), *, field: str = "results") -> dict[str, Any]:
+    """Read a JSON object (``run.json``); :class:`InputError` naming the file if it is missing, not
+    JSON, not an object, or lacks a key of ``required``."""
+    obj = load_json(path, field=field)
     if not isinstance(obj, dict):
-        raise InputError(field, f"{p}: expected a JSON object, got {type(obj).__name__}")
+        raise InputError(field, f"{path}: expected a JSON object, got {type(obj).__name__}")
     missing = [k for k in required if k not in obj]
     if missing:
-        raise InputError(field, f"{p}: missing keys {', '.join(missing)}")
+        raise InputError(field, f"{path}: missing keys {', '.join(missing)}")
     return obj
