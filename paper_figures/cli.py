@@ -14,7 +14,13 @@ from study.common.errors import InputError
 
 
 class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    """Keep the docstring's line breaks and show every option's default."""
+    """Keep the docstring's line breaks and show every option's default (an option whose default
+    is None says in its help what it means)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None:
+            return action.help
+        return super()._get_help_string(action)
 
 
 def _show(paths: Iterable[Path]) -> str:
@@ -33,9 +39,13 @@ def parser(
     """An argument parser for the module file ``script`` whose help is ``doc`` plus a "reads /
     writes" epilog."""
     ins, outs = list(inputs), list(outputs)
-    epilog = f"reads: {_show(ins)}\nwrites: {_show(outs)}" if ins or outs else None
+    epilog = "\n".join(
+        ([f"reads: {_show(ins)}"] if ins else []) + ([f"writes: {_show(outs)}"] if outs else [])
+    )
     prog = f"python -m {Path(script).parent.name}.{Path(script).stem}"
-    return argparse.ArgumentParser(prog=prog, description=doc, epilog=epilog, formatter_class=_Formatter)
+    return argparse.ArgumentParser(
+        prog=prog, description=doc, epilog=epilog or None, formatter_class=_Formatter
+    )
 
 
 def parse_args(

@@ -1,9 +1,11 @@
-"""Run the paper's closed-loop experiments into ``results/`` (skipping those already up to date).
+"""Run the paper's four closed-loop experiments into results/ (skipping those already up to date).
 
-Usage: ``python -m paper_figures.run_experiments [--only EXPERIMENT/CONTROLLER ...] [--jobs N]``.
-A run whose ``run.json`` carries the current key (configuration + code version) is not rerun; its
-files are only touched, so that Make sees them as up to date. Progress goes to stderr: one line per
-run, and a live step counter on a terminal; nothing but the summary lines when ``CI`` is set.
+The runs are paper/mpc, paper/gp-mpc, paper-unannounced/mpc and paper-unannounced/gp-mpc (7 days
+each, adult#001, study.experiments.paper). A run whose run.json carries the current key
+(configuration + code version) is not rerun; its files are only touched, so that Make sees them
+as up to date. Progress goes to stderr: control steps (one process) or runs (several) done of the
+total, elapsed and remaining time, live on a terminal and as a plain line every 30 s otherwise;
+then one line per run.
 """
 
 from __future__ import annotations
@@ -18,17 +20,16 @@ import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from paper_figures.paths import run_dir
+from paper_figures.cli import parse_args, run_main
+from paper_figures.paths import RESULTS, run_dir
 from study.common.atomic import write_json
+from study.common.errors import InputError
+from study.common.progress import Progress
 from study.experiments.paper import RUNS, experiment_config, result_key
 from study.sim.loop import run_closed_loop
 from study.sim.results import write_run
 
 FILES = ("trace.csv", "metrics.csv", "run.json")
-
-
-def _interactive() -> bool:
-    return sys.stderr.isatty() and not os.environ.get("CI")
 
 
 def is_current(experiment: str, controller: str) -> bool:
@@ -43,8 +44,9 @@ def is_current(experiment: str, controller: str) -> bool:
     )
 
 
-def run_one(job: tuple[str, str], live: bool = False) -> tuple[str, float, bool]:
-    """Run (or skip) one experiment; returns its label, wall time and whether it ran."""
+def run_one(job: tuple[str, str], progress: Progress | None = None) -> tuple[str, float, bool]:
+    """Run (or skip) one experiment; returns its label, wall time and whether it ran. ``progress``
+    (one process only) is advanced by every control step."""
     experiment, controller = job
     label = f"{experiment}/{controller}"
     folder = run_dir(experiment, controller)
@@ -55,17 +57,16 @@ def run_one(job: tuple[str, str], live: bool = False) -> tuple[str, float, bool]
         return label, 0.0, False
     cfg = experiment_config(experiment, controller)
     t0 = time.perf_counter()
+    last = [0]
 
     def show(step: int, total: int) -> None:
-        if step % 48 == 0 or step == total:
-            sys.stderr.write(f"\r  {label}: step {step}/{total}, {time.perf_counter() - t0:5.1f} s")
-            sys.stderr.flush()
+        if progress is not None and (step % 48 == 0 or step == total):
+            progress.update(step - last[0], note=label)
+            last[0] = step
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        result = run_closed_loop(cfg, show if live else None)
-    if live:
-        sys.stderr.write("\n")
+        result = run_closed_loop(cfg, show if progress is not None else None)
     folder.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=folder.parent, prefix=f".{controller}.") as tmp:
         write_run(result, cfg, Path(tmp))
@@ -78,26 +79,47 @@ def run_one(job: tuple[str, str], live: bool = False) -> tuple[str, float, bool]
     return label, time.perf_counter() - t0, True
 
 
+def _options(ap: argparse.ArgumentParser) -> None:
+    labels = [f"{e}/{c}" for e, c in RUNS]
+    ap.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        metavar="EXPERIMENT/CONTROLLER",
+        help=f"run only these (default: all four); allowed: {', '.join(labels)}",
+    )
+    ap.add_argument("--jobs", type=int, default=1, metavar="N",
+                    help="runs in parallel processes (>= 1; the results do not depend on it)")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", nargs="*", default=None, metavar="EXPERIMENT/CONTROLLER")
-    ap.add_argument("--jobs", type=int, default=1)
-    args = ap.parse_args(argv)
+    args = parse_args(__doc__, __file__, argv, outputs=[RESULTS], add=_options)
+    if args.jobs < 1:
+        raise InputError("jobs", f"{args.jobs}: a whole number >= 1")
     jobs = list(RUNS)
     if args.only:
         wanted = set(args.only)
         unknown = wanted - {f"{e}/{c}" for e, c in RUNS}
         if unknown:
-            sys.stderr.write(f"run_experiments: error: only: unknown runs {sorted(unknown)}\n")
-            return 2
+            raise InputError(
+                "only", f"unknown runs {sorted(unknown)}; allowed: {', '.join(f'{e}/{c}' for e, c in RUNS)}"
+            )
         jobs = [j for j in jobs if f"{j[0]}/{j[1]}" in wanted]
     t0 = time.perf_counter()
-    live = _interactive() and args.jobs == 1
+    todo = [j for j in jobs if not is_current(*j)]
     if args.jobs > 1:
+        progress = Progress(len(todo), "experiments")
+        done = []
         with ProcessPoolExecutor(args.jobs) as pool:
-            done = list(pool.map(run_one, jobs))
+            for result in pool.map(run_one, jobs):
+                done.append(result)
+                if result[2]:
+                    progress.update(note=result[0])
     else:
-        done = [run_one(j, live) for j in jobs]
+        steps = sum(experiment_config(*j).days * 288 for j in todo)
+        progress = Progress(steps, "experiments: control steps")
+        done = [run_one(j, progress) for j in jobs]
+    progress.close()
     for i, (label, wall, ran) in enumerate(done, 1):
         state = f"ran in {wall:.1f} s" if ran else "up to date"
         sys.stderr.write(f"[{i}/{len(done)}] {label}: {state}\n")
@@ -106,4 +128,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

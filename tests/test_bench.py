@@ -11,6 +11,16 @@ import pytest
 
 from solvers_bench.bench_solvers import SOLVERS, U_TOL, main
 from solvers_bench.profiles import PROFILES
+from study.common.schema import (
+    BENCH_CLINICAL,
+    BENCH_FAILURES,
+    BENCH_HARD,
+    BENCH_RUNS,
+    BENCH_STEPS,
+    BENCH_SUMMARY,
+    Table,
+    undocumented,
+)
 from study.control.native import available
 
 pytestmark = pytest.mark.slow  # every solver x path x profile in the closed loop
@@ -67,3 +77,22 @@ def test_report_names_clinical_divergence_and_the_hard_terminal_outcome(bench: P
     assert len(counts) == 1, counts
     (n,) = counts
     assert all(f"fallback_soft {n}" in line for line in hard)
+
+
+def _header(text: str, heading: str) -> list[str]:
+    """The column names of the first Markdown table after ``heading``."""
+    section = text.split(heading, 1)[1]
+    line = next(ln for ln in section.splitlines() if ln.startswith("| "))
+    return [c.strip() for c in line.split("|")[1:-1]]
+
+
+def test_every_written_column_is_in_the_schema(bench: Path) -> None:
+    files: dict[str, Table] = {"summary.csv": BENCH_SUMMARY, "steps.csv": BENCH_STEPS, "runs.csv": BENCH_RUNS}
+    for name, table in files.items():
+        assert undocumented(table, pd.read_csv(bench / name, nrows=1).columns) == [], name
+    text = (bench / "REPORT.md").read_text()
+    assert undocumented(BENCH_SUMMARY, _header(text, "## Per-step time and accuracy")) == []
+    assert undocumented(BENCH_CLINICAL, _header(text, "## Did the solver change")) == []
+    assert undocumented(BENCH_HARD, _header(text, "## Hard terminal")) == []
+    if "## Failures by kind\n\nnone" not in text:
+        assert undocumented(BENCH_FAILURES, _header(text, "## Failures by kind")) == []
