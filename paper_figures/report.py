@@ -17,8 +17,10 @@ from paper_figures.plotting import Run, load_run
 from study.common.atomic import write_text
 from study.common.errors import InputError
 from study.common.provenance import header_lines
+from study.control.lunze import discretise
 from study.experiments.claims import CLAIMS
 from study.experiments.paper import RUNS
+from study.patient.gain import insulin_gain
 
 
 def _claims(mpc: Run, gp: Run) -> list[tuple[str, bool, str]]:
@@ -52,7 +54,8 @@ def main(argv: list[str] | None = None) -> None:
         "# Reproduction of Ortmann et al. (ACC 2019): report",
         "",
         *header_lines(results_commit=str(gp.meta.get("git_commit", "unknown"))),
-        "- set-up: adult#001 (stand-in for the paper's patient 1: same insulin gain, -7.40 mg/dl per mU/min),"
+        f"- set-up: adult#001 (stand-in for the paper's patient 1: the closest insulin gain of the 30 patients,"
+        f" {insulin_gain('adult#001'):.2f} mg/dl per mU/min against the model's {discretise().dc_gain:.2f}),"
         " 7 days, Table III meals, UVA/Padova CGM noise (seed 1), CLARABEL, soft terminal, reference 122 mg/dl,"
         " `paper` k_IS profile (calibrated on MPC only).",
         "",

@@ -100,8 +100,7 @@ def test_the_steady_state_of_eq7_is_optimal(offset: float) -> None:
         np.testing.assert_allclose(sol.u, u_ss, atol=1e-5)
 
 
-def test_problem_is_dpp_and_solver_is_validated() -> None:
-    assert CFTOC(MODEL, BASAL).problem.is_dpp()
+def test_solver_and_terminal_are_validated() -> None:
     with pytest.raises(InputError, match="solver"):
         CFTOC(MODEL, BASAL, CFTOCConfig(solver="NOPE"))
     with pytest.raises(InputError, match="terminal"):

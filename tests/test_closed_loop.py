@@ -87,7 +87,7 @@ def test_same_configuration_same_results() -> None:
     b = _run(controller="gp-mpc", scenario="random", days=1, seed=5).trace
     c = _run(controller="gp-mpc", scenario="random", days=1, seed=6).trace
     cols = [col for col in a.columns if col not in TIMING_COLUMNS]
-    pd.testing.assert_frame_equal(a[cols], b[cols])
+    pd.testing.assert_frame_equal(a[cols], b[cols], check_exact=True)  # bit for bit, not to a tolerance
     assert not np.allclose(a.cgm, c.cgm)
 
 

@@ -15,6 +15,7 @@ from study.control.lunze import (
     discretise,
     steady_state_input_gain,
 )
+from study.patient.gain import insulin_gain
 from study.patient.patients import load_patient
 
 
@@ -31,7 +32,14 @@ def test_matrices_as_printed() -> None:
 
 
 def test_dc_gain_matches_the_paper_and_adult001() -> None:
-    assert discretise().dc_gain == pytest.approx(-7.402, abs=5e-4)
+    """The printed model's steady-state gain is the paper's -7.40 mg/dl per mU/min, and adult#001's,
+    measured on the plant by a step test, is within 3 % of it (the closest of the 30 patients: why
+    adult#001 stands in for the paper's patient 1)."""
+    model_gain = discretise().dc_gain
+    assert model_gain == pytest.approx(-7.402, abs=5e-4)
+    assert insulin_gain("adult#001") == pytest.approx(model_gain, rel=0.03)
+    names = [f"{g}#{i:03d}" for g in ("adolescent", "adult", "child") for i in range(1, 11)]
+    assert min(names, key=lambda n: abs(insulin_gain(n) - model_gain)) == "adult#001"
 
 
 def test_zoh_equals_scipy_cont2discrete() -> None:

@@ -1,0 +1,75 @@
+"""The plant-measured patient figures against independent computations: the insulin gain against
+the steady state of the Dalla Man equations solved with scipy.optimize.fsolve (written out here
+from the model's equations, not the plant's code), and the bolus drop per unit against
+scipy.integrate.solve_ivp (adaptive Runge-Kutta, tight tolerances) on the plant's right-hand side
+instead of the plant's fixed-step RK4."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import fsolve
+
+from study.patient.gain import STEP_MU_PER_MIN, bolus_drop_per_unit, insulin_gain
+from study.patient.patients import PatientParams, load_patient
+from study.patient.plant import make_rhs
+
+PATIENTS = ["adult#001", "adolescent#003", "child#001"]
+
+
+def fasting_bg(p: PatientParams, insulin_u_per_min: float) -> float:
+    """Steady-state plasma glucose (mg/dl) with no meal and constant insulin, k_IS = 1.
+
+    Insulin (linear): Isc1 = u / (ka1 + kd), Isc2 = kd Isc1 / ka2, and Ip, Il from
+    0 = -(m2 + m4) Ip + m1 Il + ka1 Isc1 + ka2 Isc2, 0 = -(m1 + m30) Il + m2 Ip; then
+    X = Ip / Vi - Ib and Id = Ip / Vi. Glucose: Gp, Gt from
+    0 = EGP - Fsnc - E(Gp) - k1 Gp + k2 Gt and 0 = -(Vm0 + Vmx X) Gt / (Km0 + Gt) + k1 Gp - k2 Gt,
+    EGP = kp1 - kp2 Gp - kp3 Id, E = ke1 (Gp - ke2) above ke2.
+    """
+    u = insulin_u_per_min * 6000.0 / p.BW  # pmol/(kg min)
+    isc1 = u / (p.ka1 + p.kd)
+    isc2 = p.kd * isc1 / p.ka2
+    a = np.array([[-(p.m2 + p.m4), p.m1], [p.m2, -(p.m1 + p.m30)]])
+    ip, _ = np.linalg.solve(a, [-(p.ka1 * isc1 + p.ka2 * isc2), 0.0])
+    x, idd = ip / p.Vi - p.Ib, ip / p.Vi
+
+    def residual(z: np.ndarray) -> list[float]:
+        gp, gt = z
+        egp = max(p.kp1 - p.kp2 * gp - p.kp3 * idd, 0.0)
+        renal = p.ke1 * (gp - p.ke2) if gp > p.ke2 else 0.0
+        return [
+            egp - p.Fsnc - renal - p.k1 * gp + p.k2 * gt,
+            -(p.Vm0 + p.Vmx * x) * gt / (p.Km0 + gt) + p.k1 * gp - p.k2 * gt,
+        ]
+
+    z, _, ok, msg = fsolve(residual, [p.x0[3], p.x0[4]], full_output=True, xtol=1e-12)
+    assert ok == 1, msg
+    return float(z[0] / p.Vg)
+
+
+@pytest.mark.parametrize("name", PATIENTS)
+def test_insulin_gain_equals_the_steady_state_of_the_equations(name: str) -> None:
+    p = load_patient(name)
+    assert fasting_bg(p, p.basal_u_per_min) == pytest.approx(p.Gb, abs=0.05)  # the table's basal state
+    step = STEP_MU_PER_MIN / 1000.0
+    expected = (fasting_bg(p, p.basal_u_per_min + step) - fasting_bg(p, p.basal_u_per_min)) / STEP_MU_PER_MIN
+    # 4 days settle the step to far below 1e-6 of the gain (the slowest mode is hours)
+    assert insulin_gain(name) == pytest.approx(expected, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", PATIENTS)
+def test_bolus_drop_per_unit_equals_an_adaptive_integration(name: str) -> None:
+    p = load_patient(name)
+    rhs = make_rhs(p)
+    scale = 6000.0 / p.BW
+    basal = p.basal_u_per_min * scale
+
+    def f(u: float):  # type: ignore[no-untyped-def]
+        return lambda _t, x: rhs(x, 0.0, u, 0.0, 1.0)
+
+    first = solve_ivp(f(basal + 1.0 * scale), (0.0, 1.0), list(p.x0), method="DOP853", rtol=1e-10, atol=1e-10)
+    rest = solve_ivp(f(basal), (1.0, 600.0), first.y[:, -1], method="DOP853", rtol=1e-10, atol=1e-10,
+                     t_eval=np.arange(1.0, 601.0))  # fmt: skip
+    lowest = min(p.Gb, float(rest.y[3].min() / p.Vg))
+    assert bolus_drop_per_unit(name) == pytest.approx(p.Gb - lowest, rel=1e-3, abs=0.01)
