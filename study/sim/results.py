@@ -34,13 +34,16 @@ def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
 
 
-def code_version() -> str:
-    """SHA-256 (16 hex digits) of every file of the ``study`` package, code and data, by path."""
-    root = Path(__file__).resolve().parent
+def code_version(root: Path | None = None) -> str:
+    """SHA-256 (16 hex digits) of every file of the ``study`` package (``root``, by default the
+    installed one), code and data, by path, and of the versions of Python and the numerical
+    packages: everything a run executes (a run imports nothing else of the repository)."""
+    root = Path(__file__).resolve().parent.parent if root is None else root
     h = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
         h.update(str(path.relative_to(root)).encode())
         h.update(path.read_bytes())
+    h.update(json.dumps(package_versions(), sort_keys=True).encode())
     return h.hexdigest()[:16]
 
 

@@ -1,0 +1,89 @@
+"""The result key (configuration + code version) changes when anything a run executes changes:
+every file of the ``study`` package, and the versions of the numerical packages; and a run
+executes no file of the repository outside ``study``."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import pytest
+
+import study
+from study.common import provenance
+from study.sim.results import code_version
+
+STUDY = Path(study.__file__).resolve().parent
+ROOT = STUDY.parent
+
+
+@pytest.fixture(scope="module")
+def copy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    dst = tmp_path_factory.mktemp("key") / "study"
+    shutil.copytree(STUDY, dst, ignore=shutil.ignore_patterns("__pycache__"))
+    return dst
+
+
+def test_code_version_hashes_the_whole_package(copy: Path) -> None:
+    assert code_version() == code_version(copy)  # by relative path and content, not location
+
+
+def test_any_changed_file_changes_the_code_version(copy: Path) -> None:
+    base = code_version(copy)
+    files = sorted(p for p in copy.rglob("*") if p.is_file())
+    assert {"control/native.py", "sim/loop.py", "data/paper_meals.csv"} <= {
+        str(p.relative_to(copy)) for p in files
+    }
+    unchanged = []
+    for path in files:
+        original = path.read_bytes()
+        path.write_bytes(original + b"\n")
+        try:
+            if code_version(copy) == base:
+                unchanged.append(str(path.relative_to(copy)))
+        finally:
+            path.write_bytes(original)
+    assert not unchanged
+    assert code_version(copy) == base
+    (copy / "common" / "new_module.py").write_text("X = 1\n")  # a new file counts too
+    try:
+        assert code_version(copy) != base
+    finally:
+        (copy / "common" / "new_module.py").unlink()
+
+
+def test_a_package_version_changes_the_code_version(monkeypatch: pytest.MonkeyPatch, copy: Path) -> None:
+    base = code_version(copy)
+    real = provenance.metadata.version
+    monkeypatch.setattr(
+        provenance.metadata, "version", lambda name: "99.0" if name == "clarabel" else real(name)
+    )
+    assert code_version(copy) != base
+
+
+_PROBE = """
+import json, sys, warnings
+from study.sim.loop import ClosedLoopConfig, run_closed_loop
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    for path, solver in (("cvxpy", "CLARABEL"), ("native", "PROXQP")):
+        run_closed_loop(ClosedLoopConfig(days=1, scenario="random", qp_path=path, solver=solver))
+print(json.dumps(sorted({m.__file__ for m in list(sys.modules.values()) if getattr(m, "__file__", None)})))
+"""
+
+
+def test_a_run_executes_nothing_of_the_repository_outside_study() -> None:
+    out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, check=True,
+                         cwd=ROOT, timeout=600)  # fmt: skip
+    files = [Path(f).resolve() for f in json.loads(out.stdout)]
+    prefixes = {Path(p).resolve() for p in sysconfig.get_paths().values()} | {Path(sys.base_prefix).resolve()}
+    outside = [
+        f for f in files
+        if f.is_relative_to(ROOT) and not f.is_relative_to(STUDY) and not any(f.is_relative_to(p) for p in prefixes)
+    ]  # fmt: skip
+    assert not outside, outside
+    assert any(f.is_relative_to(STUDY / "control") for f in files)  # the probe did run the controller
