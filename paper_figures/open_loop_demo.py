@@ -1,6 +1,7 @@
 """Open-loop demo: adult#001 over 2 days with meals, CR boluses, the paper's k_IS and a noisy CGM.
 
-Writes ``demo.csv`` (the simulation) and ``open_loop_demo.png``/``.pdf`` (drawn from that CSV only).
+Writes demo.csv (the simulation, columns as the open-loop CSV of docs/columns.md) and
+open_loop_demo.png / .pdf, drawn from that CSV only.
 """
 
 from __future__ import annotations
@@ -8,13 +9,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import pandas as pd
 
+from paper_figures.cli import parse_args, run_main
 from study.common.atomic import write_csv
+from study.common.plotstyle import save_figure, use_style
+from study.common.tables import read_frame
 from study.patient.patients import load_patient
 from study.sim.open_loop import OpenLoopConfig, simulate_open_loop
 from study.sim.scenario import Bolus, Meal
@@ -36,6 +36,9 @@ def demo_config() -> OpenLoopConfig:
 
 def plot(frame: pd.DataFrame, out: Path) -> None:
     """Draw BG/CGM, insulin and k_IS from the demo CSV."""
+    use_style()
+    import matplotlib.pyplot as plt
+
     hours = frame.minute / 60.0
     fig, ax = plt.subplots(3, 1, sharex=True, figsize=(8, 6), height_ratios=[3, 1.5, 1])
     ax[0].axhspan(70, 180, color="0.92")
@@ -51,21 +54,22 @@ def plot(frame: pd.DataFrame, out: Path) -> None:
     ax[2].set_xlabel("time [h]")
     fig.suptitle("adult#001 open loop: meals with CR boluses, paper k_IS profile")
     fig.tight_layout()
-    for ext in ("png", "pdf"):
-        fig.savefig(out / f"open_loop_demo.{ext}", dpi=120)
-    plt.close(fig)
+    save_figure(fig, "open_loop_demo", out)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("build/demo"))
-    args = ap.parse_args()
+def _options(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--out", type=Path, default=Path("build/demo"), metavar="FOLDER",
+                    help="where to write demo.csv and open_loop_demo.png / .pdf")  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(__doc__, __file__, argv, add=_options)
     args.out.mkdir(parents=True, exist_ok=True)
     csv_path = args.out / "demo.csv"
     write_csv(simulate_open_loop(demo_config()), csv_path)
-    plot(pd.read_csv(csv_path), args.out)
+    plot(read_frame(csv_path, ("minute", "bg", "cgm", "insulin", "k_is")), args.out)
     print(f"wrote {csv_path} and {args.out}/open_loop_demo.png")
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_main(main))

@@ -1,0 +1,59 @@
+"""The progress display: done/total, elapsed and remaining time; a live line on a terminal,
+periodic plain lines otherwise."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+
+from study.common.progress import Progress
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_plain_lines_first_last_and_every_interval(monkeypatch: pytest.MonkeyPatch) -> None:
+    clock, out = Clock(), io.StringIO()
+    p = Progress(10, "bench", stream=out, every_s=30.0, clock=clock)
+    for _ in range(10):
+        clock.t += 10.0
+        p.update(note="x")
+    p.close()
+    lines = out.getvalue().splitlines()
+    # item 1 (t = 10 s), then at least 30 s after the last line: items 4 (40 s), 7 (70 s), 10 (last)
+    assert lines == [
+        "[bench] 1/10 done, 0:10 elapsed, 1:30 remaining (x)",
+        "[bench] 4/10 done, 0:40 elapsed, 1:00 remaining (x)",
+        "[bench] 7/10 done, 1:10 elapsed, 0:30 remaining (x)",
+        "[bench] 10/10 done, 1:40 elapsed (x)",
+    ]
+
+
+def test_live_line_on_a_terminal_counts_failures(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("CI", raising=False)
+    clock, out = Clock(), Terminal()
+    p = Progress(4, "sweep", stream=out, clock=clock)
+    clock.t += 3600.0
+    p.update(n=2, failed=True)
+    assert out.getvalue().endswith("[sweep] 2/4 done, 2 failed, 1:00:00 elapsed, 1:00:00 remaining")
+    p.close()
+    assert out.getvalue().endswith("\n") and "\r" in out.getvalue()
+
+
+def test_ci_gets_plain_lines_even_on_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CI", "1")
+    out = Terminal()
+    p = Progress(1, "x", stream=out, clock=Clock())
+    p.update()
+    assert out.getvalue() == "[x] 1/1 done, 0:00 elapsed\n"
