@@ -38,7 +38,9 @@ def use_style() -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    matplotlib.rcParams.update(STYLE)
+    import matplotlib.style
+
+    matplotlib.style.use(STYLE)
 
 
 def save_figure(fig: Any, name: str, out: Path, formats: tuple[str, ...] = ("png", "pdf")) -> None:
