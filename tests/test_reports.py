@@ -1,0 +1,66 @@
+"""The reports' shared parts: the provenance header, and the population report's paired claim
+statistics on differences whose answer is known."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+import pandas as pd
+import pytest
+
+from paper_figures.population_report import claim_stats
+from study.common.errors import InputError
+from study.common.provenance import git_commit, header_lines
+from study.experiments.claims import CLAIMS, Claim
+
+
+def test_header_has_date_commit_machine_and_versions() -> None:
+    lines = header_lines(results_commit="abc", now=dt.datetime(2026, 1, 2, 3, 4, tzinfo=dt.UTC))
+    text = "\n".join(lines)
+    assert lines[0] == "- generated: 2026-01-02 03:04 UTC"
+    assert f"- commit: `{git_commit()}`" in text and "- commit of the results: `abc`" in text
+    assert "cores" in text and "numpy " in text and "clarabel " in text
+    assert not any("commit of the results" in ln for ln in header_lines(results_commit=git_commit()))
+
+
+def _pairs(diffs: dict[str, list[float]]) -> pd.DataFrame:
+    n = len(next(iter(diffs.values())))
+    frame = pd.DataFrame({"patient": [f"p{i}" for i in range(n)]})
+    for claim in CLAIMS:
+        d = diffs.get(claim.name, [0.0] * n)
+        frame[f"{claim.column}|mpc"] = 50.0
+        frame[f"{claim.column}|gp-mpc"] = [50.0 + x for x in d]
+    return frame
+
+
+def test_claim_stats_judge_known_differences() -> None:
+    n = 12
+    pairs = _pairs({
+        "less_hypo": [-1.0 - 0.1 * i for i in range(n)],  # GP-MPC lower for every patient: holds
+        "less_hypo_overnight": [1.0] * n,  # GP-MPC higher for every patient: fails for all
+        "lower_sd": [-1.0] * (n - 1) + [2.0],  # lower for all but p11
+        "more_in_range": [0.0] * n,  # no difference at all
+    })  # fmt: skip
+    stats = claim_stats(pairs).set_index("claim")
+    by = {c.name: stats.loc[c.text] for c in CLAIMS}
+    assert by["less_hypo"]["holds (p < 0.05, CI excludes 0)"] == "yes"
+    assert by["less_hypo"]["patients where it fails"] == "none"
+    assert by["less_hypo_overnight"]["holds (p < 0.05, CI excludes 0)"] == "no"
+    assert by["less_hypo_overnight"]["patients where it fails"].startswith(f"{n}: ")
+    assert by["lower_sd"]["patients where it fails"] == "1: p11"
+    assert by["more_in_range"]["ties (no difference)"] == n
+    assert by["more_in_range"]["Wilcoxon p"] == "1"
+    assert by["more_in_range"]["holds (p < 0.05, CI excludes 0)"] == "no"
+
+
+def test_a_claim_holds_only_strictly_in_its_direction() -> None:
+    lower = Claim("x", "GP-MPC lower x", "paper", "overnight", "sd", "lower", "mg/dl")
+    assert lower.holds(mpc=2.0, gp_mpc=1.0) and not lower.holds(2.0, 2.0) and not lower.holds(1.0, 2.0)
+    assert lower.column == "overnight:sd" and lower.difference(2.0, 1.5) == -0.5
+    higher = Claim("y", "GP-MPC higher y", "paper", "day_and_night", "pct_70_180", "higher", "%")
+    assert higher.holds(1.0, 2.0) and not higher.holds(2.0, 1.0)
+    with pytest.raises(InputError, match=r"claim\.direction"):
+        Claim("z", "t", "paper", "overnight", "sd", "sideways", "1")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match=r"claim\.window"):
+        Claim("z", "t", "paper", "evening", "sd", "lower", "1")
+    assert len({c.name for c in CLAIMS}) == len(CLAIMS)
