@@ -32,6 +32,7 @@ use_style()
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
 
 BOOT = 10_000
+GAIN = "insulin gain (model {:.2f})"
 
 
 def paired(summary: pd.DataFrame) -> pd.DataFrame:
@@ -163,6 +164,37 @@ def paired_plot(pairs: pd.DataFrame, out: Path) -> None:
     plt.close(fig)
 
 
+#: the per-patient and pooled columns
+COLUMNS = (
+    "day_and_night:pct_lt_70", "overnight:pct_lt_70", "day_and_night:pct_70_180", "day_and_night:sd",
+    "day_and_night:mean",
+)  # fmt: skip
+
+
+def _short(column: str) -> str:
+    return column.split(":")[1] + (" (night)" if column.startswith("overnight") else "")
+
+
+def tables(
+    summary: pd.DataFrame, pairs: pd.DataFrame, model_gain: float
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The per-patient table (plant-measured insulin gain, MPC and GP-MPC side by side) and the
+    pooled means per controller."""
+    per = pd.DataFrame({"patient": pairs.patient})
+    per[GAIN.format(model_gain)] = [round(insulin_gain(p), 2) for p in pairs.patient]
+    for c in COLUMNS:
+        per[f"{_short(c)} MPC"] = pairs[f"{c}|mpc"].round(1)
+        per[f"{_short(c)} GP-MPC"] = pairs[f"{c}|gp-mpc"].round(1)
+    pooled = pd.DataFrame(
+        [
+            {"controller": ctrl, **{_short(c): round(float(summary[summary.controller == ctrl][c].mean()), 2)
+                                    for c in COLUMNS}}
+            for ctrl in ("mpc", "gp-mpc")
+        ]
+    )  # fmt: skip
+    return per, pooled
+
+
 def _options(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
         "--results",
@@ -194,35 +226,9 @@ def main(argv: list[str] | None = None) -> int:
     zones = cvga(args.results, index, args.out)
     paired_plot(pairs, args.out)
     model_gain = discretise().dc_gain
-    cols = [
-        "day_and_night:pct_lt_70",
-        "overnight:pct_lt_70",
-        "day_and_night:pct_70_180",
-        "day_and_night:sd",
-        "day_and_night:mean",
-    ]
-    per = pd.DataFrame({"patient": pairs.patient})
-    per["insulin gain (model -7.40)"] = [round(insulin_gain(p), 2) for p in pairs.patient]
-    for c in cols:
-        short = c.split(":")[1] + (" (night)" if c.startswith("overnight") else "")
-        per[f"{short} MPC"] = pairs[f"{c}|mpc"].round(1)
-        per[f"{short} GP-MPC"] = pairs[f"{c}|gp-mpc"].round(1)
-    pooled = pd.DataFrame(
-        [
-            {
-                "controller": ctrl,
-                **{
-                    c.split(":")[1] + (" (night)" if c.startswith("overnight") else ""): round(
-                        float(summary[summary.controller == ctrl][c].mean()), 2
-                    )
-                    for c in cols
-                },
-            }
-            for ctrl in ("mpc", "gp-mpc")
-        ]
-    )
+    per, pooled = tables(summary, pairs, model_gain)
     zone_counts = zones.groupby(["controller", "zone"]).size().unstack(fill_value=0).reset_index()
-    gains = per["insulin gain (model -7.40)"]
+    gains = per[GAIN.format(model_gain)]
     child = gains[per.patient.str.startswith("child")]
     if child.empty:
         child = gains

@@ -39,17 +39,8 @@ ARTEFACTS = (
 )  # fmt: skip
 
 
-def main(argv: list[str] | None = None) -> None:
-    parse_args(
-        __doc__, __file__, argv,
-        inputs=[run_dir(e, c) for e, c in RUNS] + [BUILD / a for a in ARTEFACTS],
-        outputs=[BUILD / "REPORT.md"],
-    )  # fmt: skip
-    missing = [a for a in ARTEFACTS if not (BUILD / a).is_file()]
-    if missing:
-        raise InputError("artefacts", f"missing {', '.join(missing)} in {BUILD} (make figures writes them)")
-    mpc, gp = load_run("paper", "mpc"), load_run("paper", "gp-mpc")
-    un = load_run("paper-unannounced", "gp-mpc")
+def _intro(mpc: Run, gp: Run) -> list[str]:
+    """Provenance, set-up, Fig. 1, Tables I and II and the claims."""
     lines = [
         "# Reproduction of Ortmann et al. (ACC 2019): report",
         "",
@@ -84,7 +75,12 @@ def main(argv: list[str] | None = None) -> None:
     ]
     for text, ok, fig in _claims(mpc, gp):
         lines.append(f"- {text}: **{'holds' if ok else 'does not hold'}** ({fig})")
-    lines += [
+    return lines
+
+
+def _differences() -> list[str]:
+    """Why the numbers differ from the paper's; Table III; the heading of Fig. 2."""
+    lines = [
         "",
         "Where the numbers differ and why: the simulator is the open-parameter simglucose version of"
         " UVA/Padova, not the FDA-accepted one the paper used, and adult#001 is not the paper's patient 1"
@@ -107,10 +103,15 @@ def main(argv: list[str] | None = None) -> None:
         "![](fig2_training_data.png)",
         "",
     ]
+    return lines
+
+
+def _training(gp: Run) -> list[str]:
+    """Fig. 2's training data, Figs. 3 and 4, and the heading of Figs. 5 and 6."""
     tr = gp.trace
     counts = tr.train_reason.value_counts()
     night = tr[(tr.time_min >= 1440) & ((tr.time_min % 1440) < 360)].gp_mean.mean()
-    lines += [
+    lines = [
         f"Of {int(counts.drop('none', errors='ignore').sum())} training points, {int(counts.get('kept', 0))} were"
         f" kept, {int(counts.get('meal', 0))} discarded for an announced meal and {int(counts.get('range', 0))}"
         f" for |u_kIS| > 2. As in the paper the kept data are disjoint and the prediction averages the peaks"
@@ -137,6 +138,11 @@ def main(argv: list[str] | None = None) -> None:
         "![](fig6_unannounced_closeup.png)",
         "",
     ]
+    return lines
+
+
+def _unannounced(un: Run, gp: Run) -> list[str]:
+    """Figs. 5 and 6: the unannounced meal."""
     ut = un.trace
     meal = next(m for m in un.meta["meals"] if not m["announced"])
     win = ut[(ut.train_time_min >= meal["minute"] + 30) & (ut.train_time_min < meal["minute"] + 210)]
@@ -146,14 +152,29 @@ def main(argv: list[str] | None = None) -> None:
         w = t[(t.time_min >= 3 * 1440 + 360) & (t.time_min < 3 * 1440 + 720)]
         return float((w.insulin * 5 + w.bolus).sum())
 
-    a, b = ins(ut), ins(tr)
-    lines += [
+    a, b = ins(ut), ins(gp.trace)
+    lines = [
         f"The missed bolus gives the large peak. {share:.0f} % of the training points from 30 min to 3.5 h"
         f" after the meal were discarded by the |u_kIS| > 2 rule, so the training data are not corrupted: the"
         f" GP-MPC's insulin on day 4, 06:00-12:00, was {a:.2f} U against {b:.2f} U in the announced run"
         f" ({100 * (a - b) / b:+.1f} %).",
         "",
     ]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> None:
+    parse_args(
+        __doc__, __file__, argv,
+        inputs=[run_dir(e, c) for e, c in RUNS] + [BUILD / a for a in ARTEFACTS],
+        outputs=[BUILD / "REPORT.md"],
+    )  # fmt: skip
+    missing = [a for a in ARTEFACTS if not (BUILD / a).is_file()]
+    if missing:
+        raise InputError("artefacts", f"missing {', '.join(missing)} in {BUILD} (make figures writes them)")
+    mpc, gp = load_run("paper", "mpc"), load_run("paper", "gp-mpc")
+    un = load_run("paper-unannounced", "gp-mpc")
+    lines = _intro(mpc, gp) + _differences() + _training(gp) + _unannounced(un, gp)
     write_text("\n".join(lines), BUILD / "REPORT.md")
 
 

@@ -165,7 +165,9 @@ def ecdf(soft: pd.DataFrame, out: Path) -> None:
     save_figure(fig, "ecdf", out, formats=("png",))
 
 
-def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> str:
+def per_step_table(steps: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The soft-terminal steps with ``success`` and ``overhead_s``, and their per solver, path and
+    profile summary (the columns of ``summary.csv``)."""
     soft = steps[steps.terminal == "soft"].copy()
     native = soft.path == "native"
     ok_native = (soft.prim <= RES_TOL) & (soft.dual <= RES_TOL) & (soft.gap <= RES_TOL)
@@ -182,13 +184,12 @@ def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> s
     })  # fmt: skip
     table["sgm_rel"] = table.sgm_s / table.sgm_s.min()
     table["wall_over_solver"] = table.median_us / table.solver_median_us
-    fails = (
-        soft[~soft.applied]
-        .groupby(["solver", "path", "profile", "status"])
-        .size()
-        .rename("steps")
-        .reset_index()
-    )
+    return soft, table
+
+
+def clinical_table(runs: pd.DataFrame, soft: pd.DataFrame) -> pd.DataFrame:
+    """Per soft-terminal run, the largest metric difference from the same run with CLARABEL, cvxpy,
+    high accuracy, and the first step whose insulin differs."""
     # clinical metrics against CLARABEL, cvxpy, high accuracy, same run
     keycols = ["scenario", "controller", "seed"]
     mcols = [c for c in runs.columns if c.startswith(("day_and_night:", "overnight:"))]
@@ -216,7 +217,11 @@ def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> s
             why = f"status {s.status.iloc[0]}, |u-u_ref| {s.du.iloc[0]:.2g} mU/min" if len(s) else ""
         clin.append({"solver": r.solver, "path": r.path, "profile": r.profile, "run": f"{r.scenario}/{r.controller}/s{r.seed}",
                      "max_metric_diff": diff, "first_divergent_step": first, "why": why})  # fmt: skip
-    clin_df = pd.DataFrame(clin)
+    return pd.DataFrame(clin)
+
+
+def hard_table(runs: pd.DataFrame, steps: pd.DataFrame) -> list[dict[str, Any]]:
+    """Per solver, the hard-terminal run's statuses, command sources and outcome."""
     hard = runs[runs.terminal == "hard"]
     hsteps = steps[steps.terminal == "hard"]
     hard_rows = []
@@ -231,6 +236,21 @@ def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> s
         hard_rows.append({"solver": r.solver, "statuses": statuses, "commands": fb,
                           "<70 %": round(r["day_and_night:pct_lt_70"], 1), "70-180 %": round(r["day_and_night:pct_70_180"], 1),
                           "mean": round(r["day_and_night:mean"], 1)})  # fmt: skip
+    return hard_rows
+
+
+def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> str:
+    """Write ``REPORT.md``, ``summary.csv`` and ``ecdf.png`` into ``out``; returns the report text."""
+    soft, table = per_step_table(steps)
+    fails = (
+        soft[~soft.applied]
+        .groupby(["solver", "path", "profile", "status"])
+        .size()
+        .rename("steps")
+        .reset_index()
+    )
+    clin_df = clinical_table(runs, soft)
+    hard_rows = hard_table(runs, steps)
     ecdf(soft, out)
     fmt = table.reset_index().round({"median_us": 0, "p95_us": 0, "max_us": 0, "solver_median_us": 1, "overhead_share": 2,
                                      "success_pct": 1, "du_max": 6, "sgm_rel": 2, "wall_over_solver": 2})  # fmt: skip
