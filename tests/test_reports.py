@@ -12,6 +12,8 @@ from paper_figures.population_report import claim_stats
 from study.common.errors import InputError
 from study.common.provenance import git_commit, header_lines
 from study.experiments.claims import CLAIMS, Claim
+from study.experiments.paper import RUNS
+from study.sim.metrics import METRICS, WINDOWS
 
 
 def test_header_has_date_commit_machine_and_versions() -> None:
@@ -64,3 +66,9 @@ def test_a_claim_holds_only_strictly_in_its_direction() -> None:
     with pytest.raises(InputError, match=r"claim\.window"):
         Claim("z", "t", "paper", "evening", "sd", "lower", "1")
     assert len({c.name for c in CLAIMS}) == len(CLAIMS)
+
+
+def test_every_claim_names_a_real_metric_and_run() -> None:
+    for claim in CLAIMS:
+        assert claim.metric in dict(METRICS) and claim.window in WINDOWS
+        assert {(claim.experiment, "mpc"), (claim.experiment, "gp-mpc")} <= set(RUNS)
