@@ -12,7 +12,7 @@ RUNS      := paper/mpc paper/gp-mpc paper-unannounced/mpc paper-unannounced/gp-m
 RESULTS   := $(foreach r,$(RUNS),results/$(r)/trace.csv)
 PAPER     := results/paper/mpc/trace.csv results/paper/gp-mpc/trace.csv
 UNANN     := results/paper-unannounced/mpc/trace.csv results/paper-unannounced/gp-mpc/trace.csv
-COMMON    := paper_figures/plotting.py paper_figures/paths.py paper_figures/matplotlibrc | $(STAMP)
+COMMON    := paper_figures/plotting.py paper_figures/paths.py paper_figures/cli.py study/common/plotstyle.py | $(STAMP)
 TABLEDEPS := paper_figures/tables.py paper_figures/paper_values.py
 
 ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/fig3_announced.png \
@@ -29,7 +29,7 @@ $(STAMP): pyproject.toml
 
 figures: $(OUT)/REPORT.md
 
-results/%/trace.csv: $(STUDY_SRC) paper_figures/experiments.py paper_figures/run_experiments.py | $(STAMP)
+results/%/trace.csv: $(STUDY_SRC) paper_figures/run_experiments.py | $(STAMP)
 	$(PY) -m paper_figures.run_experiments --only $*
 
 $(OUT)/fig1_block_diagram.png: paper_figures/fig1_block_diagram.py $(COMMON)

@@ -1,4 +1,7 @@
-"""REPORT.md: every artefact of the paper reproduction with a paragraph on agreement, and provenance.
+"""build/paper/REPORT.md: every artefact of the paper reproduction with a paragraph on agreement.
+
+Starts with the provenance header (date, commits, machine, versions); reads the four paper runs and
+the figures and tables the other paper_figures scripts wrote (run `make figures` for all of it).
 
 The paragraphs are computed from the result files and tables, so that they stay true when results
 change; the explanations of why we differ from the paper are the reproduction's known causes.
@@ -6,44 +9,44 @@ change; the explanations of why we differ from the paper are the reproduction's 
 
 from __future__ import annotations
 
-import datetime as dt
-
 import pandas as pd
 
-from paper_figures.paths import BUILD
-from paper_figures.plotting import load_run
+from paper_figures.cli import parse_args, run_main
+from paper_figures.paths import BUILD, run_dir
+from paper_figures.plotting import Run, load_run
 from study.common.atomic import write_text
-from study.common.provenance import machine, package_versions
+from study.common.errors import InputError
+from study.common.provenance import header_lines
+from study.control.lunze import discretise
+from study.experiments.claims import CLAIMS
+from study.experiments.paper import RUNS
+from study.patient.gain import insulin_gain
 
 
-def _claims(mpc, gp) -> list[tuple[str, bool, str]]:  # type: ignore[no-untyped-def]
+def _claims(mpc: Run, gp: Run) -> list[tuple[str, bool, str]]:
+    """Each claim of :data:`CLAIMS` on the announced-meal runs: text, whether it holds, the values."""
     out = []
-    for window in ("day_and_night", "overnight"):
-        a, b = mpc.metric(window, "pct_lt_70"), gp.metric(window, "pct_lt_70")
-        out.append(
-            (f"GP-MPC less time < 70 mg/dl ({window.replace('_', ' ')})", b < a, f"{b:.1f} vs {a:.1f} %")
-        )
-    a, b = mpc.metric("day_and_night", "sd"), gp.metric("day_and_night", "sd")
-    out.append(("GP-MPC lower SD (day and night)", b < a, f"{b:.1f} vs {a:.1f} mg/dl"))
-    a, b = mpc.metric("day_and_night", "pct_70_180"), gp.metric("day_and_night", "pct_70_180")
-    out.append(("GP-MPC more time 70-180 mg/dl (day and night)", b > a, f"{b:.1f} vs {a:.1f} %"))
+    for claim in CLAIMS:
+        a, b = mpc.metric(claim.window, claim.metric), gp.metric(claim.window, claim.metric)
+        out.append((claim.text, claim.holds(a, b), f"{b:.1f} vs {a:.1f} {claim.unit}"))
     return out
 
 
-def main() -> None:
-    mpc, gp = load_run("paper", "mpc"), load_run("paper", "gp-mpc")
-    un = load_run("paper-unannounced", "gp-mpc")
-    versions = package_versions()
-    meta = gp.meta
-    mach = machine()
+ARTEFACTS = (
+    "fig1_block_diagram.png", "fig2_training_data.png", "fig3_announced.png", "fig4_announced_closeup.png",
+    "fig5_unannounced.png", "fig6_unannounced_closeup.png", "table1_hyperparameters.md",
+    "table2_results.md", "table3_meals.md",
+)  # fmt: skip
+
+
+def _intro(mpc: Run, gp: Run) -> list[str]:
+    """Provenance, set-up, Fig. 1, Tables I and II and the claims."""
     lines = [
         "# Reproduction of Ortmann et al. (ACC 2019): report",
         "",
-        f"- generated: {dt.datetime.now(dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}",
-        f"- git commit of the results: `{meta['git_commit']}`",
-        f"- machine: {mach['cpu']}, {mach['cores']} cores, {mach['system']}",
-        "- versions: " + ", ".join(f"{k} {v}" for k, v in versions.items()),
-        "- set-up: adult#001 (stand-in for the paper's patient 1: same insulin gain, -7.40 mg/dl per mU/min),"
+        *header_lines(results_commit=str(gp.meta.get("git_commit", "unknown"))),
+        f"- set-up: adult#001 (stand-in for the paper's patient 1: the closest insulin gain of the 30 patients,"
+        f" {insulin_gain('adult#001'):.2f} mg/dl per mU/min against the model's {discretise().dc_gain:.2f}),"
         " 7 days, Table III meals, UVA/Padova CGM noise (seed 1), CLARABEL, soft terminal, reference 122 mg/dl,"
         " `paper` k_IS profile (calibrated on MPC only).",
         "",
@@ -72,7 +75,12 @@ def main() -> None:
     ]
     for text, ok, fig in _claims(mpc, gp):
         lines.append(f"- {text}: **{'holds' if ok else 'does not hold'}** ({fig})")
-    lines += [
+    return lines
+
+
+def _differences() -> list[str]:
+    """Why the numbers differ from the paper's; Table III; the heading of Fig. 2."""
+    lines = [
         "",
         "Where the numbers differ and why: the simulator is the open-parameter simglucose version of"
         " UVA/Padova, not the FDA-accepted one the paper used, and adult#001 is not the paper's patient 1"
@@ -95,10 +103,15 @@ def main() -> None:
         "![](fig2_training_data.png)",
         "",
     ]
+    return lines
+
+
+def _training(gp: Run) -> list[str]:
+    """Fig. 2's training data, Figs. 3 and 4, and the heading of Figs. 5 and 6."""
     tr = gp.trace
     counts = tr.train_reason.value_counts()
     night = tr[(tr.time_min >= 1440) & ((tr.time_min % 1440) < 360)].gp_mean.mean()
-    lines += [
+    lines = [
         f"Of {int(counts.drop('none', errors='ignore').sum())} training points, {int(counts.get('kept', 0))} were"
         f" kept, {int(counts.get('meal', 0))} discarded for an announced meal and {int(counts.get('range', 0))}"
         f" for |u_kIS| > 2. As in the paper the kept data are disjoint and the prediction averages the peaks"
@@ -125,6 +138,11 @@ def main() -> None:
         "![](fig6_unannounced_closeup.png)",
         "",
     ]
+    return lines
+
+
+def _unannounced(un: Run, gp: Run) -> list[str]:
+    """Figs. 5 and 6: the unannounced meal."""
     ut = un.trace
     meal = next(m for m in un.meta["meals"] if not m["announced"])
     win = ut[(ut.train_time_min >= meal["minute"] + 30) & (ut.train_time_min < meal["minute"] + 210)]
@@ -134,16 +152,31 @@ def main() -> None:
         w = t[(t.time_min >= 3 * 1440 + 360) & (t.time_min < 3 * 1440 + 720)]
         return float((w.insulin * 5 + w.bolus).sum())
 
-    a, b = ins(ut), ins(tr)
-    lines += [
+    a, b = ins(ut), ins(gp.trace)
+    lines = [
         f"The missed bolus gives the large peak. {share:.0f} % of the training points from 30 min to 3.5 h"
         f" after the meal were discarded by the |u_kIS| > 2 rule, so the training data are not corrupted: the"
         f" GP-MPC's insulin on day 4, 06:00-12:00, was {a:.2f} U against {b:.2f} U in the announced run"
         f" ({100 * (a - b) / b:+.1f} %).",
         "",
     ]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> None:
+    parse_args(
+        __doc__, __file__, argv,
+        inputs=[run_dir(e, c) for e, c in RUNS] + [BUILD / a for a in ARTEFACTS],
+        outputs=[BUILD / "REPORT.md"],
+    )  # fmt: skip
+    missing = [a for a in ARTEFACTS if not (BUILD / a).is_file()]
+    if missing:
+        raise InputError("artefacts", f"missing {', '.join(missing)} in {BUILD} (make figures writes them)")
+    mpc, gp = load_run("paper", "mpc"), load_run("paper", "gp-mpc")
+    un = load_run("paper-unannounced", "gp-mpc")
+    lines = _intro(mpc, gp) + _differences() + _training(gp) + _unannounced(un, gp)
     write_text("\n".join(lines), BUILD / "REPORT.md")
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_main(main))

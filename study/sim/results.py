@@ -18,6 +18,7 @@ import pandas as pd
 
 from study.common.atomic import write_csv, write_json
 from study.common.provenance import git_commit, package_versions
+from study.common.tables import read_frame
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult
 
 #: Columns that every trace must have (issue 3), with their units in the README.
@@ -33,13 +34,16 @@ def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
 
 
-def code_version() -> str:
-    """SHA-256 (16 hex digits) of every file of the ``study`` package, code and data, by path."""
-    root = Path(__file__).resolve().parent
+def code_version(root: Path | None = None) -> str:
+    """SHA-256 (16 hex digits) of every file of the ``study`` package (``root``, by default the
+    installed one), code and data, by path, and of the versions of Python and the numerical
+    packages: everything a run executes (a run imports nothing else of the repository)."""
+    root = Path(__file__).resolve().parent.parent if root is None else root
     h = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
         h.update(str(path.relative_to(root)).encode())
         h.update(path.read_bytes())
+    h.update(json.dumps(package_versions(), sort_keys=True).encode())
     return h.hexdigest()[:16]
 
 
@@ -67,9 +71,5 @@ def write_run(result: ClosedLoopResult, cfg: ClosedLoopConfig, folder: Path) -> 
 
 
 def read_trace(path: Path) -> pd.DataFrame:
-    """Read a ``trace.csv`` and check its schema."""
-    frame = pd.read_csv(path)
-    missing = [c for c in TRACE_COLUMNS if c not in frame.columns]
-    if missing:
-        raise ValueError(f"{path}: missing columns {missing}")
-    return frame
+    """Read a ``trace.csv`` and check its schema (:class:`InputError` naming the file if not)."""
+    return read_frame(path, TRACE_COLUMNS, field="trace")
