@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
 
 from paper_figures.paths import BUILD, MATPLOTLIBRC, run_dir
@@ -53,35 +55,127 @@ def save(fig: plt.Figure, name: str, out: Path = BUILD) -> None:
     plt.close(fig)
 
 
+DAY_MIN = 1440.0
+
+
+def _day_ticks(ax: plt.Axes, t0_min: float, t1_min: float) -> None:
+    """Time axis in days: a week gets a label per day ("day N" at noon, gridlines at midnight); a
+    close-up gets "HH:MM" ticks every 3 h (6 h beyond a day) and the day under each midnight."""
+    span_h = (t1_min - t0_min) / 60.0
+    ax.set_xlim(t0_min / DAY_MIN, t1_min / DAY_MIN)
+    first, last = int(t0_min // DAY_MIN), int(-(-t1_min // DAY_MIN))
+    if span_h > 48:
+        ax.set_xticks([d for d in range(first, last + 1)])
+        ax.set_xticklabels([])
+        ax.set_xticks([d + 0.5 for d in range(first, last)], [f"day {d + 1}" for d in range(first, last)],
+                      minor=True)  # fmt: skip
+        ax.tick_params(axis="x", which="minor", length=0)
+        ax.set_xlabel("time [days]")
+        return
+    step_h = 3 if span_h <= 24 else 6
+    start = math.ceil(t0_min / (60 * step_h)) * step_h * 60
+    ticks = np.arange(start, t1_min + 1e-9, 60 * step_h)
+    labels = []
+    for t in ticks:
+        hhmm = f"{int(t % DAY_MIN) // 60:02d}:00"
+        labels.append(f"{hhmm}\nday {int(t // DAY_MIN) + 1}" if t % DAY_MIN == 0 or t == ticks[0] else hhmm)
+    ax.set_xticks(ticks / DAY_MIN, labels)
+    ax.set_xlabel("time of day")
+
+
+def _insulin_top(runs: dict[str, Run], sel: dict[str, pd.Series]) -> float:
+    """Upper limit of the insulin axis: the largest rate shown plus 15 %, to the next 5 mU/min."""
+    peak = max(float(1000 * run.trace.insulin[sel[name]].max()) for name, run in runs.items())
+    return max(5.0, 5.0 * math.ceil(1.15 * peak / 5.0))
+
+
+def place_staggered(
+    ax: plt.Axes, xs: list[float], texts: list[str], y0: float = 0.0, pad_px: float = 3.0, **kw: Any
+) -> list[Any]:
+    """Write ``texts`` at data ``xs`` in axes-fraction rows from ``y0`` upward, each in the lowest
+    row where its rendered box, widened by ``pad_px`` on each side, overlaps no earlier label
+    (measured with the figure's renderer), so that no two labels overlap however dense they are."""
+    renderer = ax.figure.canvas.get_renderer()
+    placed: list[list[Any]] = []
+    out = []
+    trans = ax.get_xaxis_transform()
+    for x, s in zip(xs, texts, strict=True):
+        for row in range(len(placed) + 1):
+            if row == len(placed):
+                placed.append([])
+            t = ax.text(x, y0, s, transform=trans, ha="center", va="bottom", **kw)
+            height = t.get_window_extent(renderer).height
+            dy = (
+                ax.transAxes.inverted().transform((0, height))[1]
+                - ax.transAxes.inverted().transform((0, 0))[1]
+            )
+            t.set_y(y0 + row * 1.15 * dy)
+            box = t.get_window_extent(renderer).expanded(1.0, 1.0).padded(pad_px)
+            if not any(box.overlaps(b) for b in placed[row]):
+                placed[row].append(box)
+                out.append(t)
+                break
+            t.remove()
+    return out
+
+
+def _boluses(ax: plt.Axes, runs: dict[str, Run], sel: dict[str, pd.Series]) -> list[Any]:
+    """Meal boluses on their own strip: a tick at each bolus time and its size (U) above it, in
+    staggered rows so that no two labels overlap. Drawn once if both controllers gave the same."""
+    frames = {name: run.trace[sel[name] & (run.trace.bolus > 0)] for name, run in runs.items()}
+    series = [f[["time_min", "bolus"]].to_numpy() for f in frames.values()]
+    same = all(s.shape == series[0].shape and np.allclose(s, series[0]) for s in series)
+    groups = {"both": next(iter(frames.values()))} if same else frames
+    ax.set_ylim(0, 1)
+    ax.set_yticks([])
+    ax.grid(False)
+    for side in ("left", "bottom"):
+        ax.spines[side].set_visible(False)
+    ax.tick_params(axis="x", which="both", bottom=False)
+    ax.set_ylabel("meal bolus [U]", rotation=0, ha="right", va="center")
+    for i, (name, b) in enumerate(groups.items()):
+        color = "0.3" if name == "both" else COLORS[name]
+        ax.plot(b.time_min / DAY_MIN, np.full(len(b), 0.12 + 0.16 * i), "v", color=color, ms=3.5)
+    first = next(iter(groups.values()))
+    ax.figure.canvas.draw()
+    y0 = 0.22 + 0.16 * (len(groups) - 1)
+    return place_staggered(ax, list(first.time_min / DAY_MIN), [f"{v:g}" for v in first.bolus], y0=y0,
+                           fontsize=6.5, color="0.2")  # fmt: skip
+
+
 def glucose_insulin_figure(
     runs: dict[str, Run], title: str, t0_min: float, t1_min: float, mark_unannounced: bool = False
 ) -> plt.Figure:
-    """BG (with 70/180 band and the reference) over insulin, MPC and GP-MPC, in ``[t0, t1)``."""
-    fig, (ax_g, ax_i) = plt.subplots(2, 1, sharex=True, figsize=(7.0, 4.4), height_ratios=[2.2, 1])
+    """BG (70-180 band, reference) over the meal boluses and the basal-rate insulin, MPC and
+    GP-MPC, in ``[t0, t1)``; time in days, insulin axis scaled to the data, legend above the axes."""
+    fig, (ax_g, ax_b, ax_i) = plt.subplots(
+        3, 1, sharex=True, figsize=(7.0, 5.0), height_ratios=[2.4, 0.42, 1]
+    )
     ref = next(iter(runs.values())).meta["config"]["controller_settings"]["reference_mg_dl"]
     ax_g.axhspan(70, 180, color="0.93", zorder=0, label="70-180 mg/dl")
     if ref is not None:
         ax_g.axhline(ref, color="0.4", lw=0.8, ls="--", label=f"reference {ref:g} mg/dl")
+    sel = {n: (r.trace.time_min >= t0_min) & (r.trace.time_min < t1_min) for n, r in runs.items()}
     for name, run in runs.items():
-        tr = run.trace
-        sel = (tr.time_min >= t0_min) & (tr.time_min < t1_min)
-        hours = tr.time_min[sel] / 60.0
-        ax_g.plot(hours, tr.bg[sel], color=COLORS[name], label=LABELS[name])
-        ax_i.step(hours, 1000 * tr.insulin[sel], where="post", color=COLORS[name], label=LABELS[name])
-        boluses = tr[sel & (tr.bolus > 0)]
-        if name == "mpc":
-            for _, row in boluses.iterrows():
-                ax_i.annotate(f"{row.bolus:.1f} U", (row.time_min / 60, 100), fontsize=6, ha="center",
-                              va="bottom", color="0.3")  # fmt: skip
+        tr = run.trace[sel[name]]
+        days = tr.time_min / DAY_MIN
+        ax_g.plot(days, tr.bg, color=COLORS[name], label=LABELS[name])
+        ax_i.step(days, 1000 * tr.insulin, where="post", color=COLORS[name], label=LABELS[name])
     if mark_unannounced:
         tr = next(iter(runs.values())).trace
-        un = tr[(tr.unannounced > 0) & (tr.time_min >= t0_min) & (tr.time_min < t1_min)]
-        ax_g.plot(un.time_min / 60, [45] * len(un), "^", color="tab:orange", ms=8, label="unannounced meal")
+        un = tr[(tr.unannounced > 0) & sel[next(iter(runs))]]
+        label = f"unannounced meal ({un.unannounced.iloc[0]:g} g)" if len(un) else "unannounced meal"
+        ax_g.plot(un.time_min / DAY_MIN, [45] * len(un), "^", color="tab:orange", ms=8, label=label)
     ax_g.set_ylabel("BG [mg/dl]")
     ax_g.set_ylim(40, max(300, ax_g.get_ylim()[1]))
-    ax_g.legend(loc="upper right", ncol=3)
+    ax_g.set_title(title, pad=22)
+    handles, labels = ax_g.get_legend_handles_labels()
+    ax_g.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=len(labels),
+                frameon=False, borderaxespad=0.2, columnspacing=1.2)  # fmt: skip
     ax_i.set_ylabel("basal-rate insulin\n[mU/min]")
-    ax_i.set_ylim(0, 112)
-    ax_i.set_xlabel("time since 00:00 of day 1 [h]")
-    ax_g.set_title(title)
+    ax_i.set_ylim(0, _insulin_top(runs, sel))
+    _day_ticks(ax_i, t0_min, t1_min)
+    fig.align_ylabels([ax_g, ax_i])
+    fig.tight_layout(h_pad=0.4)
+    fig.bolus_labels = _boluses(ax_b, runs, sel)  # type: ignore[attr-defined]
     return fig
