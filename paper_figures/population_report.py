@@ -17,6 +17,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
 from scipy.stats import wilcoxon
 
 from paper_figures.paths import MATPLOTLIBRC
@@ -101,66 +103,116 @@ def agp(results: Path, index: list[dict[str, object]], out: Path) -> None:
     plt.close(fig)
 
 
+#: CVGA grid (Magni et al. 2008): x bins of the minimum BG, y bins of the maximum BG, zone per cell
+CVGA_X = (110.0, 90.0, 70.0, 50.0)
+CVGA_Y = (110.0, 180.0, 300.0, 400.0)
+CVGA_ZONES = (("A", "Lower B", "Lower D"), ("Upper B", "B", "Lower C"), ("Upper D", "Upper C", "E"))
+ZONE_COLORS = {"A": "#cfe8cf", "B": "#e6f2c8", "C": "#fbf0c2", "D": "#f9d9b8", "E": "#f3b9b0"}
+MARKERS = {"mpc": "o", "gp-mpc": "^"}
+
+
+def _zone(lo: float, hi: float) -> str:
+    """The CVGA zone of a run with minimum ``lo`` and maximum ``hi`` BG (mg/dl)."""
+    col = 0 if lo > 90 else 1 if lo > 70 else 2
+    row = 0 if hi < 180 else 1 if hi < 300 else 2
+    return CVGA_ZONES[row][col]
+
+
+def _cvga_axes(ax: plt.Axes, xlim: tuple[float, float], ylim: tuple[float, float]) -> None:
+    """Zones shaded and labelled; each outer cell extends to the axes' edge (the zones are open:
+    a minimum above 110 is still zone A's column), the grid's usual 110/50/400 edges dotted."""
+    xs = (xlim[0], 90.0, 70.0, xlim[1])
+    ys = (ylim[0], 180.0, 300.0, ylim[1])
+    for r in range(3):
+        for c in range(3):
+            zone = CVGA_ZONES[r][c]
+            ax.add_patch(Rectangle((xs[c + 1], ys[r]), xs[c] - xs[c + 1], ys[r + 1] - ys[r],
+                                   fc=ZONE_COLORS[zone[-1]], ec="0.55", lw=0.6, zorder=0))  # fmt: skip
+            ax.text(xs[c] - 1.0, ys[r + 1] - 4.0, zone, ha="left", va="top", fontsize=7, color="0.25",
+                    fontweight="bold", zorder=1)  # fmt: skip
+    for x in (110.0, 50.0):
+        if xlim[1] < x < xlim[0]:
+            ax.axvline(x, color="0.45", lw=0.6, ls=":", zorder=1)
+    if ylim[0] < 400.0 < ylim[1]:
+        ax.axhline(400.0, color="0.45", lw=0.6, ls=":", zorder=1)
+
+
+def cvga_figure(df: pd.DataFrame) -> plt.Figure:
+    """CVGA: each run at its true minimum and maximum BG (nothing clipped onto the grid's edges;
+    the axes widen to the data), the two runs of a patient joined by a thin line."""
+    xlim = (max(115.0, float(df.min_bg.max()) + 5.0), min(45.0, float(df.min_bg.min()) - 5.0))
+    ylim = (min(105.0, float(df.max_bg.min()) - 5.0), max(410.0, float(df.max_bg.max()) + 15.0))
+    fig, ax = plt.subplots(figsize=(5.2, 4.6))
+    _cvga_axes(ax, xlim, ylim)
+    wide = df.pivot(index="patient", columns="controller", values=["min_bg", "max_bg"])
+    for _, r in wide.iterrows():
+        ax.plot([r["min_bg", "mpc"], r["min_bg", "gp-mpc"]], [r["max_bg", "mpc"], r["max_bg", "gp-mpc"]],
+                color="0.5", lw=0.5, zorder=2)  # fmt: skip
+    for ctrl in ("mpc", "gp-mpc"):
+        g = df[df.controller == ctrl]
+        counts = g.zone.str[-1].value_counts()
+        tally = ", ".join(f"{z} {int(counts.get(z, 0))}" for z in "ABCDE")
+        ax.plot(g.min_bg, g.max_bg, MARKERS[ctrl], ms=4.5, color=COLORS[ctrl], mec="white", mew=0.4, zorder=3,
+                label=f"{ctrl.upper()} ({tally})")  # fmt: skip
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.grid(False)
+    ax.set_xlabel("minimum BG over the run [mg/dl]")
+    ax.set_ylabel("maximum BG over the run [mg/dl]")
+    ax.set_title(f"CVGA, {df.patient.nunique()} patients (dotted: the grid's usual 110/50/400 mg/dl edges)",
+                 fontsize=8)  # fmt: skip
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=1, frameon=False, title="runs per zone")
+    fig.tight_layout()
+    return fig
+
+
 def cvga(results: Path, index: list[dict[str, object]], out: Path) -> pd.DataFrame:
     """Control variability grid analysis (Magni et al. 2008): one point per patient-run, x = minimum
-    BG (110 -> 50, clipped), y = maximum BG (110 -> 400, clipped); zones A-E."""
+    BG, y = maximum BG; zones A-E (a minimum above 110 counts as 110, below 50 as 50, a maximum
+    above 400 as 400, as in the grid)."""
     rows = []
     for ctrl in ("mpc", "gp-mpc"):
         bg = _bg(results, index, ctrl)
         for patient, g in bg.groupby("patient"):
             lo, hi = float(g.bg.min()), float(g.bg.max())
-            x, y = min(max(lo, 50), 110), min(max(hi, 110), 400)
-            col = 0 if x > 90 else 1 if x > 70 else 2
-            row = 0 if y < 180 else 1 if y < 300 else 2
-            zone = [["A", "Lower B", "Lower D"], ["Upper B", "B", "Lower C"], ["Upper D", "Upper C", "E"]][
-                row
-            ][col]
-            rows.append({"controller": ctrl, "patient": patient, "min_bg": lo, "max_bg": hi, "zone": zone})
+            rows.append(
+                {"controller": ctrl, "patient": patient, "min_bg": lo, "max_bg": hi, "zone": _zone(lo, hi)}
+            )
     df = pd.DataFrame(rows)
-    fig, ax = plt.subplots(figsize=(4.6, 4.2))
-    for xs in (90, 70):
-        ax.axvline(xs, color="0.5", lw=0.7)
-    for ys in (180, 300):
-        ax.axhline(ys, color="0.5", lw=0.7)
-    for ctrl_name, g in df.groupby("controller"):
-        ctrl = str(ctrl_name)
-        ax.plot(
-            g.min_bg.clip(50, 110),
-            g.max_bg.clip(110, 400),
-            "o",
-            ms=4,
-            color=COLORS[str(ctrl)],
-            label=str(ctrl).upper(),
-            alpha=0.8,
-        )
-    ax.set_xlim(110, 50)
-    ax.set_ylim(110, 400)
-    ax.set_xlabel("minimum BG [mg/dl]")
-    ax.set_ylabel("maximum BG [mg/dl]")
-    ax.set_title("CVGA")
-    ax.legend()
-    fig.tight_layout()
+    fig = cvga_figure(df)
     fig.savefig(out / "cvga.png")
     plt.close(fig)
     return df
 
 
+GROUP_COLORS = {"adolescent": "tab:green", "adult": "tab:purple", "child": "tab:orange"}
+
+
 def paired_plot(pairs: pd.DataFrame, out: Path) -> None:
-    """Per-patient paired plot of time < 70 and time 70-180 (day and night)."""
-    fig, axes = plt.subplots(1, 2, figsize=(7, 3.4))
-    for ax, (col, title) in zip(
-        axes,
-        (("day_and_night:pct_lt_70", "% time < 70"), ("day_and_night:pct_70_180", "% time 70-180")),
-        strict=True,
-    ):
+    """Per-patient paired plot of time < 70 and time 70-180 mg/dl (day and night, % of the run),
+    one line per patient coloured by group, with the median of each controller."""
+    fig, axes = plt.subplots(1, 2, figsize=(7, 3.6))
+    panels = (
+        ("day_and_night:pct_lt_70", "time < 70 mg/dl"),
+        ("day_and_night:pct_70_180", "time 70-180 mg/dl"),
+    )
+    for ax, (col, title) in zip(axes, panels, strict=True):
         for _, r in pairs.iterrows():
-            group = str(r.patient).split("#")[0]
-            color = {"adolescent": "tab:green", "adult": "tab:purple", "child": "tab:orange"}[group]
+            color = GROUP_COLORS[str(r.patient).split("#")[0]]
             ax.plot([0, 1], [r[f"{col}|mpc"], r[f"{col}|gp-mpc"]], "-o", color=color, ms=3, lw=0.8, alpha=0.8)
+        med = [float(pairs[f"{col}|mpc"].median()), float(pairs[f"{col}|gp-mpc"].median())]
+        ax.plot([0, 1], med, "-D", color="k", ms=5, lw=2.0, zorder=5)
         ax.set_xticks([0, 1], ["MPC", "GP-MPC"])
+        ax.set_xlim(-0.25, 1.25)
         ax.set_title(title)
+        ax.set_ylabel(f"{title} [% of the 7 days]")
+    handles = [Line2D([], [], color=c, marker="o", ms=3, lw=0.8, label=f"{g} ({int(pairs.patient.str.startswith(g).sum())})")
+               for g, c in GROUP_COLORS.items()]  # fmt: skip
+    handles.append(Line2D([], [], color="k", marker="D", ms=5, lw=2.0, label="median"))
+    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=4, frameon=False,
+               title="one line per patient (group, count)")  # fmt: skip
     fig.tight_layout()
-    fig.savefig(out / "paired.png")
+    fig.savefig(out / "paired.png", bbox_inches="tight")
     plt.close(fig)
 
 
