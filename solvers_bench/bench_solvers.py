@@ -30,6 +30,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.lines import Line2D
 
 from solvers_bench.profiles import PROFILES, cvxpy_options, native_settings
 from study.common.atomic import write_csv, write_text
@@ -149,6 +150,45 @@ def build_jobs(quick: bool, solvers: list[str]) -> list[tuple[str, str, str, str
     return jobs
 
 
+PATH_COLORS = {"native": "tab:blue", "cvxpy": "tab:orange"}
+PROFILE_STYLES = {"default": "-", "high": "--", "tuned": ":"}
+
+
+def ecdf_plot(soft: pd.DataFrame, out: Path) -> None:
+    """ECDF of the per-step wall time as small multiples: one panel per solver (shared log time
+    axis), the QP path by colour and the setting profile by line style, so that every curve has
+    its own look and a panel holds at most six."""
+    solvers = sorted(soft.solver.unique())
+    ncol = min(3, len(solvers))
+    nrow = -(-len(solvers) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(7.0, 2.1 * nrow + 0.6), sharex=True, sharey=True,
+                             squeeze=False)  # fmt: skip
+    for ax, solver in zip(axes.flat, solvers, strict=False):
+        for (path, profile), grp in soft[soft.solver == solver].groupby(["path", "profile"]):
+            x = np.sort(grp.wall_s.to_numpy() * 1e6)
+            ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", color=PATH_COLORS.get(str(path), "0.3"),
+                    ls=PROFILE_STYLES.get(str(profile), "-."), lw=1.1)  # fmt: skip
+        ax.set_title(solver, fontsize=8)
+        ax.set_xscale("log")
+        ax.set_ylim(0, 1.02)
+    for ax in axes.flat[len(solvers) :]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("fraction of steps")
+    for ax in axes[-1, :]:
+        ax.set_xlabel("wall time per step [us]")
+        ax.xaxis.set_tick_params(labelbottom=True)
+    handles = [Line2D([], [], color=c, lw=1.4, label=f"{p} path") for p, c in PATH_COLORS.items()]
+    handles += [
+        Line2D([], [], color="0.3", ls=ls, lw=1.1, label=f"{p} settings") for p, ls in PROFILE_STYLES.items()
+    ]
+    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=5, frameon=False)
+    fig.suptitle("ECDF of the per-step solve-call wall time, per solver", y=1.06, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "ecdf.png", dpi=140, bbox_inches="tight")
+    plt.close(fig)
+
+
 def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> str:
     soft = steps[steps.terminal == "soft"].copy()
     native = soft.path == "native"
@@ -215,19 +255,7 @@ def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> s
         hard_rows.append({"solver": r.solver, "statuses": statuses, "commands": fb,
                           "<70 %": round(r["day_and_night:pct_lt_70"], 1), "70-180 %": round(r["day_and_night:pct_70_180"], 1),
                           "mean": round(r["day_and_night:mean"], 1)})  # fmt: skip
-    # ECDF
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for (solver, path, profile), grp in soft.groupby(["solver", "path", "profile"]):
-        x = np.sort(grp.wall_s.to_numpy() * 1e6)
-        ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", ls="-" if path == "native" else "--",
-                lw=1.0 if profile == "default" else 0.6, label=f"{solver} {path} {profile}")  # fmt: skip
-    ax.set_xscale("log")
-    ax.set_xlabel("per-step wall time of the solve call [us]")
-    ax.set_ylabel("fraction of steps")
-    ax.legend(fontsize=5, ncol=2)
-    fig.tight_layout()
-    fig.savefig(out / "ecdf.png", dpi=140)
-    plt.close(fig)
+    ecdf_plot(soft, out)
     v = package_versions()
     mach = machine()
     fmt = table.reset_index().round({"median_us": 0, "p95_us": 0, "max_us": 0, "solver_median_us": 1, "overhead_share": 2,
