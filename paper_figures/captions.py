@@ -23,9 +23,9 @@ class Caption:
     def __post_init__(self) -> None:
         for name in ("figure", "ours"):
             if not getattr(self, name).strip():
-                raise InputError(f"caption: {name} must be a non-empty sentence")
+                raise InputError(f"caption.{name}", "must be a non-empty sentence")
         if self.paper is not None and not self.paper.strip():
-            raise InputError("caption: paper must be a non-empty sentence or None")
+            raise InputError("caption.paper", "must be a non-empty sentence or None")
 
     def text(self) -> str:
         """The two sentences as one Markdown paragraph."""
@@ -107,5 +107,5 @@ CAPTIONS: dict[str, Caption] = {c.figure: c for c in _ALL}
 def caption(figure: str) -> str:
     """The caption paragraph of ``figure`` (an image's file stem, e.g. ``fig2_training_data``)."""
     if figure not in CAPTIONS:
-        raise InputError(f"caption: figure {figure!r} is not one of {sorted(CAPTIONS)}")
+        raise InputError("figure", f"{figure!r} is not one of {sorted(CAPTIONS)}")
     return CAPTIONS[figure].text()
