@@ -171,20 +171,27 @@ def ecdf_plot(soft: pd.DataFrame, out: Path) -> None:
         ax.set_title(solver, fontsize=8)
         ax.set_xscale("log")
         ax.set_ylim(0, 1.02)
-    for ax in axes.flat[len(solvers) :]:
-        ax.set_visible(False)
+        ax.grid(alpha=0.3)
     for ax in axes[:, 0]:
         ax.set_ylabel("fraction of steps")
-    for ax in axes[-1, :]:
+    for ax in axes.flat[len(solvers) - ncol : len(solvers)]:
         ax.set_xlabel("wall time per step [us]")
         ax.xaxis.set_tick_params(labelbottom=True)
     handles = [Line2D([], [], color=c, lw=1.4, label=f"{p} path") for p, c in PATH_COLORS.items()]
     handles += [
         Line2D([], [], color="0.3", ls=ls, lw=1.1, label=f"{p} settings") for p, ls in PROFILE_STYLES.items()
     ]
-    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=5, frameon=False)
-    fig.suptitle("ECDF of the per-step solve-call wall time, per solver", y=1.06, fontsize=9)
+    spare = list(axes.flat[len(solvers) :])
+    for ax in spare:
+        ax.set_visible(False)
+    fig.suptitle("ECDF of the per-step solve-call wall time, per solver", fontsize=9)
     fig.tight_layout()
+    if spare:  # the legend in the first empty panel's place
+        box = spare[0].get_position()
+        fig.legend(handles=handles, loc="center", bbox_to_anchor=(box.x0 + box.width / 2, box.y0 + box.height / 2),
+                   frameon=False, title="curve")  # fmt: skip
+    else:
+        fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=5, frameon=False)
     fig.savefig(out / "ecdf.png", dpi=140, bbox_inches="tight")
     plt.close(fig)
 
