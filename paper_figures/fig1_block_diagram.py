@@ -64,7 +64,8 @@ def _boxes(ax: plt.Axes) -> dict[str, Bbox]:
         )
     ax.figure.canvas.draw()
     inv = ax.transData.inverted()
-    return {n: t.get_bbox_patch().get_window_extent().transformed(inv) for n, t in texts.items()}
+    frames = {n: t.get_bbox_patch() for n, t in texts.items()}
+    return {n: f.get_window_extent().transformed(inv) for n, f in frames.items() if f is not None}
 
 
 def _point(box: Bbox, side: str, offset: float) -> tuple[float, float]:

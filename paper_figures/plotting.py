@@ -14,6 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.backend_bases import RendererBase
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from paper_figures.paths import BUILD, MATPLOTLIBRC, run_dir
 from study.sim.results import read_trace
@@ -83,6 +85,14 @@ def _day_ticks(ax: plt.Axes, t0_min: float, t1_min: float) -> None:
     ax.set_xlabel("time of day")
 
 
+def get_renderer(fig: Any) -> RendererBase:
+    """The Agg renderer of ``fig`` (text extents measured on it are those of the saved PNG)."""
+    canvas = fig.canvas
+    if not isinstance(canvas, FigureCanvasAgg):
+        canvas = FigureCanvasAgg(fig)
+    return canvas.get_renderer()
+
+
 def _insulin_top(runs: dict[str, Run], sel: dict[str, pd.Series]) -> float:
     """Upper limit of the insulin axis: the largest rate shown plus 15 %, to the next 5 mU/min."""
     peak = max(float(1000 * run.trace.insulin[sel[name]].max()) for name, run in runs.items())
@@ -90,12 +100,19 @@ def _insulin_top(runs: dict[str, Run], sel: dict[str, pd.Series]) -> float:
 
 
 def place_staggered(
-    ax: plt.Axes, xs: list[float], texts: list[str], y0: float = 0.0, pad_px: float = 3.0, **kw: Any
+    ax: plt.Axes,
+    xs: list[float],
+    texts: list[str],
+    y0: float = 0.0,
+    pad_px: float = 3.0,
+    gid: str = "label",
+    **kw: Any,
 ) -> list[Any]:
     """Write ``texts`` at data ``xs`` in axes-fraction rows from ``y0`` upward, each in the lowest
     row where its rendered box, widened by ``pad_px`` on each side, overlaps no earlier label
-    (measured with the figure's renderer), so that no two labels overlap however dense they are."""
-    renderer = ax.figure.canvas.get_renderer()
+    (measured with the figure's renderer), so that no two labels overlap however dense they are.
+    Each label gets the artist id ``gid`` (how a test finds them)."""
+    renderer = get_renderer(ax.figure)
     placed: list[list[Any]] = []
     out = []
     trans = ax.get_xaxis_transform()
@@ -112,6 +129,7 @@ def place_staggered(
             t.set_y(y0 + row * 1.15 * dy)
             box = t.get_window_extent(renderer).expanded(1.0, 1.0).padded(pad_px)
             if not any(box.overlaps(b) for b in placed[row]):
+                t.set_gid(gid)
                 placed[row].append(box)
                 out.append(t)
                 break
@@ -140,7 +158,7 @@ def _boluses(ax: plt.Axes, runs: dict[str, Run], sel: dict[str, pd.Series]) -> l
     ax.figure.canvas.draw()
     y0 = 0.22 + 0.16 * (len(groups) - 1)
     return place_staggered(ax, list(first.time_min / DAY_MIN), [f"{v:g}" for v in first.bolus], y0=y0,
-                           fontsize=6.5, color="0.2")  # fmt: skip
+                           gid="bolus-label", fontsize=6.5, color="0.2")  # fmt: skip
 
 
 def glucose_insulin_figure(
@@ -177,5 +195,5 @@ def glucose_insulin_figure(
     _day_ticks(ax_i, t0_min, t1_min)
     fig.align_ylabels([ax_g, ax_i])
     fig.tight_layout(h_pad=0.4)
-    fig.bolus_labels = _boluses(ax_b, runs, sel)  # type: ignore[attr-defined]
+    _boluses(ax_b, runs, sel)
     return fig

@@ -155,6 +155,13 @@ PROFILE_STYLES = {"default": "-", "high": "--", "tuned": ":"}
 
 
 def ecdf_plot(soft: pd.DataFrame, out: Path) -> None:
+    """Write :func:`ecdf_figure` as ``ecdf.png``."""
+    fig = ecdf_figure(soft)
+    fig.savefig(out / "ecdf.png", dpi=140, bbox_inches="tight")
+    plt.close(fig)
+
+
+def ecdf_figure(soft: pd.DataFrame) -> plt.Figure:
     """ECDF of the per-step wall time as small multiples: one panel per solver (shared log time
     axis), the QP path by colour and the setting profile by line style, so that every curve has
     its own look and a panel holds at most six."""
@@ -192,8 +199,7 @@ def ecdf_plot(soft: pd.DataFrame, out: Path) -> None:
                    frameon=False, title="curve")  # fmt: skip
     else:
         fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=5, frameon=False)
-    fig.savefig(out / "ecdf.png", dpi=140, bbox_inches="tight")
-    plt.close(fig)
+    return fig
 
 
 def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> str:

@@ -22,7 +22,7 @@ from paper_figures.captions import CAPTIONS, caption
 from paper_figures.fig1_block_diagram import block_diagram
 from paper_figures.fig2_training_data import CHOSEN_MIN, horizon_prediction, training_figure
 from paper_figures.population_report import cvga_figure
-from solvers_bench.bench_solvers import ecdf_plot
+from solvers_bench.bench_solvers import ecdf_figure, ecdf_plot
 from study.common.errors import InputError
 from study.experiments.paper import experiment_config
 from study.sim.results import write_run
@@ -82,15 +82,15 @@ def test_bolus_labels_never_overlap(name: str, runs_from: Path) -> None:
     runs = _runs(experiment)
     fig = plotting.glucose_insulin_figure(runs, name, t0, t1, mark)
     fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
-    labels = fig.bolus_labels
+    renderer = plotting.get_renderer(fig)
+    labels = [t for t in fig.axes[1].texts if t.get_gid() == "bolus-label"]
     tr = runs["mpc"].trace
     shown = tr[(tr.time_min >= t0) & (tr.time_min < t1) & (tr.bolus > 0)]
     assert len(labels) == len(shown) > 0
     assert [t.get_text() for t in labels] == [f"{v:g}" for v in shown.bolus]
     boxes = [t.get_window_extent(renderer) for t in labels]
     assert _overlaps(boxes) == []
-    strip = labels[0].axes.get_window_extent(renderer)
+    strip = fig.axes[1].get_window_extent(renderer)
     assert all(strip.y0 <= b.y0 and b.y1 <= strip.y1 + 1 for b in boxes), "labels stay on the bolus strip"
     plt.close(fig)
 
@@ -108,20 +108,22 @@ def test_insulin_axis_fits_the_data_and_legend_covers_none(name: str, runs_from:
     )
     top = ax_i.get_ylim()[1]
     assert peak < top <= 1.15 * peak + 5
-    renderer = fig.canvas.get_renderer()
-    legend = ax_g.get_legend().get_window_extent(renderer)
-    assert legend.y0 >= ax_g.get_window_extent(renderer).y1 - 1, "legend sits above the data"
+    renderer = plotting.get_renderer(fig)
+    legend = ax_g.get_legend()
+    assert legend is not None
+    box = legend.get_window_extent(renderer)
+    assert box.y0 >= ax_g.get_window_extent(renderer).y1 - 1, "legend sits above the data"
     plt.close(fig)
 
 
 def test_block_diagram_boxes_and_labels_do_not_collide() -> None:
     fig = block_diagram()
     fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
+    renderer = plotting.get_renderer(fig)
     ax = fig.axes[0]
     blocks = [t for t in ax.texts if t.get_bbox_patch() is not None]
     others = [t for t in ax.texts if t.get_bbox_patch() is None and t.get_text()]
-    frames = [t.get_bbox_patch().get_window_extent(renderer) for t in blocks]
+    frames = [p.get_window_extent(renderer) for t in blocks if (p := t.get_bbox_patch()) is not None]
     assert len(blocks) >= 10 and _overlaps(frames) == []
     for t, frame in zip(blocks, frames, strict=True):
         inner = t.get_window_extent(renderer)
@@ -146,9 +148,11 @@ def test_fig2_horizon_prediction_starts_where_the_controller_did(runs_from: Path
         assert pred.std[0] == pytest.approx(row.gp_std, abs=1e-8)
     fig = training_figure(run)
     fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
+    renderer = plotting.get_renderer(fig)
     top = fig.axes[0]
-    assert top.get_legend().get_window_extent(renderer).y0 >= top.get_window_extent(renderer).y1 - 1
+    legend = top.get_legend()
+    assert legend is not None
+    assert legend.get_window_extent(renderer).y0 >= top.get_window_extent(renderer).y1 - 1
     plt.close(fig)
 
 
@@ -176,21 +180,16 @@ def test_ecdf_one_panel_per_solver_and_distinct_curves(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     frames = [pd.DataFrame({"solver": s, "path": p, "profile": q, "wall_s": rng.lognormal(-9, 0.3, 50)})
               for s in ("A", "B", "C", "D", "E") for p in ("cvxpy", "native") for q in ("default", "high", "tuned")]  # fmt: skip
-    captured: list[plt.Figure] = []
-    original = plt.close
-    try:
-        plt.close = lambda fig=None: captured.append(fig)  # type: ignore[assignment]
-        ecdf_plot(pd.concat(frames, ignore_index=True), tmp_path)
-    finally:
-        plt.close = original  # type: ignore[assignment]
+    soft = pd.concat(frames, ignore_index=True)
+    ecdf_plot(soft, tmp_path)
     assert (tmp_path / "ecdf.png").is_file()
-    fig = captured[0]
+    fig = ecdf_figure(soft)
     panels = [ax for ax in fig.axes if ax.get_visible()]
     assert sorted(ax.get_title() for ax in panels) == ["A", "B", "C", "D", "E"]
     for ax in panels:
         looks = {(ln.get_color(), ln.get_linestyle()) for ln in ax.lines}
         assert len(ax.lines) == 6 == len(looks)
-    original(fig)
+    plt.close(fig)
 
 
 def test_captions_cover_every_figure() -> None:
