@@ -92,14 +92,15 @@ def agp(results: Path, index: list[dict[str, object]], out: Path) -> None:
         ax.fill_between(q.index, q[0.05], q[0.95], color=COLORS[ctrl], alpha=0.15, label="5-95 %")
         ax.fill_between(q.index, q[0.25], q[0.75], color=COLORS[ctrl], alpha=0.35, label="25-75 %")
         ax.plot(q.index, q[0.5], color=COLORS[ctrl], label="median")
-        ax.axhspan(70, 180, color="0.9", zorder=0)
+        ax.axhspan(70, 180, color="0.9", zorder=0, label="70-180 mg/dl")
         ax.set_title(f"AGP, {ctrl.upper()} ({bg.patient.nunique()} patients)")
         ax.set_xlabel("time of day [h]")
         ax.set_xticks(range(0, 25, 4))
     axes[0].set_ylabel("BG [mg/dl]")
-    axes[0].legend(loc="upper left")
     fig.tight_layout()
-    fig.savefig(out / "agp.png")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=4, frameon=False)
+    fig.savefig(out / "agp.png", bbox_inches="tight")
     plt.close(fig)
 
 
