@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from matplotlib.lines import Line2D
 
 from solvers_bench.profiles import PROFILES, cvxpy_options, native_settings
 from study.common.atomic import write_csv, write_text
@@ -157,21 +158,57 @@ def build_jobs(quick: bool, solvers: list[str]) -> list[Job]:
     return jobs
 
 
-def ecdf(soft: pd.DataFrame, out: Path) -> None:
-    """``ecdf.png``: per solver, path and profile the empirical CDF of the per-step wall time."""
+PATH_COLORS = {"native": "tab:blue", "cvxpy": "tab:orange"}
+PROFILE_STYLES = {"default": "-", "high": "--", "tuned": ":"}
+
+
+def ecdf_plot(soft: pd.DataFrame, out: Path) -> None:
+    """Write :func:`ecdf_figure` as ``ecdf.png``."""
+    save_figure(ecdf_figure(soft), "ecdf", out, formats=("png",))
+
+
+def ecdf_figure(soft: pd.DataFrame) -> Any:
+    """ECDF of the per-step wall time as small multiples: one panel per solver (shared log time
+    axis), the QP path by colour and the setting profile by line style, so that every curve has
+    its own look and a panel holds at most six."""
     use_style()
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for (solver, path, profile), grp in soft.groupby(["solver", "path", "profile"]):
-        x = np.sort(grp.wall_s.to_numpy() * 1e6)
-        ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", ls="-" if path == "native" else "--",
-                lw=1.0 if profile == "default" else 0.6, label=f"{solver} {path} {profile}")  # fmt: skip
-    ax.set_xscale("log")
-    ax.set_xlabel("per-step wall time of the solve call [us]")
-    ax.set_ylabel("fraction of steps")
-    ax.legend(fontsize=5, ncol=2)
-    save_figure(fig, "ecdf", out, formats=("png",))
+    solvers = sorted(soft.solver.unique())
+    ncol = min(3, len(solvers))
+    nrow = -(-len(solvers) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(7.0, 2.1 * nrow + 0.6), sharex=True, sharey=True,
+                             squeeze=False)  # fmt: skip
+    for ax, solver in zip(axes.flat, solvers, strict=False):
+        for (path, profile), grp in soft[soft.solver == solver].groupby(["path", "profile"]):
+            x = np.sort(grp.wall_s.to_numpy() * 1e6)
+            ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", color=PATH_COLORS.get(str(path), "0.3"),
+                    ls=PROFILE_STYLES.get(str(profile), "-."), lw=1.1)  # fmt: skip
+        ax.set_title(solver, fontsize=8)
+        ax.set_xscale("log")
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("fraction of steps")
+    for ax in axes.flat[len(solvers) - ncol : len(solvers)]:
+        ax.set_xlabel("wall time per step [us]")
+        ax.xaxis.set_tick_params(labelbottom=True)
+    handles = [Line2D([], [], color=c, lw=1.4, label=f"{p} path") for p, c in PATH_COLORS.items()]
+    handles += [
+        Line2D([], [], color="0.3", ls=ls, lw=1.1, label=f"{p} settings") for p, ls in PROFILE_STYLES.items()
+    ]
+    spare = list(axes.flat[len(solvers) :])
+    for ax in spare:
+        ax.set_visible(False)
+    fig.suptitle("ECDF of the per-step solve-call wall time, per solver", fontsize=9)
+    fig.tight_layout()
+    if spare:  # the legend in the first empty panel's place
+        box = spare[0].get_position()
+        fig.legend(handles=handles, loc="center", bbox_to_anchor=(box.x0 + box.width / 2, box.y0 + box.height / 2),
+                   frameon=False, title="curve")  # fmt: skip
+    else:
+        fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=5, frameon=False)
+    return fig
 
 
 def per_step_table(steps: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -260,7 +297,7 @@ def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> s
     )
     clin_df = clinical_table(runs, soft)
     hard_rows = hard_table(runs, steps)
-    ecdf(soft, out)
+    ecdf_plot(soft, out)
     fmt = table.reset_index().round({"median_us": 0, "p95_us": 0, "max_us": 0, "solver_median_us": 1, "overhead_share": 2,
                                      "success_pct": 1, "du_max": 6, "sgm_rel": 2, "wall_over_solver": 2})  # fmt: skip
     lines = [
