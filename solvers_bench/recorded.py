@@ -33,6 +33,7 @@ class Recorder:
     x0: list[Array] = field(default_factory=list)
     w: list[Array] = field(default_factory=list)
     u: list[Array] = field(default_factory=list)
+    solutions: list[CFTOCSolution] = field(default_factory=list)
 
     @property
     def cfg(self):  # type: ignore[no-untyped-def]
@@ -46,6 +47,7 @@ class Recorder:
         self.x0.append(np.array(x0, dtype=float))
         self.w.append(np.array(w, dtype=float))
         self.u.append(np.array(sol.u, dtype=float))
+        self.solutions.append(sol)
         return sol
 
 
