@@ -31,8 +31,15 @@ import numpy as np
 import pandas as pd
 
 from solvers_bench.cvxpygen_path import (
-    BUILD_ROOT, GENERATORS, PROFILES, GeneratedCFTOC, build, replay, toolchain, wrap_generated,
-)  # fmt: skip
+    BUILD_ROOT,
+    GENERATORS,
+    PROFILES,
+    GeneratedCFTOC,
+    build,
+    replay,
+    toolchain,
+    wrap_generated,
+)
 from solvers_bench.recorded import Recorder, Recording, loop_config, record
 from study.common.atomic import write_csv, write_text
 from study.common.report import markdown
@@ -50,14 +57,17 @@ def _metrics(res: Any) -> dict[str, float]:
     return {f"{r.window}:{r.metric}": float(str(r.value)) for r in res.metrics.itertuples(index=False)}
 
 
-def _loop(rec: Recording, run: Run, solver: str, profile: str, root: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:  # fmt: skip
+def _loop(
+    rec: Recording, run: Run, solver: str, profile: str, root: Path
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The closed loop with generated code; per-step rows and the clinical comparison."""
     holder: list[Recorder] = []
     gen = wrap_generated(solver, profile, root)
 
     def wrap(backend: CFTOCBackend) -> CFTOCBackend:
         inner = gen(backend)
-        holder.append(Recorder(inner, getattr(inner, "problem")))
+        assert isinstance(inner, GeneratedCFTOC)
+        holder.append(Recorder(inner, inner.problem))
         return holder[-1]
 
     res = run_closed_loop(loop_config(*run), wrap_cftoc=wrap)
@@ -66,8 +76,17 @@ def _loop(rec: Recording, run: Run, solver: str, profile: str, root: Path) -> tu
     for k, (x0, w, sol) in enumerate(zip(holder[0].x0, holder[0].w, holder[0].solutions, strict=True)):
         u_ref = ref.solve(x0, w)
         du = float(np.max(np.abs(sol.u - u_ref.u))) if sol.applied and u_ref.applied else math.nan
-        rows.append({"step": k, "wall_s": sol.wall_time_s, "solver_s": sol.solver_time_s, "iterations": sol.iterations,
-                     "status": sol.status, "applied": sol.applied, "du": du})  # fmt: skip
+        rows.append(
+            {
+                "step": k,
+                "wall_s": sol.wall_time_s,
+                "solver_s": sol.solver_time_s,
+                "iterations": sol.iterations,
+                "status": sol.status,
+                "applied": sol.applied,
+                "du": du,
+            }
+        )
     base, got = _metrics(rec.result), _metrics(res)
     diff = max(abs(got[k] - base[k]) for k in base if not (math.isnan(got[k]) and math.isnan(base[k])))
     ins_a, ins_b = res.trace.insulin.to_numpy(), rec.result.trace.insulin.to_numpy()
@@ -96,7 +115,9 @@ def _solver_job(job: tuple[str, tuple[Run, ...], str]) -> list[dict[str, Any]]:
     return out
 
 
-def collect(runs: tuple[Run, ...], root: Path = BUILD_ROOT, solvers: tuple[str, ...] = tuple(GENERATORS)) -> pd.DataFrame:  # fmt: skip
+def collect(
+    runs: tuple[Run, ...], root: Path = BUILD_ROOT, solvers: tuple[str, ...] = tuple(GENERATORS)
+) -> pd.DataFrame:
     """Per-step rows of every generator (each in a fresh process; a crash becomes a note row)."""
     rows: list[dict[str, Any]] = []
     ctx = mp.get_context("spawn")
@@ -105,8 +126,13 @@ def collect(runs: tuple[Run, ...], root: Path = BUILD_ROOT, solvers: tuple[str, 
             with ProcessPoolExecutor(1, mp_context=ctx) as pool:
                 rows += pool.submit(_solver_job, (solver, runs, str(root))).result()
         except BrokenProcessPool:
-            rows.append({"solver": solver, "note": "builds, but the generated solver crashed the process "
-                         "(segmentation fault) in its first solve, also through cvxpygen's own solve(method='CPG')"})  # fmt: skip
+            rows.append(
+                {
+                    "solver": solver,
+                    "note": "builds, but the generated solver crashed the process "
+                    "(segmentation fault) in its first solve, also through cvxpygen's own solve(method='CPG')",  # noqa: E501
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -114,17 +140,29 @@ def cvxpygen_rows(steps: pd.DataFrame) -> pd.DataFrame:
     """The summary table: per generator, profile and mode the median / p95 per-step wall time, the
     solver's own median time, success rate, median iterations, largest |u - u_ref| and, for the
     loop, the clinical divergence; generators that did not build or run as rows with the reason."""
-    ok = steps[steps.get("mode").notna()] if "mode" in steps else steps.iloc[:0]
-    notes = steps[steps.get("note", pd.Series(index=steps.index, dtype=object)).notna()] if "note" in steps else steps.iloc[:0]
+    ok = steps[steps["mode"].notna()] if "mode" in steps.columns else steps.iloc[:0]
+    notes = steps[steps["note"].notna()] if "note" in steps.columns else steps.iloc[:0]
     table = []
     for (solver, profile, mode), g in ok.groupby(["solver", "profile", "mode"], sort=False):
         success = g.applied.astype(bool) & (g.du <= U_TOL)
-        row = {"solver": solver, "path": "cvxpygen", "profile": profile, "mode": mode,
-               "median_us": g.wall_s.median() * 1e6, "p95_us": g.wall_s.quantile(0.95) * 1e6,
-               "solver_median_us": g.solver_s.median() * 1e6, "success_pct": success.mean() * 100,
-               "iter_median": g.iterations.median(), "du_max": g.du.max(), "steps": len(g)}  # fmt: skip
+        row = {
+            "solver": solver,
+            "path": "cvxpygen",
+            "profile": profile,
+            "mode": mode,
+            "median_us": g.wall_s.median() * 1e6,
+            "p95_us": g.wall_s.quantile(0.95) * 1e6,
+            "solver_median_us": g.solver_s.median() * 1e6,
+            "success_pct": success.mean() * 100,
+            "iter_median": g.iterations.median(),
+            "du_max": g.du.max(),
+            "steps": len(g),
+        }
         if mode == "loop":
-            row |= {"max_metric_diff": g.max_metric_diff.max(), "first_divergent_minute": int(g.first_divergent_minute.max())}
+            row |= {
+                "max_metric_diff": g.max_metric_diff.max(),
+                "first_divergent_minute": int(g.first_divergent_minute.max()),
+            }
         table.append(row)
     for r in notes.itertuples():
         table.append({"solver": r.solver, "path": "cvxpygen", "note": r.note})
@@ -134,18 +172,31 @@ def cvxpygen_rows(steps: pd.DataFrame) -> pd.DataFrame:
 def section(table: pd.DataFrame, quick: bool) -> str:
     """The report's Markdown section for the cvxpygen rows."""
     runs = QUICK_RUNS if quick else FULL_RUNS
-    fmt = table.round({"median_us": 0, "p95_us": 0, "solver_median_us": 1, "success_pct": 1, "du_max": 6,
-                       "max_metric_diff": 4})  # fmt: skip
-    return "\n".join([
-        "## Generated code (cvxpygen)", "",
-        f"- runs: {', '.join(f'{s}/{c}/s{seed} ({d} d)' for s, c, seed, d in runs)}; code generated from the"
-        " CFTOC's cvxpy problem and compiled into `build/cvxpygen/` by this run; called through the compiled module",
-        "- `replay`: the reference run's recorded steps in order; `loop`: the closed loop with the generated solver",
-        f"- success: status optimal and |u - u_ref| <= {U_TOL:g} mU/min (as the cvxpy rows); clinical columns"
-        " against the high-accuracy reference run (native Clarabel, eps 1e-9); `first_divergent_minute` -1: same insulin",
-        "- solver time: the module's own `cpg_info.time` (parameter map + data update + solve, timed in C++)", "",
-        markdown(fmt) if len(fmt) else "no generator available", "",
-    ])  # fmt: skip
+    fmt = table.round(
+        {
+            "median_us": 0,
+            "p95_us": 0,
+            "solver_median_us": 1,
+            "success_pct": 1,
+            "du_max": 6,
+            "max_metric_diff": 4,
+        }
+    )
+    return "\n".join(
+        [
+            "## Generated code (cvxpygen)",
+            "",
+            f"- runs: {', '.join(f'{s}/{c}/s{seed} ({d} d)' for s, c, seed, d in runs)}; code generated from the"  # noqa: E501
+            " CFTOC's cvxpy problem and compiled into `build/cvxpygen/` by this run; called through the compiled module",  # noqa: E501
+            "- `replay`: the reference run's recorded steps in order; `loop`: the closed loop with the generated solver",  # noqa: E501
+            f"- success: status optimal and |u - u_ref| <= {U_TOL:g} mU/min (as the cvxpy rows); clinical columns"  # noqa: E501
+            " against the high-accuracy reference run (native Clarabel, eps 1e-9); `first_divergent_minute` -1: same insulin",  # noqa: E501
+            "- solver time: the module's own `cpg_info.time` (parameter map + data update + solve, timed in C++)",  # noqa: E501
+            "",
+            markdown(fmt) if len(fmt) else "no generator available",
+            "",
+        ]
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

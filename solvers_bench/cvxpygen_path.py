@@ -86,8 +86,21 @@ def problem_key(problem: CFTOC) -> str:
     for arr in (problem.model.a, problem.model.b, problem.model.bk, problem.model.c):
         h.update(np.ascontiguousarray(arr, dtype=float).tobytes())
     c = problem.cfg
-    h.update(repr((problem.u_basal, problem.reference_offset, c.N, c.Q, c.R, c.u_max_mU_per_min,
-                   c.terminal, c.soft_weight, c.form)).encode())  # fmt: skip
+    h.update(
+        repr(
+            (
+                problem.u_basal,
+                problem.reference_offset,
+                c.N,
+                c.Q,
+                c.R,
+                c.u_max_mU_per_min,
+                c.terminal,
+                c.soft_weight,
+                c.form,
+            )
+        ).encode()
+    )
     try:
         from importlib.metadata import version
 
@@ -116,7 +129,9 @@ def _reason(log: str) -> str:
     """The first line of a failed build's log that names the cause."""
     lines = [ln.strip() for ln in log.splitlines() if ln.strip()]
     for i, ln in enumerate(lines):
-        if "Could not find" in ln or "CMake Error" in ln and i + 1 < len(lines) and "Could not" in lines[i + 1]:
+        if "Could not find" in ln or (
+            "CMake Error" in ln and i + 1 < len(lines) and "Could not" in lines[i + 1]
+        ):
             return " ".join(lines[i : i + 2])[:240]
     for ln in lines:
         if "error" in ln.lower() and "subprocess" not in ln.lower():
@@ -127,8 +142,19 @@ def _reason(log: str) -> str:
 def _compile(code_dir: Path) -> tuple[bool, str]:
     """Build the generated extension in place, as cvxpygen's own wrapper step does (pip, no build
     isolation: the venv's scikit-build-core, pybind11 and cmake), capturing its log."""
-    cmd = [sys.executable, "-m", "pip", "install", "--no-build-isolation", "--no-deps", "--no-compile",
-           "--disable-pip-version-check", "--target", ".", "."]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "pip",
+        "install",
+        "--no-build-isolation",
+        "--no-deps",
+        "--no-compile",
+        "--disable-pip-version-check",
+        "--target",
+        ".",
+        ".",
+    ]
     proc = subprocess.run(cmd, cwd=code_dir, capture_output=True, text=True, check=False)
     log = proc.stdout + proc.stderr
     (code_dir / "build.log").write_text(log)
@@ -149,10 +175,17 @@ def build(problem: CFTOC, solver: str, root: Path = BUILD_ROOT) -> Build:
     out = io.StringIO()
     try:
         with contextlib.redirect_stdout(out):
-            cpg.generate_code(problem.problem, code_dir=str(code_dir), solver=GENERATORS[solver],
-                              prefix=f"{solver.lower()}_{problem_key(problem)}", wrapper=False)  # fmt: skip
-    except Exception as exc:  # noqa: BLE001 - any generator failure is a finding, reported in one line
-        return Build(solver, code_dir, None, f"code generation failed: {type(exc).__name__}: {exc}"[:240], 0.0)
+            cpg.generate_code(
+                problem.problem,
+                code_dir=str(code_dir),
+                solver=GENERATORS[solver],
+                prefix=f"{solver.lower()}_{problem_key(problem)}",
+                wrapper=False,
+            )
+    except Exception as exc:
+        return Build(
+            solver, code_dir, None, f"code generation failed: {type(exc).__name__}: {exc}"[:240], 0.0
+        )
     ok, log = _compile(code_dir)
     module = _load(code_dir) if ok else None
     reason = "" if module is not None else _reason(log)
@@ -214,8 +247,9 @@ class GeneratedCFTOC:
         return checked(self.solve_raw(x0, w), self.problem.cfg.N)
 
 
-def wrap_generated(solver: str, profile: str = "default", root: Path = BUILD_ROOT
-                   ) -> Callable[[CFTOCBackend], CFTOCBackend]:  # fmt: skip
+def wrap_generated(
+    solver: str, profile: str = "default", root: Path = BUILD_ROOT
+) -> Callable[[CFTOCBackend], CFTOCBackend]:
     """A ``wrap_cftoc`` for :func:`study.sim.loop.run_closed_loop`: replaces each cvxpy-path
     backend the controller builds (the :class:`CFTOC` itself) by generated code for its problem."""
 
@@ -236,9 +270,17 @@ def replay(backend: CFTOCBackend, x0: Array, w: Array, u_ref: Array) -> list[dic
     for k in range(len(x0)):
         sol = backend.solve(x0[k], w[k])
         ok = sol.applied and bool(np.all(np.isfinite(u_ref[k])))
-        rows.append({"step": k, "wall_s": sol.wall_time_s, "solver_s": sol.solver_time_s,
-                     "iterations": sol.iterations, "status": sol.status, "applied": sol.applied,
-                     "du": float(np.max(np.abs(sol.u - u_ref[k]))) if ok else math.nan})  # fmt: skip
+        rows.append(
+            {
+                "step": k,
+                "wall_s": sol.wall_time_s,
+                "solver_s": sol.solver_time_s,
+                "iterations": sol.iterations,
+                "status": sol.status,
+                "applied": sol.applied,
+                "du": float(np.max(np.abs(sol.u - u_ref[k]))) if ok else math.nan,
+            }
+        )
     return rows
 
 
@@ -247,6 +289,8 @@ def toolchain() -> str:
     compiler on PATH."""
     if importlib.util.find_spec("cvxpygen") is None:
         return "cvxpygen is not installed (optional dependency)"
-    if not any(Path(d, cc).exists() for d in os.environ.get("PATH", "").split(os.pathsep) for cc in ("cc", "gcc")):
+    if not any(
+        Path(d, cc).exists() for d in os.environ.get("PATH", "").split(os.pathsep) for cc in ("cc", "gcc")
+    ):
         return "no C compiler (cc/gcc) on PATH"
     return ""

@@ -78,16 +78,22 @@ def daqp_variants(rec: Recording) -> tuple[pd.DataFrame, dict[str, set[int]]]:
             try:
                 prob.problem.solve(solver="DAQP", **opts)
                 status = str(prob.problem.status)
-                iters.append(int(prob.problem.solver_stats.extra_stats["iterations"]))
+                extra = prob.problem.solver_stats.extra_stats or {}
+                iters.append(int(extra["iterations"]))
             except cp.error.SolverError:
                 status = "solver_error"
             counts[status] += 1
             if status != cp.OPTIMAL:
                 bad.add(k)
         failing[name] = bad
-        rows.append({"variant": name, "statuses": ", ".join(f"{s} {n}" for s, n in sorted(counts.items())),
-                     "iter_median": float(np.median(iters)) if iters else np.nan,
-                     "iter_max": max(iters) if iters else -1})  # fmt: skip
+        rows.append(
+            {
+                "variant": name,
+                "statuses": ", ".join(f"{s} {n}" for s, n in sorted(counts.items())),
+                "iter_median": float(np.median(iters)) if iters else np.nan,
+                "iter_max": max(iters) if iters else -1,
+            }
+        )
     return pd.DataFrame(rows), failing
 
 
@@ -124,14 +130,24 @@ def clarabel_timing(rec: Recording) -> pd.DataFrame:
     """Per step of the native Clarabel path: wall time of ``solve_raw``, the reported
     ``solve_time``, and the timer tree's ``setup`` and ``solve`` (+ ``post-process``)."""
     p = rec.problem
-    backend = NativeCFTOC(CFTOC(p.model, p.u_basal, CFTOCConfig(solver="CLARABEL", path="native"), p.reference_offset))
+    backend = NativeCFTOC(
+        CFTOC(p.model, p.u_basal, CFTOCConfig(solver="CLARABEL", path="native"), p.reference_offset)
+    )
     solver = backend.adapter.s  # type: ignore[attr-defined]
     rows = []
     for k in range(len(rec)):
         raw = backend.solve_raw(rec.x0[k], rec.w[k])
         t = clarabel_timers(solver)
-        rows.append({"step": k, "wall_s": raw.wall_time_s, "reported_s": raw.solver_time_s, "setup_s": t.get("setup", np.nan),
-                     "solve_s": t.get("solve", np.nan), "post_s": t.get("post-process", np.nan)})  # fmt: skip
+        rows.append(
+            {
+                "step": k,
+                "wall_s": raw.wall_time_s,
+                "reported_s": raw.solver_time_s,
+                "setup_s": t.get("setup", np.nan),
+                "solve_s": t.get("solve", np.nan),
+                "post_s": t.get("post-process", np.nan),
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -149,33 +165,44 @@ def section(rec: Recording, daqp: pd.DataFrame, failing: dict[str, set[int]], cl
     def n(variant: str) -> int:
         return len(failing[variant])
 
-    return "\n".join([
-        "## Open findings", "", f"Measured on the {len(rec)} recorded steps of {rec.label}.", "",
-        "### DAQP through cvxpy at eps 1e-9: `user_limit`", "", markdown(daqp), "",
-        f"- the failing steps with the limit raised 10x are {'the same' if same else 'not the same'}"
-        f" {len(high)} steps, and they run to whatever limit is set: not an iteration budget;"
-        " no cycling flag (-2, cvxpy's `solver_error`) either",
-        f"- cause: settings. DAQP's own defaults are dual_tol {dflt['dual_tol']:g}, iter_limit"
-        f" {dflt['iter_limit']}: the high profile's dual_tol 1e-9 *loosens* the dual test (primal_tol 1e-9"
-        f" alone: {n('primal_tol 1e-9 only')} failing steps; dual_tol 1e-9 alone: {n('dual_tol 1e-9 only')})."
-        " cvxpy passes the bounds as general rows and, the Hessian being singular (the epigraph variable of"
-        " `rho |y_N|` has no curvature, so cvxpy's Cholesky test fails), turns on DAQP's proximal-point"
-        f" iterations with eps_prox 1e-5 (eps_prox 0 with that layout: {n('high, eps_prox 0 (cvxpy' + chr(39) + 's bound rows)')}"
-        " failing steps). With that proximal term and the looser dual tolerance the outer proximal loop stops"
-        " making progress on these steps and runs to the limit; a larger proximal weight (eps_prox 1e-3) with"
-        f" the same tolerances: {n('high, eps_prox 1e-3')} failing steps",
-        "- fix for the benchmark's DAQP high profile: set primal_tol 1e-9 only (DAQP's dual_tol default is"
-        " already tighter); the native path (simple bounds, no proximal term) is not affected", "",
-        "### Clarabel's `solve_time`", "",
-        f"- medians over the steps (us): wall of the call {med.wall_s:.0f}, reported `solve_time` {med.reported_s:.0f},"
-        f" timers `setup` {med.setup_s:.0f}, `solve` {med.solve_s:.0f}, `post-process` {med.post_s:.0f};"
-        f" reported > wall on {over:.0f} % of steps, the `solve` timer > wall on {above:.0f} %",
-        f"- reported = setup + solve + post-process to within {resid * 1e6:.1f} us on every step: it is the"
-        " timer tree's total. A re-solve of the persistent solver (`update` + `solve`) resets only the"
-        " `solve` timer: `setup` is the one-off construction (equilibration, KKT initialisation), and"
-        f" `post-process` accumulates over the solves ({post0:.1f} us after the first, {post1:.1f} us after"
-        f" the last). The right per-step solver time is the `solve` timer (`clarabel_timers`)", "",
-    ])  # fmt: skip
+    return "\n".join(
+        [
+            "## Open findings",
+            "",
+            f"Measured on the {len(rec)} recorded steps of {rec.label}.",
+            "",
+            "### DAQP through cvxpy at eps 1e-9: `user_limit`",
+            "",
+            markdown(daqp),
+            "",
+            f"- the failing steps with the limit raised 10x are {'the same' if same else 'not the same'}"
+            f" {len(high)} steps, and they run to whatever limit is set: not an iteration budget;"
+            " no cycling flag (-2, cvxpy's `solver_error`) either",
+            f"- cause: settings. DAQP's own defaults are dual_tol {dflt['dual_tol']:g}, iter_limit"
+            f" {dflt['iter_limit']}: the high profile's dual_tol 1e-9 *loosens* the dual test (primal_tol 1e-9"  # noqa: E501
+            f" alone: {n('primal_tol 1e-9 only')} failing steps; dual_tol 1e-9 alone: {n('dual_tol 1e-9 only')})."  # noqa: E501
+            " cvxpy passes the bounds as general rows and, the Hessian being singular (the epigraph variable of"  # noqa: E501
+            " `rho |y_N|` has no curvature, so cvxpy's Cholesky test fails), turns on DAQP's proximal-point"
+            f" iterations with eps_prox 1e-5 (eps_prox 0 with that layout: {n('high, eps_prox 0 (cvxpy' + chr(39) + 's bound rows)')}"  # noqa: E501
+            " failing steps). With that proximal term and the looser dual tolerance the outer proximal loop stops"  # noqa: E501
+            " making progress on these steps and runs to the limit; a larger proximal weight (eps_prox 1e-3) with"  # noqa: E501
+            f" the same tolerances: {n('high, eps_prox 1e-3')} failing steps",
+            "- fix for the benchmark's DAQP high profile: set primal_tol 1e-9 only (DAQP's dual_tol default is"  # noqa: E501
+            " already tighter); the native path (simple bounds, no proximal term) is not affected",
+            "",
+            "### Clarabel's `solve_time`",
+            "",
+            f"- medians over the steps (us): wall of the call {med.wall_s:.0f}, reported `solve_time` {med.reported_s:.0f},"  # noqa: E501
+            f" timers `setup` {med.setup_s:.0f}, `solve` {med.solve_s:.0f}, `post-process` {med.post_s:.0f};"
+            f" reported > wall on {over:.0f} % of steps, the `solve` timer > wall on {above:.0f} %",
+            f"- reported = setup + solve + post-process to within {resid * 1e6:.1f} us on every step: it is the"  # noqa: E501
+            " timer tree's total. A re-solve of the persistent solver (`update` + `solve`) resets only the"
+            " `solve` timer: `setup` is the one-off construction (equilibration, KKT initialisation), and"
+            f" `post-process` accumulates over the solves ({post0:.1f} us after the first, {post1:.1f} us after"  # noqa: E501
+            f" the last). The right per-step solver time is the `solve` timer (`clarabel_timers`)",
+            "",
+        ]
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

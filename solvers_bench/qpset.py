@@ -45,7 +45,12 @@ NAME = "gpmpc_closed_loop"
 SOLVERS = ("CLARABEL", "PIQP", "PROXQP", "OSQP", "DAQP")
 QUICK_RUNS = (("paper", "gp-mpc", 1, 1),)
 #: the solver benchmark's soft-terminal closed-loop runs
-FULL_RUNS = (("paper", "gp-mpc", 1, 7), ("paper", "mpc", 1, 7), ("random", "gp-mpc", 2, 7), ("random", "gp-mpc", 3, 7))
+FULL_RUNS = (
+    ("paper", "gp-mpc", 1, 7),
+    ("paper", "mpc", 1, 7),
+    ("random", "gp-mpc", 2, 7),
+    ("random", "gp-mpc", 3, 7),
+)
 #: qpbenchmark's validation tolerances per settings profile (absolute primal, dual residual, gap)
 HARNESS_TOL = {"default": 1.0, "low_accuracy": 1e-3, "mid_accuracy": 1e-6, "high_accuracy": 1e-9}
 RES_TOL = 1e-6  # the solver benchmark's scaled residual test
@@ -85,9 +90,19 @@ def problems(rec: Recording, qp: CompiledQP | None = None) -> list[dict[str, Any
     out = []
     for k in range(len(rec)):
         q, b, g = qp.vectors(np.r_[rec.x0[k], rec.w[k]])
-        out.append({"P": qp.P, "q": q, "G": qp.F if len(g) else None, "h": g if len(g) else None,
-                    "A": qp.A if len(b) else None, "b": b if len(b) else None, "lb": qp.lb, "ub": qp.ub,
-                    "name": f"{rec.label.replace('/', '_')}_{k:04d}"})  # fmt: skip
+        out.append(
+            {
+                "P": qp.P,
+                "q": q,
+                "G": qp.F if len(g) else None,
+                "h": g if len(g) else None,
+                "A": qp.A if len(b) else None,
+                "b": b if len(b) else None,
+                "lb": qp.lb,
+                "ub": qp.ub,
+                "name": f"{rec.label.replace('/', '_')}_{k:04d}",
+            }
+        )
     return out
 
 
@@ -125,18 +140,36 @@ def run_harness(out: Path, solvers: tuple[str, ...] = SOLVERS) -> pd.DataFrame:
 
 
 def _qpbenchmark(out: Path, csv: Path, command: str, *extra: str) -> None:
-    cmd = [sys.executable, "-m", "qpbenchmark.benchmark", str(out / f"{NAME}.py"), "--results-path", str(csv),
-           command, *extra, "--author", "gpmpc-study"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "qpbenchmark.benchmark",
+        str(out / f"{NAME}.py"),
+        "--results-path",
+        str(csv),
+        command,
+        *extra,
+        "--author",
+        "gpmpc-study",
+    ]
     proc = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"qpbenchmark {command} failed: {proc.stderr.strip().splitlines()[-1:]}")
 
 
-def _judge(qp: CompiledQP, q: np.ndarray, b: np.ndarray, g: np.ndarray, res: NativeResult) -> dict[str, float]:
+def _judge(
+    qp: CompiledQP, q: np.ndarray, b: np.ndarray, g: np.ndarray, res: NativeResult
+) -> dict[str, float]:
     prim, dual, gap = residuals(qp, q, b, g, res)
     obj = abs(float(res.x @ qp.P @ res.x / 2 + q @ res.x))
-    return {"prim": prim, "dual": dual, "gap": gap, "prim_s": prim / (1 + np.max(np.abs(g), initial=0.0)),
-            "dual_s": dual / (1 + np.max(np.abs(q))), "gap_s": gap / (1 + obj)}  # fmt: skip
+    return {
+        "prim": prim,
+        "dual": dual,
+        "gap": gap,
+        "prim_s": prim / (1 + np.max(np.abs(g), initial=0.0)),
+        "dual_s": dual / (1 + np.max(np.abs(q))),
+        "gap_s": gap / (1 + obj),
+    }
 
 
 def ours(recs: list[Recording], solvers: tuple[str, ...] = SOLVERS) -> pd.DataFrame:
@@ -147,9 +180,16 @@ def ours(recs: list[Recording], solvers: tuple[str, ...] = SOLVERS) -> pd.DataFr
         for solver in solvers:
             for profile in ("default", "high"):
                 st = dict(native_settings(profile))
-                cfg = rec.problem.cfg.__class__(**{**rec.problem.cfg.__dict__, "solver": solver,
-                                                   "solver_options": native_settings(profile)})  # fmt: skip
-                prob = rec.problem.__class__(rec.problem.model, rec.problem.u_basal, cfg, rec.problem.reference_offset)
+                cfg = rec.problem.cfg.__class__(
+                    **{
+                        **rec.problem.cfg.__dict__,
+                        "solver": solver,
+                        "solver_options": native_settings(profile),
+                    }
+                )
+                prob = rec.problem.__class__(
+                    rec.problem.model, rec.problem.u_basal, cfg, rec.problem.reference_offset
+                )
                 warm = NativeCFTOC(prob)
                 qp = warm.qp
                 for k in range(len(rec)):
@@ -157,15 +197,31 @@ def ours(recs: list[Recording], solvers: tuple[str, ...] = SOLVERS) -> pd.DataFr
                     q, b, g = qp.vectors(p)
                     sol = warm.solve(rec.x0[k], rec.w[k])
                     assert warm.last is not None
-                    rows.append({"solver": solver, "profile": profile, "mode": "warm", "wall_s": sol.wall_time_s,
-                                 "ok": sol.applied, **_judge(qp, q, b, g, warm.last)})  # fmt: skip
+                    rows.append(
+                        {
+                            "solver": solver,
+                            "profile": profile,
+                            "mode": "warm",
+                            "wall_s": sol.wall_time_s,
+                            "ok": sol.applied,
+                            **_judge(qp, q, b, g, warm.last),
+                        }
+                    )
                     t0 = time.perf_counter()
                     ad = ADAPTERS[solver]()
                     ad.setup(qp, st)
                     res = ad.solve(q, b, g, None)
                     wall = time.perf_counter() - t0
-                    rows.append({"solver": solver, "profile": profile, "mode": "cold", "wall_s": wall, "ok": res.ok,
-                                 **_judge(qp, q, b, g, res)})  # fmt: skip
+                    rows.append(
+                        {
+                            "solver": solver,
+                            "profile": profile,
+                            "mode": "cold",
+                            "wall_s": wall,
+                            "ok": res.ok,
+                            **_judge(qp, q, b, g, res),
+                        }
+                    )
     return pd.DataFrame(rows)
 
 
@@ -182,12 +238,18 @@ def side_by_side(mine: pd.DataFrame, harness: pd.DataFrame) -> pd.DataFrame:
             m = g[g["mode"] == mode]
             scaled = m.ok & (m.prim_s <= RES_TOL) & (m.dual_s <= RES_TOL) & (m.gap_s <= RES_TOL)
             absolute = m.ok & (m.prim < tol) & (m.dual < tol) & (m.gap < tol)
-            row |= {f"ours_{mode}_median_us": m.wall_s.median() * 1e6, f"ours_{mode}_ok_scaled_pct": scaled.mean() * 100,
-                    f"ours_{mode}_ok_abs_pct": absolute.mean() * 100}  # fmt: skip
-        h = harness[(harness.solver == solver.lower()) & (harness.settings == hs)]
+            row |= {
+                f"ours_{mode}_median_us": m.wall_s.median() * 1e6,
+                f"ours_{mode}_ok_scaled_pct": scaled.mean() * 100,
+                f"ours_{mode}_ok_abs_pct": absolute.mean() * 100,
+            }
+        h = harness[(harness.solver == str(solver).lower()) & (harness.settings == hs)]
         ok = h.found & (h.primal_residual < tol) & (h.dual_residual < tol) & (h.duality_gap < tol)
-        row |= {"harness_median_us": h.runtime.median() * 1e6, "harness_ok_pct": ok.mean() * 100 if len(h) else np.nan,
-                "harness_found_pct": h.found.mean() * 100 if len(h) else np.nan}  # fmt: skip
+        row |= {
+            "harness_median_us": h.runtime.median() * 1e6,
+            "harness_ok_pct": ok.mean() * 100 if len(h) else np.nan,
+            "harness_found_pct": h.found.mean() * 100 if len(h) else np.nan,
+        }
         out.append(row)
     return pd.DataFrame(out)
 
@@ -218,19 +280,26 @@ How to read the two tables (same QPs, same solvers):
 def report(out: Path, count: int, recs: list[Recording], table: pd.DataFrame, quick: bool) -> str:
     """``out/REPORT.md``: the set, how to rerun it, and the side-by-side table."""
     fmt = table.round(1)
-    text = "\n".join([
-        "# The closed-loop CFTOC QPs as a qpbenchmark test set", "",
-        f"- {count} problems ({', '.join(f'{r.label}: {len(r)}' for r in recs)}), 31 variables each;"
-        f" {'quick set (1 day)' if quick else 'every step of the solver benchmark soft-terminal runs'}",
-        f"- files: `{NAME}.parquet` (qpbenchmark `ProblemList`), `{NAME}.py` (its `ParquetTestSet`),"
-        f" `results/{NAME}.csv` and `results/{NAME}.md` (qpbenchmark's own results and report; per solver in `results/<solver>/`)",
-        f"- rerun the harness: `qpbenchmark {out}/{NAME}.py --results-path {out}/results/{NAME}.csv run"
-        " --author you` (add `--rerun` to replace the results); regenerate: `make qpset`",
-        "- timings provisional (shared machine); `ours`: native fast path on the same QPs,"
-        " `warm` as in the loop, `cold` a fresh adapter per problem (setup included)", "",
-        "## Side by side (median time per problem in us; success in %)", "",
-        markdown(fmt), "", EXPLANATION,
-    ])  # fmt: skip
+    text = "\n".join(
+        [
+            "# The closed-loop CFTOC QPs as a qpbenchmark test set",
+            "",
+            f"- {count} problems ({', '.join(f'{r.label}: {len(r)}' for r in recs)}), 31 variables each;"
+            f" {'quick set (1 day)' if quick else 'every step of the solver benchmark soft-terminal runs'}",
+            f"- files: `{NAME}.parquet` (qpbenchmark `ProblemList`), `{NAME}.py` (its `ParquetTestSet`),"
+            f" `results/{NAME}.csv` and `results/{NAME}.md` (qpbenchmark's own results and report; per solver in `results/<solver>/`)",  # noqa: E501
+            f"- rerun the harness: `qpbenchmark {out}/{NAME}.py --results-path {out}/results/{NAME}.csv run"
+            " --author you` (add `--rerun` to replace the results); regenerate: `make qpset`",
+            "- timings provisional (shared machine); `ours`: native fast path on the same QPs,"
+            " `warm` as in the loop, `cold` a fresh adapter per problem (setup included)",
+            "",
+            "## Side by side (median time per problem in us; success in %)",
+            "",
+            markdown(fmt),
+            "",
+            EXPLANATION,
+        ]
+    )
     write_text(text, out / "REPORT.md")
     return text
 

@@ -97,5 +97,11 @@ def record(scenario: str = "paper", controller: str = "gp-mpc", seed: int = 1, d
         warnings.simplefilter("ignore")
         res = run_closed_loop(cfg, wrap_cftoc=wrap)
     rec = holder[0]
-    return Recording(f"{scenario}/{controller}/s{seed}", rec.problem, np.array(rec.x0), np.array(rec.w),
-                     np.array(rec.u), res)  # fmt: skip
+    return Recording(
+        f"{scenario}/{controller}/s{seed}",
+        rec.problem,
+        np.array(rec.x0),
+        np.array(rec.w),
+        np.array(rec.u),
+        res,
+    )

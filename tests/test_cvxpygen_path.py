@@ -43,7 +43,9 @@ def test_key_follows_the_problem_constants(rec: Recording) -> None:
     assert problem_key(same) == problem_key(p)
     assert problem_key(other) != problem_key(p)
     # the solver is not a constant of the generated code
-    assert problem_key(CFTOC(p.model, p.u_basal, replace(p.cfg, solver="OSQP"), p.reference_offset)) == problem_key(p)
+    assert problem_key(
+        CFTOC(p.model, p.u_basal, replace(p.cfg, solver="OSQP"), p.reference_offset)
+    ) == problem_key(p)
 
 
 def test_generated_osqp_matches_the_reference(rec: Recording, root: Path) -> None:
@@ -63,7 +65,9 @@ def test_generated_osqp_matches_the_reference(rec: Recording, root: Path) -> Non
 def test_generated_osqp_runs_the_closed_loop(rec: Recording, root: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = run_closed_loop(loop_config("paper", "gp-mpc", 1, 1), wrap_cftoc=wrap_generated("OSQP", "high", root))
+        res = run_closed_loop(
+            loop_config("paper", "gp-mpc", 1, 1), wrap_cftoc=wrap_generated("OSQP", "high", root)
+        )
     ticks = res.trace[res.trace.solver_status.notna() & (res.trace.solver_status != "")]
     assert (ticks.command_source == "cftoc").mean() > 0.99
     # same insulin as the reference run to within the solvers' accuracy
@@ -71,10 +75,12 @@ def test_generated_osqp_runs_the_closed_loop(rec: Recording, root: Path) -> None
 
 
 def test_build_failure_reason_names_the_cause() -> None:
-    log = "\n".join([
-        "  Building wheel for cpg_module (pyproject.toml): finished with status 'error'",
-        "  error: subprocess-exited-with-error",
-        '      CMake Error at c/solver_code/CMakeLists.txt:33 (find_package):',
-        '        Could not find a package configuration file provided by "Eigen3" with any',
-    ])  # fmt: skip
+    log = "\n".join(
+        [
+            "  Building wheel for cpg_module (pyproject.toml): finished with status 'error'",
+            "  error: subprocess-exited-with-error",
+            "      CMake Error at c/solver_code/CMakeLists.txt:33 (find_package):",
+            '        Could not find a package configuration file provided by "Eigen3" with any',
+        ]
+    )
     assert "Eigen3" in _reason(log)

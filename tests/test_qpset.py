@@ -32,7 +32,9 @@ def test_exported_problems_give_the_loops_plans(rec: Recording) -> None:
     ui = compile_qp(rec.problem).u_index
     for k in (0, 50, 150, 287):
         d = {key: v for key, v in pbs[k].items() if key != "name"}
-        sol = qpsolvers.solve_problem(qpsolvers.Problem(**d), solver="clarabel", tol_gap_abs=1e-10, tol_gap_rel=1e-10)
+        sol = qpsolvers.solve_problem(
+            qpsolvers.Problem(**d), solver="clarabel", tol_gap_abs=1e-10, tol_gap_rel=1e-10
+        )
         assert sol.found
         assert np.max(np.abs(sol.x[ui] - rec.u_ref[k])) < 1e-4
 
@@ -54,16 +56,39 @@ def test_test_set_loads_through_qpbenchmarks_loader(rec: Recording, tmp_path: Pa
 def test_side_by_side_uses_the_matching_profile() -> None:
     import pandas as pd
 
-    mine = pd.DataFrame([
-        {"solver": "OSQP", "profile": p, "mode": m, "wall_s": 1e-4, "ok": True, "prim": 1e-7, "dual": 1e-7, "gap": 1e-7,
-         "prim_s": 1e-9, "dual_s": 1e-9, "gap_s": 1e-9}
-        for p in ("default", "high") for m in ("warm", "cold")
-    ])  # fmt: skip
-    harness = pd.DataFrame([
-        {"solver": "osqp", "settings": s, "runtime": r, "found": True, "primal_residual": 1e-7, "dual_residual": 1e-7,
-         "duality_gap": 1e-7}
-        for s, r in (("default", 2e-3), ("high_accuracy", 5e-3))
-    ])  # fmt: skip
+    mine = pd.DataFrame(
+        [
+            {
+                "solver": "OSQP",
+                "profile": p,
+                "mode": m,
+                "wall_s": 1e-4,
+                "ok": True,
+                "prim": 1e-7,
+                "dual": 1e-7,
+                "gap": 1e-7,
+                "prim_s": 1e-9,
+                "dual_s": 1e-9,
+                "gap_s": 1e-9,
+            }
+            for p in ("default", "high")
+            for m in ("warm", "cold")
+        ]
+    )
+    harness = pd.DataFrame(
+        [
+            {
+                "solver": "osqp",
+                "settings": s,
+                "runtime": r,
+                "found": True,
+                "primal_residual": 1e-7,
+                "dual_residual": 1e-7,
+                "duality_gap": 1e-7,
+            }
+            for s, r in (("default", 2e-3), ("high_accuracy", 5e-3))
+        ]
+    )
     t = side_by_side(mine, harness).set_index("profile")
     # absolute 1e-7 passes qpbenchmark's default tolerance (1) but not its high-accuracy one (1e-9)
     assert t.loc["default / default", "harness_ok_pct"] == 100.0
