@@ -129,8 +129,8 @@ def collect(
             rows.append(
                 {
                     "solver": solver,
-                    "note": "builds, but the generated solver crashed the process "
-                    "(segmentation fault) in its first solve, also through cvxpygen's own solve(method='CPG')",  # noqa: E501
+                    "note": "builds, but its worker process died while solving: "
+                    "the generated solver crashed it",
                 }
             )
     return pd.DataFrame(rows)
@@ -193,7 +193,7 @@ def section(table: pd.DataFrame, quick: bool) -> str:
             " against the high-accuracy reference run (native Clarabel, eps 1e-9); `first_divergent_minute` -1: same insulin",  # noqa: E501
             "- solver time: the module's own `cpg_info.time` (parameter map + data update + solve, timed in C++)",  # noqa: E501
             "",
-            markdown(fmt) if len(fmt) else "no generator available",
+            markdown(fmt.astype(object).where(fmt.notna(), "")) if len(fmt) else "no generator available",
             "",
         ]
     )

@@ -125,6 +125,32 @@ def _load(code_dir: Path) -> ModuleType | None:
     return module
 
 
+#: what a build failure's log means, where the cause is known: (solver, text in the log, one line)
+KNOWN_CAUSES = (
+    (
+        "CLARABEL",
+        "Eigen3",
+        "Clarabel's generated C++ needs Eigen3 (CMake `find_package(Eigen3)`: no PyPI"
+        " package provides it) and builds the Clarabel Rust crate with `cargo build` and `cargo install"
+        " cbindgen`, which fetch from crates.io, not one of the registries reachable here",
+    ),
+    (
+        "PDAQP",
+        "urlopen",
+        "PDAQP computes the explicit solution through juliacall, which downloads Julia and"
+        " its packages at first use (juliapkg); only the package registries are reachable here",
+    ),
+)
+
+
+def explain(solver: str, log: str) -> str:
+    """The known cause of a failed build, else the first log line that names one."""
+    for name, marker, why in KNOWN_CAUSES:
+        if name == solver and marker in log:
+            return why
+    return _reason(log)
+
+
 def _reason(log: str) -> str:
     """The first line of a failed build's log that names the cause."""
     lines = [ln.strip() for ln in log.splitlines() if ln.strip()]
@@ -182,13 +208,12 @@ def build(problem: CFTOC, solver: str, root: Path = BUILD_ROOT) -> Build:
                 prefix=f"{solver.lower()}_{problem_key(problem)}",
                 wrapper=False,
             )
-    except Exception as exc:
-        return Build(
-            solver, code_dir, None, f"code generation failed: {type(exc).__name__}: {exc}"[:240], 0.0
-        )
+    except Exception as exc:  # any generator failure is a finding, reported in one line
+        why = explain(solver, f"{type(exc).__name__}: {exc}")
+        return Build(solver, code_dir, None, f"code generation failed: {why}"[:400], 0.0)
     ok, log = _compile(code_dir)
     module = _load(code_dir) if ok else None
-    reason = "" if module is not None else _reason(log)
+    reason = "" if module is not None else explain(solver, log)
     return Build(solver, code_dir, module, reason, time.perf_counter() - t0)
 
 
