@@ -34,8 +34,10 @@ from solvers_bench.cvxpygen_path import (
     BUILD_ROOT,
     GENERATORS,
     PROFILES,
+    CPGMethodCFTOC,
     GeneratedCFTOC,
     build,
+    built_in_place,
     replay,
     toolchain,
     wrap_generated,
@@ -94,6 +96,25 @@ def _loop(
     return rows, {"max_metric_diff": diff, "first_divergent_minute": int(div[0]) if len(div) else -1}
 
 
+def _cpg_job(job: tuple[str, tuple[Run, ...], str]) -> list[dict[str, Any]]:
+    """The recorded steps through ``Problem.solve(method='CPG')`` (its own process: see
+    :class:`CPGMethodCFTOC`); no rows if the build is not under the working directory."""
+    solver, runs, root_s = job
+    out: list[dict[str, Any]] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for run in runs:
+            rec = record(*run)
+            built = built_in_place(rec.problem, solver, Path(root_s))
+            if built is None or built.code_dir.is_absolute():
+                return out
+            for profile in PROFILES:
+                keys = {"solver": solver, "profile": profile, "run": rec.label, "build_s": built.build_s}
+                steps = replay(CPGMethodCFTOC(rec.problem, built, profile), rec.x0, rec.w, rec.u_ref)
+                out += [{**keys, "mode": "replay, solve(method='CPG')", **s} for s in steps]
+    return out
+
+
 def _solver_job(job: tuple[str, tuple[Run, ...], str]) -> list[dict[str, Any]]:
     """All rows of one generator (one process): build, then replay and loop for each run/profile."""
     solver, runs, root_s = job
@@ -125,6 +146,9 @@ def collect(
         try:
             with ProcessPoolExecutor(1, mp_context=ctx) as pool:
                 rows += pool.submit(_solver_job, (solver, runs, str(root))).result()
+            if any(r.get("solver") == solver and "mode" in r for r in rows):
+                with ProcessPoolExecutor(1, mp_context=ctx) as pool:
+                    rows += pool.submit(_cpg_job, (solver, runs, str(root))).result()
         except BrokenProcessPool:
             rows.append(
                 {
@@ -188,7 +212,9 @@ def section(table: pd.DataFrame, quick: bool) -> str:
             "",
             f"- runs: {', '.join(f'{s}/{c}/s{seed} ({d} d)' for s, c, seed, d in runs)}; code generated from the"  # noqa: E501
             " CFTOC's cvxpy problem and compiled into `build/cvxpygen/` by this run; called through the compiled module",  # noqa: E501
-            "- `replay`: the reference run's recorded steps in order; `loop`: the closed loop with the generated solver",  # noqa: E501
+            "- `replay`: the reference run's recorded steps in order, through the compiled module;"
+            " `replay, solve(method='CPG')`: the same through cvxpygen's documented cvxpy call;"
+            " `loop`: the closed loop with the generated solver (compiled module)",
             f"- success: status optimal and |u - u_ref| <= {U_TOL:g} mU/min (as the cvxpy rows); clinical columns"  # noqa: E501
             " against the high-accuracy reference run (native Clarabel, eps 1e-9); `first_divergent_minute` -1: same insulin",  # noqa: E501
             "- solver time: the module's own `cpg_info.time` (parameter map + data update + solve, timed in C++)",  # noqa: E501

@@ -187,6 +187,13 @@ def _compile(code_dir: Path) -> tuple[bool, str]:
     return proc.returncode == 0, log
 
 
+def built_in_place(problem: CFTOC, solver: str, root: Path = BUILD_ROOT) -> Build | None:
+    """The build of ``solver`` for ``problem`` if it is there, without importing its module (for
+    :class:`CPGMethodCFTOC`, which imports it its own way); None if it is not built."""
+    code_dir = root / f"{solver.lower()}_{problem_key(problem)}"
+    return Build(solver, code_dir, None, "", 0.0) if list(code_dir.glob("cpg_module*.so")) else None
+
+
 def build(problem: CFTOC, solver: str, root: Path = BUILD_ROOT) -> Build:
     """Generate and compile the ``solver`` code for ``problem`` into ``root/<solver>_<key>``,
     or reuse that build if it is there (same key: same problem constants and cvxpygen version)."""
@@ -266,6 +273,57 @@ class GeneratedCFTOC:
         ok = _solved(self.solver, info.status)
         status = "optimal" if ok else f"cvxpygen {self.solver}: {info.status}"
         return RawSolve(u, ok, status, wall, float(info.time), int(info.iter))
+
+    def solve(self, x0: Array, w: Array) -> CFTOCSolution:
+        """Solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,)."""
+        return checked(self.solve_raw(x0, w), self.problem.cfg.N)
+
+
+class CPGMethodCFTOC:
+    """The same generated solver through cvxpygen's documented Python use: the generated
+    ``cpg_solve`` registered with the cvxpy problem and called as ``Problem.solve(method='CPG')``,
+    which adds cvxpy's parameter reads and solution bookkeeping to the module call.
+
+    Its ``cpg_solver.py`` imports the module by the code directory's dotted path, so the build must
+    sit under the working directory (the default ``build/cvxpygen``), and it cannot share a process
+    with :class:`GeneratedCFTOC` (pybind11 refuses to register the module's types twice).
+    """
+
+    def __init__(self, problem: CFTOC, built: Build, profile: str = "default") -> None:
+        if not list(built.code_dir.glob("cpg_module*")):
+            raise RuntimeError(f"{built.solver} is not built in {built.code_dir}")
+        if built.code_dir.is_absolute():
+            raise RuntimeError("solve(method='CPG') needs the build under the working directory")
+        if str(Path.cwd()) not in sys.path:
+            sys.path.insert(0, str(Path.cwd()))
+        module = importlib.import_module(".".join(built.code_dir.parts) + ".cpg_solver")
+        self.problem = problem
+        self.solver = built.solver
+        problem.problem.register_solve("CPG", module.cpg_solve)
+        self._kwargs = dict(SETTINGS[built.solver].get(profile, ()))
+
+    @property
+    def cfg(self) -> CFTOCConfig:
+        """The problem's settings."""
+        return self.problem.cfg
+
+    def solve_raw(self, x0: Array, w: Array) -> RawSolve:
+        """One ``Problem.solve(method='CPG')`` for state ``x0`` (12,) and prediction ``w`` (N,)."""
+        t0 = time.perf_counter()
+        self.problem.x0.value = np.asarray(x0, dtype=float)
+        self.problem.w.value = np.asarray(w, dtype=float)
+        self.problem.problem.solve(method="CPG", **self._kwargs)
+        u = self.problem.u.value
+        wall = time.perf_counter() - t0
+        status = str(self.problem.problem.status)
+        # QOCO's status reaches cvxpy as "<code> (for description visit ...)"
+        ok = _solved(self.solver, status.split(" ", 1)[0] if self.solver == "QOCO" else status)
+        stats = self.problem.problem.solver_stats
+        extra = stats.extra_stats or {}
+        iters = -1 if stats.num_iters is None else int(stats.num_iters)
+        plan = None if u is None else np.asarray(u, dtype=float)
+        label = "optimal" if ok else f"cvxpygen {self.solver}: {status}"
+        return RawSolve(plan, ok, label, wall, float(extra.get("time", math.nan)), iters)
 
     def solve(self, x0: Array, w: Array) -> CFTOCSolution:
         """Solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,)."""
