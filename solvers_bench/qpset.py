@@ -263,17 +263,19 @@ How to read the two tables (same QPs, same solvers):
   problem is a new solver object, set up and solved cold. `ours_cold` sets our adapter up afresh
   per problem and so isolates what warm start plus reuse buy.
 - **Cold start through the harness** (`ours_cold` vs `harness`): both set up per problem; the
-  harness adds qpsolvers' conversion of the problem to each solver's API (dense/sparse copies,
-  bound stacking) to the time, and passes qpsolvers' defaults, not our adapters' (e.g. the native
-  ProxQP default sets eps_abs 1e-8; OSQP through qpsolvers runs without polishing).
+  harness adds qpsolvers' conversion of the problem to each solver's API (sparse copies, bounds
+  stacked as rows) to the time, and its settings differ from our adapters': its `default` profile
+  passes each solver's own defaults (OSQP then does not polish; our OSQP adapter polishes, our
+  ProxQP adapter sets eps_abs 1e-8), its `high_accuracy` sets eps_abs 1e-9 with eps_rel 0 (ours:
+  eps_abs = eps_rel = 1e-9).
 - **Accuracy profile** (`ok_scaled` vs `ok_abs`): our success test scales the residuals by the data
-  (`|r| / (1 + |data|)`, 1e-6), qpbenchmark's uses absolute residuals against its profile's
-  tolerance (1 for `default`, 1e-9 for `high_accuracy`). With the exact-penalty weight 1e5 in the
-  cost, the dual residual and the gap are of the order of 1e5 x machine precision x condition
-  number at best, so an absolute 1e-9 is out of reach for most solvers even at a point our scaled
-  test accepts: `ours_*_ok_abs_pct` applies qpbenchmark's test to our own points, so the
-  difference between `harness_ok_pct` and `ours_cold_ok_scaled_pct` is split into the criterion
-  (same points, two tests) and the settings (same test, two runs).
+  (`|r| / (1 + |data|) <= 1e-6`), qpbenchmark's compares absolute residuals with its profile's
+  tolerance (1 for `default`, 1e-9 for `high_accuracy`). The objective is of order 1e5 here (the
+  exact-penalty weight), so a relative stopping test (ours: eps_rel 1e-9) leaves absolute gaps and
+  dual residuals far above 1e-9, while `high_accuracy`'s eps_rel 0 makes the solvers iterate to an
+  absolute 1e-9 where they can. `ours_*_ok_abs_pct` applies qpbenchmark's test to our own points:
+  its difference to `ours_*_ok_scaled_pct` is the criterion (same points, two tests), its
+  difference to `harness_ok_pct` the settings and the cold start (same test, two runs).
 """
 
 
