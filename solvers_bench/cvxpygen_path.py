@@ -55,7 +55,8 @@ BUILD_ROOT = Path("build/cvxpygen")
 
 def _solved(solver: str, status: Any) -> bool:
     """The generated solver's own success flag: OSQP's status text, QOCO's ``QOCO_SOLVED`` (1),
-    Clarabel's ``Solved`` (0 in its C enum order after ``Unsolved``... read as text when it is)."""
+    Clarabel's ``Solved`` as text or as its C enum code (1: ``ClarabelSolved`` follows
+    ``ClarabelUnsolved`` = 0)."""
     if solver == "OSQP":
         return str(status) == "solved"
     if solver == "QOCO":
