@@ -310,10 +310,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one day of `paper` GP-MPC (288 QPs)")
     ap.add_argument("--out", type=Path, default=Path("build/qpset"))
+    ap.add_argument(
+        "--days", type=int, default=None, help="days of each full run (default: the benchmark's 7)"
+    )
     args = ap.parse_args(argv)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        recs = [record(*run) for run in (QUICK_RUNS if args.quick else FULL_RUNS)]
+        runs = QUICK_RUNS if args.quick else FULL_RUNS
+        if args.days is not None:
+            runs = tuple((sc, c, seed, args.days) for sc, c, seed, _ in runs)
+        recs = [record(*run) for run in runs]
         count = export(recs, args.out)
         harness = run_harness(args.out)
         mine = ours(recs)
