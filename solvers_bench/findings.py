@@ -37,6 +37,7 @@ import pandas as pd
 from solvers_bench.profiles import cvxpy_options
 from solvers_bench.recorded import Recording, record
 from study.common.atomic import write_csv, write_text
+from study.common.errors import InputError
 from study.common.report import markdown
 from study.control.cftoc import CFTOC, CFTOCConfig
 from study.control.native import NativeCFTOC
@@ -214,7 +215,11 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rec = record("paper", "gp-mpc", 1, args.days)
+        try:
+            rec = record("paper", "gp-mpc", 1, args.days)
+        except InputError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         daqp, failing = daqp_variants(rec)
         clar = clarabel_timing(rec)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -38,6 +38,7 @@ import pandas as pd
 from solvers_bench.profiles import native_settings
 from solvers_bench.recorded import Recording, record
 from study.common.atomic import write_csv, write_text
+from study.common.errors import InputError
 from study.common.report import markdown
 from study.control.native import ADAPTERS, CompiledQP, NativeCFTOC, NativeResult, compile_qp, residuals
 
@@ -316,10 +317,14 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        runs = QUICK_RUNS if args.quick else FULL_RUNS
+        runs: tuple[tuple[str, str, int, int], ...] = QUICK_RUNS if args.quick else FULL_RUNS
         if args.days is not None:
             runs = tuple((sc, c, seed, args.days) for sc, c, seed, _ in runs)
-        recs = [record(*run) for run in runs]
+        try:
+            recs = [record(*run) for run in runs]
+        except InputError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         count = export(recs, args.out)
         harness = run_harness(args.out)
         mine = ours(recs)
