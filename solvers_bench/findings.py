@@ -143,7 +143,7 @@ def clarabel_timing(rec: Recording) -> pd.DataFrame:
             {
                 "step": k,
                 "wall_s": raw.wall_time_s,
-                "reported_s": raw.solver_time_s,
+                "reported_s": backend.adapter.reported_solve_time_s,  # type: ignore[attr-defined]
                 "setup_s": t.get("setup", np.nan),
                 "solve_s": t.get("solve", np.nan),
                 "post_s": t.get("post-process", np.nan),

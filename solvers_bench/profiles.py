@@ -38,7 +38,10 @@ _CVXPY_HIGH: dict[str, tuple[tuple[str, object], ...]] = {
         ("eps_duality_gap_rel", EPS_HIGH),
     ),
     "OSQP": (("eps_abs", EPS_HIGH), ("eps_rel", EPS_HIGH), ("max_iter", 200_000), ("polish", True)),
-    "DAQP": (("primal_tol", EPS_HIGH), ("dual_tol", EPS_HIGH)),
+    # primal only: DAQP's dual tolerance defaults to 1e-12, so 1e-9 would loosen it, and with the
+    # proximal term cvxpy switches on for this QP (its penalty slack has no curvature) a looser
+    # dual tolerance ended 6 of 288 steps with user_limit (the findings in the benchmark report)
+    "DAQP": (("primal_tol", EPS_HIGH),),
 }
 
 

@@ -359,12 +359,18 @@ class PIQPAdapter(NativeAdapter):
 
 
 class ClarabelAdapter(NativeAdapter):
-    """Clarabel in conic form: ``[A; F] x + s = [b; g]`` with ``s`` in zero x nonnegative cones."""
+    """Clarabel in conic form: ``[A; F] x + s = [b; g]`` with ``s`` in zero x nonnegative cones.
+
+    Its own time is the ``solve()`` call timed here: Clarabel's ``solve_time`` is the total of its
+    internal timers (set-up once, this solve, and a post-processing timer that grows over re-solves
+    of a persistent solver), so it exceeds the wall time of the call.
+    """
 
     name = "CLARABEL"
 
     def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
         """Set the solver up once for ``qp`` with the generic ``settings``."""
+        self.reported_solve_time_s = math.nan
         import clarabel
 
         self._clarabel = clarabel
@@ -388,12 +394,15 @@ class ClarabelAdapter(NativeAdapter):
         buf[: self._p] = b
         buf[self._p : self._p + len(g)] = g
         self.s.update(q=q, b=buf)
+        t0 = time.perf_counter()
         r = self.s.solve()
+        solve_s = time.perf_counter() - t0
+        self.reported_solve_time_s = float(r.solve_time)  # Clarabel's own figure, for the report
         ok = str(r.status) == "Solved"
         z = np.asarray(r.z)
         x = np.asarray(r.x)
         return NativeResult(
-            x, z[: self._p], (z[self._p :],), ok, str(r.status), float(r.solve_time), int(r.iterations)
+            x, z[: self._p], (z[self._p :],), ok, str(r.status), solve_s, int(r.iterations)
         )
 
 
@@ -465,8 +474,8 @@ class DAQPAdapter(NativeAdapter):
         if "eps_abs" in settings:
             self.s.settings = {
                 **self.s.settings,
+                # primal only: DAQP's dual tolerance (1e-12 by default) is tighter than any eps asked
                 "primal_tol": settings["eps_abs"],
-                "dual_tol": settings["eps_abs"],
             }
         self._up, self._lo = np.isfinite(qp.ub), np.isfinite(qp.lb)
 
