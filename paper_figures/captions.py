@@ -94,12 +94,6 @@ _ALL = (
         "The ambulatory glucose profile of each controller over the 30 patients: median and 25-75 % and"
         " 5-95 % bands of BG by time of day.",
     ),
-    Caption(
-        "ecdf",
-        None,
-        "The ECDF of the per-step wall time of the solve call inside the closed loop, one panel per QP"
-        " solver, the cvxpy and native paths by colour and the setting profiles by line style.",
-    ),
 )
 CAPTIONS: dict[str, Caption] = {c.figure: c for c in _ALL}
 

@@ -19,6 +19,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from scipy.stats import wilcoxon
 
+from paper_figures.captions import caption
 from paper_figures.cli import parse_args, run_main
 from study.common.atomic import write_text
 from study.common.errors import InputError
@@ -300,7 +301,8 @@ def main(argv: list[str] | None = None) -> int:
         f" {(child / model_gain).min():.1f}-{(child / model_gain).max():.1f} times the model's: the same insulin lowers their"
         " glucose far more than the controller predicts.", "",
         "## Per patient", "", markdown(per), "",
-        "## Figures", "", "![](agp.png)", "", "![](cvga.png)", "", markdown(zone_counts), "", "![](paired.png)", "",
+        "## Figures", "", "![](agp.png)", "", caption("agp"), "", "![](cvga.png)", "", caption("cvga"), "",
+        markdown(zone_counts), "", "![](paired.png)", "", caption("paired"), "",
     ]  # fmt: skip
     write_text("\n".join(lines), args.out / "REPORT.md")
     print(f"wrote {args.out}/REPORT.md")

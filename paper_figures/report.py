@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import pandas as pd
 
+from paper_figures.captions import caption
 from paper_figures.cli import parse_args, run_main
 from paper_figures.paths import BUILD, run_dir
 from paper_figures.plotting import Run, load_run
@@ -21,6 +22,11 @@ from study.control.lunze import discretise
 from study.experiments.claims import CLAIMS
 from study.experiments.paper import RUNS
 from study.patient.gain import insulin_gain
+
+
+def _figure(name: str) -> list[str]:
+    """An image of the report with its caption: what the paper's figure shows and what ours shows."""
+    return [f"![]({name}.png)", "", caption(name)]
 
 
 def _claims(mpc: Run, gp: Run) -> list[tuple[str, bool, str]]:
@@ -52,7 +58,7 @@ def _intro(mpc: Run, gp: Run) -> list[str]:
         "",
         "## Fig. 1: block diagram",
         "",
-        "![](fig1_block_diagram.png)",
+        *_figure("fig1_block_diagram"),
         "",
         "Drawn by code from the blocks of `study/` (one module per block). The paper's figure is missing"
         " from its source, so this follows its text: UKF -> training data -> GP -> MPC.",
@@ -100,7 +106,7 @@ def _differences() -> list[str]:
         "",
         "## Fig. 2: training data, GP prediction and k_IS",
         "",
-        "![](fig2_training_data.png)",
+        *_figure("fig2_training_data"),
         "",
     ]
     return lines
@@ -122,9 +128,9 @@ def _training(gp: Run) -> list[str]:
         "",
         "## Fig. 3 and 4: announced meals, 7 days and day 5",
         "",
-        "![](fig3_announced.png)",
+        *_figure("fig3_announced"),
         "",
-        "![](fig4_announced_closeup.png)",
+        *_figure("fig4_announced_closeup"),
         "",
         "As in the paper, GP-MPC gives less insulin in the evening and at night, which removes the night-time"
         " drops of MPC; its glucose before breakfast is closer to the reference. Unlike the paper's, our"
@@ -133,9 +139,9 @@ def _training(gp: Run) -> list[str]:
         "",
         "## Fig. 5 and 6: unannounced 60 g breakfast on day 3",
         "",
-        "![](fig5_unannounced.png)",
+        *_figure("fig5_unannounced"),
         "",
-        "![](fig6_unannounced_closeup.png)",
+        *_figure("fig6_unannounced_closeup"),
         "",
     ]
     return lines

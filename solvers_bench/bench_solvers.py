@@ -308,7 +308,10 @@ def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> s
         "- times: wall time of the whole solve call (cvxpy: `Problem.solve`; native: parameter map + update + solve);"
         " solver time as the solver reports it (ProxQP and PIQP with their timings switched on)", "",
         "## Per-step time and accuracy", "", markdown(fmt), "",
-        "![](ecdf.png)", "", "## Failures by kind", "",
+        "![](ecdf.png)", "",
+        "*Ours:* the ECDF of the per-step wall time of the solve call inside the closed loop, one panel per"
+        " QP solver, the cvxpy and native paths by colour and the setting profiles by line style.", "",
+        "## Failures by kind", "",
         markdown(fails) if len(fails) else "none", "",
         "## Did the solver change the clinical outcome? (against CLARABEL, cvxpy, high accuracy)", "",
         markdown(clin_df.round(4)) if len(clin_df) else "n/a", "",

@@ -197,7 +197,7 @@ def test_captions_cover_every_figure() -> None:
         text = caption(name)
         assert text.startswith("*Paper:* ") and " *Ours:* " in text
         assert CAPTIONS[name].paper is not None
-    for name in ("cvga", "paired", "ecdf"):
+    for name in ("cvga", "paired", "agp"):
         assert "The paper has no such figure." in caption(name)
     with pytest.raises(InputError, match="figure"):
         caption("fig9")
