@@ -1,0 +1,220 @@
+"""Grey-box fit of the Lunze structure (paper eq. 9) to a patient's input-output data.
+
+Model, as the controller uses it (``study.control.lunze``): deviations from the basal state,
+``x1 = BG - Gb`` (mg/dl), insulin ``u`` above basal (mU/min) held over each 5-min tick, a meal of
+``G`` g an impulse ``meal_scale * G`` into ``x12``, a bolus of ``U`` units an impulse
+``B * 1000 U``; zero-order-hold discretisation (``expm``) at 5 min.
+
+Parametrisation (every parameter is a log-multiplier ``s`` of the printed value, so the start
+``s = 0`` is the printed model and the ridge term pulls towards it):
+
+* the printed sparsity pattern and signs: each non-zero entry of rows 1-8 (glucose and insulin
+  action) is ``A_ij = A0_ij exp(s_ij)``, so signs cannot flip and the diagonal stays negative;
+  ``k_IS`` remains the multiplier of entry (4, 5) and ``u_kIS`` enters row 4;
+* the subcutaneous route: decay of ``x9`` and ``x10``, the ``x9 -> x10`` transfer and the two
+  input entries ``B_9, B_10``;
+* the gut route: the decays of ``x12`` and ``x11`` (the ``x12 -> x11`` transfer tied to the
+  ``x12`` decay, mass conserving as printed) and the meal-input gain, parametrised as the total
+  glucose appearance per gram relative to ``0.9 * 1000 / (Vg BW)`` mg/dl, so that shape and size
+  are separate parameters;
+* the steady-state insulin gain ``C (-A)^-1 B`` is closed exactly to the plant's measured gain
+  (``study.patient.gain.insulin_gain``) by scaling ``B``: transient-rich data do not pin the slow
+  modes, and the controller's steady-state input (eq. 7) rests on this number.
+
+Stability: the feed-forward chains are stable by their negative diagonals; the coupled glucose
+block is held Hurwitz by a penalty on the largest real part of ``eig(A)`` above ``-MARGIN``, and the
+fitted model is checked.
+
+Loss: the simulated (not one-step-ahead) BG every 5 min against the plant's, normalised so that the
+sum of squares is ``(1 - fit)^2`` (NRMSE fit), plus ``ridge * s``. Solver:
+``scipy.optimize.least_squares`` (trust-region reflective, finite-difference Jacobian) from the
+printed model, first on the gut and subcutaneous routes alone, then on everything; deterministic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import expm
+from scipy.optimize import least_squares
+
+from study.common.errors import InputError
+from study.control.lunze import GUT_IN, GUT_OUT, GUT_TO_GLUCOSE, NX, continuous_model
+from study.identification.experiment import TICK_MIN, Experiment
+
+Array = npt.NDArray[np.float64]
+
+#: Largest real part (1/min) the fitted continuous A may have: slowest time constant 5000 min.
+MARGIN = 2e-4
+
+_A0, _B0, _, _ = continuous_model(1.0)
+#: Free entries of rows 1-8 (glucose and insulin action), in row-major order.
+BLOCK = tuple((i, j) for i in range(8) for j in range(NX) if _A0[i, j] != 0.0)
+#: Free entries of the subcutaneous route.
+SC_ENTRIES = ((8, 8), (9, 8), (9, 9))
+N_GUT = 3  # x11 decay, x12 decay (and transfer), meal gain
+N_SC = len(SC_ENTRIES) + 2  # plus B_9, B_10
+N_PARAMS = N_GUT + N_SC + len(BLOCK)
+
+
+@dataclass(frozen=True)
+class LunzeModel:
+    """A continuous Lunze model: ``a`` (12x12, 1/min), ``b`` (12, per mU/min per min) and
+    ``meal_scale`` (mg/dl into ``x12`` per g)."""
+
+    a: Array
+    b: Array
+    meal_scale: float
+
+    @property
+    def dc_gain(self) -> float:
+        """Steady-state glucose change per mU/min: ``-C A^-1 B`` (mg/dl per mU/min)."""
+        return float(-np.linalg.solve(self.a, self.b)[0])
+
+    @property
+    def max_real_eig(self) -> float:
+        """Largest real part of the eigenvalues of ``a`` (1/min); negative means stable."""
+        return float(np.max(np.linalg.eigvals(self.a).real))
+
+
+def meal_scale_for(a: Array, appearance_mg_dl_per_g: float) -> float:
+    """``meal_scale`` giving a total appearance in ``x1`` of ``appearance`` mg/dl per g."""
+    gut_gain = a[0, GUT_OUT] * (a[GUT_OUT, GUT_IN] / -a[GUT_OUT, GUT_OUT]) / -a[GUT_IN, GUT_IN]
+    return appearance_mg_dl_per_g / gut_gain
+
+
+def printed_model(vg_dl_per_kg: float, bw_kg: float) -> LunzeModel:
+    """Eq. 9 as printed, with the meal scaling of ``study.control.lunze.discretise``."""
+    return LunzeModel(_A0.copy(), _B0.copy(), meal_scale_for(_A0, 900.0 / (vg_dl_per_kg * bw_kg)))
+
+
+def build(s: Array, vg_dl_per_kg: float, bw_kg: float, dc_target: float | None) -> LunzeModel:
+    """The model of parameter vector ``s`` (see module docstring)."""
+    a = _A0.copy()
+    b = _B0.copy()
+    a[GUT_OUT, GUT_OUT] *= np.exp(s[0])
+    a[GUT_IN, GUT_IN] *= np.exp(s[1])
+    a[GUT_OUT, GUT_IN] *= np.exp(s[1])
+    k = N_GUT
+    for i, j in SC_ENTRIES:
+        a[i, j] *= np.exp(s[k])
+        k += 1
+    b[8] *= np.exp(s[k])
+    b[9] *= np.exp(s[k + 1])
+    k += 2
+    for i, j in BLOCK:
+        a[i, j] *= np.exp(s[k])
+        k += 1
+    if dc_target is not None:
+        dc = float(-np.linalg.solve(a, b)[0])
+        if dc < 0.0:
+            b = b * (dc_target / dc)
+    scale = meal_scale_for(a, np.exp(s[2]) * 900.0 / (vg_dl_per_kg * bw_kg))
+    return LunzeModel(a, b, scale)
+
+
+@dataclass(frozen=True)
+class TickInputs:
+    """An experiment on the model's 5-min grid: mean insulin above basal (mU/min) per tick, meal
+    grams and bolus units per tick, and the plant's BG at each tick (mg/dl)."""
+
+    u: Array
+    meal_g: Array
+    bolus_u: Array
+    bg: Array
+    gb: float
+
+
+def tick_inputs(exp: Experiment) -> TickInputs:
+    """Aggregate a per-minute experiment to the 5-min ticks (events at ``minute // 5``)."""
+    n = exp.minutes // TICK_MIN
+    u = (exp.basal[: n * TICK_MIN].reshape(n, TICK_MIN).mean(axis=1) - exp.basal_ref) * 1000.0
+    meal_g = np.zeros(n)
+    bolus_u = np.zeros(n)
+    for m, g in exp.meals:
+        if m // TICK_MIN < n:
+            meal_g[m // TICK_MIN] += g
+    for m, units in exp.boluses:
+        if m // TICK_MIN < n:
+            bolus_u[m // TICK_MIN] += units
+    return TickInputs(u, meal_g, bolus_u, exp.bg[: n * TICK_MIN : TICK_MIN].copy(), exp.gb)
+
+
+def discrete(model: LunzeModel, ts_min: float = TICK_MIN) -> tuple[Array, Array]:
+    """ZOH discretisation ``(A_d, B_d)`` via the augmented matrix exponential."""
+    m = np.zeros((NX + 1, NX + 1))
+    m[:NX, :NX] = model.a
+    m[:NX, NX] = model.b
+    e = expm(m * ts_min)
+    return e[:NX, :NX], e[:NX, NX]
+
+
+def simulate(model: LunzeModel, inp: TickInputs) -> Array:
+    """Simulated BG (mg/dl) at each tick: ``x+ = A_d (x + impulses) + B_d u``, ``BG = Gb + x1``."""
+    ad, bd = discrete(model)
+    imp = np.outer(inp.meal_g, np.eye(NX)[GUT_IN] * model.meal_scale) + np.outer(inp.bolus_u, model.b * 1000.0)
+    drive = imp @ ad.T + np.outer(inp.u, bd)
+    n = len(inp.u)
+    x = np.zeros(NX)
+    y = np.empty(n)
+    for k in range(n):
+        y[k] = x[0]
+        x = ad @ x + drive[k]
+    return y + inp.gb
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Fit settings: ``ridge`` weight on the log-multipliers, iteration budget per stage."""
+
+    ridge: float = 0.02
+    max_nfev: int = 60
+    stability_weight: float = 1e4
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.ridge <= 10.0):
+            raise InputError("ridge", f"{self.ridge}: must be in [0, 10]")
+        if not (1 <= self.max_nfev <= 10000):
+            raise InputError("max_nfev", f"{self.max_nfev}: must be in [1, 10000]")
+
+
+def _residuals(
+    s: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig
+) -> Array:
+    model = build(s, vg, bw, dc)
+    parts = []
+    for inp in data:
+        denom = np.linalg.norm(inp.bg - inp.bg.mean())
+        parts.append((simulate(model, inp) - inp.bg) / denom)
+    unstable = max(model.max_real_eig + MARGIN, 0.0) * cfg.stability_weight
+    return np.concatenate([*parts, cfg.ridge * s, [unstable]])
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The fitted parameters, model, cost and function evaluations."""
+
+    s: Array
+    model: LunzeModel
+    cost: float
+    nfev: int
+
+
+def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: FitConfig) -> FitResult:
+    """Two-stage least squares from the printed model (see module docstring)."""
+    s = np.zeros(N_PARAMS)
+    routes = N_GUT + N_SC
+    nfev = 0
+
+    def stage1(sub: Array) -> Array:
+        return _residuals(np.r_[sub, s[routes:]], data, vg, bw, dc_target, cfg)
+
+    r1 = least_squares(stage1, s[:routes], method="trf", max_nfev=cfg.max_nfev)
+    s[:routes] = r1.x
+    nfev += r1.nfev
+    r2 = least_squares(_residuals, s, args=(data, vg, bw, dc_target, cfg), method="trf", max_nfev=cfg.max_nfev)
+    nfev += r2.nfev
+    model = build(r2.x, vg, bw, dc_target)
+    return FitResult(r2.x, model, float(r2.cost), nfev)
