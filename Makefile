@@ -96,3 +96,13 @@ bench-solvers: $(STAMP)
 
 clean:
 	rm -rf build results
+
+# Identified controller models (one per patient, study/data/models/<patient>.json), 2 processes.
+MODEL_SRC := $(wildcard study/identification/*.py) study/patient/plant.py study/control/lunze.py
+.PHONY: models identification-report
+models: study/data/models/.stamp
+study/data/models/.stamp: $(MODEL_SRC) | $(STAMP)
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m study.identification --patient all --out study/data/models --jobs 2
+	touch $@
+identification-report: study/data/models/.stamp paper_figures/identification_report.py | $(STAMP)
+	$(PY) -m paper_figures.identification_report

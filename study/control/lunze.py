@@ -147,3 +147,38 @@ def steady_state_input_gain(model: DiscreteLunze) -> tuple[float, float]:
     sol_w = np.linalg.solve(lhs, np.r_[-model.bk, 0.0])
     sol_r = np.linalg.solve(lhs, np.r_[np.zeros(NX), 1.0])
     return float(sol_w[NX]), float(sol_r[NX])
+
+
+def discretise_matrices(
+    a: Array, b: Array, ts_min: float, meal_scale: float, vg_dl_per_kg: float, bw_kg: float
+) -> DiscreteLunze:
+    """Zero-order-hold discretisation of a given continuous Lunze model (e.g. an identified one).
+
+    ``a`` (12x12, 1/min) and ``b`` (12) must keep the structure of eq. 9 where the controller
+    relies on it: ``k_IS`` in row 4, column 5 (``u_kIS`` enters row 4), the gut chain
+    ``x12 -> x11 -> x1``. ``meal_scale`` is mg/dl into ``x12`` per g; the Ra conversion is
+    ``a[0, 10] Vg BW`` (mg/min per unit of ``x11``).
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.shape != (NX, NX) or b.shape != (NX,):
+        raise ValueError(f"a must be {NX}x{NX} and b of length {NX}")
+    bk = np.zeros(NX)
+    bk[ROW_KIS] = 1.0
+    c = np.zeros(NX)
+    c[0] = 1.0
+    m = np.zeros((NX + 2, NX + 2))
+    m[:NX, :NX] = a
+    m[:NX, NX] = b
+    m[:NX, NX + 1] = bk
+    e = expm(m * ts_min)
+    return DiscreteLunze(
+        ts_min=ts_min,
+        a=e[:NX, :NX],
+        b=e[:NX, NX],
+        bk=e[:NX, NX + 1],
+        c=c,
+        meal_scale=float(meal_scale),
+        bolus_impulse=b * 1000.0,
+        ra_mg_per_min_per_x11=float(a[0, GUT_OUT]) * vg_dl_per_kg * bw_kg,
+    )

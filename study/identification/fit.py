@@ -39,6 +39,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import expm
 from scipy.optimize import least_squares
+from scipy.signal import fftconvolve
 
 from study.common.errors import InputError
 from study.control.lunze import GUT_IN, GUT_OUT, GUT_TO_GLUCOSE, NX, continuous_model
@@ -56,7 +57,10 @@ BLOCK = tuple((i, j) for i in range(8) for j in range(NX) if _A0[i, j] != 0.0)
 SC_ENTRIES = ((8, 8), (9, 8), (9, 9))
 N_GUT = 3  # x11 decay, x12 decay (and transfer), meal gain
 N_SC = len(SC_ENTRIES) + 2  # plus B_9, B_10
-N_PARAMS = N_GUT + N_SC + len(BLOCK)
+#: The steady-state gain may sit within +-DC_BAND of the plant's measured gain (a tanh of the last
+#: parameter), inside the required 10 %.
+DC_BAND = 0.09
+N_PARAMS = N_GUT + N_SC + len(BLOCK) + 1
 
 
 @dataclass(frozen=True)
@@ -110,7 +114,7 @@ def build(s: Array, vg_dl_per_kg: float, bw_kg: float, dc_target: float | None) 
     if dc_target is not None:
         dc = float(-np.linalg.solve(a, b)[0])
         if dc < 0.0:
-            b = b * (dc_target / dc)
+            b = b * (dc_target * (1.0 + DC_BAND * np.tanh(s[k])) / dc)
     scale = meal_scale_for(a, np.exp(s[2]) * 900.0 / (vg_dl_per_kg * bw_kg))
     return LunzeModel(a, b, scale)
 
@@ -151,12 +155,38 @@ def discrete(model: LunzeModel, ts_min: float = TICK_MIN) -> tuple[Array, Array]
     return e[:NX, :NX], e[:NX, NX]
 
 
-def simulate(model: LunzeModel, inp: TickInputs) -> Array:
-    """Simulated BG (mg/dl) at each tick: ``x+ = A_d (x + impulses) + B_d u``, ``BG = Gb + x1``."""
+#: Largest condition number of the eigenvector matrix for the modal simulation.
+MODAL_COND = 1e8
+
+
+def impulse_responses(model: LunzeModel, n: int) -> tuple[Array, Array, Array]:
+    """BG responses (mg/dl) at lags ``0..n-1`` ticks to a 1 g meal, a 1 U bolus (impulses at lag 0)
+    and 1 mU/min held over the tick at lag 0: ``C A_d^i v`` in modal form ``A_d = V diag(lambda) V^-1``."""
     ad, bd = discrete(model)
+    lam, v = np.linalg.eig(ad)
+    powers = np.exp(np.arange(n)[:, None] * np.log(lam.astype(complex))[None, :])
+    row = v[0, :]
+    coeff = np.linalg.solve(v, np.column_stack([model.meal_scale * np.eye(NX)[GUT_IN], model.b * 1000.0, bd]))
+    h = (powers @ (row[:, None] * coeff)).real
+    h_u = np.r_[0.0, h[: n - 1, 2]]
+    return h[:, 0], h[:, 1], h_u
+
+
+def simulate(model: LunzeModel, inp: TickInputs) -> Array:
+    """Simulated BG (mg/dl) at each tick: ``x+ = A_d (x + impulses) + B_d u``, ``BG = Gb + x1``.
+
+    Computed as the superposition of the three impulse responses (``fftconvolve``), exact up to
+    rounding for a diagonalisable ``A_d`` and much faster than stepping the state; a model with an
+    ill-conditioned eigenbasis is stepped directly.
+    """
+    n = len(inp.u)
+    ad, bd = discrete(model)
+    if np.linalg.cond(np.linalg.eig(ad)[1]) < MODAL_COND:
+        h_m, h_b, h_u = impulse_responses(model, n)
+        y = fftconvolve(inp.meal_g, h_m)[:n] + fftconvolve(inp.bolus_u, h_b)[:n] + fftconvolve(inp.u, h_u)[:n]
+        return y + inp.gb
     imp = np.outer(inp.meal_g, np.eye(NX)[GUT_IN] * model.meal_scale) + np.outer(inp.bolus_u, model.b * 1000.0)
     drive = imp @ ad.T + np.outer(inp.u, bd)
-    n = len(inp.u)
     x = np.zeros(NX)
     y = np.empty(n)
     for k in range(n):
@@ -184,12 +214,14 @@ def _residuals(
     s: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig
 ) -> Array:
     model = build(s, vg, bw, dc)
+    excess = max(model.max_real_eig + MARGIN, 0.0) * cfg.stability_weight
+    if model.max_real_eig >= 0.0:  # unstable trial step: no simulation, a large constant residual
+        return np.concatenate([np.ones(sum(len(d.u) for d in data)), cfg.ridge * s, [excess]])
     parts = []
     for inp in data:
         denom = np.linalg.norm(inp.bg - inp.bg.mean())
         parts.append((simulate(model, inp) - inp.bg) / denom)
-    unstable = max(model.max_real_eig + MARGIN, 0.0) * cfg.stability_weight
-    return np.concatenate([*parts, cfg.ridge * s, [unstable]])
+    return np.concatenate([*parts, cfg.ridge * s, [excess]])
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,69 @@
+"""Which controller model the MPC uses: the printed eq. 9 or a per-patient identified one.
+
+Identified models are data (``study/data/models/<patient>.json``, written by
+``study.identification``); this module only reads them, so the controller layer does not depend
+on the identification code or the plant.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from study.common.errors import InputError
+from study.control.lunze import DiscreteLunze, discretise, discretise_matrices
+
+KINDS = ("paper", "identified")
+
+
+def model_path(patient: str, models_dir: str | Path | None = None) -> Path:
+    """Path of the stored identified model of ``patient`` (default folder: ``study/data/models``)."""
+    base = Path(str(resources.files("study.data").joinpath("models"))) if models_dir is None else Path(models_dir)
+    return base / f"{patient}.json"
+
+
+def controller_model(
+    kind: Literal["paper", "identified"],
+    patient: str,
+    vg_dl_per_kg: float,
+    bw_kg: float,
+    ts_min: float = 5.0,
+    models_dir: str | Path | None = None,
+) -> DiscreteLunze:
+    """The discretised controller model of ``patient``.
+
+    ``paper``: eq. 9 as printed, meal scaling from ``Vg`` (dl/kg) and ``BW`` (kg).
+    ``identified``: the stored per-patient model; ``Vg`` and ``BW`` must be the ones it was
+    identified with (a guard against loading another patient's file).
+
+    Raises
+    ------
+    InputError
+        Unknown ``kind``, no stored model for ``patient``, or mismatching ``Vg``/``BW``.
+    """
+    if not (math.isfinite(ts_min) and 0.0 < ts_min <= 60.0):
+        raise InputError("ts_min", f"{ts_min}: must be in (0, 60] min")
+    if kind == "paper":
+        return discretise(ts_min, vg_dl_per_kg, bw_kg)
+    if kind != "identified":
+        raise InputError("model", f"{kind!r}: allowed are {', '.join(KINDS)}")
+    path = model_path(patient, models_dir)
+    if not path.is_file():
+        raise InputError("model", f"no identified model for {patient!r} at {path} (run `make models`)")
+    data = json.loads(path.read_text())
+    for key, given in (("vg_dl_per_kg", vg_dl_per_kg), ("bw_kg", bw_kg)):
+        if not math.isclose(float(data[key]), given, rel_tol=1e-9):
+            raise InputError(key, f"{given}: the model of {patient!r} was identified with {data[key]}")
+    return discretise_matrices(
+        np.array(data["a"], dtype=float),
+        np.array(data["b"], dtype=float),
+        ts_min,
+        float(data["meal_scale"]),
+        vg_dl_per_kg,
+        bw_kg,
+    )

@@ -1,0 +1,124 @@
+"""Identify one patient's controller model and evaluate it, as a JSON-ready record.
+
+Steps: run the seeded training experiment on the plant (noise-free BG, or the CGM reading if a
+CGM seed is given), fit the Lunze structure (``fit.fit``), and evaluate the printed model, the
+identified model and the plant's Jacobian linearisation on the validation experiment (its own
+seed, noise-free BG) and on the fixed ``paper``-scenario test. Every choice of the design and the
+fit is made on the validation fit; the fixed test is only reported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from study.common.errors import InputError
+from study.identification.evaluate import model_response, nrmse_fit, plant_response, residual_table, rmse
+from study.identification.experiment import DesignConfig, Experiment, designed_experiment, fixed_test
+from study.identification.fit import FitConfig, LunzeModel, fit, printed_model, simulate, tick_inputs
+from study.identification.jacobian import Linearisation, linearise, simulate_linearisation
+from study.patient.gain import insulin_gain
+from study.patient.patients import load_patient
+
+#: Single-event checks: a 75 g meal without bolus, a 7.5 U bolus without food.
+MEAL_CHECK_G = 75.0
+BOLUS_CHECK_U = 7.5
+
+
+@dataclass(frozen=True)
+class IdentifyConfig:
+    """Training and validation designs (separate seeds), fit settings, optional CGM noise seed."""
+
+    train: DesignConfig = field(default_factory=lambda: DesignConfig(days=10, seed=1))
+    validation: DesignConfig = field(default_factory=lambda: DesignConfig(days=3, seed=2))
+    fit: FitConfig = field(default_factory=FitConfig)
+    cgm_seed: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.train.seed == self.validation.seed:
+            raise InputError("validation.seed", f"{self.validation.seed}: must differ from the training seed")
+        if self.cgm_seed is not None and not (0 <= self.cgm_seed < 2**32):
+            raise InputError("cgm_seed", f"{self.cgm_seed}: must be an integer in [0, 2**32) or None")
+
+
+def code_version() -> str:
+    """Hash of the code the models depend on (identification, plant, Lunze model)."""
+    root = Path(__file__).resolve().parent.parent
+    files = sorted((root / "identification").glob("*.py")) + [root / "patient" / "plant.py", root / "control" / "lunze.py"]
+    digest = hashlib.sha256()
+    for f in files:
+        digest.update(f.name.encode())
+        digest.update(f.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _scores(exp: Experiment, models: dict[str, LunzeModel], lin: Linearisation) -> dict[str, dict[str, float]]:
+    inp = tick_inputs(exp)
+    out = {}
+    sims = {k: simulate(m, inp) for k, m in models.items()}
+    sims["jacobian"] = simulate_linearisation(lin, exp)
+    for key, y_hat in sims.items():
+        out[key] = {"fit_pct": nrmse_fit(y_hat, inp.bg), "rmse_mg_dl": rmse(y_hat, inp.bg)}
+    return out
+
+
+def _responses(patient: str, models: dict[str, LunzeModel]) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for label, meal, bolus in (("meal_peak", MEAL_CHECK_G, 0.0), ("bolus_nadir", 0.0, BOLUS_CHECK_U)):
+        plant = plant_response(patient, meal, bolus)
+        row = {"plant": plant.value, "plant_minute": plant.minute}
+        for key, m in models.items():
+            r = model_response(m, meal, bolus)
+            row[key], row[f"{key}_minute"] = r.value, r.minute
+        out[label] = row
+    return out
+
+
+def _matrix(x: np.ndarray) -> list[Any]:
+    return [float(v) for v in x] if x.ndim == 1 else [[float(v) for v in row] for row in x]
+
+
+def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, Any]:
+    """Identify ``patient`` and return the record that ``store.write_model`` stores."""
+    p = load_patient(patient)
+    target = insulin_gain(patient)
+    train = designed_experiment(patient, cfg.train, cfg.cgm_seed)
+    result = fit([tick_inputs(train)], p.Vg, p.BW, target, cfg.fit)
+    models = {"printed": printed_model(p.Vg, p.BW), "identified": result.model}
+    lin = linearise(patient)
+    validation = designed_experiment(patient, cfg.validation)
+    fixed = fixed_test(patient)
+    m = result.model
+    return {
+        "patient": patient,
+        "structure": "lunze-eq9",
+        "vg_dl_per_kg": p.Vg,
+        "bw_kg": p.BW,
+        "gb_mg_dl": p.Gb,
+        "a": _matrix(m.a),
+        "b": _matrix(m.b),
+        "meal_scale": m.meal_scale,
+        "log_multipliers": _matrix(result.s),
+        "stable": m.max_real_eig < 0.0,
+        "max_real_eig_per_min": m.max_real_eig,
+        "dc_gain": {"identified": m.dc_gain, "plant": target, "printed": models["printed"].dc_gain, "jacobian": lin.dc_gain},
+        "fit": {"cost": result.cost, "nfev": result.nfev, "config": dataclasses.asdict(cfg.fit)},
+        "experiment": {
+            "train": dataclasses.asdict(cfg.train),
+            "validation": dataclasses.asdict(cfg.validation),
+            "cgm_seed": cfg.cgm_seed,
+            "fixed": "paper scenario, 7 days, basal + grams/CR bolus at each meal start, k_IS = 1, noise-free BG",
+        },
+        "scores": {"validation": _scores(validation, models, lin), "fixed": _scores(fixed, models, lin)},
+        "responses": _responses(patient, models),
+        "residuals": {
+            "validation": residual_table(validation, simulate(m, tick_inputs(validation))),
+            "fixed": residual_table(fixed, simulate(m, tick_inputs(fixed))),
+        },
+        "code_version": code_version(),
+    }

@@ -1,0 +1,136 @@
+"""Identification of the controller model: experiments, fit, the stored models and their loader."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from study.common.errors import InputError
+from study.control.lunze import discretise, discretise_matrices
+from study.control.models import controller_model, model_path
+from study.identification.cli import main
+from study.identification.evaluate import nrmse_fit
+from study.identification.experiment import DesignConfig, design, designed_experiment
+from study.identification.fit import LunzeModel, build, printed_model, simulate, tick_inputs
+from study.identification.identify import identify
+from study.identification.jacobian import linearise, simulate_linearisation
+from study.patient.gain import insulin_gain
+from study.patient.patients import load_patient
+
+PATIENT = "adult#001"
+
+
+@pytest.fixture(scope="module")
+def record() -> dict:
+    """adult#001 re-identified with the default (stored) settings."""
+    return identify(PATIENT)
+
+
+def test_design_is_seeded_and_on_the_model_grid() -> None:
+    a = design(PATIENT, DesignConfig(days=2, seed=5))
+    b = design(PATIENT, DesignConfig(days=2, seed=5))
+    c = design(PATIENT, DesignConfig(days=2, seed=6))
+    assert a[0] == b[0] and a[1] == b[1] and np.array_equal(a[2], b[2])
+    assert a[0] != c[0]
+    assert all(m % 5 == 0 for m, _ in a[0] + a[1])
+    assert all(30 <= g <= 100 for _, g in a[0])
+
+
+def test_design_rejects_bad_input() -> None:
+    with pytest.raises(InputError, match="days"):
+        DesignConfig(days=0)
+    with pytest.raises(InputError, match="bolus_prob"):
+        DesignConfig(bolus_prob=1.5)
+
+
+def test_printed_model_reproduces_the_controller_discretisation() -> None:
+    """The fit's model of s = 0 without the DC closing is eq. 9, discretised as the controller does."""
+    p = load_patient(PATIENT)
+    m = build(np.zeros(40), p.Vg, p.BW, None)
+    ref = discretise(5.0, p.Vg, p.BW)
+    mine = discretise_matrices(m.a, m.b, 5.0, m.meal_scale, p.Vg, p.BW)
+    np.testing.assert_allclose(mine.a, ref.a, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(mine.b, ref.b, rtol=1e-12, atol=1e-15)
+    assert math.isclose(mine.meal_scale, ref.meal_scale, rel_tol=1e-12)
+    assert math.isclose(mine.ra_mg_per_min_per_x11, ref.ra_mg_per_min_per_x11, rel_tol=1e-12)
+
+
+def test_modal_simulation_equals_state_stepping() -> None:
+    p = load_patient(PATIENT)
+    inp = tick_inputs(designed_experiment(PATIENT, DesignConfig(days=1, seed=3)))
+    m = printed_model(p.Vg, p.BW)
+    ad = discretise(5.0, p.Vg, p.BW)
+    x = np.zeros(12)
+    y = []
+    for k in range(len(inp.u)):
+        y.append(x[0] + inp.gb)
+        x = x + ad.meal_scale * inp.meal_g[k] * np.eye(12)[11] + ad.bolus_impulse * inp.bolus_u[k]
+        x = ad.a @ x + ad.b * inp.u[k]
+    np.testing.assert_allclose(simulate(m, inp), y, rtol=0, atol=1e-9)
+
+
+def test_jacobian_dc_gain_matches_a_small_step_on_the_linearisation() -> None:
+    """The linearisation's DC gain is its own steady state: a 1 mU/min step held 20 days."""
+    lin = linearise(PATIENT)
+    x_ss = -np.linalg.solve(lin.a, lin.b_u * 6.0 / lin.bw_kg)
+    assert math.isclose(float(lin.c @ x_ss), lin.dc_gain, rel_tol=1e-12)
+    assert lin.dc_gain < 0.0
+
+
+def test_identified_model_is_stable_gains_right_and_beats_baselines(record: dict) -> None:
+    assert record["stable"] and record["max_real_eig_per_min"] < 0.0
+    a = np.array(record["a"])
+    assert np.max(np.linalg.eigvals(a).real) < 0.0
+    dc = record["dc_gain"]
+    assert abs(dc["identified"] / dc["plant"] - 1.0) <= 0.10
+    v = record["scores"]["validation"]
+    assert v["identified"]["fit_pct"] > v["jacobian"]["fit_pct"]
+    assert v["identified"]["fit_pct"] > v["printed"]["fit_pct"]
+    # the structure of eq. 9: the printed sparsity pattern and signs, k_IS entry and gut chain kept
+    a0 = printed_model(1.0, 1.0).a
+    assert np.array_equal(np.sign(a), np.sign(a0))
+
+
+def test_identification_is_deterministic_and_matches_the_stored_model(record: dict) -> None:
+    """Re-identifying adult#001 gives the stored model (rtol 1e-6: the fit is deterministic, the
+    tolerance only absorbs BLAS rounding differences between machines)."""
+    again = identify(PATIENT)
+    np.testing.assert_array_equal(np.array(again["a"]), np.array(record["a"]))
+    stored = json.loads(model_path(PATIENT).read_text())
+    np.testing.assert_allclose(np.array(record["a"]), np.array(stored["a"]), rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(np.array(record["b"]), np.array(stored["b"]), rtol=1e-6, atol=1e-12)
+    assert math.isclose(record["meal_scale"], stored["meal_scale"], rel_tol=1e-6)
+
+
+def test_loader_gives_the_stored_model_and_guards_its_inputs() -> None:
+    p = load_patient(PATIENT)
+    ident = controller_model("identified", PATIENT, p.Vg, p.BW)
+    paper = controller_model("paper", PATIENT, p.Vg, p.BW)
+    np.testing.assert_array_equal(paper.a, discretise(5.0, p.Vg, p.BW).a)
+    assert abs(ident.dc_gain / insulin_gain(PATIENT) - 1.0) <= 0.10
+    stored = json.loads(model_path(PATIENT).read_text())
+    m = LunzeModel(np.array(stored["a"]), np.array(stored["b"]), stored["meal_scale"])
+    inp = tick_inputs(designed_experiment(PATIENT, DesignConfig(days=1, seed=9)))
+    assert nrmse_fit(simulate(m, inp), inp.bg) > 0.0
+    with pytest.raises(InputError, match="model"):
+        controller_model("other", PATIENT, p.Vg, p.BW)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="bw_kg"):
+        controller_model("identified", PATIENT, p.Vg, p.BW + 1.0)
+    with pytest.raises(InputError, match="model"):
+        controller_model("identified", "nobody#000", p.Vg, p.BW)
+
+
+def test_jacobian_simulation_starts_at_basal() -> None:
+    exp = designed_experiment(PATIENT, DesignConfig(days=1, seed=4))
+    y = simulate_linearisation(linearise(PATIENT), exp)
+    assert y[0] == pytest.approx(exp.gb)
+
+
+def test_cli_rejects_bad_input(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
+    assert main(["--patient", "nobody", "--out", str(tmp_path)]) == 2
+    assert "patient" in capsys.readouterr().err
+    assert main(["--patient", PATIENT, "--out", str(tmp_path), "--jobs", "0"]) == 2
+    assert list(tmp_path.iterdir()) == []
