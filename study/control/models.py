@@ -23,7 +23,11 @@ KINDS = ("paper", "identified")
 
 def model_path(patient: str, models_dir: str | Path | None = None) -> Path:
     """Path of the stored identified model of ``patient`` (default folder: ``study/data/models``)."""
-    base = Path(str(resources.files("study.data").joinpath("models"))) if models_dir is None else Path(models_dir)
+    base = (
+        Path(str(resources.files("study.data").joinpath("models")))
+        if models_dir is None
+        else Path(models_dir)
+    )
     return base / f"{patient}.json"
 
 

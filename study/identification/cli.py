@@ -36,7 +36,8 @@ def _one(patient: str, out: str, cfg: IdentifyConfig) -> str:
     v, f = rec["scores"]["validation"], rec["scores"]["fixed"]
     dc = rec["dc_gain"]
     return (
-        f"{patient}: validation fit {v['identified']['fit_pct']:.1f} % (printed {v['printed']['fit_pct']:.1f}, "
+        f"{patient}: validation fit {v['identified']['fit_pct']:.1f} % "
+        f"(printed {v['printed']['fit_pct']:.1f}, "
         f"jacobian {v['jacobian']['fit_pct']:.1f}); fixed test {f['identified']['fit_pct']:.1f} % "
         f"(printed {f['printed']['fit_pct']:.1f}, jacobian {f['jacobian']['fit_pct']:.1f}); "
         f"DC {dc['identified']:.2f} vs plant {dc['plant']:.2f}; {time.perf_counter() - t0:.0f} s"
@@ -50,7 +51,9 @@ def main(argv: list[str] | None = None) -> int:
         names = patient_names() if args.patient == "all" else [load_patient(args.patient).name]
         if not (1 <= args.jobs <= 8):
             raise InputError("jobs", f"{args.jobs}: must be in [1, 8]")
-        cfg = IdentifyConfig() if args.cgm_noise is None else replace(IdentifyConfig(), cgm_seed=args.cgm_noise)
+        cfg = (
+            IdentifyConfig() if args.cgm_noise is None else replace(IdentifyConfig(), cgm_seed=args.cgm_noise)
+        )
         out = Path(args.out)
         if out.exists() and not out.is_dir():
             raise InputError("out", f"{out} exists and is not a folder")

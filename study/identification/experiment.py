@@ -126,12 +126,24 @@ def design(patient: str, cfg: DesignConfig) -> tuple[list[tuple[int, float]], li
                 units = rng.uniform(*cfg.bolus_factor) * grams / p.CR
                 at = minute + _grid(rng, cfg.bolus_offset_min[0] + 15, cfg.bolus_offset_min[1] + 15) - 15
                 boluses.append((max(at, 0), round(float(units), 2)))
-        boluses.append((t0 + _grid(rng, 60, 240), round(float(rng.uniform(*cfg.correction_drop_mg_dl) / drop), 2)))
+        boluses.append(
+            (t0 + _grid(rng, 60, 240), round(float(rng.uniform(*cfg.correction_drop_mg_dl) / drop), 2))
+        )
         for _ in range(cfg.basal_changes_per_day):
             start = t0 + _grid(rng, 0, 1380)
-            _hold(basal, start, _grid(rng, *cfg.basal_hold_min), rng.uniform(*cfg.basal_factor) * p.basal_u_per_min)
+            _hold(
+                basal,
+                start,
+                _grid(rng, *cfg.basal_hold_min),
+                rng.uniform(*cfg.basal_factor) * p.basal_u_per_min,
+            )
         start = t0 + _grid(rng, 0, 1000)
-        _hold(basal, start, _grid(rng, *cfg.long_step_hold_min), rng.uniform(*cfg.long_step_factor) * p.basal_u_per_min)
+        _hold(
+            basal,
+            start,
+            _grid(rng, *cfg.long_step_hold_min),
+            rng.uniform(*cfg.long_step_factor) * p.basal_u_per_min,
+        )
     boluses = [(m, u) for m, u in boluses if u > 0.0]
     return meals, boluses, basal
 

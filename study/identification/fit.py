@@ -25,10 +25,19 @@ Stability: the feed-forward chains are stable by their negative diagonals; the c
 block is held Hurwitz by a penalty on the largest real part of ``eig(A)`` above ``-MARGIN``, and the
 fitted model is checked.
 
-Loss: the simulated (not one-step-ahead) BG every 5 min against the plant's, normalised so that the
-sum of squares is ``(1 - fit)^2`` (NRMSE fit), plus ``ridge * s``. Solver:
-``scipy.optimize.least_squares`` (trust-region reflective, finite-difference Jacobian) from the
-printed model, first on the gut and subcutaneous routes alone, then on everything; deterministic.
+Fit (``scipy.optimize.least_squares``, trust-region reflective, finite-difference Jacobian;
+deterministic), two candidates from two starts, chosen between by the caller on validation data:
+
+* ``printed``: the simulated (not one-step-ahead) BG every 5 min against the plant's, normalised
+  so that the sum of squares is ``(1 - fit)^2`` (NRMSE fit), from the printed model;
+* ``fir``: first the best linear approximation of the plant on the training data, finite impulse
+  responses (``lags`` ticks) from meals, boluses and insulin by linear least squares (free of the
+  structure: it shows what any linear model with that memory reaches); then the Lunze structure
+  fitted to those three responses (the insulin one as a step response) from the printed model, a
+  short smooth problem that moves the slow time constants far from the printed ones; then the
+  same time-domain refinement.
+
+Both parametric stages add ``ridge * s``.
 """
 
 from __future__ import annotations
@@ -42,7 +51,7 @@ from scipy.optimize import least_squares
 from scipy.signal import fftconvolve
 
 from study.common.errors import InputError
-from study.control.lunze import GUT_IN, GUT_OUT, GUT_TO_GLUCOSE, NX, continuous_model
+from study.control.lunze import GUT_IN, GUT_OUT, NX, continuous_model
 from study.identification.experiment import TICK_MIN, Experiment
 
 Array = npt.NDArray[np.float64]
@@ -185,7 +194,9 @@ def simulate(model: LunzeModel, inp: TickInputs) -> Array:
         h_m, h_b, h_u = impulse_responses(model, n)
         y = fftconvolve(inp.meal_g, h_m)[:n] + fftconvolve(inp.bolus_u, h_b)[:n] + fftconvolve(inp.u, h_u)[:n]
         return y + inp.gb
-    imp = np.outer(inp.meal_g, np.eye(NX)[GUT_IN] * model.meal_scale) + np.outer(inp.bolus_u, model.b * 1000.0)
+    imp = np.outer(inp.meal_g, np.eye(NX)[GUT_IN] * model.meal_scale) + np.outer(
+        inp.bolus_u, model.b * 1000.0
+    )
     drive = imp @ ad.T + np.outer(inp.u, bd)
     x = np.zeros(NX)
     y = np.empty(n)
@@ -197,56 +208,135 @@ def simulate(model: LunzeModel, inp: TickInputs) -> Array:
 
 @dataclass(frozen=True)
 class FitConfig:
-    """Fit settings: ``ridge`` weight on the log-multipliers, iteration budget per stage."""
+    """Fit settings.
 
-    ridge: float = 0.02
-    max_nfev: int = 60
+    ``lags``: length (ticks) of the non-parametric impulse responses of stage 1; ``ridge``: weight
+    of the pull of the log-multipliers towards the printed model; ``nfev_bla`` / ``nfev_time``:
+    function-evaluation budgets of stage 2 (responses) and stage 3 (time domain).
+    """
+
+    lags: int = 288
+    ridge: float = 0.002
+    nfev_bla: int = 200
+    nfev_time: int = 200
     stability_weight: float = 1e4
 
     def __post_init__(self) -> None:
+        if not (12 <= self.lags <= 1152):
+            raise InputError("lags", f"{self.lags}: must be in [12, 1152] ticks")
         if not (0.0 <= self.ridge <= 10.0):
             raise InputError("ridge", f"{self.ridge}: must be in [0, 10]")
-        if not (1 <= self.max_nfev <= 10000):
-            raise InputError("max_nfev", f"{self.max_nfev}: must be in [1, 10000]")
+        for name in ("nfev_bla", "nfev_time"):
+            if not (0 <= getattr(self, name) <= 10000):
+                raise InputError(name, f"{getattr(self, name)}: must be in [0, 10000]")
 
 
-def _residuals(
-    s: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig
-) -> Array:
+def _lagged(signal: Array, lags: int) -> Array:
+    """Regressor matrix: column ``l`` is ``signal`` delayed by ``l + 1`` ticks."""
+    n = len(signal)
+    out = np.zeros((n, lags))
+    for lag in range(lags):
+        out[lag + 1 :, lag] = signal[: n - lag - 1]
+    return out
+
+
+@dataclass(frozen=True)
+class Responses:
+    """Non-parametric impulse responses at lags ``1..L`` ticks (mg/dl per g, per U, per mU/min)."""
+
+    meal: Array
+    bolus: Array
+    insulin: Array
+
+
+def fir_responses(inp: TickInputs, lags: int) -> Responses:
+    """Stage 1: the best linear (finite-impulse-response) approximation of the plant on ``inp``,
+    by linear least squares of ``BG - Gb`` on the lagged meals, boluses and insulin."""
+    x = np.hstack([_lagged(inp.meal_g, lags), _lagged(inp.bolus_u, lags), _lagged(inp.u, lags)])
+    theta = np.asarray(np.linalg.lstsq(x, inp.bg - inp.gb, rcond=None)[0], dtype=np.float64)
+    return Responses(theta[:lags], theta[lags : 2 * lags], theta[2 * lags :])
+
+
+def simulate_fir(resp: Responses, inp: TickInputs) -> Array:
+    """BG (mg/dl) of the FIR responses on ``inp`` (the linear reference, not a controller model)."""
+    lags = len(resp.meal)
+    y = (
+        _lagged(inp.meal_g, lags) @ resp.meal
+        + _lagged(inp.bolus_u, lags) @ resp.bolus
+        + _lagged(inp.u, lags) @ resp.insulin
+    )
+    return y + inp.gb
+
+
+def _unstable(model: LunzeModel, cfg: FitConfig) -> float:
+    return max(model.max_real_eig + MARGIN, 0.0) * cfg.stability_weight
+
+
+def _bla_residuals(s: Array, fir: Responses, vg: float, bw: float, dc: float, cfg: FitConfig) -> Array:
+    """Stage 2 residuals: the model's meal and bolus impulse responses and insulin step response
+    against the FIR's, each normalised by its own norm (so each counts as a fit)."""
     model = build(s, vg, bw, dc)
-    excess = max(model.max_real_eig + MARGIN, 0.0) * cfg.stability_weight
+    lags = len(fir.meal)
+    if model.max_real_eig >= 0.0:
+        return np.concatenate([np.ones(3 * lags), cfg.ridge * s, [_unstable(model, cfg)]])
+    h_m, h_b, h_u = impulse_responses(model, lags + 1)
+    parts = []
+    for mine, ref in (
+        (h_m[1:], fir.meal),
+        (h_b[1:], fir.bolus),
+        (np.cumsum(h_u[1:]), np.cumsum(fir.insulin)),
+    ):
+        parts.append((mine - ref) / np.linalg.norm(ref))
+    return np.concatenate([*parts, cfg.ridge * s, [_unstable(model, cfg)]])
+
+
+def _residuals(s: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig) -> Array:
+    """Stage 3 residuals: simulated BG against the plant's, normalised to ``(1 - fit)``."""
+    model = build(s, vg, bw, dc)
     if model.max_real_eig >= 0.0:  # unstable trial step: no simulation, a large constant residual
-        return np.concatenate([np.ones(sum(len(d.u) for d in data)), cfg.ridge * s, [excess]])
+        return np.concatenate([np.ones(sum(len(d.u) for d in data)), cfg.ridge * s, [_unstable(model, cfg)]])
     parts = []
     for inp in data:
         denom = np.linalg.norm(inp.bg - inp.bg.mean())
         parts.append((simulate(model, inp) - inp.bg) / denom)
-    return np.concatenate([*parts, cfg.ridge * s, [excess]])
+    return np.concatenate([*parts, cfg.ridge * s, [_unstable(model, cfg)]])
 
 
 @dataclass(frozen=True)
 class FitResult:
-    """The fitted parameters, model, cost and function evaluations."""
+    """The fitted parameters, model, cost, function evaluations and the start it came from."""
 
     s: Array
     model: LunzeModel
     cost: float
     nfev: int
+    start: str
 
 
-def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: FitConfig) -> FitResult:
-    """Two-stage least squares from the printed model (see module docstring)."""
-    s = np.zeros(N_PARAMS)
-    routes = N_GUT + N_SC
-    nfev = 0
+def _time_fit(
+    s0: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig
+) -> tuple[Array, int]:
+    if not cfg.nfev_time:
+        return s0, 0
+    r = least_squares(_residuals, s0, args=(data, vg, bw, dc, cfg), max_nfev=cfg.nfev_time)
+    return r.x, int(r.nfev)
 
-    def stage1(sub: Array) -> Array:
-        return _residuals(np.r_[sub, s[routes:]], data, vg, bw, dc_target, cfg)
 
-    r1 = least_squares(stage1, s[:routes], method="trf", max_nfev=cfg.max_nfev)
-    s[:routes] = r1.x
-    nfev += r1.nfev
-    r2 = least_squares(_residuals, s, args=(data, vg, bw, dc_target, cfg), method="trf", max_nfev=cfg.max_nfev)
-    nfev += r2.nfev
-    model = build(r2.x, vg, bw, dc_target)
-    return FitResult(r2.x, model, float(r2.cost), nfev)
+def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: FitConfig) -> list[FitResult]:
+    """The candidate fits (see module docstring): the time-domain fit from the printed model
+    (``start = "printed"``) and from the structure fitted to the FIR responses (``"fir"``). The
+    caller chooses between them on validation data."""
+    out = []
+    s_printed, n_printed = _time_fit(np.zeros(N_PARAMS), data, vg, bw, dc_target, cfg)
+    starts = [("printed", s_printed, n_printed)]
+    if cfg.nfev_bla:
+        fir = fir_responses(data[0], cfg.lags)
+        r1 = least_squares(
+            _bla_residuals, np.zeros(N_PARAMS), args=(fir, vg, bw, dc_target, cfg), max_nfev=cfg.nfev_bla
+        )
+        s_fir, n_fir = _time_fit(r1.x, data, vg, bw, dc_target, cfg)
+        starts.append(("fir", s_fir, n_fir + int(r1.nfev)))
+    for label, s, nfev in starts:
+        cost = float(0.5 * np.sum(_residuals(s, data, vg, bw, dc_target, cfg) ** 2))
+        out.append(FitResult(s, build(s, vg, bw, dc_target), cost, nfev, label))
+    return out

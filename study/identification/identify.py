@@ -20,7 +20,16 @@ import numpy as np
 from study.common.errors import InputError
 from study.identification.evaluate import model_response, nrmse_fit, plant_response, residual_table, rmse
 from study.identification.experiment import DesignConfig, Experiment, designed_experiment, fixed_test
-from study.identification.fit import FitConfig, LunzeModel, fit, printed_model, simulate, tick_inputs
+from study.identification.fit import (
+    FitConfig,
+    LunzeModel,
+    fir_responses,
+    fit,
+    printed_model,
+    simulate,
+    simulate_fir,
+    tick_inputs,
+)
 from study.identification.jacobian import Linearisation, linearise, simulate_linearisation
 from study.patient.gain import insulin_gain
 from study.patient.patients import load_patient
@@ -28,13 +37,14 @@ from study.patient.patients import load_patient
 #: Single-event checks: a 75 g meal without bolus, a 7.5 U bolus without food.
 MEAL_CHECK_G = 75.0
 BOLUS_CHECK_U = 7.5
+FIXED_TEST = "paper scenario, 7 days, basal + grams/CR bolus at each meal start, k_IS = 1, noise-free BG"
 
 
 @dataclass(frozen=True)
 class IdentifyConfig:
     """Training and validation designs (separate seeds), fit settings, optional CGM noise seed."""
 
-    train: DesignConfig = field(default_factory=lambda: DesignConfig(days=10, seed=1))
+    train: DesignConfig = field(default_factory=lambda: DesignConfig(days=14, seed=1))
     validation: DesignConfig = field(default_factory=lambda: DesignConfig(days=3, seed=2))
     fit: FitConfig = field(default_factory=FitConfig)
     cgm_seed: int | None = None
@@ -49,7 +59,8 @@ class IdentifyConfig:
 def code_version() -> str:
     """Hash of the code the models depend on (identification, plant, Lunze model)."""
     root = Path(__file__).resolve().parent.parent
-    files = sorted((root / "identification").glob("*.py")) + [root / "patient" / "plant.py", root / "control" / "lunze.py"]
+    own = sorted((root / "identification").glob("*.py"))
+    files = [*own, root / "patient" / "plant.py", root / "control" / "lunze.py"]
     digest = hashlib.sha256()
     for f in files:
         digest.update(f.name.encode())
@@ -57,7 +68,9 @@ def code_version() -> str:
     return digest.hexdigest()[:16]
 
 
-def _scores(exp: Experiment, models: dict[str, LunzeModel], lin: Linearisation) -> dict[str, dict[str, float]]:
+def _scores(
+    exp: Experiment, models: dict[str, LunzeModel], lin: Linearisation
+) -> dict[str, dict[str, float]]:
     inp = tick_inputs(exp)
     out = {}
     sims = {k: simulate(m, inp) for k, m in models.items()}
@@ -87,12 +100,17 @@ def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, 
     """Identify ``patient`` and return the record that ``store.write_model`` stores."""
     p = load_patient(patient)
     target = insulin_gain(patient)
-    train = designed_experiment(patient, cfg.train, cfg.cgm_seed)
-    result = fit([tick_inputs(train)], p.Vg, p.BW, target, cfg.fit)
+    train = tick_inputs(designed_experiment(patient, cfg.train, cfg.cgm_seed))
+    validation = designed_experiment(patient, cfg.validation)
+    val_inp = tick_inputs(validation)
+    candidates = fit([train], p.Vg, p.BW, target, cfg.fit)
+    val_fit = {c.start: nrmse_fit(simulate(c.model, val_inp), val_inp.bg) for c in candidates}
+    result = max(candidates, key=lambda c: val_fit[c.start])
     models = {"printed": printed_model(p.Vg, p.BW), "identified": result.model}
     lin = linearise(patient)
-    validation = designed_experiment(patient, cfg.validation)
     fixed = fixed_test(patient)
+    fir = fir_responses(train, cfg.fit.lags)
+    fixed_inp = tick_inputs(fixed)
     m = result.model
     return {
         "patient": patient,
@@ -106,19 +124,35 @@ def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, 
         "log_multipliers": _matrix(result.s),
         "stable": m.max_real_eig < 0.0,
         "max_real_eig_per_min": m.max_real_eig,
-        "dc_gain": {"identified": m.dc_gain, "plant": target, "printed": models["printed"].dc_gain, "jacobian": lin.dc_gain},
-        "fit": {"cost": result.cost, "nfev": result.nfev, "config": dataclasses.asdict(cfg.fit)},
+        "dc_gain": {
+            "identified": m.dc_gain,
+            "plant": target,
+            "printed": models["printed"].dc_gain,
+            "jacobian": lin.dc_gain,
+        },
+        "fit": {
+            "cost": result.cost,
+            "nfev": result.nfev,
+            "start": result.start,
+            "validation_fit_by_start": val_fit,
+            "config": dataclasses.asdict(cfg.fit),
+        },
+        "linear_reference": {
+            "what": f"FIR responses ({cfg.fit.lags} ticks) fitted on the training data",
+            "validation_fit_pct": nrmse_fit(simulate_fir(fir, val_inp), val_inp.bg),
+            "fixed_fit_pct": nrmse_fit(simulate_fir(fir, fixed_inp), fixed_inp.bg),
+        },
         "experiment": {
             "train": dataclasses.asdict(cfg.train),
             "validation": dataclasses.asdict(cfg.validation),
             "cgm_seed": cfg.cgm_seed,
-            "fixed": "paper scenario, 7 days, basal + grams/CR bolus at each meal start, k_IS = 1, noise-free BG",
+            "fixed": FIXED_TEST,
         },
         "scores": {"validation": _scores(validation, models, lin), "fixed": _scores(fixed, models, lin)},
         "responses": _responses(patient, models),
         "residuals": {
-            "validation": residual_table(validation, simulate(m, tick_inputs(validation))),
-            "fixed": residual_table(fixed, simulate(m, tick_inputs(fixed))),
+            "validation": residual_table(validation, simulate(m, val_inp)),
+            "fixed": residual_table(fixed, simulate(m, fixed_inp)),
         },
         "code_version": code_version(),
     }

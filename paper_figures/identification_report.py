@@ -1,0 +1,163 @@
+"""build/identification/REPORT.md: the identified controller models of all 30 patients.
+
+A pure function of the stored models (``study/data/models/<patient>.json``, written by
+``make models``): printed eq. 9 vs identified vs the plant's Jacobian linearisation on the
+validation experiment and on the fixed ``paper``-scenario test (NRMSE fit, RMSE), the
+steady-state insulin gain against the plant's measured one, adult#001's single-event responses,
+the goals, and the residuals binned by meal size, glucose level and time since bolus.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from study.common.atomic import write_text
+from study.common.report import markdown
+from study.identification.store import read_model
+from study.patient.patients import patient_names
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "build" / "identification" / "REPORT.md"
+KINDS = ("printed", "identified", "jacobian")
+
+
+def _row(rec: dict[str, Any]) -> dict[str, Any]:
+    row: dict[str, Any] = {"patient": rec["patient"]}
+    for test in ("validation", "fixed"):
+        for k in KINDS:
+            row[f"{test} fit {k} %"] = rec["scores"][test][k]["fit_pct"]
+        for k in KINDS:
+            row[f"{test} RMSE {k}"] = rec["scores"][test][k]["rmse_mg_dl"]
+    dc = rec["dc_gain"]
+    row["DC plant"] = dc["plant"]
+    for k in KINDS:
+        row[f"DC {k}"] = dc[k]
+    row["DC identified / plant"] = dc["identified"] / dc["plant"]
+    return row
+
+
+def _fmt(frame: pd.DataFrame, digits: int = 1) -> pd.DataFrame:
+    out = frame.copy()
+    for c in out.columns:
+        if out[c].dtype.kind == "f":
+            out[c] = out[c].map(lambda v: f"{v:.{digits}f}")
+    return out
+
+
+def _goals(table: pd.DataFrame, adult: dict[str, Any]) -> list[str]:
+    fixed = table["fixed fit identified %"]
+    ratio = table["DC identified / plant"]
+    resp = adult["responses"]
+    meal = resp["meal_peak"]["identified"] / resp["meal_peak"]["plant"] - 1.0
+    nadir = resp["bolus_nadir"]["identified"] / resp["bolus_nadir"]["plant"] - 1.0
+    a1 = float(fixed[table["patient"] == "adult#001"].iloc[0])
+    worst = table["patient"].iloc[int(np.argmin(fixed.to_numpy()))]
+    beats = int((table["validation fit identified %"] > table["validation fit jacobian %"]).sum())
+
+    def mark(ok: bool) -> str:
+        return "met" if ok else "NOT met"
+
+    return [
+        f"- fixed test, adult#001 >= 85 %: {a1:.1f} % ({mark(a1 >= 85)})",
+        f"- fixed test, median >= 75 %: {fixed.median():.1f} % ({mark(fixed.median() >= 75)})",
+        f"- fixed test, every patient >= 50 %: lowest {fixed.min():.1f} % "
+        f"({worst}; {int((fixed >= 50).sum())} of {len(fixed)} reach it; "
+        f"{mark(bool((fixed >= 50).all()))})",
+        f"- steady-state insulin gain within 10 % of the plant's: identified/plant in "
+        f"[{ratio.min():.3f}, {ratio.max():.3f}] ({mark(bool(((ratio - 1).abs() <= 0.10).all()))})",
+        f"- adult#001 75 g meal peak within 15 %: {resp['meal_peak']['identified']:.1f} vs plant "
+        f"{resp['meal_peak']['plant']:.1f} mg/dl ({meal:+.0%}; {mark(abs(meal) <= 0.15)})",
+        f"- adult#001 7.5 U bolus nadir within 15 %: {resp['bolus_nadir']['identified']:.1f} vs plant "
+        f"{resp['bolus_nadir']['plant']:.1f} mg/dl ({nadir:+.0%}; {mark(abs(nadir) <= 0.15)})",
+        f"- identified beats the Jacobian linearisation on validation: {beats} of {len(table)} patients",
+    ]
+
+
+def _responses(rec: dict[str, Any]) -> pd.DataFrame:
+    rows = []
+    for label, r in rec["responses"].items():
+        row = {"test": label}
+        for k in ("plant", *KINDS[:2]):
+            row[k] = f"{r[k]:.1f} mg/dl at {r[f'{k}_minute'] / 60:.1f} h"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _residuals(records: list[dict[str, Any]], test: str) -> pd.DataFrame:
+    """Bias and RMSE per bin, pooled over patients (median of the per-patient values)."""
+    rows: dict[tuple[str, str], dict[str, list[float]]] = {}
+    for rec in records:
+        for r in rec["residuals"][test]:
+            d = rows.setdefault((r["group"], r["bin"]), {"n": [], "bias": [], "rmse": []})
+            d["n"].append(r["n"])
+            if r["n"]:
+                d["bias"].append(r["bias"])
+                d["rmse"].append(r["rmse"])
+    out = []
+    for (group, label), d in rows.items():
+        out.append(
+            {
+                "group": group,
+                "bin": label,
+                "samples (all patients)": int(sum(d["n"])),
+                "median bias mg/dl": float(np.median(d["bias"])) if d["bias"] else float("nan"),
+                "median RMSE mg/dl": float(np.median(d["rmse"])) if d["rmse"] else float("nan"),
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def build_report(models_dir: Path | None = None) -> str:
+    """The report's Markdown text."""
+    records = [read_model(n, models_dir) for n in patient_names()]
+    table = pd.DataFrame([_row(r) for r in records])
+    adult = next(r for r in records if r["patient"] == "adult#001")
+    cols_fit = ["patient"] + [f"{t} fit {k} %" for t in ("validation", "fixed") for k in KINDS]
+    cols_rmse = ["patient"] + [f"{t} RMSE {k}" for t in ("validation", "fixed") for k in KINDS]
+    cols_dc = ["patient", "DC plant", *[f"DC {k}" for k in KINDS], "DC identified / plant"]
+    med = table.drop(columns="patient").median()
+    med_row = pd.DataFrame([{"patient": "median", **med.to_dict()}])
+    full = pd.concat([table, med_row], ignore_index=True)
+    rec0 = records[0]
+    parts = [
+        "# Identified controller models (Lunze structure, eq. 9) for the 30 virtual patients\n",
+        f"Code version {rec0['code_version']}, git {rec0['provenance']['git_commit']}. Training design "
+        f"{rec0['experiment']['train']}; validation design {rec0['experiment']['validation']}; fit "
+        f"{rec0['fit']['config']}. Fixed test: {rec0['experiment']['fixed']}. NRMSE fit of the simulated "
+        "BG at the 5-min ticks (100 % perfect, 0 % = the mean). DC gains in mg/dl per mU/min.\n",
+        "## Goals\n",
+        "\n".join(_goals(table, adult)) + "\n",
+        "## Fit (%)\n",
+        markdown(_fmt(full[cols_fit])),
+        "## RMSE (mg/dl)\n",
+        markdown(_fmt(full[cols_rmse])),
+        "## Steady-state insulin gain\n",
+        markdown(_fmt(full[cols_dc], 3)),
+        "## adult#001: single events from basal (no other input, 12 h)\n",
+        markdown(_responses(adult)),
+        "## Residuals of the identified models (model - plant), fixed test\n",
+        markdown(_fmt(_residuals(records, "fixed"))),
+        "## Residuals of the identified models (model - plant), validation experiment\n",
+        markdown(_fmt(_residuals(records, "validation"))),
+    ]
+    return "\n".join(parts)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Write the report."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", type=Path, default=None, help="models folder (default study/data/models)")
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args(argv)
+    write_text(build_report(args.models), args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
