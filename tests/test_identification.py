@@ -14,7 +14,17 @@ from study.control.models import controller_model, model_path
 from study.identification.cli import main
 from study.identification.evaluate import nrmse_fit
 from study.identification.experiment import DesignConfig, design, designed_experiment
-from study.identification.fit import LunzeModel, build, printed_model, simulate, tick_inputs
+from study.identification.fit import (
+    N_PARAMS,
+    LunzeModel,
+    TickInputs,
+    build,
+    fir_responses,
+    impulse_responses,
+    printed_model,
+    simulate,
+    tick_inputs,
+)
 from study.identification.identify import identify
 from study.identification.jacobian import linearise, simulate_linearisation
 from study.patient.gain import insulin_gain
@@ -49,7 +59,7 @@ def test_design_rejects_bad_input() -> None:
 def test_printed_model_reproduces_the_controller_discretisation() -> None:
     """The fit's model of s = 0 without the DC closing is eq. 9, discretised as the controller does."""
     p = load_patient(PATIENT)
-    m = build(np.zeros(40), p.Vg, p.BW, None)
+    m = build(np.zeros(N_PARAMS), p.Vg, p.BW, None)
     ref = discretise(5.0, p.Vg, p.BW)
     mine = discretise_matrices(m.a, m.b, 5.0, m.meal_scale, p.Vg, p.BW)
     np.testing.assert_allclose(mine.a, ref.a, rtol=1e-12, atol=1e-15)
@@ -70,6 +80,20 @@ def test_modal_simulation_equals_state_stepping() -> None:
         x = x + ad.meal_scale * inp.meal_g[k] * np.eye(12)[11] + ad.bolus_impulse * inp.bolus_u[k]
         x = ad.a @ x + ad.b * inp.u[k]
     np.testing.assert_allclose(simulate(m, inp), y, rtol=0, atol=1e-9)
+
+
+def test_fir_recovers_the_responses_of_a_linear_model() -> None:
+    """On data a linear model produced, the FIR stage returns that model's impulse responses (the
+    printed model's slowest mode is 130 min: 24 h of lags leave a tail of e^-11)."""
+    p = load_patient(PATIENT)
+    m = printed_model(p.Vg, p.BW)
+    inp = tick_inputs(designed_experiment(PATIENT, DesignConfig(days=8, seed=7)))
+    lin_data = TickInputs(inp.u, inp.meal_g, inp.bolus_u, simulate(m, inp), inp.gb)
+    fir = fir_responses(lin_data, 288)
+    h_m, h_b, h_u = impulse_responses(m, 289)
+    np.testing.assert_allclose(fir.meal, h_m[1:], atol=1e-3 * np.abs(h_m).max())
+    np.testing.assert_allclose(fir.bolus, h_b[1:], atol=1e-3 * np.abs(h_b).max())
+    np.testing.assert_allclose(fir.insulin, h_u[1:], atol=1e-3 * np.abs(h_u).max())
 
 
 def test_jacobian_dc_gain_matches_a_small_step_on_the_linearisation() -> None:
@@ -95,14 +119,15 @@ def test_identified_model_is_stable_gains_right_and_beats_baselines(record: dict
 
 
 def test_identification_is_deterministic_and_matches_the_stored_model(record: dict) -> None:
-    """Re-identifying adult#001 gives the stored model (rtol 1e-6: the fit is deterministic, the
-    tolerance only absorbs BLAS rounding differences between machines)."""
-    again = identify(PATIENT)
-    np.testing.assert_array_equal(np.array(again["a"]), np.array(record["a"]))
+    """Re-identifying adult#001 in this process gives the model `make models` stored from another
+    process (rtol 1e-6: the fit is deterministic; the tolerance only absorbs rounding differences
+    of other BLAS builds), with the same validation fit."""
     stored = json.loads(model_path(PATIENT).read_text())
     np.testing.assert_allclose(np.array(record["a"]), np.array(stored["a"]), rtol=1e-6, atol=1e-12)
     np.testing.assert_allclose(np.array(record["b"]), np.array(stored["b"]), rtol=1e-6, atol=1e-12)
     assert math.isclose(record["meal_scale"], stored["meal_scale"], rel_tol=1e-6)
+    v_new = record["scores"]["validation"]["identified"]["fit_pct"]
+    assert v_new == pytest.approx(stored["scores"]["validation"]["identified"]["fit_pct"], abs=1e-3)
 
 
 def test_loader_gives_the_stored_model_and_guards_its_inputs() -> None:

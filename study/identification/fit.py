@@ -217,8 +217,8 @@ class FitConfig:
 
     lags: int = 288
     ridge: float = 0.002
-    nfev_bla: int = 200
-    nfev_time: int = 200
+    nfev_bla: int = 100
+    nfev_time: int = 120
     stability_weight: float = 1e4
 
     def __post_init__(self) -> None:

@@ -44,7 +44,7 @@ FIXED_TEST = "paper scenario, 7 days, basal + grams/CR bolus at each meal start,
 class IdentifyConfig:
     """Training and validation designs (separate seeds), fit settings, optional CGM noise seed."""
 
-    train: DesignConfig = field(default_factory=lambda: DesignConfig(days=14, seed=1))
+    train: DesignConfig = field(default_factory=lambda: DesignConfig(days=10, seed=1))
     validation: DesignConfig = field(default_factory=lambda: DesignConfig(days=3, seed=2))
     fit: FitConfig = field(default_factory=FitConfig)
     cgm_seed: int | None = None
