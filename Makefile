@@ -100,9 +100,9 @@ clean:
 # Identified controller models (one per patient, study/data/models/<patient>.json), 2 processes.
 MODEL_SRC := $(wildcard study/identification/*.py) study/patient/plant.py study/control/lunze.py
 .PHONY: models identification-report
-models: study/data/models/.stamp
-study/data/models/.stamp: $(MODEL_SRC) | $(STAMP)
+models: build/models.stamp
+build/models.stamp: $(MODEL_SRC) | $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m study.identification --patient all --out study/data/models --jobs 2
-	touch $@
-identification-report: study/data/models/.stamp paper_figures/identification_report.py | $(STAMP)
+	mkdir -p build && touch $@
+identification-report: build/models.stamp paper_figures/identification_report.py | $(STAMP)
 	$(PY) -m paper_figures.identification_report

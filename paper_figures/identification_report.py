@@ -33,6 +33,9 @@ def _row(rec: dict[str, Any]) -> dict[str, Any]:
             row[f"{test} fit {k} %"] = rec["scores"][test][k]["fit_pct"]
         for k in KINDS:
             row[f"{test} RMSE {k}"] = rec["scores"][test][k]["rmse_mg_dl"]
+    row["validation fit FIR %"] = rec["linear_reference"]["validation_fit_pct"]
+    row["fixed fit FIR %"] = rec["linear_reference"]["fixed_fit_pct"]
+    row["start"] = rec["fit"]["start"]
     dc = rec["dc_gain"]
     row["DC plant"] = dc["plant"]
     for k in KINDS:
@@ -71,9 +74,9 @@ def _goals(table: pd.DataFrame, adult: dict[str, Any]) -> list[str]:
         f"- steady-state insulin gain within 10 % of the plant's: identified/plant in "
         f"[{ratio.min():.3f}, {ratio.max():.3f}] ({mark(bool(((ratio - 1).abs() <= 0.10).all()))})",
         f"- adult#001 75 g meal peak within 15 %: {resp['meal_peak']['identified']:.1f} vs plant "
-        f"{resp['meal_peak']['plant']:.1f} mg/dl ({meal:+.0%}; {mark(abs(meal) <= 0.15)})",
+        f"{resp['meal_peak']['plant']:.1f} mg/dl ({meal:+.1%}; {mark(abs(meal) <= 0.15)})",
         f"- adult#001 7.5 U bolus nadir within 15 %: {resp['bolus_nadir']['identified']:.1f} vs plant "
-        f"{resp['bolus_nadir']['plant']:.1f} mg/dl ({nadir:+.0%}; {mark(abs(nadir) <= 0.15)})",
+        f"{resp['bolus_nadir']['plant']:.1f} mg/dl ({nadir:+.1%}; {mark(abs(nadir) <= 0.15)})",
         f"- identified beats the Jacobian linearisation on validation: {beats} of {len(table)} patients",
     ]
 
@@ -117,11 +120,11 @@ def build_report(models_dir: Path | None = None) -> str:
     records = [read_model(n, models_dir) for n in patient_names()]
     table = pd.DataFrame([_row(r) for r in records])
     adult = next(r for r in records if r["patient"] == "adult#001")
-    cols_fit = ["patient"] + [f"{t} fit {k} %" for t in ("validation", "fixed") for k in KINDS]
+    cols_fit = ["patient"] + [f"{t} fit {k} %" for t in ("validation", "fixed") for k in (*KINDS, "FIR")]
     cols_rmse = ["patient"] + [f"{t} RMSE {k}" for t in ("validation", "fixed") for k in KINDS]
     cols_dc = ["patient", "DC plant", *[f"DC {k}" for k in KINDS], "DC identified / plant"]
-    med = table.drop(columns="patient").median()
-    med_row = pd.DataFrame([{"patient": "median", **med.to_dict()}])
+    med = table.drop(columns=["patient", "start"]).median()
+    med_row = pd.DataFrame([{"patient": "median", "start": "", **med.to_dict()}])
     full = pd.concat([table, med_row], ignore_index=True)
     rec0 = records[0]
     parts = [
@@ -133,7 +136,11 @@ def build_report(models_dir: Path | None = None) -> str:
         "## Goals\n",
         "\n".join(_goals(table, adult)) + "\n",
         "## Fit (%)\n",
-        markdown(_fmt(full[cols_fit])),
+        "FIR: the best linear model with 24 h of memory (finite impulse responses fitted by linear "
+        "least squares on the training data): not a controller model, the ceiling of any linear "
+        "time-invariant model on these data. `start`: which start of the fit won on the validation "
+        "experiment.\n",
+        markdown(_fmt(full[[*cols_fit, "start"]])),
         "## RMSE (mg/dl)\n",
         markdown(_fmt(full[cols_rmse])),
         "## Steady-state insulin gain\n",
