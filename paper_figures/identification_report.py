@@ -115,6 +115,34 @@ def _residuals(records: list[dict[str, Any]], test: str) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+def _bin(rec: dict[str, Any], test: str, group: str, label: str) -> dict[str, Any]:
+    return next(r for r in rec["residuals"][test] if r["group"] == group and r["bin"] == label)
+
+
+def _misses(records: list[dict[str, Any]], threshold: float = 50.0) -> pd.DataFrame:
+    """Patients under ``threshold`` % on the fixed test: the linear ceiling (FIR), the share of
+    time the plant spends below 70 mg/dl, and the model's bias there and at 70-140 mg/dl."""
+    rows = []
+    for rec in records:
+        fixed = rec["scores"]["fixed"]["identified"]["fit_pct"]
+        if fixed >= threshold:
+            continue
+        low, mid = _bin(rec, "fixed", "glucose mg/dl", "< 70"), _bin(rec, "fixed", "glucose mg/dl", "70-140")
+        total = sum(r["n"] for r in rec["residuals"]["fixed"] if r["group"] == "glucose mg/dl")
+        rows.append(
+            {
+                "patient": rec["patient"],
+                "fixed fit identified %": fixed,
+                "fixed fit FIR %": rec["linear_reference"]["fixed_fit_pct"],
+                "plant time < 70 mg/dl %": 100.0 * low["n"] / total,
+                "bias < 70": low["bias"],
+                "bias 70-140": mid["bias"],
+                "bias after >= 80 g meal": _bin(rec, "fixed", "last meal", ">= 80 g")["bias"],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 def build_report(models_dir: Path | None = None) -> str:
     """The report's Markdown text."""
     records = [read_model(n, models_dir) for n in patient_names()]
@@ -147,6 +175,10 @@ def build_report(models_dir: Path | None = None) -> str:
         markdown(_fmt(full[cols_dc], 3)),
         "## adult#001: single events from basal (no other input, 12 h)\n",
         markdown(_responses(adult)),
+        "## Where the fixed-test goal (50 %) is missed\n",
+        "Bias = model - plant (mg/dl). A fit the FIR (the best linear model) does not reach either "
+        "is a limit of linearity, not of the Lunze structure.\n",
+        markdown(_fmt(_misses(records))),
         "## Residuals of the identified models (model - plant), fixed test\n",
         markdown(_fmt(_residuals(records, "fixed"))),
         "## Residuals of the identified models (model - plant), validation experiment\n",
