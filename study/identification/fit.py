@@ -1,0 +1,342 @@
+"""Grey-box fit of the Lunze structure (paper eq. 9) to a patient's input-output data.
+
+Model, as the controller uses it (``study.control.lunze``): deviations from the basal state,
+``x1 = BG - Gb`` (mg/dl), insulin ``u`` above basal (mU/min) held over each 5-min tick, a meal of
+``G`` g an impulse ``meal_scale * G`` into ``x12``, a bolus of ``U`` units an impulse
+``B * 1000 U``; zero-order-hold discretisation (``expm``) at 5 min.
+
+Parametrisation (every parameter is a log-multiplier ``s`` of the printed value, so the start
+``s = 0`` is the printed model and the ridge term pulls towards it):
+
+* the printed sparsity pattern and signs: each non-zero entry of rows 1-8 (glucose and insulin
+  action) is ``A_ij = A0_ij exp(s_ij)``, so signs cannot flip and the diagonal stays negative;
+  ``k_IS`` remains the multiplier of entry (4, 5) and ``u_kIS`` enters row 4;
+* the subcutaneous route: decay of ``x9`` and ``x10``, the ``x9 -> x10`` transfer and the two
+  input entries ``B_9, B_10``;
+* the gut route: the decays of ``x12`` and ``x11`` (the ``x12 -> x11`` transfer tied to the
+  ``x12`` decay, mass conserving as printed) and the meal-input gain, parametrised as the total
+  glucose appearance per gram relative to ``0.9 * 1000 / (Vg BW)`` mg/dl, so that shape and size
+  are separate parameters;
+* the steady-state insulin gain ``C (-A)^-1 B`` is closed exactly to the plant's measured gain
+  (``study.patient.gain.insulin_gain``) by scaling ``B``: transient-rich data do not pin the slow
+  modes, and the controller's steady-state input (eq. 7) rests on this number.
+
+Stability: the feed-forward chains are stable by their negative diagonals; the coupled glucose
+block is held Hurwitz by a penalty on the largest real part of ``eig(A)`` above ``-MARGIN``, and the
+fitted model is checked.
+
+Fit (``scipy.optimize.least_squares``, trust-region reflective, finite-difference Jacobian;
+deterministic), two candidates from two starts, chosen between by the caller on validation data:
+
+* ``printed``: the simulated (not one-step-ahead) BG every 5 min against the plant's, normalised
+  so that the sum of squares is ``(1 - fit)^2`` (NRMSE fit), from the printed model;
+* ``fir``: first the best linear approximation of the plant on the training data, finite impulse
+  responses (``lags`` ticks) from meals, boluses and insulin by linear least squares (free of the
+  structure: it shows what any linear model with that memory reaches); then the Lunze structure
+  fitted to those three responses (the insulin one as a step response) from the printed model, a
+  short smooth problem that moves the slow time constants far from the printed ones; then the
+  same time-domain refinement.
+
+Both parametric stages add ``ridge * s``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import expm
+from scipy.optimize import least_squares
+from scipy.signal import fftconvolve
+
+from study.common.errors import InputError
+from study.control.lunze import GUT_IN, GUT_OUT, NX, continuous_model
+from study.identification.experiment import TICK_MIN, Experiment
+
+Array = npt.NDArray[np.float64]
+
+#: Largest real part (1/min) the fitted continuous A may have: slowest time constant 5000 min.
+MARGIN = 2e-4
+
+_A0, _B0, _, _ = continuous_model(1.0)
+#: Free entries of rows 1-8 (glucose and insulin action), in row-major order.
+BLOCK = tuple((i, j) for i in range(8) for j in range(NX) if _A0[i, j] != 0.0)
+#: Free entries of the subcutaneous route.
+SC_ENTRIES = ((8, 8), (9, 8), (9, 9))
+N_GUT = 3  # x11 decay, x12 decay (and transfer), meal gain
+N_SC = len(SC_ENTRIES) + 2  # plus B_9, B_10
+#: The steady-state gain may sit within +-DC_BAND of the plant's measured gain (a tanh of the last
+#: parameter), inside the required 10 %.
+DC_BAND = 0.09
+N_PARAMS = N_GUT + N_SC + len(BLOCK) + 1
+
+
+@dataclass(frozen=True)
+class LunzeModel:
+    """A continuous Lunze model: ``a`` (12x12, 1/min), ``b`` (12, per mU/min per min) and
+    ``meal_scale`` (mg/dl into ``x12`` per g)."""
+
+    a: Array
+    b: Array
+    meal_scale: float
+
+    @property
+    def dc_gain(self) -> float:
+        """Steady-state glucose change per mU/min: ``-C A^-1 B`` (mg/dl per mU/min)."""
+        return float(-np.linalg.solve(self.a, self.b)[0])
+
+    @property
+    def max_real_eig(self) -> float:
+        """Largest real part of the eigenvalues of ``a`` (1/min); negative means stable."""
+        return float(np.max(np.linalg.eigvals(self.a).real))
+
+
+def meal_scale_for(a: Array, appearance_mg_dl_per_g: float) -> float:
+    """``meal_scale`` giving a total appearance in ``x1`` of ``appearance`` mg/dl per g."""
+    gut_gain = a[0, GUT_OUT] * (a[GUT_OUT, GUT_IN] / -a[GUT_OUT, GUT_OUT]) / -a[GUT_IN, GUT_IN]
+    return appearance_mg_dl_per_g / gut_gain
+
+
+def printed_model(vg_dl_per_kg: float, bw_kg: float) -> LunzeModel:
+    """Eq. 9 as printed, with the meal scaling of ``study.control.lunze.discretise``."""
+    return LunzeModel(_A0.copy(), _B0.copy(), meal_scale_for(_A0, 900.0 / (vg_dl_per_kg * bw_kg)))
+
+
+def build(s: Array, vg_dl_per_kg: float, bw_kg: float, dc_target: float | None) -> LunzeModel:
+    """The model of parameter vector ``s`` (see module docstring)."""
+    a = _A0.copy()
+    b = _B0.copy()
+    a[GUT_OUT, GUT_OUT] *= np.exp(s[0])
+    a[GUT_IN, GUT_IN] *= np.exp(s[1])
+    a[GUT_OUT, GUT_IN] *= np.exp(s[1])
+    k = N_GUT
+    for i, j in SC_ENTRIES:
+        a[i, j] *= np.exp(s[k])
+        k += 1
+    b[8] *= np.exp(s[k])
+    b[9] *= np.exp(s[k + 1])
+    k += 2
+    for i, j in BLOCK:
+        a[i, j] *= np.exp(s[k])
+        k += 1
+    if dc_target is not None:
+        dc = float(-np.linalg.solve(a, b)[0])
+        if dc < 0.0:
+            b = b * (dc_target * (1.0 + DC_BAND * np.tanh(s[k])) / dc)
+    scale = meal_scale_for(a, np.exp(s[2]) * 900.0 / (vg_dl_per_kg * bw_kg))
+    return LunzeModel(a, b, scale)
+
+
+@dataclass(frozen=True)
+class TickInputs:
+    """An experiment on the model's 5-min grid: mean insulin above basal (mU/min) per tick, meal
+    grams and bolus units per tick, and the plant's BG at each tick (mg/dl)."""
+
+    u: Array
+    meal_g: Array
+    bolus_u: Array
+    bg: Array
+    gb: float
+
+
+def tick_inputs(exp: Experiment) -> TickInputs:
+    """Aggregate a per-minute experiment to the 5-min ticks (events at ``minute // 5``)."""
+    n = exp.minutes // TICK_MIN
+    u = (exp.basal[: n * TICK_MIN].reshape(n, TICK_MIN).mean(axis=1) - exp.basal_ref) * 1000.0
+    meal_g = np.zeros(n)
+    bolus_u = np.zeros(n)
+    for m, g in exp.meals:
+        if m // TICK_MIN < n:
+            meal_g[m // TICK_MIN] += g
+    for m, units in exp.boluses:
+        if m // TICK_MIN < n:
+            bolus_u[m // TICK_MIN] += units
+    return TickInputs(u, meal_g, bolus_u, exp.bg[: n * TICK_MIN : TICK_MIN].copy(), exp.gb)
+
+
+def discrete(model: LunzeModel, ts_min: float = TICK_MIN) -> tuple[Array, Array]:
+    """ZOH discretisation ``(A_d, B_d)`` via the augmented matrix exponential."""
+    m = np.zeros((NX + 1, NX + 1))
+    m[:NX, :NX] = model.a
+    m[:NX, NX] = model.b
+    e = expm(m * ts_min)
+    return e[:NX, :NX], e[:NX, NX]
+
+
+#: Largest condition number of the eigenvector matrix for the modal simulation.
+MODAL_COND = 1e8
+
+
+def impulse_responses(model: LunzeModel, n: int) -> tuple[Array, Array, Array]:
+    """BG responses (mg/dl) at lags ``0..n-1`` ticks to a 1 g meal, a 1 U bolus (impulses at lag 0)
+    and 1 mU/min held over the tick at lag 0: ``C A_d^i v`` in modal form ``A_d = V diag(lambda) V^-1``."""
+    ad, bd = discrete(model)
+    lam, v = np.linalg.eig(ad)
+    powers = np.exp(np.arange(n)[:, None] * np.log(lam.astype(complex))[None, :])
+    row = v[0, :]
+    coeff = np.linalg.solve(v, np.column_stack([model.meal_scale * np.eye(NX)[GUT_IN], model.b * 1000.0, bd]))
+    h = (powers @ (row[:, None] * coeff)).real
+    h_u = np.r_[0.0, h[: n - 1, 2]]
+    return h[:, 0], h[:, 1], h_u
+
+
+def simulate(model: LunzeModel, inp: TickInputs) -> Array:
+    """Simulated BG (mg/dl) at each tick: ``x+ = A_d (x + impulses) + B_d u``, ``BG = Gb + x1``.
+
+    Computed as the superposition of the three impulse responses (``fftconvolve``), exact up to
+    rounding for a diagonalisable ``A_d`` and much faster than stepping the state; a model with an
+    ill-conditioned eigenbasis is stepped directly.
+    """
+    n = len(inp.u)
+    ad, bd = discrete(model)
+    if np.linalg.cond(np.linalg.eig(ad)[1]) < MODAL_COND:
+        h_m, h_b, h_u = impulse_responses(model, n)
+        y = fftconvolve(inp.meal_g, h_m)[:n] + fftconvolve(inp.bolus_u, h_b)[:n] + fftconvolve(inp.u, h_u)[:n]
+        return y + inp.gb
+    imp = np.outer(inp.meal_g, np.eye(NX)[GUT_IN] * model.meal_scale) + np.outer(
+        inp.bolus_u, model.b * 1000.0
+    )
+    drive = imp @ ad.T + np.outer(inp.u, bd)
+    x = np.zeros(NX)
+    y = np.empty(n)
+    for k in range(n):
+        y[k] = x[0]
+        x = ad @ x + drive[k]
+    return y + inp.gb
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Fit settings.
+
+    ``lags``: length (ticks) of the non-parametric impulse responses of stage 1; ``ridge``: weight
+    of the pull of the log-multipliers towards the printed model; ``nfev_bla`` / ``nfev_time``:
+    function-evaluation budgets of stage 2 (responses) and stage 3 (time domain).
+    """
+
+    lags: int = 288
+    ridge: float = 0.002
+    nfev_bla: int = 100
+    nfev_time: int = 120
+    stability_weight: float = 1e4
+
+    def __post_init__(self) -> None:
+        if not (12 <= self.lags <= 1152):
+            raise InputError("lags", f"{self.lags}: must be in [12, 1152] ticks")
+        if not (0.0 <= self.ridge <= 10.0):
+            raise InputError("ridge", f"{self.ridge}: must be in [0, 10]")
+        for name in ("nfev_bla", "nfev_time"):
+            if not (0 <= getattr(self, name) <= 10000):
+                raise InputError(name, f"{getattr(self, name)}: must be in [0, 10000]")
+
+
+def _lagged(signal: Array, lags: int) -> Array:
+    """Regressor matrix: column ``l`` is ``signal`` delayed by ``l + 1`` ticks."""
+    n = len(signal)
+    out = np.zeros((n, lags))
+    for lag in range(lags):
+        out[lag + 1 :, lag] = signal[: n - lag - 1]
+    return out
+
+
+@dataclass(frozen=True)
+class Responses:
+    """Non-parametric impulse responses at lags ``1..L`` ticks (mg/dl per g, per U, per mU/min)."""
+
+    meal: Array
+    bolus: Array
+    insulin: Array
+
+
+def fir_responses(inp: TickInputs, lags: int) -> Responses:
+    """Stage 1: the best linear (finite-impulse-response) approximation of the plant on ``inp``,
+    by linear least squares of ``BG - Gb`` on the lagged meals, boluses and insulin."""
+    x = np.hstack([_lagged(inp.meal_g, lags), _lagged(inp.bolus_u, lags), _lagged(inp.u, lags)])
+    theta = np.asarray(np.linalg.lstsq(x, inp.bg - inp.gb, rcond=None)[0], dtype=np.float64)
+    return Responses(theta[:lags], theta[lags : 2 * lags], theta[2 * lags :])
+
+
+def simulate_fir(resp: Responses, inp: TickInputs) -> Array:
+    """BG (mg/dl) of the FIR responses on ``inp`` (the linear reference, not a controller model)."""
+    lags = len(resp.meal)
+    y = (
+        _lagged(inp.meal_g, lags) @ resp.meal
+        + _lagged(inp.bolus_u, lags) @ resp.bolus
+        + _lagged(inp.u, lags) @ resp.insulin
+    )
+    return y + inp.gb
+
+
+def _unstable(model: LunzeModel, cfg: FitConfig) -> float:
+    return max(model.max_real_eig + MARGIN, 0.0) * cfg.stability_weight
+
+
+def _bla_residuals(s: Array, fir: Responses, vg: float, bw: float, dc: float, cfg: FitConfig) -> Array:
+    """Stage 2 residuals: the model's meal and bolus impulse responses and insulin step response
+    against the FIR's, each normalised by its own norm (so each counts as a fit)."""
+    model = build(s, vg, bw, dc)
+    lags = len(fir.meal)
+    if model.max_real_eig >= 0.0:
+        return np.concatenate([np.ones(3 * lags), cfg.ridge * s, [_unstable(model, cfg)]])
+    h_m, h_b, h_u = impulse_responses(model, lags + 1)
+    parts = []
+    for mine, ref in (
+        (h_m[1:], fir.meal),
+        (h_b[1:], fir.bolus),
+        (np.cumsum(h_u[1:]), np.cumsum(fir.insulin)),
+    ):
+        parts.append((mine - ref) / np.linalg.norm(ref))
+    return np.concatenate([*parts, cfg.ridge * s, [_unstable(model, cfg)]])
+
+
+def _residuals(s: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig) -> Array:
+    """Stage 3 residuals: simulated BG against the plant's, normalised to ``(1 - fit)``."""
+    model = build(s, vg, bw, dc)
+    if model.max_real_eig >= 0.0:  # unstable trial step: no simulation, a large constant residual
+        return np.concatenate([np.ones(sum(len(d.u) for d in data)), cfg.ridge * s, [_unstable(model, cfg)]])
+    parts = []
+    for inp in data:
+        denom = np.linalg.norm(inp.bg - inp.bg.mean())
+        parts.append((simulate(model, inp) - inp.bg) / denom)
+    return np.concatenate([*parts, cfg.ridge * s, [_unstable(model, cfg)]])
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The fitted parameters, model, cost, function evaluations and the start it came from."""
+
+    s: Array
+    model: LunzeModel
+    cost: float
+    nfev: int
+    start: str
+
+
+def _time_fit(
+    s0: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig
+) -> tuple[Array, int]:
+    if not cfg.nfev_time:
+        return s0, 0
+    r = least_squares(_residuals, s0, args=(data, vg, bw, dc, cfg), max_nfev=cfg.nfev_time)
+    return r.x, int(r.nfev)
+
+
+def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: FitConfig) -> list[FitResult]:
+    """The candidate fits (see module docstring): the time-domain fit from the printed model
+    (``start = "printed"``) and from the structure fitted to the FIR responses (``"fir"``). The
+    caller chooses between them on validation data."""
+    out = []
+    s_printed, n_printed = _time_fit(np.zeros(N_PARAMS), data, vg, bw, dc_target, cfg)
+    starts = [("printed", s_printed, n_printed)]
+    if cfg.nfev_bla:
+        fir = fir_responses(data[0], cfg.lags)
+        r1 = least_squares(
+            _bla_residuals, np.zeros(N_PARAMS), args=(fir, vg, bw, dc_target, cfg), max_nfev=cfg.nfev_bla
+        )
+        s_fir, n_fir = _time_fit(r1.x, data, vg, bw, dc_target, cfg)
+        starts.append(("fir", s_fir, n_fir + int(r1.nfev)))
+    for label, s, nfev in starts:
+        cost = float(0.5 * np.sum(_residuals(s, data, vg, bw, dc_target, cfg) ** 2))
+        out.append(FitResult(s, build(s, vg, bw, dc_target), cost, nfev, label))
+    return out
