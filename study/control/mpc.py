@@ -43,8 +43,10 @@ from study.control.training import (
     extract,
 )
 
-#: Controller models: the printed one, or the printed one with ``B`` scaled to the patient's gain.
-MODELS = ("paper", "per-patient")
+#: Controller models: identified on the patient's own input-output data (the paper's procedure,
+#: :mod:`study.identification`), the matrices printed in eq. 9, or those with ``B`` scaled to the
+#: patient's insulin gain.
+MODELS = ("identified", "paper", "per-patient")
 
 #: A way to solve a CFTOC problem: given the cvxpy problem (the definition), the backend to use.
 BackendFactory = Callable[[CFTOC], CFTOCBackend]
@@ -59,24 +61,25 @@ def cvxpy_backend(problem: CFTOC) -> CFTOCBackend:
 class ControllerConfig:
     """Settings of the MPC / GP-MPC (the controller kind itself is the run's ``controller``).
 
-    ``reference_mg_dl`` is the glucose set point; None means the patient's fasting glucose ``Gb``
-    (the paper's rule). The default is the paper's stated reference, 122 mg/dl (its patient 1's
-    fasting glucose), because adult#001, the stand-in for patient 1, has ``Gb`` = 138.56 mg/dl and
-    the printed model was identified on the paper's patient, not on adult#001 (see the README for
-    what each choice gives). The model stays linearised at the patient's basal state; the offset
-    enters the CFTOC (see :mod:`study.control.cftoc`).
+    ``reference_mg_dl`` is the glucose set point; None (the default) means the patient's fasting
+    glucose ``Gb``, the paper's rule. The model stays linearised at the patient's basal state; a
+    set point elsewhere enters the CFTOC as an offset (see :mod:`study.control.cftoc`).
 
-    ``model``: ``"paper"`` (the matrices printed in eq. 9, identified by the paper on its own
-    simulator's patient 1) or ``"per-patient"`` (``B`` scaled so that the model's insulin gain
-    equals the patient's, measured on the plant). ``basal_bolus``: the settings of the
+    ``model``: ``"identified"`` (the default: the Lunze structure fitted to this patient's
+    input-output data, as the paper fitted its patient 1's; read from ``study/data/models``),
+    ``"paper"`` (the matrices printed in eq. 9, which belong to the paper's simulator's patient) or
+    ``"per-patient"`` (the printed ones with ``B`` scaled so that the model's insulin gain equals
+    the patient's, measured on the plant). The defaults are the ones safe for any patient: the
+    printed model with a fixed set point can overdose a patient whose insulin gain is several times
+    the model's (a child; the README has the measurements). ``basal_bolus``: the settings of the
     standard-therapy baseline (used when the run's controller is ``basal-bolus``).
     ``plan_hold_max_min``: how long the last plan may
     be followed while the sensor is out (min). ``prediction_min``: horizon of the glucose
     prediction handed to the safety layer (min).
     """
 
-    reference_mg_dl: float | None = 122.0
-    model: Literal["paper", "per-patient"] = "paper"
+    reference_mg_dl: float | None = None
+    model: Literal["identified", "paper", "per-patient"] = "identified"
     cftoc: CFTOCConfig = field(default_factory=CFTOCConfig)
     gp: GPHyperparameters = field(default_factory=GPHyperparameters)
     filter: FilterConfig = field(default_factory=FilterConfig)

@@ -401,9 +401,7 @@ class ClarabelAdapter(NativeAdapter):
         ok = str(r.status) == "Solved"
         z = np.asarray(r.z)
         x = np.asarray(r.x)
-        return NativeResult(
-            x, z[: self._p], (z[self._p :],), ok, str(r.status), solve_s, int(r.iterations)
-        )
+        return NativeResult(x, z[: self._p], (z[self._p :],), ok, str(r.status), solve_s, int(r.iterations))
 
 
 class OSQPAdapter(NativeAdapter):

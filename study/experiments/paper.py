@@ -64,7 +64,7 @@ class PaperConfiguration:
 
     name: str
     description: str
-    model: Literal["paper", "per-patient"]
+    model: Literal["identified", "paper", "per-patient"]
     reference_mg_dl: float | None
     post_meal_holdoff_min: float
     gp_rule: Literal["table-i", "ml"]
@@ -74,6 +74,11 @@ CONFIGURATIONS: dict[str, PaperConfiguration] = {
     "printed": PaperConfiguration(
         "printed", "eq. 9's printed model; reference 122 mg/dl; 6-h post-meal hold-off; Table I",
         "paper", 122.0, 360.0, "table-i",
+    ),
+    "identified": PaperConfiguration(
+        "identified", "the model identified for adult#001; the paper's rules: reference Gb, the two "
+        "training rules only, theta and l_P by maximum likelihood, sigma_n from the data",
+        "identified", None, 0.0, "ml",
     ),
 }  # fmt: skip
 

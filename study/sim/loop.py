@@ -28,6 +28,7 @@ from study.control.basal_bolus import BasalBolusController
 from study.control.cftoc import CFTOC, CFTOCBackend
 from study.control.interface import Command, Controller, PatientContext, Tick
 from study.control.lunze import discretise
+from study.control.models import controller_model
 from study.control.mpc import BackendFactory, ControllerConfig, MPCController, cvxpy_backend
 from study.control.native import native_backend
 from study.devices.pump import Pump, load_pump
@@ -177,12 +178,17 @@ def patient_context(params: PatientParams, cfg: ClosedLoopConfig) -> PatientCont
 
 def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: BackendFactory) -> Controller:
     """The run's controller: the basal-bolus baseline, or the MPC / GP-MPC on the configured
-    model (the printed one, or ``B`` scaled to the patient's insulin gain measured on the plant)."""
+    model (identified for the patient, the printed one, or the printed one with ``B`` scaled to the
+    patient's insulin gain measured on the plant)."""
     settings = cfg.controller_settings
     if cfg.controller == "basal-bolus":
         return BasalBolusController(ctx, settings.basal_bolus)
-    scale = insulin_gain(ctx.name) / discretise().dc_gain if settings.model == "per-patient" else 1.0
-    model = discretise(TS_MIN, ctx.glucose_volume_dl_per_kg, ctx.weight_kg, scale)
+    vg, bw = ctx.glucose_volume_dl_per_kg, ctx.weight_kg
+    if settings.model == "identified":
+        model = controller_model("identified", ctx.name, vg, bw, TS_MIN)
+    else:
+        scale = insulin_gain(ctx.name) / discretise().dc_gain if settings.model == "per-patient" else 1.0
+        model = discretise(TS_MIN, vg, bw, scale)
     reference = ctx.fasting_mg_dl if settings.reference_mg_dl is None else settings.reference_mg_dl
     return MPCController(model, ctx.basal_u_per_min, ctx.fasting_mg_dl, reference, settings,
                          use_gp=cfg.controller == "gp-mpc", backend=backend)  # fmt: skip
