@@ -1,8 +1,9 @@
 """Fault campaign (issue 7): GP-MPC with the safety layer on three patients, 7 days each, with every
 fault kind injected, against the same runs without faults.
 
-The controller as it would be set up for each patient: the per-patient model (the paper's model is
-adult#001's; child#001's insulin gain is 5.9 times it) and the glucose-gated meal bolus
+The controller as it would be set up for each patient: the model identified for it (the printed one
+belongs to another simulator's patient; child#001's insulin gain is 5.9 times it), its fasting
+glucose as reference, and the glucose-gated meal bolus
 (``bolus_fasting_floor_mg_dl`` 70, :class:`study.safety.layer.BolusGuard`), which is what protects
 against meals announced but not eaten. A third run per patient, fault-free without the gate, shows
 what the gate costs when every announcement is right.
@@ -46,11 +47,9 @@ SAFETY = SafetyConfig(bolus_fasting_floor_mg_dl=70.0)
 
 
 def _config(patient: str, faulted: bool, gated: bool = True) -> ClosedLoopConfig:
+    # the controller's defaults: the model identified for the patient, its fasting glucose as reference
     base = ClosedLoopConfig(patient=patient, controller="gp-mpc", scenario="paper", seed=1)
-    settings = replace(base.controller_settings, model="per-patient")
-    if patient != "adult#001":  # the paper's 122 mg/dl is adult#001's stand-in set point
-        settings = replace(settings, reference_mg_dl=None)
-    base = replace(base, controller_settings=settings, safety=SAFETY if gated else SafetyConfig())
+    base = replace(base, safety=SAFETY if gated else SafetyConfig())
     return replace(base, faults=SPEC if faulted else FaultSpec())
 
 
