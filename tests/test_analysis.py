@@ -66,3 +66,18 @@ def test_unannounced_effect_excludes_boluses_and_lists_kept_corrupted_points() -
     assert (eff["gp_mean_announced"], eff["gp_mean_unannounced"]) == (0.0, pytest.approx(0.3))
     assert eff["points_after_meal"] == 72 and eff["points_discarded_range"] == 71
     assert eff["corrupted_points_kept"] == 1 and eff["corrupted_values_kept"] == [1.9]
+
+
+def test_identified_model_predicts_the_horizon_better_than_the_printed_one() -> None:
+    """adult#001, one day: the 150-min prediction along the run, from the filter's estimate with
+    the inputs really applied; the identified model's error must be well below the printed one's."""
+    from dataclasses import replace
+
+    from study.experiments.paper import experiment_config
+    from study.experiments.prediction import prediction_rmse
+
+    printed = replace(experiment_config("paper", "mpc", "printed"), days=1)
+    identified = replace(experiment_config("paper", "mpc", "identified-table-i"), days=1)
+    (rmse_p, n_p), (rmse_i, n_i) = prediction_rmse(printed), prediction_rmse(identified)
+    assert n_p == n_i == 288 - 30
+    assert np.isfinite(rmse_p) and rmse_i < 0.5 * rmse_p
