@@ -1,9 +1,19 @@
-# Two set-up commands on a fresh machine: `make figures` and `make test`. Both create .venv first.
-PYTHON ?= python3
-VENV   := .venv
-PY     := $(VENV)/bin/python
-STAMP  := $(VENV)/.installed
-OUT    := build/paper
+# Two set-up commands on a fresh machine: `make figures` and `make test`. Both create .venv first,
+# with exactly the packages of uv.lock (`uv sync --frozen`). uv itself is installed by this Makefile
+# into .tools/ (pinned version, from the package registry) if it is not there yet.
+PYTHON     ?= python3
+VENV       := .venv
+PY         := $(VENV)/bin/python
+STAMP      := $(VENV)/.installed
+OUT        := build/paper
+UV_VERSION := 0.13.8
+UV         := .tools/uv/bin/uv
+# the system's CA store (a proxy's certificate), never a download of a Python build, and the venv's
+# interpreter is the one given as PYTHON
+export UV_SYSTEM_CERTS := 1
+export UV_PYTHON_DOWNLOADS := never
+export UV_PYTHON := $(PYTHON)
+LOCK_STALE := error: uv.lock does not match pyproject.toml; run 'make lock' and commit uv.lock
 
 # every file of the study package: a change reruns the experiments (each skips itself if its key
 # -- configuration + code version -- is unchanged)
@@ -20,11 +30,24 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures test lint bench bench-quick bench-solvers golden population faults-population campaign clean
+.PHONY: figures test test-fast lint lock check-lock bench bench-quick bench-solvers golden population \
+        faults-population campaign clean
 
-$(STAMP): pyproject.toml
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check -e '.[dev]'
+$(UV):
+	$(PYTHON) -m pip install -q --disable-pip-version-check --root-user-action=ignore \
+	  --target .tools/uv uv==$(UV_VERSION)
+
+# the only writer of uv.lock: resolve pyproject.toml's dependencies (all platforms, Python >= 3.11)
+lock: | $(UV)
+	$(UV) lock
+
+# one line and a failure if someone changed pyproject.toml's dependencies without `make lock`
+check-lock: | $(UV)
+	@$(UV) lock --check --quiet 2>/dev/null || { echo "$(LOCK_STALE)" >&2; exit 1; }
+
+$(STAMP): pyproject.toml uv.lock | $(UV)
+	@$(UV) lock --check --quiet 2>/dev/null || { echo "$(LOCK_STALE)" >&2; exit 1; }
+	$(UV) sync --frozen --extra dev --quiet
 	touch $@
 
 figures: $(OUT)/REPORT.md
@@ -70,16 +93,26 @@ faults-population: build/faults_population/REPORT.md
 
 # Fault campaign (issue 7)
 campaign: $(STAMP)
-	$(PY) -m study.experiments.campaign
+	$(PY) -m study.experiments.campaign --out build/campaign
 
 # The golden metrics are written by this rule only (tests/golden/paper_metrics.csv).
 golden: $(RESULTS) paper_figures/make_golden.py | $(STAMP)
 	$(PY) -m paper_figures.make_golden
 
-test: $(STAMP)
+test: check-lock $(STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
+	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
 	$(PY) -m pytest
+
+# the tests not marked slow (a few minutes less); `make test` runs them all
+test-fast: $(STAMP)
+	$(PY) -m pytest -m "not slow"
+
+lint: $(STAMP)
+	$(PY) -m ruff check study solvers_bench paper_figures tests
+	$(PY) -m ruff format --check study solvers_bench paper_figures tests
+	$(PY) -m mypy
 
 bench: $(STAMP)
 	$(PY) -m solvers_bench.bench_plant
