@@ -9,22 +9,16 @@ run, and a live step counter on a terminal; nothing but the summary lines when `
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-import tempfile
 import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 from paper_figures.paths import run_dir
-from study.common.atomic import write_json
 from study.experiments.paper import RUNS, experiment_config, result_key
 from study.sim.loop import run_closed_loop
-from study.sim.results import write_run
-
-FILES = ("trace.csv", "metrics.csv", "run.json")
+from study.sim.results import RUN_FILES, stored_key, write_run
 
 
 def _interactive() -> bool:
@@ -33,14 +27,8 @@ def _interactive() -> bool:
 
 def is_current(experiment: str, controller: str) -> bool:
     """Whether the stored run exists and carries the current key."""
-    folder = run_dir(experiment, controller)
-    try:
-        stored = json.loads((folder / "run.json").read_text()).get("key")
-    except (OSError, ValueError):
-        return False
-    return stored == result_key(experiment_config(experiment, controller)) and all(
-        (folder / f).is_file() for f in FILES
-    )
+    stored = stored_key(run_dir(experiment, controller))
+    return stored == result_key(experiment_config(experiment, controller))
 
 
 def run_one(job: tuple[str, str], live: bool = False) -> tuple[str, float, bool]:
@@ -50,7 +38,7 @@ def run_one(job: tuple[str, str], live: bool = False) -> tuple[str, float, bool]
     folder = run_dir(experiment, controller)
     if is_current(experiment, controller):
         now = time.time()
-        for f in FILES:
+        for f in RUN_FILES:
             os.utime(folder / f, (now, now))
         return label, 0.0, False
     cfg = experiment_config(experiment, controller)
@@ -66,15 +54,7 @@ def run_one(job: tuple[str, str], live: bool = False) -> tuple[str, float, bool]
         result = run_closed_loop(cfg, show if live else None)
     if live:
         sys.stderr.write("\n")
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=folder.parent, prefix=f".{controller}.") as tmp:
-        write_run(result, cfg, Path(tmp))
-        meta = json.loads((Path(tmp) / "run.json").read_text())
-        meta["key"] = result_key(cfg)
-        write_json(meta, Path(tmp) / "run.json")
-        folder.mkdir(exist_ok=True)
-        for f in FILES:
-            os.replace(Path(tmp) / f, folder / f)
+    write_run(result, cfg, folder, replace=True)  # the one writer: atomic, key in run.json
     return label, time.perf_counter() - t0, True
 
 

@@ -80,9 +80,25 @@ def test_bad_input_is_one_line_exit_2_no_file(tmp_path: Path, args: list[str], f
     assert list(tmp_path.iterdir()) == []
 
 
-def test_unwritable_output(tmp_path: Path) -> None:
-    r = study("simulate", "--patient", "adult#001", "--out", str(tmp_path / "missing" / "o.csv"))
-    assert r.returncode == 2 and "out" in r.stderr
+def test_output_parents_are_created_and_an_unwritable_path_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "new" / "folder" / "o.csv"
+    assert study("simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(out)).returncode == 0
+    assert out.is_file()
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    r = study("simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(blocker / "o.csv"))
+    assert_bad_input(r, "out")
+
+
+def test_existing_output_file_is_refused_unless_force(tmp_path: Path) -> None:
+    out = tmp_path / "o.csv"
+    assert study("simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(out)).returncode == 0
+    first = out.read_text()
+    r = study("simulate", "--patient", "adult#001", "--days", "0.2", "--out", str(out))
+    assert_bad_input(r, "out")
+    assert "--force" in r.stderr and out.read_text() == first
+    r = study("simulate", "--patient", "adult#001", "--days", "0.2", "--out", str(out), "--force")
+    assert r.returncode == 0 and out.read_text() != first
 
 
 def test_help_on_every_subcommand() -> None:

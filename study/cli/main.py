@@ -11,6 +11,7 @@ import math
 import re
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import NoReturn
 
 from study.common.errors import InputError
@@ -101,7 +102,7 @@ def _positive_float(field: str) -> Callable[[str], float]:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from study.common.atomic import check_writable, write_csv
+    from study.common.atomic import write_csv
     from study.sim.open_loop import OpenLoopConfig, simulate_open_loop
     from study.sim.scenario import Bolus, Meal
 
@@ -119,12 +120,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         sensitivity=args.sensitivity,
         cgm_seed=_seed_or_off(args.cgm_noise),
     )
+    out = Path(args.out)
+    if out.is_dir():
+        raise InputError("out", f"{out} is a folder: give a file name, e.g. run.csv")
+    if out.exists() and not args.force:
+        raise InputError("out", f"{out} already exists: pass --force to replace it, or choose another name")
+    frame = simulate_open_loop(cfg)
     try:
-        out = check_writable(args.out)
+        write_csv(frame, out)  # creates the parent folders; atomic: a complete file or none
     except OSError as exc:
         raise InputError("out", f"{args.out}: not writable ({exc.strerror or exc})") from None
-    frame = simulate_open_loop(cfg)
-    write_csv(frame, out)
     return 0
 
 
@@ -142,8 +147,11 @@ def _cmd_profiles(args: argparse.Namespace) -> int:
     from study.patient.sensitivity import builtin_profiles
 
     for name, prof in builtin_profiles().items():
-        nodes = ", ".join(f"{h:05.2f}h:{v:g}" for h, v in zip(prof.hours, prof.levels, strict=True))
-        print(f"{name}: {nodes} (transition {prof.transition_h:g} h)")
+        nodes = ", ".join(
+            f"{int(h):02d}:{round(h % 1 * 60):02d} k_IS {v:g}"
+            for h, v in zip(prof.hours, prof.levels, strict=True)
+        )
+        print(f"{name}: {nodes} (smooth transitions over {prof.transition_h:g} h)")
     return 0
 
 
@@ -152,42 +160,65 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="study", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    sim = sub.add_parser("simulate", help="open-loop simulation of one virtual patient")
-    sim.add_argument("--patient", required=True, help="e.g. adult#001 (see `study patients`)")
-    sim.add_argument("--days", type=_positive_float("days"), default=1.0, help="length in days")
+    sim = sub.add_parser(
+        "simulate",
+        help="open-loop simulation of one virtual patient",
+        description="Open-loop simulation: fixed basal, given meals and boluses; one CSV row per minute.",
+    )
+    sim.add_argument(
+        "--patient", required=True, help="virtual patient, e.g. adult#001 (see study patients); required"
+    )
+    sim.add_argument(
+        "--days", type=_positive_float("days"), default=1.0, help="length in days, a number > 0 (default 1)"
+    )
     sim.add_argument(
         "--meal",
         action="append",
         default=[],
         metavar="T=GRAMS",
-        help="meal of GRAMS g carbohydrate at T (minutes or HH:MM on day 1); repeatable",
+        help="meal of GRAMS g carbohydrate at T (minutes since the start, or HH:MM on day 1); "
+        "repeatable (default: no meals)",
     )
     sim.add_argument(
         "--bolus",
         action="append",
         default=[],
         metavar="T=UNITS",
-        help="insulin bolus of UNITS U at T; repeatable",
+        help="insulin bolus of UNITS U at T (as for --meal); repeatable (default: no boluses)",
     )
     sim.add_argument(
         "--basal",
         type=float,
         default=None,
         metavar="U_PER_MIN",
-        help="basal rate in U/min (default: the patient's own)",
+        help="basal rate in U/min, >= 0 (default: the patient's own)",
     )
     sim.add_argument(
         "--sensitivity",
         default="constant",
-        help="k_IS profile name (see `study profiles`) or CSV file hour,k_is",
+        help="k_IS profile: a name from study profiles or a CSV file hour,k_is (default constant)",
     )
-    sim.add_argument("--cgm-noise", default="off", metavar="SEED|off", help="CGM noise seed or off")
-    sim.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV, one row per minute")
+    sim.add_argument(
+        "--cgm-noise",
+        default="off",
+        metavar="SEED|off",
+        help="CGM noise: a seed (whole number >= 0) for seeded sensor noise, or off for none (default off)",
+    )
+    sim.add_argument(
+        "--out",
+        required=True,
+        metavar="FILE.csv",
+        help="output CSV, one row per minute; parent folders are created; an existing file is refused "
+        "unless --force",
+    )
+    sim.add_argument("--force", action="store_true", help="replace an existing --out file (default: refuse)")
     sim.set_defaults(func=_cmd_simulate)
 
-    pat = sub.add_parser("patients", help="list the 30 virtual patients")
+    pat = sub.add_parser("patients", help="list the 30 virtual patients (weight, fasting glucose, basal, CR)")
     pat.set_defaults(func=_cmd_patients)
-    prof = sub.add_parser("profiles", help="list the named insulin-sensitivity profiles")
+    prof = sub.add_parser(
+        "profiles", help="list the named insulin-sensitivity profiles (clock time and k_IS)"
+    )
     prof.set_defaults(func=_cmd_profiles)
 
     from study.cli.run import add_run_commands

@@ -1,16 +1,31 @@
-"""Closed-loop subcommand ``study run``, registered by :mod:`study.cli.main`."""
+"""Closed-loop subcommands ``study run``, ``study sweep`` and ``study settings``, registered by
+:mod:`study.cli.main`."""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import shutil
-import tempfile
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from study.cli.main import parse_number
 from study.common.errors import InputError
+
+if TYPE_CHECKING:
+    from study.sim.loop import ClosedLoopConfig
+
+#: the sections of ``--set`` (fields of the controller's configuration, ``ControllerConfig``)
+SECTIONS = (
+    "cftoc (CFTOCConfig: N, Q, R, u_max_mU_per_min, terminal, soft_weight, form, solver, "
+    "solver_options.KEY), "
+    "gp (GPHyperparameters), filter (FilterConfig), training (TrainingConfig), safety (SafetyConfig), "
+    "and the top-level fields reference_mg_dl, model"
+)
+FAULT_KINDS = (
+    "cgm_gap, cgm_jump, cgm_range, cgm_stuck, solver_exception, solver_status, solver_timeout, "
+    "solver_nan, meal_forgot, meal_phantom, meal_size"
+)
 
 
 def _reference(text: str) -> float | None:
@@ -31,25 +46,37 @@ def _int_arg(text: str, field: str, lo: int, hi: int) -> int:
     return int(parse_number(text, field, lo, hi, integer=True))  # type: ignore[arg-type]
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
+def check_solver(cfg: ClosedLoopConfig) -> None:
+    """The solver is installed (and has a native adapter if the native path is asked for)."""
+    import cvxpy as cp
+
+    if cfg.solver not in cp.installed_solvers():
+        raise InputError("solver", f"{cfg.solver!r}: installed are {', '.join(cp.installed_solvers())}")
+    if cfg.qp_path == "native":
+        from study.control.native import ADAPTERS
+
+        if cfg.solver not in ADAPTERS:
+            raise InputError(
+                "path", f"no native path for {cfg.solver}; native solvers: {', '.join(ADAPTERS)}"
+            )
+
+
+def _run_config(args: argparse.Namespace) -> ClosedLoopConfig:
+    from study.common.settings import parse_assignments
     from study.control.controller import ControllerConfig
+    from study.experiments.sweep import check_bolus_guards, with_settings
     from study.patient.patients import load_patient
     from study.patient.sensitivity import load_profile
     from study.safety.layer import SafetyConfig
     from study.sim.faults import FaultSpec
     from study.sim.loop import ClosedLoopConfig
-    from study.sim.results import write_run
 
     load_patient(args.patient)
     load_profile(args.sensitivity)
-    fraction, floor = _fraction(args.split_bolus), _bolus_floor(args.bolus_floor)
-    if args.safety == "off":  # the bolus guards belong to the safety layer: off would ignore them
-        if floor > 0:
-            raise InputError("bolus-floor", "the bolus gate is part of the safety layer: drop --safety off")
-        if fraction < 1.0:
-            raise InputError("split-bolus", "the split is part of the safety layer: drop --safety off")
     safety = SafetyConfig(
-        enabled=args.safety == "on", bolus_upfront_fraction=fraction, bolus_fasting_floor_mg_dl=floor
+        enabled=args.safety == "on",
+        bolus_upfront_fraction=_fraction(args.split_bolus),
+        bolus_fasting_floor_mg_dl=_bolus_floor(args.bolus_floor),
     )
     cfg = ClosedLoopConfig(
         patient=args.patient,
@@ -64,41 +91,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
         qp_path=args.path,
         faults=FaultSpec.parse(args.faults),
         controller_settings=dataclasses.replace(
-            ControllerConfig(),
-            reference_mg_dl=_reference(args.reference),
-            model=args.model,
-            safety=safety,
+            ControllerConfig(), reference_mg_dl=_reference(args.reference), model=args.model, safety=safety
         ),
     )
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError("out", f"{out} exists and is not a folder")
-    parent = out.resolve().parent
-    if not parent.is_dir():
-        raise InputError("out", f"{out}: parent folder {parent} does not exist")
-    # validate the solver before running
-    import cvxpy as cp
+    cfg = with_settings(cfg, parse_assignments(args.set))
+    check_bolus_guards(cfg, "--safety")
+    check_solver(cfg)
+    return cfg
 
-    if cfg.solver not in cp.installed_solvers():
-        raise InputError("solver", f"{args.solver!r}: installed are {', '.join(cp.installed_solvers())}")
-    if cfg.qp_path == "native":
-        from study.control.native import ADAPTERS
 
-        if cfg.solver not in ADAPTERS:
-            raise InputError(
-                "path", f"no native path for {cfg.solver}; native solvers: {', '.join(ADAPTERS)}"
-            )
+def _cmd_run(args: argparse.Namespace) -> int:
     from study.sim.loop import run_closed_loop
+    from study.sim.results import check_out, claim, write_run
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        result = run_closed_loop(cfg)
-    # write into a temporary sibling folder, then move the files in: never a half-written run
-    with tempfile.TemporaryDirectory(dir=parent, prefix=f".{out.name}.") as tmp:
-        write_run(result, cfg, Path(tmp))
-        out.mkdir(exist_ok=True)
-        for f in Path(tmp).iterdir():
-            shutil.move(str(f), out / f.name)
+    cfg = _run_config(args)
+    out = Path(args.out)
+    check_out(out, args.force)
+    with claim(out):
+        check_out(out, args.force)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            result = run_closed_loop(cfg)
+        write_run(result, cfg, out, replace=args.force)
     m = result.metrics.set_index(["window", "metric"]).value
     print(
         f"{cfg.controller} {cfg.scenario} {cfg.patient}: <70 {m['day_and_night', 'pct_lt_70']:.1f} %, "
@@ -110,44 +124,164 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from study.experiments.sweep import load_sweep, run_sweep
+    from study.common.settings import parse_assignments
+    from study.experiments.sweep import check_sweep_out, load_sweep, run_sweep
 
-    spec = load_sweep(args.config)
+    spec = load_sweep(args.config, parse_assignments(args.set))
     jobs = _int_arg(args.jobs, "jobs", 1, 256) if args.jobs is not None else None
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError("out", f"{out} exists and is not a folder")
-    if not out.resolve().parent.is_dir():
-        raise InputError("out", f"{out}: parent folder does not exist")
     if args.dask and not (args.dask.startswith(("tcp://", "tls://")) or args.dask.startswith("local:")):
         raise InputError("dask", f"{args.dask!r}: use tcp://HOST:PORT or local:N")
+    out = Path(args.out)
+    check_sweep_out(out, args.resume)
     res = run_sweep(spec, out, jobs=jobs, dask=args.dask)
+    if res["ran"]:
+        timing = f"in {res['wall_s']:.1f} s (median {res['median_run_s']:.2f} s per run)"
+    else:
+        timing = "(nothing to run: all stored)"
     print(
-        f"sweep: {res['total']} runs ({res['ran']} ran, {len(res['failed'])} failed) in {res['wall_s']:.1f} s"
-        f" (median {res['median_run_s']:.2f} s per run) -> {out}"
+        f"sweep: {res['total']} runs, {res['ran']} ran now, {res['total'] - res['ran']} already stored, "
+        f"{len(res['failed'])} failed {timing} -> {out}"
     )
     for key, err in res["failed"].items():
         print(f"  failed {key}: {err}")
     return 1 if res["failed"] else 0
 
 
-def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Register ``study run`` and ``study sweep``."""
-    sw = sub.add_parser("sweep", help="run a sweep (TOML) locally in processes or on a Dask cluster")
-    sw.add_argument("config", help="sweep file, e.g. experiments/population.toml")
-    sw.add_argument("--jobs", default=None, help="local worker processes (default: the number of cores)")
-    sw.add_argument(
-        "--dask", default=None, metavar="ADDRESS", help="tcp://host:8786, or local:N for a LocalCluster"
+def _cmd_settings(args: argparse.Namespace) -> int:
+    from study.common.settings import describe_settings
+    from study.control.controller import ControllerConfig
+
+    for line in describe_settings(ControllerConfig()):
+        if not line.startswith("use_gp "):
+            print(line)
+    return 0
+
+
+def _add_sweep(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    sw = sub.add_parser(
+        "sweep",
+        help="run a sweep file (TOML) locally in processes or on a Dask cluster",
+        description="Run every configuration of a sweep file; each run is stored under its key as soon "
+        "as it ends, so an interrupted sweep resumes (--resume) and a rerun recomputes nothing.",
     )
-    sw.add_argument("--out", required=True, metavar="DIR", help="results folder (resumable)")
+    sw.add_argument("config", help="sweep file, e.g. experiments/population.toml")
+    sw.add_argument(
+        "--jobs", default=None, help="local worker processes, 1-256 (default: the number of cores)"
+    )
+    sw.add_argument(
+        "--dask",
+        default=None,
+        metavar="ADDRESS",
+        help="run on a Dask cluster: tcp://HOST:PORT, or local:N for a local cluster of N workers "
+        "(default: local processes, see --jobs)",
+    )
+    sw.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="controller setting for every run, applied after the file's tables; repeatable "
+        "(names as for study run --set; default: none)",
+    )
+    sw.add_argument("--out", required=True, metavar="DIR", help="results folder, created with its parents")
+    sw.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue in a folder that already holds this sweep: runs already stored are kept and "
+        "skipped (default: such a folder is refused)",
+    )
     sw.set_defaults(func=_cmd_sweep)
-    run = sub.add_parser("run", help="closed-loop MPC / GP-MPC run (paper section V)")
-    run.add_argument("--patient", default="adult#001", help="virtual patient (default adult#001)")
-    run.add_argument("--controller", choices=["mpc", "gp-mpc"], required=True)
-    run.add_argument("--scenario", choices=["paper", "paper-unannounced", "random"], default="paper")
-    run.add_argument("--seed", default="1", help="seed of the CGM noise and random meals (default 1)")
-    run.add_argument("--days", default="7", help="length in days (paper scenarios: at most 7)")
-    run.add_argument("--solver", default="CLARABEL", help="any installed cvxpy QP solver (default CLARABEL)")
+    st = sub.add_parser(
+        "settings",
+        help="list every controller setting of --set / sweep tables, with its type and default",
+        description="List every field settable with `study run --set SECTION.FIELD=VALUE` or a sweep "
+        "file's [SECTION] table, with its type and default value.",
+    )
+    st.set_defaults(func=_cmd_settings)
+
+
+def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Register ``study run``, ``study sweep`` and ``study settings``."""
+    _add_sweep(sub)
+    run = sub.add_parser(
+        "run",
+        help="closed-loop MPC / GP-MPC run (paper section V)",
+        description="One closed-loop run: writes trace.csv, metrics.csv and run.json into --out.",
+    )
+    _add_scenario_options(run)
+    _add_controller_options(run)
+    run.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder (trace.csv, metrics.csv, run.json), created with its parents; "
+        "a folder that already holds a run is refused unless --force",
+    )
+    run.add_argument(
+        "--force", action="store_true", help="replace the run already in --out (default: refuse)"
+    )
+    run.set_defaults(func=_cmd_run)
+
+
+def _add_scenario_options(run: argparse.ArgumentParser) -> None:
+    run.add_argument(
+        "--patient", default="adult#001", help="virtual patient (default adult#001; see study patients)"
+    )
+    run.add_argument(
+        "--controller",
+        choices=["mpc", "gp-mpc"],
+        required=True,
+        help="mpc (the paper's MPC) or gp-mpc; required",
+    )
+    run.add_argument(
+        "--scenario",
+        choices=["paper", "paper-unannounced", "random"],
+        default="paper",
+        help="meals: paper (the paper's announced meals), paper-unannounced (day 4 breakfast not "
+        "announced) or random (seeded meals by the paper's rules); default paper",
+    )
+    run.add_argument(
+        "--seed",
+        default="1",
+        help="seed of the CGM noise, random meals and faults, a whole number >= 0 (default 1)",
+    )
+    run.add_argument(
+        "--days",
+        default="7",
+        help="length in whole days, 1-365; the paper scenarios have at most 7 (default 7)",
+    )
+    run.add_argument(
+        "--sensitivity",
+        default="paper",
+        help="k_IS profile: a name from study profiles or a CSV file hour,k_is (default paper)",
+    )
+    run.add_argument(
+        "--cgm-noise",
+        choices=["on", "off"],
+        default="on",
+        help="CGM noise on (seeded by --seed) or off (the true glucose); default on",
+    )
+    run.add_argument(
+        "--faults",
+        default="none",
+        metavar="SPEC",
+        help=f"faults injected at seeded times: KIND=COUNT,... or all=COUNT; kinds: {FAULT_KINDS} "
+        "(default none)",
+    )
+
+
+def _add_controller_options(run: argparse.ArgumentParser) -> None:
+    run.add_argument(
+        "--solver",
+        default="CLARABEL",
+        help="cvxpy QP solver: CLARABEL, PIQP, PROXQP, OSQP, DAQP or any installed one (default CLARABEL)",
+    )
+    run.add_argument(
+        "--path",
+        choices=["cvxpy", "native"],
+        default="cvxpy",
+        help="QP path: through cvxpy (default) or the native fast path compiled from the same problem",
+    )
     run.add_argument(
         "--terminal",
         choices=["soft", "hard"],
@@ -157,47 +291,41 @@ def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     run.add_argument(
         "--reference",
         default="122",
-        help="glucose set point in mg/dl, or 'gb' for the patient's fasting glucose (default 122)",
-    )
-    run.add_argument("--sensitivity", default="paper", help="k_IS profile name or CSV (default paper)")
-    run.add_argument("--cgm-noise", choices=["on", "off"], default="on")
-    run.add_argument(
-        "--safety",
-        choices=["on", "off"],
-        default="on",
-        help="safety layer (low-glucose suspend, hourly limit, sensor guard); off = the paper's controller",
+        help="glucose set point in mg/dl, 40-300, or gb for the patient's fasting glucose (default 122)",
     )
     run.add_argument(
         "--model",
         choices=["paper", "per-patient"],
         default="paper",
-        help="controller model: the paper's (fitted to adult#001) or B scaled to the patient's gain",
+        help="controller model: paper (the paper's printed model, fitted to its own patient 1) or "
+        "per-patient (its insulin input scaled to this patient's insulin gain); default paper",
+    )
+    run.add_argument(
+        "--safety",
+        choices=["on", "off"],
+        default="on",
+        help="safety layer (low-glucose suspend, hourly limit, sensor guard): on (default) or off "
+        "(the paper's controller)",
     )
     run.add_argument(
         "--split-bolus",
         default="1",
         metavar="FRACTION",
-        help="give this fraction of each meal bolus now, the rest after a confirmed rise (default 1)",
+        help="fraction of each meal bolus given at once, 0.01-1, the rest after a confirmed rise "
+        "(default 1: all at once; needs --safety on)",
     )
     run.add_argument(
         "--bolus-floor",
         default="off",
         metavar="MG_DL",
-        help="gate meal boluses so that without food glucose stays above this (e.g. 70; default off)",
+        help="gate meal boluses so that without food glucose stays above this, 40-300 mg/dl, or off "
+        "(default off; the campaign uses 70; needs --safety on)",
     )
     run.add_argument(
-        "--path",
-        choices=["cvxpy", "native"],
-        default="cvxpy",
-        help="QP path: through cvxpy (default) or the native fast path compiled from it",
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help=f"any controller setting, applied after the options above; repeatable. Sections: {SECTIONS}. "
+        "`study settings` lists every field with its type and default, e.g. --set cftoc.N=12",
     )
-    run.add_argument(
-        "--faults",
-        default="none",
-        metavar="SPEC",
-        help="fault injection, KIND=COUNT,... or all=COUNT (kinds: see study.sim.faults)",
-    )
-    run.add_argument(
-        "--out", required=True, metavar="DIR", help="output folder (trace.csv, metrics.csv, run.json)"
-    )
-    run.set_defaults(func=_cmd_run)

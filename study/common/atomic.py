@@ -15,10 +15,31 @@ from typing import IO, Any
 import pandas as pd
 
 
+def umask() -> int:
+    """The process's file-creation mask (read without changing it for longer than the call)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def file_mode() -> int:
+    """The permissions ``open()`` gives a new file under the current umask (``0o666 & ~umask``).
+    ``tempfile.mkstemp`` creates 0600 whatever the umask; a result file must not be more private
+    than any other file the user writes."""
+    return 0o666 & ~umask()
+
+
+def folder_mode() -> int:
+    """The permissions ``mkdir`` gives a new folder under the current umask (``0o777 & ~umask``);
+    ``tempfile.mkdtemp`` would give 0700."""
+    return 0o777 & ~umask()
+
+
 def _atomic(path: Path, write: Callable[[IO[str]], None]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "w", newline="") as fh:
             write(fh)
         os.replace(tmp, path)

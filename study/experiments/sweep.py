@@ -1,8 +1,12 @@
 """Sweeps: every combination of patients x controllers x scenarios x seeds x solvers x profiles,
 run in local processes or on a Dask cluster, each stored at once under its configuration hash.
 
-A sweep is a TOML file with one ``[sweep]`` table (see ``experiments/population.toml``). Unknown
-keys and bad values are an :class:`~study.common.errors.InputError` naming the key. ``run_sweep`` skips
+A sweep is a TOML file with one ``[sweep]`` table (see ``experiments/population.toml``) and,
+optionally, tables named after the sections of the controller's configuration (``[cftoc]``,
+``[gp]``, ``[filter]``, ``[training]``, ``[safety]``) whose keys are the fields of those
+dataclasses, applied to every run (:func:`study.common.settings.apply_settings`; the same names
+as ``study run --set``). Unknown keys and bad values are an
+:class:`~study.common.errors.InputError` naming the key. ``run_sweep`` skips
 runs whose folder already holds a complete result with the same key, so an interrupted sweep
 resumes where it stopped and a rerun recomputes nothing; results are the same whichever executor
 ran them, because each run is a deterministic function of its configuration.
@@ -11,27 +15,27 @@ ran them, because each run is a deterministic function of its configuration.
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import sys
-import tempfile
 import time
 import tomllib
 import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
+from study.common.atomic import write_json
 from study.common.errors import InputError
+from study.common.settings import apply_settings, flatten
 from study.control.controller import ControllerConfig
 from study.patient.patients import patient_names
 from study.patient.sensitivity import load_profile
 from study.safety.layer import SafetyConfig
 from study.sim.faults import FaultSpec
 from study.sim.loop import ClosedLoopConfig, run_closed_loop
-from study.sim.results import result_key, write_run
+from study.sim.results import claim, result_key, stored_key, write_run
 from study.sim.scenario import SCENARIOS
 
 KEYS = {
@@ -39,7 +43,10 @@ KEYS = {
     "model", "path", "safety", "faults", "bolus_floor", "bolus_split",
 }  # fmt: skip
 GROUPS = ("adolescent", "adult", "child")
-FILES = ("trace.csv", "metrics.csv", "run.json")
+#: tables of a sweep file besides [sweep]: the sections of ``ControllerConfig``
+SECTIONS = ("cftoc", "gp", "filter", "training", "safety")
+#: what a sweep's folder holds
+SWEEP_FILES = ("sweep.json", "summary.csv", "runs")
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,15 @@ def _list(table: dict[str, Any], key: str, default: list[Any], kind: type | tupl
             f"sweep.{key}", f"{value!r}: expected a non-empty list of {getattr(kind, '__name__', kind)}"
         )
     return value
+
+
+def _choices(table: dict[str, Any], key: str, default: list[str], allowed: Iterable[str]) -> list[str]:
+    values = _list(table, key, default, str)
+    allowed = tuple(allowed)
+    for v in values:
+        if v not in allowed:
+            raise InputError(f"sweep.{key}", f"{v!r}: allowed are {', '.join(allowed)}")
+    return values
 
 
 def _patients(value: Any) -> list[str]:
@@ -82,124 +98,177 @@ def _patients(value: Any) -> list[str]:
     return list(dict.fromkeys(out))
 
 
-def parse_sweep(text: str, source: str = "sweep") -> SweepSpec:
-    """Parse a sweep TOML document (see module docstring)."""
+def _is_number(value: Any, lo: float, hi: float) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and lo <= value <= hi
+
+
+def _read(text: str, source: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The ``[sweep]`` table and the controller settings (dotted paths) of the other tables."""
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(source, f"not valid TOML: {exc}") from None
-    if set(doc) != {"sweep"}:
-        raise InputError(source, f"expected exactly one [sweep] table, found {sorted(doc) or 'none'}")
+    if "sweep" not in doc:
+        raise InputError(source, f"expected a [sweep] table, found {sorted(doc) or 'none'}")
+    for name, value in doc.items():
+        if name != "sweep" and (name not in SECTIONS or not isinstance(value, dict)):
+            raise InputError(name, f"unknown table; allowed: sweep, {', '.join(SECTIONS)}")
     table = doc["sweep"]
     unknown = set(table) - KEYS
     if unknown:
         raise InputError(f"sweep.{sorted(unknown)[0]}", f"unknown key; allowed: {', '.join(sorted(KEYS))}")
-    patients = _patients(table.get("patients", "all"))
-    controllers = _list(table, "controllers", ["mpc", "gp-mpc"], str)
-    for c in controllers:
-        if c not in ("mpc", "gp-mpc"):
-            raise InputError("sweep.controllers", f"{c!r}: allowed are mpc, gp-mpc")
-    scenarios = _list(table, "scenarios", ["paper"], str)
-    for s in scenarios:
-        if s not in SCENARIOS:
-            raise InputError("sweep.scenarios", f"{s!r}: allowed are {', '.join(SCENARIOS)}")
+    return table, flatten({k: v for k, v in doc.items() if k != "sweep"})
+
+
+def _axes(table: dict[str, Any]) -> dict[str, list[Any]]:
+    """The sweep's axes, in the order of the product: patients x controllers x scenarios x seeds
+    x solvers x profiles x faults."""
     seeds = _list(table, "seeds", [1], int)
     if any(s < 0 for s in seeds):
         raise InputError("sweep.seeds", "seeds must be >= 0")
     solvers = [s.upper() for s in _list(table, "solvers", ["CLARABEL"], str)]
-    days = table.get("days", 7)
-    if not (isinstance(days, int) and not isinstance(days, bool) and 1 <= days <= 365):
-        raise InputError("sweep.days", f"{days!r}: a whole number of days in [1, 365]")
+    import cvxpy as cp
+
+    for s in solvers:
+        if s not in cp.installed_solvers():
+            raise InputError("sweep.solvers", f"{s!r}: installed are {', '.join(cp.installed_solvers())}")
     profiles = _list(table, "sensitivity", ["paper"], str)
     for p in profiles:
         load_profile(p)
-    reference = table.get("reference", "gb")
-    if reference == "gb":
-        ref: float | None = None
-    elif isinstance(reference, int | float) and not isinstance(reference, bool) and 40 <= reference <= 300:
-        ref = float(reference)
-    else:
-        raise InputError("sweep.reference", f"{reference!r}: 'gb' or a glucose in [40, 300] mg/dl")
-    model = table.get("model", "paper")
-    if model not in ("paper", "per-patient"):
-        raise InputError("sweep.model", f"{model!r}: allowed are paper, per-patient")
-    path = table.get("path", "cvxpy")
-    if path not in ("cvxpy", "native"):
-        raise InputError("sweep.path", f"{path!r}: allowed are cvxpy, native")
+    return {
+        "patient": _patients(table.get("patients", "all")),
+        "controller": _choices(table, "controllers", ["mpc", "gp-mpc"], ("mpc", "gp-mpc")),
+        "scenario": _choices(table, "scenarios", ["paper"], SCENARIOS),
+        "seed": seeds,
+        "solver": solvers,
+        "sensitivity": profiles,
+        "faults": [FaultSpec.parse(f) for f in _list(table, "faults", ["none"], str)],
+    }
+
+
+def _safety(table: dict[str, Any]) -> SafetyConfig:
     safety = table.get("safety", False)
     if not isinstance(safety, bool):
         raise InputError("sweep.safety", f"{safety!r}: true or false")
     floor = table.get("bolus_floor", "off")
     if floor == "off":
         floor = 0.0
-    elif not (isinstance(floor, int | float) and not isinstance(floor, bool) and 40 <= floor <= 300):
+    elif not _is_number(floor, 40, 300):
         raise InputError("sweep.bolus_floor", f"{floor!r}: 'off' or a glucose in [40, 300] mg/dl")
     elif not safety:
         raise InputError("sweep.bolus_floor", "the bolus gate is part of the safety layer: set safety = true")
     split = table.get("bolus_split", 1.0)
-    if not (isinstance(split, int | float) and not isinstance(split, bool) and 0.01 <= split <= 1.0):
+    if not _is_number(split, 0.01, 1.0):
         raise InputError("sweep.bolus_split", f"{split!r}: the fraction given at once, in [0.01, 1]")
     if split < 1.0 and not safety:
         raise InputError("sweep.bolus_split", "the split is part of the safety layer: set safety = true")
-    fault_specs = [FaultSpec.parse(f) for f in _list(table, "faults", ["none"], str)]
-    import cvxpy as cp
-
-    for s in solvers:
-        if s not in cp.installed_solvers():
-            raise InputError("sweep.solvers", f"{s!r}: installed are {', '.join(cp.installed_solvers())}")
-    safety_cfg = SafetyConfig(
+    return SafetyConfig(
         enabled=safety, bolus_fasting_floor_mg_dl=float(floor), bolus_upfront_fraction=float(split)
     )
-    settings = ControllerConfig(reference_mg_dl=ref, model=model, safety=safety_cfg)
-    configs = []
-    for patient, controller, scenario, seed, solver, profile, faults in itertools.product(
-        patients, controllers, scenarios, seeds, solvers, profiles, fault_specs
-    ):
-        if scenario != "random" and days > 7:
-            raise InputError("sweep.days", f"{days}: the {scenario} scenario has at most 7 days")
-        configs.append(
-            ClosedLoopConfig(
-                patient=patient,
-                controller=controller,
-                scenario=scenario,
-                seed=seed,
-                days=days,
-                solver=solver,
-                sensitivity=profile,
-                controller_settings=settings,
-                qp_path=path,
-                faults=faults,
-            )
-        )
+
+
+def _settings(table: dict[str, Any]) -> ControllerConfig:
+    reference = table.get("reference", "gb")
+    if reference == "gb":
+        ref: float | None = None
+    elif _is_number(reference, 40, 300):
+        ref = float(reference)
+    else:
+        raise InputError("sweep.reference", f"{reference!r}: 'gb' or a glucose in [40, 300] mg/dl")
+    model = table.get("model", "paper")
+    if model not in ("paper", "per-patient"):
+        raise InputError("sweep.model", f"{model!r}: allowed are paper, per-patient")
+    return ControllerConfig(reference_mg_dl=ref, model=model, safety=_safety(table))
+
+
+def with_settings(cfg: ClosedLoopConfig, assignments: Mapping[str, Any]) -> ClosedLoopConfig:
+    """``cfg`` with controller settings (dotted paths into ``ControllerConfig``, from ``--set`` or a
+    sweep file's tables) applied. ``cftoc.solver`` and ``cftoc.terminal`` also set the run's
+    ``solver`` / ``terminal``, which the loop applies to the CFTOC; ``use_gp`` is the controller's."""
+    if "use_gp" in assignments:
+        raise InputError("use_gp", "set by the controller (mpc or gp-mpc), not as a setting")
+    settings = apply_settings(cfg.controller_settings, assignments)
+    solver = settings.cftoc.solver.upper() if "cftoc.solver" in assignments else cfg.solver
+    terminal = settings.cftoc.terminal if "cftoc.terminal" in assignments else cfg.terminal
+    return replace(cfg, controller_settings=settings, solver=solver, terminal=terminal)
+
+
+def check_bolus_guards(cfg: ClosedLoopConfig, switch: str) -> None:
+    """The bolus guards belong to the safety layer: with it off they would be ignored silently."""
+    safety = cfg.controller_settings.safety
+    if not safety.enabled and safety.bolus_fasting_floor_mg_dl > 0:
+        raise InputError("bolus-floor", f"the bolus gate is part of the safety layer: turn {switch} on")
+    if not safety.enabled and safety.bolus_upfront_fraction < 1.0:
+        raise InputError("split-bolus", f"the split is part of the safety layer: turn {switch} on")
+
+
+def parse_sweep(text: str, source: str = "sweep", overrides: Mapping[str, Any] | None = None) -> SweepSpec:
+    """Parse a sweep TOML document (see module docstring); ``overrides`` (dotted paths, e.g. from
+    ``study sweep --set``) are applied after the file's tables."""
+    table, tables = _read(text, source)
+    axes = _axes(table)
+    if "cftoc.solver" in {**tables, **(overrides or {})}:
+        raise InputError("cftoc.solver", "a sweep's solvers are its sweep.solvers axis")
+    days = table.get("days", 7)
+    if not (isinstance(days, int) and not isinstance(days, bool) and 1 <= days <= 365):
+        raise InputError("sweep.days", f"{days!r}: a whole number of days in [1, 365]")
+    path = table.get("path", "cvxpy")
+    if path not in ("cvxpy", "native"):
+        raise InputError("sweep.path", f"{path!r}: allowed are cvxpy, native")
+    if days > 7 and set(axes["scenario"]) - {"random"}:
+        raise InputError("sweep.days", f"{days}: the paper scenarios have at most 7 days")
+    base = ClosedLoopConfig(
+        scenario=axes["scenario"][0], days=days, qp_path=path, controller_settings=_settings(table)
+    )
+    base = with_settings(with_settings(base, tables), overrides or {})
+    check_bolus_guards(base, "safety.enabled")
+    configs = [
+        replace(base, **dict(zip(axes, combo, strict=True))) for combo in itertools.product(*axes.values())
+    ]
     return SweepSpec(tuple(configs))
 
 
-def load_sweep(path: str | Path) -> SweepSpec:
-    """Read and parse a sweep file."""
+def load_sweep(path: str | Path, overrides: Mapping[str, Any] | None = None) -> SweepSpec:
+    """Read and parse a sweep file (``overrides`` as for :func:`parse_sweep`)."""
     p = Path(path)
     try:
         text = p.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError("config", f"cannot read {p}: {exc}") from None
-    return parse_sweep(text, str(p))
+    return parse_sweep(text, str(p), overrides)
 
 
 def is_done(folder: Path, key: str) -> bool:
     """Whether ``folder`` holds a complete result with ``key``."""
-    try:
-        return json.loads((folder / "run.json").read_text()).get("key") == key and all(
-            (folder / f).is_file() for f in FILES
+    return stored_key(folder) == key
+
+
+def check_sweep_out(out: Path, resume: bool) -> None:
+    """Refuse ``out`` if it is not a folder, holds anything but a sweep, or holds a sweep and
+    ``resume`` is not set (:class:`InputError`, field ``out``)."""
+    if out.exists() and not out.is_dir():
+        raise InputError("out", f"{out} exists and is not a folder")
+    if not out.is_dir():
+        return
+    names = {p.name for p in out.iterdir()}
+    others = sorted(names - set(SWEEP_FILES))
+    if others:
+        raise InputError(
+            "out",
+            f"{out} holds files that are not a sweep's ({', '.join(others[:3])}): choose another folder",
         )
-    except (OSError, ValueError):
-        return False
+    if names and not resume:
+        raise InputError(
+            "out", f"{out} already holds a sweep: pass --resume to continue it, or choose another folder"
+        )
 
 
 def execute(cfg: ClosedLoopConfig, out: str) -> tuple[str, str, float]:
-    """Run one configuration and store it under ``out/runs/<key>`` (atomically: a temporary folder
-    renamed into place). Returns ``(key, error or "", wall seconds)``. Runs in a worker process."""
+    """Run one configuration and store it under ``out/runs/<key>`` (:func:`study.sim.results.write_run`:
+    atomic, a temporary folder renamed into place, replacing an incomplete earlier attempt).
+    Returns ``(key, error or "", wall seconds)``. Runs in a worker process."""
     key = result_key(cfg)
-    runs = Path(out) / "runs"
-    folder = runs / key
+    folder = Path(out) / "runs" / key
     if is_done(folder, key):
         return key, "", 0.0
     t0 = time.perf_counter()
@@ -207,43 +276,42 @@ def execute(cfg: ClosedLoopConfig, out: str) -> tuple[str, str, float]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             result = run_closed_loop(cfg)
-        runs.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=runs))
-        write_run(result, cfg, tmp)
-        meta = json.loads((tmp / "run.json").read_text())
-        meta["key"] = key
-        (tmp / "run.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
-        if folder.exists():  # an incomplete earlier attempt
-            for f in folder.iterdir():
-                f.unlink()
-            folder.rmdir()
-        os.replace(tmp, folder)
+        write_run(result, cfg, folder, replace=True)
     except Exception as exc:
         return key, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0
     return key, "", time.perf_counter() - t0
 
 
 class Progress:
-    """One line for the whole sweep: done/total, failures, ETA. Silent when not on a terminal or in CI."""
+    """Progress of a sweep on ``stream``: done/total, failures, elapsed and remaining time. On a
+    terminal one line rewritten after each run; otherwise (a log, CI) a plain line at most every
+    ``every_s`` seconds, and one at the end."""
 
-    def __init__(self, total: int, stream: Any = sys.stderr) -> None:
+    def __init__(self, total: int, stream: TextIO = sys.stderr, every_s: float = 30.0) -> None:
         self.total, self.done, self.failed = total, 0, 0
-        self.t0 = time.perf_counter()
-        self.stream = stream
-        self.live = stream.isatty() and not os.environ.get("CI")
+        self.t0 = self.last = time.perf_counter()
+        self.stream, self.every_s = stream, every_s
+        self.live = stream.isatty()
+
+    def line(self) -> str:
+        el = time.perf_counter() - self.t0
+        left = el / self.done * (self.total - self.done) if self.done else float("nan")
+        return (f"[sweep] {self.done}/{self.total} runs done, {self.failed} failed, {el:.0f} s elapsed, "
+                f"about {left:.0f} s remaining")  # fmt: skip
 
     def update(self, failed: bool) -> None:
         self.done += 1
         self.failed += int(failed)
+        now = time.perf_counter()
         if self.live:
-            el = time.perf_counter() - self.t0
-            eta = el / self.done * (self.total - self.done)
-            self.stream.write(f"\r[sweep] {self.done}/{self.total} done, {self.failed} failed, "
-                              f"{el:5.0f} s elapsed, ETA {eta:4.0f} s")  # fmt: skip
-            self.stream.flush()
+            self.stream.write("\r" + self.line())
+        elif now - self.last >= self.every_s or self.done == self.total:
+            self.stream.write(self.line() + "\n")
+            self.last = now
+        self.stream.flush()
 
     def close(self) -> None:
-        if self.live:
+        if self.live and self.done:
             self.stream.write("\n")
 
 
@@ -283,43 +351,52 @@ def _dask(configs: Iterable[ClosedLoopConfig], out: str, address: str, report: R
 
 
 def run_sweep(
-    spec: SweepSpec, out: str | Path, jobs: int | None = None, dask: str | None = None
+    spec: SweepSpec,
+    out: str | Path,
+    jobs: int | None = None,
+    dask: str | None = None,
+    stream: TextIO = sys.stderr,
 ) -> dict[str, Any]:
-    """Run every configuration of ``spec`` not yet stored in ``out``; write ``out/sweep.json`` and
-    ``out/summary.csv``. Returns counts and the failures."""
+    """Run every configuration of ``spec`` not yet stored in ``out`` (created with its parents;
+    held with :func:`study.sim.results.claim` so that two sweeps cannot write into it at once);
+    write ``out/sweep.json`` and ``out/summary.csv``; progress goes to ``stream``. Returns counts
+    and the failures."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    keys = [result_key(c) for c in spec.configs]
-    todo = [c for c, k in zip(spec.configs, keys, strict=True) if not is_done(out / "runs" / k, k)]
-    progress = Progress(len(todo))
-    failures: dict[str, str] = {}
-    walls: dict[str, float] = {}
+    with claim(out):
+        out.mkdir(parents=True, exist_ok=True)
+        keys = [result_key(c) for c in spec.configs]
+        todo = [c for c, k in zip(spec.configs, keys, strict=True) if not is_done(out / "runs" / k, k)]
+        progress = Progress(len(todo), stream)
+        failures: dict[str, str] = {}
+        walls: dict[str, float] = {}
 
-    def report(key: str, err: str, wall: float) -> None:
-        if err:
-            failures[key] = err
-        walls[key] = wall
-        progress.update(bool(err))
+        def report(key: str, err: str, wall: float) -> None:
+            if err:
+                failures[key] = err
+            walls[key] = wall
+            progress.update(bool(err))
 
-    t0 = time.perf_counter()
-    if todo:
-        if dask:
-            _dask(todo, str(out), dask, report)
-        else:
-            _local(todo, str(out), jobs or os.cpu_count() or 1, report)
-    progress.close()
-    wall = time.perf_counter() - t0
-    index = [{"key": k, **_labels(c)} for c, k in zip(spec.configs, keys, strict=True)]
-    (out / "sweep.json").write_text(json.dumps(index, indent=1) + "\n")
-    write_summary(out, index)
+        t0 = time.perf_counter()
+        if todo:
+            if dask:
+                _dask(todo, str(out), dask, report)
+            else:
+                _local(todo, str(out), jobs or os.cpu_count() or 1, report)
+        progress.close()
+        wall = time.perf_counter() - t0
+        index = [
+            {"key": k, **_labels(c), "failure_reason": failures.get(k, "")}
+            for c, k in zip(spec.configs, keys, strict=True)
+        ]
+        write_json(index, out / "sweep.json")
+        write_summary(out, index)
     ran = sorted(v for v in walls.values() if v > 0)
-    median = ran[len(ran) // 2] if ran else 0.0
     return {
         "total": len(spec.configs),
         "ran": len(todo),
         "failed": failures,
         "wall_s": wall,
-        "median_run_s": median,
+        "median_run_s": ran[len(ran) // 2] if ran else float("nan"),
     }
 
 
@@ -332,7 +409,8 @@ def _labels(cfg: ClosedLoopConfig) -> dict[str, Any]:
 
 
 def write_summary(out: Path, index: list[dict[str, Any]]) -> None:
-    """``summary.csv``: one row per stored run with its labels and every metric (window:metric)."""
+    """``summary.csv``: one row per run with its labels, ``failure_reason`` (empty if it ran) and
+    every metric (``window:metric``; empty for a failed run)."""
     import pandas as pd
 
     from study.common.atomic import write_csv
@@ -341,6 +419,7 @@ def write_summary(out: Path, index: list[dict[str, Any]]) -> None:
     for entry in index:
         folder = out / "runs" / entry["key"]
         if not (folder / "metrics.csv").is_file():
+            rows.append(entry | {"failure_reason": entry["failure_reason"] or "not stored"})
             continue
         m = pd.read_csv(folder / "metrics.csv")
         rows.append(entry | {f"{w}:{k}": v for w, k, v in zip(m.window, m.metric, m.value, strict=True)})

@@ -1,22 +1,36 @@
-"""Writing and reading the result files of a closed-loop run.
+"""Writing and reading the result files of a closed-loop run: the one run-folder writer.
 
 A run folder holds ``trace.csv`` (one row per 5-min tick), ``metrics.csv`` (window, metric, value)
-and ``run.json`` (full configuration, meals, seed, versions, commit). Every file is written
-atomically. The same configuration gives identical files, except the two timing columns of
-``trace.csv`` (``solve_time_s``, ``solver_time_s``), which measure the machine.
+and ``run.json`` (full configuration, its ``key``, meals, seed, versions, commit). The same
+configuration gives identical files, except the two timing columns of ``trace.csv``
+(``solve_time_s``, ``solver_time_s``), which measure the machine.
+
+:func:`write_run` is used by ``study run``, the sweep and the paper experiments alike. It writes
+the three files into a temporary sibling folder and renames that into place, so a reader sees
+either no run or a complete one, never a mix of two. A folder that already holds a run is only
+replaced when asked (``replace=True``); :func:`claim` keeps a second process from writing into the
+same folder while a first one is running.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
+import fcntl
 import hashlib
 import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from study.common.atomic import write_csv, write_json
+from study.common.atomic import folder_mode, write_csv, write_json
+from study.common.errors import InputError
 from study.common.provenance import git_commit, package_versions
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult
 
@@ -26,6 +40,8 @@ TRACE_COLUMNS = (
     "train_value", "train_kept", "solver_status", "solve_time_s",
 )  # fmt: skip
 TIMING_COLUMNS = ("solve_time_s", "solver_time_s")
+#: The files of a complete run folder.
+RUN_FILES = ("trace.csv", "metrics.csv", "run.json")
 
 
 def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
@@ -35,7 +51,7 @@ def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
 
 def code_version() -> str:
     """SHA-256 (16 hex digits) of every file of the ``study`` package, code and data, by path."""
-    root = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
         h.update(str(path.relative_to(root)).encode())
@@ -50,20 +66,115 @@ def result_key(cfg: ClosedLoopConfig) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def write_run(result: ClosedLoopResult, cfg: ClosedLoopConfig, folder: Path) -> None:
-    """Write ``trace.csv``, ``metrics.csv`` and ``run.json`` into ``folder``."""
-    write_csv(result.trace, folder / "trace.csv")
-    write_csv(result.metrics, folder / "metrics.csv")
-    write_json(
-        {
-            "config": config_dict(cfg),
-            "seed": cfg.seed,
-            "meals": [dataclasses.asdict(m) for m in result.meals],
-            "versions": package_versions(),
-            "git_commit": git_commit(),
-        },
-        folder / "run.json",
-    )
+def stored_key(folder: Path) -> str | None:
+    """The ``key`` of the complete run stored in ``folder``, or None (no run, or an incomplete one)."""
+    try:
+        key = json.loads((folder / "run.json").read_text()).get("key")
+    except (OSError, ValueError, AttributeError):
+        return None
+    if not isinstance(key, str) or not all((folder / f).is_file() for f in RUN_FILES):
+        return None
+    return key
+
+
+def holds_run(folder: Path) -> bool:
+    """Whether ``folder`` holds (part of) a run: any of :data:`RUN_FILES`."""
+    return folder.is_dir() and any((folder / f).exists() for f in RUN_FILES)
+
+
+def check_out(folder: Path, replace: bool = False, flag: str = "--force") -> None:
+    """Refuse ``folder`` as the output of a new run unless it is absent or empty, or holds only a
+    run and ``replace`` is set. Raises :class:`InputError` (field ``out``) naming ``flag``."""
+    if folder.exists() and not folder.is_dir():
+        raise InputError("out", f"{folder} exists and is not a folder")
+    if not folder.is_dir() or not any(folder.iterdir()):
+        return
+    others = sorted(p.name for p in folder.iterdir() if p.name not in RUN_FILES)
+    if others:
+        raise InputError(
+            "out",
+            f"{folder} holds files that are not a run's ({', '.join(others[:3])}): choose another folder",
+        )
+    if not replace:
+        raise InputError(
+            "out", f"{folder} already holds a run: pass {flag} to replace it, or choose another folder"
+        )
+
+
+@contextlib.contextmanager
+def claim(folder: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``folder`` (a lock file ``.NAME.lock`` beside it, released when the
+    process ends however it ends). A second claim of the same folder raises :class:`InputError`."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    lock = folder.parent / f".{folder.name}.lock"
+    with open(lock, "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError("out", f"{folder}: another run is writing into this folder") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def run_metadata(result: ClosedLoopResult, cfg: ClosedLoopConfig) -> dict[str, Any]:
+    """The content of ``run.json``."""
+    return {
+        "config": config_dict(cfg),
+        "key": result_key(cfg),
+        "seed": cfg.seed,
+        "meals": [dataclasses.asdict(m) for m in result.meals],
+        "versions": package_versions(),
+        "git_commit": git_commit(),
+    }
+
+
+def write_run(
+    result: ClosedLoopResult, cfg: ClosedLoopConfig, folder: str | Path, replace: bool = False
+) -> Path:
+    """Write ``trace.csv``, ``metrics.csv`` and ``run.json`` as the folder ``folder`` (parents
+    created), atomically: into a temporary sibling folder that is then renamed into place.
+
+    ``replace`` False refuses a folder that already holds files (:class:`InputError`, field
+    ``out``); True replaces a folder that holds a run (and only a run's files). Files and folder get
+    the permissions of the user's umask. Returns the folder.
+    """
+    folder = Path(folder)
+    check_out(folder, replace)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
+    try:
+        os.chmod(tmp, folder_mode())
+        write_csv(result.trace, tmp / "trace.csv")
+        write_csv(result.metrics, tmp / "metrics.csv")
+        write_json(run_metadata(result, cfg), tmp / "run.json")
+        _move_into_place(tmp, folder, replace)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return folder
+
+
+def _move_into_place(tmp: Path, folder: Path, replace: bool) -> None:
+    """Rename ``tmp`` to ``folder``; an existing run in ``folder`` is moved aside first if
+    ``replace`` (rename(2) replaces an empty folder, never a non-empty one)."""
+    old: Path | None = None
+    if replace and holds_run(folder):
+        old = folder.parent / f"{tmp.name}.old"
+        os.rename(folder, old)
+    try:
+        os.rename(tmp, folder)
+    except OSError as exc:
+        if old is not None:
+            os.rename(old, folder)
+        if exc.errno in (errno.ENOTEMPTY, errno.EEXIST):
+            raise InputError(
+                "out", f"{folder} was filled by another writer meanwhile; nothing written"
+            ) from None
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def read_trace(path: Path) -> pd.DataFrame:
