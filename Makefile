@@ -52,7 +52,7 @@ $(STAMP): pyproject.toml uv.lock | $(UV)
 
 figures: $(OUT)/REPORT.md
 
-results/%/trace.csv: $(STUDY_SRC) paper_figures/experiments.py paper_figures/run_experiments.py | $(STAMP)
+results/%/trace.csv: $(STUDY_SRC) paper_figures/run_experiments.py | $(STAMP)
 	$(PY) -m paper_figures.run_experiments --only $*
 
 $(OUT)/fig1_block_diagram.png: paper_figures/fig1_block_diagram.py $(COMMON)
@@ -79,14 +79,14 @@ $(OUT)/REPORT.md: paper_figures/report.py $(ARTEFACTS) $(RESULTS) $(COMMON)
 
 # Population study (issue 6): the sweep is resumable and keyed, the report a pure function of it.
 results/population/summary.csv: experiments/population.toml $(STUDY_SRC) | $(STAMP)
-	$(PY) -m study sweep experiments/population.toml --out results/population
+	$(PY) -m study sweep experiments/population.toml --out results/population --resume
 build/population/REPORT.md: paper_figures/population_report.py results/population/summary.csv $(COMMON)
 	$(PY) -m paper_figures.population_report --results results/population --out build/population
 population: build/population/REPORT.md
 
 # Fault robustness across all 30 patients (beyond issue 7's three)
 results/faults_population/summary.csv: experiments/faults_population.toml $(STUDY_SRC) | $(STAMP)
-	$(PY) -m study sweep experiments/faults_population.toml --out results/faults_population
+	$(PY) -m study sweep experiments/faults_population.toml --out results/faults_population --resume
 build/faults_population/REPORT.md: paper_figures/faults_population_report.py results/faults_population/summary.csv $(COMMON)
 	$(PY) -m paper_figures.faults_population_report --results results/faults_population --out build/faults_population
 faults-population: build/faults_population/REPORT.md

@@ -125,7 +125,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from study.common.settings import parse_assignments
-    from study.experiments.sweep import check_sweep_out, load_sweep, run_sweep
+    from study.experiments.sweep import check_sweep_out, is_done, load_sweep, run_sweep
+    from study.sim.results import result_key
 
     spec = load_sweep(args.config, parse_assignments(args.set))
     jobs = _int_arg(args.jobs, "jobs", 1, 256) if args.jobs is not None else None
@@ -133,6 +134,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise InputError("dask", f"{args.dask!r}: use tcp://HOST:PORT or local:N")
     out = Path(args.out)
     check_sweep_out(out, args.resume)
+    if args.dry_run:
+        stored = sum(is_done(out / "runs" / k, k) for k in map(result_key, spec.configs))
+        print(f"sweep: {len(spec.configs)} runs, {stored} already stored in {out}; nothing run (--dry-run)")
+        return 0
     res = run_sweep(spec, out, jobs=jobs, dask=args.dask)
     if res["ran"]:
         timing = f"in {res['wall_s']:.1f} s (median {res['median_run_s']:.2f} s per run)"
@@ -189,6 +194,11 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         action="store_true",
         help="continue in a folder that already holds this sweep: runs already stored are kept and "
         "skipped (default: such a folder is refused)",
+    )
+    sw.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="check the file and --out, count the runs and those already stored, run nothing",
     )
     sw.set_defaults(func=_cmd_sweep)
     st = sub.add_parser(

@@ -7,9 +7,10 @@ adult#001's; child#001's insulin gain is 5.9 times it) and the glucose-gated mea
 against meals announced but not eaten. A third run per patient, fault-free without the gate, shows
 what the gate costs when every announcement is right.
 
-Prints a Markdown table: per patient the faults injected by kind (events), crashes, non-finite or
-out-of-range pump commands, the commands' sources, and time < 54 / < 70 / 70-180 mg/dl of the
-faulted and fault-free runs. Usage: ``python -m study.experiments.campaign [--jobs 2]``.
+Writes (to ``OUT/REPORT.md``, and prints) a Markdown table: per patient the faults injected by
+kind (events), crashes, non-finite or out-of-range pump commands, the commands' sources, and time
+< 54 / < 70 / 70-180 mg/dl of the faulted and fault-free runs. Usage:
+``python -m study.experiments.campaign [--jobs 2] [--out build/campaign]``.
 """
 
 from __future__ import annotations
@@ -20,8 +21,11 @@ import traceback
 import warnings
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
+from study.common.atomic import write_text
+from study.common.errors import InputError
 from study.safety.layer import SafetyConfig
 from study.sim.faults import KINDS, FaultSpec
 from study.sim.loop import ClosedLoopConfig, run_closed_loop
@@ -87,23 +91,18 @@ def _run(job: tuple[str, bool, bool]) -> dict[str, Any]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--jobs", type=int, default=2)
-    args = ap.parse_args(argv)
-    jobs = [(p, f, g) for p in PATIENTS for f, g in ((True, True), (False, True), (False, False))]
-    with ProcessPoolExecutor(args.jobs) as pool:
-        results = {(r["patient"], r["faulted"], r["gated"]): r for r in pool.map(_run, jobs)}
-    print(
-        "| patient | faults injected (events) | crashes | bad commands | commands by source | <54 % faulted / fault-free | <70 % faulted / fault-free | 70-180 % faulted / fault-free / fault-free without the gate |"
-    )
-    print("|---|---|---|---|---|---|---|---|")
+def _table(results: dict[tuple[str, bool, bool], dict[str, Any]]) -> tuple[list[str], bool, int]:
+    """The report's lines, whether the criteria hold, and the fewest events of any kind."""
+    lines = [
+        "| patient | faults injected (events) | crashes | bad commands | commands by source | <54 % faulted / fault-free | <70 % faulted / fault-free | 70-180 % faulted / fault-free / fault-free without the gate |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     totals = dict.fromkeys(KINDS, 0)
     ok = True
     for p in PATIENTS:
         f, c, u = results[p, True, True], results[p, False, True], results[p, False, False]
         if f["crash"] or c["crash"] or u["crash"]:
-            print(f"| {p} | - | CRASH | - | - | - | - | - |")
+            lines.append(f"| {p} | - | CRASH | - | - | - | - | - |")
             ok = False
             continue
         for k, v in f["events"].items():
@@ -111,12 +110,44 @@ def main(argv: list[str] | None = None) -> int:
         ev = ", ".join(f"{k} {v}" for k, v in sorted(f["events"].items()))
         src = ", ".join(f"{k} {v}" for k, v in f["sources"].items())
         ok &= f["bad_commands"] == 0 and f["lt54"] <= c["lt54"] + 0.5
-        print(f"| {p} | {ev} | 0 | {f['bad_commands']} | {src} | {f['lt54']:.2f} / {c['lt54']:.2f} |"
-              f" {f['lt70']:.2f} / {c['lt70']:.2f} | {f['tir']:.1f} / {c['tir']:.1f} / {u['tir']:.1f} |")  # fmt: skip
-    print()
-    print("events per kind over the campaign: " + ", ".join(f"{k} {v}" for k, v in totals.items()))
+        lines.append(f"| {p} | {ev} | 0 | {f['bad_commands']} | {src} | {f['lt54']:.2f} / {c['lt54']:.2f} |"
+                     f" {f['lt70']:.2f} / {c['lt70']:.2f} | {f['tir']:.1f} / {c['tir']:.1f} / {u['tir']:.1f} |")  # fmt: skip
     least = min(totals.values())
-    print(f"every kind >= 20: {least >= 20}; zero crashes and bad commands, <54 within +0.5 pp: {ok}")
+    lines += [
+        "",
+        "events per kind over the campaign: " + ", ".join(f"{k} {v}" for k, v in totals.items()),
+        f"every kind >= 20: {least >= 20}; zero crashes and bad commands, <54 within +0.5 pp: {ok}",
+    ]
+    return lines, ok, least
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m study.experiments.campaign",
+        description="Fault campaign: GP-MPC with the safety layer, the per-patient model and the bolus "
+        f"gate on {', '.join(PATIENTS)}, 7 days each, with every fault kind injected, against the same "
+        "runs without faults (about 30 s on 2 cores). Writes OUT/REPORT.md and prints the same table; "
+        "exit status 1 if a criterion fails.",
+    )
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes, >= 1 (default 2)")
+    ap.add_argument(
+        "--out",
+        default="build/campaign",
+        metavar="DIR",
+        help="folder of REPORT.md, created with its parents (default build/campaign)",
+    )
+    args = ap.parse_args(argv)
+    if args.jobs < 1:
+        ap.error(str(InputError("jobs", f"{args.jobs}: must be a whole number >= 1")))
+    jobs = [(p, f, g) for p in PATIENTS for f, g in ((True, True), (False, True), (False, False))]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        results = {(r["patient"], r["faulted"], r["gated"]): r for r in pool.map(_run, jobs)}
+    lines, ok, least = _table(results)
+    text = "# Fault campaign\n\n" + "\n".join(lines) + "\n"
+    report = Path(args.out) / "REPORT.md"
+    write_text(text, report)
+    print("\n".join(lines))
+    print(f"wrote {report}")
     return 0 if ok and least >= 20 else 1
 
 

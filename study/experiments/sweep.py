@@ -215,6 +215,14 @@ def parse_sweep(text: str, source: str = "sweep", overrides: Mapping[str, Any] |
     path = table.get("path", "cvxpy")
     if path not in ("cvxpy", "native"):
         raise InputError("sweep.path", f"{path!r}: allowed are cvxpy, native")
+    if path == "native":
+        from study.control.native import ADAPTERS
+
+        for s in axes["solver"]:
+            if s not in ADAPTERS:
+                raise InputError(
+                    "sweep.solvers", f"{s!r}: no native path; native solvers: {', '.join(ADAPTERS)}"
+                )
     if days > 7 and set(axes["scenario"]) - {"random"}:
         raise InputError("sweep.days", f"{days}: the paper scenarios have at most 7 days")
     base = ClosedLoopConfig(
