@@ -155,11 +155,7 @@ def _cmd_profiles(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with all subcommands."""
-    parser = _Parser(prog="study", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
+def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     sim = sub.add_parser(
         "simulate",
         help="open-loop simulation of one virtual patient",
@@ -214,6 +210,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--force", action="store_true", help="replace an existing --out file (default: refuse)")
     sim.set_defaults(func=_cmd_simulate)
 
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with all subcommands."""
+    parser = _Parser(prog="study", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    _add_simulate(sub)
     pat = sub.add_parser("patients", help="list the 30 virtual patients (weight, fasting glucose, basal, CR)")
     pat.set_defaults(func=_cmd_patients)
     prof = sub.add_parser(

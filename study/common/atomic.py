@@ -65,14 +65,3 @@ def write_text(text: str, path: str | Path) -> None:
 def write_json(obj: Any, path: str | Path) -> None:
     """Write ``obj`` as indented, key-sorted JSON atomically."""
     write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", path)
-
-
-def check_writable(path: str | Path) -> Path:
-    """Return ``path`` if its folder exists and is writable and it is not a folder, else raise."""
-    p = Path(path)
-    folder = p.parent if str(p.parent) else Path(".")
-    if not folder.is_dir():
-        raise FileNotFoundError(2, "folder does not exist", str(folder))
-    if p.is_dir() or not os.access(folder, os.W_OK):
-        raise PermissionError(13, "not a writable file path", str(p))
-    return p
