@@ -50,11 +50,13 @@ def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
         "--sensitivity",
         "paper",
         "--cgm-noise",
+        "on",
+        "--seed",
         "3",
         "--out",
         str(out2),
     )
-    assert out.read_bytes() == out2.read_bytes()
+    assert out.read_bytes() == out2.read_bytes()  # a seed given to --cgm-noise is --cgm-noise on --seed
 
 
 @pytest.mark.parametrize(

@@ -83,9 +83,13 @@ def parse_number(
     return value
 
 
-def _seed_or_off(text: str) -> int | None:
-    seed = parse_number(text, "cgm-noise", 0, 2**63 - 1, integer=True, words=("off",))
-    return None if seed is None else int(seed)
+def _cgm_seed(noise: str, seed: str) -> int | None:
+    """The CGM noise seed of ``study simulate``: ``--cgm-noise on`` takes ``--seed`` (as ``study
+    run`` does), ``off`` gives a noise-free sensor, and a number is the seed itself."""
+    if noise.strip().lower() == "on":
+        return int(parse_number(seed, "seed", 0, 2**63 - 1, integer=True))  # type: ignore[arg-type]
+    value = parse_number(noise, "cgm-noise", 0, 2**63 - 1, integer=True, words=("off",))
+    return None if value is None else int(value)
 
 
 def _positive_float(field: str) -> Callable[[str], float]:
@@ -118,7 +122,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         boluses=boluses,
         basal_u_per_min=basal,
         sensitivity=args.sensitivity,
-        cgm_seed=_seed_or_off(args.cgm_noise),
+        cgm_seed=_cgm_seed(args.cgm_noise, args.seed),
     )
     out = Path(args.out)
     if out.is_dir():
@@ -197,8 +201,14 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     sim.add_argument(
         "--cgm-noise",
         default="off",
-        metavar="SEED|off",
-        help="CGM noise: a seed (whole number >= 0) for seeded sensor noise, or off for none (default off)",
+        metavar="on|off|SEED",
+        help="CGM noise: on (seeded by --seed, as in study run), off (the true glucose), or a seed "
+        "itself (default off)",
+    )
+    sim.add_argument(
+        "--seed",
+        default="1",
+        help="seed of the CGM noise with --cgm-noise on, a whole number >= 0 (default 1)",
     )
     sim.add_argument(
         "--out",
