@@ -106,7 +106,9 @@ TOML_BLOCKS = [(text, line) for lang, text, line in readme_blocks() if lang == "
 
 
 def _slow(text: str) -> bool:
-    return "study run" in text or "study sweep" in text or "run_closed_loop" in text or "run_sweep" in text
+    """Closed loops and sweeps, and ``make`` blocks (each script's ``--help`` imports the package)."""
+    words = ("study run", "study sweep", "run_closed_loop", "run_sweep")
+    return any(w in text for w in words) or any(split(c)[0] == "make" for c in commands(text))
 
 
 def _params(blocks: list[tuple[str, int]]) -> list[object]:
@@ -133,6 +135,7 @@ def test_commands_call_study_from_the_venv() -> None:
 def test_shell_block_runs(block: str, tmp_path: Path) -> None:
     work = mirror(tmp_path)
     failures: list[str] = []
+    helped_already: set[str] = set()
     for command in commands(block):
         argv = short_form(command)
         result = _run(argv, work)
@@ -141,6 +144,9 @@ def test_shell_block_runs(block: str, tmp_path: Path) -> None:
             continue
         if argv[0] == "make":
             for check in script_help_checks(result.stdout):
+                if shlex.join(check) in helped_already:
+                    continue
+                helped_already.add(shlex.join(check))
                 helped = _run(check, work, timeout=120)
                 if helped.returncode != 0 or "usage" not in helped.stdout:
                     failures.append(
