@@ -98,3 +98,15 @@ def test_write_csv_creates_parents(tmp_path: Path) -> None:
 
     write_csv(pd.DataFrame({"a": [1]}), tmp_path / "p" / "q" / "f.csv")
     assert (tmp_path / "p" / "q" / "f.csv").read_text() == "a\n1\n"
+
+
+def test_no_replace_write_refuses_an_existing_file(tmp_path: Path) -> None:
+    import pandas as pd
+
+    target = tmp_path / "f.csv"
+    write_text("first", target)
+    with pytest.raises(FileExistsError):
+        write_csv(pd.DataFrame({"a": [2]}), target, replace=False)
+    assert target.read_text() == "first" and [p.name for p in tmp_path.iterdir()] == ["f.csv"]
+    write_csv(pd.DataFrame({"a": [2]}), tmp_path / "new.csv", replace=False)
+    assert (tmp_path / "new.csv").read_text() == "a\n2\n"

@@ -131,7 +131,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise InputError("out", f"{out} already exists: pass --force to replace it, or choose another name")
     frame = simulate_open_loop(cfg)
     try:
-        write_csv(frame, out)  # creates the parent folders; atomic: a complete file or none
+        write_csv(frame, out, replace=args.force)  # parents created; a complete file or none
+    except FileExistsError:
+        raise InputError(
+            "out", f"{out} was written by another run meanwhile: pass --force to replace it"
+        ) from None
     except OSError as exc:
         raise InputError("out", f"{args.out}: not writable ({exc.strerror or exc})") from None
     return 0

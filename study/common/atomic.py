@@ -35,22 +35,28 @@ def folder_mode() -> int:
     return 0o777 & ~umask()
 
 
-def _atomic(path: Path, write: Callable[[IO[str]], None]) -> None:
+def _atomic(path: Path, write: Callable[[IO[str]], None], replace: bool = True) -> None:
+    """Write through ``write`` into a temporary file beside ``path``, then put it in place: renamed
+    over an existing file if ``replace``, else hard-linked, which fails with ``FileExistsError``
+    if ``path`` exists by then (two writers: the second is refused, never the first overwritten)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         os.fchmod(fd, file_mode())
         with os.fdopen(fd, "w", newline="") as fh:
             write(fh)
-        os.replace(tmp, path)
-    except BaseException:
+        if replace:
+            os.replace(tmp, path)
+        else:
+            os.link(tmp, path)
+    finally:
         Path(tmp).unlink(missing_ok=True)
-        raise
 
 
-def write_csv(frame: pd.DataFrame, path: str | Path) -> None:
-    """Write ``frame`` as CSV (no index, full float precision) atomically."""
-    _atomic(Path(path), lambda fh: frame.to_csv(fh, index=False, float_format="%.10g"))
+def write_csv(frame: pd.DataFrame, path: str | Path, replace: bool = True) -> None:
+    """Write ``frame`` as CSV (no index, full float precision) atomically; ``replace`` False
+    raises ``FileExistsError`` instead of replacing an existing file."""
+    _atomic(Path(path), lambda fh: frame.to_csv(fh, index=False, float_format="%.10g"), replace)
 
 
 def write_text(text: str, path: str | Path) -> None:
