@@ -1,13 +1,23 @@
-# Two set-up commands on a fresh machine: `make figures` and `make test`. Both create .venv first.
-PYTHON ?= python3
-VENV   := .venv
-PY     := $(VENV)/bin/python
-STAMP  := $(VENV)/.installed
-OUT    := build/paper
+# Two set-up commands on a fresh machine: `make figures` and `make test`. Both create .venv first,
+# with exactly the packages of uv.lock (`uv sync --frozen`). uv itself is installed by this Makefile
+# into .tools/ (pinned version, from the package registry) if it is not there yet.
+PYTHON     ?= python3
+VENV       := .venv
+PY         := $(VENV)/bin/python
+STAMP      := $(VENV)/.installed
+OUT        := build/paper
+UV_VERSION := 0.13.8
+UV         := .tools/uv/bin/uv
+# the system's CA store (a proxy's certificate), never a download of a Python build, and the venv's
+# interpreter is the one given as PYTHON
+export UV_SYSTEM_CERTS := 1
+export UV_PYTHON_DOWNLOADS := never
+export UV_PYTHON := $(PYTHON)
+LOCK_STALE := error: uv.lock does not match pyproject.toml; run 'make lock' and commit uv.lock
 
 # every file of the study package: a change reruns the experiments (each skips itself if its key
 # -- configuration + code version -- is unchanged)
-STUDY_SRC := $(shell find study -type f \( -name '*.py' -o -name '*.csv' \) 2>/dev/null)
+STUDY_SRC := $(shell find study -type f \( -name '*.py' -o -name '*.csv' -o -name '*.json' \) 2>/dev/null)
 RUNS      := paper/mpc paper/gp-mpc paper-unannounced/mpc paper-unannounced/gp-mpc
 RESULTS   := $(foreach r,$(RUNS),results/$(r)/trace.csv)
 PAPER     := results/paper/mpc/trace.csv results/paper/gp-mpc/trace.csv
@@ -20,11 +30,30 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures test lint bench bench-quick bench-solvers golden population faults-population campaign clean
+.PHONY: figures test test-fast lint lock check-lock bench bench-quick bench-solvers golden population \
+        faults-population campaign clean qpset qpset-quick
 
-$(STAMP): pyproject.toml
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check -e '.[dev]'
+$(UV):
+	$(PYTHON) -m pip install -q --disable-pip-version-check --root-user-action=ignore \
+	  --target .tools/uv uv==$(UV_VERSION)
+
+# the only writer of uv.lock: resolve pyproject.toml's dependencies (all platforms, Python >= 3.11)
+lock: | $(UV)
+	$(UV) lock
+
+# one line and a failure if someone changed pyproject.toml's dependencies without `make lock`
+check-lock: | $(UV)
+	@$(UV) lock --check --quiet 2>/dev/null || { echo "$(LOCK_STALE)" >&2; exit 1; }
+
+$(STAMP): pyproject.toml uv.lock | $(UV)
+	@$(UV) lock --check --quiet 2>/dev/null || { echo "$(LOCK_STALE)" >&2; exit 1; }
+	$(UV) sync --frozen --extra dev --quiet
+	touch $@
+
+# the benchmark's extra packages (code generation, qpbenchmark), on top of the locked set-up
+BENCH_STAMP := $(VENV)/.installed-bench
+$(BENCH_STAMP): $(STAMP)
+	$(UV) sync --frozen --extra dev --extra bench --quiet
 	touch $@
 
 figures: $(OUT)/REPORT.md
@@ -50,43 +79,67 @@ $(OUT)/table2_results.md: paper_figures/table2_results.py $(TABLEDEPS) $(PAPER) 
 	$(PY) -m paper_figures.table2_results
 $(OUT)/table3_meals.md: paper_figures/table3_meals.py $(TABLEDEPS) $(PAPER) $(UNANN) $(COMMON)
 	$(PY) -m paper_figures.table3_meals
-$(OUT)/REPORT.md: paper_figures/report.py $(ARTEFACTS) $(RESULTS) $(COMMON)
+# the study over its configurations and ten CGM-noise seeds, and Table II with spreads
+results/study/done.stamp: $(STUDY_SRC) paper_figures/run_study.py | $(STAMP)
+	$(PY) -m paper_figures.run_study --jobs 2
+$(OUT)/table2_seeds.md: paper_figures/table2_seeds.py $(TABLEDEPS) results/study/done.stamp $(COMMON)
+	$(PY) -m paper_figures.table2_seeds
+
+$(OUT)/REPORT.md: paper_figures/report.py $(ARTEFACTS) $(OUT)/table2_seeds.md build/identification/REPORT.md $(RESULTS) $(COMMON)
 	$(PY) -m paper_figures.report
 	@echo "wrote $@"
 
 # Population study (issue 6): the sweep is resumable and keyed, the report a pure function of it.
 results/population/summary.csv: experiments/population.toml $(STUDY_SRC) | $(STAMP)
-	$(PY) -m study sweep experiments/population.toml --out results/population
+	$(PY) -m study sweep experiments/population.toml --out results/population --resume
 build/population/REPORT.md: paper_figures/population_report.py results/population/summary.csv $(COMMON)
 	$(PY) -m paper_figures.population_report --results results/population --out build/population
 population: build/population/REPORT.md
 
 # Fault robustness across all 30 patients (beyond issue 7's three)
 results/faults_population/summary.csv: experiments/faults_population.toml $(STUDY_SRC) | $(STAMP)
-	$(PY) -m study sweep experiments/faults_population.toml --out results/faults_population
+	$(PY) -m study sweep experiments/faults_population.toml --out results/faults_population --resume
 build/faults_population/REPORT.md: paper_figures/faults_population_report.py results/faults_population/summary.csv $(COMMON)
 	$(PY) -m paper_figures.faults_population_report --results results/faults_population --out build/faults_population
 faults-population: build/faults_population/REPORT.md
 
 # Fault campaign (issue 7)
 campaign: $(STAMP)
-	$(PY) -m study.experiments.campaign
+	$(PY) -m study.experiments.campaign --out build/campaign
 
 # The golden metrics are written by this rule only (tests/golden/paper_metrics.csv).
 golden: $(RESULTS) paper_figures/make_golden.py | $(STAMP)
 	$(PY) -m paper_figures.make_golden
 
-test: $(STAMP)
+test: check-lock $(STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
+	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
 	$(PY) -m pytest
 
-bench: $(STAMP)
+# the tests not marked slow (a few minutes less); `make test` runs them all
+test-fast: $(STAMP)
+	$(PY) -m pytest -m "not slow"
+
+lint: $(STAMP)
+	$(PY) -m ruff check study solvers_bench paper_figures tests
+	$(PY) -m ruff format --check study solvers_bench paper_figures tests
+	$(PY) -m mypy
+
+bench: $(BENCH_STAMP)
 	$(PY) -m solvers_bench.bench_plant
 	$(PY) -m solvers_bench.bench_closed_loop
 	$(PY) -m solvers_bench.bench_closed_loop --path native --solver PROXQP
 	# one run at a time: per-step times without a second closed loop on the other core
 	$(PY) -m solvers_bench.bench_solvers --jobs 1 --out build/bench
+	$(PY) -m solvers_bench.cvxpygen_bench --out build/bench --append build/bench/REPORT.md
+	$(PY) -m solvers_bench.findings --days 7 --out build/bench --append build/bench/REPORT.md
+
+# every CFTOC QP of the benchmark's closed-loop runs as a qpbenchmark test set, and its harness on it
+qpset: $(BENCH_STAMP)
+	$(PY) -m solvers_bench.qpset --out build/qpset
+qpset-quick: $(BENCH_STAMP)
+	$(PY) -m solvers_bench.qpset --quick --out build/qpset-quick
 
 bench-quick: $(STAMP)
 	$(PY) -m solvers_bench.bench_solvers --quick --out build/bench-quick
@@ -97,12 +150,11 @@ bench-solvers: $(STAMP)
 clean:
 	rm -rf build results
 
-# Identified controller models (one per patient, study/data/models/<patient>.json), 2 processes.
-MODEL_SRC := $(wildcard study/identification/*.py) study/patient/plant.py study/control/lunze.py
+# Identified controller models (one per patient, study/data/models/<patient>.json, committed data):
+# `make models` is the only writer; the reports and figures read the files and never re-identify.
 .PHONY: models identification-report
-models: build/models.stamp
-build/models.stamp: $(MODEL_SRC) | $(STAMP)
+models: | $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m study.identification --patient all --out study/data/models --jobs 2
-	mkdir -p build && touch $@
-identification-report: build/models.stamp paper_figures/identification_report.py | $(STAMP)
+build/identification/REPORT.md: paper_figures/identification_report.py $(STUDY_SRC) | $(STAMP)
 	$(PY) -m paper_figures.identification_report
+identification-report: build/identification/REPORT.md

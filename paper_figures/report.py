@@ -180,8 +180,41 @@ def main(argv: list[str] | None = None) -> None:
         raise InputError("artefacts", f"missing {', '.join(missing)} in {BUILD} (make figures writes them)")
     mpc, gp = load_run("paper", "mpc"), load_run("paper", "gp-mpc")
     un = load_run("paper-unannounced", "gp-mpc")
-    lines = _intro(mpc, gp) + _differences() + _training(gp) + _unannounced(un, gp)
+    lines = _intro(mpc, gp) + _seeds() + _differences() + _training(gp) + _unannounced(un, gp) + _models()
     write_text("\n".join(lines), BUILD / "REPORT.md")
+
+
+def _seeds() -> list[str]:
+    """Table II over ten seeds for every configuration of the study (``table2_seeds.md``)."""
+    return [
+        "",
+        "## Table II over ten CGM-noise seeds, per configuration",
+        "",
+        "Each configuration is one column set of the study (study.experiments.paper.CONFIGURATIONS); the"
+        " table above is seed 1 of `printed`. The rows where our direction differs from the paper's are"
+        " listed by the code under each configuration.",
+        "",
+        (BUILD / "table2_seeds.md").read_text(),
+    ]
+
+
+def _models() -> list[str]:
+    """The controller model: the printed one against the one identified for each patient."""
+    ident = BUILD.parent / "identification" / "REPORT.md"
+    text = ident.read_text().split("\n## ", 2)
+    goals = "## " + text[1] if len(text) > 1 else ""
+    return [
+        "",
+        "## The controller's model: printed (eq. 9) against identified for the patient",
+        "",
+        "The paper re-identified the Lunze model on its simulator's patient 1; the printed matrices are"
+        " that patient's. The identified models fit the Lunze structure to each of our patients' input-output"
+        " data (study.identification); the full comparison of all 30 patients, printed vs identified vs the"
+        " plant's Jacobian linearisation, is build/identification/REPORT.md. Its goals:",
+        "",
+        goals.replace("## Goals", "").strip(),
+        "",
+    ]
 
 
 if __name__ == "__main__":

@@ -11,36 +11,25 @@ then one line per run.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-import tempfile
 import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 from paper_figures.cli import parse_args, run_main
 from paper_figures.paths import RESULTS, run_dir
-from study.common.atomic import write_json
 from study.common.errors import InputError
 from study.common.progress import Progress
 from study.experiments.paper import RUNS, experiment_config, result_key
 from study.sim.loop import run_closed_loop
-from study.sim.results import write_run
-
-FILES = ("trace.csv", "metrics.csv", "run.json")
+from study.sim.results import RUN_FILES, stored_key, write_run
 
 
 def is_current(experiment: str, controller: str) -> bool:
     """Whether the stored run exists and carries the current key."""
-    folder = run_dir(experiment, controller)
-    try:
-        stored = json.loads((folder / "run.json").read_text()).get("key")
-    except (OSError, ValueError):
-        return False
-    return stored == result_key(experiment_config(experiment, controller)) and all(
-        (folder / f).is_file() for f in FILES
+    return stored_key(run_dir(experiment, controller)) == result_key(
+        experiment_config(experiment, controller)
     )
 
 
@@ -52,7 +41,7 @@ def run_one(job: tuple[str, str], progress: Progress | None = None) -> tuple[str
     folder = run_dir(experiment, controller)
     if is_current(experiment, controller):
         now = time.time()
-        for f in FILES:
+        for f in RUN_FILES:
             os.utime(folder / f, (now, now))
         return label, 0.0, False
     cfg = experiment_config(experiment, controller)
@@ -67,15 +56,7 @@ def run_one(job: tuple[str, str], progress: Progress | None = None) -> tuple[str
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         result = run_closed_loop(cfg, show if progress is not None else None)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=folder.parent, prefix=f".{controller}.") as tmp:
-        write_run(result, cfg, Path(tmp))
-        meta = json.loads((Path(tmp) / "run.json").read_text())
-        meta["key"] = result_key(cfg)
-        write_json(meta, Path(tmp) / "run.json")
-        folder.mkdir(exist_ok=True)
-        for f in FILES:
-            os.replace(Path(tmp) / f, folder / f)
+    write_run(result, cfg, folder, replace=True)  # the one writer: atomic, key in run.json
     return label, time.perf_counter() - t0, True
 
 

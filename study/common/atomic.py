@@ -15,21 +15,48 @@ from typing import IO, Any
 import pandas as pd
 
 
-def _atomic(path: Path, write: Callable[[IO[str]], None]) -> None:
+def umask() -> int:
+    """The process's file-creation mask (read without changing it for longer than the call)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def file_mode() -> int:
+    """The permissions ``open()`` gives a new file under the current umask (``0o666 & ~umask``).
+    ``tempfile.mkstemp`` creates 0600 whatever the umask; a result file must not be more private
+    than any other file the user writes."""
+    return 0o666 & ~umask()
+
+
+def folder_mode() -> int:
+    """The permissions ``mkdir`` gives a new folder under the current umask (``0o777 & ~umask``);
+    ``tempfile.mkdtemp`` would give 0700."""
+    return 0o777 & ~umask()
+
+
+def _atomic(path: Path, write: Callable[[IO[str]], None], replace: bool = True) -> None:
+    """Write through ``write`` into a temporary file beside ``path``, then put it in place: renamed
+    over an existing file if ``replace``, else hard-linked, which fails with ``FileExistsError``
+    if ``path`` exists by then (two writers: the second is refused, never the first overwritten)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "w", newline="") as fh:
             write(fh)
-        os.replace(tmp, path)
-    except BaseException:
+        if replace:
+            os.replace(tmp, path)
+        else:
+            os.link(tmp, path)
+    finally:
         Path(tmp).unlink(missing_ok=True)
-        raise
 
 
-def write_csv(frame: pd.DataFrame, path: str | Path) -> None:
-    """Write ``frame`` as CSV (no index, full float precision) atomically."""
-    _atomic(Path(path), lambda fh: frame.to_csv(fh, index=False, float_format="%.10g"))
+def write_csv(frame: pd.DataFrame, path: str | Path, replace: bool = True) -> None:
+    """Write ``frame`` as CSV (no index, full float precision) atomically; ``replace`` False
+    raises ``FileExistsError`` instead of replacing an existing file."""
+    _atomic(Path(path), lambda fh: frame.to_csv(fh, index=False, float_format="%.10g"), replace)
 
 
 def write_text(text: str, path: str | Path) -> None:
@@ -44,14 +71,3 @@ def write_text(text: str, path: str | Path) -> None:
 def write_json(obj: Any, path: str | Path) -> None:
     """Write ``obj`` as indented, key-sorted JSON atomically."""
     write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", path)
-
-
-def check_writable(path: str | Path) -> Path:
-    """Return ``path`` if its folder exists and is writable and it is not a folder, else raise."""
-    p = Path(path)
-    folder = p.parent if str(p.parent) else Path(".")
-    if not folder.is_dir():
-        raise FileNotFoundError(2, "folder does not exist", str(folder))
-    if p.is_dir() or not os.access(folder, os.W_OK):
-        raise PermissionError(13, "not a writable file path", str(p))
-    return p

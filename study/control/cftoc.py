@@ -143,6 +143,8 @@ class CFTOCConfig:
         check_choice("cftoc.terminal", self.terminal, ("soft", "hard"))
         check_choice("cftoc.form", self.form, ("condensed", "state-space"))
         check_choice("cftoc.path", self.path, ("cvxpy", "native"))
+        if isinstance(self.solver, str):  # names are case-insensitive for users; stored as cvxpy's
+            object.__setattr__(self, "solver", self.solver.upper())
         installed = installed_solvers()
         if self.solver not in installed:
             raise InputError(
