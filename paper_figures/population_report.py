@@ -41,7 +41,9 @@ GAIN = "insulin gain (model {:.2f})"
 def paired(summary: pd.DataFrame) -> pd.DataFrame:
     """One row per patient (and scenario/seed) with MPC and GP-MPC side by side."""
     keys = [
-        k for k in ("patient", "scenario", "seed", "solver", "sensitivity", "faults") if k in summary.columns
+        k
+        for k in ("patient", "scenario", "seed", "solver", "sensitivity", "faults", "meal_size", "model")
+        if k in summary.columns
     ]
     a = summary[summary.controller == "mpc"]
     b = summary[summary.controller == "gp-mpc"]
@@ -225,6 +227,40 @@ COLUMNS = (
 )  # fmt: skip
 
 
+COHORT_COLUMNS = ("day_and_night:pct_70_180", "day_and_night:pct_lt_70", "day_and_night:pct_lt_54")
+
+
+def _boot_ci(x: np.ndarray, rng: np.random.Generator) -> str:
+    boots = x[rng.integers(0, len(x), size=(BOOT, len(x)))].mean(axis=1)
+    lo, hi = np.percentile(boots, [2.5, 97.5])
+    return f"{x.mean():.1f} [{lo:.1f}, {hi:.1f}]"
+
+
+def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
+    """Per meal-size rule, controller and cohort (and all patients): mean of time 70-180, < 70 and
+    < 54 mg/dl with a bootstrap 95 % CI over the patients (seeded), and the worst patient's < 54."""
+    rng = np.random.default_rng(seed)
+    ok = summary[summary.get("failure_reason", pd.Series("", index=summary.index)).fillna("") == ""]
+    meal_rules = sorted(ok.meal_size.unique()) if "meal_size" in ok.columns else ["paper"]
+    rows = []
+    for rule in meal_rules:
+        by_rule = ok[ok.meal_size == rule] if "meal_size" in ok.columns else ok
+        for ctrl in [c for c in ("basal-bolus", "mpc", "gp-mpc") if c in set(by_rule.controller)]:
+            runs = by_rule[by_rule.controller == ctrl]
+            for cohort in ("adolescent", "adult", "child", "all"):
+                g = runs if cohort == "all" else runs[runs.patient.str.startswith(cohort + "#")]
+                if g.empty:
+                    continue
+                row: dict[str, object] = {"meals": rule, "controller": ctrl, "cohort": cohort, "n": len(g)}
+                for c in COHORT_COLUMNS:
+                    row[_short(c) + " mean [95 % CI]"] = _boot_ci(g[c].to_numpy(dtype=float), rng)
+                lt54 = g["day_and_night:pct_lt_54"].to_numpy(dtype=float)
+                i = int(np.argmax(lt54))
+                row["worst < 54"] = f"{lt54[i]:.2f} ({g.patient.iloc[i]})"
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def _short(column: str) -> str:
     return column.split(":")[1] + (" (night)" if column.startswith("overnight") else "")
 
@@ -275,7 +311,17 @@ def main(argv: list[str] | None = None) -> int:
     index = read_json_list(args.results / "sweep.json")
     args.out.mkdir(parents=True, exist_ok=True)
     pairs = paired(summary)
-    stats = claim_stats(pairs)
+    rules = sorted(pairs.meal_size.unique()) if "meal_size" in pairs.columns else [None]
+    stats = pd.concat(
+        [
+            claim_stats(pairs if r is None else pairs[pairs.meal_size == r]).assign(meals=r or "paper")
+            for r in rules
+        ],
+        ignore_index=True,
+    )
+    cohorts = cohort_table(summary)
+    if "meal_size" in pairs.columns:
+        pairs = pairs[pairs.meal_size == "paper"]
     agp(args.results, index, args.out)
     zones = cvga(args.results, index, args.out)
     paired_plot(pairs, args.out)
@@ -290,8 +336,10 @@ def main(argv: list[str] | None = None) -> int:
         "# Population study: all virtual patients, MPC vs GP-MPC", "",
         *header_lines(),
         f"- {len(pairs)} patients, {len(summary)} runs (results: `{args.results}`)",
-        "- each patient's own fasting glucose as reference, own basal and carbohydrate ratio; the paper's controller model (fitted to its patient 1)",
+        f"- each patient's own fasting glucose as reference, own basal and carbohydrate ratio; controller model: {', '.join(sorted(set(summary.get('model', pd.Series(['paper'])))))}",
+        "- meals: `paper` (the paper's sizes, an adult's) and, where run, `weight` (scaled by body weight over the mean adult weight)",
         "",
+        "## Per cohort: time in range and below (mean over patients, bootstrap 95 % CI)", "", markdown(cohorts), "",
         "## Do the paper's claims hold across patients?", "", markdown(stats), "",
         "## Pooled means", "", markdown(pooled), "",
         "## How the paper's model fits the patients", "",

@@ -74,6 +74,8 @@ SOURCES: tuple[Column, ...] = (
            "reference: basal"),
     Column("fallback_suspend", "text", "the solve failed with no plan left, glucose below the reference "
            "or unknown: insulin suspended"),
+    Column("basal", "text", "the basal-bolus baseline: the patient's basal rate"),
+    Column("correction", "text", "the basal-bolus baseline: basal with a correction bolus at a meal"),
 )  # fmt: skip
 
 PLACEHOLDERS: dict[str, tuple[str, ...]] = {
@@ -139,7 +141,7 @@ METRICS_CSV = Table("metrics.csv", "study run, study sweep, paper_figures.run_ex
 SWEEP_SUMMARY = Table("summary.csv (sweep)", "study sweep", "one row per configuration of a sweep", (
     _C("key", "text", "result key: hash of the configuration and code version (the run's folder runs/<key>)"),
     _C("patient", "text", "virtual patient, e.g. adult#001"),
-    _C("controller", "text", "mpc or gp-mpc"),
+    _C("controller", "text", "mpc, gp-mpc or basal-bolus"),
     _C("scenario", "text", "meal scenario: paper, paper-unannounced, random"),
     _C("seed", "1", "seed of the CGM noise and the random scenario"),
     _C("solver", "text", "QP solver of the CFTOC"),
@@ -147,7 +149,10 @@ SWEEP_SUMMARY = Table("summary.csv (sweep)", "study sweep", "one row per configu
     _C("days", "d", "length of the run"),
     _C("faults", "text", "injected faults as kind=count,... ('none' without)"),
     _C("failure_reason", "text", "why the run failed ('' if it did not; its metrics are then empty)"),
+    _C("model", "text", "controller model: identified, paper or per-patient"),
+    _C("meal_size", "text", "meal sizes: paper (as the scenario has them) or weight (scaled by body weight)"),
     _C("<window>:<metric>", "see metric", "the run's metric over the window"),
+    _C("commands:<source>", "%", "share of the run's ticks whose command came from that source"),
 ))  # fmt: skip
 
 BENCH_SUMMARY = Table("summary.csv (benchmark)", "solvers_bench.bench_solvers",

@@ -1,9 +1,9 @@
 """Fault campaign (issue 7): GP-MPC with the safety layer on three patients, 7 days each, with every
 fault kind injected, against the same runs without faults.
 
-The controller as it would be set up for each patient: the model identified for it (the printed one
-belongs to another simulator's patient; child#001's insulin gain is 5.9 times it), its fasting
-glucose as reference, and the glucose-gated meal bolus
+The controller as it was set up for each patient when the gate was designed: the per-patient model
+(the printed one with ``B`` scaled to the patient's gain; child#001's gain is 5.9 times the printed
+model's), its fasting glucose as reference, and the glucose-gated meal bolus
 (``bolus_fasting_floor_mg_dl`` 70, :class:`study.safety.layer.BolusGuard`), which is what protects
 against meals announced but not eaten. A third run per patient, fault-free without the gate, shows
 what the gate costs when every announcement is right.
@@ -27,6 +27,7 @@ from typing import Any
 
 from study.common.atomic import write_text
 from study.common.errors import InputError
+from study.common.settings import apply_settings
 from study.safety.layer import SafetyConfig
 from study.sim.faults import KINDS, FaultSpec
 from study.sim.loop import ClosedLoopConfig, run_closed_loop
@@ -50,20 +51,24 @@ U_MAX = 0.1
 SAFETY = SafetyConfig(bolus_fasting_floor_mg_dl=70.0)
 
 
-def _config(patient: str, faulted: bool, gated: bool = True) -> ClosedLoopConfig:
-    # the controller's defaults: the model identified for the patient, its fasting glucose as reference
+def _config(patient: str, faulted: bool, gated: bool = True, model: str = "per-patient") -> ClosedLoopConfig:
+    # the patient's fasting glucose as reference, except adult#001 on the printed-based model, whose
+    # set point is the paper's 122 mg/dl (it stands in for the paper's patient 1)
     base = ClosedLoopConfig(patient=patient, controller="gp-mpc", scenario="paper", seed=1)
-    base = replace(base, safety=SAFETY if gated else SafetyConfig())
+    reference = 122.0 if patient == "adult#001" and model == "per-patient" else None
+    settings = replace(base.controller_settings, reference_mg_dl=reference)
+    settings = apply_settings(settings, {"model": model})
+    base = replace(base, controller_settings=settings, safety=SAFETY if gated else SafetyConfig())
     return replace(base, faults=SPEC if faulted else FaultSpec())
 
 
-def _run(job: tuple[str, bool, bool]) -> dict[str, Any]:
-    patient, faulted, gated = job
+def _run(job: tuple[str, bool, bool, str]) -> dict[str, Any]:
+    patient, faulted, gated, model = job
     out: dict[str, Any] = {"patient": patient, "faulted": faulted, "gated": gated}
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = run_closed_loop(_config(patient, faulted, gated))
+            res = run_closed_loop(_config(patient, faulted, gated, model))
     except Exception:
         out["crash"] = traceback.format_exc(limit=3)
         return out
@@ -121,12 +126,19 @@ def _table(results: dict[tuple[str, bool, bool], dict[str, Any]]) -> tuple[list[
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m study.experiments.campaign",
-        description="Fault campaign: GP-MPC with the safety layer, the per-patient model and the bolus "
+        description="Fault campaign: GP-MPC with the safety layer, the controller model of --model and the bolus "
         f"gate on {', '.join(PATIENTS)}, 7 days each, with every fault kind injected, against the same "
         "runs without faults (about 30 s on 2 cores). Writes OUT/REPORT.md and prints the same table; "
         "exit status 1 if a criterion fails.",
     )
     ap.add_argument("--jobs", type=int, default=2, help="worker processes, >= 1 (default 2)")
+    ap.add_argument(
+        "--model",
+        choices=["per-patient", "identified", "paper"],
+        default="per-patient",
+        help="controller model (default per-patient: with the identified model the gate's rise test "
+        "misreads eaten meals, see the README)",
+    )
     ap.add_argument(
         "--out",
         default="build/campaign",
@@ -136,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.jobs < 1:
         ap.error(str(InputError("jobs", f"{args.jobs}: must be a whole number >= 1")))
-    jobs = [(p, f, g) for p in PATIENTS for f, g in ((True, True), (False, True), (False, False))]
+    jobs = [(p, f, g, args.model) for p in PATIENTS for f, g in ((True, True), (False, True), (False, False))]
     with ProcessPoolExecutor(args.jobs) as pool:
         results = {(r["patient"], r["faulted"], r["gated"]): r for r in pool.map(_run, jobs)}
     lines, ok, least = _table(results)

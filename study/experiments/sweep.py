@@ -15,6 +15,7 @@ ran them, because each run is a deterministic function of its configuration.
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import sys
 import time
@@ -419,5 +420,7 @@ def write_summary(out: Path, index: list[dict[str, Any]]) -> None:
             rows.append(entry | {"failure_reason": entry["failure_reason"] or "not stored"})
             continue
         m = pd.read_csv(folder / "metrics.csv")
-        rows.append(entry | {f"{w}:{k}": v for w, k, v in zip(m.window, m.metric, m.value, strict=True)})
+        shares = json.loads((folder / "run.json").read_text()).get("command_shares", {})
+        rows.append(entry | {f"{w}:{k}": v for w, k, v in zip(m.window, m.metric, m.value, strict=True)}
+                    | {f"commands:{k}": v for k, v in shares.items()})  # fmt: skip
     write_csv(pd.DataFrame(rows), out / "summary.csv")

@@ -129,6 +129,7 @@ def run_metadata(result: ClosedLoopResult, cfg: ClosedLoopConfig) -> dict[str, A
         "key": result_key(cfg),
         "seed": cfg.seed,
         "meals": [dataclasses.asdict(m) for m in result.meals],
+        "command_shares": result.command_shares,
         "versions": package_versions(),
         "git_commit": git_commit(),
     }
