@@ -13,6 +13,10 @@ UV         := .tools/uv/bin/uv
 export UV_SYSTEM_CERTS := 1
 export UV_PYTHON_DOWNLOADS := never
 export UV_PYTHON := $(PYTHON)
+# one BLAS thread per process: runs are parallel by process (2 cores), and a multi-threaded BLAS
+# changes the rounding of the identification's least squares, whose path then differs
+export OMP_NUM_THREADS := 1
+export OPENBLAS_NUM_THREADS := 1
 LOCK_STALE := error: uv.lock does not match pyproject.toml; run 'make lock' and commit uv.lock
 
 # every file of the study package: a change reruns the experiments (each skips itself if its key

@@ -25,11 +25,13 @@ path = "native"
 """
 
 
-def test_population_file_expands_to_60_runs() -> None:
+def test_population_file_expands_to_180_runs() -> None:
     spec = parse_sweep(Path("experiments/population.toml").read_text())
-    assert len(spec.configs) == 60
+    assert len(spec.configs) == 30 * 3 * 2  # patients x {basal-bolus, mpc, gp-mpc} x meal-size rules
     assert {c.patient for c in spec.configs} == {c.patient for c in spec.configs if c.controller == "mpc"}
+    assert {c.meal_size for c in spec.configs} == {"paper", "weight"}
     assert all(c.controller_settings.reference_mg_dl is None for c in spec.configs)
+    assert all(c.controller_settings.model == "identified" for c in spec.configs)
 
 
 def test_faults_are_a_sweep_axis() -> None:
