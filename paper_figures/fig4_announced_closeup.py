@@ -6,6 +6,7 @@ from paper_figures.plotting import glucose_insulin_figure, load_run, save
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     parse_args(
         __doc__,
         __file__,

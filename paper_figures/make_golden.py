@@ -81,6 +81,7 @@ def difference_rows(values: dict[tuple[str, str, str, str], float]) -> list[dict
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     parse_args(__doc__, __file__, argv, outputs=[GOLDEN], inputs=[run_dir(e, c) for e, c in RUNS])
     rows: list[dict[str, object]] = []
     values: dict[tuple[str, str, str, str], float] = {}

@@ -21,6 +21,7 @@ from study.sim.scenario import Bolus, Meal
 
 
 def demo_config() -> OpenLoopConfig:
+    """The demo's open-loop configuration: adult#001, 2 days, three meals a day with CR boluses."""
     p = load_patient("adult#001")
     daily = ((480, 50.0), (780, 80.0), (1140, 70.0))
     meals = tuple(Meal(d * 1440 + t, g) for d in range(2) for t, g in daily)
@@ -63,6 +64,7 @@ def _options(ap: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     args = parse_args(__doc__, __file__, argv, add=_options)
     args.out.mkdir(parents=True, exist_ok=True)
     csv_path = args.out / "demo.csv"

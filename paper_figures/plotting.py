@@ -32,6 +32,7 @@ class Run:
     meta: dict[str, Any]
 
     def metric(self, window: str, name: str) -> float:
+        """The value of ``name`` over ``window``."""
         m = self.metrics.set_index(["window", "metric"]).value
         return float(m[window, name])
 

@@ -306,6 +306,7 @@ def read_json_list(path: Path) -> list[dict[str, object]]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     args = parse_args(__doc__, __file__, argv, add=_options)
     summary = read_frame(args.results / "summary.csv", ("patient", "controller"), text_columns=("key",))
     index = read_json_list(args.results / "sweep.json")

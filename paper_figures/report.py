@@ -170,6 +170,7 @@ def _unannounced(un: Run, gp: Run) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     parse_args(
         __doc__, __file__, argv,
         inputs=[run_dir(e, c) for e, c in RUNS] + [BUILD / a for a in ARTEFACTS],

@@ -74,6 +74,7 @@ def _options(ap: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     args = parse_args(__doc__, __file__, argv, outputs=[RESULTS], add=_options)
     if args.jobs < 1:
         raise InputError("jobs", f"{args.jobs}: a whole number >= 1")

@@ -16,6 +16,7 @@ SYMBOLS = {"theta": "theta", "period_min": "lambda", "l_p": "l_P", "l_e_min": "l
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     parse_args(
         __doc__,
         __file__,

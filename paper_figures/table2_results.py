@@ -20,6 +20,7 @@ HEADERS = ("Day and night MPC", "Day and night GP-MPC", "Overnight MPC", "Overni
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     parse_args(
         __doc__,
         __file__,

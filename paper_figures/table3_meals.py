@@ -11,6 +11,7 @@ NAMES = ("Breakfast", "Lunch", "Dinner")
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     parse_args(
         __doc__,
         __file__,

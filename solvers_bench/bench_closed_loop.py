@@ -43,6 +43,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     args = parser().parse_args(argv)
     if args.repeats < 1:
         parser().error(f"argument --repeats: {args.repeats}: a whole number >= 1")

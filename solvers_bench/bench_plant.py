@@ -29,6 +29,7 @@ def seven_day_config() -> OpenLoopConfig:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     ap = argparse.ArgumentParser(
         prog="python -m solvers_bench.bench_plant", description=__doc__,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,

@@ -62,12 +62,15 @@ class StepRecorder:
 
     @property
     def cfg(self) -> Any:
+        """The wrapped problem's settings."""
         return self.inner.cfg
 
     def solve_raw(self, x0: np.ndarray, w: np.ndarray) -> Any:
+        """The wrapped backend's answer."""
         return self.inner.solve_raw(x0, w)
 
     def solve(self, x0: np.ndarray, w: np.ndarray) -> Any:
+        """Solve, recording the step."""
         sol = self.inner.solve(x0, w)
         last = vectors = None
         if isinstance(self.inner, NativeCFTOC) and self.inner.last is not None and self.inner.last_vectors:
@@ -77,6 +80,7 @@ class StepRecorder:
         return sol
 
     def rows(self) -> list[dict[str, Any]]:
+        """One row per recorded step, checked against the reference."""
         out = []
         for x0, w, sol, last, vectors in self.records:
             ref = self.ref.solve(x0, w)
@@ -149,6 +153,7 @@ def shifted_geomean(x: np.ndarray, shift: float = 1e-5) -> float:
 
 
 def build_jobs(quick: bool, solvers: list[str]) -> list[Job]:
+    """The benchmark's runs."""
     runs = [("random", "gp-mpc", 1, 1)] if quick else [
         ("paper", "gp-mpc", 1, 7), ("paper", "mpc", 1, 7), ("random", "gp-mpc", 2, 7), ("random", "gp-mpc", 3, 7)]  # fmt: skip
     jobs = [(s, p, prof, sc, c, seed, d, "soft") for s in solvers for p in ("cvxpy", "native") for prof in PROFILES
@@ -374,6 +379,7 @@ def run_jobs(jobs: list[Job], n_jobs: int) -> list[tuple[pd.DataFrame, dict[str,
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     args = parser().parse_args(argv)
     solvers = [s for s in SOLVERS if s in available()]
     jobs = build_jobs(args.quick, solvers)

@@ -39,6 +39,7 @@ def _one(job: tuple[str, str]) -> tuple[str, str, pd.DataFrame, int, float]:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     ap = argparse.ArgumentParser(
         prog="python -m solvers_bench.compare_solvers", description=__doc__,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,

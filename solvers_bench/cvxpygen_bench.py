@@ -226,6 +226,7 @@ def section(table: pd.DataFrame, quick: bool) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one day of `paper` GP-MPC")
     ap.add_argument("--out", type=Path, default=Path("build/bench"))

@@ -207,6 +207,7 @@ def section(rec: Recording, daqp: pd.DataFrame, failing: dict[str, set[int]], cl
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--days", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("build/bench"))

@@ -308,6 +308,7 @@ def report(out: Path, count: int, recs: list[Recording], table: pd.DataFrame, qu
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one day of `paper` GP-MPC (288 QPs)")
     ap.add_argument("--out", type=Path, default=Path("build/qpset"))

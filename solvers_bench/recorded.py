@@ -37,12 +37,15 @@ class Recorder:
 
     @property
     def cfg(self):  # type: ignore[no-untyped-def]
+        """The wrapped problem's settings."""
         return self.inner.cfg
 
     def solve_raw(self, x0: Array, w: Array) -> RawSolve:
+        """The wrapped backend's answer."""
         return self.inner.solve_raw(x0, w)
 
     def solve(self, x0: Array, w: Array) -> CFTOCSolution:
+        """Solve, recording the step."""
         sol = self.inner.solve(x0, w)
         self.x0.append(np.array(x0, dtype=float))
         self.w.append(np.array(w, dtype=float))

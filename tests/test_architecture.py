@@ -105,3 +105,21 @@ def test_rule_catches_a_reversed_import(tmp_path: Path) -> None:
 
 if __name__ == "__main__":
     pytest.main([__file__])
+
+
+#: functions allowed past 60 lines, with the reason: the plant's right-hand side (13 coupled
+#: equations written out for speed) and argparse declarations (one call per option)
+LONG_ALLOWED = {("study/patient/plant.py", "make_rhs"), ("study/cli/run.py", "_add_controller_options")}
+
+
+def test_no_function_is_longer_than_60_lines() -> None:
+    long = []
+    for top in TOP:
+        for path in sorted((ROOT / top).rglob("*.py")):
+            rel = str(path.relative_to(ROOT))
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.end_lineno is not None:
+                    n = node.end_lineno - node.lineno + 1
+                    if n > 60 and (rel, node.name) not in LONG_ALLOWED:
+                        long.append(f"{rel}:{node.lineno} {node.name}: {n} lines")
+    assert not long, "functions longer than 60 lines:\n" + "\n".join(long)

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from study.common.errors import InputError
-from study.experiments.sweep import Progress, check_sweep_out, load_sweep, parse_sweep, run_sweep
+from study.experiments.sweep import check_sweep_out, load_sweep, parse_sweep, run_sweep
 
 BASE = '[sweep]\npatients = ["adult#001"]\ncontrollers = ["mpc"]\nscenarios = ["random"]\ndays = 1\npath = "native"\n'
 
@@ -73,20 +73,13 @@ def test_a_failed_run_stays_in_the_summary_with_its_reason(tmp_path: Path) -> No
     assert bad["day_and_night:mean"] == ""
 
 
-def test_progress_plain_lines_when_not_a_terminal() -> None:
+def test_a_sweep_reports_progress_in_plain_lines_when_not_a_terminal(tmp_path: Path) -> None:
     stream = io.StringIO()
-    progress = Progress(3, stream, every_s=0.0)
-    for failed in (False, True, False):
-        progress.update(failed)
-    progress.close()
+    spec = parse_sweep(BASE + "seeds = [1, 2]\n")
+    run_sweep(spec, tmp_path / "s", jobs=1, stream=stream)
     lines = stream.getvalue().splitlines()
-    assert [ln.split(" runs done")[0] for ln in lines] == ["[sweep] 1/3", "[sweep] 2/3", "[sweep] 3/3"]
-    assert "1 failed" in lines[-1] and "s elapsed" in lines[-1] and "s remaining" in lines[-1]
-    quiet = io.StringIO()
-    progress = Progress(3, quiet, every_s=3600.0)
-    for _ in range(3):
-        progress.update(False)
-    assert len(quiet.getvalue().splitlines()) == 1  # only the last one within the period
+    assert lines[0].startswith("[sweep] 1/2 done") and lines[-1].startswith("[sweep] 2/2 done")
+    assert "elapsed" in lines[-1]
 
 
 def test_sweep_out_refused_unless_resume(tmp_path: Path) -> None:

@@ -124,6 +124,7 @@ def _table(results: dict[tuple[str, bool, bool], dict[str, Any]]) -> tuple[list[
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the campaign, write its report, print the table; exit status 1 if a criterion fails."""
     ap = argparse.ArgumentParser(
         prog="python -m study.experiments.campaign",
         description="Fault campaign: GP-MPC with the safety layer, the controller model of --model and the bolus "

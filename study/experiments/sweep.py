@@ -29,6 +29,7 @@ from typing import Any, TextIO
 
 from study.common.atomic import write_json
 from study.common.errors import InputError
+from study.common.progress import Progress
 from study.common.settings import apply_settings, flatten
 from study.control.mpc import MODELS, ControllerConfig
 from study.patient.patients import patient_names
@@ -279,39 +280,6 @@ def execute(cfg: ClosedLoopConfig, out: str) -> tuple[str, str, float]:
     return key, "", time.perf_counter() - t0
 
 
-class Progress:
-    """Progress of a sweep on ``stream``: done/total, failures, elapsed and remaining time. On a
-    terminal one line rewritten after each run; otherwise (a log, CI) a plain line at most every
-    ``every_s`` seconds, and one at the end."""
-
-    def __init__(self, total: int, stream: TextIO = sys.stderr, every_s: float = 30.0) -> None:
-        self.total, self.done, self.failed = total, 0, 0
-        self.t0 = self.last = time.perf_counter()
-        self.stream, self.every_s = stream, every_s
-        self.live = stream.isatty()
-
-    def line(self) -> str:
-        el = time.perf_counter() - self.t0
-        left = el / self.done * (self.total - self.done) if self.done else float("nan")
-        return (f"[sweep] {self.done}/{self.total} runs done, {self.failed} failed, {el:.0f} s elapsed, "
-                f"about {left:.0f} s remaining")  # fmt: skip
-
-    def update(self, failed: bool) -> None:
-        self.done += 1
-        self.failed += int(failed)
-        now = time.perf_counter()
-        if self.live:
-            self.stream.write("\r" + self.line())
-        elif now - self.last >= self.every_s or self.done == self.total:
-            self.stream.write(self.line() + "\n")
-            self.last = now
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.live and self.done:
-            self.stream.write("\n")
-
-
 Report = Callable[[str, str, float], None]
 
 
@@ -363,7 +331,7 @@ def run_sweep(
         out.mkdir(parents=True, exist_ok=True)
         keys = [result_key(c) for c in spec.configs]
         todo = [c for c, k in zip(spec.configs, keys, strict=True) if not is_done(out / "runs" / k, k)]
-        progress = Progress(len(todo), stream)
+        progress = Progress(len(todo), "sweep", stream=stream)
         failures: dict[str, str] = {}
         walls: dict[str, float] = {}
 
@@ -371,7 +339,7 @@ def run_sweep(
             if err:
                 failures[key] = err
             walls[key] = wall
-            progress.update(bool(err))
+            progress.update(failed=bool(err), note=key)
 
         t0 = time.perf_counter()
         if todo:

@@ -95,7 +95,7 @@ class LunzeModel:
 def meal_scale_for(a: Array, appearance_mg_dl_per_g: float) -> float:
     """``meal_scale`` giving a total appearance in ``x1`` of ``appearance`` mg/dl per g."""
     gut_gain = a[0, GUT_OUT] * (a[GUT_OUT, GUT_IN] / -a[GUT_OUT, GUT_OUT]) / -a[GUT_IN, GUT_IN]
-    return appearance_mg_dl_per_g / gut_gain
+    return float(appearance_mg_dl_per_g / gut_gain)
 
 
 def printed_model(vg_dl_per_kg: float, bw_kg: float) -> LunzeModel:

@@ -47,7 +47,8 @@ RUN_FILES = ("trace.csv", "metrics.csv", "run.json")
 
 def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
     """The configuration as plain JSON-able data."""
-    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+    out: dict[str, Any] = json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+    return out
 
 
 def code_version(root: Path | None = None) -> str:
