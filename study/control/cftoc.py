@@ -201,10 +201,12 @@ def checked(raw: RawSolve, horizon: int) -> CFTOCSolution:
     """The solution of a solve: applied only if the solver reported success and returned ``N``
     finite inputs; a success with non-finite numbers gets the status ``<status>:nonfinite``."""
     u = raw.u
-    finite = u is not None and len(u) == horizon and math.isfinite(float(np.sum(u)))
+    # one reduction: a NaN or inf anywhere makes the sum non-finite (plans are bounded by u_max)
+    finite = u is not None and len(u) == horizon and math.isfinite(u.sum())
     applied = raw.solver_ok and finite
     status = raw.status if applied or not raw.solver_ok else f"{raw.status}:nonfinite"
-    plan = np.array(u, dtype=float) if applied and u is not None else np.full(horizon, np.nan)
+    # the backends hand over an array of their own (never a view into a solver's buffer)
+    plan = u if applied and u is not None else np.full(horizon, np.nan)
     return CFTOCSolution(plan, status, applied, raw.wall_time_s, raw.solver_time_s, raw.iterations)
 
 
@@ -339,7 +341,7 @@ class CFTOC:
                 solver_time = float(stats.solve_time)
             if stats.num_iters is not None:
                 iters = int(stats.num_iters)
-        plan = None if u is None else np.asarray(u, dtype=float)
+        plan = None if u is None else np.array(u, dtype=float)  # a copy: never cvxpy's own array
         return RawSolve(plan, ok, status, wall, solver_time, iters)
 
     def solve(self, x0: Array, w: Array) -> CFTOCSolution:
