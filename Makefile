@@ -89,8 +89,9 @@ results/study/done.stamp: $(STUDY_SRC) paper_figures/run_study.py | $(STAMP)
 $(OUT)/table2_seeds.md: paper_figures/table2_seeds.py $(TABLEDEPS) results/study/done.stamp $(COMMON)
 	$(PY) -m paper_figures.table2_seeds
 
-$(OUT)/REPORT.md: paper_figures/report.py $(ARTEFACTS) $(OUT)/table2_seeds.md build/identification/REPORT.md $(RESULTS) $(COMMON)
+$(OUT)/REPORT.md: paper_figures/report.py paper_figures/readme_block.py $(ARTEFACTS) $(OUT)/table2_seeds.md build/identification/REPORT.md $(RESULTS) $(COMMON)
 	$(PY) -m paper_figures.report
+	$(PY) -m paper_figures.readme_block
 	@echo "wrote $@"
 
 # Population study (issue 6): the sweep is resumable and keyed, the report a pure function of it.
