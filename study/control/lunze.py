@@ -110,26 +110,10 @@ def discretise(
     ``insulin_gain_scale`` multiplies ``B`` (a per-patient model: the DC gain becomes
     ``-7.40 * scale``); 1 is the paper's model.
     """
-    a, b, bk, c = continuous_model(1.0)
-    b = b * insulin_gain_scale
-    m = np.zeros((NX + 2, NX + 2))
-    m[:NX, :NX] = a
-    m[:NX, NX] = b
-    m[:NX, NX + 1] = bk
-    e = expm(m * ts_min)
+    a, b, _, _ = continuous_model(1.0)
     gut_gain = GUT_TO_GLUCOSE * (-a[GUT_OUT, GUT_IN] / a[GUT_OUT, GUT_OUT]) / (-a[GUT_IN, GUT_IN])
-    volume_dl = vg_dl_per_kg * bw_kg
-    meal_scale = 0.9 * 1000.0 / volume_dl / gut_gain
-    return DiscreteLunze(
-        ts_min=ts_min,
-        a=e[:NX, :NX],
-        b=e[:NX, NX],
-        bk=e[:NX, NX + 1],
-        c=c,
-        meal_scale=meal_scale,
-        bolus_impulse=b * 1000.0,
-        ra_mg_per_min_per_x11=GUT_TO_GLUCOSE * volume_dl,
-    )
+    meal_scale = 0.9 * 1000.0 / (vg_dl_per_kg * bw_kg) / gut_gain
+    return discretise_matrices(a, b * insulin_gain_scale, ts_min, meal_scale, vg_dl_per_kg, bw_kg)
 
 
 def steady_state_input_gain(model: DiscreteLunze) -> tuple[float, float]:
