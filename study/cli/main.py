@@ -241,11 +241,23 @@ def build_parser() -> argparse.ArgumentParser:
     from study.cli.run import add_run_commands
 
     add_run_commands(sub)
+    ident = sub.add_parser(
+        "identify",
+        add_help=False,
+        help="identify the controller model of patients from designed open-loop experiments "
+        "(its own options: study identify --help)",
+    )
+    ident.set_defaults(func=lambda _: 2)  # reached only through main(), which hands it over
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status."""
+    words = list(sys.argv[1:] if argv is None else argv)
+    if words[:1] == ["identify"]:  # its own command line, options and help
+        from study.identification.cli import main as identify
+
+        return identify(words[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

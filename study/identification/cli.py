@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         if out.exists() and not out.is_dir():
             raise InputError("out", f"{out} exists and is not a folder")
     except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"study identify: error: {exc}", file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
