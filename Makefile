@@ -94,21 +94,21 @@ $(OUT)/REPORT.md: paper_figures/report.py paper_figures/readme_block.py $(ARTEFA
 	$(PY) -m paper_figures.readme_block
 	@echo "wrote $@"
 
-# Population study (issue 6): the sweep is resumable and keyed, the report a pure function of it.
+# Population study: the sweep is resumable and keyed, the report a pure function of it.
 results/population/summary.csv: experiments/population.toml $(STUDY_SRC) | $(STAMP)
 	$(PY) -m study sweep experiments/population.toml --out results/population --resume
 build/population/REPORT.md: paper_figures/population_report.py results/population/summary.csv $(COMMON)
 	$(PY) -m paper_figures.population_report --results results/population --out build/population
 population: build/population/REPORT.md
 
-# Fault robustness across all 30 patients (beyond issue 7's three)
+# Fault robustness across all 30 patients (beyond the campaign's three)
 results/faults_population/summary.csv: experiments/faults_population.toml $(STUDY_SRC) | $(STAMP)
 	$(PY) -m study sweep experiments/faults_population.toml --out results/faults_population --resume
 build/faults_population/REPORT.md: paper_figures/faults_population_report.py results/faults_population/summary.csv $(COMMON)
 	$(PY) -m paper_figures.faults_population_report --results results/faults_population --out build/faults_population
 faults-population: build/faults_population/REPORT.md
 
-# Fault campaign (issue 7)
+# Fault campaign
 campaign: $(STAMP)
 	$(PY) -m study.experiments.campaign --out build/campaign
 

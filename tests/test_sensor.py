@@ -20,7 +20,7 @@ def test_noise_statistics_match_the_model() -> None:
     stationary values computed in closed form; the interpolated 5-min series is smoother still."""
     p = SensorParams()
     mean, sd, rho15 = p.stationary_stats()
-    assert sd == pytest.approx(11.73, abs=0.01)  # the 11.7 mg/dl of DESIGN.md
+    assert sd == pytest.approx(11.73, abs=0.01)  # the UVA/Padova sensor model's stationary SD, 11.7 mg/dl
     n = noise_sequence(p, 300_000, seed=11)
     grid = n[::3]  # every 15 min: the spline passes through the AR values there
     assert grid.mean() == pytest.approx(mean, abs=0.4)

@@ -1,4 +1,4 @@
-"""Fault campaign (issue 7): GP-MPC with the safety layer on three patients, 7 days each, with every
+"""Fault campaign: GP-MPC with the safety layer on three patients, 7 days each, with every
 fault kind injected, against the same runs without faults.
 
 The controller as it was set up for each patient when the gate was designed: the per-patient model

@@ -22,7 +22,7 @@ Named profiles live in ``data/sensitivity_profiles.csv``:
     (and, before the soft-terminal weight was raised to 1e5, 1.15 -> 0.8 / 3.2 %,
     1.25 -> 7.2 / 28.8 %). GP-MPC was judged only after this was fixed.
 ``design-prototype``
-    The same shape with a night level of 1.3 (the first prototype's choice, DESIGN.md).
+    The same shape with a night level of 1.3 (the first prototype's choice).
 ``visentin-low-breakfast`` / ``-lunch`` / ``-dinner``
     Three-period profiles of the Visentin kind, with levels switching at 04:00, 11:00 and 17:00.
 """

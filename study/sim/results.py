@@ -35,7 +35,7 @@ from study.common.provenance import git_commit, package_versions
 from study.common.tables import read_frame
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult
 
-#: Columns that every trace must have (issue 3), with their units in the README.
+#: Columns that every trace must have (units and meanings: ``study.common.schema``).
 TRACE_COLUMNS = (
     "time_min", "bg", "cgm", "insulin", "bolus", "cho", "announced", "k_is", "gp_mean", "gp_std",
     "train_value", "train_kept", "solver_status", "solve_time_s",
