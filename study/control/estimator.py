@@ -7,9 +7,10 @@ Filter state ``z = [x_1 .. x_12, d]``::
 
 Why the augmentation: with process noise spread over the 12 model states, the filter explains every
 model error a little everywhere and the training data of eq. 4 stay within +-0.06 mg/dl/min, too
-small for the GP to learn from (measured on the first prototype of the loop). With a disturbance state that enters through row 4
-(where the paper's k_IS acts) and carries most of the process noise, unexplained glucose dynamics are
-attributed to the sensitivity channel, which is what eq. 4 then reads back out.
+small for the GP to learn from (measured on the first prototype of the loop). With a disturbance
+state that enters through row 4 (where the paper's k_IS acts) and carries most of the process
+noise, unexplained glucose dynamics are attributed to the sensitivity channel, which is what eq. 4
+then reads back out.
 
 The paper's UKF runs on a reduced-order nonlinear Lunze model that is not published; here the filter
 model is the printed linear one, so the UKF's sigma-point machinery is exact (equal to the Kalman

@@ -22,8 +22,8 @@ about 2.8 h after a meal, while the residual it leaves is still biased. Measured
 (MPC, seed 1), mean training value by hours since the last meal: +6.0 (1 h), +5.6 (2 h), +3.3 (3 h),
 +2.1 (4 h), +0.5 (5 h), -0.9 (6 h). Kept points just under the +2 cut then taught the GP a positive
 evening disturbance, more insulin went in before bed and nights went lower (as the first
-prototype of the loop had found). With the hold-off the GP learns the night and late-morning pattern and predicts its prior
-(zero) where it has no clean data.
+prototype of the loop had found). With the hold-off the GP learns the night and late-morning
+pattern and predicts its prior (zero) where it has no clean data.
 """
 
 from __future__ import annotations
