@@ -232,7 +232,7 @@ def _add_scenario_options(run: argparse.ArgumentParser) -> None:
         "--scenario",
         choices=["paper", "paper-unannounced", "random"],
         default="paper",
-        help="meals: paper (the paper's announced meals), paper-unannounced (day 4 breakfast not "
+        help="meals: paper (the paper's announced meals), paper-unannounced (day 3 breakfast not "
         "announced) or random (seeded meals by the paper's rules); default paper",
     )
     run.add_argument(
