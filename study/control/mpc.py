@@ -165,6 +165,7 @@ class MPCController:
         self._plan: Array | None = None
         self._last_meal_min = -math.inf
         self._last_good_min = -math.inf
+        self._pred_row, self._pred_u, self._pred_d = self._prediction_rows(cfg.prediction_min)
         #: wall time spent per block (s), for the closed-loop benchmark
         self.phase_time_s = {"filter": 0.0, "training": 0.0, "gp": 0.0, "cftoc": 0.0}
 
@@ -274,13 +275,25 @@ class MPCController:
             u, source = self._fallback(glucose)
         return (float(np.clip(u, self._u_lo, self._u_hi)) if math.isfinite(u) else self._u_lo), source
 
-    def _predict_glucose(self, u: float, minutes: float) -> float:
-        """The filter's glucose (mg/dl) ``minutes`` ahead with ``u`` held and the disturbance kept."""
-        est = self.estimator
-        x = est.x.copy()
+    def _prediction_rows(self, minutes: float) -> tuple[Array, float, float]:
+        """``x1`` after ``n = minutes / Ts`` steps of ``x+ = A x + B u + B^kIS d`` with ``u`` and
+        ``d`` held, as ``r . x + g_u u + g_d d``: ``r`` the first row of ``A^n``, ``g_u`` and ``g_d``
+        that of ``sum_{j<n} A^j`` times ``B`` and ``B^kIS`` (computed once: a tick then costs one dot
+        product instead of ``n`` matrix-vector products)."""
+        a = self.model.a
+        power, total = np.eye(len(a)), np.zeros_like(a)
         for _ in range(round(minutes / self.ts)):
-            x = self.model.a @ x + self.model.b * u + self.model.bk * est.disturbance
-        return float(x[0] + self.basal_glucose)
+            total += power
+            power = a @ power
+        return power[0].copy(), float(total[0] @ self.model.b), float(total[0] @ self.model.bk)
+
+    def _predict_glucose(self, u: float) -> float:
+        """The filter's glucose (mg/dl) ``prediction_min`` ahead with ``u`` held and the disturbance
+        kept."""
+        est = self.estimator
+        return float(
+            self._pred_row @ est.x + self._pred_u * u + self._pred_d * est.disturbance + self.basal_glucose
+        )
 
     def step(self, tick: Tick) -> Command:
         """One control tick (module docstring); the rate (U/min) to hold until the next tick."""
@@ -302,7 +315,7 @@ class MPCController:
         return Command(
             rate_u_per_min=(self.basal_mU + u) / 1000.0,
             source=source,
-            glucose_predicted_mg_dl=self._predict_glucose(u, self.cfg.prediction_min),
+            glucose_predicted_mg_dl=self._predict_glucose(u),
             solver_status=sol.status,
             solve_time_s=sol.wall_time_s,
             solver_time_s=sol.solver_time_s,

@@ -128,14 +128,13 @@ def draw_plan(spec: FaultSpec, minutes: int, ts_min: int, rng: np.random.Generat
     kinds = [k for k in SOLVER_KINDS for _ in range(spec.count(k))]
     for t, kind in zip(chosen, kinds, strict=False):
         plan.solver[int(t)] = kind
-    # meal faults on distinct meals (the draw is taken modulo the number of meals)
-    order = rng.permutation(10**6)
-    k = 0
-    for kind in MEAL_KINDS:
-        for _ in range(spec.count(kind)):
-            plan.meal_faults.append((int(k), kind))
-            k += 1
-    plan.meal_faults = [(int(order[0]) + i, kind) for i, kind in plan.meal_faults]
+    # meal faults on consecutive meals from a random start (taken modulo the number of meals). Only
+    # the permutation's first entry is used; it is drawn as before so that a seed keeps its faults,
+    # and not at all without meal faults (nothing after it depends on the stream then)
+    kinds = [k for k in MEAL_KINDS for _ in range(spec.count(k))]
+    if kinds:
+        start = int(rng.permutation(10**6)[0])
+        plan.meal_faults = [(start + i, kind) for i, kind in enumerate(kinds)]
     return plan
 
 
