@@ -266,3 +266,14 @@ def test_cancel_meal_removes_the_propagated_meal_exactly() -> None:
     assert removed[[GUT_OUT, GUT_IN]] == pytest.approx(gut, rel=1e-9)
     assert np.count_nonzero(removed) == 2
     assert ra_before > 0 and ctl.meal_ra.ra_mg_per_min == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_glucose_prediction_is_the_models_steps_with_input_and_disturbance_held() -> None:
+    ctl = _mpc()
+    for k in range(10):
+        ctl.step(Tick(5.0 * k, 150.0 + 3.0 * k))
+    est = ctl.estimator
+    x = est.x.copy()
+    for _ in range(round(ctl.cfg.prediction_min / ctl.ts)):
+        x = ctl.model.a @ x + ctl.model.b * 7.0 + ctl.model.bk * est.disturbance
+    assert ctl._predict_glucose(7.0) == pytest.approx(float(x[0]) + 138.56, abs=1e-9)
