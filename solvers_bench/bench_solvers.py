@@ -115,7 +115,8 @@ def _job(job: Job) -> tuple[pd.DataFrame, dict[str, Any]]:
     cftoc_cfg = CFTOCConfig(solver=solver, path=path, terminal=terminal, solver_options=options)  # type: ignore[arg-type]
     cfg = ClosedLoopConfig(
         controller=controller, scenario=scenario, seed=seed, days=days,  # type: ignore[arg-type]
-        controller_settings=ControllerConfig(cftoc=cftoc_cfg),
+        # the paper study's printed configuration (its model and set point), as before
+        controller_settings=ControllerConfig(cftoc=cftoc_cfg, model="paper", reference_mg_dl=122.0),
         safety=SafetyConfig(enabled=False),  # the paper's controller
     )  # fmt: skip
     holder: list[StepRecorder] = []
