@@ -79,7 +79,8 @@ def loop_config(scenario: str, controller: str, seed: int, days: int) -> ClosedL
         scenario=scenario,
         seed=seed,
         days=days,
-        controller_settings=ControllerConfig(),
+        # the paper study's printed configuration, the benchmark's (its model and set point)
+        controller_settings=ControllerConfig(model="paper", reference_mg_dl=122.0),
         safety=SafetyConfig(enabled=False),
     ).with_cftoc(solver="CLARABEL", path="native", solver_options=native_settings("high"))
 
