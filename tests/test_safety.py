@@ -98,9 +98,70 @@ def test_gated_bolus_gives_what_glucose_can_absorb_and_the_rest_as_it_rises() ->
     g.announce(200, 3.0, 100.0, 75.0)
     assert g.due(230, 130.0)[0] == pytest.approx(0.3)
     assert g.due(320, 130.0)[1] == "bolus_withheld_cap"
-    # no reading at the announcement: nothing before confirmation, and no confirmation possible
+    # no reading at the announcement: nothing before the confirmation, the rise counted from the
+    # first reading after it
     assert g.announce(400, 3.0, math.nan) == 0.0
-    assert g.due(430, 150.0)[:2] == (0.0, "bolus_withheld_no_cgm")
+    assert g.due(430, 150.0)[:2] == (0.0, "")
+    assert g.due(440, 180.0)[0] == pytest.approx(0.9)  # +30: confirmed; (180 - 90) / 100
+
+
+def test_gate_confirms_a_slow_meal_later_and_against_the_no_meal_prediction() -> None:
+    g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=100.0)
+    assert g.announce(0, 3.0, 140.0, 75.0) == pytest.approx(0.5)
+    assert g.due(30, 145.0)[:2] == (0.0, "")  # +5: not yet, kept (a slow meal)
+    assert g.due(60, 160.0)[0] == pytest.approx(0.2)  # +20 at 60 min: confirmed
+    # flat CGM, but 20 mg/dl above what the controller predicts without the meal: eaten
+    g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=100.0)
+    g.announce(0, 3.0, 140.0, 75.0)
+    assert g.due(30, 140.0, without_meal_mg_dl=120.0)[:2] == (0.0, "")  # confirmed; no room yet
+    assert g.rate_cap(140.0) == math.inf  # no unconfirmed meal: no budget
+    # a rebound of +30 that the prediction expected: not a meal, withheld at the window's end
+    g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=100.0)
+    g.announce(0, 3.0, 140.0, 75.0)
+    for t in range(30, 120, 5):
+        assert g.due(t, 170.0, without_meal_mg_dl=168.0)[:2] == (0.0, "")
+    assert g.due(120, 170.0, without_meal_mg_dl=168.0) == (0.0, "bolus_withheld_no_rise", 75.0, 0)
+
+
+def test_unconfirmed_meal_budget_bounds_the_controllers_insulin_above_basal() -> None:
+    basal = 0.01
+    layer = SafetyLayer(GATED, U_MAX, 5.0, drop_per_unit_mg_dl=100.0, fasting_mg_dl=140.0,
+                        basal_u_per_min=basal)  # fmt: skip
+    layer.screen(0.0, 150.0)
+    assert layer.meal_bolus(0, 3.0, 75.0) == pytest.approx(0.5)  # (140 - 90) / 100
+    # room left (150 -> G_meal 140: 0.5 U) is used up by the bolus: the rate is held at basal
+    assert layer.command(0.05, 150.0) == (pytest.approx(basal), "meal_unconfirmed")
+    layer = SafetyLayer(GATED, U_MAX, 5.0, drop_per_unit_mg_dl=100.0, fasting_mg_dl=140.0,
+                        basal_u_per_min=basal)  # fmt: skip
+    layer.screen(0.0, 150.0)
+    layer.meal_bolus(0, 0.3, 75.0)  # 0.2 U of room left: 0.04 U/min above basal over 5 min
+    assert layer.command(0.09, 150.0) == (pytest.approx(basal + 0.04), "meal_unconfirmed")
+    assert layer.command(0.09, 150.0) == (pytest.approx(basal), "meal_unconfirmed")  # spent
+    assert layer.command(0.005, 150.0) == (pytest.approx(0.005), "")  # below basal: passes
+    # with the gate off the same requests pass
+    layer = SafetyLayer(SafetyConfig(), U_MAX, 5.0, basal_u_per_min=basal)
+    layer.screen(0.0, 150.0)
+    layer.meal_bolus(0, 3.0, 75.0)
+    assert layer.command(0.05, 150.0) == (pytest.approx(0.05), "")
+
+
+def test_controller_predicts_glucose_without_the_last_announced_meal() -> None:
+    """The no-meal prediction is the filter's state before the meal, stepped open loop with the
+    insulin given: equal to the model's own step, and NaN when no meal was announced."""
+    ctl = _controller()
+    m = ctl.model
+    cmd = ctl.step(Tick(0.0, 150.0))
+    assert math.isnan(cmd.glucose_without_meal_next_mg_dl)
+    ctl.step(Tick(5.0, 150.0, delivered_u_per_min=cmd.rate_u_per_min))
+    x_before = ctl.estimator.x.copy()
+    d = ctl.estimator.disturbance
+    tick = Tick(10.0, 150.0, announced_g=60.0, bolus_u=4.0, delivered_u_per_min=0.02112)
+    # the state before the meal: the filter's time update of x_before with basal delivered (u = 0)
+    x0 = m.a @ x_before + m.bk * d + m.bolus_impulse * 4.0
+    cmd = ctl.step(tick)
+    u = cmd.rate_u_per_min * 1000.0 - 21.12
+    expected = m.a[0] @ x0 + m.b[0] * u + m.bk[0] * d + 138.56
+    assert cmd.glucose_without_meal_next_mg_dl == pytest.approx(expected, abs=1e-9)
 
 
 def test_gate_gives_no_credit_for_glucose_already_high_at_the_announcement() -> None:

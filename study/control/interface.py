@@ -68,7 +68,10 @@ class Command:
     ``rate_u_per_min`` the basal-channel rate to hold until the next tick (U/min), ``source`` where
     it came from (``cftoc``, a fallback, ``basal``...), ``bolus_u`` an extra bolus the controller asks
     for now (U; e.g. a correction), ``glucose_predicted_mg_dl`` the controller's glucose prediction
-    at the safety layer's horizon with this rate (NaN if it has no model). The remaining fields
+    at the safety layer's horizon with this rate (NaN if it has no model),
+    ``glucose_without_meal_next_mg_dl`` the controller's open-loop prediction for the next tick
+    of the glucose as it would be had the last announced meal not been eaten (NaN if no meal is
+    recent or it has no model; the bolus guard confirms a meal against it). The remaining fields
     are diagnostics for the trace (NaN, -1 or empty when a controller has none).
     """
 
@@ -85,6 +88,7 @@ class Command:
     training: TrainingPoint | None = None
     disturbance: float = math.nan
     glucose_estimate_mg_dl: float = math.nan
+    glucose_without_meal_next_mg_dl: float = math.nan
 
 
 class Controller(Protocol):

@@ -109,6 +109,10 @@ class _Step:
     ra: float
 
 
+#: How long after an announcement the controller keeps its no-meal prediction (min).
+SHADOW_MIN = 180.0
+
+
 class MPCController:
     """MPC / GP-MPC for one patient (see module docstring).
 
@@ -166,6 +170,9 @@ class MPCController:
         self._last_meal_min = -math.inf
         self._last_good_min = -math.inf
         self._pred_row, self._pred_u, self._pred_d = self._prediction_rows(cfg.prediction_min)
+        self._shadow: Array | None = None  # see _advance_shadow
+        self._shadow_d = 0.0
+        self._shadow_from = -math.inf
         #: wall time spent per block (s), for the closed-loop benchmark
         self.phase_time_s = {"filter": 0.0, "training": 0.0, "gp": 0.0, "cftoc": 0.0}
 
@@ -184,14 +191,43 @@ class MPCController:
         self.estimator.add_impulse(dx)
         self.meal_ra.cancel(x)
 
+    def _advance_shadow(self, tick: Tick, u_delivered: float) -> None:
+        """The open-loop prediction of the states had the last announced meal not been eaten: from
+        the filter's estimate just before that meal's impulse, stepped with the insulin delivered
+        and the boluses given and the disturbance held, never corrected by a reading (a correction
+        would pull it towards the CGM, which is what it is compared with). Kept for
+        ``SHADOW_MIN`` after the announcement, longer than any confirmation the bolus guard waits
+        for."""
+        m = self.model
+        if self._shadow is not None:
+            if tick.time_min - self._shadow_from > SHADOW_MIN or tick.not_eaten_g > 0:
+                self._shadow = None
+            else:
+                self._shadow = m.a @ self._shadow + m.b * u_delivered + m.bk * self._shadow_d
+        if tick.announced_g > 0:
+            self._shadow = self.estimator.x.copy()
+            self._shadow_d = self.estimator.disturbance
+            self._shadow_from = tick.time_min
+        if self._shadow is not None and tick.bolus_u > 0:
+            self._shadow = self._shadow + m.bolus_impulse * tick.bolus_u
+
+    def _without_meal_next(self, u: float) -> float:
+        """The shadow's glucose (mg/dl) one tick ahead with ``u`` held (NaN without a shadow)."""
+        if self._shadow is None:
+            return math.nan
+        m = self.model
+        return float(m.a[0] @ self._shadow + m.b[0] * u + m.bk[0] * self._shadow_d + self.basal_glucose)
+
     def _time_update(self, tick: Tick) -> None:
         """Steps 1-3 of the module docstring."""
         est = self.estimator
         if tick.not_eaten_g > 0:
             self.cancel_meal(tick.not_eaten_g, tick.not_eaten_announced_min, tick.time_min)
+        u_delivered = tick.delivered_u_per_min * 1000.0 - self.basal_mU
         if self._prev is not None:
-            est.predict(tick.delivered_u_per_min * 1000.0 - self.basal_mU)
+            est.predict(u_delivered)
             self.meal_ra.advance()
+        self._advance_shadow(tick, u_delivered)
         impulse = np.zeros(len(est.x))
         if tick.announced_g > 0:
             impulse[11] += self.model.meal_scale * tick.announced_g
@@ -325,4 +361,5 @@ class MPCController:
             training=point,
             disturbance=est.disturbance,
             glucose_estimate_mg_dl=float(est.x[0] + self.basal_glucose),
+            glucose_without_meal_next_mg_dl=self._without_meal_next(u),
         )

@@ -137,8 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         "--model",
         choices=["per-patient", "identified", "paper"],
         default="per-patient",
-        help="controller model (default per-patient: with the identified model the gate's rise test "
-        "misreads eaten meals, see the README)",
+        help="controller model (default per-patient: with the identified model the campaign does not "
+        "pass yet, child#001's meals announced but not eaten; see the README)",
     )
     ap.add_argument(
         "--out",

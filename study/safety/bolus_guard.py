@@ -47,6 +47,13 @@ class BolusGuard:
     high glucose is larger than the drop per unit measured at basal). Measured on all 30
     patients with the campaign's faults and the floor at 90: the < 54 criterion held for 22 with
     the CGM, 26 with G_meal; fault-free 70-180 fell 3.8 pp on average (adult#001 81.1 -> 74.7 %).
+
+    The same budget holds the controller's own insulin above basal until the CGM confirms the
+    meal (:meth:`rate_cap`, :meth:`count_rate`): an MPC whose model knows the announced meal
+    doses for it from the first tick, and with a model that predicts the meal's rise well it
+    gives more in the 30 min before the confirmation than the bolus itself (child#001, identified
+    model, a 90 g meal not eaten: 0.7 U of bolus and about 2.2 U above basal from the MPC, glucose
+    17 mg/dl); the budget counts both, since the patient cannot tell them apart.
     """
 
     def __init__(
@@ -75,6 +82,23 @@ class BolusGuard:
         g_meal = min(cgm_mg_dl, min(before, self.fasting) + max(cgm_mg_dl - before, 0.0))
         return max(max(g_meal - floor, 0.0) / self.drop_per_unit - given, 0.0)
 
+    def rate_cap(self, cgm_mg_dl: float) -> float:
+        """Largest rate above basal (U/min) the controller may have over the next tick while a
+        meal is still unconfirmed: the smallest remaining budget of those meals over the tick (inf
+        without a floor or an unconfirmed meal)."""
+        if self.cfg.bolus_fasting_floor_mg_dl <= 0:
+            return math.inf
+        rooms = [self._room(cgm_mg_dl, d.before, d.given) for d in self._pending if not d.confirmed]
+        return min(rooms) / self.ts if rooms else math.inf
+
+    def count_rate(self, above_basal_u_per_min: float) -> None:
+        """Count the controller's insulin above basal over the next tick into every unconfirmed
+        meal's budget."""
+        extra = max(above_basal_u_per_min, 0.0) * self.ts
+        for d in self._pending:
+            if not d.confirmed:
+                d.given += extra
+
     def announce(self, time_min: int, units: float, cgm_mg_dl: float, grams: float = 0.0) -> float:
         """Units to deliver now for a meal bolus of ``units`` announced at ``time_min``."""
         cfg = self.cfg
@@ -85,22 +109,49 @@ class BolusGuard:
         self._pending.append(_Deferred(units - now, cgm_mg_dl, grams, time_min, now))
         return now
 
-    def due(self, time_min: int, cgm_mg_dl: float) -> tuple[float, str, float, int]:
+    def due(
+        self, time_min: int, cgm_mg_dl: float, without_meal_mg_dl: float = math.nan
+    ) -> tuple[float, str, float, int]:
         """Deferred units due now (0 if none or withheld), the reason if some are withheld, and when
         withheld for want of a rise the grams and announcement minute of the meal taken as not
-        eaten."""
+        eaten.
+
+        Split bolus alone: one test at ``bolus_confirm_min``, the rise since the announcement.
+        With the glucose gate, the meal's rise is the reading minus the controller's prediction of
+        glucose without the meal (``without_meal_mg_dl``) when the controller gives one, else minus
+        the reading at the announcement. Why the prediction: it carries the glucose trend and the
+        bolus already given (a phantom meal announced while glucose rebounds from a suspension
+        passed the plain rise test: child#001, +35 mg/dl in 30 min without food), and under tight
+        control an eaten meal need not raise the CGM by the threshold at all. The test is
+        repeated at every tick from ``bolus_confirm_min`` until ``bolus_release_window_min`` after
+        the announcement, because some patients absorb slowly (adolescent#001: blood glucose
+        +1 mg/dl 30 min after a 75 g meal); until then the unconfirmed meal's budget
+        (:meth:`rate_cap`) bounds the insulin, which also keeps the prediction honest (without the
+        budget an MPC dosing hard for a meal not eaten makes the prediction fall faster than the
+        plant, and the difference looked like a rise). A meal announced during a sensor gap counts
+        its rise from the first reading after it."""
         units, reason, not_eaten, at_out = 0.0, "", 0.0, time_min
         confirm = round(self.cfg.bolus_confirm_min / self.ts) * round(self.ts)
+        gated = self.cfg.bolus_fasting_floor_mg_dl > 0
         keep: list[_Deferred] = []
         for d in self._pending:
             if time_min < d.at + confirm:
                 keep.append(d)
                 continue
             if not d.confirmed:
-                if not (math.isfinite(d.before) and math.isfinite(cgm_mg_dl)):
-                    reason = "bolus_withheld_no_cgm"
-                    continue
-                if cgm_mg_dl - d.before < self.cfg.bolus_confirm_rise_mg_dl:
+                if gated:
+                    if not math.isfinite(d.before):
+                        d.before = cgm_mg_dl
+                    ref = without_meal_mg_dl if math.isfinite(without_meal_mg_dl) else d.before
+                else:
+                    ref = d.before
+                if not (cgm_mg_dl - ref >= self.cfg.bolus_confirm_rise_mg_dl):  # NaN: no evidence
+                    if gated and time_min < d.at + self.cfg.bolus_release_window_min:
+                        keep.append(d)  # not yet: a slowly absorbed meal may still show
+                        continue
+                    if not (math.isfinite(ref) and math.isfinite(cgm_mg_dl)):
+                        reason = "bolus_withheld_no_cgm"
+                        continue
                     reason, not_eaten, at_out = "bolus_withheld_no_rise", d.grams, d.at
                     continue
                 d.confirmed = True

@@ -24,8 +24,10 @@
   meal is taken out of the controller model (it was not eaten, so the MPC must not dose for it);
 * glucose gate (``bolus_fasting_floor_mg_dl`` > 0): the units given for a meal never exceed what
   the glucose the meal accounts for can absorb without food, ``(G_meal - floor) / drop per unit``;
-  before the confirmation and, after it, as the meal raises glucose (details in
-  :class:`BolusGuard`; the campaign's floor is the suspend threshold, 70 mg/dl).
+  before the confirmation and, after it, as the meal raises glucose; until the CGM confirms the
+  meal (against the controller's prediction without it, at any tick up to 2 h), the controller's
+  insulin above basal counts into the same budget (details in :class:`BolusGuard`; the
+  campaign's floor is the suspend threshold, 70 mg/dl).
 
 Why: a meal announced but not eaten, or announced too large, otherwise delivers a meal bolus into a
 patient without the food, which no basal suspension can undo (measured on adult#001 with 7 such
@@ -93,6 +95,9 @@ class SafetyLayer:
     drop_per_unit_mg_dl, fasting_mg_dl : float
         The patient's glucose drop per unit of bolus insulin (mg/dl/U) and fasting glucose
         (mg/dl), for the glucose-gated bolus (see :class:`BolusGuard`).
+    basal_u_per_min : float
+        The patient's basal rate (U/min): with the gate on, the controller's insulin above it
+        counts into an unconfirmed meal's budget (:meth:`BolusGuard.rate_cap`).
     """
 
     def __init__(
@@ -102,8 +107,10 @@ class SafetyLayer:
         ts_min: float,
         drop_per_unit_mg_dl: float = math.inf,
         fasting_mg_dl: float = math.inf,
+        basal_u_per_min: float = 0.0,
     ) -> None:
         self.cfg = cfg
+        self.basal = basal_u_per_min
         self.sensor = SensorGuard(cfg)
         self.bolus = BolusGuard(cfg, ts_min, drop_per_unit_mg_dl, fasting_mg_dl)
         self.rate = RateGuard(cfg, u_max_u_per_min, ts_min)
@@ -119,9 +126,11 @@ class SafetyLayer:
         """Units to deliver now of a meal bolus of ``units`` announced with ``grams``."""
         return self.bolus.announce(time_min, units, self._screened.value, grams)
 
-    def bolus_due(self, time_min: int) -> BolusRelease:
-        """Deferred meal-bolus units due at ``time_min`` (see :meth:`BolusGuard.due`)."""
-        units, reason, grams, at = self.bolus.due(time_min, self._screened.value)
+    def bolus_due(self, time_min: int, without_meal_mg_dl: float = math.nan) -> BolusRelease:
+        """Deferred meal-bolus units due at ``time_min`` (see :meth:`BolusGuard.due`);
+        ``without_meal_mg_dl`` the controller's prediction of glucose now had the last announced
+        meal not been eaten (NaN if it has none)."""
+        units, reason, grams, at = self.bolus.due(time_min, self._screened.value, without_meal_mg_dl)
         return BolusRelease(units, reason, grams, at)
 
     def extra_bolus(self, units: float) -> float:
@@ -130,5 +139,12 @@ class SafetyLayer:
 
     def command(self, rate_u_per_min: float, predicted_mg_dl: float) -> tuple[float, str]:
         """The pump rate (U/min) for the controller's request and its glucose prediction, and the
-        reason when it differs (``""`` if the request passes unchanged)."""
-        return self.rate.apply(rate_u_per_min, self._screened.value, predicted_mg_dl)
+        reason when it differs (``""`` if the request passes unchanged). With the bolus gate on,
+        the rate above basal is first held within the budget of any meal the CGM has not yet
+        confirmed (``meal_unconfirmed``)."""
+        cap = self.basal + self.bolus.rate_cap(self._screened.value)
+        held = math.isfinite(rate_u_per_min) and rate_u_per_min > cap
+        rate, reason = self.rate.apply(min(rate_u_per_min, cap) if held else rate_u_per_min,
+                                       self._screened.value, predicted_mg_dl)  # fmt: skip
+        self.bolus.count_rate(rate - self.basal)
+        return rate, reason or ("meal_unconfirmed" if held else "")
