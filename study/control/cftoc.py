@@ -201,8 +201,9 @@ def checked(raw: RawSolve, horizon: int) -> CFTOCSolution:
     """The solution of a solve: applied only if the solver reported success and returned ``N``
     finite inputs; a success with non-finite numbers gets the status ``<status>:nonfinite``."""
     u = raw.u
-    # one reduction: a NaN or inf anywhere makes the sum non-finite (plans are bounded by u_max)
-    finite = u is not None and len(u) == horizon and math.isfinite(u.sum())
+    # one reduction (a BLAS dot, cheaper than ndarray.sum's dispatch): a NaN or inf anywhere makes
+    # u'u non-finite; so does |u| > 1e154, which no plan bounded by u_max comes near
+    finite = u is not None and len(u) == horizon and math.isfinite(u.dot(u))
     applied = raw.solver_ok and finite
     status = raw.status if applied or not raw.solver_ok else f"{raw.status}:nonfinite"
     # the backends hand over an array of their own (never a view into a solver's buffer)

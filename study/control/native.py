@@ -99,23 +99,36 @@ class CompiledQP:
 
 class StackedMap:
     """``[q; b; g] = c + M p`` as one stacked mat-vec into a reused buffer: the hot path's form of
-    :meth:`CompiledQP.vectors` (one BLAS call and no allocation instead of three of each; measured
-    in the closed loop, every numpy call there costs 1-3 us because the rest of the step has evicted
-    the caches). The returned ``q``, ``b``, ``g`` are views into the buffer, valid until the next call.
+    :meth:`CompiledQP.vectors` (one BLAS call, one in-place add and no allocation instead of three
+    mat-vecs, three adds and six allocations). The caller writes the parameter values into the
+    buffer :attr:`p` and calls :meth:`evaluate` (``__call__(p)`` copies ``p`` in first). The
+    returned ``q``, ``b``, ``g`` are views into the buffer, valid until the next call.
+
+    Not folded into one product ``[M c] [p; 1]``: that saves one in-place add (0.3 us) but sums
+    the constant in a different order, and the solvers' answers then move by up to 1e-11 (PIQP),
+    and OSQP at its default eps 1e-3 by up to 2 mU/min (another stopping point), measured.
     """
 
     def __init__(self, qp: CompiledQP) -> None:
         self.M = np.ascontiguousarray(np.vstack([qp.Mq, qp.Mb, qp.Mg]))
         self.c = np.r_[qp.q0, qp.b0, qp.g0]
+        self.p = np.zeros(self.M.shape[1])
         self.buf = np.empty_like(self.c)
         nq, nb = len(qp.q0), len(qp.b0)
         self.q, self.b, self.g = self.buf[:nq], self.buf[nq : nq + nb], self.buf[nq + nb :]
+        self.views = (self.q, self.b, self.g)
+
+    def evaluate(self) -> tuple[Array, Array, Array]:
+        """``q``, ``b``, ``g`` at the parameter values in :attr:`p`."""
+        buf = self.buf
+        self.M.dot(self.p, out=buf)  # the method: the same BLAS call as np.dot, 0.1 us less dispatch
+        buf += self.c
+        return self.views
 
     def __call__(self, p: Array) -> tuple[Array, Array, Array]:
         """``q``, ``b``, ``g`` at the parameter values ``p``."""
-        np.dot(self.M, p, out=self.buf)
-        self.buf += self.c
-        return self.q, self.b, self.g
+        self.p[:] = p
+        return self.evaluate()
 
 
 def _data(problem: cp.Problem) -> dict[str, Any]:
@@ -219,8 +232,16 @@ def two_sided_duals(
     return one_sided
 
 
+#: what :meth:`NativeAdapter.run` returns: whether the solver reported success, its primal solution
+#: (the solver's own buffer or its fresh return value: valid until the next run), its own solve
+#: time (s) and its iteration count
+Run = tuple[bool, Array, float, int]
+
+
 class NativeAdapter(Protocol):
-    """One solver behind the fast path: ``setup(qp, settings)`` once, ``solve(q, b, g, warm)`` per step."""
+    """One solver behind the fast path: ``setup(qp, settings)`` once; per step ``load(q, b, g)``
+    (the data that change), ``run(warm)`` (the solve call) and, only when asked for, ``result()``
+    (the full answer, duals included, copied out of the solver). ``solve`` is the three in a row."""
 
     name: str
 
@@ -228,9 +249,24 @@ class NativeAdapter(Protocol):
         """Set the solver up once for ``qp`` with the generic ``settings``."""
         ...
 
+    def load(self, q: Array, b: Array, g: Array) -> None:
+        """Hand this step's vectors to the solver: only the ones that change between steps (the
+        matrices and the variable bounds are the set-up's)."""
+        ...
+
+    def run(self, warm: Array | None) -> Run:
+        """Solve the loaded problem (from ``warm`` where the solver takes it)."""
+        ...
+
+    def result(self) -> NativeResult:
+        """The last run's answer, copied (valid after the next run)."""
+        ...
+
     def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
         """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
-        ...
+        self.load(q, b, g)
+        self.run(warm)
+        return self.result()
 
 
 class ProxQPAdapter(NativeAdapter):
@@ -267,37 +303,46 @@ class ProxQPAdapter(NativeAdapter):
             self.s.settings.eps_duality_gap_rel = settings["eps_abs"]
         self.s.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
         self._solved = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
-        # proxsuite's results are live views of its own buffers (pybind11 reference_internal; they
-        # are allocated once, in the constructor), taken here once: in the closed loop each
-        # attribute access across pybind11 costs 2-3 us, measured.
+        # proxsuite's results are live views of its own buffers (allocated once, in the
+        # constructor), taken here once: in the closed loop each attribute access across the binding
+        # costs 2-3 us, measured.
         r = self.s.results
         self._x_view, self._y_view, self._z_view, self._info = r.x, r.y, r.z, r.info
+        # the duals of the previous solve, the next warm start (copies: the solve overwrites the
+        # views while it reads its warm start)
         self._y = np.zeros(p)
         self._z = np.zeros(m)
         self._p, self._mg = p, mg
-
+        self._ok = False
         self._one_sided = two_sided_duals(self._mg, up_rows, lo_rows)
 
-    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
-        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
+    def load(self, q: Array, b: Array, g: Array) -> None:
+        """``q`` and the upper row bounds (``g``, then the fixed input bounds); ``b`` if any."""
         u = self._u_buf
         u[: self._mg] = g
         if self._p:
             self.s.update(g=q, b=b, u=u)
         else:
             self.s.update(g=q, u=u)
+
+    def run(self, warm: Array | None) -> Run:
+        """Solve, warm-started from ``warm`` and the previous duals."""
         if warm is not None:
             self.s.solve(warm, self._y, self._z)
         else:
             self.s.solve()
         info = self._info
-        ok = info.status == self._solved
-        # copies: the views are live (the next solve overwrites them) and the duals are the next
-        # step's warm start
+        ok = self._ok = info.status == self._solved
+        # the duals are the next step's warm start
         self._y, self._z = self._y_view.copy(), self._z_view.copy()
-        status = "PROXQP_SOLVED" if ok else str(info.status).split(".")[-1]
-        return NativeResult(self._x_view.copy(), self._y, (self._z,), ok, status, info.solve_time * 1e-6,
-                            info.iter, self._one_sided)  # fmt: skip
+        return ok, self._x_view, info.solve_time * 1e-6, info.iter
+
+    def result(self) -> NativeResult:
+        """The last run's answer, copied."""
+        info = self._info
+        status = "PROXQP_SOLVED" if self._ok else str(info.status).split(".")[-1]
+        return NativeResult(self._x_view.copy(), self._y, (self._z,), self._ok, status,
+                            info.solve_time * 1e-6, info.iter, self._one_sided)  # fmt: skip
 
 
 class PIQPAdapter(NativeAdapter):
@@ -333,29 +378,42 @@ class PIQPAdapter(NativeAdapter):
             self._up, self._lo = np.isfinite(qp.ub), np.isfinite(qp.lb)
         self.s.setup(np.asfortranarray(qp.P), q, np.asfortranarray(qp.A) if p else None, b if p else None,
                      np.asfortranarray(F), None, self._h.copy(), lb, ub)  # fmt: skip
-        # live views of PIQP's result buffers, read once (as for ProxQP: pybind11 accesses are the
+        # live views of PIQP's result buffers, read once (as for ProxQP: binding accesses are the
         # fast path's overhead in the closed loop)
         r = self.s.result
         self._views = (r.x, r.y, r.z_u, r.z_l, r.z_bu, r.z_bl)
+        self._x_view = r.x
         self._info = r.info
         self._solved = piqp.PIQP_SOLVED
+        self._status = None
 
-    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
-        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
-        h = self._h
-        h[: len(g)] = g
+    def load(self, q: Array, b: Array, g: Array) -> None:
+        """``c = q`` and ``h_u``: ``g`` itself with native bounds (the bounds are fixed), or ``g``
+        followed by the bounds as rows; ``b`` if any."""
+        if self._rows:
+            h = self._h
+            h[: len(g)] = g
+        else:
+            h = g
         if self._p:
             self.s.update(c=q, b=b, h_u=h)
         else:
             self.s.update(c=q, h_u=h)
-        status = self.s.solve()
+
+    def run(self, warm: Array | None) -> Run:
+        """Solve (interior point: no warm start)."""
+        status = self._status = self.s.solve()
+        info = self._info
+        return status == self._solved, self._x_view, info.solve_time, info.iter
+
+    def result(self) -> NativeResult:
+        """The last run's answer, copied; the bound duals joined only when asked for."""
         x, y, z_u, z_l, z_bu, z_bl = self._views
-        ok = status == self._solved
-        # copies of what the next solve overwrites; the bound duals joined only when asked for
+        ok = self._status == self._solved
         z = (z_u - z_l, z_bu[self._up], z_bl[self._lo])
         info = self._info
-        return NativeResult(x.copy(), y.copy(), z, ok, "PIQP_SOLVED" if ok else str(status).split(".")[-1],
-                            info.solve_time, info.iter)  # fmt: skip
+        status = "PIQP_SOLVED" if ok else str(self._status).split(".")[-1]
+        return NativeResult(x.copy(), y.copy(), z, ok, status, info.solve_time, info.iter)
 
 
 class ClarabelAdapter(NativeAdapter):
@@ -387,21 +445,30 @@ class ClarabelAdapter(NativeAdapter):
         self._b_buf = np.r_[b, g, self._bounds]
         self.s = clarabel.DefaultSolver(sp.csc_matrix(np.triu(qp.P)), q, sp.csc_matrix(np.vstack([qp.A, F])),
                                         self._b_buf.copy(), cones, st)  # fmt: skip
+        self._r: Any = None
+        self._solve_s = math.nan
 
-    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
-        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
+    def load(self, q: Array, b: Array, g: Array) -> None:
+        """``q`` and ``[b; g; bounds]``."""
         buf = self._b_buf
         buf[: self._p] = b
         buf[self._p : self._p + len(g)] = g
         self.s.update(q=q, b=buf)
+
+    def run(self, warm: Array | None) -> Run:
+        """Solve (interior point: no warm start), timing the call."""
         t0 = time.perf_counter()
-        r = self.s.solve()
-        solve_s = time.perf_counter() - t0
-        self.reported_solve_time_s = float(r.solve_time)  # Clarabel's own figure, for the report
-        ok = str(r.status) == "Solved"
+        r = self._r = self.s.solve()
+        solve_s = self._solve_s = time.perf_counter() - t0
+        self.reported_solve_time_s = r.solve_time  # Clarabel's own figure, for the report
+        return str(r.status) == "Solved", np.asarray(r.x), solve_s, r.iterations
+
+    def result(self) -> NativeResult:
+        """The last run's answer (Clarabel returns fresh arrays)."""
+        r = self._r
         z = np.asarray(r.z)
-        x = np.asarray(r.x)
-        return NativeResult(x, z[: self._p], (z[self._p :],), ok, str(r.status), solve_s, int(r.iterations))
+        return NativeResult(np.asarray(r.x), z[: self._p], (z[self._p :],), str(r.status) == "Solved",
+                            str(r.status), self._solve_s, int(r.iterations))  # fmt: skip
 
 
 class OSQPAdapter(NativeAdapter):
@@ -428,30 +495,46 @@ class OSQPAdapter(NativeAdapter):
         self.s.setup(sp.csc_matrix(qp.P), q, rows, self._l_buf.copy(), self._u_buf.copy(), **opts)
         self._yw: Array | None = None
         self._one_sided = two_sided_duals(self._mg, up_rows, lo_rows)
+        self._r: Any = None
 
-    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
-        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
+    def load(self, q: Array, b: Array, g: Array) -> None:
+        """``q`` and the upper bounds; the lower bounds only if there are equalities (the rest of
+        them are the fixed input bounds)."""
         lo, up = self._l_buf, self._u_buf
         p = self._p
-        lo[:p] = b
-        up[:p] = b
         up[p : p + self._mg] = g
-        self.s.update(q=q, l=lo, u=up)
+        if p:
+            lo[:p] = b
+            up[:p] = b
+            self.s.update(q=q, l=lo, u=up)
+        else:
+            self.s.update(q=q, u=up)
+
+    def run(self, warm: Array | None) -> Run:
+        """Solve, warm-started from ``warm`` and the previous duals."""
         if warm is not None and self._yw is not None:
             self.s.warm_start(x=warm, y=self._yw)
-        r = self.s.solve()
-        ok = r.info.status == "solved"
+        r = self._r = self.s.solve()
+        info = r.info
+        ok = info.status == "solved"
+        self._yw = np.array(r.y) if ok else None
+        return ok, np.asarray(r.x), info.solve_time, info.iter
+
+    def result(self) -> NativeResult:
+        """The last run's answer (OSQP returns fresh arrays)."""
+        r = self._r
         y = np.asarray(r.y)
-        self._yw = y.copy() if ok else None
-        return NativeResult(np.asarray(r.x), y[:p], (y[p:],), ok, str(r.info.status),
+        p = self._p
+        return NativeResult(np.asarray(r.x), y[:p], (y[p:],), r.info.status == "solved", str(r.info.status),
                             float(r.info.solve_time), int(r.info.iter), self._one_sided)  # fmt: skip
 
 
 class DAQPAdapter(NativeAdapter):
-    """DAQP's reusable workspace (``daqp.Model``): set up once, ``update(f, bupper, blower)`` per
-    step. Simple bounds are the first ``n`` entries of the bound vectors (DAQP's convention when the
-    constraint matrix has fewer rows than bounds), then equalities, then ``F``. As a dual active-set
-    method it warm-starts from its previous working set by itself."""
+    """DAQP's reusable workspace (``daqp.Model``): set up once, ``update(f, bupper)`` per step
+    (the lower bounds are fixed here, with no equalities). Simple bounds are the first ``n`` entries
+    of the bound vectors (DAQP's convention when the constraint matrix has fewer rows than bounds),
+    then equalities, then ``F``. As a dual active-set method it warm-starts from its previous
+    working set by itself."""
 
     name = "DAQP"
 
@@ -476,6 +559,7 @@ class DAQPAdapter(NativeAdapter):
                 "primal_tol": settings["eps_abs"],
             }
         self._up, self._lo = np.isfinite(qp.ub), np.isfinite(qp.lb)
+        self._ret: Any = None
 
     def _fill(self, b: Array, g: Array) -> None:
         n, p = self._n, self._p
@@ -483,11 +567,24 @@ class DAQPAdapter(NativeAdapter):
         self._lo_buf[n : n + p] = b
         self._up_buf[n + p :] = g
 
-    def solve(self, q: Array, b: Array, g: Array, warm: Array | None) -> NativeResult:
-        """Update the vectors ``q``, ``b``, ``g``, solve (from ``warm`` where the solver takes it)."""
-        self._fill(b, g)
-        self.s.update(f=q, bupper=self._up_buf, blower=self._lo_buf)
-        x, _, flag, info = self.s.solve()
+    def load(self, q: Array, b: Array, g: Array) -> None:
+        """``f = q`` and the upper bounds; the lower bounds only if there are equalities."""
+        if self._p:
+            self._fill(b, g)
+            self.s.update(f=q, bupper=self._up_buf, blower=self._lo_buf)
+        else:
+            self._up_buf[self._n :] = g
+            self.s.update(f=q, bupper=self._up_buf)
+
+    def run(self, warm: Array | None) -> Run:
+        """Solve (DAQP keeps its working set from the previous solve)."""
+        ret = self._ret = self.s.solve()
+        x, _, flag, info = ret
+        return flag == 1, x, info["solve_time"], info["iterations"]
+
+    def result(self) -> NativeResult:
+        """The last run's answer (DAQP returns fresh arrays)."""
+        x, _, flag, info = self._ret
         lam = np.asarray(info["lam"])
         n, p = self._n, self._p
         box = lam[:n]
@@ -567,14 +664,14 @@ class NativeCFTOC:
                 "cftoc.solver",
                 f"no native adapter for {self.solver!r}; native solvers: {', '.join(ADAPTERS)}",
             )
-        self.last: NativeResult | None = None
         self.last_vectors: tuple[Array, Array, Array] | None = None
         self.qp = compile_qp(cftoc)
         self._map = StackedMap(self.qp)
         self.adapter = ADAPTERS[self.solver]()
         self.adapter.setup(self.qp, self.settings)
         self._warm: Array | None = None
-        self._params = np.zeros(self.qp.n_params)
+        self._nx = int(cftoc.x0.size)
+        self._k = self.qp.n_params
         n_u = len(self.qp.u_index)
         self._shift = np.arange(self.qp.n)
         ui = self.qp.u_index
@@ -583,36 +680,50 @@ class NativeCFTOC:
         if not np.array_equal(ui, np.arange(ui[0], ui[0] + n_u)):
             raise RuntimeError("cvxpy placed u non-contiguously")
         self._u_slice = slice(int(ui[0]), int(ui[0]) + n_u)
-        self._warm_buf = np.empty(self.qp.n)  # the solvers copy the warm start in, so one buffer
+        # the last solve's full answer, copied out of the solver on first access (see `last`)
+        self._last: NativeResult | None = None
+        self._has_last = False
 
     @property
     def cfg(self) -> CFTOCConfig:
         """The problem's settings."""
         return self.cftoc.cfg
 
+    @property
+    def last(self) -> NativeResult | None:
+        """The last solve's full answer (primal, duals, status; None before the first solve and
+        after a solver error), copied out of the solver when first asked for after that solve:
+        the controller never asks, so the hot path does not pay for the duals' copies."""
+        if self._last is None and self._has_last:
+            self._last = self.adapter.result()
+        return self._last
+
     def solve_raw(self, x0: Array, w: Array) -> RawSolve:
         """One native solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,)."""
         t0 = time.perf_counter()
-        p = self._params
-        p[: len(x0)] = x0
-        p[len(x0) :] = w
-        q, b, g = self._map(p)
+        m = self._map
+        p = m.p
+        p[: self._nx] = x0
+        p[self._nx : self._k] = w
+        q, b, g = m.evaluate()
+        self._last, self._has_last = None, False
         try:
-            res = self.adapter.solve(q, b, g, self._warm)
+            ad = self.adapter
+            ad.load(q, b, g)
+            ok, x, solver_s, iters = ad.run(self._warm)
         except (ValueError, RuntimeError, ArithmeticError) as exc:
             self._warm = None
             return RawSolve(None, False, f"solver_error: {exc}", time.perf_counter() - t0, math.nan, -1)
-        u = res.x[self._u_slice]
-        # one reduction instead of isfinite + all: a NaN or inf anywhere makes the sum non-finite, and
-        # finite plans (|u| <= u_max ~ 1e2) cannot overflow it
-        if res.ok and math.isfinite(u.sum()):
-            self._warm = np.take(res.x, self._shift, out=self._warm_buf)
-        else:
-            self._warm = None
+        self._has_last = True
+        self.last_vectors = m.views
+        u = x[self._u_slice].copy()
+        # a NaN or inf anywhere in u makes u'u non-finite (so does |u| > 1e154, far beyond u_max):
+        # no warm start from such a point
+        self._warm = x[self._shift] if ok and math.isfinite(u.dot(u)) else None
         wall = time.perf_counter() - t0
-        self.last, self.last_vectors = res, (q, b, g)
-        status = "optimal" if res.ok else f"native: {res.status}"
-        return RawSolve(u.copy(), res.ok, status, wall, res.solver_time_s, res.iterations)
+        if ok:
+            return RawSolve(u, True, "optimal", wall, solver_s, iters)
+        return RawSolve(u, False, f"native: {self.last.status}", wall, solver_s, iters)  # type: ignore[union-attr]
 
     def solve(self, x0: Array, w: Array) -> CFTOCSolution:
         """Solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,)."""
