@@ -137,6 +137,8 @@ bench: $(BENCH_STAMP)
 	$(PY) -m solvers_bench.bench_closed_loop --path native --solver PROXQP
 	# one run at a time: per-step times without a second closed loop on the other core
 	$(PY) -m solvers_bench.bench_solvers --jobs 1 --out build/bench
+	# where the fast path's overhead goes, stage by stage (hot replay of recorded steps)
+	$(PY) -m solvers_bench.overhead --out build/bench --append build/bench/REPORT.md
 	$(PY) -m solvers_bench.cvxpygen_bench --out build/bench --append build/bench/REPORT.md
 	$(PY) -m solvers_bench.findings --days 7 --out build/bench --append build/bench/REPORT.md
 

@@ -129,3 +129,101 @@ def test_every_adapter_is_registered() -> None:
     assert set(ADAPTERS) >= {"CLARABEL", "PIQP", "PROXQP", "OSQP"}
     with pytest.raises(ValueError, match="no native adapter"):
         NativeCFTOC(CFTOC(MODEL, 21.12), "SCS")
+
+
+@pytest.fixture(scope="module")
+def recording() -> Any:
+    """One day of `paper` GP-MPC steps with the high-accuracy reference plans (native Clarabel,
+    eps 1e-9): solvers_bench.recorded, as the benchmark and the overhead probe replay them."""
+    from solvers_bench.recorded import record
+
+    return record("paper", "gp-mpc", 1, 1)
+
+
+@pytest.mark.parametrize("solver", [s for s in ("PIQP", "PROXQP", "DAQP", "OSQP") if s in available()])
+def test_fast_path_matches_the_reference_on_recorded_steps(solver: str, recording: Any) -> None:
+    """The fast path at the high profile against the recording's high-accuracy reference on every
+    applied step: |u - u_ref| <= 1e-3 mU/min (inputs span 100; PIQP stops relative to the
+    objective's scale, 1e5 here, measured 8e-4 off), and every step applied."""
+    from dataclasses import replace
+
+    pr = recording.problem
+    cfg = replace(pr.cfg, solver=solver, path="native", solver_options=native_settings("high"))
+    native = NativeCFTOC(CFTOC(pr.model, pr.u_basal, cfg, pr.reference_offset))
+    worst = 0.0
+    for x0, w, u_ref in zip(recording.x0, recording.w, recording.u_ref, strict=True):
+        sol = native.solve(x0, w)
+        assert sol.applied, sol.status
+        if np.isfinite(u_ref).all():
+            worst = max(worst, float(np.max(np.abs(sol.u - u_ref))))
+    assert worst <= 1e-3, worst
+
+
+@pytest.mark.parametrize(
+    "solver", [s for s in ("PIQP", "PROXQP", "DAQP", "CLARABEL", "OSQP") if s in available()]
+)
+def test_lazy_last_equals_an_eager_solve(solver: str, recording: Any) -> None:
+    """``NativeCFTOC.last`` (copied out of the solver on first access) is what the adapter's eager
+    ``solve`` returns for the same step sequence, bitwise: primal, duals, status, iterations."""
+    from dataclasses import replace
+
+    pr = recording.problem
+    cfg = replace(pr.cfg, solver=solver, path="native")
+    native = NativeCFTOC(CFTOC(pr.model, pr.u_basal, cfg, pr.reference_offset))
+    eager = NativeCFTOC(CFTOC(pr.model, pr.u_basal, cfg, pr.reference_offset))
+    for k in range(40):
+        x0, w = recording.x0[k], recording.w[k]
+        sol = native.solve(x0, w)
+        last = native.last
+        assert last is not None and native.last is last  # materialised once per solve
+        q, b, g = eager._map(np.r_[x0, w])  # the stacked map, as the fast path evaluates it
+        res = eager.adapter.solve(q, b, g, eager._warm)
+        eager._warm = res.x[eager._shift] if res.ok else None
+        np.testing.assert_array_equal(last.x, res.x)
+        np.testing.assert_array_equal(last.z, res.z)
+        np.testing.assert_array_equal(sol.u, res.x[eager._u_slice])
+        assert (last.status, last.iterations, last.ok) == (res.status, res.iterations, res.ok)
+
+
+def test_stacked_map_equals_the_compiled_vectors(recording: Any) -> None:
+    """The hot path's map (one stacked product into a reused buffer) gives exactly ``q0 + Mq p``
+    etc.: the same BLAS products and adds, so bitwise the same QP data."""
+    from study.control.native import StackedMap
+
+    qp = compile_qp(recording.problem)
+    m = StackedMap(qp)
+    for x0, w in zip(recording.x0[:50], recording.w[:50], strict=True):
+        p = np.r_[x0, w]
+        got = [v.copy() for v in m(p)]
+        for a, b in zip(got, qp.vectors(p), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_overhead_probe_replays_the_fast_path(recording: Any) -> None:
+    """The probe's staged step is the fast path: same plan bitwise on every step, every stage
+    measured (finite), for every solver (no wall-time asserts: those are the probe's output)."""
+    from dataclasses import replace
+
+    from solvers_bench.overhead import STAGES, probe, table
+
+    short = replace(recording, x0=recording.x0[:60], w=recording.w[:60], u_ref=recording.u_ref[:60])
+    frames = {s: probe(short, s) for s in ("PIQP", "PROXQP", "DAQP") if s in available()}
+    tab = table(frames)
+    assert tab.same_u.all()
+    assert np.isfinite(tab[list(STAGES)].to_numpy(dtype=float)).all()
+    assert (tab.solver_time > 0).all() and (tab.overhead > 0).all()
+
+
+def test_check_still_rejects_nonfinite_plans() -> None:
+    """checked(): a NaN, an inf or a wrong length is never applied (the fast path's one reduction)."""
+    from study.control.cftoc import RawSolve, checked
+
+    good = np.linspace(-20.0, 80.0, 30)
+    assert checked(RawSolve(good.copy(), True, "optimal", 0.0, 0.0, 1), 30).applied
+    for bad in (np.r_[good[:-1], np.nan], np.r_[good[:-1], np.inf], np.r_[-np.inf, good[1:]], good[:29]):
+        sol = checked(RawSolve(bad, True, "optimal", 0.0, 0.0, 1), 30)
+        assert not sol.applied and np.isnan(sol.u).all()
+    assert (
+        checked(RawSolve(np.r_[good[:-1], np.nan], True, "optimal", 0.0, 0.0, 1), 30).status
+        == "optimal:nonfinite"
+    )
