@@ -184,8 +184,10 @@ def section(tab: pd.DataFrame, days: int, passes: int) -> str:
         " steps in lockstep with a `perf_counter_ns` checkpoint after each stage (the checkpoints' own"
         " cost removed); `glue` is the outside-timed overhead minus the stages. `update_solver` is the"
         " part of `update` the solver times itself (PIQP `update_time`, ProxQP `setup_time`, DAQP"
-        " `setup_time`). `same_u`: both instances gave bitwise the same plan on every step. Clarabel's"
-        " own time is our timer around its `solve()`, so its `binding` is 0 by construction.", "",
+        " `setup_time`, which reads 0 after an update). `same_u`: both instances gave bitwise the same"
+        " plan on every step. Clarabel's own time is our timer around its `solve()`, so its `binding` is"
+        " reading its result (status text, a fresh x array); OSQP's binding builds its result object in"
+        " Python.", "",
         markdown(fmt), "",
         "Who owns each stage:", "",
         *[f"- `{s}`: {OWNER[s]}." for s in STAGES], "",
