@@ -75,8 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(__doc__, __file__, argv, add=_options)
     summary = read_frame(
         args.results / "summary.csv",
-        ("patient", "faults", "key", *METRICS.values()),
-        text_columns=("key", "faults"),
+        ("patient", "faults", "key", "model", *METRICS.values()),
+        text_columns=("key", "faults", "model"),
     )
     summary["faults"] = summary.faults.fillna("none").astype(str)
     table = per_patient(summary)
@@ -88,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         *header_lines(),
         f"- {len(table)} patients, {len(summary)} runs (results: `{args.results}`)",
         f"- faults: `{summary[summary.faults != 'none'].faults.iloc[0]}`",
-        "- GP-MPC, safety layer, per-patient model, glucose-gated meal bolus (floor 70 mg/dl), "
+        f"- GP-MPC, safety layer, {' / '.join(sorted(set(summary.model.astype(str))))} model, "
+        "glucose-gated meal bolus (floor 70 mg/dl), "
         "each patient's own fasting glucose as reference", "",
         f"Criterion (time < 54 faulted at most {MARGIN_PP} pp above fault-free) holds for "
         f"**{n_ok} of {len(table)}** patients; fails for {', '.join(failing.patient) or 'none'}. "

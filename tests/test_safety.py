@@ -98,29 +98,26 @@ def test_gated_bolus_gives_what_glucose_can_absorb_and_the_rest_as_it_rises() ->
     g.announce(200, 3.0, 100.0, 75.0)
     assert g.due(230, 130.0)[0] == pytest.approx(0.3)
     assert g.due(320, 130.0)[1] == "bolus_withheld_cap"
-    # no reading at the announcement: nothing before the confirmation, the rise counted from the
-    # first reading after it
+    # no reading at the announcement: nothing before the confirmation; without a prediction from
+    # the controller there is no evidence of a rise (counted from the first reading after it)
     assert g.announce(400, 3.0, math.nan) == 0.0
-    assert g.due(430, 150.0)[:2] == (0.0, "")
-    assert g.due(440, 180.0)[0] == pytest.approx(0.9)  # +30: confirmed; (180 - 90) / 100
+    assert g.due(430, 150.0)[:2] == (0.0, "bolus_withheld_no_rise")
+    # with the controller's no-meal prediction the same meal can be confirmed
+    assert g.announce(500, 3.0, math.nan) == 0.0
+    assert g.due(530, 150.0, without_meal_mg_dl=120.0)[0] == pytest.approx(0.6)  # (150 - 90) / 100
 
 
-def test_gate_confirms_a_slow_meal_later_and_against_the_no_meal_prediction() -> None:
-    g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=100.0)
-    assert g.announce(0, 3.0, 140.0, 75.0) == pytest.approx(0.5)
-    assert g.due(30, 145.0)[:2] == (0.0, "")  # +5: not yet, kept (a slow meal)
-    assert g.due(60, 160.0)[0] == pytest.approx(0.2)  # +20 at 60 min: confirmed
+def test_gate_confirms_a_meal_against_the_no_meal_prediction() -> None:
     # flat CGM, but 20 mg/dl above what the controller predicts without the meal: eaten
     g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=100.0)
     g.announce(0, 3.0, 140.0, 75.0)
+    assert g.rate_cap(140.0) == pytest.approx(0.0)  # (140 - 90) / 100 given upfront: no room left
     assert g.due(30, 140.0, without_meal_mg_dl=120.0)[:2] == (0.0, "")  # confirmed; no room yet
     assert g.rate_cap(140.0) == math.inf  # no unconfirmed meal: no budget
-    # a rebound of +30 that the prediction expected: not a meal, withheld at the window's end
+    # a rebound of +30 that the prediction expected: not a meal
     g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=100.0)
     g.announce(0, 3.0, 140.0, 75.0)
-    for t in range(30, 120, 5):
-        assert g.due(t, 170.0, without_meal_mg_dl=168.0)[:2] == (0.0, "")
-    assert g.due(120, 170.0, without_meal_mg_dl=168.0) == (0.0, "bolus_withheld_no_rise", 75.0, 0)
+    assert g.due(30, 170.0, without_meal_mg_dl=168.0) == (0.0, "bolus_withheld_no_rise", 75.0, 0)
 
 
 def test_unconfirmed_meal_budget_bounds_the_controllers_insulin_above_basal() -> None:

@@ -116,20 +116,21 @@ class BolusGuard:
         withheld for want of a rise the grams and announcement minute of the meal taken as not
         eaten.
 
-        Split bolus alone: one test at ``bolus_confirm_min``, the rise since the announcement.
-        With the glucose gate, the meal's rise is the reading minus the controller's prediction of
-        glucose without the meal (``without_meal_mg_dl``) when the controller gives one, else minus
-        the reading at the announcement. Why the prediction: it carries the glucose trend and the
-        bolus already given (a phantom meal announced while glucose rebounds from a suspension
-        passed the plain rise test: child#001, +35 mg/dl in 30 min without food), and under tight
-        control an eaten meal need not raise the CGM by the threshold at all. The test is
-        repeated at every tick from ``bolus_confirm_min`` until ``bolus_release_window_min`` after
-        the announcement, because some patients absorb slowly (adolescent#001: blood glucose
-        +1 mg/dl 30 min after a 75 g meal); until then the unconfirmed meal's budget
-        (:meth:`rate_cap`) bounds the insulin, which also keeps the prediction honest (without the
-        budget an MPC dosing hard for a meal not eaten makes the prediction fall faster than the
-        plant, and the difference looked like a rise). A meal announced during a sensor gap counts
-        its rise from the first reading after it."""
+        The rise is tested once, ``bolus_confirm_min`` after the announcement. Split bolus alone:
+        the reading minus the reading at the announcement. With the glucose gate: the reading minus
+        the controller's prediction of glucose without the meal (``without_meal_mg_dl``) when the
+        controller gives one (else the reading at the announcement; a meal announced during a
+        sensor gap counts from the first reading after it). Why the prediction: it carries the
+        glucose trend and the bolus already given (a phantom meal announced while glucose
+        rebounded from a suspension passed the plain rise test: child#001, +35 mg/dl in 30 min
+        without food), and until the test the unconfirmed meal's budget (:meth:`rate_cap`) bounds
+        the controller's insulin, which keeps the prediction honest (an MPC dosing hard for a meal
+        not eaten makes the prediction fall faster than the plant, and the difference looks like a
+        rise). Tried and not kept: repeating the test at every tick up to
+        ``bolus_release_window_min``, which confirms slowly absorbed meals (adolescent#001's blood
+        glucose rises 1 mg/dl in the 30 min after a 75 g meal) but also more meals not eaten, by
+        the CGM's noise: the population's < 54 criterion held for 23 of 30 patients with it, 27
+        without (per-patient model)."""
         units, reason, not_eaten, at_out = 0.0, "", 0.0, time_min
         confirm = round(self.cfg.bolus_confirm_min / self.ts) * round(self.ts)
         gated = self.cfg.bolus_fasting_floor_mg_dl > 0
@@ -146,9 +147,6 @@ class BolusGuard:
                 else:
                     ref = d.before
                 if not (cgm_mg_dl - ref >= self.cfg.bolus_confirm_rise_mg_dl):  # NaN: no evidence
-                    if gated and time_min < d.at + self.cfg.bolus_release_window_min:
-                        keep.append(d)  # not yet: a slowly absorbed meal may still show
-                        continue
                     if not (math.isfinite(ref) and math.isfinite(cgm_mg_dl)):
                         reason = "bolus_withheld_no_cgm"
                         continue

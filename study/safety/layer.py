@@ -25,7 +25,7 @@
 * glucose gate (``bolus_fasting_floor_mg_dl`` > 0): the units given for a meal never exceed what
   the glucose the meal accounts for can absorb without food, ``(G_meal - floor) / drop per unit``;
   before the confirmation and, after it, as the meal raises glucose; until the CGM confirms the
-  meal (against the controller's prediction without it, at any tick up to 2 h), the controller's
+  meal (against the controller's prediction without it, 30 min after the announcement), the controller's
   insulin above basal counts into the same budget (details in :class:`BolusGuard`; the
   campaign's floor is the suspend threshold, 70 mg/dl).
 
