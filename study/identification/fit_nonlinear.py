@@ -11,9 +11,10 @@ against the plant's, normalised as in ``fit`` so that the sum of squares is ``(1
 linear fit's ridge on ``s`` (towards the printed model) and ``ridge_gamma * (log gamma, log rho -
 log RHO0)`` (towards the physical ``gamma = 1`` and the start ``rho``), and the same stability
 penalty on the linear part; a trial whose simulation overflows gets a large constant residual.
-Start: the linear identified fit (``s``), ``gamma = 1``, ``rho = RHO0``; ``scipy.optimize.least_squares`` (trust-region
-reflective) with a forward-difference Jacobian computed as one batched simulation of all perturbed
-models (deterministic, the same steps as scipy's ``2-point`` scheme).
+Start: the linear identified fit (``s``), ``gamma = 1``, ``rho = RHO0``;
+``scipy.optimize.least_squares`` (trust-region reflective) with a forward-difference Jacobian
+computed as one batched simulation of all perturbed models (deterministic, the same steps as
+scipy's ``2-point`` scheme).
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ RHO0 = 0.6
 class NonlinearFitConfig:
     """Settings of the nonlinear refinement.
 
+    ``term``: False fits the linear part alone with the same stepping and budget (the control
+    experiment: how much of a gain is the refinement, not the nonlinearity);
     ``state``: glucose state scaling the uptake (3: ``x4``, 0: ``x1``); ``saturating``: fit
     ``rho`` (Michaelis-Menten factor) instead of ``rho = 0``; ``substeps`` per 5-min
     tick; ``saturate``: floor of the glucose states at ``-Gb``; ``ridge`` on ``s`` (as the linear
@@ -49,6 +52,7 @@ class NonlinearFitConfig:
     as one); ``free_linear``: refine ``s`` too (else only ``gamma``).
     """
 
+    term: bool = True
     state: int = ROW_KIS
     saturating: bool = True
     substeps: int = 1
@@ -139,14 +143,16 @@ def simulate_nonlinear(
     """Simulated BG (mg/dl) at each tick of one nonlinear model (``gamma = 0``: the linear model)."""
     bt = batch([model], np.array([gamma]), np.array([rho]), inp.gb, cfg.substeps)
     with np.errstate(over="ignore", invalid="ignore"):
-        return simulate_batch(bt, inp, cfg)[0]
+        out: Array = simulate_batch(bt, inp, cfg)[0]
+    return out
 
 
 def _theta_models(
     thetas: Array, vg: float, bw: float, dc: float, cfg: NonlinearFitConfig
 ) -> tuple[list[LunzeModel], Array, Array]:
     rhos = np.exp(thetas[:, N_PARAMS + 1]) if cfg.saturating else np.zeros(len(thetas))
-    return [build(t[:N_PARAMS], vg, bw, dc) for t in thetas], np.exp(thetas[:, N_PARAMS]), rhos
+    gammas = np.exp(thetas[:, N_PARAMS]) if cfg.term else np.zeros(len(thetas))
+    return [build(t[:N_PARAMS], vg, bw, dc) for t in thetas], gammas, rhos
 
 
 def _residual_rows(
@@ -191,17 +197,19 @@ def fit_nonlinear(
     s0: Array, data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: NonlinearFitConfig
 ) -> NonlinearFit:
     """Refine the linear fit ``s0`` (log-multipliers) to the nonlinear variant on ``data``."""
-    nonlin = [N_PARAMS, N_PARAMS + 1] if cfg.saturating else [N_PARAMS]
-    free = np.r_[np.arange(N_PARAMS), nonlin] if cfg.free_linear else np.array(nonlin)
+    nonlin = ([N_PARAMS, N_PARAMS + 1] if cfg.saturating else [N_PARAMS]) if cfg.term else []
+    nl_idx = np.array(nonlin, dtype=int)
+    free = np.r_[np.arange(N_PARAMS), nl_idx] if cfg.free_linear else nl_idx
     base = np.r_[np.asarray(s0, dtype=float), 0.0, np.log(RHO0)]
 
     def full(z: Array) -> Array:
-        t = base.copy()
+        t: Array = base.copy()
         t[free] = z
         return t
 
     def fun(z: Array) -> Array:
-        return _residual_rows(full(z)[None, :], data, vg, bw, dc_target, cfg)[0]
+        out: Array = _residual_rows(full(z)[None, :], data, vg, bw, dc_target, cfg)[0]
+        return out
 
     def jac(z: Array) -> Array:
         eps = np.sqrt(np.finfo(float).eps)
@@ -221,6 +229,7 @@ def fit_nonlinear(
         z, nfev = z0, 0
     theta = full(z)
     cost = float(0.5 * np.sum(fun(z) ** 2))
-    rho = float(np.exp(theta[N_PARAMS + 1])) if cfg.saturating else 0.0
+    rho = float(np.exp(theta[N_PARAMS + 1])) if cfg.saturating and cfg.term else 0.0
+    gamma = float(np.exp(theta[N_PARAMS])) if cfg.term else 0.0
     model = build(theta[:N_PARAMS], vg, bw, dc_target)
-    return NonlinearFit(theta, model, float(np.exp(theta[N_PARAMS])), rho, cost, nfev)
+    return NonlinearFit(theta, model, gamma, rho, cost, nfev)

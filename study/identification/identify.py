@@ -3,14 +3,18 @@
 Steps: run the seeded training experiment on the plant (noise-free BG, or the CGM reading if a
 CGM seed is given), fit the Lunze structure (``fit.fit``), and evaluate the printed model, the
 identified model and the plant's Jacobian linearisation on the validation experiment (its own
-seed, noise-free BG) and on the fixed ``paper``-scenario test. Every choice of the design and the
-fit is made on the validation fit; the fixed test is only reported.
+seed, noise-free BG) and on the fixed ``paper``-scenario test. Then the nonlinear variant
+(``study.control.lunze_nonlinear``, fitted by ``fit_nonlinear`` from the identified linear fit) is
+fitted and evaluated the same way, as a ``nonlinear`` block beside the linear model (whose fields
+are unchanged). Every choice of the design and the fit is made on the validation fit; the fixed test
+is only reported.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,6 +27,7 @@ from study.identification.experiment import DesignConfig, Experiment, designed_e
 from study.identification.fit import (
     FitConfig,
     LunzeModel,
+    TickInputs,
     fir_responses,
     fit,
     printed_model,
@@ -30,6 +35,7 @@ from study.identification.fit import (
     simulate_fir,
     tick_inputs,
 )
+from study.identification.fit_nonlinear import NonlinearFitConfig, fit_nonlinear, simulate_nonlinear
 from study.identification.jacobian import Linearisation, linearise, simulate_linearisation
 from study.patient.gain import insulin_gain
 from study.patient.patients import load_patient
@@ -48,6 +54,7 @@ class IdentifyConfig:
     validation: DesignConfig = field(default_factory=lambda: DesignConfig(days=3, seed=2))
     fit: FitConfig = field(default_factory=FitConfig)
     cgm_seed: int | None = None
+    nonlinear: NonlinearFitConfig | None = field(default_factory=NonlinearFitConfig)
 
     def __post_init__(self) -> None:
         if self.train.seed == self.validation.seed:
@@ -60,7 +67,12 @@ def code_version() -> str:
     """Hash of the code the models depend on (identification, plant, Lunze model)."""
     root = Path(__file__).resolve().parent.parent
     own = sorted((root / "identification").glob("*.py"))
-    files = [*own, root / "patient" / "plant.py", root / "control" / "lunze.py"]
+    files = [
+        *own,
+        root / "patient" / "plant.py",
+        root / "control" / "lunze.py",
+        root / "control" / "lunze_nonlinear.py",
+    ]
     digest = hashlib.sha256()
     for f in files:
         digest.update(f.name.encode())
@@ -96,6 +108,50 @@ def _matrix(x: np.ndarray) -> list[Any]:
     return [float(v) for v in x] if x.ndim == 1 else [[float(v) for v in row] for row in x]
 
 
+def _nonlinear_block(
+    s: np.ndarray,
+    train: TickInputs,
+    validation: Experiment,
+    fixed: Experiment,
+    p: Any,
+    target: float,
+    cfg: NonlinearFitConfig,
+) -> dict[str, Any]:
+    """Fit and evaluate the nonlinear variant from the linear fit's log-multipliers ``s``."""
+    t0 = time.perf_counter()
+    nl = fit_nonlinear(s, [train], p.Vg, p.BW, target, cfg)
+    seconds = time.perf_counter() - t0
+    m = nl.model
+    scores: dict[str, dict[str, dict[str, float]]] = {}
+    residuals = {}
+    for name, exp in (("validation", validation), ("fixed", fixed)):
+        inp = tick_inputs(exp)
+        y_nl = simulate_nonlinear(m, nl.gamma, inp, cfg, nl.rho)
+        y_lin = simulate(m, inp)
+        scores[name] = {
+            "nonlinear": {"fit_pct": nrmse_fit(y_nl, inp.bg), "rmse_mg_dl": rmse(y_nl, inp.bg)},
+            "jacobian_linear": {"fit_pct": nrmse_fit(y_lin, inp.bg), "rmse_mg_dl": rmse(y_lin, inp.bg)},
+        }
+        residuals[name] = residual_table(exp, y_nl)
+    return {
+        "structure": "lunze-eq9 + row-4 insulin uptake x Michaelis-Menten factor of a glucose state",
+        "glucose_state": "x1" if cfg.state == 0 else "x4",
+        "gamma": nl.gamma,
+        "rho": nl.rho,
+        "g_ref_mg_dl": p.Gb / nl.gamma,
+        "what_linear": "a, b, meal_scale here: the nonlinear model's linear part = its Jacobian at basal",
+        "a": _matrix(m.a),
+        "b": _matrix(m.b),
+        "meal_scale": m.meal_scale,
+        "log_multipliers": _matrix(nl.theta),
+        "stable": m.max_real_eig < 0.0,
+        "dc_gain": m.dc_gain,
+        "fit": {"cost": nl.cost, "nfev": nl.nfev, "seconds": seconds, "config": dataclasses.asdict(cfg)},
+        "scores": scores,
+        "residuals": residuals,
+    }
+
+
 def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, Any]:
     """Identify ``patient`` and return the record that ``store.write_model`` stores."""
     p = load_patient(patient)
@@ -112,6 +168,11 @@ def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, 
     fir = fir_responses(train, cfg.fit.lags)
     fixed_inp = tick_inputs(fixed)
     m = result.model
+    extra = (
+        {}
+        if cfg.nonlinear is None
+        else {"nonlinear": _nonlinear_block(result.s, train, validation, fixed, p, target, cfg.nonlinear)}
+    )
     return {
         "patient": patient,
         "structure": "lunze-eq9",
@@ -154,5 +215,6 @@ def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, 
             "validation": residual_table(validation, simulate(m, val_inp)),
             "fixed": residual_table(fixed, simulate(m, fixed_inp)),
         },
+        **extra,
         "code_version": code_version(),
     }
