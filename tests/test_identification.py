@@ -159,3 +159,16 @@ def test_cli_rejects_bad_input(capsys: pytest.CaptureFixture[str], tmp_path) -> 
     assert "patient" in capsys.readouterr().err
     assert main(["--patient", PATIENT, "--out", str(tmp_path), "--jobs", "0"]) == 2
     assert list(tmp_path.iterdir()) == []
+
+
+def test_nonlinear_block_beside_unchanged_linear_model(record: dict) -> None:
+    """The record carries the nonlinear variant next to the linear model, whose fields still rebuild
+    from its own log-multipliers; the variant's gain stays within 10 % of the plant's."""
+    p = load_patient(PATIENT)
+    nl = record["nonlinear"]
+    m = build(np.array(record["log_multipliers"]), p.Vg, p.BW, insulin_gain(PATIENT))
+    np.testing.assert_allclose(np.array(record["a"]), m.a)
+    assert nl["gamma"] > 0.0 and nl["stable"]
+    assert abs(nl["dc_gain"] / insulin_gain(PATIENT) - 1.0) <= 0.10
+    for name in ("validation", "fixed"):
+        assert nl["scores"][name]["nonlinear"]["fit_pct"] > 70.0

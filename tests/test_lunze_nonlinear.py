@@ -116,9 +116,9 @@ def test_batched_step_matches_control_step() -> None:
     model = build(np.zeros(N_PARAMS), VG, BW, None)
     model = type(model)(a, b, model.meal_scale)
     inp = _inputs(200)
-    cfg = NonlinearFitConfig(substeps=2)
+    cfg = NonlinearFitConfig(state=0, substeps=2)
     y = simulate_nonlinear(model, 1.3, inp, cfg, rho=0.5)
-    nl = discretise_nonlinear(a, b, gamma=1.3, gb=GB, rho=0.5, substeps=2)
+    nl = discretise_nonlinear(a, b, gamma=1.3, gb=GB, rho=0.5, state=0, substeps=2)
     x = np.zeros((1, NX))
     ref = np.empty(len(inp.u))
     for k in range(len(inp.u)):

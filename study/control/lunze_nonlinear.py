@@ -38,8 +38,10 @@ the exact zero-order hold of the linear part (``A_h^m = A_d``, ``sum_k A_h^k B_h
 ``m``) plus the nonlinear term held over each sub-step and propagated through the linear dynamics
 (exponential Euler; at the same cost as explicit Euler ``h e_4 (...)``, and more accurate because the
 term acts through the fast glucose modes of rows 1-4 within the sub-step). ``m = 1`` is the default:
-on the identified models its simulated BG differs from the 30-sub-step reference by far less than
-the model's own error against the plant (see ``study.identification.fit_nonlinear``).
+on the validation experiment (stored models of adult#001 and child#005, ``x_g = x1``, ``gamma =
+1.5``, ``rho = 0.6``) its simulated BG differs from the 30-sub-step reference by at most 0.14 mg/dl
+(RMS 0.04; ``m = 2``: 0.06, ``m = 5``: 0.02), against the model's own RMSE of 8-57 mg/dl to the
+plant; the NRMSE fit is the same to 0.01 %.
 """
 
 from __future__ import annotations

@@ -43,6 +43,12 @@ RHO0 = 0.6
 class NonlinearFitConfig:
     """Settings of the nonlinear refinement.
 
+    Defaults chosen on the validation experiment (adult#001, adult#003, child#001, child#004,
+    child#005, child#007; nfev 250): the uptake scaled by blood glucose ``x1`` with ``rho = 0``
+    (median validation fit 72.0 %) against ``x4`` (69.0 %) and ``x1`` with a fitted ``rho``
+    (71.8 %, one parameter more for no gain); the linear part refined alone with the same budget
+    reaches a median of 21.4 %, so the gain is the nonlinearity's.
+
     ``term``: False fits the linear part alone with the same stepping and budget (the control
     experiment: how much of a gain is the refinement, not the nonlinearity);
     ``state``: glucose state scaling the uptake (3: ``x4``, 0: ``x1``); ``saturating``: fit
@@ -53,13 +59,13 @@ class NonlinearFitConfig:
     """
 
     term: bool = True
-    state: int = ROW_KIS
-    saturating: bool = True
+    state: int = 0
+    saturating: bool = False
     substeps: int = 1
     saturate: bool = True
     ridge: float = 0.002
     ridge_gamma: float = 0.002
-    nfev: int = 40
+    nfev: int = 250
     free_linear: bool = True
     stability_weight: float = 1e4
 

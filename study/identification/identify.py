@@ -115,9 +115,12 @@ def _nonlinear_block(
     fixed: Experiment,
     p: Any,
     target: float,
-    cfg: NonlinearFitConfig,
+    cfg: NonlinearFitConfig | None,
 ) -> dict[str, Any]:
-    """Fit and evaluate the nonlinear variant from the linear fit's log-multipliers ``s``."""
+    """``{"nonlinear": ...}``: the nonlinear variant fitted from the linear fit's log-multipliers
+    ``s`` and evaluated; ``{}`` if ``cfg`` is None."""
+    if cfg is None:
+        return {}
     t0 = time.perf_counter()
     nl = fit_nonlinear(s, [train], p.Vg, p.BW, target, cfg)
     seconds = time.perf_counter() - t0
@@ -133,7 +136,7 @@ def _nonlinear_block(
             "jacobian_linear": {"fit_pct": nrmse_fit(y_lin, inp.bg), "rmse_mg_dl": rmse(y_lin, inp.bg)},
         }
         residuals[name] = residual_table(exp, y_nl)
-    return {
+    block = {
         "structure": "lunze-eq9 + row-4 insulin uptake x Michaelis-Menten factor of a glucose state",
         "glucose_state": "x1" if cfg.state == 0 else "x4",
         "gamma": nl.gamma,
@@ -150,6 +153,7 @@ def _nonlinear_block(
         "scores": scores,
         "residuals": residuals,
     }
+    return {"nonlinear": block}
 
 
 def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, Any]:
@@ -165,14 +169,8 @@ def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, 
     models = {"printed": printed_model(p.Vg, p.BW), "identified": result.model}
     lin = linearise(patient)
     fixed = fixed_test(patient)
-    fir = fir_responses(train, cfg.fit.lags)
-    fixed_inp = tick_inputs(fixed)
+    fir, fixed_inp = fir_responses(train, cfg.fit.lags), tick_inputs(fixed)
     m = result.model
-    extra = (
-        {}
-        if cfg.nonlinear is None
-        else {"nonlinear": _nonlinear_block(result.s, train, validation, fixed, p, target, cfg.nonlinear)}
-    )
     return {
         "patient": patient,
         "structure": "lunze-eq9",
@@ -215,6 +213,6 @@ def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, 
             "validation": residual_table(validation, simulate(m, val_inp)),
             "fixed": residual_table(fixed, simulate(m, fixed_inp)),
         },
-        **extra,
+        **_nonlinear_block(result.s, train, validation, fixed, p, target, cfg.nonlinear),
         "code_version": code_version(),
     }
