@@ -127,3 +127,71 @@ def test_batched_step_matches_control_step() -> None:
         x[0] += b * 1000.0 * inp.bolus_u[k]
         x = step(nl, x, inp.u[k])
     np.testing.assert_allclose(y, ref, atol=1e-9)
+
+
+def _record_with_variant(tmp_path, gamma: float, saturate: bool) -> str:
+    """adult#001's stored record with a nonlinear block (its own linear part as the Jacobian)."""
+    import json
+
+    from study.control.models import model_path
+
+    record = json.loads(model_path("adult#001").read_text())
+    record["nonlinear"] = {
+        "a": record["a"], "b": record["b"], "meal_scale": record["meal_scale"], "gamma": gamma, "rho": 0.0,
+        "fit": {"config": {"state": 0, "substeps": 1, "saturate": saturate}},
+    }  # fmt: skip
+    (tmp_path / "adult#001.json").write_text(json.dumps(record))
+    return str(tmp_path)
+
+
+def test_nonlinear_filter_model_loads_with_the_linear_cftoc_model(tmp_path) -> None:
+    """``identified-nonlinear``: ``A_d, B_d`` are the variant's linear part (the CFTOC's model),
+    the filter's step is the variant's; with gamma = 0 and no floor the filter equals the linear one."""
+    from study.control.estimator import DisturbanceEstimator
+    from study.control.models import controller_model
+
+    d = _record_with_variant(tmp_path, 0.0, False)
+    lin = controller_model("identified", "adult#001", VG, BW, models_dir=d)
+    nl = controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=d)
+    assert nl.nonlinear is not None and lin.nonlinear is None
+    np.testing.assert_allclose(nl.a, lin.a, rtol=0, atol=0)
+    filters = [DisturbanceEstimator(m, GB) for m in (lin, nl)]
+    for f in filters:
+        f.add_impulse(lin.bolus_impulse * 2.0)
+        for _ in range(30):
+            f.predict(30.0)
+            f.update(150.0)
+    np.testing.assert_allclose(filters[1].state.x, filters[0].state.x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(filters[1].state.P, filters[0].state.P, rtol=1e-9, atol=1e-12)
+
+
+def test_nonlinear_filter_predicts_with_the_variants_step(tmp_path) -> None:
+    """With a near-zero covariance the UKF's predicted mean is the variant's step of the mean plus the
+    disturbance through ``B^kIS_d`` (sigma points collapse onto the mean: error ~ P, here 1e-14)."""
+    from study.control.estimator import DisturbanceEstimator, FilterConfig
+    from study.control.models import controller_model
+
+    d = _record_with_variant(tmp_path, 2.0, True)
+    m = controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=d)
+    tiny = FilterConfig(
+        q_state=1e-14, q_disturbance=1e-14, p0_glucose=1e-7, p0_state=1e-7, p0_disturbance=1e-7
+    )
+    f = DisturbanceEstimator(m, GB, tiny)
+    x0 = np.zeros(NX)
+    x0[0], x0[3], x0[INSULIN_STATE] = -60.0, -50.0, 3.0
+    f.add_impulse(x0)
+    f.predict(12.0)
+    assert m.nonlinear is not None
+    expected = step(m.nonlinear, x0[None, :], 12.0)[0]
+    np.testing.assert_allclose(f.x, expected, rtol=0, atol=1e-6)
+    linear = m.a @ x0 + m.b * 12.0
+    assert np.max(np.abs(expected - linear)) > 1e-3  # the term acts away from basal
+
+
+def test_missing_nonlinear_variant_is_refused(tmp_path) -> None:
+    from study.common.errors import InputError
+    from study.control.models import controller_model, model_path
+
+    (tmp_path / "adult#001.json").write_text(model_path("adult#001").read_text())
+    with pytest.raises(InputError, match="no nonlinear variant"):
+        controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=str(tmp_path))

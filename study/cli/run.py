@@ -291,12 +291,14 @@ def _add_controller_options(run: argparse.ArgumentParser) -> None:
     )
     run.add_argument(
         "--model",
-        choices=["identified", "paper", "per-patient"],
+        choices=["identified", "identified-nonlinear", "paper", "per-patient"],
         default="identified",
         help="controller model: identified (the Lunze structure fitted to this patient's input-output "
         "data, as the paper did for its patient; default), paper (the matrices printed in the paper, "
-        "which belong to its own simulator's patient 1) or per-patient (the printed ones with the "
-        "insulin input scaled to this patient's insulin gain)",
+        "which belong to its own simulator's patient 1), per-patient (the printed ones with the "
+        "insulin input scaled to this patient's insulin gain) or identified-nonlinear (the identified "
+        "reduced nonlinear variant in the filter, its linearisation in the CFTOC, as the paper has "
+        "them)",
     )
     run.add_argument(
         "--meal-size",

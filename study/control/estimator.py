@@ -12,9 +12,10 @@ state that enters through row 4 (where the paper's k_IS acts) and carries most o
 noise, unexplained glucose dynamics are attributed to the sensitivity channel, which is what eq. 4
 then reads back out.
 
-The paper's UKF runs on a reduced-order nonlinear Lunze model that is not published; here the filter
-model is the printed linear one, so the UKF's sigma-point machinery is exact (equal to the Kalman
-filter, which the tests check) and the choice of model is one place to change.
+The paper's UKF runs on a reduced-order nonlinear Lunze model that is not published. With a linear
+controller model the UKF's sigma-point machinery is exact (equal to the Kalman filter, which the
+tests check); with the model kind ``identified-nonlinear`` the filter steps our reduced nonlinear
+variant (:mod:`study.control.lunze_nonlinear`, whose Jacobian at basal is the CFTOC's model).
 
 Measurement noise: the CGM noise of the UVA/Padova sensor model has SD 11.7 mg/dl but is strongly
 autocorrelated (0.69 at 15 min); a white-noise filter cannot tell it from glucose. ``r_mg_dl`` sets
@@ -24,12 +25,14 @@ the white-noise SD the filter assumes.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from study.common.errors import check_positive
 from study.control.lunze import NX, Array, DiscreteLunze
+from study.control.lunze_nonlinear import step as nonlinear_step
 from study.control.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
 
 
@@ -99,11 +102,26 @@ class DisturbanceEstimator:
             and bool((state.P.diagonal() > 0).all())
         )
 
+    def _transition(self, u_mU_per_min: float) -> Callable[[Array], Array]:
+        """The augmented transition over all sigma points: linear, or the nonlinear model's step
+        with the disturbance entering row 4 through ``B^kIS_d`` (``d`` is a random walk)."""
+        nl = self.model.nonlinear
+        if nl is None:
+            bu = self._b * u_mU_per_min
+            return lambda pts: pts @ self._f_t + bu
+        bk = self.model.bk
+
+        def f(pts: Array) -> Array:
+            out = pts.copy()
+            out[:, :NX] = nonlinear_step(nl, pts[:, :NX], u_mU_per_min) + pts[:, NX:] * bk
+            return out
+
+        return f
+
     def predict(self, u_mU_per_min: float) -> None:
         """Time update over one step with insulin ``u`` (mU/min above basal) held."""
-        bu = self._b * u_mU_per_min
         try:
-            new = self.ukf.predict(self.state, lambda pts: pts @ self._f_t + bu)
+            new = self.ukf.predict(self.state, self._transition(u_mU_per_min))
         except np.linalg.LinAlgError:
             new = self.state
         if self._valid(new):

@@ -22,12 +22,16 @@ while the model steps 5 minutes:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 from scipy.linalg import expm
 
 Array = npt.NDArray[np.float64]
+
+if TYPE_CHECKING:
+    from study.control.lunze_nonlinear import NonlinearLunze
 
 #: Number of model states.
 NX = 12
@@ -84,6 +88,10 @@ class DiscreteLunze:
         State jump per unit of bolus insulin (``B * 1000``).
     ra_mg_per_min_per_x11 : float
         Rate of glucose appearance (mg/min) per unit of ``x11``: ``0.024 Vg BW``.
+    nonlinear : NonlinearLunze or None
+        The reduced nonlinear model the filter steps instead of ``A_d, B_d``
+        (:mod:`study.control.lunze_nonlinear`; its Jacobian at basal is ``A_d, B_d``, which the
+        CFTOC and the training data keep using, as in the paper), or None: the filter is linear.
     """
 
     ts_min: float
@@ -94,6 +102,7 @@ class DiscreteLunze:
     meal_scale: float
     bolus_impulse: Array
     ra_mg_per_min_per_x11: float
+    nonlinear: NonlinearLunze | None = None
 
     @property
     def dc_gain(self) -> float:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 from typing import Literal
@@ -17,8 +18,9 @@ import numpy as np
 
 from study.common.errors import InputError
 from study.control.lunze import DiscreteLunze, discretise, discretise_matrices
+from study.control.lunze_nonlinear import discretise_nonlinear
 
-KINDS = ("paper", "identified")
+KINDS = ("paper", "identified", "identified-nonlinear")
 
 
 def model_path(patient: str, models_dir: str | Path | None = None) -> Path:
@@ -32,7 +34,7 @@ def model_path(patient: str, models_dir: str | Path | None = None) -> Path:
 
 
 def controller_model(
-    kind: Literal["paper", "identified"],
+    kind: Literal["paper", "identified", "identified-nonlinear"],
     patient: str,
     vg_dl_per_kg: float,
     bw_kg: float,
@@ -44,6 +46,9 @@ def controller_model(
     ``paper``: eq. 9 as printed, meal scaling from ``Vg`` (dl/kg) and ``BW`` (kg).
     ``identified``: the stored per-patient model; ``Vg`` and ``BW`` must be the ones it was
     identified with (a guard against loading another patient's file).
+    ``identified-nonlinear``: the stored reduced nonlinear variant (the paper's arrangement: the
+    nonlinear model in the filter, its linearisation at basal, returned as ``A_d, B_d``, in the
+    CFTOC and for the training data).
 
     Raises
     ------
@@ -54,7 +59,7 @@ def controller_model(
         raise InputError("ts_min", f"{ts_min}: must be in (0, 60] min")
     if kind == "paper":
         return discretise(ts_min, vg_dl_per_kg, bw_kg)
-    if kind != "identified":
+    if kind not in KINDS:
         raise InputError("model", f"{kind!r}: allowed are {', '.join(KINDS)}")
     path = model_path(patient, models_dir)
     if not path.is_file():
@@ -63,11 +68,23 @@ def controller_model(
     for key, given in (("vg_dl_per_kg", vg_dl_per_kg), ("bw_kg", bw_kg)):
         if not math.isclose(float(data[key]), given, rel_tol=1e-9):
             raise InputError(key, f"{given}: the model of {patient!r} was identified with {data[key]}")
-    return discretise_matrices(
-        np.array(data["a"], dtype=float),
-        np.array(data["b"], dtype=float),
-        ts_min,
-        float(data["meal_scale"]),
-        vg_dl_per_kg,
-        bw_kg,
-    )
+    if kind == "identified":
+        return discretise_matrices(
+            np.array(data["a"], dtype=float),
+            np.array(data["b"], dtype=float),
+            ts_min,
+            float(data["meal_scale"]),
+            vg_dl_per_kg,
+            bw_kg,
+        )
+    nl = data.get("nonlinear")
+    if not isinstance(nl, dict):
+        raise InputError("model", f"no nonlinear variant stored for {patient!r} at {path} (make models)")
+    a, b = np.array(nl["a"], dtype=float), np.array(nl["b"], dtype=float)
+    fit = nl["fit"]["config"]
+    linear = discretise_matrices(a, b, ts_min, float(nl["meal_scale"]), vg_dl_per_kg, bw_kg)
+    model = discretise_nonlinear(
+        a, b, float(nl["gamma"]), float(data["gb_mg_dl"]), float(nl["rho"]), ts_min,
+        int(fit["state"]), int(fit["substeps"]), bool(fit["saturate"]),
+    )  # fmt: skip
+    return replace(linear, nonlinear=model)

@@ -46,7 +46,7 @@ from study.control.training import (
 #: Controller models: identified on the patient's own input-output data (the paper's procedure,
 #: :mod:`study.identification`), the matrices printed in eq. 9, or those with ``B`` scaled to the
 #: patient's insulin gain.
-MODELS = ("identified", "paper", "per-patient")
+MODELS = ("identified", "identified-nonlinear", "paper", "per-patient")
 
 #: A way to solve a CFTOC problem: given the cvxpy problem (the definition), the backend to use.
 BackendFactory = Callable[[CFTOC], CFTOCBackend]
@@ -69,7 +69,9 @@ class ControllerConfig:
     input-output data, as the paper fitted its patient 1's; read from ``study/data/models``),
     ``"paper"`` (the matrices printed in eq. 9, which belong to the paper's simulator's patient) or
     ``"per-patient"`` (the printed ones with ``B`` scaled so that the model's insulin gain equals
-    the patient's, measured on the plant). The defaults are the ones safe for any patient: the
+    the patient's, measured on the plant), or ``"identified-nonlinear"`` (the paper's
+    arrangement: the identified reduced nonlinear variant in the filter, its linearisation at
+    basal in the CFTOC and for the training data). The defaults are the ones safe for any patient: the
     printed model with a fixed set point can overdose a patient whose insulin gain is several times
     the model's (a child; the README has the measurements). ``basal_bolus``: the settings of the
     standard-therapy baseline (used when the run's controller is ``basal-bolus``).
@@ -79,7 +81,7 @@ class ControllerConfig:
     """
 
     reference_mg_dl: float | None = None
-    model: Literal["identified", "paper", "per-patient"] = "identified"
+    model: Literal["identified", "identified-nonlinear", "paper", "per-patient"] = "identified"
     cftoc: CFTOCConfig = field(default_factory=CFTOCConfig)
     gp: GPHyperparameters = field(default_factory=GPHyperparameters)
     filter: FilterConfig = field(default_factory=FilterConfig)

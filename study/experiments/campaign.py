@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2, help="worker processes, >= 1 (default 2)")
     ap.add_argument(
         "--model",
-        choices=["per-patient", "identified", "paper"],
+        choices=["per-patient", "identified", "identified-nonlinear", "paper"],
         default="per-patient",
         help="controller model (default per-patient: with the identified model the campaign does not "
         "pass yet, child#001's meals announced but not eaten; see the README)",

@@ -64,7 +64,7 @@ class PaperConfiguration:
 
     name: str
     description: str
-    model: Literal["identified", "paper", "per-patient"]
+    model: Literal["identified", "identified-nonlinear", "paper", "per-patient"]
     reference_mg_dl: float | None
     post_meal_holdoff_min: float
     gp_rule: Literal["table-i", "ml"]

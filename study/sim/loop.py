@@ -184,8 +184,8 @@ def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: Backen
     if cfg.controller == "basal-bolus":
         return BasalBolusController(ctx, settings.basal_bolus)
     vg, bw = ctx.glucose_volume_dl_per_kg, ctx.weight_kg
-    if settings.model == "identified":
-        model = controller_model("identified", ctx.name, vg, bw, TS_MIN)
+    if settings.model in ("identified", "identified-nonlinear"):
+        model = controller_model(settings.model, ctx.name, vg, bw, TS_MIN)
     else:
         scale = insulin_gain(ctx.name) / discretise().dc_gain if settings.model == "per-patient" else 1.0
         model = discretise(TS_MIN, vg, bw, scale)
