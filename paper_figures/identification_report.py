@@ -143,6 +143,56 @@ def _misses(records: list[dict[str, Any]], threshold: float = 50.0) -> pd.DataFr
     return pd.DataFrame(rows)
 
 
+def _nonlinear(records: list[dict[str, Any]], table: pd.DataFrame) -> list[str]:
+    """The reduced nonlinear variant beside the linear model: fits, gamma, gain, and the goals."""
+    if not all("nonlinear" in r for r in records):
+        return ["The stored models carry no nonlinear variant (`make models` adds it).\n"]
+    rows = []
+    for rec in records:
+        nl = rec["nonlinear"]
+        rows.append(
+            {
+                "patient": rec["patient"],
+                "validation fit linear %": rec["scores"]["validation"]["identified"]["fit_pct"],
+                "validation fit nonlinear %": nl["scores"]["validation"]["nonlinear"]["fit_pct"],
+                "fixed fit linear %": rec["scores"]["fixed"]["identified"]["fit_pct"],
+                "fixed fit nonlinear %": nl["scores"]["fixed"]["nonlinear"]["fit_pct"],
+                "fixed fit FIR %": rec["linear_reference"]["fixed_fit_pct"],
+                "fixed fit nonlinear's linear part %": nl["scores"]["fixed"]["jacobian_linear"]["fit_pct"],
+                "gamma": nl["gamma"],
+                "DC / plant": nl["dc_gain"] / rec["dc_gain"]["plant"],
+                "fit s": nl["fit"]["seconds"],
+            }
+        )
+    frame = pd.DataFrame(rows)
+    fixed = frame["fixed fit nonlinear %"]
+    a1 = float(fixed[frame["patient"] == "adult#001"].iloc[0])
+    ratio = frame["DC / plant"]
+    better = int((frame["validation fit nonlinear %"] > frame["validation fit linear %"]).sum())
+
+    def mark(ok: bool) -> str:
+        return "met" if ok else "NOT met"
+
+    med = pd.DataFrame([{"patient": "median", **frame.drop(columns=["patient"]).median().to_dict()}])
+    s0 = records[0]["nonlinear"]
+    return [
+        f"Structure: {s0['structure']} (glucose state {s0['glucose_state']}); the insulin-dependent "
+        "uptake of row 4 made multiplicative in glucose, so insulin lowers glucose less at low "
+        "glucose, as in the plant (`study/control/lunze_nonlinear.py`). Fitted from the linear fit "
+        "(its parameters refined with gamma) on the same training data; its Jacobian at basal is "
+        "its own linear part, which the `identified-nonlinear` controller uses in the CFTOC.\n",
+        f"- fixed test, adult#001 >= 85 %: {a1:.1f} % ({mark(a1 >= 85)})",
+        f"- fixed test, median >= 75 %: {fixed.median():.1f} % ({mark(fixed.median() >= 75)})",
+        f"- fixed test, every patient >= 50 %: lowest {fixed.min():.1f} % "
+        f"({frame.patient.iloc[int(np.argmin(fixed.to_numpy()))]}; {int((fixed >= 50).sum())} of "
+        f"{len(fixed)} reach it; {mark(bool((fixed >= 50).all()))})",
+        f"- steady-state insulin gain within 10 % of the plant's: [{ratio.min():.3f}, {ratio.max():.3f}] "
+        f"({mark(bool(((ratio - 1).abs() <= 0.10).all()))})",
+        f"- nonlinear beats linear on validation: {better} of {len(frame)} patients\n",
+        markdown(_fmt(pd.concat([frame, med], ignore_index=True), 2)),
+    ]
+
+
 def build_report(models_dir: Path | None = None) -> str:
     """The report's Markdown text."""
     records = [read_model(n, models_dir) for n in patient_names()]
@@ -175,6 +225,8 @@ def build_report(models_dir: Path | None = None) -> str:
         markdown(_fmt(full[cols_dc], 3)),
         "## adult#001: single events from basal (no other input, 12 h)\n",
         markdown(_responses(adult)),
+        "## The reduced nonlinear variant (for the UKF, as in the paper)\n",
+        *_nonlinear(records, table),
         "## Where the fixed-test goal (50 %) is missed\n",
         "Bias = model - plant (mg/dl). A fit the FIR (the best linear model) does not reach either "
         "is a limit of linearity, not of the Lunze structure.\n",

@@ -80,6 +80,11 @@ CONFIGURATIONS: dict[str, PaperConfiguration] = {
         "training rules only, theta and l_P by maximum likelihood, sigma_n from the data",
         "identified", None, 0.0, "ml",
     ),
+    "identified-nonlinear": PaperConfiguration(
+        "identified-nonlinear", "as `identified`, with the paper's filter arrangement: the identified "
+        "reduced nonlinear variant in the UKF, its linearisation at basal in the CFTOC and for the "
+        "training data", "identified-nonlinear", None, 0.0, "ml",
+    ),
     "identified-table-i": PaperConfiguration(
         "identified-table-i", "as `identified`, but with Table I's hyperparameters (the other rule the "
         "paper prints)", "identified", None, 0.0, "table-i",
