@@ -39,6 +39,7 @@ from solvers_bench.profiles import native_settings
 from solvers_bench.recorded import Recording, record
 from study.common.atomic import write_csv, write_text
 from study.common.errors import InputError
+from study.common.provenance import header_lines
 from study.common.report import markdown
 from study.control.native import ADAPTERS, CompiledQP, NativeCFTOC, NativeResult, compile_qp, residuals
 
@@ -287,13 +288,15 @@ def report(out: Path, count: int, recs: list[Recording], table: pd.DataFrame, qu
         [
             "# The closed-loop CFTOC QPs as a qpbenchmark test set",
             "",
+            *header_lines(),
             f"- {count} problems ({', '.join(f'{r.label}: {len(r)}' for r in recs)}), 31 variables each;"
             f" {'quick set (1 day)' if quick else 'every step of the solver benchmark soft-terminal runs'}",
             f"- files: `{NAME}.parquet` (qpbenchmark `ProblemList`), `{NAME}.py` (its `ParquetTestSet`),"
             f" `results/{NAME}.csv` and `results/{NAME}.md` (qpbenchmark's own results and report; per solver in `results/<solver>/`)",  # noqa: E501
             f"- rerun the harness: `qpbenchmark {out}/{NAME}.py --results-path {out}/results/{NAME}.csv run"
             " --author you` (add `--rerun` to replace the results); regenerate: `make qpset`",
-            "- timings provisional (shared machine); `ours`: native fast path on the same QPs,"
+            "- timings: one run on the machine above (medians move 10-30 % between runs, and more if"
+            " another job shares the cores); `ours`: native fast path on the same QPs,"
             " `warm` as in the loop, `cold` a fresh adapter per problem (setup included)",
             "",
             "## Side by side (median time per problem in us; success in %)",
