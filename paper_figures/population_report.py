@@ -240,7 +240,9 @@ def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Per meal-size rule, controller and cohort (and all patients): mean of time 70-180, < 70 and
     < 54 mg/dl with a bootstrap 95 % CI over the patients (seeded), and the worst patient's < 54."""
     rng = np.random.default_rng(seed)
-    ok = summary[summary.get("failure_reason", pd.Series("", index=summary.index)).fillna("") == ""]
+    # a column of no failures is read as all-NaN floats: compare as text
+    reason = summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string")
+    ok = summary[reason.fillna("") == ""]
     meal_rules = sorted(ok.meal_size.unique()) if "meal_size" in ok.columns else ["paper"]
     rows = []
     for rule in meal_rules:
