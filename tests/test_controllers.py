@@ -128,7 +128,9 @@ def test_more_sensor_faults_than_fit_are_refused() -> None:
 
 
 def test_model_and_controller_kinds_are_checked() -> None:
-    with pytest.raises(InputError, match="model: 'papr': allowed are identified, paper, per-patient"):
+    with pytest.raises(
+        InputError, match="model: 'papr': allowed are identified, identified-nonlinear, paper, per-patient"
+    ):
         ControllerConfig(model="papr")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="controller: 'pid'"):
         ClosedLoopConfig(controller="pid")  # type: ignore[arg-type]

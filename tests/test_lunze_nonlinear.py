@@ -189,9 +189,13 @@ def test_nonlinear_filter_predicts_with_the_variants_step(tmp_path) -> None:
 
 
 def test_missing_nonlinear_variant_is_refused(tmp_path) -> None:
+    import json
+
     from study.common.errors import InputError
     from study.control.models import controller_model, model_path
 
-    (tmp_path / "adult#001.json").write_text(model_path("adult#001").read_text())
+    record = json.loads(model_path("adult#001").read_text())
+    record.pop("nonlinear", None)
+    (tmp_path / "adult#001.json").write_text(json.dumps(record))
     with pytest.raises(InputError, match="no nonlinear variant"):
         controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=str(tmp_path))

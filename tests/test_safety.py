@@ -120,6 +120,22 @@ def test_gate_confirms_a_meal_against_the_no_meal_prediction() -> None:
     assert g.due(30, 170.0, without_meal_mg_dl=168.0) == (0.0, "bolus_withheld_no_rise", 75.0, 0)
 
 
+def test_gate_waits_until_the_predictions_with_and_without_the_meal_are_apart() -> None:
+    """A slowly absorbed meal (its predicted effect still under twice the rise threshold) is not
+    judged at 30 min; it is once the effect reaches 30 mg/dl, or at the window's end."""
+    g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=100.0)
+    g.announce(0, 3.0, 140.0, 75.0)
+    assert g.due(30, 140.0, without_meal_mg_dl=140.0, meal_effect_mg_dl=8.0)[:2] == (0.0, "")  # waits
+    assert g.due(55, 150.0, without_meal_mg_dl=140.0, meal_effect_mg_dl=29.0)[:2] == (0.0, "")  # waits
+    # apart now: 25 mg/dl above the no-meal prediction, confirmed; room (165 - 90) / 100 - 0.5
+    assert g.due(60, 165.0, without_meal_mg_dl=140.0, meal_effect_mg_dl=31.0)[0] == pytest.approx(0.25)
+    g = BolusGuard(GATED, 5.0, drop_per_unit_mg_dl=100.0)
+    g.announce(0, 3.0, 140.0, 75.0)
+    assert g.due(115, 141.0, without_meal_mg_dl=140.0, meal_effect_mg_dl=20.0)[:2] == (0.0, "")
+    # the window's end: judged whatever the effect, here not eaten
+    assert g.due(120, 141.0, without_meal_mg_dl=140.0, meal_effect_mg_dl=20.0)[1] == "bolus_withheld_no_rise"
+
+
 def test_unconfirmed_meal_budget_bounds_the_controllers_insulin_above_basal() -> None:
     basal = 0.01
     layer = SafetyLayer(GATED, U_MAX, 5.0, drop_per_unit_mg_dl=100.0, fasting_mg_dl=140.0,

@@ -71,7 +71,9 @@ class Command:
     at the safety layer's horizon with this rate (NaN if it has no model),
     ``glucose_without_meal_next_mg_dl`` the controller's open-loop prediction for the next tick
     of the glucose as it would be had the last announced meal not been eaten (NaN if no meal is
-    recent or it has no model; the bolus guard confirms a meal against it). The remaining fields
+    recent or it has no model; the bolus guard confirms a meal against it) and
+    ``meal_effect_next_mg_dl`` that meal's own effect on glucose at the next tick as the model
+    predicts it (the two predictions differ by it; NaN likewise). The remaining fields
     are diagnostics for the trace (NaN, -1 or empty when a controller has none).
     """
 
@@ -89,6 +91,7 @@ class Command:
     disturbance: float = math.nan
     glucose_estimate_mg_dl: float = math.nan
     glucose_without_meal_next_mg_dl: float = math.nan
+    meal_effect_next_mg_dl: float = math.nan
 
 
 class Controller(Protocol):

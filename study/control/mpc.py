@@ -32,7 +32,7 @@ from study.control.cftoc import CFTOC, CFTOCBackend, CFTOCConfig, CFTOCSolution
 from study.control.estimator import DisturbanceEstimator, FilterConfig
 from study.control.gp import GPHyperparameters, IncrementalGP
 from study.control.interface import Command, Tick
-from study.control.lunze import GUT_IN, GUT_OUT, Array, DiscreteLunze
+from study.control.lunze import GUT_IN, GUT_OUT, NX, Array, DiscreteLunze
 from study.control.training import (
     KEPT,
     SENSOR,
@@ -175,6 +175,7 @@ class MPCController:
         self._shadow: Array | None = None  # see _advance_shadow
         self._shadow_d = 0.0
         self._shadow_from = -math.inf
+        self._meal_effect = np.zeros(NX)  # the last announced meal's own part of the state
         #: wall time spent per block (s), for the closed-loop benchmark
         self.phase_time_s = {"filter": 0.0, "training": 0.0, "gp": 0.0, "cftoc": 0.0}
 
@@ -206,12 +207,20 @@ class MPCController:
                 self._shadow = None
             else:
                 self._shadow = m.a @ self._shadow + m.b * u_delivered + m.bk * self._shadow_d
+                self._meal_effect = m.a @ self._meal_effect
         if tick.announced_g > 0:
             self._shadow = self.estimator.x.copy()
             self._shadow_d = self.estimator.disturbance
             self._shadow_from = tick.time_min
+            self._meal_effect = np.zeros(NX)
+            self._meal_effect[GUT_IN] = m.meal_scale * tick.announced_g
         if self._shadow is not None and tick.bolus_u > 0:
             self._shadow = self._shadow + m.bolus_impulse * tick.bolus_u
+
+    def _meal_effect_next(self) -> float:
+        """The last announced meal's own glucose effect (mg/dl) one tick ahead, as the model
+        predicts it (NaN without a shadow)."""
+        return float(self.model.a[0] @ self._meal_effect) if self._shadow is not None else math.nan
 
     def _without_meal_next(self, u: float) -> float:
         """The shadow's glucose (mg/dl) one tick ahead with ``u`` held (NaN without a shadow)."""
@@ -364,4 +373,5 @@ class MPCController:
             disturbance=est.disturbance,
             glucose_estimate_mg_dl=float(est.x[0] + self.basal_glucose),
             glucose_without_meal_next_mg_dl=self._without_meal_next(u),
+            meal_effect_next_mg_dl=self._meal_effect_next(),
         )

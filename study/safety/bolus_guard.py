@@ -110,27 +110,36 @@ class BolusGuard:
         return now
 
     def due(
-        self, time_min: int, cgm_mg_dl: float, without_meal_mg_dl: float = math.nan
+        self,
+        time_min: int,
+        cgm_mg_dl: float,
+        without_meal_mg_dl: float = math.nan,
+        meal_effect_mg_dl: float = math.nan,
     ) -> tuple[float, str, float, int]:
         """Deferred units due now (0 if none or withheld), the reason if some are withheld, and when
         withheld for want of a rise the grams and announcement minute of the meal taken as not
         eaten.
 
-        The rise is tested once, ``bolus_confirm_min`` after the announcement. Split bolus alone:
-        the reading minus the reading at the announcement. With the glucose gate: the reading minus
-        the controller's prediction of glucose without the meal (``without_meal_mg_dl``) when the
-        controller gives one (else the reading at the announcement; a meal announced during a
-        sensor gap counts from the first reading after it). Why the prediction: it carries the
-        glucose trend and the bolus already given (a phantom meal announced while glucose
-        rebounded from a suspension passed the plain rise test: child#001, +35 mg/dl in 30 min
-        without food), and until the test the unconfirmed meal's budget (:meth:`rate_cap`) bounds
-        the controller's insulin, which keeps the prediction honest (an MPC dosing hard for a meal
-        not eaten makes the prediction fall faster than the plant, and the difference looks like a
-        rise). Tried and not kept: repeating the test at every tick up to
-        ``bolus_release_window_min``, which confirms slowly absorbed meals (adolescent#001's blood
-        glucose rises 1 mg/dl in the 30 min after a 75 g meal) but also more meals not eaten, by
-        the CGM's noise: the population's < 54 criterion held for 23 of 30 patients with it, 27
-        without (per-patient model)."""
+        The rise is tested once. Split bolus alone: ``bolus_confirm_min`` after the announcement,
+        the reading minus the reading at the announcement. With the glucose gate: the reading
+        minus the controller's prediction of glucose without the meal (``without_meal_mg_dl``)
+        when the controller gives one (else the reading at the announcement; a meal announced
+        during a sensor gap counts from the first reading after it), at the first tick from
+        ``bolus_confirm_min`` on at which the meal's own predicted effect
+        (``meal_effect_mg_dl``, the difference between the controller's predictions with and
+        without it) has reached twice the threshold, or at ``bolus_release_window_min`` if it never
+        does: before that the two predictions are too close for the CGM, whose noise has an SD of
+        about 12 mg/dl, to tell them apart. Why the prediction: it carries the glucose trend and
+        the bolus already given (a phantom meal announced while glucose rebounded from a suspension
+        passed the plain rise test: child#001, +35 mg/dl in 30 min without food), and until the test
+        the unconfirmed meal's budget (:meth:`rate_cap`) bounds the controller's insulin, which
+        keeps the prediction honest (an MPC dosing hard for a meal not eaten makes the prediction
+        fall faster than the plant, and the difference looks like a rise). Why wait for the
+        effect: some patients absorb slowly (adolescent#001's blood glucose rises 1 mg/dl in the
+        30 min after a 75 g meal), and a test at 30 min took their eaten meals as not eaten.
+        Tried and not kept: repeating the test at every tick up to the window's end, which also
+        confirms meals not eaten by the CGM's noise (the population's < 54 criterion held for 23
+        of 30 patients with it, 27 without; per-patient model)."""
         units, reason, not_eaten, at_out = 0.0, "", 0.0, time_min
         confirm = round(self.cfg.bolus_confirm_min / self.ts) * round(self.ts)
         gated = self.cfg.bolus_fasting_floor_mg_dl > 0
@@ -143,6 +152,10 @@ class BolusGuard:
                 if gated:
                     if not math.isfinite(d.before):
                         d.before = cgm_mg_dl
+                    early = time_min < d.at + self.cfg.bolus_release_window_min
+                    if early and meal_effect_mg_dl < 2.0 * self.cfg.bolus_confirm_rise_mg_dl:
+                        keep.append(d)  # the two predictions are not yet apart: wait
+                        continue
                     ref = without_meal_mg_dl if math.isfinite(without_meal_mg_dl) else d.before
                 else:
                     ref = d.before

@@ -25,9 +25,9 @@
 * glucose gate (``bolus_fasting_floor_mg_dl`` > 0): the units given for a meal never exceed what
   the glucose the meal accounts for can absorb without food, ``(G_meal - floor) / drop per unit``;
   before the confirmation and, after it, as the meal raises glucose; until the CGM confirms the
-  meal (against the controller's prediction without it, 30 min after the announcement), the controller's
-  insulin above basal counts into the same budget (details in :class:`BolusGuard`; the
-  campaign's floor is the suspend threshold, 70 mg/dl).
+  meal (against the controller's prediction without it, once the predictions with and without
+  it are 30 mg/dl apart), the controller's insulin above basal counts into the same budget
+  (details in :class:`BolusGuard`; the campaign's floor is the suspend threshold, 70 mg/dl).
 
 Why: a meal announced but not eaten, or announced too large, otherwise delivers a meal bolus into a
 patient without the food, which no basal suspension can undo (measured on adult#001 with 7 such
@@ -126,11 +126,16 @@ class SafetyLayer:
         """Units to deliver now of a meal bolus of ``units`` announced with ``grams``."""
         return self.bolus.announce(time_min, units, self._screened.value, grams)
 
-    def bolus_due(self, time_min: int, without_meal_mg_dl: float = math.nan) -> BolusRelease:
+    def bolus_due(
+        self, time_min: int, without_meal_mg_dl: float = math.nan, meal_effect_mg_dl: float = math.nan
+    ) -> BolusRelease:
         """Deferred meal-bolus units due at ``time_min`` (see :meth:`BolusGuard.due`);
         ``without_meal_mg_dl`` the controller's prediction of glucose now had the last announced
-        meal not been eaten (NaN if it has none)."""
-        units, reason, grams, at = self.bolus.due(time_min, self._screened.value, without_meal_mg_dl)
+        meal not been eaten, ``meal_effect_mg_dl`` that meal's predicted effect now (NaN if it has
+        none)."""
+        units, reason, grams, at = self.bolus.due(
+            time_min, self._screened.value, without_meal_mg_dl, meal_effect_mg_dl
+        )
         return BolusRelease(units, reason, grams, at)
 
     def extra_bolus(self, units: float) -> float:

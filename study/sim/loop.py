@@ -236,7 +236,7 @@ class ClosedLoop:
         )
         self.recorder = TraceRecorder()
         self.plant_s = 0.0
-        self.without_meal = math.nan
+        self.without_meal = self.meal_effect = math.nan
 
     def tick(self, t: int, delivered: float) -> tuple[float, float]:
         """One control tick at minute ``t``: the rate to hold (U/min) and the bolus to give now (U)."""
@@ -246,7 +246,7 @@ class ClosedLoop:
         screened = safety.screen(float(t), reading)
         grams = sched.announced.get(t, 0.0)
         bolus = safety.meal_bolus(t, grams / self.params.CR, grams) if grams > 0 else 0.0
-        release = safety.bolus_due(t, self.without_meal)
+        release = safety.bolus_due(t, self.without_meal, self.meal_effect)
         bolus += release.units
         cmd: Command = self.controller.step(Tick(
             float(t), screened.value, screened.verdict, grams, bolus, delivered, release.not_eaten_g,
@@ -254,6 +254,7 @@ class ClosedLoop:
         ))  # fmt: skip
         rate, reason = safety.command(cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl)
         self.without_meal = cmd.glucose_without_meal_next_mg_dl
+        self.meal_effect = cmd.meal_effect_next_mg_dl
         bolus += safety.extra_bolus(cmd.bolus_u)
         fault = sched.faults.solver.get(t) or self.cgm_faults.kind(t)
         self.recorder.tick(t, self.plant.bg, reading, grams, sched.unannounced.get(t, 0.0),
