@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -180,9 +182,10 @@ def test_nonlinear_filter_predicts_with_the_variants_step(tmp_path) -> None:
     x0 = np.zeros(NX)
     x0[0], x0[3], x0[INSULIN_STATE] = -60.0, -50.0, 3.0
     f.add_impulse(x0)
+    f.state = dataclasses.replace(f.state, x=np.r_[f.state.x[:NX], 0.3])  # a disturbance of 0.3 mg/dl/min
     f.predict(12.0)
     assert m.nonlinear is not None
-    expected = step(m.nonlinear, x0[None, :], 12.0)[0]
+    expected = step(m.nonlinear, x0[None, :], 12.0)[0] + 0.3 * m.bk
     np.testing.assert_allclose(f.x, expected, rtol=0, atol=1e-6)
     linear = m.a @ x0 + m.b * 12.0
     assert np.max(np.abs(expected - linear)) > 1e-3  # the term acts away from basal
@@ -198,4 +201,8 @@ def test_missing_nonlinear_variant_is_refused(tmp_path) -> None:
     record.pop("nonlinear", None)
     (tmp_path / "adult#001.json").write_text(json.dumps(record))
     with pytest.raises(InputError, match="no nonlinear variant"):
+        controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=str(tmp_path))
+    record["nonlinear"] = {"a": record["a"]}  # no gamma, no fit settings
+    (tmp_path / "adult#001.json").write_text(json.dumps(record))
+    with pytest.raises(InputError, match="malformed"):
         controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=str(tmp_path))

@@ -99,9 +99,10 @@ def test_gated_bolus_gives_what_glucose_can_absorb_and_the_rest_as_it_rises() ->
     assert g.due(230, 130.0)[0] == pytest.approx(0.3)
     assert g.due(320, 130.0)[1] == "bolus_withheld_cap"
     # no reading at the announcement: nothing before the confirmation; without a prediction from
-    # the controller there is no evidence of a rise (counted from the first reading after it)
+    # the controller there is no evidence either way (withheld, the meal not taken as not eaten)
     assert g.announce(400, 3.0, math.nan) == 0.0
-    assert g.due(430, 150.0)[:2] == (0.0, "bolus_withheld_no_rise")
+    assert g.due(405, 150.0)[:2] == (0.0, "")  # the first reading after the gap: the baseline
+    assert g.due(430, 190.0) == (0.0, "bolus_withheld_no_cgm", 0.0, 430)
     # with the controller's no-meal prediction the same meal can be confirmed
     assert g.announce(500, 3.0, math.nan) == 0.0
     assert g.due(530, 150.0, without_meal_mg_dl=120.0)[0] == pytest.approx(0.6)  # (150 - 90) / 100
@@ -151,6 +152,8 @@ def test_unconfirmed_meal_budget_bounds_the_controllers_insulin_above_basal() ->
     assert layer.command(0.09, 150.0) == (pytest.approx(basal + 0.04), "meal_unconfirmed")
     assert layer.command(0.09, 150.0) == (pytest.approx(basal), "meal_unconfirmed")  # spent
     assert layer.command(0.005, 150.0) == (pytest.approx(0.005), "")  # below basal: passes
+    with pytest.raises(ValueError, match="basal_u_per_min"):
+        SafetyLayer(GATED, U_MAX, 5.0, drop_per_unit_mg_dl=100.0)
     # with the gate off the same requests pass
     layer = SafetyLayer(SafetyConfig(), U_MAX, 5.0, basal_u_per_min=basal)
     layer.screen(0.0, 150.0)

@@ -12,7 +12,7 @@ import math
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -77,14 +77,28 @@ def controller_model(
             vg_dl_per_kg,
             bw_kg,
         )
+    return _with_nonlinear_variant(data, patient, path, ts_min, vg_dl_per_kg, bw_kg)
+
+
+def _with_nonlinear_variant(
+    data: dict[str, Any], patient: str, path: Path, ts_min: float, vg_dl_per_kg: float, bw_kg: float
+) -> DiscreteLunze:
+    """The stored nonlinear variant of ``data``: its linear part discretised, the variant attached."""
     nl = data.get("nonlinear")
     if not isinstance(nl, dict):
         raise InputError("model", f"no nonlinear variant stored for {patient!r} at {path} (make models)")
-    a, b = np.array(nl["a"], dtype=float), np.array(nl["b"], dtype=float)
-    fit = nl["fit"]["config"]
-    linear = discretise_matrices(a, b, ts_min, float(nl["meal_scale"]), vg_dl_per_kg, bw_kg)
-    model = discretise_nonlinear(
-        a, b, float(nl["gamma"]), float(data["gb_mg_dl"]), float(nl["rho"]), ts_min,
-        int(fit["state"]), int(fit["substeps"]), bool(fit["saturate"]),
-    )  # fmt: skip
+    try:
+        a, b = np.array(nl["a"], dtype=float), np.array(nl["b"], dtype=float)
+        fit = nl["fit"]["config"]
+        linear = discretise_matrices(a, b, ts_min, float(nl["meal_scale"]), vg_dl_per_kg, bw_kg)
+        model = discretise_nonlinear(
+            a, b, float(nl["gamma"]), float(data["gb_mg_dl"]), float(nl["rho"]), ts_min,
+            int(fit["state"]), int(fit["substeps"]), bool(fit["saturate"]),
+        )  # fmt: skip
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(
+            "model", f"the nonlinear variant stored for {patient!r} is malformed ({exc})"
+        ) from exc
+    if nl.get("stable") is False:
+        raise InputError("model", f"the nonlinear variant stored for {patient!r} is unstable")
     return replace(linear, nonlinear=model)

@@ -33,6 +33,7 @@ from study.control.estimator import DisturbanceEstimator, FilterConfig
 from study.control.gp import GPHyperparameters, IncrementalGP
 from study.control.interface import Command, Tick
 from study.control.lunze import GUT_IN, GUT_OUT, NX, Array, DiscreteLunze
+from study.control.lunze_nonlinear import step as nonlinear_step
 from study.control.training import (
     KEPT,
     SENSOR,
@@ -198,15 +199,19 @@ class MPCController:
         """The open-loop prediction of the states had the last announced meal not been eaten: from
         the filter's estimate just before that meal's impulse, stepped with the insulin delivered
         and the boluses given and the disturbance held, never corrected by a reading (a correction
-        would pull it towards the CGM, which is what it is compared with). Kept for
+        would pull it towards the CGM, which is what it is compared with). Stepped with the
+        filter's own model (the nonlinear variant where the filter uses it), glucose floored at 0
+        mg/dl: left open loop for up to 2 h a linear child's model predicted -113 mg/dl after a
+        2 U bolus (child#001), and any reading would then look like a meal. Kept for
         ``SHADOW_MIN`` after the announcement, longer than any confirmation the bolus guard waits
-        for."""
+        for. The meal's own effect (the difference between the predictions with and without it)
+        is the linear model's."""
         m = self.model
         if self._shadow is not None:
             if tick.time_min - self._shadow_from > SHADOW_MIN or tick.not_eaten_g > 0:
                 self._shadow = None
             else:
-                self._shadow = m.a @ self._shadow + m.b * u_delivered + m.bk * self._shadow_d
+                self._shadow = self._shadow_step(self._shadow, u_delivered)
                 self._meal_effect = m.a @ self._meal_effect
         if tick.announced_g > 0:
             self._shadow = self.estimator.x.copy()
@@ -217,6 +222,17 @@ class MPCController:
         if self._shadow is not None and tick.bolus_u > 0:
             self._shadow = self._shadow + m.bolus_impulse * tick.bolus_u
 
+    def _shadow_step(self, x: Array, u: float) -> Array:
+        """One tick of the no-meal prediction from ``x`` with ``u`` (mU/min above basal) held."""
+        m = self.model
+        nxt: Array
+        if m.nonlinear is not None:
+            nxt = nonlinear_step(m.nonlinear, x[None, :], u)[0] + m.bk * self._shadow_d
+        else:
+            nxt = m.a @ x + m.b * u + m.bk * self._shadow_d
+        nxt[0] = max(nxt[0], -self.basal_glucose)
+        return nxt
+
     def _meal_effect_next(self) -> float:
         """The last announced meal's own glucose effect (mg/dl) one tick ahead, as the model
         predicts it (NaN without a shadow)."""
@@ -226,8 +242,7 @@ class MPCController:
         """The shadow's glucose (mg/dl) one tick ahead with ``u`` held (NaN without a shadow)."""
         if self._shadow is None:
             return math.nan
-        m = self.model
-        return float(m.a[0] @ self._shadow + m.b[0] * u + m.bk[0] * self._shadow_d + self.basal_glucose)
+        return float(self._shadow_step(self._shadow, u)[0] + self.basal_glucose)
 
     def _time_update(self, tick: Tick) -> None:
         """Steps 1-3 of the module docstring."""

@@ -21,6 +21,7 @@ class _Deferred:
     at: int
     given: float
     confirmed: bool = False
+    late: bool = False  # ``before`` is the first reading after a gap at the announcement
 
 
 class BolusGuard:
@@ -54,6 +55,26 @@ class BolusGuard:
     gives more in the 30 min before the confirmation than the bolus itself (child#001, identified
     model, a 90 g meal not eaten: 0.7 U of bolus and about 2.2 U above basal from the MPC, glucose
     17 mg/dl); the budget counts both, since the patient cannot tell them apart.
+
+    How a meal is judged eaten (:meth:`_verdict`). The rise is tested once. Split bolus alone:
+    ``bolus_confirm_min`` after the announcement, the reading minus the reading at the announcement.
+    With the glucose gate: the reading minus the controller's prediction of glucose without the meal
+    (``without_meal_mg_dl``) when the controller gives one (else the reading at the announcement;
+    for a meal announced during a sensor gap, the first reading after it bounds the bolus, but a
+    rise needs the prediction), at the first tick from ``bolus_confirm_min`` on at which the meal's
+    own predicted effect (``meal_effect_mg_dl``, the difference between the controller's predictions
+    with and without it) has reached twice the threshold, or at ``bolus_release_window_min`` if it
+    never does: before that the two predictions are too close for the CGM, whose noise has an SD of
+    about 12 mg/dl, to tell them apart. Why the prediction: it carries the glucose trend and the
+    bolus already given (a phantom meal announced while glucose rebounded from a suspension passed
+    the plain rise test: child#001, +35 mg/dl in 30 min without food), and until the test the
+    unconfirmed meal's budget (:meth:`rate_cap`) bounds the controller's insulin, which keeps the
+    prediction honest (an MPC dosing hard for a meal not eaten makes the prediction fall faster than
+    the plant, and the difference looks like a rise). Why wait for the effect: some patients absorb
+    slowly (adolescent#001's blood glucose rises 1 mg/dl in the 30 min after a 75 g meal), and a
+    test at 30 min took their eaten meals as not eaten. Tried and not kept: repeating the test at
+    every tick up to the window's end, which also confirms meals not eaten by the CGM's noise (the
+    population's < 54 criterion held for 23 of 30 patients with it, 27 without; per-patient model).
     """
 
     def __init__(
@@ -120,50 +141,30 @@ class BolusGuard:
         withheld for want of a rise the grams and announcement minute of the meal taken as not
         eaten.
 
-        The rise is tested once. Split bolus alone: ``bolus_confirm_min`` after the announcement,
-        the reading minus the reading at the announcement. With the glucose gate: the reading
-        minus the controller's prediction of glucose without the meal (``without_meal_mg_dl``)
-        when the controller gives one (else the reading at the announcement; a meal announced
-        during a sensor gap counts from the first reading after it), at the first tick from
-        ``bolus_confirm_min`` on at which the meal's own predicted effect
-        (``meal_effect_mg_dl``, the difference between the controller's predictions with and
-        without it) has reached twice the threshold, or at ``bolus_release_window_min`` if it never
-        does: before that the two predictions are too close for the CGM, whose noise has an SD of
-        about 12 mg/dl, to tell them apart. Why the prediction: it carries the glucose trend and
-        the bolus already given (a phantom meal announced while glucose rebounded from a suspension
-        passed the plain rise test: child#001, +35 mg/dl in 30 min without food), and until the test
-        the unconfirmed meal's budget (:meth:`rate_cap`) bounds the controller's insulin, which
-        keeps the prediction honest (an MPC dosing hard for a meal not eaten makes the prediction
-        fall faster than the plant, and the difference looks like a rise). Why wait for the
-        effect: some patients absorb slowly (adolescent#001's blood glucose rises 1 mg/dl in the
-        30 min after a 75 g meal), and a test at 30 min took their eaten meals as not eaten.
-        Tried and not kept: repeating the test at every tick up to the window's end, which also
-        confirms meals not eaten by the CGM's noise (the population's < 54 criterion held for 23
-        of 30 patients with it, 27 without; per-patient model)."""
+        How a meal is judged eaten: :meth:`_verdict`."""
         units, reason, not_eaten, at_out = 0.0, "", 0.0, time_min
         confirm = round(self.cfg.bolus_confirm_min / self.ts) * round(self.ts)
         gated = self.cfg.bolus_fasting_floor_mg_dl > 0
+        # the controller's prediction is of its last announced meal: it judges a meal only while
+        # that meal is the one unconfirmed
+        if sum(not d.confirmed for d in self._pending) > 1:
+            without_meal_mg_dl = meal_effect_mg_dl = math.nan
         keep: list[_Deferred] = []
         for d in self._pending:
+            if gated and not math.isfinite(d.before) and math.isfinite(cgm_mg_dl):
+                d.before, d.late = cgm_mg_dl, True
             if time_min < d.at + confirm:
                 keep.append(d)
                 continue
             if not d.confirmed:
-                if gated:
-                    if not math.isfinite(d.before):
-                        d.before = cgm_mg_dl
-                    early = time_min < d.at + self.cfg.bolus_release_window_min
-                    if early and meal_effect_mg_dl < 2.0 * self.cfg.bolus_confirm_rise_mg_dl:
-                        keep.append(d)  # the two predictions are not yet apart: wait
-                        continue
-                    ref = without_meal_mg_dl if math.isfinite(without_meal_mg_dl) else d.before
-                else:
-                    ref = d.before
-                if not (cgm_mg_dl - ref >= self.cfg.bolus_confirm_rise_mg_dl):  # NaN: no evidence
-                    if not (math.isfinite(ref) and math.isfinite(cgm_mg_dl)):
-                        reason = "bolus_withheld_no_cgm"
-                        continue
-                    reason, not_eaten, at_out = "bolus_withheld_no_rise", d.grams, d.at
+                verdict = self._verdict(d, time_min, cgm_mg_dl, without_meal_mg_dl, meal_effect_mg_dl)
+                if verdict == "wait":
+                    keep.append(d)
+                    continue
+                if verdict:
+                    reason = verdict
+                    if verdict == "bolus_withheld_no_rise":
+                        not_eaten, at_out = d.grams, d.at
                     continue
                 d.confirmed = True
             release = min(d.rest, self._room(cgm_mg_dl, d.before, d.given))
@@ -178,3 +179,32 @@ class BolusGuard:
             keep.append(d)
         self._pending = keep
         return units, reason, not_eaten, at_out
+
+    def _verdict(
+        self,
+        d: _Deferred,
+        time_min: int,
+        cgm_mg_dl: float,
+        without_meal_mg_dl: float,
+        meal_effect_mg_dl: float,
+    ) -> str:
+        """``""`` if the unconfirmed meal ``d`` is confirmed now, ``"wait"`` if it is not judged yet,
+        else the reason its rest is withheld (``bolus_withheld_no_rise``: taken as not eaten;
+        ``bolus_withheld_no_cgm``: no evidence either way).
+
+        Why so: the class docstring (how a meal is judged eaten)."""
+        thr = self.cfg.bolus_confirm_rise_mg_dl
+        if self.cfg.bolus_fasting_floor_mg_dl > 0:
+            early = time_min < d.at + self.cfg.bolus_release_window_min
+            if early and meal_effect_mg_dl < 2.0 * thr:
+                return "wait"  # the two predictions are not yet apart
+            # without a prediction a late first reading is no baseline for a rise
+            fallback = math.nan if d.late else d.before
+            ref = without_meal_mg_dl if math.isfinite(without_meal_mg_dl) else fallback
+        else:
+            ref = d.before
+        if cgm_mg_dl - ref >= thr:
+            return ""
+        if not (math.isfinite(ref) and math.isfinite(cgm_mg_dl)):
+            return "bolus_withheld_no_cgm"
+        return "bolus_withheld_no_rise"

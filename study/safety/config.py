@@ -38,6 +38,10 @@ class SafetyConfig:
         check_range("safety.suspend_below_mg_dl", self.suspend_below_mg_dl, 0.0, 200.0)
         check_range("safety.bolus_confirm_rise_mg_dl", self.bolus_confirm_rise_mg_dl, 0.0, 200.0)
         check_range("safety.bolus_upfront_fraction", self.bolus_upfront_fraction, 0.01, 1.0)
+        # the controller keeps its no-meal prediction for 180 min after an announcement
+        check_range(
+            "safety.bolus_release_window_min", self.bolus_release_window_min, self.bolus_confirm_min, 180.0
+        )
         floor = self.bolus_fasting_floor_mg_dl
         if floor != 0.0:
             check_range("safety.bolus_fasting_floor_mg_dl", floor, 40.0, 300.0)

@@ -109,6 +109,10 @@ class SafetyLayer:
         fasting_mg_dl: float = math.inf,
         basal_u_per_min: float = 0.0,
     ) -> None:
+        if cfg.enabled and cfg.bolus_fasting_floor_mg_dl > 0 and not basal_u_per_min > 0:
+            raise ValueError(
+                "basal_u_per_min must be > 0 with the bolus gate on (its budget is insulin above basal)"
+            )
         self.cfg = cfg
         self.basal = basal_u_per_min
         self.sensor = SensorGuard(cfg)
