@@ -137,11 +137,12 @@ def _nonlinear_block(
         }
         residuals[name] = residual_table(exp, y_nl)
     block = {
-        "structure": "lunze-eq9 + row-4 insulin uptake x Michaelis-Menten factor of a glucose state",
+        "structure": "lunze-eq9 + row-4 insulin uptake x a factor of a glucose state"
+        + (" (Michaelis-Menten)" if cfg.saturating else " (linear in glucose)"),
         "glucose_state": "x1" if cfg.state == 0 else "x4",
         "gamma": nl.gamma,
         "rho": nl.rho,
-        "g_ref_mg_dl": p.Gb / nl.gamma,
+        "g_ref_mg_dl": p.Gb / nl.gamma if nl.gamma > 0 else None,  # gamma 0: no term
         "what_linear": "a, b, meal_scale here: the nonlinear model's linear part = its Jacobian at basal",
         "a": _matrix(m.a),
         "b": _matrix(m.b),
