@@ -1,8 +1,9 @@
 """Fault robustness across the population: every patient's GP-MPC run with the fault campaign's
 faults against the same run without them.
 
-The sweep (experiments/faults_population.toml: safety layer, per-patient model, glucose-gated meal
-bolus) is run by `study sweep experiments/faults_population.toml --out results/faults_population`
+The sweep (experiments/faults_population.toml: the campaign's controller, identified model, safety
+layer, glucose-gated meal bolus) is run by
+`study sweep experiments/faults_population.toml --out results/faults_population`
 (`make faults-population` runs both). The report gives per patient the time < 54, < 70 and 70-180
 mg/dl faulted and fault-free, whether the criterion (time < 54 faulted at most 0.5 pp above
 fault-free) holds, and, read from every trace, how many pump commands were non-finite or outside

@@ -3,6 +3,7 @@ property test that no CGM sequence can make the controller command a non-finite 
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 from typing import Any
@@ -81,7 +82,7 @@ def test_bolus_guard_splits_and_withholds() -> None:
     assert BolusGuard(SafetyConfig(enabled=False), 5.0).announce(0, 5.0, 100.0) == 5.0
 
 
-GATED = SafetyConfig(bolus_fasting_floor_mg_dl=90.0)
+GATED = SafetyConfig(bolus_fasting_floor_mg_dl=90.0, iob_limit=False)
 
 
 def test_gated_bolus_gives_what_glucose_can_absorb_and_the_rest_as_it_rises() -> None:
@@ -155,7 +156,7 @@ def test_unconfirmed_meal_budget_bounds_the_controllers_insulin_above_basal() ->
     with pytest.raises(ValueError, match="basal_u_per_min"):
         SafetyLayer(GATED, U_MAX, 5.0, drop_per_unit_mg_dl=100.0)
     # with the gate off the same requests pass
-    layer = SafetyLayer(SafetyConfig(), U_MAX, 5.0, basal_u_per_min=basal)
+    layer = SafetyLayer(SafetyConfig(iob_limit=False), U_MAX, 5.0, basal_u_per_min=basal)
     layer.screen(0.0, 150.0)
     layer.meal_bolus(0, 3.0, 75.0)
     assert layer.command(0.05, 150.0) == (pytest.approx(0.05), "")
@@ -231,7 +232,8 @@ def _through_the_layer(ctl: MPCController, layer: SafetyLayer, k: int, value: fl
 @given(seq=st.lists(readings, min_size=1, max_size=40), safety=st.booleans())
 def test_no_cgm_sequence_gives_an_unsafe_command(seq: list[float], safety: bool) -> None:
     ctl = _controller()
-    layer = SafetyLayer(SafetyConfig(enabled=safety), U_MAX, 5.0)
+    layer = SafetyLayer(SafetyConfig(enabled=safety), U_MAX, 5.0, drop_per_unit_mg_dl=50.0,
+                        fasting_mg_dl=140.0, basal_u_per_min=0.01, carb_ratio_g_per_u=10.0)  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for k, value in enumerate(seq):
@@ -315,3 +317,102 @@ def test_gate_keeps_a_child_out_of_hypoglycaemia_when_meals_are_not_eaten() -> N
 
     assert lt54(SafetyConfig(), "meal_phantom=4") > 1.0
     assert lt54(GATED, "meal_phantom=4") <= lt54(GATED, "none") + 0.5
+
+
+def test_insulin_on_board_is_what_the_activity_curve_has_still_to_deliver() -> None:
+    """The closed form equals one minus the integral of the exponential activity curve
+    ``S / tau^2 t (1 - t / td) exp(-t / tau)`` (computed by quadrature), from 1 at 0 to 0 at td."""
+    from scipy.integrate import quad
+
+    from study.safety.iob_guard import iob_fraction
+
+    tp, td = 75.0, 300.0
+    tau = tp * (1 - tp / td) / (1 - 2 * tp / td)
+    a = 2 * tau / td
+    s = 1 / (1 - a + (1 + a) * math.exp(-td / tau))
+
+    def activity(t: float) -> float:
+        return s / tau**2 * t * (1 - t / td) * math.exp(-t / tau)
+
+    assert iob_fraction(0.0, tp, td) == 1.0 and iob_fraction(td, tp, td) == 0.0
+    for t in (5.0, 30.0, 75.0, 150.0, 240.0, 299.0):
+        assert iob_fraction(t, tp, td) == pytest.approx(1.0 - quad(activity, 0.0, t)[0], abs=1e-9)
+    fractions = [iob_fraction(float(t), tp, td) for t in range(0, 301, 5)]
+    assert all(b <= a for a, b in itertools.pairwise(fractions))
+
+
+IOB = SafetyConfig(iob_limit=True)
+
+
+def test_iob_limit_holds_insulin_the_glucose_seen_does_not_call_for() -> None:
+    """Room = (G - target) / drop + COB / CR - IOB: a correction bolus at target leaves none, a
+    high reading or an announced meal gives room, a meal taken as not eaten takes its room away,
+    and a request below basal always passes."""
+    basal = 0.01
+    layer = SafetyLayer(IOB, U_MAX, 5.0, drop_per_unit_mg_dl=100.0, fasting_mg_dl=140.0,
+                        basal_u_per_min=basal, carb_ratio_g_per_u=25.0)  # fmt: skip
+    layer.screen(0.0, 140.0)
+    layer.extra_bolus(1.0)
+    assert layer.command(0.05, 140.0) == (pytest.approx(basal), "iob_limit")
+    assert layer.command(0.005, 140.0) == (pytest.approx(0.005), "")
+    high = SafetyLayer(IOB, U_MAX, 5.0, drop_per_unit_mg_dl=100.0, fasting_mg_dl=140.0,
+                       basal_u_per_min=basal, carb_ratio_g_per_u=25.0)  # fmt: skip
+    high.screen(0.0, 400.0)  # (400 - 140) / 100 = 2.6 U against 1 U on board
+    high.extra_bolus(1.0)
+    assert high.command(0.05, 400.0) == (pytest.approx(0.05), "")
+    meal = SafetyLayer(IOB, U_MAX, 5.0, drop_per_unit_mg_dl=100.0, fasting_mg_dl=140.0,
+                       basal_u_per_min=basal, carb_ratio_g_per_u=25.0)  # fmt: skip
+    meal.screen(0.0, 140.0)
+    assert meal.meal_bolus(0, 2.8, 75.0) == 2.8  # the meal bolus itself is the therapy's
+    # 75 g / 25 = 3 U of carbohydrate cover against 2.8 U on board: 0.2 U, 0.04 U/min over 5 min
+    assert meal.command(0.09, 140.0) == (pytest.approx(basal + 0.04), "iob_limit")
+    guard = meal.iob
+    assert guard is not None
+    guard.not_eaten(0.0, 75.0)
+    assert guard.rate_cap(5.0, 140.0) == pytest.approx(basal)
+    with pytest.raises(ValueError, match="iob_limit"):
+        SafetyLayer(IOB, U_MAX, 5.0, basal_u_per_min=basal)
+    off = SafetyLayer(SafetyConfig(iob_limit=False), U_MAX, 5.0, basal_u_per_min=basal)
+    off.screen(0.0, 140.0)
+    off.extra_bolus(1.0)
+    assert off.command(0.05, 140.0) == (pytest.approx(0.05), "")
+
+
+def test_no_insulin_above_basal_without_an_accepted_reading() -> None:
+    """A plan made on readings that are now missing or rejected adds nothing above basal (as AID
+    systems drop a high temporary basal when the CGM data go stale); less than basal passes."""
+    basal = 0.01
+    layer = SafetyLayer(SafetyConfig(iob_limit=False), U_MAX, 5.0, basal_u_per_min=basal)
+    layer.screen(0.0, math.nan)
+    assert layer.command(0.05, 150.0) == (pytest.approx(basal), "no_cgm_basal")
+    assert layer.command(0.004, 150.0) == (pytest.approx(0.004), "")
+    layer.screen(5.0, 150.0)
+    assert layer.command(0.05, 150.0) == (pytest.approx(0.05), "")
+    off = SafetyLayer(SafetyConfig(enabled=False), U_MAX, 5.0, basal_u_per_min=basal)
+    off.screen(0.0, math.nan)
+    assert off.command(0.05, 150.0) == (pytest.approx(0.05), "")
+
+
+def test_uncertain_meal_lets_the_filter_find_a_meal_not_eaten() -> None:
+    """The filter told of a 60 g meal that never comes, readings at basal for 2 h: with the meal's
+    variance (``meal_cv``) the gut states shrink towards the truth and the glucose estimate stays
+    near the readings; without it (the paper's filter) the meal stays in the gut."""
+    from study.control.estimator import DisturbanceEstimator, FilterConfig
+
+    model = discretise()
+    results = {}
+    for cv in (0.0, 0.3):
+        f = DisturbanceEstimator(model, 140.0, FilterConfig(meal_cv=cv))
+        dx = np.zeros(12)
+        dx[11] = model.meal_scale * 60.0
+        var = np.zeros(12)
+        var[11] = (cv * dx[11]) ** 2
+        p_before = f.state.P[11, 11]
+        f.add_impulse(dx, var if cv else None)
+        assert f.state.P[11, 11] == pytest.approx(p_before + var[11])
+        for _ in range(24):
+            f.predict(0.0)
+            f.update(140.0)
+        results[cv] = (f.x[10] + f.x[11], abs(f.x[0]))
+    assert results[0.3][0] < 0.7 * results[0.0][0]  # measured: 230 against 390 (gut states, mg/dl)
+    assert results[0.3][1] < results[0.0][1]

@@ -48,7 +48,13 @@ def test_fault_population_file_pairs_every_patient_with_and_without_faults() -> 
     safety = {c.safety for c in spec.configs}
     assert len(safety) == 1
     (s,) = safety
-    assert s.enabled and s.bolus_fasting_floor_mg_dl == 70.0 and s.bolus_upfront_fraction == 1.0
+    assert (
+        s.enabled and s.bolus_fasting_floor_mg_dl == 70.0 and s.bolus_upfront_fraction == 1.0 and s.iob_limit
+    )
+    from study.experiments.campaign import MEAL_CV
+
+    assert {c.controller_settings.filter.meal_cv for c in spec.configs} == {MEAL_CV}
+    assert {c.controller_settings.model for c in spec.configs} == {"identified"}
 
 
 def test_groups_expand() -> None:

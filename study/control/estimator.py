@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from study.common.errors import check_positive
+from study.common.errors import check_positive, check_range
 from study.control.lunze import NX, Array, DiscreteLunze
 from study.control.lunze_nonlinear import step as nonlinear_step
 from study.control.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
@@ -43,6 +43,17 @@ class FilterConfig:
     ``q_state`` variance per step on each of the 12 model states, ``q_disturbance`` on ``d``
     ((mg/dl/min)^2 per step), ``r_mg_dl`` measurement SD (mg/dl), ``p0_glucose`` initial SD of
     ``x_1`` (mg/dl), ``p0_disturbance`` initial SD of ``d``.
+
+    ``meal_cv``: the relative error of an announced meal's size (SD over the announced grams,
+    dimensionless). At an announcement the gut state ``x12`` jumps by ``meal_scale * grams`` and its
+    variance grows by ``(meal_cv * meal_scale * grams)^2``, so the readings that follow can correct
+    the meal the filter believes in. 0 (the default) is the paper's filter, in which an announced
+    meal is a known input: a meal announced but not eaten then stays in the gut states, the filter
+    explains the missing rise by the disturbance ``d`` alone, and its glucose estimate runs far
+    above the readings (child#001, identified model, a 90 g meal not eaten: estimate 348 mg/dl
+    against a reading of 147, and the MPC doses for it). 0.3 is the value the fault campaign
+    uses: carbohydrate counts of adults with type 1 diabetes err by about 20-30 % of the meal in
+    published studies.
     """
 
     q_state: float = 1e-6
@@ -51,11 +62,13 @@ class FilterConfig:
     p0_glucose: float = 10.0
     p0_state: float = 1e-2
     p0_disturbance: float = 0.1
+    meal_cv: float = 0.0
 
     def __post_init__(self) -> None:
         check_positive(
             self, "filter", "q_state", "q_disturbance", "r_mg_dl", "p0_glucose", "p0_state", "p0_disturbance"
         )
+        check_range("filter.meal_cv", self.meal_cv, 0.0, 2.0)
 
 
 class DisturbanceEstimator:
@@ -127,11 +140,17 @@ class DisturbanceEstimator:
         if self._valid(new):
             self.state = new
 
-    def add_impulse(self, dx: Array) -> None:
-        """Known jump of the model states at this tick (announced meal, bolus)."""
+    def add_impulse(self, dx: Array, variance: Array | None = None) -> None:
+        """Jump of the model states at this tick (announced meal, bolus), with ``variance`` (per
+        state, the squared units of the state) added to the covariance's diagonal when the jump
+        is uncertain."""
         x = self.state.x.copy()
         x[:NX] += dx
-        self.state = GaussianState(x, self.state.P)
+        p = self.state.P
+        if variance is not None:
+            p = p.copy()
+            p[np.arange(NX), np.arange(NX)] += variance
+        self.state = GaussianState(x, p)
 
     def update(self, cgm_mg_dl: float) -> float:
         """Measurement update with a CGM reading (mg/dl); returns the innovation (mg/dl), or NaN if

@@ -255,14 +255,16 @@ class MPCController:
             self.meal_ra.advance()
         self._advance_shadow(tick, u_delivered)
         impulse = np.zeros(len(est.x))
+        variance = np.zeros(len(est.x))
         if tick.announced_g > 0:
             impulse[11] += self.model.meal_scale * tick.announced_g
+            variance[11] = (self.cfg.filter.meal_cv * impulse[11]) ** 2
             self.meal_ra.announce(tick.announced_g)
             self._last_meal_min = tick.time_min
         if tick.bolus_u > 0:
             impulse += self.model.bolus_impulse * tick.bolus_u
         if np.any(impulse):
-            est.add_impulse(impulse)
+            est.add_impulse(impulse, variance if variance.any() else None)
         if tick.sensor == "ok":
             est.update(tick.cgm_mg_dl)
             self._last_good_min = tick.time_min

@@ -1,11 +1,12 @@
 """Fault campaign: GP-MPC with the safety layer on three patients, 7 days each, with every
 fault kind injected, against the same runs without faults.
 
-The controller as it was set up for each patient when the gate was designed: the per-patient model
-(the printed one with ``B`` scaled to the patient's gain; child#001's gain is 5.9 times the printed
-model's), its fasting glucose as reference, and the glucose-gated meal bolus
-(``bolus_fasting_floor_mg_dl`` 70, :class:`study.safety.layer.BolusGuard`), which is what protects
-against meals announced but not eaten. A third run per patient, fault-free without the gate, shows
+The controller as shipped: each patient's identified model (``--model`` chooses another, e.g.
+``per-patient``, the printed one with ``B`` scaled to the patient's gain, on which the gate was first
+designed), its fasting glucose as reference, the safety layer with its insulin-on-board limit, the
+glucose-gated meal bolus (``bolus_fasting_floor_mg_dl`` 70, :class:`study.safety.layer.BolusGuard`)
+and a filter that doubts announced meals (``filter.meal_cv`` 0.3), which together protect against
+meals announced but not eaten. A third run per patient, fault-free without the gate, shows
 what the gate costs when every announcement is right.
 
 Writes (to ``OUT/REPORT.md``, and prints) a Markdown table: per patient the faults injected by
@@ -42,22 +43,24 @@ SPEC = FaultSpec.parse(
 U_MAX = 0.1
 
 
-#: the safety layer as shipped, plus the glucose-gated meal bolus with its floor at the suspend
-#: threshold, 70 mg/dl (Loop's rule for boluses, applied to the glucose the meal accounts for).
-#: Measured on seeds 1-2, three patients: time < 54 0.00 % faulted and fault-free at 70 and 90;
-#: < 70 faulted up to 2.3 % at 70, 0.45 % at 90; fault-free 70-180 adult#001 83.8 / 74.7 % and
-#: adolescent#001 99.4 / 91.7 % at 70 / 90. On all 30 patients the < 54 criterion held for 25 at
-#: 70 and 26 at 90, with mean fault-free 70-180 53.8 and 51.0 %: 70 is the better balance.
+#: the safety layer as shipped (its insulin-on-board limit included), plus the glucose-gated meal
+#: bolus with its floor at the suspend threshold, 70 mg/dl (Loop's rule for boluses, applied to the
+#: glucose the meal accounts for). The floor was chosen with the per-patient model (seeds 1-2, three
+#: patients: time < 54 0.00 % faulted and fault-free at 70 and 90; on all 30 patients the < 54
+#: criterion held for 25 at 70 and 26 at 90, with mean fault-free 70-180 53.8 and 51.0 %).
 SAFETY = SafetyConfig(bolus_fasting_floor_mg_dl=70.0)
+#: the filter's relative error of an announced meal's size (:class:`study.control.estimator.FilterConfig`):
+#: with meals announced but not eaten or announced too large the filter must be able to doubt them.
+MEAL_CV = 0.3
 
 
-def _config(patient: str, faulted: bool, gated: bool = True, model: str = "per-patient") -> ClosedLoopConfig:
+def _config(patient: str, faulted: bool, gated: bool = True, model: str = "identified") -> ClosedLoopConfig:
     # the patient's fasting glucose as reference, except adult#001 on the printed-based model, whose
     # set point is the paper's 122 mg/dl (it stands in for the paper's patient 1)
     base = ClosedLoopConfig(patient=patient, controller="gp-mpc", scenario="paper", seed=1)
     reference = 122.0 if patient == "adult#001" and model == "per-patient" else None
     settings = replace(base.controller_settings, reference_mg_dl=reference)
-    settings = apply_settings(settings, {"model": model})
+    settings = apply_settings(settings, {"model": model, "filter.meal_cv": MEAL_CV})
     base = replace(base, controller_settings=settings, safety=SAFETY if gated else SafetyConfig())
     return replace(base, faults=SPEC if faulted else FaultSpec())
 
@@ -136,9 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--model",
         choices=["per-patient", "identified", "identified-nonlinear", "paper"],
-        default="per-patient",
-        help="controller model (default per-patient: with the identified model the campaign does not "
-        "pass yet, child#001's meals announced but not eaten; see the README)",
+        default="identified",
+        help="controller model (default identified, the controller's default; per-patient is the "
+        "model the gate was first designed on)",
     )
     ap.add_argument(
         "--out",

@@ -44,3 +44,27 @@ def bolus_drop_per_unit(name: str) -> float:
         plant.step(0.0, p.basal_u_per_min + (1.0 if t == 0 else 0.0), 1.0)
         lowest = min(lowest, plant.bg)
     return p.Gb - lowest
+
+
+#: The rule of 1800 (mg/dl/U times U/day): the clinician's correction factor, 1800 / total daily insulin.
+RULE_OF_1800 = 1800.0
+
+
+def guard_drop_per_unit(name: str, rule: str = "measured-or-1800") -> float:
+    """Glucose drop per unit (mg/dl/U) the bolus gate and the insulin-on-board limit assume.
+
+    ``measured``: :func:`bolus_drop_per_unit`, the plant's from its basal state. ``measured-or-1800``
+    (the default): the larger of that and the rule of 1800 on the patient's total daily insulin
+    (``1800 / TDI``, the clinical rule for rapid-acting analogues). Why the larger: the plant's
+    drop per unit grows with glucose (its utilisation rises with tissue glucose), so the drop
+    measured at fasting glucose understates what a unit does when a meal or a correction is given
+    above it (adult#009: a 9.6 U bolus at 190 mg/dl fell 145 mg/dl, 15 mg/dl/U against 7.9 measured
+    at basal); the clinical rule is the larger for 28 of the 30 patients. Which way each rule moves
+    the fault campaign is measured in the README.
+    """
+    measured = bolus_drop_per_unit(name)
+    if rule == "measured":
+        return measured
+    if rule != "measured-or-1800":
+        raise ValueError(f"rule must be measured or measured-or-1800, not {rule!r}")
+    return max(measured, RULE_OF_1800 / load_patient(name).TDI)

@@ -6,6 +6,10 @@ from dataclasses import dataclass
 
 from study.common.errors import InputError, check_positive, check_range
 
+#: How the glucose drop per unit of the gate and the insulin-on-board limit is obtained
+#: (:func:`study.patient.gain.guard_drop_per_unit`).
+DROP_RULES = ("measured-or-1800", "measured")
+
 
 @dataclass(frozen=True)
 class SafetyConfig:
@@ -25,6 +29,11 @@ class SafetyConfig:
     bolus_confirm_rise_mg_dl: float = 15.0
     bolus_fasting_floor_mg_dl: float = 0.0
     bolus_release_window_min: float = 120.0
+    iob_limit: bool = True
+    drop_rule: str = "measured-or-1800"
+    insulin_peak_min: float = 75.0
+    insulin_duration_min: float = 300.0
+    carb_absorption_min: float = 180.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -37,6 +46,13 @@ class SafetyConfig:
         )  # fmt: skip
         check_range("safety.suspend_below_mg_dl", self.suspend_below_mg_dl, 0.0, 200.0)
         check_range("safety.bolus_confirm_rise_mg_dl", self.bolus_confirm_rise_mg_dl, 0.0, 200.0)
+        if self.drop_rule not in DROP_RULES:
+            raise InputError("safety.drop_rule", f"{self.drop_rule!r}: one of {', '.join(DROP_RULES)}")
+        if not isinstance(self.iob_limit, bool):
+            raise InputError("safety.iob_limit", f"{self.iob_limit!r}: true or false")
+        check_range("safety.insulin_duration_min", self.insulin_duration_min, 120.0, 600.0)
+        check_range("safety.insulin_peak_min", self.insulin_peak_min, 30.0, self.insulin_duration_min / 2.5)
+        check_range("safety.carb_absorption_min", self.carb_absorption_min, 30.0, 480.0)
         check_range("safety.bolus_upfront_fraction", self.bolus_upfront_fraction, 0.01, 1.0)
         # the controller keeps its no-meal prediction for 180 min after an announcement
         check_range(

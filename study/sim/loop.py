@@ -33,7 +33,7 @@ from study.control.mpc import BackendFactory, ControllerConfig, MPCController, c
 from study.control.native import native_backend
 from study.devices.pump import Pump, load_pump
 from study.devices.sensor import CGM, load_sensor
-from study.patient.gain import bolus_drop_per_unit, insulin_gain
+from study.patient.gain import guard_drop_per_unit, insulin_gain
 from study.patient.patients import PatientParams, load_patient, patient_names
 from study.patient.plant import Plant, PlantConfig
 from study.patient.sensitivity import load_profile
@@ -229,10 +229,10 @@ class ClosedLoop:
         self.cgm = CGM(load_sensor(cfg.sensor), self.minutes, seed)
         self.cgm_faults = CGMFaults(self.schedule.faults)
         self.pump = Pump(load_pump(cfg.pump))
-        gated = cfg.safety.enabled and cfg.safety.bolus_fasting_floor_mg_dl > 0
-        drop = bolus_drop_per_unit(cfg.patient) if gated else math.inf
+        gated = cfg.safety.enabled and (cfg.safety.bolus_fasting_floor_mg_dl > 0 or cfg.safety.iob_limit)
+        drop = guard_drop_per_unit(cfg.patient, cfg.safety.drop_rule) if gated else math.inf
         self.safety = SafetyLayer(
-            cfg.safety, ctx.u_max_u_per_min, TS_MIN, drop, params.Gb, params.basal_u_per_min
+            cfg.safety, ctx.u_max_u_per_min, TS_MIN, drop, params.Gb, params.basal_u_per_min, params.CR
         )
         self.recorder = TraceRecorder()
         self.plant_s = 0.0

@@ -1,0 +1,117 @@
+"""Insulin-on-board limit on the controller's insulin above basal (see :mod:`study.safety.layer`).
+
+The constraint of Ellingsen et al.'s MPC with insulin on board, as clinical AID systems keep it
+(OpenAPS oref0's ``max_iob`` and eventual-glucose rule, Loop's dosing from the eventual glucose):
+the controller may add insulin above basal over the next tick only while the insulin still acting
+stays within what the glucose above target and the carbohydrate still to come call for,
+
+.. math::
+
+    IOB(t) + (r - r_b) T_s \\le \\frac{\\max(G - G_t, 0)}{D} + \\frac{COB(t)}{CR},
+
+``IOB`` the net insulin on board (U: every bolus and every deviation of the delivered rate from
+basal, negative while suspended), ``r`` the requested rate and ``r_b`` the basal rate (U/min),
+``G`` the accepted CGM and ``G_t`` the target (mg/dl, the patient's fasting glucose), ``D`` the
+patient's drop per unit (mg/dl/U), ``COB`` the announced carbohydrate not yet absorbed (g) and
+``CR`` the carbohydrate ratio (g/U). Requests below basal always pass. Why: a model-based
+controller doses on its model's glucose forecast, and a forecast that is wrong high (a disturbance
+estimate left over from a forgotten meal, a meal announced but not eaten, the plant's stronger
+response at high glucose) stacks insulin the glucose seen cannot absorb; the bound uses only the
+CGM, the insulin given and the patient's therapy parameters, none of the controller's model.
+
+Insulin on board follows the exponential activity curve of OpenAPS and Loop (rapid-acting
+analogue, peak ``tp`` 75 min, duration ``td`` 300 min, their defaults), the fraction of a dose
+still to act after ``t`` min:
+
+.. math::
+
+    \\tau = t_p \\frac{1 - t_p / t_d}{1 - 2 t_p / t_d}, \\quad a = \\frac{2\\tau}{t_d}, \\quad
+    S = \\frac{1}{1 - a + (1 + a) e^{-t_d / \\tau}},
+
+    IOB_1(t) = 1 - S (1 - a) \\left[\\left(\\frac{t^2}{\\tau t_d (1 - a)} - \\frac{t}{\\tau} - 1\\right)
+    e^{-t/\\tau} + 1\\right], \\quad 0 \\le t \\le t_d,
+
+and carbohydrate on board is absorbed linearly over ``carb_absorption_min`` (Loop's 3-h default).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from study.safety.config import SafetyConfig
+
+
+def iob_fraction(t_min: float, peak_min: float, duration_min: float) -> float:
+    """Fraction of a dose given ``t_min`` ago still to act (module docstring; 1 at 0, 0 from
+    ``duration_min`` on)."""
+    if t_min <= 0.0:
+        return 1.0
+    if t_min >= duration_min:
+        return 0.0
+    tp, td = peak_min, duration_min
+    tau = tp * (1.0 - tp / td) / (1.0 - 2.0 * tp / td)
+    a = 2.0 * tau / td
+    s = 1.0 / (1.0 - a + (1.0 + a) * math.exp(-td / tau))
+    inner = (t_min**2 / (tau * td * (1.0 - a)) - t_min / tau - 1.0) * math.exp(-t_min / tau) + 1.0
+    return 1.0 - s * (1.0 - a) * inner
+
+
+class IOBGuard:
+    """Net insulin and carbohydrate on board, and the room they leave (module docstring).
+
+    ``drop_per_unit_mg_dl`` (mg/dl/U), ``carb_ratio_g_per_u`` (g/U), ``target_mg_dl`` (mg/dl),
+    ``basal_u_per_min`` (U/min), ``ts_min`` the control period (min).
+    """
+
+    def __init__(
+        self,
+        cfg: SafetyConfig,
+        ts_min: float,
+        basal_u_per_min: float,
+        drop_per_unit_mg_dl: float,
+        carb_ratio_g_per_u: float,
+        target_mg_dl: float,
+    ) -> None:
+        self.cfg = cfg
+        self.ts = ts_min
+        self.basal = basal_u_per_min
+        self.drop = drop_per_unit_mg_dl
+        self.cr = carb_ratio_g_per_u
+        self.target = target_mg_dl
+        span = cfg.insulin_duration_min / ts_min + 2
+        self._doses: deque[tuple[float, float]] = deque(maxlen=int(span))
+        self._meals: list[tuple[float, float]] = []
+
+    def dose(self, time_min: float, units: float) -> None:
+        """Insulin given at ``time_min`` beyond basal (U; negative for less than basal)."""
+        if units != 0.0 and math.isfinite(units):
+            self._doses.append((time_min, units))
+
+    def meal(self, time_min: float, grams: float) -> None:
+        """An announced meal."""
+        if grams > 0:
+            self._meals.append((time_min, grams))
+
+    def not_eaten(self, announced_min: float, grams: float) -> None:
+        """Remove an announced meal taken as not eaten."""
+        self._meals = [m for m in self._meals if m != (announced_min, grams)]
+
+    def on_board(self, time_min: float) -> tuple[float, float]:
+        """Net insulin on board (U) and carbohydrate on board (g) at ``time_min``."""
+        cfg = self.cfg
+        iob = sum(u * iob_fraction(time_min - t, cfg.insulin_peak_min, cfg.insulin_duration_min)
+                  for t, u in self._doses)  # fmt: skip
+        span = cfg.carb_absorption_min
+        self._meals = [(t, g) for t, g in self._meals if time_min - t < span]
+        cob = sum(g * (1.0 - max(time_min - t, 0.0) / span) for t, g in self._meals)
+        return iob, cob
+
+    def rate_cap(self, time_min: float, cgm_mg_dl: float) -> float:
+        """Largest rate (U/min) allowed over the next tick: basal plus the room left, spread over
+        the tick (basal when the room is gone or there is no accepted reading)."""
+        if not math.isfinite(cgm_mg_dl):
+            return self.basal
+        iob, cob = self.on_board(time_min)
+        room = max(cgm_mg_dl - self.target, 0.0) / self.drop + cob / self.cr - iob
+        return self.basal + max(room, 0.0) / self.ts
