@@ -73,3 +73,19 @@ def test_bolus_drop_per_unit_equals_an_adaptive_integration(name: str) -> None:
                      t_eval=np.arange(1.0, 601.0))  # fmt: skip
     lowest = min(p.Gb, float(rest.y[3].min() / p.Vg))
     assert bolus_drop_per_unit(name) == pytest.approx(p.Gb - lowest, rel=1e-3, abs=0.01)
+
+
+@pytest.mark.parametrize("name", ["adult#001", "child#001"])
+def test_a_unit_lowers_glucose_more_when_glucose_is_high(name: str) -> None:
+    """The plant's utilisation rises with tissue glucose: 1 U from a steady 250 mg/dl drops glucose
+    more than from basal; the guard's default rule is the largest of the plant's two drops and the
+    rule of 1800."""
+    from study.patient.gain import RULE_OF_1800, bolus_drop_per_unit_high, guard_drop_per_unit
+
+    high, basal = bolus_drop_per_unit_high(name), bolus_drop_per_unit(name)
+    assert high > 1.2 * basal
+    rule = RULE_OF_1800 / load_patient(name).TDI
+    assert guard_drop_per_unit(name) == max(high, rule) >= max(basal, rule)
+    assert guard_drop_per_unit(name, "measured") == basal
+    with pytest.raises(ValueError, match="rule must be"):
+        guard_drop_per_unit(name, "table")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 
-from study.patient.patients import load_patient
+from study.patient.patients import PatientParams, load_patient
 from study.patient.plant import Plant
 
 STEP_MU_PER_MIN = 2.0
@@ -48,23 +48,56 @@ def bolus_drop_per_unit(name: str) -> float:
 
 #: The rule of 1800 (mg/dl/U times U/day): the clinician's correction factor, 1800 / total daily insulin.
 RULE_OF_1800 = 1800.0
+#: Glucose (mg/dl) at which :func:`bolus_drop_per_unit_high` measures: level-2 hyperglycaemia's
+#: threshold, the top of where meal boluses and corrections are given in the campaign's runs.
+HIGH_MG_DL = 250.0
 
 
-def guard_drop_per_unit(name: str, rule: str = "measured-or-1800") -> float:
+def _settled(p: PatientParams, rate_u_per_min: float, minutes: int = 2 * 1440) -> Plant:
+    plant = Plant(p)
+    for _ in range(minutes):
+        plant.step(0.0, rate_u_per_min, 1.0)
+    return plant
+
+
+@functools.cache
+def bolus_drop_per_unit_high(name: str, glucose_mg_dl: float = HIGH_MG_DL) -> float:
+    """Deepest glucose drop (mg/dl) after 1 U of bolus insulin with no food, over 10 h, from the
+    steady state the plant settles at (2 days) with its basal rate lowered until glucose sits at
+    ``glucose_mg_dl`` (bisection on the rate, 20 halvings): the correction factor at high glucose
+    (mg/dl/U). Why: the plant's glucose utilisation rises with tissue glucose, so a unit lowers
+    glucose more when it is high (child#001: 192 mg/dl/U at 250 against 101 at basal).
+    """
+    p = load_patient(name)
+    lo, hi = 0.0, p.basal_u_per_min
+    for _ in range(20):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _settled(p, mid).bg > glucose_mg_dl else (lo, mid)
+    rate = 0.5 * (lo + hi)
+    plant = _settled(p, rate)
+    start = lowest = plant.bg
+    for t in range(600):
+        plant.step(0.0, rate + (1.0 if t == 0 else 0.0), 1.0)
+        lowest = min(lowest, plant.bg)
+    return start - lowest
+
+
+def guard_drop_per_unit(name: str, rule: str = "high-or-1800") -> float:
     """Glucose drop per unit (mg/dl/U) the bolus gate and the insulin-on-board limit assume.
 
-    ``measured``: :func:`bolus_drop_per_unit`, the plant's from its basal state. ``measured-or-1800``
-    (the default): the larger of that and the rule of 1800 on the patient's total daily insulin
-    (``1800 / TDI``, the clinical rule for rapid-acting analogues). Why the larger: the plant's
-    drop per unit grows with glucose (its utilisation rises with tissue glucose), so the drop
-    measured at fasting glucose understates what a unit does when a meal or a correction is given
-    above it (adult#009: a 9.6 U bolus at 190 mg/dl fell 145 mg/dl, 15 mg/dl/U against 7.9 measured
-    at basal); the clinical rule is the larger for 28 of the 30 patients. Which way each rule moves
-    the fault campaign is measured in the README.
+    ``measured``: :func:`bolus_drop_per_unit`, the plant's from its basal state; ``high``:
+    :func:`bolus_drop_per_unit_high`, the plant's at 250 mg/dl; ``measured-or-1800`` (the
+    default): the larger of ``measured`` and the rule of 1800 on the patient's total daily
+    insulin (``1800 / TDI``, the clinical rule for rapid-acting analogues); ``high-or-1800``: the
+    larger of ``high`` and the rule. Why not ``measured`` alone: the plant's drop per unit grows
+    with glucose, so the drop measured at fasting glucose understates what a unit does when a meal
+    or a correction is given above it (adult#009: a 9.6 U bolus at 190 mg/dl fell 145 mg/dl,
+    15 mg/dl/U against 7.9 measured at basal). Which way each rule moves the fault campaign is
+    measured in the README.
     """
-    measured = bolus_drop_per_unit(name)
-    if rule == "measured":
-        return measured
-    if rule != "measured-or-1800":
-        raise ValueError(f"rule must be measured or measured-or-1800, not {rule!r}")
-    return max(measured, RULE_OF_1800 / load_patient(name).TDI)
+    if rule not in ("measured", "high", "measured-or-1800", "high-or-1800"):
+        raise ValueError(f"rule must be measured, high, measured-or-1800 or high-or-1800, not {rule!r}")
+    drop = bolus_drop_per_unit_high(name) if rule.startswith("high") else bolus_drop_per_unit(name)
+    if rule.endswith("1800"):
+        drop = max(drop, RULE_OF_1800 / load_patient(name).TDI)
+    return drop

@@ -8,7 +8,7 @@ from study.common.errors import InputError, check_positive, check_range
 
 #: How the glucose drop per unit of the gate and the insulin-on-board limit is obtained
 #: (:func:`study.patient.gain.guard_drop_per_unit`).
-DROP_RULES = ("measured-or-1800", "measured")
+DROP_RULES = ("high-or-1800", "high", "measured-or-1800", "measured")
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,7 @@ class SafetyConfig:
     bolus_fasting_floor_mg_dl: float = 0.0
     bolus_release_window_min: float = 120.0
     iob_limit: bool = True
-    drop_rule: str = "measured-or-1800"
+    drop_rule: str = "high-or-1800"
     insulin_peak_min: float = 75.0
     insulin_duration_min: float = 300.0
     carb_absorption_min: float = 180.0
