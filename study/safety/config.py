@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from study.common.errors import InputError, check_positive, check_range
 
@@ -30,7 +31,7 @@ class SafetyConfig:
     bolus_fasting_floor_mg_dl: float = 0.0
     bolus_release_window_min: float = 120.0
     iob_limit: bool = True
-    drop_rule: str = "high-or-1800"
+    drop_rule: Literal["high-or-1800", "high", "measured-or-1800", "measured"] = "high-or-1800"
     insulin_peak_min: float = 75.0
     insulin_duration_min: float = 300.0
     carb_absorption_min: float = 180.0
