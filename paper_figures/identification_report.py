@@ -18,6 +18,12 @@ import pandas as pd
 
 from study.common.atomic import write_text
 from study.common.report import markdown
+from study.control.lunze_nonlinear import LINEAR_GUT, GutEmptying
+from study.identification.evaluate import RESPONSE_MIN
+from study.identification.experiment import TICK_MIN
+from study.identification.fit import LunzeModel, TickInputs
+from study.identification.fit_nonlinear import NonlinearFitConfig, simulate_nonlinear
+from study.identification.identify import BOLUS_CHECK_U, MEAL_CHECK_G
 from study.identification.store import read_model
 from study.patient.patients import patient_names
 
@@ -81,21 +87,45 @@ def _goals(table: pd.DataFrame, adult: dict[str, Any]) -> list[str]:
     ]
 
 
+def variant_response(rec: dict[str, Any], meal_g: float, bolus_u: float) -> tuple[float, float]:
+    """The stored nonlinear variant's single-event response from basal (12 h, nothing else): the
+    peak rise after a meal or the deepest drop after a bolus (mg/dl) and its time (min), stepped as
+    the filter steps it (the record's own gut term, uptake factor and floor)."""
+    nl = rec["nonlinear"]
+    model = LunzeModel(np.array(nl["a"]), np.array(nl["b"]), float(nl["meal_scale"]))
+    cfg = NonlinearFitConfig(**nl["fit"]["config"])
+    g = nl.get("gut") or {"form": "linear"}
+    gut = LINEAR_GUT if g["form"] == "linear" else GutEmptying(g["form"], g["q_ref"], g["r"], g["b"], g["d"])
+    n = RESPONSE_MIN // TICK_MIN
+    meal, bolus = np.zeros(n), np.zeros(n)
+    meal[0], bolus[0] = meal_g, bolus_u
+    gb = float(rec["gb_mg_dl"])
+    inp = TickInputs(np.zeros(n), meal, bolus, np.zeros(n), gb)
+    dev = simulate_nonlinear(model, float(nl["gamma"]), inp, cfg, float(nl["rho"]), gut) - gb
+    k = int(np.argmax(dev) if meal_g > 0 else np.argmin(dev))
+    return float(dev[k]), float(k * TICK_MIN)
+
+
 def _responses(rec: dict[str, Any]) -> pd.DataFrame:
     rows = []
     for label, r in rec["responses"].items():
         row = {"test": label}
         for k in ("plant", *KINDS[:2]):
             row[k] = f"{r[k]:.1f} mg/dl at {r[f'{k}_minute'] / 60:.1f} h"
+        if "nonlinear" in rec:
+            args = (MEAL_CHECK_G, 0.0) if label == "meal_peak" else (0.0, BOLUS_CHECK_U)
+            value, minute = variant_response(rec, *args)
+            row["nonlinear variant"] = f"{value:.1f} mg/dl at {minute / 60:.1f} h"
         rows.append(row)
     return pd.DataFrame(rows)
 
 
-def _residuals(records: list[dict[str, Any]], test: str) -> pd.DataFrame:
-    """Bias and RMSE per bin, pooled over patients (median of the per-patient values)."""
+def _residuals(records: list[dict[str, Any]], test: str, variant: bool = False) -> pd.DataFrame:
+    """Bias and RMSE per bin, pooled over patients (median of the per-patient values); of the
+    nonlinear variant if ``variant``."""
     rows: dict[tuple[str, str], dict[str, list[float]]] = {}
     for rec in records:
-        for r in rec["residuals"][test]:
+        for r in (rec["nonlinear"] if variant else rec)["residuals"][test]:
             d = rows.setdefault((r["group"], r["bin"]), {"n": [], "bias": [], "rmse": []})
             d["n"].append(r["n"])
             if r["n"]:
@@ -160,6 +190,9 @@ def _nonlinear(records: list[dict[str, Any]], table: pd.DataFrame) -> list[str]:
                 "fixed fit FIR %": rec["linear_reference"]["fixed_fit_pct"],
                 "fixed fit nonlinear's linear part %": nl["scores"]["fixed"]["jacobian_linear"]["fit_pct"],
                 "gamma": nl["gamma"],
+                "gut r": (nl.get("gut") or {}).get("r", 1.0),
+                "gut b": (nl.get("gut") or {}).get("b", float("nan")),
+                "gut d": (nl.get("gut") or {}).get("d", float("nan")),
                 "DC / plant": nl["dc_gain"] / rec["dc_gain"]["plant"],
                 "fit s": nl["fit"]["seconds"],
             }
@@ -180,7 +213,11 @@ def _nonlinear(records: list[dict[str, Any]], table: pd.DataFrame) -> list[str]:
         "uptake of row 4 made multiplicative in glucose, so insulin lowers glucose less at low "
         "glucose, as in the plant (`study/control/lunze_nonlinear.py`). Fitted from the linear fit "
         "(its parameters refined with gamma) on the same training data; its Jacobian at basal is "
-        "its own linear part, which the `identified-nonlinear` controller uses in the CFTOC.\n",
+        "its own linear part, which the `identified-nonlinear` controller uses in the CFTOC. The "
+        f"gut term ({(s0.get('gut') or {}).get('form', 'linear')}; `gut r`, `gut b`, `gut d`): for "
+        "`clock`, the outflow of the liquid stomach x11 runs at r times its linear rate while the "
+        "solid fraction x12 / (x12 + x11 + 1 g) is between d and b, at the linear rate outside: "
+        "the plant's size-dependent emptying as a profile in time after each meal.\n",
         f"- fixed test, adult#001 >= 85 %: {a1:.1f} % ({mark(a1 >= 85)})",
         f"- fixed test, median >= 75 %: {fixed.median():.1f} % ({mark(fixed.median() >= 75)})",
         f"- fixed test, every patient >= 50 %: lowest {fixed.min():.1f} % "
@@ -227,6 +264,8 @@ def build_report(models_dir: Path | None = None) -> str:
         markdown(_responses(adult)),
         "## The reduced nonlinear variant (for the UKF, as in the paper)\n",
         *_nonlinear(records, table),
+        "## Residuals of the nonlinear variant (model - plant), fixed test\n",
+        markdown(_fmt(_residuals(records, "fixed", variant=True))),
         "## Where the fixed-test goal (50 %) is missed\n",
         "Bias = model - plant (mg/dl). A fit the FIR (the best linear model) does not reach either "
         "is a limit of linearity, not of the Lunze structure.\n",

@@ -128,6 +128,13 @@ def test_identification_is_deterministic_and_matches_the_stored_model(record: di
     assert math.isclose(record["meal_scale"], stored["meal_scale"], rel_tol=1e-6)
     v_new = record["scores"]["validation"]["identified"]["fit_pct"]
     assert v_new == pytest.approx(stored["scores"]["validation"]["identified"]["fit_pct"], abs=1e-3)
+    # and the nonlinear variant, its gut term included
+    nl, nl_stored = record["nonlinear"], stored["nonlinear"]
+    np.testing.assert_allclose(np.array(nl["a"]), np.array(nl_stored["a"]), rtol=1e-6, atol=1e-12)
+    assert nl["gamma"] == pytest.approx(nl_stored["gamma"], rel=1e-6)
+    assert nl["gut"]["form"] == nl_stored["gut"]["form"]
+    for key in ("r", "b", "d", "q_ref"):
+        assert nl["gut"][key] == pytest.approx(nl_stored["gut"][key], rel=1e-6)
 
 
 def test_loader_gives_the_stored_model_and_guards_its_inputs() -> None:
@@ -169,6 +176,7 @@ def test_nonlinear_block_beside_unchanged_linear_model(record: dict) -> None:
     m = build(np.array(record["log_multipliers"]), p.Vg, p.BW, insulin_gain(PATIENT))
     np.testing.assert_allclose(np.array(record["a"]), m.a)
     assert nl["gamma"] > 0.0 and nl["stable"]
+    assert nl["gut"]["form"] == "clock" and 0.0 < nl["gut"]["r"] < 1.0
     assert abs(nl["dc_gain"] / insulin_gain(PATIENT) - 1.0) <= 0.10
     for name in ("validation", "fixed"):
         assert nl["scores"][name]["nonlinear"]["fit_pct"] > 70.0

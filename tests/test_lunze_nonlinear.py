@@ -12,13 +12,16 @@ from hypothesis import strategies as st
 from study.control.lunze import NX, ROW_KIS, discretise_matrices
 from study.control.lunze_nonlinear import (
     INSULIN_STATE,
+    LINEAR_GUT,
+    GutEmptying,
     discretise_nonlinear,
+    gut_term,
     nonlinear_rate,
     step,
     uptake_term,
 )
 from study.identification.fit import N_PARAMS, TickInputs, build, printed_model, simulate
-from study.identification.fit_nonlinear import NonlinearFitConfig, simulate_nonlinear
+from study.identification.fit_nonlinear import NonlinearFitConfig, simulate_nonlinear, with_gut_rates
 
 GB = 140.0
 VG, BW = 1.9152, 102.32
@@ -206,3 +209,121 @@ def test_missing_nonlinear_variant_is_refused(tmp_path) -> None:
     (tmp_path / "adult#001.json").write_text(json.dumps(record))
     with pytest.raises(InputError, match="malformed"):
         controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=str(tmp_path))
+
+
+# --- the gastric emptying term ------------------------------------------------------------------
+
+GUTS = [
+    GutEmptying("saturating", q_ref=800.0),
+    GutEmptying("tanh", q_ref=2000.0, r=0.05, b=0.75, d=0.2),
+    GutEmptying("clock", q_ref=60.0, r=0.2, b=0.3, d=0.02),
+]
+
+
+def _swapped_model() -> tuple[np.ndarray, np.ndarray]:
+    """A model with the gut time constants of the "clock" form (x11 40 min, x12 30 min)."""
+    s = with_gut_rates(0.3 * np.random.default_rng(0).standard_normal(N_PARAMS), 40.0, 30.0)
+    m = build(s, VG, BW, -7.0)
+    assert m.a[10, 10] == pytest.approx(-1.0 / 40.0) and m.a[11, 11] == pytest.approx(-1.0 / 30.0)
+    return m.a, m.b
+
+
+@pytest.mark.parametrize("gut", GUTS, ids=[g.form for g in GUTS])
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_gut_term_jacobian_at_basal_is_linear_step(gut: GutEmptying, substeps: int) -> None:
+    """With the gut term on, central differences of the tick at x = 0 (including the gut and the
+    glucose directions, and mixed ones) still equal ``A_d``: the term is ``O(x^2)`` at the empty gut
+    (for "clock" below ``|x| << Q``, here ``eps / Q ~ 2e-6``)."""
+    a, b = _swapped_model() if gut.form == "clock" else _model()
+    nl = discretise_nonlinear(a, b, gamma=1.5, gb=GB, state=0, substeps=substeps, gut=gut)
+    lin = discretise_matrices(a, b, 5.0, 1.0, VG, BW)
+    eps = 1e-4
+    dirs = np.vstack([np.eye(NX), (np.eye(NX)[10] + np.eye(NX)[11]) / np.sqrt(2.0)])
+    out = step(nl, np.vstack([dirs * eps, -dirs * eps]), 0.0)
+    jac = (out[: len(dirs)] - out[len(dirs) :]) / (2 * eps)
+    np.testing.assert_allclose(jac, dirs @ lin.a.T, atol=1e-7)
+
+
+def test_gut_term_zero_at_basal_and_empties_at_a_rate_of_its_own_sign() -> None:
+    """No gut term at the empty gut; the total emptying flux stays >= 0 for any content (the term
+    never reverses the flow); the saturating and clock forms only slow the linear emptying."""
+    rng = np.random.default_rng(5)
+    x = np.zeros((400, NX))
+    x[:, 10], x[:, 11] = rng.uniform(-50, 3000, 400), rng.uniform(-50, 5000, 400)
+    k = 0.01
+    for gut in GUTS:
+        assert np.all(gut_term(np.zeros((1, NX)), k, 1.0 / gut.q_ref, gut.form, gut.r, gut.b, gut.d) == 0.0)
+        term = gut_term(x, k, 1.0 / gut.q_ref, gut.form, gut.r, gut.b, gut.d)
+        if gut.form != "tanh":  # tanh's profile peaks at 1 > h(0) ~ 0.99 on a full stomach
+            assert np.all(term <= 1e-12)
+        base = np.maximum(x[:, 10 if gut.form == "clock" else 11], 0.0) * (1.0 if gut.form == "clock" else k)
+        assert np.all(base + term >= -1e-9)
+
+
+@pytest.mark.parametrize(
+    "off",
+    [
+        GutEmptying("saturating"),
+        GutEmptying("tanh", q_ref=2000.0, r=1.0),
+        GutEmptying("clock", q_ref=60.0, r=1.0),
+    ],
+    ids=["saturating-q-inf", "tanh-r-1", "clock-r-1"],
+)
+def test_gut_term_off_is_the_previous_variant(off: GutEmptying) -> None:
+    """At their 'off' values (``Q = inf``; ``r = 1``) the gut forms step exactly as the variant
+    without a gut term, meals and all."""
+    a, b = _model()
+    inp = _inputs(300)
+    ref = discretise_nonlinear(a, b, gamma=1.3, gb=GB, state=0)
+    new = discretise_nonlinear(a, b, gamma=1.3, gb=GB, state=0, gut=off)
+    xs = [np.zeros((1, NX)), np.zeros((1, NX))]
+    for k in range(len(inp.u)):
+        for i, m in enumerate((ref, new)):
+            xs[i][0, 11] += 40.0 * inp.meal_g[k]
+            xs[i][0] += b * 1000.0 * inp.bolus_u[k]
+            xs[i] = step(m, xs[i], inp.u[k])
+        np.testing.assert_allclose(xs[1], xs[0], rtol=0, atol=1e-12 * (1.0 + np.abs(xs[0]).max()))
+
+
+@pytest.mark.parametrize("gut", GUTS, ids=[g.form for g in GUTS])
+def test_batched_step_with_gut_matches_control_step(gut: GutEmptying) -> None:
+    """The fit's batched simulation with the gut term is the controller-layer ``step``."""
+    a, b = _swapped_model() if gut.form == "clock" else _model()
+    model = build(np.zeros(N_PARAMS), VG, BW, None)
+    model = type(model)(a, b, model.meal_scale)
+    inp = _inputs(300)
+    cfg = NonlinearFitConfig(state=0, gut=gut.form)
+    y = simulate_nonlinear(model, 1.3, inp, cfg, 0.0, gut)
+    nl = discretise_nonlinear(a, b, gamma=1.3, gb=GB, state=0, gut=gut)
+    x = np.zeros((1, NX))
+    ref = np.empty(len(inp.u))
+    for k in range(len(inp.u)):
+        ref[k] = x[0, 0] + GB
+        x[0, 11] += model.meal_scale * inp.meal_g[k]
+        x[0] += b * 1000.0 * inp.bolus_u[k]
+        x = step(nl, x, inp.u[k])
+    np.testing.assert_allclose(y, ref, atol=1e-9)
+    assert np.max(np.abs(y - simulate_nonlinear(model, 1.3, inp, cfg))) > 0.1  # the term acts
+
+
+def test_record_without_gut_block_reads_as_the_previous_form(tmp_path) -> None:
+    """A stored variant without a ``gut`` block (written before the gut term) loads with the linear
+    emptying; a malformed gut block is refused."""
+    import json
+
+    from study.common.errors import InputError
+    from study.control.models import controller_model
+
+    d = _record_with_variant(tmp_path, 1.0, True)
+    m = controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=d)
+    assert m.nonlinear is not None and m.nonlinear.gut == LINEAR_GUT
+    path = tmp_path / "adult#001.json"
+    record = json.loads(path.read_text())
+    record["nonlinear"]["gut"] = {"form": "clock", "q_ref": 50.0, "r": 0.2, "b": 0.3, "d": 0.02}
+    path.write_text(json.dumps(record))
+    m = controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=d)
+    assert m.nonlinear is not None and m.nonlinear.gut.form == "clock"
+    record["nonlinear"]["gut"] = {"form": "clock", "q_ref": 50.0, "r": 0.2, "b": 0.01, "d": 0.02}  # d > b
+    path.write_text(json.dumps(record))
+    with pytest.raises(InputError, match="malformed"):
+        controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=d)

@@ -21,7 +21,24 @@ the term off (the linear model); physically ``gamma ~ 1``, since tissue glucose 
 Optionally the glucose states ``x1`` and ``x_g`` are saturated at ``-Gb`` after each step (absolute
 glucose cannot be negative).
 
-The extra term is of second order in the state, and the saturation is inactive near 0, so the
+A second term acts on the gut route (:class:`GutEmptying`). The plant's (UVA/Padova) gastric
+emptying runs at ``kmax`` while the stomach holds more than ``b`` or less than ``d`` of the last
+meal and slows to ``kmin`` between, a ``tanh`` profile of the content relative to the meal's size:
+its meal response has a plateau and a second peak near 4 h, which two linear gut states cannot
+produce, and the same shape for every meal size. The model has no state that remembers the meal's
+size; the form kept (``"clock"``) needs none: ``x12`` is the solid stomach (ground into ``x11`` at
+a constant rate) and ``x11`` the liquid stomach, whose outflow into glucose is ``x11`` times a
+``tanh`` profile ``h(rho)`` of the solid fraction ``rho = x12 / (x12 + x11 + Q)``. After a meal
+``rho`` falls from 1 at a pace set by the grinding alone, whatever the meal's size, so it is the
+clock the plant reads from its content relative to ``D``: full speed at first, ``r`` times it
+while ``lo < rho < hi``, full speed again when the solid stomach is nearly empty. ``Q`` (1 g of
+carbohydrate) only regularises the empty gut. The alternatives compared
+(``study.identification.fit_nonlinear.NonlinearFitConfig``): ``"saturating"``, ``x12`` emptied at
+``k x12 / (1 + x12 / Q)``, and ``"tanh"``, the plant's profile against a fitted fixed content ``Q``
+in place of the meal's size. The gut does not depend on insulin: the term is the same wherever the
+variant is stepped.
+
+Both extra terms are of second order in the state, and the saturation is inactive near 0, so the
 Jacobian of the continuous and of the discrete model at ``x = 0`` is exactly the linear ``A``
 (``A_d``): the CFTOC and the GP's training data keep using the linear model.
 
@@ -30,11 +47,13 @@ Discretisation (the form used in identification and for a filter), tick ``Ts`` (
 
 .. math::
 
-    x \\leftarrow A_h x + B_h u + \\Gamma_h\\, A_{45} x_5 \\varphi(x_g), \\qquad
+    x \\leftarrow A_h x + B_h u + \\Gamma_h\\, A_{45} x_5 \\varphi(x_g)
+    + \\Gamma^g_h (\\phi(x_{12}) - k x_{12}), \\qquad
     [A_h, B_h, \\Gamma_h] \\text{ from } \\exp\\left(\\begin{bmatrix} A & B & e_4 \\\\ 0 & 0 & 0
     \\end{bmatrix} h\\right),
 
-the exact zero-order hold of the linear part (``A_h^m = A_d``, ``sum_k A_h^k B_h = B_d``, whatever
+(the bracket also holding the gut direction ``v`` beside ``e_4`` for ``Gamma^g_h``), the exact
+zero-order hold of the linear part (``A_h^m = A_d``, ``sum_k A_h^k B_h = B_d``, whatever
 ``m``) plus the nonlinear term held over each sub-step and propagated through the linear dynamics
 (exponential Euler; at the same cost as explicit Euler ``h e_4 (...)``, and more accurate because the
 term acts through the fast glucose modes of rows 1-4 within the sub-step). ``m = 1`` is the default:
@@ -46,13 +65,13 @@ plant; the NRMSE fit is the same to 0.01 %.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 from scipy.linalg import expm
 
-from study.control.lunze import NX, ROW_KIS
+from study.control.lunze import GUT_IN, GUT_OUT, NX, ROW_KIS
 
 Array = npt.NDArray[np.float64]
 
@@ -111,6 +130,134 @@ def nonlinear_rate(
     return out
 
 
+#: Forms of the gastric emptying ``x12 -> x11`` (see :class:`GutEmptying`).
+GUT_FORMS = ("linear", "saturating", "tanh", "clock")
+
+
+@dataclass(frozen=True)
+class GutEmptying:
+    """The emptying flux ``phi(x12)`` of the stomach state ``x12`` into ``x11`` (mg/dl/min).
+
+    The linear model empties at ``k x12`` (``k = -A[11, 11]``, 1/min); ``phi`` replaces it, with
+    ``phi'(0) = k`` so that the Jacobian at the empty stomach is the linear model's:
+
+    * ``"linear"``: ``phi = k x12`` (no term; the form of records without a gut block);
+    * ``"saturating"``: ``phi = k x12 / (1 + x12 / Q)``, zero-order (at most ``k Q``) once the stomach
+      holds much more than ``Q``, as a stomach that passes chyme at a limited rate;
+    * ``"tanh"``: ``phi = k x12 h(x12 / Q) / h(0)`` with Dalla Man's emptying profile
+      ``h(q) = r + (1 - r) / 2 (tanh(alpha (q - b)) - tanh(beta (q - d)) + 2)``, ``alpha = 2.5 / (1 -
+      b)``, ``beta = 2.5 / d``: full speed above ``b Q`` and below ``d Q``, ``r`` times it between,
+      the plant's plateau and second peak, with a fixed reference content ``Q`` in place of the
+      plant's last meal size (the model has no state to remember it);
+    * ``"clock"``: ``x12`` is the solid and ``x11`` the liquid stomach; the outflow of ``x11``
+      (``-A[10, 10] x11``, and ``A[0, 10] x11`` into glucose) is multiplied by
+      :func:`clock_profile` of the solid fraction ``rho = x12 / (x12 + x11 + Q)``: ``r`` for ``d <
+      rho < b``, 1 outside, a profile in time after each meal that does not depend on its size.
+
+    Attributes
+    ----------
+    form : str
+        One of :data:`GUT_FORMS`.
+    q_ref : float
+        ``Q``, in units of ``x12`` (mg/dl: ``meal_scale`` times grams); ``inf`` switches the
+        ``"saturating"`` and ``"tanh"`` terms off.
+    r : float
+        Slowest relative rate of ``"tanh"`` and ``"clock"`` in (0, 1]; 1 switches the term off.
+    b, d : float
+        Upper and lower edges (``0 < d < b < 1``) of the slow band: fractions of ``Q`` for
+        ``"tanh"``, solid fractions ``rho`` for ``"clock"``.
+    """
+
+    form: str = "linear"
+    q_ref: float = float("inf")
+    r: float = 1.0
+    b: float = 0.7
+    d: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.form not in GUT_FORMS:
+            raise ValueError(f"gut form must be one of {GUT_FORMS}")
+        if not (self.q_ref > 0.0 and 0.0 < self.r <= 1.0 and 0.0 < self.d < self.b < 1.0):
+            raise ValueError("q_ref > 0, 0 < r <= 1 and 0 < d < b < 1 required")
+
+
+#: No gut term: the emptying of the linear model (the variant's previous form).
+LINEAR_GUT = GutEmptying()
+
+
+def tanh_profile(q: Array, r: float | Array, b: float | Array, d: float | Array) -> Array:
+    """Dalla Man's relative emptying rate ``h(q)`` (dimensionless; see :class:`GutEmptying`)."""
+    span = 0.5 * (1.0 - r)
+    out: Array = r + span * (np.tanh(2.5 / (1.0 - b) * (q - b)) - np.tanh(2.5 / d * (q - d)) + 2.0)
+    return out
+
+
+#: Width (in ``ln rho``) of the clock profile's two edges (each spans a factor ``e^(2 w) ~ 1.6`` of the
+#: solid fraction): the width fitted to adult#001's plant appearance after isolated meals (0.21),
+#: rounded up, a little smoother for the filter's sigma points.
+CLOCK_WIDTH = 0.25
+
+
+def clock_profile(rho: Array, r: float | Array, hi: float | Array, lo: float | Array) -> Array:
+    """Relative emptying rate of ``"clock"`` at solid fraction ``rho`` (dimensionless; exactly 1 at
+    ``rho = 0``): ``r`` for ``lo < rho < hi``, 1 outside, edges of width :data:`CLOCK_WIDTH` in
+    ``ln rho``."""
+    z = np.log(np.maximum(rho, 1e-300))
+    span = 0.5 * (1.0 - r)
+    w = CLOCK_WIDTH
+    out: Array = r + span * (np.tanh((z - np.log(hi)) / w) - np.tanh((z - np.log(lo)) / w) + 2.0)
+    return out
+
+
+def gut_term(
+    x: Array,
+    k: float | Array,
+    inv_q_ref: float | Array,
+    form: str,
+    r: float | Array = 1.0,
+    b: float | Array = 0.7,
+    d: float | Array = 0.2,
+) -> Array:
+    """The gut flux's deviation from the linear one (mg/dl/min), at the states ``x`` (n_points, 12).
+
+    ``"saturating"``, ``"tanh"``: ``phi(x12) - k x12`` (<= 0) with ``k = -A[11, 11]``; ``"clock"``:
+    ``x11 (h(rho) - 1)`` with ``rho = x12 / (x12 + x11 + Q)`` (the direction
+    :func:`gut_direction` carries ``-A[10, 10]`` and ``A[0, 10]``, so ``k`` is unused). The gut
+    states are clipped at 0 (an empty gut; sigma points may go below), so the term is ``O(x^2)`` at
+    0 (for ``"clock"``: ``O(|x| (|x| / Q)^(2 / w))``) and its Jacobian there is zero. ``k`` (1/min),
+    ``inv_q_ref = 1 / Q`` (1/(mg/dl); 0: off) and ``r, b, d`` may be one value per point.
+    """
+    xp = np.maximum(x[:, GUT_IN], 0.0)
+    q = xp * inv_q_ref
+    if form == "saturating":
+        out: Array = -k * xp * q / (1.0 + q)
+        return out
+    if form == "tanh":
+        out = k * xp * (tanh_profile(q, r, b, d) / tanh_profile(np.zeros_like(q), r, b, d) - 1.0)
+        return out
+    if form == "clock":
+        x11 = np.maximum(x[:, GUT_OUT], 0.0)
+        rho = q / (q + x11 * inv_q_ref + 1.0)
+        out = x11 * (clock_profile(rho, r, b, d) - 1.0)
+        return out
+    return np.zeros_like(xp)
+
+
+def gut_direction(a: Array, form: str = "tanh") -> Array:
+    """The state direction of the gut term: for an emptying of ``x12`` (``"saturating"``,
+    ``"tanh"``) ``-1`` in ``x12`` and ``A[10, 11] / -A[11, 11]`` in ``x11`` (the linear transfer
+    ratio, so the term moves content along the same route); for ``"clock"`` (a rate factor on the
+    outflow of ``x11``) ``A[10, 10]`` in ``x11`` and ``A[0, 10]`` in ``x1``."""
+    v = np.zeros(NX)
+    if form == "clock":
+        v[GUT_OUT] = a[GUT_OUT, GUT_OUT]
+        v[0] = a[0, GUT_OUT]
+        return v
+    v[GUT_IN] = -1.0
+    v[GUT_OUT] = a[GUT_OUT, GUT_IN] / -a[GUT_IN, GUT_IN]
+    return v
+
+
 @dataclass(frozen=True)
 class NonlinearLunze:
     """The discrete nonlinear Lunze model over one tick (see module docstring).
@@ -132,6 +279,13 @@ class NonlinearLunze:
         Sub-steps per tick.
     floor : float or None
         Lower bound (``-Gb``, mg/dl) of ``x1`` and ``x_g`` after each sub-step; None: no saturation.
+    gut : GutEmptying
+        The gastric emptying (``"linear"``: none, the previous form of the variant).
+    g_gut : ndarray
+        Sub-step ZOH column (12) of the emptying term, which leaves ``x12`` and enters ``x11``
+        scaled by the linear transfer ratio ``A[10, 11] / -A[11, 11]``.
+    k_empty : float
+        ``-A[11, 11]``, the linear emptying rate (1/min).
     """
 
     a_h: Array
@@ -143,6 +297,23 @@ class NonlinearLunze:
     state: int
     substeps: int
     floor: float | None
+    gut: GutEmptying = LINEAR_GUT
+    g_gut: Array = field(default_factory=lambda: np.zeros(NX))
+    k_empty: float = 0.0
+
+
+def substep_matrices(
+    a: Array, b: Array, h_min: float, form: str = "tanh"
+) -> tuple[Array, Array, Array, Array]:
+    """``A_h, B_h, Gamma_h`` (row-4 term) and the gut term's column over a sub-step of ``h_min``:
+    one ``expm`` of ``[[A, B, e_4, v], [0, 0, 0, 0]] h`` (``v``: :func:`gut_direction`)."""
+    m = np.zeros((NX + 3, NX + 3))
+    m[:NX, :NX] = a
+    m[:NX, NX] = b
+    m[ROW_KIS, NX + 1] = 1.0
+    m[:NX, NX + 2] = gut_direction(a, form)
+    e = expm(m * h_min)
+    return e[:NX, :NX], e[:NX, NX], e[:NX, NX + 1], e[:NX, NX + 2]
 
 
 def discretise_nonlinear(
@@ -155,32 +326,33 @@ def discretise_nonlinear(
     state: int = ROW_KIS,
     substeps: int = 1,
     saturate: bool = True,
+    gut: GutEmptying = LINEAR_GUT,
 ) -> NonlinearLunze:
     """The discrete nonlinear model of the continuous linear ``a`` (12x12, 1/min), ``b`` (12).
 
     ``gamma`` >= 0 (dimensionless, ``G_ref = Gb / gamma``), ``gb`` basal glucose (mg/dl), ``rho`` >=
-    0 (``G_ref / Km``), ``ts_min``
-    the tick (min), ``substeps`` >= 1, ``saturate``: floor of the glucose states at ``-gb``.
+    0 (``G_ref / Km``), ``ts_min`` the tick (min), ``substeps`` >= 1, ``saturate``: floor of the
+    glucose states at ``-gb``; ``gut``: the gastric emptying (default: linear, the variant without
+    a gut term).
     """
     if state not in GLUCOSE_STATES:
         raise ValueError(f"state must be one of {GLUCOSE_STATES}")
     if substeps < 1 or gamma < 0.0 or rho < 0.0 or gb <= 0.0:
         raise ValueError("substeps >= 1, gamma >= 0, rho >= 0 and gb > 0 required")
-    m = np.zeros((NX + 2, NX + 2))
-    m[:NX, :NX] = a
-    m[:NX, NX] = b
-    m[ROW_KIS, NX + 1] = 1.0
-    e = expm(m * (ts_min / substeps))
+    a_h, b_h, g_h, g_gut = substep_matrices(a, b, ts_min / substeps, gut.form)
     return NonlinearLunze(
-        a_h=e[:NX, :NX],
-        b_h=e[:NX, NX],
-        g_h=e[:NX, NX + 1],
+        a_h=a_h,
+        b_h=b_h,
+        g_h=g_h,
         a45=float(a[ROW_KIS, INSULIN_STATE]),
         inv_g_ref=gamma / gb,
         rho=rho,
         state=state,
         substeps=substeps,
         floor=-gb if saturate else None,
+        gut=gut,
+        g_gut=g_gut,
+        k_empty=float(-a[GUT_IN, GUT_IN]),
     )
 
 
@@ -201,8 +373,12 @@ def step(model: NonlinearLunze, x: Array, u: float | Array) -> Array:
     Meals and boluses are impulses added to ``x`` before the step, as in the linear model.
     """
     u_col = np.reshape(np.asarray(u, dtype=float), (-1, 1))
+    g = model.gut
     for _ in range(model.substeps):
         nl = uptake_term(x, model.a45, model.inv_g_ref, model.rho, model.state)
-        x = x @ model.a_h.T + u_col * model.b_h + nl[:, None] * model.g_h
-        x = saturate_glucose(x, model.floor, model.state)
+        x_next = x @ model.a_h.T + u_col * model.b_h + nl[:, None] * model.g_h
+        if g.form != "linear":
+            phi = gut_term(x, model.k_empty, 1.0 / g.q_ref, g.form, g.r, g.b, g.d)
+            x_next += phi[:, None] * model.g_gut
+        x = saturate_glucose(x_next, model.floor, model.state)
     return x

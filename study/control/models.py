@@ -18,7 +18,7 @@ import numpy as np
 
 from study.common.errors import InputError
 from study.control.lunze import DiscreteLunze, discretise, discretise_matrices
-from study.control.lunze_nonlinear import discretise_nonlinear
+from study.control.lunze_nonlinear import LINEAR_GUT, GutEmptying, discretise_nonlinear
 
 KINDS = ("paper", "identified", "identified-nonlinear")
 
@@ -80,6 +80,16 @@ def controller_model(
     return _with_nonlinear_variant(data, patient, path, ts_min, vg_dl_per_kg, bw_kg)
 
 
+def _gut(block: Any) -> GutEmptying:
+    """The stored gastric emptying; a record without a ``gut`` block (written before the gut term
+    existed) is the variant's previous form, the linear emptying."""
+    if block is None or block["form"] == "linear":
+        return LINEAR_GUT
+    return GutEmptying(
+        str(block["form"]), float(block["q_ref"]), float(block["r"]), float(block["b"]), float(block["d"])
+    )
+
+
 def _with_nonlinear_variant(
     data: dict[str, Any], patient: str, path: Path, ts_min: float, vg_dl_per_kg: float, bw_kg: float
 ) -> DiscreteLunze:
@@ -93,7 +103,7 @@ def _with_nonlinear_variant(
         linear = discretise_matrices(a, b, ts_min, float(nl["meal_scale"]), vg_dl_per_kg, bw_kg)
         model = discretise_nonlinear(
             a, b, float(nl["gamma"]), float(data["gb_mg_dl"]), float(nl["rho"]), ts_min,
-            int(fit["state"]), int(fit["substeps"]), bool(fit["saturate"]),
+            int(fit["state"]), int(fit["substeps"]), bool(fit["saturate"]), _gut(nl.get("gut")),
         )  # fmt: skip
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(

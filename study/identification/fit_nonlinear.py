@@ -4,14 +4,19 @@ Parameters: the linear fit's log-multipliers ``s`` (``fit.build``; the steady-st
 still closed to the plant's by ``B``, and it is the Jacobian's gain, so it is unchanged by the
 nonlinear term) plus ``log gamma`` (``G_ref = Gb / gamma``) and ``log rho`` (``rho = G_ref / Km``,
 the saturation of the uptake factor; used only if ``NonlinearFitConfig.saturating``, else
-``rho = 0``), i.e. ``theta = [s, log gamma, log rho]``.
+``rho = 0``) and the gastric emptying's ``log Q`` (g of carbohydrate), ``logit r``, ``logit b``,
+``logit (d / b)`` (``study.control.lunze_nonlinear.GutEmptying``; those of the configured form
+fitted, the others held at the start), i.e. ``theta = [s, log gamma, log rho, gut]``.
 
 Fit: the simulated (stepped; the superposition of ``fit.simulate`` does not apply) BG every 5 min
 against the plant's, normalised as in ``fit`` so that the sum of squares is ``(1 - fit)^2``, plus the
 linear fit's ridge on ``s`` (towards the printed model) and ``ridge_gamma * (log gamma, log rho -
-log RHO0)`` (towards the physical ``gamma = 1`` and the start ``rho``), and the same stability
+log RHO0)`` (towards the physical ``gamma = 1`` and the start ``rho``), ``ridge_gut`` times the
+gut parameters' distance from their start, and the same stability
 penalty on the linear part; a trial whose simulation overflows gets a large constant residual.
-Start: the linear identified fit (``s``), ``gamma = 1``, ``rho = RHO0``;
+Start: the linear identified fit (``s``; optionally with its two gut time constants replaced),
+``gamma = 1``, ``rho = RHO0``, the configured gut start, optionally a first stage on the gut route
+alone;
 ``scipy.optimize.least_squares`` (trust-region reflective) with a forward-difference Jacobian
 computed as one batched simulation of all perturbed models (deterministic, the same steps as
 scipy's ``2-point`` scheme).
@@ -19,16 +24,25 @@ scipy's ``2-point`` scheme).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import expm
 from scipy.optimize import least_squares
 
 from study.common.errors import InputError
-from study.control.lunze import GUT_IN, NX, ROW_KIS
-from study.control.lunze_nonlinear import INSULIN_STATE, saturate_glucose, uptake_term
+from study.control.lunze import GUT_IN, GUT_OUT, NX, ROW_KIS
+from study.control.lunze_nonlinear import (
+    GUT_FORMS,
+    INSULIN_STATE,
+    LINEAR_GUT,
+    GutEmptying,
+    gut_term,
+    saturate_glucose,
+    substep_matrices,
+    uptake_term,
+)
 from study.identification.experiment import TICK_MIN
 from study.identification.fit import MARGIN, N_PARAMS, LunzeModel, TickInputs, build
 
@@ -37,6 +51,22 @@ Array = npt.NDArray[np.float64]
 #: Start of ``rho = G_ref / Km``: the plant's ``Km0 ~ 226 mg/dl`` against a tissue glucose of
 #: ``~Gb ~ 120-160 mg/dl``.
 RHO0 = 0.6
+
+
+#: Index of ``log gamma``, ``log rho`` and the first of the four gut parameters in ``theta``.
+I_GAMMA, I_RHO, I_GUT = N_PARAMS, N_PARAMS + 1, N_PARAMS + 2
+#: Length of ``theta``: ``s``, ``log gamma``, ``log rho``, and ``log Q_g`` (the gut's reference
+#: content, g), ``logit r``, ``logit b``, ``logit (d / b)``.
+N_THETA = N_PARAMS + 6
+
+
+def _logit(p: float) -> float:
+    return float(np.log(p / (1.0 - p)))
+
+
+def _sigmoid(z: Array) -> Array:
+    out: Array = 1.0 / (1.0 + np.exp(-z))
+    return out
 
 
 @dataclass(frozen=True)
@@ -56,6 +86,31 @@ class NonlinearFitConfig:
     tick; ``saturate``: floor of the glucose states at ``-Gb``; ``ridge`` on ``s`` (as the linear
     fit), ``ridge_gamma`` on ``log gamma``; ``nfev``: evaluation budget (one batched Jacobian counts
     as one); ``free_linear``: refine ``s`` too (else only ``gamma``).
+
+    ``gut``: the gastric emptying (``study.control.lunze_nonlinear.GutEmptying``; ``"linear"``: no
+    gut term); ``gut_q0_g``, ``gut_r0``, ``gut_b0``, ``gut_d0``: its start (reference content in g
+    of carbohydrate, slowest relative rate, band edges), ``gut_edges``: fit ``b`` and ``d`` of
+    ``"tanh"`` and ``"clock"`` too (else held at the start); ``ridge_gut``: pull of the gut
+    parameters (log and logit scale) towards the start.
+
+    ``gut_tau0_min``: the time constants (min) of ``x11`` and ``x12`` at the start (None: the
+    linear fit's); ``gut_prefit_nfev``: budget of a first stage that fits the gut route alone.
+
+    The gut default, ``"clock"`` (``Q`` = 1 g held; ``r``, ``b``, ``d`` fitted with the others,
+    after a 60-evaluation gut-only stage from time constants of 40 and 30 min), was chosen on the
+    validation experiment (adult#001, adult#003, child#005, child#007, child#001, child#004; nfev
+    250 from the linear fit; median validation fit 83.4 %, each 92.5 / 91.1 / 74.7 / 82.7 / 84.1 /
+    66.5 %) against the variant without a gut term (72.0 %: 75.3 / 68.4 / 72.8 / 71.2 / 77.1 /
+    66.5), ``"tanh"`` with ``b, d`` held at 0.7, 0.2 (72.8 %: 78.2 / 72.1 / 71.1 / 73.5 / 77.6 /
+    66.6; with ``b, d`` fitted adult#001 78.3, adult#003 72.4), ``"saturating"`` (72.4 %: 75.7 /
+    69.8 / 73.2 / 71.5 / 77.2 / 66.5) and ``"clock"`` started from the linear fit's gut with its two
+    rates exchanged and no gut stage (adult#001 74.8, adult#003 68.2 %: the fit drove the solid
+    stomach's time constant to 2.5 min, where the solid fraction is no clock). The clock's start
+    (``r`` 0.3, edges 0.37 and 0.018, time constants 40 and 30 min) rounds the profile fitted to the
+    plant's own glucose appearance after isolated meals of 30-100 g (adult#001: ``r`` 0.21, edges
+    0.37 and 0.017, 41 and 38 min; appearance fit 68-75 % against 42-44 % for the linear gut).
+    ``Q`` = 1 g of carbohydrate: small against any meal, so the ratio is size-free for real meals,
+    and only regularises the empty gut.
     """
 
     term: bool = True
@@ -68,52 +123,134 @@ class NonlinearFitConfig:
     nfev: int = 250
     free_linear: bool = True
     stability_weight: float = 1e4
+    gut: str = "clock"
+    gut_q0_g: float = 1.0
+    gut_r0: float = 0.3
+    gut_b0: float = 0.37
+    gut_d0: float = 0.018
+    gut_edges: bool = True
+    ridge_gut: float = 0.002
+    gut_tau0_min: tuple[float, float] | None = (40.0, 30.0)
+    gut_prefit_nfev: int = 60
 
     def __post_init__(self) -> None:
         if self.state not in (0, ROW_KIS):
             raise InputError("state", f"{self.state}: must be 0 (x1) or 3 (x4)")
         if not (1 <= self.substeps <= 100):
             raise InputError("substeps", f"{self.substeps}: must be in [1, 100]")
-        if not (0 <= self.nfev <= 10000):
-            raise InputError("nfev", f"{self.nfev}: must be in [0, 10000]")
+        for name in ("nfev", "gut_prefit_nfev"):
+            if not (0 <= getattr(self, name) <= 10000):
+                raise InputError(name, f"{getattr(self, name)}: must be in [0, 10000]")
+        if self.gut_tau0_min is not None and not all(0.5 <= t <= 1000.0 for t in self.gut_tau0_min):
+            raise InputError("gut_tau0_min", f"{self.gut_tau0_min}: time constants in [0.5, 1000] min")
+        if self.gut not in GUT_FORMS:
+            raise InputError("gut", f"{self.gut!r}: must be one of {', '.join(GUT_FORMS)}")
+        if not (self.gut_q0_g > 0.0 and 0.0 < self.gut_r0 < 1.0 and 0.0 < self.gut_d0 < self.gut_b0 < 1.0):
+            raise InputError("gut_q0_g", "gut start: q0 > 0, 0 < r0 < 1 and 0 < d0 < b0 < 1 required")
+
+    def start(self) -> Array:
+        """``theta[N_PARAMS:]`` at the start: ``gamma = 1``, ``rho = RHO0``, the gut's start."""
+        b, d = self.gut_b0, self.gut_d0
+        return np.array(
+            [0.0, np.log(RHO0), np.log(self.gut_q0_g), _logit(self.gut_r0), _logit(b), _logit(d / b)]
+        )
+
+    def nonlinear_free(self) -> list[int]:
+        """Indices of ``theta`` fitted besides ``s``."""
+        if not self.term:
+            return []
+        out = [I_GAMMA] + ([I_RHO] if self.saturating else [])
+        if self.gut == "saturating":
+            out.append(I_GUT)
+        elif self.gut == "tanh":
+            out += [I_GUT, I_GUT + 1] + ([I_GUT + 2, I_GUT + 3] if self.gut_edges else [])
+        elif self.gut == "clock":  # Q only regularises the ratio: held
+            out += [I_GUT + 1] + ([I_GUT + 2, I_GUT + 3] if self.gut_edges else [])
+        return out
+
+
+@dataclass(frozen=True)
+class NonlinearParams:
+    """The nonlinear parameters of ``P`` models (arrays of shape (P,)): ``gamma``, ``rho``, the gut's
+    reference content ``q_g`` (g of carbohydrate), ``r``, ``b``, ``d``."""
+
+    gamma: Array
+    rho: Array
+    q_g: Array
+    r: Array
+    b: Array
+    d: Array
+
+    @staticmethod
+    def of(thetas: Array, cfg: NonlinearFitConfig) -> NonlinearParams:
+        """From ``theta`` rows (P, N_THETA); terms not fitted by ``cfg`` at their 'off' value."""
+        p = len(thetas)
+        on = cfg.term
+        gut = thetas[:, I_GUT:]
+        b = _sigmoid(gut[:, 2])
+        return NonlinearParams(
+            np.exp(thetas[:, I_GAMMA]) if on else np.zeros(p),
+            np.exp(thetas[:, I_RHO]) if on and cfg.saturating else np.zeros(p),
+            np.exp(gut[:, 0]) if on and cfg.gut != "linear" else np.full(p, np.inf),
+            _sigmoid(gut[:, 1]) if on and cfg.gut in ("tanh", "clock") else np.ones(p),
+            b,
+            b * _sigmoid(gut[:, 3]),
+        )
+
+    def gut(self, i: int, meal_scale: float, form: str) -> GutEmptying:
+        """Model ``i``'s gastric emptying (``q_ref`` in ``x12`` units: ``meal_scale`` times grams)."""
+        if form == "linear" or not np.isfinite(self.q_g[i]):
+            return LINEAR_GUT
+        return GutEmptying(
+            form, float(meal_scale * self.q_g[i]), float(self.r[i]), float(self.b[i]), float(self.d[i])
+        )
 
 
 @dataclass(frozen=True)
 class Batch:
     """Sub-step matrices of ``P`` models: ``a_h`` (P, 12, 12), ``b_h`` (P, 12), ``g_h`` (P, 12),
-    the bolus impulse ``b * 1000`` (P, 12), ``meal_scale`` (P,), ``a45`` (P,), ``inv_g`` (P,),
-    ``rho`` (P,)."""
+    the gut term's column ``g_gut`` (P, 12), the bolus impulse ``b * 1000`` (P, 12), ``meal_scale``
+    (P,), ``a45`` (P,), ``inv_g`` (P,), ``rho`` (P,), the linear emptying rate ``k_empty`` (P,), the
+    gut's ``1 / Q`` in ``x12`` units ``inv_q`` (P,) and its ``r, b, d`` (P,)."""
 
     a_h: Array
     b_h: Array
     g_h: Array
+    g_gut: Array
     bolus: Array
     meal_scale: Array
     a45: Array
     inv_g: Array
     rho: Array
+    k_empty: Array
+    inv_q: Array
+    r: Array
+    b: Array
+    d: Array
 
 
-def batch(models: list[LunzeModel], gammas: Array, rhos: Array, gb: float, substeps: int) -> Batch:
-    """Stack the sub-step discretisations of ``models`` with their ``gammas`` and ``rhos``."""
+def batch(models: list[LunzeModel], prm: NonlinearParams, gb: float, substeps: int, form: str) -> Batch:
+    """Stack the sub-step discretisations of ``models`` with their nonlinear parameters ``prm``."""
     p = len(models)
-    a_h, b_h, g_h = np.empty((p, NX, NX)), np.empty((p, NX)), np.empty((p, NX))
+    a_h, b_h, g_h, g_gut = np.empty((p, NX, NX)), np.empty((p, NX)), np.empty((p, NX)), np.empty((p, NX))
     for i, mdl in enumerate(models):
-        m = np.zeros((NX + 2, NX + 2))
-        m[:NX, :NX] = mdl.a
-        m[:NX, NX] = mdl.b
-        m[ROW_KIS, NX + 1] = 1.0
-        e = expm(m * (TICK_MIN / substeps))
-        a_h[i], b_h[i], g_h[i] = e[:NX, :NX], e[:NX, NX], e[:NX, NX + 1]
+        a_h[i], b_h[i], g_h[i], g_gut[i] = substep_matrices(mdl.a, mdl.b, TICK_MIN / substeps, form)
+    scale = np.array([mdl.meal_scale for mdl in models])
     return Batch(
         a_h,
         b_h,
         g_h,
+        g_gut,
         np.array([mdl.b * 1000.0 for mdl in models]),
-        np.array([mdl.meal_scale for mdl in models]),
+        scale,
         np.array([mdl.a[ROW_KIS, INSULIN_STATE] for mdl in models]),
-        np.asarray(gammas, dtype=float) / gb,
-        np.asarray(rhos, dtype=float),
+        np.asarray(prm.gamma, dtype=float) / gb,
+        np.asarray(prm.rho, dtype=float),
+        np.array([-mdl.a[GUT_IN, GUT_IN] for mdl in models]),
+        1.0 / (scale * prm.q_g),
+        prm.r,
+        prm.b,
+        prm.d,
     )
 
 
@@ -126,6 +263,7 @@ def simulate_batch(bt: Batch, inp: TickInputs, cfg: NonlinearFitConfig) -> Array
     y = np.empty((p, n))
     floor = -inp.gb if cfg.saturate else None
     a_t = np.ascontiguousarray(np.transpose(bt.a_h, (0, 2, 1)))
+    gut_on = cfg.term and cfg.gut != "linear"
     for k in range(n):
         y[:, k] = x[:, 0]
         if inp.meal_g[k]:
@@ -134,8 +272,11 @@ def simulate_batch(bt: Batch, inp: TickInputs, cfg: NonlinearFitConfig) -> Array
             x += bt.bolus * inp.bolus_u[k]
         for _ in range(cfg.substeps):
             nl = uptake_term(x, bt.a45, bt.inv_g, bt.rho, cfg.state)
-            x = np.matmul(x[:, None, :], a_t)[:, 0, :] + inp.u[k] * bt.b_h + nl[:, None] * bt.g_h
-            x = saturate_glucose(x, floor, cfg.state)
+            x_next = np.matmul(x[:, None, :], a_t)[:, 0, :] + inp.u[k] * bt.b_h + nl[:, None] * bt.g_h
+            if gut_on:
+                phi = gut_term(x, bt.k_empty, bt.inv_q, cfg.gut, bt.r, bt.b, bt.d)
+                x_next += phi[:, None] * bt.g_gut
+            x = saturate_glucose(x_next, floor, cfg.state)
     return y + inp.gb
 
 
@@ -145,42 +286,43 @@ def simulate_nonlinear(
     inp: TickInputs,
     cfg: NonlinearFitConfig = NonlinearFitConfig(),
     rho: float = 0.0,
+    gut: GutEmptying = LINEAR_GUT,
 ) -> Array:
-    """Simulated BG (mg/dl) at each tick of one nonlinear model (``gamma = 0``: the linear model)."""
-    bt = batch([model], np.array([gamma]), np.array([rho]), inp.gb, cfg.substeps)
+    """Simulated BG (mg/dl) at each tick of one nonlinear model (``gamma = 0`` and a linear ``gut``:
+    the linear model); ``gut.form`` must be ``cfg.gut`` unless ``gut`` is linear."""
+    q_g = gut.q_ref / model.meal_scale
+    one = np.ones(1)
+    prm = NonlinearParams(gamma * one, rho * one, q_g * one, gut.r * one, gut.b * one, gut.d * one)
+    form = gut.form if gut.form != "linear" else cfg.gut
+    bt = batch([model], prm, inp.gb, cfg.substeps, form)
     with np.errstate(over="ignore", invalid="ignore"):
-        out: Array = simulate_batch(bt, inp, cfg)[0]
+        out: Array = simulate_batch(bt, inp, dataclasses.replace(cfg, gut=form))[0]
     return out
-
-
-def _theta_models(
-    thetas: Array, vg: float, bw: float, dc: float, cfg: NonlinearFitConfig
-) -> tuple[list[LunzeModel], Array, Array]:
-    rhos = np.exp(thetas[:, N_PARAMS + 1]) if cfg.saturating else np.zeros(len(thetas))
-    gammas = np.exp(thetas[:, N_PARAMS]) if cfg.term else np.zeros(len(thetas))
-    return [build(t[:N_PARAMS], vg, bw, dc) for t in thetas], gammas, rhos
 
 
 def _residual_rows(
     thetas: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: NonlinearFitConfig
 ) -> Array:
-    """Residual vectors, one row per parameter vector of ``thetas`` (P, N_PARAMS + 1)."""
-    models, gammas, rhos = _theta_models(thetas, vg, bw, dc, cfg)
+    """Residual vectors, one row per parameter vector of ``thetas`` (P, N_THETA)."""
+    models = [build(t[:N_PARAMS], vg, bw, dc) for t in thetas]
+    prm = NonlinearParams.of(thetas, cfg)
     eig = np.array([m.max_real_eig for m in models])
     parts = []
     for inp in data:
         with np.errstate(over="ignore", invalid="ignore"):
-            y = simulate_batch(batch(models, gammas, rhos, inp.gb, cfg.substeps), inp, cfg)
+            y = simulate_batch(batch(models, prm, inp.gb, cfg.substeps, cfg.gut), inp, cfg)
         parts.append((y - inp.bg) / np.linalg.norm(inp.bg - inp.bg.mean()))
     sim = np.concatenate(parts, axis=1)
     # unstable or overflowing trial: a large constant residual
     sim[(eig >= 0.0) | ~np.all(np.isfinite(sim), axis=1)] = 1.0
     penalty = np.maximum(eig + MARGIN, 0.0) * cfg.stability_weight
+    dev = thetas[:, N_PARAMS:] - cfg.start()
     return np.column_stack(
         [
             sim,
             cfg.ridge * thetas[:, :N_PARAMS],
-            cfg.ridge_gamma * (thetas[:, N_PARAMS:] - [0.0, np.log(RHO0)]),
+            cfg.ridge_gamma * dev[:, :2],
+            cfg.ridge_gut * dev[:, 2:],
             penalty,
         ]
     )
@@ -188,25 +330,39 @@ def _residual_rows(
 
 @dataclass(frozen=True)
 class NonlinearFit:
-    """Fitted ``theta = [s, log gamma, log rho]``, the linear part, ``gamma``, ``rho`` (0 unless
-    saturating), cost and evaluations."""
+    """Fitted ``theta`` (``N_THETA``), the linear part, ``gamma``, ``rho`` (0 unless saturating), the
+    gastric emptying, cost and evaluations."""
 
     theta: Array
     model: LunzeModel
     gamma: float
     rho: float
+    gut: GutEmptying
     cost: float
     nfev: int
 
 
-def fit_nonlinear(
-    s0: Array, data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: NonlinearFitConfig
-) -> NonlinearFit:
-    """Refine the linear fit ``s0`` (log-multipliers) to the nonlinear variant on ``data``."""
-    nonlin = ([N_PARAMS, N_PARAMS + 1] if cfg.saturating else [N_PARAMS]) if cfg.term else []
-    nl_idx = np.array(nonlin, dtype=int)
-    free = np.r_[np.arange(N_PARAMS), nl_idx] if cfg.free_linear else nl_idx
-    base = np.r_[np.asarray(s0, dtype=float), 0.0, np.log(RHO0)]
+def with_gut_rates(s: Array, tau11_min: float, tau12_min: float) -> Array:
+    """``s`` with the decay time constants of ``x11`` and ``x12`` set to ``tau11_min`` and
+    ``tau12_min`` (min; ``s[0]``, ``s[1]`` of ``fit.build``, relative to the printed rates)."""
+    a0 = build(np.zeros(N_PARAMS), 1.0, 1.0, None).a
+    out = np.array(s, dtype=float)
+    out[0] = np.log(1.0 / tau11_min / -a0[GUT_OUT, GUT_OUT])
+    out[1] = np.log(1.0 / tau12_min / -a0[GUT_IN, GUT_IN])
+    return out
+
+
+def _refine(
+    base: Array,
+    free: Array,
+    data: list[TickInputs],
+    args: tuple[float, float, float],
+    cfg: NonlinearFitConfig,
+    nfev: int,
+) -> tuple[Array, int]:
+    """``base`` (N_THETA) with the entries ``free`` fitted (``least_squares``, at most ``nfev``
+    evaluations; a batched forward-difference Jacobian), and the evaluations used."""
+    vg, bw, dc = args
 
     def full(z: Array) -> Array:
         t: Array = base.copy()
@@ -214,7 +370,7 @@ def fit_nonlinear(
         return t
 
     def fun(z: Array) -> Array:
-        out: Array = _residual_rows(full(z)[None, :], data, vg, bw, dc_target, cfg)[0]
+        out: Array = _residual_rows(full(z)[None, :], data, vg, bw, dc, cfg)[0]
         return out
 
     def jac(z: Array) -> Array:
@@ -223,19 +379,34 @@ def fit_nonlinear(
         pts = np.repeat(z[None, :], len(z) + 1, axis=0)
         pts[1:][np.arange(len(z)), np.arange(len(z))] += h
         h = pts[1:][np.arange(len(z)), np.arange(len(z))] - z  # the steps actually taken
-        rows = _residual_rows(np.array([full(p) for p in pts]), data, vg, bw, dc_target, cfg)
+        rows = _residual_rows(np.array([full(p) for p in pts]), data, vg, bw, dc, cfg)
         out: Array = ((rows[1:] - rows[0]) / h[:, None]).T
         return out
 
-    z0 = base[free]
-    if cfg.nfev:
-        r = least_squares(fun, z0, jac=jac, max_nfev=cfg.nfev)
-        z, nfev = r.x, int(r.nfev)
-    else:
-        z, nfev = z0, 0
-    theta = full(z)
-    cost = float(0.5 * np.sum(fun(z) ** 2))
-    rho = float(np.exp(theta[N_PARAMS + 1])) if cfg.saturating and cfg.term else 0.0
-    gamma = float(np.exp(theta[N_PARAMS])) if cfg.term else 0.0
+    if not nfev or not len(free):
+        return base, 0
+    r = least_squares(fun, base[free], jac=jac, max_nfev=nfev)
+    return full(r.x), int(r.nfev)
+
+
+def fit_nonlinear(
+    s0: Array, data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: NonlinearFitConfig
+) -> NonlinearFit:
+    """Refine the linear fit ``s0`` (log-multipliers) to the nonlinear variant on ``data``: first,
+    if ``cfg.gut_prefit_nfev``, the gut route alone (its two rates, the meal gain and the gut
+    term's parameters, the rest held at the linear fit), then everything ``cfg`` frees."""
+    s_start = np.asarray(s0, dtype=float)
+    if cfg.term and cfg.gut_tau0_min is not None:
+        s_start = with_gut_rates(s_start, *cfg.gut_tau0_min)
+    theta = np.r_[s_start, cfg.start()]
+    nl_idx = np.array(cfg.nonlinear_free(), dtype=int)
+    args = (vg, bw, dc_target)
+    gut_idx = np.array([i for i in cfg.nonlinear_free() if i >= I_GUT], dtype=int)
+    theta, n_pre = _refine(theta, np.r_[0, 1, 2, gut_idx], data, args, cfg, cfg.gut_prefit_nfev)
+    free = np.r_[np.arange(N_PARAMS), nl_idx] if cfg.free_linear else nl_idx
+    theta, nfev = _refine(theta, free, data, args, cfg, cfg.nfev)
+    cost = float(0.5 * np.sum(_residual_rows(theta[None, :], data, vg, bw, dc_target, cfg)[0] ** 2))
+    prm = NonlinearParams.of(theta[None, :], cfg)
     model = build(theta[:N_PARAMS], vg, bw, dc_target)
-    return NonlinearFit(theta, model, gamma, rho, cost, nfev)
+    gut = prm.gut(0, model.meal_scale, cfg.gut) if cfg.term else LINEAR_GUT
+    return NonlinearFit(theta, model, float(prm.gamma[0]), float(prm.rho[0]), gut, cost, nfev + n_pre)

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from study.common.errors import InputError
+from study.control.lunze_nonlinear import GutEmptying
 from study.identification.evaluate import model_response, nrmse_fit, plant_response, residual_table, rmse
 from study.identification.experiment import DesignConfig, Experiment, designed_experiment, fixed_test
 from study.identification.fit import (
@@ -108,6 +109,20 @@ def _matrix(x: np.ndarray) -> list[Any]:
     return [float(v) for v in x] if x.ndim == 1 else [[float(v) for v in row] for row in x]
 
 
+def _gut_block(gut: GutEmptying, meal_scale: float) -> dict[str, Any]:
+    """The gastric emptying as stored: its form, reference content (in ``x12`` units and in g of
+    carbohydrate; None when off) and the tanh profile's ``r, b, d``."""
+    on = gut.form != "linear"
+    return {
+        "form": gut.form,
+        "q_ref": gut.q_ref if on else None,
+        "q_ref_g": gut.q_ref / meal_scale if on else None,
+        "r": gut.r,
+        "b": gut.b,
+        "d": gut.d,
+    }
+
+
 def _nonlinear_block(
     s: np.ndarray,
     train: TickInputs,
@@ -129,7 +144,7 @@ def _nonlinear_block(
     residuals = {}
     for name, exp in (("validation", validation), ("fixed", fixed)):
         inp = tick_inputs(exp)
-        y_nl = simulate_nonlinear(m, nl.gamma, inp, cfg, nl.rho)
+        y_nl = simulate_nonlinear(m, nl.gamma, inp, cfg, nl.rho, nl.gut)
         y_lin = simulate(m, inp)
         scores[name] = {
             "nonlinear": {"fit_pct": nrmse_fit(y_nl, inp.bg), "rmse_mg_dl": rmse(y_nl, inp.bg)},
@@ -138,11 +153,13 @@ def _nonlinear_block(
         residuals[name] = residual_table(exp, y_nl)
     block = {
         "structure": "lunze-eq9 + row-4 insulin uptake x a factor of a glucose state"
-        + (" (Michaelis-Menten)" if cfg.saturating else " (linear in glucose)"),
+        + (" (Michaelis-Menten)" if cfg.saturating else " (linear in glucose)")
+        + ("" if nl.gut.form == "linear" else f" + gastric emptying ({nl.gut.form})"),
         "glucose_state": "x1" if cfg.state == 0 else "x4",
         "gamma": nl.gamma,
         "rho": nl.rho,
         "g_ref_mg_dl": p.Gb / nl.gamma if nl.gamma > 0 else None,  # gamma 0: no term
+        "gut": _gut_block(nl.gut, m.meal_scale),
         "what_linear": "a, b, meal_scale here: the nonlinear model's linear part = its Jacobian at basal",
         "a": _matrix(m.a),
         "b": _matrix(m.b),
