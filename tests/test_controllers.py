@@ -265,7 +265,9 @@ def test_cancel_meal_removes_the_propagated_meal_exactly() -> None:
     a = continuous_model()[0][np.ix_([GUT_OUT, GUT_IN], [GUT_OUT, GUT_IN])]
     gut = expm(a * 30.0) @ np.array([0.0, ctl.model.meal_scale * 50.0])
     removed = before - ctl.estimator.x
-    assert removed[[GUT_OUT, GUT_IN]] == pytest.approx(gut, rel=1e-9)
+    # rel 1e-8: removal is capped by what the filter holds, and its readings have moved the gut
+    # states by about 5e-9 relative (their variance is q_state = 1e-6 per step)
+    assert removed[[GUT_OUT, GUT_IN]] == pytest.approx(gut, rel=1e-8)
     assert np.count_nonzero(removed) == 2
     assert ra_before > 0 and ctl.meal_ra.ra_mg_per_min == pytest.approx(0.0, abs=1e-9)
 
@@ -279,3 +281,18 @@ def test_the_glucose_prediction_is_the_models_steps_with_input_and_disturbance_h
     for _ in range(round(ctl.cfg.prediction_min / ctl.ts)):
         x = ctl.model.a @ x + ctl.model.b * 7.0 + ctl.model.bk * est.disturbance
     assert ctl._predict_glucose(7.0) == pytest.approx(float(x[0]) + 138.56, abs=1e-9)
+
+
+def test_cancel_meal_never_takes_out_more_than_the_filter_holds() -> None:
+    """With an uncertain meal the readings take part of it out first; cancelling it then leaves the
+    gut states at zero, not below."""
+    from study.control.estimator import FilterConfig
+    from study.control.lunze import GUT_IN, GUT_OUT
+
+    ctl = _mpc(ControllerConfig(filter=FilterConfig(meal_cv=1.0)))
+    ctl.step(Tick(0.0, 138.56, announced_g=50.0))
+    for k in range(1, 25):
+        ctl.step(Tick(5.0 * k, 138.56))
+    ctl.cancel_meal(50.0, 0.0, 120.0)
+    gut = ctl.estimator.x[[GUT_OUT, GUT_IN]]
+    assert np.all(gut >= 0.0) and np.all(gut <= 1e-9)

@@ -182,16 +182,20 @@ class MPCController:
 
     def cancel_meal(self, grams: float, announced_min: float, now_min: float) -> None:
         """Remove an announced meal that was not eaten from the filter's gut states and from the Ra
-        tracker: the meal impulse ``meal_scale * grams`` into ``x12``, propagated through the gut
-        block from the announcement to now."""
+        tracker: the meal impulse ``meal_scale * grams`` into ``x12``, propagated through the
+        linear gut block from the announcement to now, and never more than the filter still holds
+        in each gut state (gut contents cannot be negative; with ``filter.meal_cv`` > 0 the
+        readings may already have taken part of the meal out, and the nonlinear variant's gut
+        empties on its own clock, which the linear propagation only approximates)."""
         steps = round((now_min - announced_min) / self.ts)
         idx = [GUT_OUT, GUT_IN]
         gut = self.model.a[np.ix_(idx, idx)]
         x = np.array([0.0, self.model.meal_scale * grams])
         for _ in range(steps):
             x = gut @ x
+        taken = np.minimum(x, np.maximum(self.estimator.x[idx], 0.0))
         dx = np.zeros(len(self.estimator.x))
-        dx[GUT_OUT], dx[GUT_IN] = -x[0], -x[1]
+        dx[GUT_OUT], dx[GUT_IN] = -taken[0], -taken[1]
         self.estimator.add_impulse(dx)
         self.meal_ra.cancel(x)
 
