@@ -14,6 +14,7 @@ from study.control.lunze_nonlinear import (
     INSULIN_STATE,
     LINEAR_GUT,
     GutEmptying,
+    NonlinearLunze,
     discretise_nonlinear,
     gut_term,
     nonlinear_rate,
@@ -98,6 +99,19 @@ def test_glucose_floor() -> None:
         assert x[0, 0] >= -GB and x[0, ROW_KIS] >= -GB
 
 
+def _stepped_bg(nl: NonlinearLunze, b: np.ndarray, meal_scale: float, inp: TickInputs) -> np.ndarray:
+    """BG (mg/dl) at each tick of the controller-layer ``step`` from basal, meals and boluses as
+    impulses before each step (the reference the fit's batched simulation must equal)."""
+    x = np.zeros((1, NX))
+    ref = np.empty(len(inp.u))
+    for k in range(len(inp.u)):
+        ref[k] = x[0, 0] + GB
+        x[0, 11] += meal_scale * inp.meal_g[k]
+        x[0] += b * 1000.0 * inp.bolus_u[k]
+        x = step(nl, x, inp.u[k])
+    return ref
+
+
 def _inputs(n: int = 600) -> TickInputs:
     rng = np.random.default_rng(3)
     meal = np.where(rng.uniform(size=n) < 0.02, rng.uniform(30, 90, n), 0.0)
@@ -124,13 +138,7 @@ def test_batched_step_matches_control_step() -> None:
     cfg = NonlinearFitConfig(state=0, substeps=2)
     y = simulate_nonlinear(model, 1.3, inp, cfg, rho=0.5)
     nl = discretise_nonlinear(a, b, gamma=1.3, gb=GB, rho=0.5, state=0, substeps=2)
-    x = np.zeros((1, NX))
-    ref = np.empty(len(inp.u))
-    for k in range(len(inp.u)):
-        ref[k] = x[0, 0] + GB
-        x[0, 11] += model.meal_scale * inp.meal_g[k]
-        x[0] += b * 1000.0 * inp.bolus_u[k]
-        x = step(nl, x, inp.u[k])
+    ref = _stepped_bg(nl, b, model.meal_scale, inp)
     np.testing.assert_allclose(y, ref, atol=1e-9)
 
 
@@ -295,13 +303,7 @@ def test_batched_step_with_gut_matches_control_step(gut: GutEmptying) -> None:
     cfg = NonlinearFitConfig(state=0, gut=gut.form)
     y = simulate_nonlinear(model, 1.3, inp, cfg, 0.0, gut)
     nl = discretise_nonlinear(a, b, gamma=1.3, gb=GB, state=0, gut=gut)
-    x = np.zeros((1, NX))
-    ref = np.empty(len(inp.u))
-    for k in range(len(inp.u)):
-        ref[k] = x[0, 0] + GB
-        x[0, 11] += model.meal_scale * inp.meal_g[k]
-        x[0] += b * 1000.0 * inp.bolus_u[k]
-        x = step(nl, x, inp.u[k])
+    ref = _stepped_bg(nl, b, model.meal_scale, inp)
     np.testing.assert_allclose(y, ref, atol=1e-9)
     assert np.max(np.abs(y - simulate_nonlinear(model, 1.3, inp, cfg))) > 0.1  # the term acts
 
