@@ -378,6 +378,47 @@ def test_iob_limit_holds_insulin_the_glucose_seen_does_not_call_for() -> None:
     assert off.command(0.05, 140.0) == (pytest.approx(0.05), "")
 
 
+def test_insulin_on_board_keeps_every_dose_until_it_has_acted_and_credits_a_suspension() -> None:
+    """Doses leave the history by age, not by count (many small releases cannot push out a bolus
+    still acting), and insulin withheld below basal counts as negative insulin on board."""
+    from study.safety.iob_guard import IOBGuard, iob_fraction
+
+    guard = IOBGuard(IOB, 5.0, 0.01, 100.0, 25.0, 140.0)
+    guard.dose(0.0, 5.0)
+    for k in range(1, 100):
+        guard.dose(k * 1.0, 0.001)
+    guard.forget(150.0)
+    iob, _ = guard.on_board(150.0)
+    expected = 5.0 * iob_fraction(150.0, 75.0, 300.0) + sum(0.001 * iob_fraction(150.0 - k, 75.0, 300.0)
+                                                            for k in range(1, 100))  # fmt: skip
+    assert iob == pytest.approx(expected, rel=1e-12)
+    guard.forget(400.0)
+    assert guard.on_board(400.0)[0] == 0.0
+    suspended = IOBGuard(IOB, 5.0, 0.01, 100.0, 25.0, 140.0)
+    for k in range(24):  # 2 h at zero: 1.2 U withheld
+        suspended.dose(5.0 * k, -0.05)
+    assert suspended.on_board(120.0)[0] < 0.0
+    assert suspended.rate_cap(120.0, 140.0) > 0.01  # at target, room only from the credit
+
+
+def test_the_tightest_cap_names_the_reason() -> None:
+    """With the default layer (insulin-on-board limit on) a missing reading is reported as such;
+    otherwise the tighter of the meal's budget and the insulin-on-board room names the hold."""
+    basal = 0.01
+    layer = SafetyLayer(SafetyConfig(), U_MAX, 5.0, drop_per_unit_mg_dl=100.0, fasting_mg_dl=140.0,
+                        basal_u_per_min=basal, carb_ratio_g_per_u=25.0)  # fmt: skip
+    layer.screen(0.0, math.nan)
+    assert layer.command(0.05, 150.0) == (pytest.approx(basal), "no_cgm_basal")
+    off = SafetyLayer(
+        SafetyConfig(no_cgm_above_basal=False, iob_limit=False), U_MAX, 5.0, basal_u_per_min=basal
+    )
+    off.screen(0.0, math.nan)
+    assert off.command(0.05, 150.0) == (pytest.approx(0.05), "")
+    with pytest.raises(ValueError, match="iob_limit = false"):
+        SafetyLayer(SafetyConfig(), U_MAX, 5.0, drop_per_unit_mg_dl=0.0, fasting_mg_dl=140.0,
+                    basal_u_per_min=basal, carb_ratio_g_per_u=25.0)  # fmt: skip
+
+
 def test_no_insulin_above_basal_without_an_accepted_reading() -> None:
     """A plan made on readings that are now missing or rejected adds nothing above basal (as AID
     systems drop a high temporary basal when the CGM data go stale); less than basal passes."""

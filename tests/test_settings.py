@@ -98,4 +98,4 @@ def test_describe_lists_every_leaf_field() -> None:
     assert "cftoc.N = 30  (whole number)" in lines and "safety.max_u_per_hour = 4.0  (number)" in safety
     # reference, model, cftoc, gp, filter, training, basal_bolus, plan_hold_max_min, prediction_min
     assert len(lines) == 1 + 1 + 10 + 5 + 7 + 3 + 2 + 1 + 1
-    assert len(safety) == 17
+    assert len(safety) == 18

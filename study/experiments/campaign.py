@@ -47,7 +47,8 @@ U_MAX = 0.1
 #: bolus with its floor at the suspend threshold, 70 mg/dl (Loop's rule for boluses, applied to the
 #: glucose the meal accounts for). The floor was chosen with the per-patient model (seeds 1-2, three
 #: patients: time < 54 0.00 % faulted and fault-free at 70 and 90; on all 30 patients the < 54
-#: criterion held for 25 at 70 and 26 at 90, with mean fault-free 70-180 53.8 and 51.0 %).
+#: criterion held for 25 at 70 and 26 at 90, with mean fault-free 70-180 53.8 and 51.0 %; the drop
+#: per unit was then the plant's at basal, before ``safety.drop_rule``).
 SAFETY = SafetyConfig(bolus_fasting_floor_mg_dl=70.0)
 #: the filter's relative error of an announced meal's size (:class:`study.control.estimator.FilterConfig`):
 #: with meals announced but not eaten or announced too large the filter must be able to doubt them.

@@ -64,9 +64,11 @@ def _settled(p: PatientParams, rate_u_per_min: float, minutes: int = 2 * 1440) -
 def bolus_drop_per_unit_high(name: str, glucose_mg_dl: float = HIGH_MG_DL) -> float:
     """Deepest glucose drop (mg/dl) after 1 U of bolus insulin with no food, over 10 h, from the
     steady state the plant settles at (2 days) with its basal rate lowered until glucose sits at
-    ``glucose_mg_dl`` (bisection on the rate, 20 halvings): the correction factor at high glucose
-    (mg/dl/U). Why: the plant's glucose utilisation rises with tissue glucose, so a unit lowers
-    glucose more when it is high (child#001: 192 mg/dl/U at 250 against 101 at basal).
+    ``glucose_mg_dl`` (bisection on the rate, 20 halvings; where the plant settles below it even
+    without insulin, adolescent#006 at 244 and adolescent#008 at 199 mg/dl, from that steady
+    state): the correction factor at high glucose (mg/dl/U). Why: the plant's glucose
+    utilisation rises with tissue glucose, so a unit lowers glucose more when it is high
+    (child#001: 192 mg/dl/U at 250 against 101 at basal).
     """
     p = load_patient(name)
     lo, hi = 0.0, p.basal_u_per_min
@@ -85,19 +87,23 @@ def bolus_drop_per_unit_high(name: str, glucose_mg_dl: float = HIGH_MG_DL) -> fl
 def guard_drop_per_unit(name: str, rule: str = "high-or-1800") -> float:
     """Glucose drop per unit (mg/dl/U) the bolus gate and the insulin-on-board limit assume.
 
-    ``measured``: :func:`bolus_drop_per_unit`, the plant's from its basal state; ``high``:
-    :func:`bolus_drop_per_unit_high`, the plant's at 250 mg/dl; ``measured-or-1800`` (the
-    default): the larger of ``measured`` and the rule of 1800 on the patient's total daily
-    insulin (``1800 / TDI``, the clinical rule for rapid-acting analogues); ``high-or-1800``: the
-    larger of ``high`` and the rule. Why not ``measured`` alone: the plant's drop per unit grows
-    with glucose, so the drop measured at fasting glucose understates what a unit does when a meal
-    or a correction is given above it (adult#009: a 9.6 U bolus at 190 mg/dl fell 145 mg/dl,
-    15 mg/dl/U against 7.9 measured at basal). Which way each rule moves the fault campaign is
-    measured in the README.
+    ``measured``: :func:`bolus_drop_per_unit`, the plant's from its basal state; ``high``: the
+    larger of that and :func:`bolus_drop_per_unit_high`, the plant's at 250 mg/dl; a suffix
+    ``-or-1800`` takes the larger of that and the rule of 1800 on the patient's total daily
+    insulin (``1800 / TDI``, the clinical rule for rapid-acting analogues). The default,
+    ``high-or-1800``, is the largest of the three estimates: the guards bound what a unit can do,
+    so they take the estimate that assumes the most of it. Why not ``measured`` alone: the plant's
+    drop per unit grows with glucose, so the drop measured at fasting glucose understates what a
+    unit does when a meal or a correction is given above it (adult#009: a 9.6 U bolus at
+    190 mg/dl fell 145 mg/dl, 15 mg/dl/U against 7.9 measured at basal). The fault campaign's
+    figures with each rule are in the README.
     """
-    if rule not in ("measured", "high", "measured-or-1800", "high-or-1800"):
+    base, _, clinical = rule.partition("-or-")
+    if base not in ("measured", "high") or clinical not in ("", "1800"):
         raise ValueError(f"rule must be measured, high, measured-or-1800 or high-or-1800, not {rule!r}")
-    drop = bolus_drop_per_unit_high(name) if rule.startswith("high") else bolus_drop_per_unit(name)
-    if rule.endswith("1800"):
+    drop = bolus_drop_per_unit(name)
+    if base == "high":
+        drop = max(drop, bolus_drop_per_unit_high(name))
+    if clinical:
         drop = max(drop, RULE_OF_1800 / load_patient(name).TDI)
     return drop

@@ -28,7 +28,7 @@ class BolusGuard:
     """Split meal bolus with a confirmation (see module docstring).
 
     ``drop_per_unit_mg_dl`` is the patient's glucose drop per unit of bolus insulin without food
-    (mg/dl/U; see :func:`study.patient.gain.bolus_drop_per_unit`), ``fasting_mg_dl`` the
+    (mg/dl/U; see :func:`study.patient.gain.guard_drop_per_unit`), ``fasting_mg_dl`` the
     patient's fasting glucose. With ``bolus_fasting_floor_mg_dl`` > 0 the meal's bolus is also
     gated by glucose: at every tick the units given for the meal so far stay within what the
     glucose the meal itself accounts for can absorb without food,

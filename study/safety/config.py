@@ -30,6 +30,7 @@ class SafetyConfig:
     bolus_confirm_rise_mg_dl: float = 15.0
     bolus_fasting_floor_mg_dl: float = 0.0
     bolus_release_window_min: float = 120.0
+    no_cgm_above_basal: bool = True
     iob_limit: bool = True
     drop_rule: Literal["high-or-1800", "high", "measured-or-1800", "measured"] = "high-or-1800"
     insulin_peak_min: float = 75.0
@@ -49,8 +50,9 @@ class SafetyConfig:
         check_range("safety.bolus_confirm_rise_mg_dl", self.bolus_confirm_rise_mg_dl, 0.0, 200.0)
         if self.drop_rule not in DROP_RULES:
             raise InputError("safety.drop_rule", f"{self.drop_rule!r}: one of {', '.join(DROP_RULES)}")
-        if not isinstance(self.iob_limit, bool):
-            raise InputError("safety.iob_limit", f"{self.iob_limit!r}: true or false")
+        for name in ("iob_limit", "no_cgm_above_basal"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"safety.{name}", f"{getattr(self, name)!r}: true or false")
         check_range("safety.insulin_duration_min", self.insulin_duration_min, 120.0, 600.0)
         check_range("safety.insulin_peak_min", self.insulin_peak_min, 30.0, self.insulin_duration_min / 2.5)
         check_range("safety.carb_absorption_min", self.carb_absorption_min, 30.0, 480.0)

@@ -13,7 +13,9 @@ stays within what the glucose above target and the carbohydrate still to come ca
 basal, negative while suspended), ``r`` the requested rate and ``r_b`` the basal rate (U/min),
 ``G`` the accepted CGM and ``G_t`` the target (mg/dl, the patient's fasting glucose), ``D`` the
 patient's drop per unit (mg/dl/U), ``COB`` the announced carbohydrate not yet absorbed (g) and
-``CR`` the carbohydrate ratio (g/U). Requests below basal always pass. Why: a model-based
+``CR`` the carbohydrate ratio (g/U). Requests below basal always pass. The limit is on the
+controller's basal channel: meal boluses (the therapy's CR dose) and a controller's correction
+boluses are counted into the insulin on board but not held. Why: a model-based
 controller doses on its model's glucose forecast, and a forecast that is wrong high (a disturbance
 estimate left over from a forgotten meal, a meal announced but not eaten, the plant's stronger
 response at high glucose) stacks insulin the glucose seen cannot absorb; the bound uses only the
@@ -37,7 +39,6 @@ and carbohydrate on board is absorbed linearly over ``carb_absorption_min`` (Loo
 from __future__ import annotations
 
 import math
-from collections import deque
 
 from study.safety.config import SafetyConfig
 
@@ -79,8 +80,7 @@ class IOBGuard:
         self.drop = drop_per_unit_mg_dl
         self.cr = carb_ratio_g_per_u
         self.target = target_mg_dl
-        span = cfg.insulin_duration_min / ts_min + 2
-        self._doses: deque[tuple[float, float]] = deque(maxlen=int(span))
+        self._doses: list[tuple[float, float]] = []
         self._meals: list[tuple[float, float]] = []
 
     def dose(self, time_min: float, units: float) -> None:
@@ -97,19 +97,25 @@ class IOBGuard:
         """Remove an announced meal taken as not eaten."""
         self._meals = [m for m in self._meals if m != (announced_min, grams)]
 
+    def forget(self, time_min: float) -> None:
+        """Drop the doses that have finished acting and the meals absorbed by ``time_min``."""
+        self._doses = [(t, u) for t, u in self._doses if time_min - t < self.cfg.insulin_duration_min]
+        self._meals = [(t, g) for t, g in self._meals if time_min - t < self.cfg.carb_absorption_min]
+
     def on_board(self, time_min: float) -> tuple[float, float]:
-        """Net insulin on board (U) and carbohydrate on board (g) at ``time_min``."""
+        """Net insulin on board (U; negative after less than basal, which credits the insulin
+        withheld, as OpenAPS does) and carbohydrate on board (g) at ``time_min``."""
         cfg = self.cfg
         iob = sum(u * iob_fraction(time_min - t, cfg.insulin_peak_min, cfg.insulin_duration_min)
                   for t, u in self._doses)  # fmt: skip
         span = cfg.carb_absorption_min
-        self._meals = [(t, g) for t, g in self._meals if time_min - t < span]
-        cob = sum(g * (1.0 - max(time_min - t, 0.0) / span) for t, g in self._meals)
+        cob = sum(g * (1.0 - min(max(time_min - t, 0.0) / span, 1.0)) for t, g in self._meals)
         return iob, cob
 
     def rate_cap(self, time_min: float, cgm_mg_dl: float) -> float:
         """Largest rate (U/min) allowed over the next tick: basal plus the room left, spread over
         the tick (basal when the room is gone or there is no accepted reading)."""
+        self.forget(time_min)
         if not math.isfinite(cgm_mg_dl):
             return self.basal
         iob, cob = self.on_board(time_min)

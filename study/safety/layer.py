@@ -9,13 +9,15 @@
   30 mg/dl per 5 min of gap; glucose cannot change faster than about 4 mg/dl/min);
 * ``stuck``: the same value (within 0.01 mg/dl) for 45 min: flagged and not used.
 
-:class:`RateGuard` turns the controller's request into the pump command:
+:class:`RateGuard` and :meth:`SafetyLayer.command` turn the controller's request into the pump
+command:
 
 * always finite and within ``[0, u_max]`` (boluses are separate and unchanged);
 * low-glucose suspend: 0 while the accepted CGM, or the filter's glucose predicted 30 min ahead,
   is below ``suspend_below_mg_dl`` (70);
 * at most ``max_u_per_hour`` of controller insulin (basal-rate channel) in any 60-min window;
-* nothing above basal without an accepted reading (``no_cgm_basal``): a plan made on readings that
+* nothing above basal without an accepted reading (``no_cgm_basal``, ``no_cgm_above_basal``): a plan
+  made on readings that
   are now missing or rejected may lower insulin but not raise it, as OpenAPS and Loop drop a high
   temporary basal when the CGM data go stale (a stuck sensor at 201 mg/dl while glucose fell to
   100 had the kept plan deliver four times child#005's basal for 30 min);
@@ -36,12 +38,10 @@
   (details in :class:`BolusGuard`; the campaign's floor is the suspend threshold, 70 mg/dl).
 
 Why: a meal announced but not eaten, or announced too large, otherwise delivers a meal bolus into a
-patient without the food, which no basal suspension can undo (measured on adult#001 with 7 such
-meals a week: time < 54 mg/dl 1.2 % against 0.0 % fault-free; on child#001, whose plant drops
-101 mg/dl per unit, the split alone left 8.5 % against 0.0 %, the gate at 70 mg/dl 0.00 %).
-Why opt-in: both cost post-meal control when meals are announced correctly (fault-free GP-MPC,
-70-180 mg/dl, adult#001 ``paper``: 85.2 % without, 68.3 % with the 0.6 split; per-patient model:
-85.8 % without, 83.8 % with the gate at 70 mg/dl; child#001 72.8 % and 63.6 %).
+patient without the food, which no basal suspension can undo (child#001's plant drops 101 mg/dl
+per unit from basal, 192 from 250 mg/dl). Why opt-in: both cost post-meal control when meals are
+announced correctly (the README has the campaign's fault-free time in range with and without the
+gate).
 
 Each intervention is returned with its reason, for the trace.
 """
@@ -126,11 +126,12 @@ class SafetyLayer:
                 "basal_u_per_min must be > 0 with the bolus gate on (its budget is insulin above basal)"
             )
         iob_on = cfg.enabled and cfg.iob_limit
-        if iob_on and not (math.isfinite(drop_per_unit_mg_dl) and math.isfinite(carb_ratio_g_per_u)
-                           and basal_u_per_min > 0 and math.isfinite(fasting_mg_dl)):  # fmt: skip
+        given = (drop_per_unit_mg_dl, carb_ratio_g_per_u, basal_u_per_min, fasting_mg_dl)
+        if iob_on and not all(math.isfinite(v) and v > 0 for v in given):
             raise ValueError(
                 "the insulin-on-board limit (safety.iob_limit) needs the patient's drop per unit, "
-                "carbohydrate ratio, fasting glucose and basal rate"
+                "carbohydrate ratio, fasting glucose and basal rate, all finite and > 0 (or "
+                "safety.iob_limit = false)"
             )
         self.cfg = cfg
         self.basal = basal_u_per_min
@@ -190,18 +191,15 @@ class SafetyLayer:
         first held within the budget of any meal the CGM has not yet confirmed (bolus gate on,
         ``meal_unconfirmed``) and within the insulin-on-board room (``iob_limit``), and at basal
         without an accepted reading (``no_cgm_basal``)."""
-        cap = self.basal + self.bolus.rate_cap(self._screened.value)
+        caps = [(self.basal + self.bolus.rate_cap(self._screened.value), "meal_unconfirmed")]
+        if self.iob is not None:
+            caps.append((self.iob.rate_cap(self._now, self._screened.value), "iob_limit"))
+        if self.cfg.enabled and self.cfg.no_cgm_above_basal and not self._screened.ok and self.basal > 0:
+            caps.insert(0, (self.basal, "no_cgm_basal"))  # first: the reason when caps tie
+        cap, held_reason = min(caps, key=lambda c: c[0])
         held = math.isfinite(rate_u_per_min) and rate_u_per_min > cap
-        iob_cap = math.inf if self.iob is None else self.iob.rate_cap(self._now, self._screened.value)
-        stacked = not held and math.isfinite(rate_u_per_min) and rate_u_per_min > iob_cap
-        cap = min(cap, iob_cap)
-        held = held or stacked
-        stale = self.cfg.enabled and not self._screened.ok and self.basal > 0
-        blind = stale and math.isfinite(rate_u_per_min) and min(rate_u_per_min, cap) > self.basal
-        request = self.basal if blind else (min(rate_u_per_min, cap) if held else rate_u_per_min)
-        rate, reason = self.rate.apply(request, self._screened.value, predicted_mg_dl)
+        rate, reason = self.rate.apply(cap if held else rate_u_per_min, self._screened.value, predicted_mg_dl)
         self.bolus.count_rate(rate - self.basal)
         if self.iob is not None:
             self.iob.dose(self._now, (rate - self.basal) * self.ts)
-        held_reason = "iob_limit" if stacked else "meal_unconfirmed"
-        return rate, reason or ("no_cgm_basal" if blind else held_reason if held else "")
+        return rate, reason or (held_reason if held else "")
