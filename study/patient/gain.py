@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import functools
 
+from scipy.optimize import brentq
+
 from study.patient.patients import PatientParams, load_patient
 from study.patient.plant import Plant
 
@@ -64,18 +66,24 @@ def _settled(p: PatientParams, rate_u_per_min: float, minutes: int = 2 * 1440) -
 def bolus_drop_per_unit_high(name: str, glucose_mg_dl: float = HIGH_MG_DL) -> float:
     """Deepest glucose drop (mg/dl) after 1 U of bolus insulin with no food, over 10 h, from the
     steady state the plant settles at (2 days) with its basal rate lowered until glucose sits at
-    ``glucose_mg_dl`` (bisection on the rate, 20 halvings; where the plant settles below it even
+    ``glucose_mg_dl`` (Brent's method on the rate; where the plant settles below it even
     without insulin, adolescent#006 at 244 and adolescent#008 at 199 mg/dl, from that steady
     state): the correction factor at high glucose (mg/dl/U). Why: the plant's glucose
     utilisation rises with tissue glucose, so a unit lowers glucose more when it is high
     (child#001: 192 mg/dl/U at 250 against 101 at basal).
     """
     p = load_patient(name)
-    lo, hi = 0.0, p.basal_u_per_min
-    for _ in range(20):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _settled(p, mid).bg > glucose_mg_dl else (lo, mid)
-    rate = 0.5 * (lo + hi)
+
+    def above(rate: float) -> float:
+        return _settled(p, rate).bg - glucose_mg_dl
+
+    # the settled glucose falls smoothly with the rate: Brent's method needs about 8 settles where
+    # bisection to the same tolerance needs 20 (this runs once per patient and process)
+    rate = (
+        0.0
+        if above(0.0) <= 0.0
+        else float(brentq(above, 0.0, p.basal_u_per_min, xtol=1e-6 * p.basal_u_per_min))
+    )
     plant = _settled(p, rate)
     start = lowest = plant.bg
     for t in range(600):
