@@ -261,8 +261,8 @@ class MPCController:
         impulse = np.zeros(len(est.x))
         variance = np.zeros(len(est.x))
         if tick.announced_g > 0:
-            impulse[11] += self.model.meal_scale * tick.announced_g
-            variance[11] = (self.cfg.filter.meal_cv * impulse[11]) ** 2
+            impulse[GUT_IN] += self.model.meal_scale * tick.announced_g
+            variance[GUT_IN] = (self.cfg.filter.meal_cv * impulse[GUT_IN]) ** 2
             self.meal_ra.announce(tick.announced_g)
             self._last_meal_min = tick.time_min
         if tick.bolus_u > 0:

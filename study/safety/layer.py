@@ -16,11 +16,11 @@ command:
 * low-glucose suspend: 0 while the accepted CGM, or the filter's glucose predicted 30 min ahead,
   is below ``suspend_below_mg_dl`` (70);
 * at most ``max_u_per_hour`` of controller insulin (basal-rate channel) in any 60-min window;
-* nothing above basal without an accepted reading (``no_cgm_basal``, ``no_cgm_above_basal``): a plan
-  made on readings that
-  are now missing or rejected may lower insulin but not raise it, as OpenAPS and Loop drop a high
-  temporary basal when the CGM data go stale (a stuck sensor at 201 mg/dl while glucose fell to
-  100 had the kept plan deliver four times child#005's basal for 30 min);
+* nothing above basal without an accepted reading (``no_cgm_basal``, ``no_cgm_above_basal``): a
+  plan made on readings that are now missing or rejected may lower insulin but not raise it, as
+  OpenAPS and Loop drop a high temporary basal when the CGM data go stale (a stuck sensor at
+  201 mg/dl while glucose fell to 100 had the kept plan deliver four times child#005's basal for
+  30 min);
 * insulin on board (``iob_limit``, on by default; :class:`IOBGuard`): insulin above basal only
   while the net insulin on board stays within ``(CGM - target) / drop per unit + COB / CR``.
 

@@ -229,8 +229,8 @@ class ClosedLoop:
         self.cgm = CGM(load_sensor(cfg.sensor), self.minutes, seed)
         self.cgm_faults = CGMFaults(self.schedule.faults)
         self.pump = Pump(load_pump(cfg.pump))
-        gated = cfg.safety.enabled and (cfg.safety.bolus_fasting_floor_mg_dl > 0 or cfg.safety.iob_limit)
-        drop = guard_drop_per_unit(cfg.patient, cfg.safety.drop_rule) if gated else math.inf
+        needs_drop = cfg.safety.enabled and (cfg.safety.bolus_fasting_floor_mg_dl > 0 or cfg.safety.iob_limit)
+        drop = guard_drop_per_unit(cfg.patient, cfg.safety.drop_rule) if needs_drop else math.inf
         self.safety = SafetyLayer(
             cfg.safety, ctx.u_max_u_per_min, TS_MIN, drop, params.Gb, params.basal_u_per_min, params.CR
         )
