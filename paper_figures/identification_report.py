@@ -149,28 +149,44 @@ def _bin(rec: dict[str, Any], test: str, group: str, label: str) -> dict[str, An
     return next(r for r in rec["residuals"][test] if r["group"] == group and r["bin"] == label)
 
 
-def _misses(records: list[dict[str, Any]], threshold: float = 50.0) -> pd.DataFrame:
+def _misses(records: list[dict[str, Any]], threshold: float = 50.0, variant: bool = False) -> pd.DataFrame:
     """Patients under ``threshold`` % on the fixed test: the linear ceiling (FIR), the share of
-    time the plant spends below 70 mg/dl, and the model's bias there and at 70-140 mg/dl."""
+    time the plant spends below 70 mg/dl, and the model's bias there, at 70-140 mg/dl and within 4 h
+    of a meal of 80 g or more; of the nonlinear variant (its own fit and residuals) if ``variant``,
+    of the identified linear model otherwise."""
     rows = []
+    key = "nonlinear" if variant else "identified"
+    label = f"fixed fit {key} %"
     for rec in records:
-        fixed = rec["scores"]["fixed"]["identified"]["fit_pct"]
+        src = rec["nonlinear"] if variant else rec
+        fixed = src["scores"]["fixed"][key]["fit_pct"]
         if fixed >= threshold:
             continue
-        low, mid = _bin(rec, "fixed", "glucose mg/dl", "< 70"), _bin(rec, "fixed", "glucose mg/dl", "70-140")
-        total = sum(r["n"] for r in rec["residuals"]["fixed"] if r["group"] == "glucose mg/dl")
+        low, mid = _bin(src, "fixed", "glucose mg/dl", "< 70"), _bin(src, "fixed", "glucose mg/dl", "70-140")
+        total = sum(r["n"] for r in src["residuals"]["fixed"] if r["group"] == "glucose mg/dl")
         rows.append(
             {
                 "patient": rec["patient"],
-                "fixed fit identified %": fixed,
+                label: fixed,
                 "fixed fit FIR %": rec["linear_reference"]["fixed_fit_pct"],
                 "plant time < 70 mg/dl %": 100.0 * low["n"] / total,
                 "bias < 70": low["bias"],
                 "bias 70-140": mid["bias"],
-                "bias after >= 80 g meal": _bin(rec, "fixed", "last meal", ">= 80 g")["bias"],
+                "bias after >= 80 g meal": _bin(src, "fixed", "last meal", ">= 80 g")["bias"],
             }
         )
     return pd.DataFrame(rows)
+
+
+def _variant_misses(records: list[dict[str, Any]]) -> list[str]:
+    """The variant's patients under 50 % on the fixed test, with the evidence (or that there are none)."""
+    if not all("nonlinear" in r for r in records):
+        return []
+    frame = _misses(records, variant=True)
+    head = "The nonlinear variant (its own residuals on the fixed test):\n"
+    if frame.empty:
+        return [head, "none: every patient reaches 50 % with the variant.\n"]
+    return [head, markdown(_fmt(frame))]
 
 
 def _nonlinear(records: list[dict[str, Any]], table: pd.DataFrame) -> list[str]:
@@ -193,6 +209,7 @@ def _nonlinear(records: list[dict[str, Any]], table: pd.DataFrame) -> list[str]:
                 "gut r": (nl.get("gut") or {}).get("r", 1.0),
                 "gut b": (nl.get("gut") or {}).get("b", float("nan")),
                 "gut d": (nl.get("gut") or {}).get("d", float("nan")),
+                "floor mg/dl/min": nl.get("production_floor_mg_dl_min") or float("nan"),
                 "DC / plant": nl["dc_gain"] / rec["dc_gain"]["plant"],
                 "fit s": nl["fit"]["seconds"],
             }
@@ -217,7 +234,10 @@ def _nonlinear(records: list[dict[str, Any]], table: pd.DataFrame) -> list[str]:
         f"gut term ({(s0.get('gut') or {}).get('form', 'linear')}; `gut r`, `gut b`, `gut d`): for "
         "`clock`, the outflow of the liquid stomach x11 runs at r times its linear rate while the "
         "solid fraction x12 / (x12 + x11 + 1 g) is between d and b, at the linear rate outside: "
-        "the plant's size-dependent emptying as a profile in time after each meal.\n",
+        "the plant's size-dependent emptying as a profile in time after each meal. The production "
+        "floor (`production floor` in the structure; `floor mg/dl/min`): the production part (share "
+        "0.35) of the row-4 insulin rate cannot fall below the basal production, as the plant's "
+        "max(EGP, 0), so after a large bolus insulin stops lowering glucose through the liver.\n",
         f"- fixed test, adult#001 >= 85 %: {a1:.1f} % ({mark(a1 >= 85)})",
         f"- fixed test, median >= 75 %: {fixed.median():.1f} % ({mark(fixed.median() >= 75)})",
         f"- fixed test, every patient >= 50 %: lowest {fixed.min():.1f} % "
@@ -269,7 +289,9 @@ def build_report(models_dir: Path | None = None) -> str:
         "## Where the fixed-test goal (50 %) is missed\n",
         "Bias = model - plant (mg/dl). A fit the FIR (the best linear model) does not reach either "
         "is a limit of linearity, not of the Lunze structure.\n",
+        "The identified linear model:\n",
         markdown(_fmt(_misses(records))),
+        *_variant_misses(records),
         "## Residuals of the identified models (model - plant), fixed test\n",
         markdown(_fmt(_residuals(records, "fixed"))),
         "## Residuals of the identified models (model - plant), validation experiment\n",

@@ -11,13 +11,16 @@ from hypothesis import strategies as st
 
 from study.control.lunze import NX, ROW_KIS, discretise_matrices
 from study.control.lunze_nonlinear import (
+    BASAL_TURNOVER,
     INSULIN_STATE,
     LINEAR_GUT,
+    PRODUCTION_SHARE,
     GutEmptying,
     NonlinearLunze,
     discretise_nonlinear,
     gut_term,
     nonlinear_rate,
+    production_floor,
     step,
     uptake_term,
 )
@@ -329,3 +332,136 @@ def test_record_without_gut_block_reads_as_the_previous_form(tmp_path) -> None:
     path.write_text(json.dumps(record))
     with pytest.raises(InputError, match="malformed"):
         controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=d)
+
+
+# --- the production floor -----------------------------------------------------------------------
+
+
+def _stable_model() -> tuple[np.ndarray, np.ndarray]:
+    """The printed model (stable; ``_model`` is not, and has no floor: ``production_floor`` is
+    ``-inf`` where the steady-state gains are not positive)."""
+    m = printed_model(VG, BW)
+    return m.a, m.b
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_jacobian_at_basal_with_the_production_floor_is_linear_step(substeps: int) -> None:
+    """The floor (``lo < 0``) is inactive near basal: central differences of the tick still give
+    ``A_d`` and ``B_d`` with the floor on."""
+    a, b = _stable_model()
+    nl = discretise_nonlinear(a, b, gamma=1.5, gb=GB, state=0, substeps=substeps)
+    assert np.isfinite(nl.lo) and nl.lo < 0.0
+    lin = discretise_matrices(a, b, 5.0, 1.0, VG, BW)
+    eps = 1e-4
+    out = step(nl, np.vstack([np.eye(NX) * eps, -np.eye(NX) * eps]), 0.0)
+    np.testing.assert_allclose((out[:NX] - out[NX:]).T / (2 * eps), lin.a, atol=1e-7)
+    du = (step(nl, np.zeros((1, NX)), eps) - step(nl, np.zeros((1, NX)), -eps))[0] / (2 * eps)
+    np.testing.assert_allclose(du, lin.b, atol=1e-7)
+
+
+def test_production_floor_is_negative_and_off_where_undefined() -> None:
+    """The floor sits below basal (inactive there) for a stable model, is ``-inf`` for a singular
+    one, and scales with ``Gb`` and the basal turnover."""
+    a, _ = _stable_model()
+    lo = production_floor(a, GB)
+    assert np.isfinite(lo) and lo < 0.0
+    assert production_floor(a, 2.0 * GB) == pytest.approx(2.0 * lo)
+    assert production_floor(a, GB, turnover=0.5 * BASAL_TURNOVER) == pytest.approx(0.5 * lo)
+    assert production_floor(np.zeros((NX, NX)), GB) == -np.inf
+    assert production_floor(_model()[0], GB) == -np.inf  # unstable: gains of the wrong sign
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    x5=st.floats(-1e4, 1e4),
+    xg=st.floats(-300.0, 1e3),
+    gamma=st.floats(0.0, 5.0),
+    lo=st.floats(-5.0, -1e-3),
+    share=st.floats(0.05, 1.0),
+)
+def test_production_part_of_the_insulin_rate_is_floored(
+    x5: float, xg: float, gamma: float, lo: float, share: float
+) -> None:
+    """The row-4 insulin rate is ``f ((1 - s) v + max(s v, lo))``: bit for bit the floorless rate
+    while ``s v >= lo``; once floored it lowers glucose less than the floorless rate, but never
+    raises it (the rate stays <= 0)."""
+    a45 = -0.03
+    x = np.zeros((1, NX))
+    x[0, INSULIN_STATE], x[0, 0] = x5, xg
+    v = a45 * x5
+    f = max(1.0 + gamma * xg / GB, 0.0)
+    total = v + uptake_term(x, a45, gamma / GB, 0.0, 0, lo, share)[0]
+    expected = f * ((1.0 - share) * v + max(share * v, lo))
+    assert total == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    floorless = v + uptake_term(x, a45, gamma / GB, 0.0, 0)[0]
+    if share * v >= lo:
+        assert total == floorless  # bit for bit
+    else:
+        assert floorless - 1e-9 <= total <= 1e-9
+
+
+def test_production_floor_raises_glucose_after_a_large_bolus_only() -> None:
+    """With the floor on (the default of ``saturate``), a small bolus steps exactly as without it and a
+    large one lowers glucose less; ``saturate=False`` switches both bounds off. (The printed model
+    with its row-4 insulin entry 20 times stronger, so that a 2 U bolus reaches the floor.)"""
+    a, b = _stable_model()
+    a[ROW_KIS, INSULIN_STATE] *= 20.0
+    on = discretise_nonlinear(a, b, gamma=1.0, gb=GB, state=0)
+    off = discretise_nonlinear(a, b, gamma=1.0, gb=GB, state=0, production=False)
+    assert on.lo == production_floor(a, GB) and off.lo == -np.inf
+    assert discretise_nonlinear(a, b, gamma=1.0, gb=GB, state=0, saturate=False).lo == -np.inf
+    nadir = {}
+    for units in (0.05, 2.0):
+        xs = [b[None, :] * 1000.0 * units, b[None, :] * 1000.0 * units]
+        low = [0.0, 0.0]
+        for _ in range(150):
+            xs = [step(m, x, 0.0) for m, x in zip((on, off), xs, strict=True)]
+            low = [min(v, float(x[0, 0])) for v, x in zip(low, xs, strict=True)]
+        nadir[units] = low
+    assert nadir[0.05][0] == nadir[0.05][1]
+    assert nadir[2.0][0] > nadir[2.0][1] + 1.0
+
+
+def test_batched_step_with_the_production_floor_matches_control_step() -> None:
+    """The fit's batched simulation with the floor active is the controller-layer ``step``, and the
+    floor acts on these inputs."""
+    a, b = _stable_model()
+    model = build(np.zeros(N_PARAMS), VG, BW, None)
+    model = type(model)(a, b, model.meal_scale)
+    inp = _inputs(300)
+    inp = TickInputs(inp.u, inp.meal_g, inp.bolus_u * 4.0, inp.bg, inp.gb)
+    cfg = NonlinearFitConfig(state=0)
+    y = simulate_nonlinear(model, 1.3, inp, cfg)
+    ref = _stepped_bg(discretise_nonlinear(a, b, gamma=1.3, gb=GB, state=0), b, model.meal_scale, inp)
+    np.testing.assert_allclose(y, ref, atol=1e-9)
+    assert (
+        np.max(np.abs(y - simulate_nonlinear(model, 1.3, inp, dataclasses.replace(cfg, production=False))))
+        > 0.1
+    )
+
+
+def test_loaded_variant_has_the_production_floor_of_its_saturation(tmp_path) -> None:
+    """The loader (which passes ``saturate`` only) builds the floor from the stored ``A`` and ``Gb``;
+    every stored variant was fitted with the floor the loader assumes."""
+    import json
+
+    from study.control.models import controller_model
+    from study.patient.patients import patient_names
+
+    for saturate in (True, False):
+        m = controller_model(
+            "identified-nonlinear",
+            "adult#001",
+            VG,
+            BW,
+            models_dir=_record_with_variant(tmp_path, 1.0, saturate),
+        )
+        assert m.nonlinear is not None
+        rec = json.loads((tmp_path / "adult#001.json").read_text())
+        expected = production_floor(np.array(rec["a"]), float(rec["gb_mg_dl"])) if saturate else -np.inf
+        assert m.nonlinear.lo == expected and m.nonlinear.share == PRODUCTION_SHARE
+    from study.control.models import model_path
+
+    for name in patient_names():
+        cfg = json.loads(model_path(name).read_text())["nonlinear"]["fit"]["config"]
+        assert cfg["production"] and cfg["production_share"] == PRODUCTION_SHARE

@@ -18,8 +18,21 @@ lowers glucose less at low glucose. The clamp keeps the total uptake factor ``1 
 or above 0 for any state (insulin never raises glucose through this term). ``gamma = 0`` switches
 the term off (the linear model); physically ``gamma ~ 1``, since tissue glucose is ``~Gb`` at basal.
 
-Optionally the glucose states ``x1`` and ``x_g`` are saturated at ``-Gb`` after each step (absolute
-glucose cannot be negative).
+Optionally (``saturate``) the variant keeps two of the plant's bounds at zero: the glucose states
+``x1`` and ``x_g`` are saturated at ``-Gb`` after each step (absolute glucose cannot be negative), and
+the production floor: the plant's endogenous production ``EGP = kp1 - kp2 Gp - kp3 Id`` is clamped
+at ``max(EGP, 0)``, so after a large bolus insulin stops lowering glucose through the liver. The
+insulin rate of row 4, ``v = A_45 x5`` (the ``k_IS`` entry, which in the plant scales both the
+uptake ``Vmx`` and the production's ``kp3``), has a part ``s v`` bounded below by the basal
+production (``lo``, :func:`production_floor`; ``s`` = :data:`PRODUCTION_SHARE`, 1: all of it,
+chosen on validation against the plants' median split 0.35) and an unbounded rest:
+
+.. math::
+
+    \\dot x_4 = (A x + B u)_4 - v + (1 + \\xi) \\left((1 - s) v + \\max(s v, lo)\\right), \\qquad
+    \\xi = \\max\\left(\\gamma \\frac{x_g}{G_b}, -1\\right)
+
+(``rho = 0``); while the floor is inactive the insulin rate is ``v (1 + xi)``, the term above.
 
 A second term acts on the gut route (:class:`GutEmptying`). The plant's (UVA/Padova) gastric
 emptying runs at ``kmax`` while the stomach holds more than ``b`` or less than ``d`` of the last
@@ -38,7 +51,7 @@ carbohydrate) only regularises the empty gut. The alternatives compared
 in place of the meal's size. The gut does not depend on insulin: the term is the same wherever the
 variant is stepped.
 
-Both extra terms are of second order in the state, and the saturation is inactive near 0, so the
+Both extra terms are of second order in the state, and the saturations are inactive near 0, so the
 Jacobian of the continuous and of the discrete model at ``x = 0`` is exactly the linear ``A``
 (``A_d``): the CFTOC and the GP's training data keep using the linear model.
 
@@ -81,17 +94,41 @@ INSULIN_STATE = 4
 GLUCOSE_STATES = (ROW_KIS, 0)
 
 
+#: Basal glucose production relative to the glucose in plasma, ``EGP_b / (Vg Gb)`` (1/min): the median
+#: over the 30 UVA/Padova patients of their own parameters (0.0074-0.0174; adult#001 0.0086, child#005
+#: 0.0101), the level of :func:`production_floor`; the plant's physiology, like the ``Km0`` behind
+#: ``RHO0``.
+BASAL_TURNOVER = 0.0104
+#: Share ``s`` of the row-4 insulin rate that the production floor bounds: 1, the whole rate. Chosen
+#: on the validation experiment (``study.identification.fit_nonlinear.NonlinearFitConfig``) against
+#: the plants' own split of insulin's steady-state action between production and uptake, ``kp3 / (kp3
+#: + Vmx Gtb / (Km0 + Gtb))`` (``EGP`` falls by ``kp3 dI``, the uptake rises by ``Vmx dX Gt / (Km0 +
+#: Gt)`` with ``dX = dI`` at steady state; median over the 30 patients 0.35, range 0.10-0.72): the
+#: row-4 entry is only one of the model's insulin routes (``x5`` and ``x10`` reach glucose through
+#: row 2 too, unbounded), so bounding all of it fits better than the plant's split. Like
+#: :data:`BASAL_TURNOVER` a constant, not fitted, so that the stored variant needs no parameter the
+#: loader (``study.control.models``, which passes ``saturate`` only) does not read.
+PRODUCTION_SHARE = 1.0
+
+
 def uptake_term(
     x: Array,
     a45: float | Array,
     inv_g_ref: float | Array,
     rho: float | Array = 0.0,
     state: int = ROW_KIS,
+    lo: float | Array = -np.inf,
+    share: float | Array = PRODUCTION_SHARE,
 ) -> Array:
     """The extra rate of ``x4`` (mg/dl/min) at each state of a batch.
 
-    ``A_45 x5 (f - 1) = A_45 x5 xi / (1 + rho (1 + xi))`` with ``xi = max(x_g inv_g_ref, -1)``: the
-    deviation of the uptake ``A_45 x5 f`` from the linear uptake ``A_45 x5``.
+    With ``v = A_45 x5`` (the linear insulin rate), ``xi = max(x_g inv_g_ref, -1)`` and the glucose
+    factor ``f = 1 + xi / (1 + rho (1 + xi))``, the row-4 insulin rate is ``f ((1 - s) v + max(s v,
+    lo))``: the share ``s`` of it that is insulin's suppression of production cannot go below ``lo``
+    (:func:`production_floor`; the plant's ``max(EGP, 0)``), the rest (uptake) is unbounded, and the
+    whole is scaled by glucose. The term returned is its deviation from ``v``, written as ``v xi / (1
+    + rho (1 + xi)) + (max(s v, lo) - s v) f``, so that while the floor is inactive (and always with
+    ``lo = -inf``) it is bit for bit the term without the floor.
 
     Parameters
     ----------
@@ -100,11 +137,15 @@ def uptake_term(
     a45 : float or ndarray of shape (n_points,)
         The linear model's entry ``A[3, 4]`` (1/min, negative), per point if an array.
     inv_g_ref : float or ndarray of shape (n_points,)
-        ``1 / G_ref = gamma / Gb`` (1/(mg/dl)); 0 switches the term off.
+        ``1 / G_ref = gamma / Gb`` (1/(mg/dl)); 0 switches the glucose factor off.
     rho : float or ndarray of shape (n_points,)
         ``G_ref / Km`` >= 0 (dimensionless); 0: no saturation at high glucose.
     state : int
         Zero-based index of the glucose state ``x_g`` (3 for ``x4``, 0 for ``x1``).
+    lo : float or ndarray of shape (n_points,)
+        Lower bound (mg/dl/min, < 0) of the production part ``s v``; ``-inf``: no bound.
+    share : float or ndarray of shape (n_points,)
+        ``s`` in (0, 1], the production's share of the insulin rate (:data:`PRODUCTION_SHARE`).
 
     Returns
     -------
@@ -112,8 +153,35 @@ def uptake_term(
         The rate added to ``dx4/dt``, mg/dl/min.
     """
     xi = np.maximum(x[:, state] * inv_g_ref, -1.0)
-    out: Array = a45 * x[:, INSULIN_STATE] * xi / (1.0 + rho * (1.0 + xi))
+    sat = 1.0 + rho * (1.0 + xi)
+    lin = a45 * x[:, INSULIN_STATE]
+    out: Array = lin * xi / sat + (np.maximum(share * lin, lo) - share * lin) * (1.0 + xi / sat)
     return out
+
+
+def production_floor(a: Array, gb: float, turnover: float = BASAL_TURNOVER) -> float:
+    """The lower bound ``lo`` (mg/dl/min, < 0) of the production part of the row-4 insulin rate.
+
+    The plant's production ``EGP = kp1 - kp2 Gp - kp3 Id`` is clamped at ``max(EGP, 0)``: once a
+    large bolus has suppressed it to zero, more insulin no longer lowers glucose through the liver.
+    child#005's plant is there 28 % of the fixed test, mostly in the hours after the meal boluses
+    while glucose is still high, and the variant without the floor is 14.6 mg/dl too low then against
+    5.6 elsewhere; the plant run without the clamp differs from itself by an NRMSE fit of 62.8 % on
+    the fixed test (86.6 % on validation), the largest plant nonlinearity after the bilinear uptake
+    (``Vmx X Gt``, the existing factor) and the Michaelis-Menten saturation. Insulin cannot suppress
+    more than the basal production, ``turnover Gb`` mg/dl/min in blood glucose; the row-4 rate reaches
+    glucose through the glucose block, so the bound is carried over by the steady-state gains to
+    ``x1`` of a constant rate into row 1 and into row 4 (``g_i = (-A^-1)_{1 i}``): ``lo = -turnover Gb
+    g_1 / g_4``. ``-inf`` (no bound) if ``A`` is singular or a gain is not positive. ``lo < 0``: the
+    floor is inactive near basal, so the Jacobian there stays the linear part.
+    """
+    try:
+        g = -np.linalg.inv(a)[0]
+    except np.linalg.LinAlgError:
+        return float("-inf")
+    if not (np.all(np.isfinite(g)) and g[ROW_KIS] > 0.0 and g[0] > 0.0):
+        return float("-inf")
+    return float(-turnover * gb * g[0] / g[ROW_KIS])
 
 
 def nonlinear_rate(
@@ -286,6 +354,11 @@ class NonlinearLunze:
         scaled by the linear transfer ratio ``A[10, 11] / -A[11, 11]``.
     k_empty : float
         ``-A[11, 11]``, the linear emptying rate (1/min).
+    lo : float
+        The production floor (:func:`production_floor`, mg/dl/min) of the production part of the
+        row-4 insulin rate; ``-inf``: none.
+    share : float
+        The production's share of the row-4 insulin rate (:data:`PRODUCTION_SHARE`).
     """
 
     a_h: Array
@@ -300,6 +373,8 @@ class NonlinearLunze:
     gut: GutEmptying = LINEAR_GUT
     g_gut: Array = field(default_factory=lambda: np.zeros(NX))
     k_empty: float = 0.0
+    lo: float = float("-inf")
+    share: float = PRODUCTION_SHARE
 
 
 def substep_matrices(
@@ -327,13 +402,19 @@ def discretise_nonlinear(
     substeps: int = 1,
     saturate: bool = True,
     gut: GutEmptying = LINEAR_GUT,
+    production: bool = True,
+    share: float = PRODUCTION_SHARE,
 ) -> NonlinearLunze:
     """The discrete nonlinear model of the continuous linear ``a`` (12x12, 1/min), ``b`` (12).
 
     ``gamma`` >= 0 (dimensionless, ``G_ref = Gb / gamma``), ``gb`` basal glucose (mg/dl), ``rho`` >=
-    0 (``G_ref / Km``), ``ts_min`` the tick (min), ``substeps`` >= 1, ``saturate``: floor of the
-    glucose states at ``-gb``; ``gut``: the gastric emptying (default: linear, the variant without
-    a gut term).
+    0 (``G_ref / Km``), ``ts_min`` the tick (min), ``substeps`` >= 1, ``saturate``: the plant's
+    bounds at zero, the floor of the glucose states at ``-gb`` and, if ``production``, the
+    production floor of the insulin rate (:func:`production_floor`); ``gut``: the gastric emptying
+    (default: linear, the variant without a gut term); ``share``: the production's share of the
+    insulin rate. ``production`` and ``share`` default to the stored variants' settings
+    (``NonlinearFitConfig.production``, ``.production_share``) because the loader
+    (``study.control.models``) passes only ``saturate``; other values are for comparisons.
     """
     if state not in GLUCOSE_STATES:
         raise ValueError(f"state must be one of {GLUCOSE_STATES}")
@@ -353,6 +434,8 @@ def discretise_nonlinear(
         gut=gut,
         g_gut=g_gut,
         k_empty=float(-a[GUT_IN, GUT_IN]),
+        lo=production_floor(a, gb) if saturate and production else float("-inf"),
+        share=share,
     )
 
 
@@ -375,7 +458,7 @@ def step(model: NonlinearLunze, x: Array, u: float | Array) -> Array:
     u_col = np.reshape(np.asarray(u, dtype=float), (-1, 1))
     g = model.gut
     for _ in range(model.substeps):
-        nl = uptake_term(x, model.a45, model.inv_g_ref, model.rho, model.state)
+        nl = uptake_term(x, model.a45, model.inv_g_ref, model.rho, model.state, model.lo, model.share)
         x_next = x @ model.a_h.T + u_col * model.b_h + nl[:, None] * model.g_h
         if g.form != "linear":
             phi = gut_term(x, model.k_empty, 1.0 / g.q_ref, g.form, g.r, g.b, g.d)

@@ -37,8 +37,10 @@ from study.control.lunze_nonlinear import (
     GUT_FORMS,
     INSULIN_STATE,
     LINEAR_GUT,
+    PRODUCTION_SHARE,
     GutEmptying,
     gut_term,
+    production_floor,
     saturate_glucose,
     substep_matrices,
     uptake_term,
@@ -111,6 +113,25 @@ class NonlinearFitConfig:
     0.37 and 0.017, 41 and 38 min; appearance fit 68-75 % against 42-44 % for the linear gut).
     ``Q`` = 1 g of carbohydrate: small against any meal, so the ratio is size-free for real meals,
     and only regularises the empty gut.
+
+    ``production``: the production floor (``study.control.lunze_nonlinear.production_floor``; with
+    ``saturate``) bounds the share ``production_share`` of the row-4 insulin rate below by the basal
+    production, as the plant's ``max(EGP, 0)``; ``production_nfev``: budget of a last stage that
+    switches it on from the fit without it (0: on from the start). Why a term: child#005, the one
+    patient under 50 % on the fixed test (42.1 %), has a plant whose production is clamped at 0 for
+    28 % of that test, mostly after the meal boluses, and the variant is 14.6 mg/dl too low then
+    against 5.6 elsewhere; its glucose floor at ``-Gb`` is never reached (the variant's lowest BG is
+    19.7 mg/dl), and the strength ``gamma`` of the multiplicative term is already fitted. The
+    default (floor on, the whole rate, ``production_share`` 1, a 100-evaluation last stage) was
+    chosen on the validation experiment (the same six patients, in the same order; median 87.5 %,
+    each 93.1 / 92.0 / 81.7 / 87.7 / 87.3 / 70.1 %) against the same three stages without the floor
+    (83.4 %: 93.1 / 92.0 / 74.6 / 82.7 / 84.1 / 66.6; the extra budget alone moves only the adults,
+    where the floor never binds), the plants' median split 0.35 in the last stage (86.3 %: 93.1 /
+    92.0 / 77.2 / 84.5 / 88.1 / 68.8) and the floor on from the start, without the last stage
+    (share 1: 84.7 %, 92.5 / 91.1 / 62.7 / 88.6 / 80.8 / 69.7; share 0.35: 85.9 %, 92.5 / 91.1 /
+    62.9 / 84.3 / 87.4 / 68.8: from the start child#005's fit ends in a worse optimum, training fit
+    77.5 % with share 0.35 against 83.5 % for the fit without the floor with that floor merely
+    switched on, hence the last stage).
     """
 
     term: bool = True
@@ -132,13 +153,16 @@ class NonlinearFitConfig:
     ridge_gut: float = 0.002
     gut_tau0_min: tuple[float, float] | None = (40.0, 30.0)
     gut_prefit_nfev: int = 60
+    production: bool = True
+    production_share: float = PRODUCTION_SHARE
+    production_nfev: int = 100
 
     def __post_init__(self) -> None:
         if self.state not in (0, ROW_KIS):
             raise InputError("state", f"{self.state}: must be 0 (x1) or 3 (x4)")
         if not (1 <= self.substeps <= 100):
             raise InputError("substeps", f"{self.substeps}: must be in [1, 100]")
-        for name in ("nfev", "gut_prefit_nfev"):
+        for name in ("nfev", "gut_prefit_nfev", "production_nfev"):
             if not (0 <= getattr(self, name) <= 10000):
                 raise InputError(name, f"{getattr(self, name)}: must be in [0, 10000]")
         if self.gut_tau0_min is not None and not all(0.5 <= t <= 1000.0 for t in self.gut_tau0_min):
@@ -211,7 +235,8 @@ class Batch:
     """Sub-step matrices of ``P`` models: ``a_h`` (P, 12, 12), ``b_h`` (P, 12), ``g_h`` (P, 12),
     the gut term's column ``g_gut`` (P, 12), the bolus impulse ``b * 1000`` (P, 12), ``meal_scale``
     (P,), ``a45`` (P,), ``inv_g`` (P,), ``rho`` (P,), the linear emptying rate ``k_empty`` (P,), the
-    gut's ``1 / Q`` in ``x12`` units ``inv_q`` (P,) and its ``r, b, d`` (P,)."""
+    gut's ``1 / Q`` in ``x12`` units ``inv_q`` (P,), its ``r, b, d`` (P,) and the production floor
+    ``lo`` (P,; ``study.control.lunze_nonlinear.production_floor``, ``-inf``: none)."""
 
     a_h: Array
     b_h: Array
@@ -227,10 +252,14 @@ class Batch:
     r: Array
     b: Array
     d: Array
+    lo: Array
 
 
-def batch(models: list[LunzeModel], prm: NonlinearParams, gb: float, substeps: int, form: str) -> Batch:
-    """Stack the sub-step discretisations of ``models`` with their nonlinear parameters ``prm``."""
+def batch(
+    models: list[LunzeModel], prm: NonlinearParams, gb: float, substeps: int, form: str, floor: bool = False
+) -> Batch:
+    """Stack the sub-step discretisations of ``models`` with their nonlinear parameters ``prm``;
+    ``floor``: with the production floor (``NonlinearFitConfig.saturate and .production``)."""
     p = len(models)
     a_h, b_h, g_h, g_gut = np.empty((p, NX, NX)), np.empty((p, NX)), np.empty((p, NX)), np.empty((p, NX))
     for i, mdl in enumerate(models):
@@ -251,6 +280,7 @@ def batch(models: list[LunzeModel], prm: NonlinearParams, gb: float, substeps: i
         prm.r,
         prm.b,
         prm.d,
+        np.array([production_floor(mdl.a, gb) if floor else -np.inf for mdl in models]),
     )
 
 
@@ -271,7 +301,7 @@ def simulate_batch(bt: Batch, inp: TickInputs, cfg: NonlinearFitConfig) -> Array
         if inp.bolus_u[k]:
             x += bt.bolus * inp.bolus_u[k]
         for _ in range(cfg.substeps):
-            nl = uptake_term(x, bt.a45, bt.inv_g, bt.rho, cfg.state)
+            nl = uptake_term(x, bt.a45, bt.inv_g, bt.rho, cfg.state, bt.lo, cfg.production_share)
             x_next = np.matmul(x[:, None, :], a_t)[:, 0, :] + inp.u[k] * bt.b_h + nl[:, None] * bt.g_h
             if gut_on:
                 phi = gut_term(x, bt.k_empty, bt.inv_q, cfg.gut, bt.r, bt.b, bt.d)
@@ -294,7 +324,7 @@ def simulate_nonlinear(
     one = np.ones(1)
     prm = NonlinearParams(gamma * one, rho * one, q_g * one, gut.r * one, gut.b * one, gut.d * one)
     form = gut.form if gut.form != "linear" else cfg.gut
-    bt = batch([model], prm, inp.gb, cfg.substeps, form)
+    bt = batch([model], prm, inp.gb, cfg.substeps, form, cfg.saturate and cfg.production)
     with np.errstate(over="ignore", invalid="ignore"):
         out: Array = simulate_batch(bt, inp, dataclasses.replace(cfg, gut=form))[0]
     return out
@@ -310,7 +340,8 @@ def _residual_rows(
     parts = []
     for inp in data:
         with np.errstate(over="ignore", invalid="ignore"):
-            y = simulate_batch(batch(models, prm, inp.gb, cfg.substeps, cfg.gut), inp, cfg)
+            bt = batch(models, prm, inp.gb, cfg.substeps, cfg.gut, cfg.saturate and cfg.production)
+            y = simulate_batch(bt, inp, cfg)
         parts.append((y - inp.bg) / np.linalg.norm(inp.bg - inp.bg.mean()))
     sim = np.concatenate(parts, axis=1)
     # unstable or overflowing trial: a large constant residual
@@ -402,9 +433,14 @@ def fit_nonlinear(
     nl_idx = np.array(cfg.nonlinear_free(), dtype=int)
     args = (vg, bw, dc_target)
     gut_idx = np.array([i for i in cfg.nonlinear_free() if i >= I_GUT], dtype=int)
-    theta, n_pre = _refine(theta, np.r_[0, 1, 2, gut_idx], data, args, cfg, cfg.gut_prefit_nfev)
+    staged = cfg.term and cfg.saturate and cfg.production and cfg.production_nfev > 0
+    first = dataclasses.replace(cfg, production=False) if staged else cfg
+    theta, n_pre = _refine(theta, np.r_[0, 1, 2, gut_idx], data, args, first, cfg.gut_prefit_nfev)
     free = np.r_[np.arange(N_PARAMS), nl_idx] if cfg.free_linear else nl_idx
-    theta, nfev = _refine(theta, free, data, args, cfg, cfg.nfev)
+    theta, nfev = _refine(theta, free, data, args, first, cfg.nfev)
+    if staged:  # the production floor from the fit without it (see NonlinearFitConfig)
+        theta, n_floor = _refine(theta, free, data, args, cfg, cfg.production_nfev)
+        nfev += n_floor
     cost = float(0.5 * np.sum(_residual_rows(theta[None, :], data, vg, bw, dc_target, cfg)[0] ** 2))
     prm = NonlinearParams.of(theta[None, :], cfg)
     model = build(theta[:N_PARAMS], vg, bw, dc_target)

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from study.common.errors import InputError
-from study.control.lunze_nonlinear import GutEmptying
+from study.control.lunze_nonlinear import GutEmptying, production_floor
 from study.identification.evaluate import model_response, nrmse_fit, plant_response, residual_table, rmse
 from study.identification.experiment import DesignConfig, Experiment, designed_experiment, fixed_test
 from study.identification.fit import (
@@ -140,6 +140,7 @@ def _nonlinear_block(
     nl = fit_nonlinear(s, [train], p.Vg, p.BW, target, cfg)
     seconds = time.perf_counter() - t0
     m = nl.model
+    floor = cfg.saturate and cfg.production
     scores: dict[str, dict[str, dict[str, float]]] = {}
     residuals = {}
     for name, exp in (("validation", validation), ("fixed", fixed)):
@@ -154,12 +155,15 @@ def _nonlinear_block(
     block = {
         "structure": "lunze-eq9 + row-4 insulin uptake x a factor of a glucose state"
         + (" (Michaelis-Menten)" if cfg.saturating else " (linear in glucose)")
-        + ("" if nl.gut.form == "linear" else f" + gastric emptying ({nl.gut.form})"),
+        + ("" if nl.gut.form == "linear" else f" + gastric emptying ({nl.gut.form})")
+        + (" + production floor" if floor else ""),
         "glucose_state": "x1" if cfg.state == 0 else "x4",
         "gamma": nl.gamma,
         "rho": nl.rho,
         "g_ref_mg_dl": p.Gb / nl.gamma if nl.gamma > 0 else None,  # gamma 0: no term
         "gut": _gut_block(nl.gut, m.meal_scale),
+        # the bound the loader recomputes from a and Gb (``production_floor``); None: off
+        "production_floor_mg_dl_min": production_floor(m.a, p.Gb) if floor else None,
         "what_linear": "a, b, meal_scale here: the nonlinear model's linear part = its Jacobian at basal",
         "a": _matrix(m.a),
         "b": _matrix(m.b),
