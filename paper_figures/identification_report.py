@@ -18,7 +18,7 @@ import pandas as pd
 
 from study.common.atomic import write_text
 from study.common.report import markdown
-from study.control.lunze_nonlinear import LINEAR_GUT, GutEmptying
+from study.control.lunze_nonlinear import LINEAR_GUT, PRODUCTION_SHARE, GutEmptying
 from study.identification.evaluate import RESPONSE_MIN
 from study.identification.experiment import TICK_MIN
 from study.identification.fit import LunzeModel, TickInputs
@@ -235,9 +235,10 @@ def _nonlinear(records: list[dict[str, Any]], table: pd.DataFrame) -> list[str]:
         "`clock`, the outflow of the liquid stomach x11 runs at r times its linear rate while the "
         "solid fraction x12 / (x12 + x11 + 1 g) is between d and b, at the linear rate outside: "
         "the plant's size-dependent emptying as a profile in time after each meal. The production "
-        "floor (`production floor` in the structure; `floor mg/dl/min`): the production part (share "
-        "0.35) of the row-4 insulin rate cannot fall below the basal production, as the plant's "
-        "max(EGP, 0), so after a large bolus insulin stops lowering glucose through the liver.\n",
+        "floor (`production floor` in the structure; `floor mg/dl/min`): the row-4 insulin rate "
+        f"(share {PRODUCTION_SHARE:g} of it) cannot fall below the basal production carried to row 4, "
+        "as the plant's max(EGP, 0), so after a large bolus insulin stops lowering glucose through "
+        "the liver.\n",
         f"- fixed test, adult#001 >= 85 %: {a1:.1f} % ({mark(a1 >= 85)})",
         f"- fixed test, median >= 75 %: {fixed.median():.1f} % ({mark(fixed.median() >= 75)})",
         f"- fixed test, every patient >= 50 %: lowest {fixed.min():.1f} % "

@@ -135,6 +135,8 @@ def test_identification_is_deterministic_and_matches_the_stored_model(record: di
     assert nl["gut"]["form"] == nl_stored["gut"]["form"]
     for key in ("r", "b", "d", "q_ref"):
         assert nl["gut"][key] == pytest.approx(nl_stored["gut"][key], rel=1e-6)
+    floor = "production_floor_mg_dl_min"
+    assert nl[floor] == pytest.approx(nl_stored[floor], rel=1e-6)
 
 
 def test_loader_gives_the_stored_model_and_guards_its_inputs() -> None:
@@ -177,6 +179,30 @@ def test_nonlinear_block_beside_unchanged_linear_model(record: dict) -> None:
     np.testing.assert_allclose(np.array(record["a"]), m.a)
     assert nl["gamma"] > 0.0 and nl["stable"]
     assert nl["gut"]["form"] == "clock" and 0.0 < nl["gut"]["r"] < 1.0
+    assert nl["fit"]["config"]["production"] and nl["production_floor_mg_dl_min"] < 0.0
     assert abs(nl["dc_gain"] / insulin_gain(PATIENT) - 1.0) <= 0.10
     for name in ("validation", "fixed"):
         assert nl["scores"][name]["nonlinear"]["fit_pct"] > 70.0
+
+
+def test_report_lists_the_variants_own_misses_with_their_residuals() -> None:
+    """The report's miss analysis of the nonlinear variant uses the variant's fit and residuals
+    (not the linear model's): at a threshold of 60 % it lists exactly the stored variants under it."""
+    from paper_figures.identification_report import _misses, _variant_misses
+    from study.identification.store import read_model
+    from study.patient.patients import patient_names
+
+    records = [read_model(n) for n in patient_names()]
+    frame = _misses(records, threshold=60.0, variant=True)
+    under = {
+        r["patient"] for r in records if r["nonlinear"]["scores"]["fixed"]["nonlinear"]["fit_pct"] < 60.0
+    }
+    assert set(frame["patient"]) == under
+    for _, row in frame.iterrows():
+        rec = next(r for r in records if r["patient"] == row["patient"])
+        bins = {(b["group"], b["bin"]): b["bias"] for b in rec["nonlinear"]["residuals"]["fixed"]}
+        assert row["bias after >= 80 g meal"] == bins[("last meal", ">= 80 g")]
+    lines = _variant_misses(records)
+    assert ("none" in lines[-1]) == all(
+        r["nonlinear"]["scores"]["fixed"]["nonlinear"]["fit_pct"] >= 50.0 for r in records
+    )
