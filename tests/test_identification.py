@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +29,6 @@ from study.identification.fit import (
     simulate,
     tick_inputs,
 )
-from study.identification.identify import identify
 from study.identification.jacobian import linearise, simulate_linearisation
 from study.patient.gain import insulin_gain
 from study.patient.patients import load_patient
@@ -34,9 +37,17 @@ PATIENT = "adult#001"
 
 
 @pytest.fixture(scope="module")
-def record() -> dict:
-    """adult#001 re-identified with the default (stored) settings."""
-    return identify(PATIENT)
+def record(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """adult#001 re-identified with the default (stored) settings by the command `make models` runs,
+    in a fresh process with one BLAS thread as there, whatever the test process has: with two
+    threads the fit's optimum moves by up to 1.5e-2 in ``A`` (the least-squares path follows the
+    rounding to a nearby optimum), so a test process with more threads would compare another fit."""
+    out = tmp_path_factory.mktemp("models")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "study.identification", "--patient", PATIENT, "--out", str(out)]
+    subprocess.run(cmd, check=True, env=env, cwd=Path(__file__).parents[1], capture_output=True)
+    data: dict = json.loads(model_path(PATIENT, out).read_text())
+    return data
 
 
 def test_design_is_seeded_and_on_the_model_grid() -> None:
@@ -119,8 +130,8 @@ def test_identified_model_is_stable_gains_right_and_beats_baselines(record: dict
 
 
 def test_identification_is_deterministic_and_matches_the_stored_model(record: dict) -> None:
-    """Re-identifying adult#001 in this process gives the model `make models` stored from another
-    process (rtol 1e-6: the fit is deterministic; the tolerance only absorbs rounding differences
+    """Re-identifying adult#001 in a new process gives the model `make models` stored (rtol 1e-6: the
+    fit is deterministic at a given BLAS thread count; the tolerance only absorbs rounding differences
     of other BLAS builds), with the same validation fit."""
     stored = json.loads(model_path(PATIENT).read_text())
     np.testing.assert_allclose(np.array(record["a"]), np.array(stored["a"]), rtol=1e-6, atol=1e-12)
@@ -155,6 +166,26 @@ def test_loader_gives_the_stored_model_and_guards_its_inputs() -> None:
         controller_model("identified", PATIENT, p.Vg, p.BW + 1.0)
     with pytest.raises(InputError, match="model"):
         controller_model("identified", "nobody#000", p.Vg, p.BW)
+
+
+def test_loader_builds_the_production_floor_the_record_was_fitted_with(tmp_path) -> None:
+    """The variant is loaded with the floor its record was fitted with: on (at the stored bound) for
+    the stored models, off for a record whose fit had it off or that predates it."""
+    p = load_patient(PATIENT)
+    stored = json.loads(model_path(PATIENT).read_text())
+    nl = controller_model("identified-nonlinear", PATIENT, p.Vg, p.BW).nonlinear
+    assert nl is not None
+    assert nl.lo == pytest.approx(stored["nonlinear"]["production_floor_mg_dl_min"], rel=1e-12)
+    for drop in (False, True):
+        old = json.loads(json.dumps(stored))
+        config = old["nonlinear"]["fit"]["config"]
+        if drop:
+            del config["production"], config["production_share"]
+        else:
+            config["production"] = False
+        (tmp_path / model_path(PATIENT).name).write_text(json.dumps(old))
+        off = controller_model("identified-nonlinear", PATIENT, p.Vg, p.BW, models_dir=tmp_path).nonlinear
+        assert off is not None and off.lo == -math.inf
 
 
 def test_jacobian_simulation_starts_at_basal() -> None:

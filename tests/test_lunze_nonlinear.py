@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -145,16 +146,20 @@ def test_batched_step_matches_control_step() -> None:
     np.testing.assert_allclose(y, ref, atol=1e-9)
 
 
-def _record_with_variant(tmp_path, gamma: float, saturate: bool) -> str:
-    """adult#001's stored record with a nonlinear block (its own linear part as the Jacobian)."""
+def _record_with_variant(tmp_path, gamma: float, saturate: bool, production: bool | None = None) -> str:
+    """adult#001's stored record with a nonlinear block (its own linear part as the Jacobian);
+    ``production`` None: a record without the production floor's settings (written before it)."""
     import json
 
     from study.control.models import model_path
 
     record = json.loads(model_path("adult#001").read_text())
+    config: dict = {"state": 0, "substeps": 1, "saturate": saturate}
+    if production is not None:
+        config |= {"production": production, "production_share": PRODUCTION_SHARE}
     record["nonlinear"] = {
         "a": record["a"], "b": record["b"], "meal_scale": record["meal_scale"], "gamma": gamma, "rho": 0.0,
-        "fit": {"config": {"state": 0, "substeps": 1, "saturate": saturate}},
+        "fit": {"config": config},
     }  # fmt: skip
     (tmp_path / "adult#001.json").write_text(json.dumps(record))
     return str(tmp_path)
@@ -441,24 +446,20 @@ def test_batched_step_with_the_production_floor_matches_control_step() -> None:
 
 
 def test_loaded_variant_has_the_production_floor_of_its_saturation(tmp_path) -> None:
-    """The loader (which passes ``saturate`` only) builds the floor from the stored ``A`` and ``Gb``;
-    every stored variant was fitted with the floor the loader assumes."""
+    """The loader builds the floor from the stored ``A`` and ``Gb`` where the record's fit had it (with
+    the saturation on), none for a record written before it; every stored variant has it."""
     import json
 
     from study.control.models import controller_model
     from study.patient.patients import patient_names
 
-    for saturate in (True, False):
-        m = controller_model(
-            "identified-nonlinear",
-            "adult#001",
-            VG,
-            BW,
-            models_dir=_record_with_variant(tmp_path, 1.0, saturate),
-        )
+    for saturate, production in itertools.product((True, False), (True, False, None)):
+        d = _record_with_variant(tmp_path, 1.0, saturate, production)
+        m = controller_model("identified-nonlinear", "adult#001", VG, BW, models_dir=d)
         assert m.nonlinear is not None
         rec = json.loads((tmp_path / "adult#001.json").read_text())
-        expected = production_floor(np.array(rec["a"]), float(rec["gb_mg_dl"])) if saturate else -np.inf
+        on = saturate and production is True
+        expected = production_floor(np.array(rec["a"]), float(rec["gb_mg_dl"])) if on else -np.inf
         assert m.nonlinear.lo == expected and m.nonlinear.share == PRODUCTION_SHARE
     from study.control.models import model_path
 

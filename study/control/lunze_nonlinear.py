@@ -106,8 +106,8 @@ BASAL_TURNOVER = 0.0104
 #: Gt)`` with ``dX = dI`` at steady state; median over the 30 patients 0.35, range 0.10-0.72): the
 #: row-4 entry is only one of the model's insulin routes (``x5`` and ``x10`` reach glucose through
 #: row 2 too, unbounded), so bounding all of it fits better than the plant's split. Like
-#: :data:`BASAL_TURNOVER` a constant, not fitted, so that the stored variant needs no parameter the
-#: loader (``study.control.models``, which passes ``saturate`` only) does not read.
+#: :data:`BASAL_TURNOVER` a constant, not fitted: the floor follows from the stored ``A`` and ``Gb``,
+#: and the record stores only whether it is on and its share (the fit's configuration).
 PRODUCTION_SHARE = 1.0
 
 
@@ -412,9 +412,9 @@ def discretise_nonlinear(
     bounds at zero, the floor of the glucose states at ``-gb`` and, if ``production``, the
     production floor of the insulin rate (:func:`production_floor`); ``gut``: the gastric emptying
     (default: linear, the variant without a gut term); ``share``: the production's share of the
-    insulin rate. ``production`` and ``share`` default to the stored variants' settings
-    (``NonlinearFitConfig.production``, ``.production_share``) because the loader
-    (``study.control.models``) passes only ``saturate``; other values are for comparisons.
+    insulin rate. ``production`` and ``share`` default to the fit's defaults
+    (``NonlinearFitConfig.production``, ``.production_share``); the loader
+    (``study.control.models``) passes each record's own.
     """
     if state not in GLUCOSE_STATES:
         raise ValueError(f"state must be one of {GLUCOSE_STATES}")

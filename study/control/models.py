@@ -101,9 +101,12 @@ def _with_nonlinear_variant(
         a, b = np.array(nl["a"], dtype=float), np.array(nl["b"], dtype=float)
         fit = nl["fit"]["config"]
         linear = discretise_matrices(a, b, ts_min, float(nl["meal_scale"]), vg_dl_per_kg, bw_kg)
+        # a record written before the production floor existed is the variant's previous form
+        production, share = bool(fit.get("production", False)), float(fit.get("production_share", 1.0))
         model = discretise_nonlinear(
             a, b, float(nl["gamma"]), float(data["gb_mg_dl"]), float(nl["rho"]), ts_min,
             int(fit["state"]), int(fit["substeps"]), bool(fit["saturate"]), _gut(nl.get("gut")),
+            production, share,
         )  # fmt: skip
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(
