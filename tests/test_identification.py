@@ -45,7 +45,8 @@ def record(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("models")
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "study.identification", "--patient", PATIENT, "--out", str(out)]
-    subprocess.run(cmd, check=True, env=env, cwd=Path(__file__).parents[1], capture_output=True)
+    run = subprocess.run(cmd, env=env, cwd=Path(__file__).parents[1], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
     data: dict = json.loads(model_path(PATIENT, out).read_text())
     return data
 
@@ -131,8 +132,9 @@ def test_identified_model_is_stable_gains_right_and_beats_baselines(record: dict
 
 def test_identification_is_deterministic_and_matches_the_stored_model(record: dict) -> None:
     """Re-identifying adult#001 in a new process gives the model `make models` stored (rtol 1e-6: the
-    fit is deterministic at a given BLAS thread count; the tolerance only absorbs rounding differences
-    of other BLAS builds), with the same validation fit."""
+    fit is deterministic for a given BLAS build and thread count, which `make models` and the fixture
+    fix at one thread; another summation order can move the optimum as two threads do), with the
+    same validation fit."""
     stored = json.loads(model_path(PATIENT).read_text())
     np.testing.assert_allclose(np.array(record["a"]), np.array(stored["a"]), rtol=1e-6, atol=1e-12)
     np.testing.assert_allclose(np.array(record["b"]), np.array(stored["b"]), rtol=1e-6, atol=1e-12)
@@ -170,7 +172,8 @@ def test_loader_gives_the_stored_model_and_guards_its_inputs() -> None:
 
 def test_loader_builds_the_production_floor_the_record_was_fitted_with(tmp_path) -> None:
     """The variant is loaded with the floor its record was fitted with: on (at the stored bound) for
-    the stored models, off for a record whose fit had it off or that predates it."""
+    the stored models, off for a record whose fit had it off or that predates it; a stored bound the
+    code does not rebuild is refused."""
     p = load_patient(PATIENT)
     stored = json.loads(model_path(PATIENT).read_text())
     nl = controller_model("identified-nonlinear", PATIENT, p.Vg, p.BW).nonlinear
@@ -180,12 +183,23 @@ def test_loader_builds_the_production_floor_the_record_was_fitted_with(tmp_path)
         old = json.loads(json.dumps(stored))
         config = old["nonlinear"]["fit"]["config"]
         if drop:
-            del config["production"], config["production_share"]
+            del (
+                config["production"],
+                config["production_share"],
+                old["nonlinear"]["production_floor_mg_dl_min"],
+            )
         else:
             config["production"] = False
+            old["nonlinear"]["production_floor_mg_dl_min"] = None
         (tmp_path / model_path(PATIENT).name).write_text(json.dumps(old))
         off = controller_model("identified-nonlinear", PATIENT, p.Vg, p.BW, models_dir=tmp_path).nonlinear
         assert off is not None and off.lo == -math.inf
+    # a stored floor the code no longer builds (its constants changed since the fit) is refused
+    stale = json.loads(json.dumps(stored))
+    stale["nonlinear"]["production_floor_mg_dl_min"] *= 1.01
+    (tmp_path / model_path(PATIENT).name).write_text(json.dumps(stale))
+    with pytest.raises(InputError, match="production floor"):
+        controller_model("identified-nonlinear", PATIENT, p.Vg, p.BW, models_dir=tmp_path)
 
 
 def test_jacobian_simulation_starts_at_basal() -> None:

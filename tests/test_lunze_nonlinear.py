@@ -161,6 +161,9 @@ def _record_with_variant(tmp_path, gamma: float, saturate: bool, production: boo
         "a": record["a"], "b": record["b"], "meal_scale": record["meal_scale"], "gamma": gamma, "rho": 0.0,
         "fit": {"config": config},
     }  # fmt: skip
+    if saturate and production:
+        floor = production_floor(np.array(record["a"]), float(record["gb_mg_dl"]))
+        record["nonlinear"]["production_floor_mg_dl_min"] = floor
     (tmp_path / "adult#001.json").write_text(json.dumps(record))
     return str(tmp_path)
 
@@ -374,6 +377,13 @@ def test_production_floor_is_negative_and_off_where_undefined() -> None:
     assert production_floor(a, GB, turnover=0.5 * BASAL_TURNOVER) == pytest.approx(0.5 * lo)
     assert production_floor(np.zeros((NX, NX)), GB) == -np.inf
     assert production_floor(_model()[0], GB) == -np.inf  # unstable: gains of the wrong sign
+    # its definition: a constant rate lo into row 4 moves steady-state glucose as much as the basal
+    # production's rate, -turnover Gb, into row 1 (mg/dl/min in blood glucose)
+    e1, e4 = np.eye(NX)[0], np.eye(NX)[ROW_KIS]
+    x_lo, x_prod = np.linalg.solve(a, -lo * e4), np.linalg.solve(a, BASAL_TURNOVER * GB * e1)
+    assert x_lo[0] == pytest.approx(x_prod[0], rel=1e-12)
+    with pytest.raises(ValueError, match="turnover"):
+        production_floor(a, GB, turnover=0.0)
 
 
 @settings(max_examples=200, deadline=None)
@@ -415,16 +425,17 @@ def test_production_floor_raises_glucose_after_a_large_bolus_only() -> None:
     off = discretise_nonlinear(a, b, gamma=1.0, gb=GB, state=0, production=False)
     assert on.lo == production_floor(a, GB) and off.lo == -np.inf
     assert discretise_nonlinear(a, b, gamma=1.0, gb=GB, state=0, saturate=False).lo == -np.inf
-    nadir = {}
+    paths = {}
     for units in (0.05, 2.0):
         xs = [b[None, :] * 1000.0 * units, b[None, :] * 1000.0 * units]
-        low = [0.0, 0.0]
+        path: list[list[float]] = [[], []]
         for _ in range(150):
             xs = [step(m, x, 0.0) for m, x in zip((on, off), xs, strict=True)]
-            low = [min(v, float(x[0, 0])) for v, x in zip(low, xs, strict=True)]
-        nadir[units] = low
-    assert nadir[0.05][0] == nadir[0.05][1]
-    assert nadir[2.0][0] > nadir[2.0][1] + 1.0
+            for trace, x in zip(path, xs, strict=True):
+                trace.append(float(x[0, 0]))
+        paths[units] = [np.array(t) for t in path]
+    np.testing.assert_array_equal(paths[0.05][0], paths[0.05][1])  # the whole trajectory, bit for bit
+    assert paths[2.0][0].min() > paths[2.0][1].min() + 1.0
 
 
 def test_batched_step_with_the_production_floor_matches_control_step() -> None:

@@ -33,6 +33,11 @@ chosen on validation against the plants' median split 0.35) and an unbounded res
     \\xi = \\max\\left(\\gamma \\frac{x_g}{G_b}, -1\\right)
 
 (``rho = 0``); while the floor is inactive the insulin rate is ``v (1 + xi)``, the term above.
+The glucose factor ``1 + xi`` multiplies the floored rate, so the bound on the rate itself is
+``(1 + xi) lo``: ``lo`` at basal glucose, larger above it and smaller below it. The plant's
+suppressible production ``kp1 - kp2 Gp`` runs the other way (larger at low glucose); the form kept
+is the one chosen on validation (``study.identification.fit_nonlinear.NonlinearFitConfig``), the
+bound applied after the factor, ``max(s v (1 + xi), lo)``, was not compared.
 
 A second term acts on the gut route (:class:`GutEmptying`). The plant's (UVA/Padova) gastric
 emptying runs at ``kmax`` while the stomach holds more than ``b`` or less than ``d`` of the last
@@ -51,7 +56,8 @@ carbohydrate) only regularises the empty gut. The alternatives compared
 in place of the meal's size. The gut does not depend on insulin: the term is the same wherever the
 variant is stepped.
 
-Both extra terms are of second order in the state, and the saturations are inactive near 0, so the
+The uptake and gut terms are of second order in the state, and the saturations (the glucose floor
+and the production floor) are inactive near 0, so the
 Jacobian of the continuous and of the discrete model at ``x = 0`` is exactly the linear ``A``
 (``A_d``): the CFTOC and the GP's training data keep using the linear model.
 
@@ -60,12 +66,13 @@ Discretisation (the form used in identification and for a filter), tick ``Ts`` (
 
 .. math::
 
-    x \\leftarrow A_h x + B_h u + \\Gamma_h\\, A_{45} x_5 \\varphi(x_g)
+    x \\leftarrow A_h x + B_h u + \\Gamma_h\\, u_4(x)
     + \\Gamma^g_h (\\phi(x_{12}) - k x_{12}), \\qquad
     [A_h, B_h, \\Gamma_h] \\text{ from } \\exp\\left(\\begin{bmatrix} A & B & e_4 \\\\ 0 & 0 & 0
     \\end{bmatrix} h\\right),
 
-(the bracket also holding the gut direction ``v`` beside ``e_4`` for ``Gamma^g_h``), the exact
+(``u_4(x)`` the row-4 term, :func:`uptake_term`, with the production floor; the bracket also
+holding the gut direction ``v`` beside ``e_4`` for ``Gamma^g_h``), the exact
 zero-order hold of the linear part (``A_h^m = A_d``, ``sum_k A_h^k B_h = B_d``, whatever
 ``m``) plus the nonlinear term held over each sub-step and propagated through the linear dynamics
 (exponential Euler; at the same cost as explicit Euler ``h e_4 (...)``, and more accurate because the
@@ -172,9 +179,12 @@ def production_floor(a: Array, gb: float, turnover: float = BASAL_TURNOVER) -> f
     more than the basal production, ``turnover Gb`` mg/dl/min in blood glucose; the row-4 rate reaches
     glucose through the glucose block, so the bound is carried over by the steady-state gains to
     ``x1`` of a constant rate into row 1 and into row 4 (``g_i = (-A^-1)_{1 i}``): ``lo = -turnover Gb
-    g_1 / g_4``. ``-inf`` (no bound) if ``A`` is singular or a gain is not positive. ``lo < 0``: the
-    floor is inactive near basal, so the Jacobian there stays the linear part.
+    g_1 / g_4`` (at basal glucose; :func:`uptake_term` applies the glucose factor to the floored
+    rate). ``-inf`` (no bound) if ``A`` is singular or a gain is not positive. ``lo < 0``: the floor
+    is inactive near basal, so the Jacobian there stays the linear part; hence ``turnover`` > 0.
     """
+    if not turnover > 0.0:
+        raise ValueError("turnover must be > 0 (a bound at 0 would be active at basal)")
     try:
         g = -np.linalg.inv(a)[0]
     except np.linalg.LinAlgError:
@@ -191,8 +201,8 @@ def nonlinear_rate(
     rho: float | Array = 0.0,
     state: int = ROW_KIS,
 ) -> Array:
-    """The nonlinear part of the vector field, ``e_4 uptake_term(x)``, shape (n_points, 12) (mg/dl/min
-    in column 4, zero elsewhere)."""
+    """The uptake term's part of the vector field, ``e_4 uptake_term(x)`` without the production floor
+    (``lo = -inf``) and the gut term, shape (n_points, 12) (mg/dl/min in column 4, zero elsewhere)."""
     out = np.zeros_like(x)
     out[:, ROW_KIS] = uptake_term(x, a45, inv_g_ref, rho, state)
     return out
@@ -418,8 +428,8 @@ def discretise_nonlinear(
     """
     if state not in GLUCOSE_STATES:
         raise ValueError(f"state must be one of {GLUCOSE_STATES}")
-    if substeps < 1 or gamma < 0.0 or rho < 0.0 or gb <= 0.0:
-        raise ValueError("substeps >= 1, gamma >= 0, rho >= 0 and gb > 0 required")
+    if substeps < 1 or gamma < 0.0 or rho < 0.0 or gb <= 0.0 or not 0.0 < share <= 1.0:
+        raise ValueError("substeps >= 1, gamma >= 0, rho >= 0, gb > 0 and share in (0, 1] required")
     a_h, b_h, g_h, g_gut = substep_matrices(a, b, ts_min / substeps, gut.form)
     return NonlinearLunze(
         a_h=a_h,

@@ -18,7 +18,7 @@ import numpy as np
 
 from study.common.errors import InputError
 from study.control.lunze import DiscreteLunze, discretise, discretise_matrices
-from study.control.lunze_nonlinear import LINEAR_GUT, GutEmptying, discretise_nonlinear
+from study.control.lunze_nonlinear import LINEAR_GUT, PRODUCTION_SHARE, GutEmptying, discretise_nonlinear
 
 KINDS = ("paper", "identified", "identified-nonlinear")
 
@@ -102,7 +102,8 @@ def _with_nonlinear_variant(
         fit = nl["fit"]["config"]
         linear = discretise_matrices(a, b, ts_min, float(nl["meal_scale"]), vg_dl_per_kg, bw_kg)
         # a record written before the production floor existed is the variant's previous form
-        production, share = bool(fit.get("production", False)), float(fit.get("production_share", 1.0))
+        production = bool(fit.get("production", False))
+        share = float(fit.get("production_share", PRODUCTION_SHARE))
         model = discretise_nonlinear(
             a, b, float(nl["gamma"]), float(data["gb_mg_dl"]), float(nl["rho"]), ts_min,
             int(fit["state"]), int(fit["substeps"]), bool(fit["saturate"]), _gut(nl.get("gut")),
@@ -114,4 +115,18 @@ def _with_nonlinear_variant(
         ) from exc
     if nl.get("stable") is False:
         raise InputError("model", f"the nonlinear variant stored for {patient!r} is unstable")
+    _check_floor(nl.get("production_floor_mg_dl_min"), model.lo, patient)
     return replace(linear, nonlinear=model)
+
+
+def _check_floor(stored: Any, rebuilt: float, patient: str) -> None:
+    """The production floor is rebuilt from the stored ``A`` and ``Gb`` by the code's constants; a
+    record whose stored floor differs (the constants or the formula changed since it was fitted)
+    would run with a floor it was not fitted with, so it is refused (``make models``)."""
+    if stored is None and rebuilt == -math.inf:
+        return
+    if stored is None or not math.isclose(float(stored), rebuilt, rel_tol=1e-9):
+        raise InputError(
+            "model", f"the production floor stored for {patient!r} ({stored}) is not the one the code "
+            f"builds ({rebuilt:.6g}): the models are out of date (make models)",
+        )  # fmt: skip

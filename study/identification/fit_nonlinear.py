@@ -171,6 +171,14 @@ class NonlinearFitConfig:
             raise InputError("gut", f"{self.gut!r}: must be one of {', '.join(GUT_FORMS)}")
         if not (self.gut_q0_g > 0.0 and 0.0 < self.gut_r0 < 1.0 and 0.0 < self.gut_d0 < self.gut_b0 < 1.0):
             raise InputError("gut_q0_g", "gut start: q0 > 0, 0 < r0 < 1 and 0 < d0 < b0 < 1 required")
+        if not 0.0 < self.production_share <= 1.0:
+            raise InputError("production_share", f"{self.production_share}: must be in (0, 1]")
+
+    @property
+    def floor_on(self) -> bool:
+        """Whether the fitted variant has the production floor: a term of the variant (``term``),
+        one of the plant's bounds at zero (``saturate``), and asked for (``production``)."""
+        return self.term and self.saturate and self.production
 
     def start(self) -> Array:
         """``theta[N_PARAMS:]`` at the start: ``gamma = 1``, ``rho = RHO0``, the gut's start."""
@@ -259,7 +267,7 @@ def batch(
     models: list[LunzeModel], prm: NonlinearParams, gb: float, substeps: int, form: str, floor: bool = False
 ) -> Batch:
     """Stack the sub-step discretisations of ``models`` with their nonlinear parameters ``prm``;
-    ``floor``: with the production floor (``NonlinearFitConfig.saturate and .production``)."""
+    ``floor``: with the production floor (``NonlinearFitConfig.floor_on``)."""
     p = len(models)
     a_h, b_h, g_h, g_gut = np.empty((p, NX, NX)), np.empty((p, NX)), np.empty((p, NX)), np.empty((p, NX))
     for i, mdl in enumerate(models):
@@ -324,7 +332,7 @@ def simulate_nonlinear(
     one = np.ones(1)
     prm = NonlinearParams(gamma * one, rho * one, q_g * one, gut.r * one, gut.b * one, gut.d * one)
     form = gut.form if gut.form != "linear" else cfg.gut
-    bt = batch([model], prm, inp.gb, cfg.substeps, form, cfg.saturate and cfg.production)
+    bt = batch([model], prm, inp.gb, cfg.substeps, form, cfg.floor_on)
     with np.errstate(over="ignore", invalid="ignore"):
         out: Array = simulate_batch(bt, inp, dataclasses.replace(cfg, gut=form))[0]
     return out
@@ -340,7 +348,7 @@ def _residual_rows(
     parts = []
     for inp in data:
         with np.errstate(over="ignore", invalid="ignore"):
-            bt = batch(models, prm, inp.gb, cfg.substeps, cfg.gut, cfg.saturate and cfg.production)
+            bt = batch(models, prm, inp.gb, cfg.substeps, cfg.gut, cfg.floor_on)
             y = simulate_batch(bt, inp, cfg)
         parts.append((y - inp.bg) / np.linalg.norm(inp.bg - inp.bg.mean()))
     sim = np.concatenate(parts, axis=1)
@@ -433,7 +441,7 @@ def fit_nonlinear(
     nl_idx = np.array(cfg.nonlinear_free(), dtype=int)
     args = (vg, bw, dc_target)
     gut_idx = np.array([i for i in cfg.nonlinear_free() if i >= I_GUT], dtype=int)
-    staged = cfg.term and cfg.saturate and cfg.production and cfg.production_nfev > 0
+    staged = cfg.floor_on and cfg.production_nfev > 0
     first = dataclasses.replace(cfg, production=False) if staged else cfg
     theta, n_pre = _refine(theta, np.r_[0, 1, 2, gut_idx], data, args, first, cfg.gut_prefit_nfev)
     free = np.r_[np.arange(N_PARAMS), nl_idx] if cfg.free_linear else nl_idx

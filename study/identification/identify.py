@@ -140,7 +140,7 @@ def _nonlinear_block(
     nl = fit_nonlinear(s, [train], p.Vg, p.BW, target, cfg)
     seconds = time.perf_counter() - t0
     m = nl.model
-    floor = cfg.saturate and cfg.production
+    floor = cfg.floor_on
     scores: dict[str, dict[str, dict[str, float]]] = {}
     residuals = {}
     for name, exp in (("validation", validation), ("fixed", fixed)):
