@@ -189,6 +189,33 @@ def _variant_misses(records: list[dict[str, Any]]) -> list[str]:
     return [head, markdown(_fmt(frame))]
 
 
+def _variant_structure(records: list[dict[str, Any]]) -> str:
+    """The paragraph that describes the stored variants' structure (from the first record; the
+    production floor's share from all of them, which must agree)."""
+    s0 = records[0]["nonlinear"]
+    shares = {r["nonlinear"]["fit"]["config"].get("production_share", PRODUCTION_SHARE) for r in records}
+    if len(shares) != 1:
+        raise ValueError(f"the stored variants have different production shares {sorted(shares)}")
+    share = float(shares.pop())
+    return (
+        f"Structure: {s0['structure']}; glucose state of the uptake factor {s0['glucose_state']}; "
+        "the insulin-dependent uptake of row 4 made multiplicative in glucose, so insulin lowers "
+        "glucose less at low glucose, as in the plant (`study/control/lunze_nonlinear.py`). Fitted "
+        "from the linear fit (its parameters refined with gamma) on the same training data; its "
+        "Jacobian at basal is "
+        "its own linear part, which the `identified-nonlinear` controller uses in the CFTOC. The "
+        f"gut term ({(s0.get('gut') or {}).get('form', 'linear')}; `gut r`, `gut b`, `gut d`): for "
+        "`clock`, the outflow of the liquid stomach x11 runs at r times its linear rate while the "
+        "solid fraction x12 / (x12 + x11 + 1 g) is between d and b, at the linear rate outside: "
+        "the plant's size-dependent emptying as a profile in time after each meal. The production "
+        "floor (`production floor` in the structure; `floor mg/dl/min`): the row-4 insulin rate "
+        f"(share {share:g} of it) is bounded below by the basal production carried to row 4, as the "
+        "plant's max(EGP, 0), so after a large bolus insulin stops lowering glucose through the "
+        "liver; the glucose factor multiplies the floored rate, so the bound is `floor` at basal "
+        "glucose, larger above it and smaller below it.\n"
+    )
+
+
 def _nonlinear(records: list[dict[str, Any]], table: pd.DataFrame) -> list[str]:
     """The reduced nonlinear variant beside the linear model: fits, gamma, gain, and the goals."""
     if not all("nonlinear" in r for r in records):
@@ -224,27 +251,8 @@ def _nonlinear(records: list[dict[str, Any]], table: pd.DataFrame) -> list[str]:
         return "met" if ok else "NOT met"
 
     med = pd.DataFrame([{"patient": "median", **frame.drop(columns=["patient"]).median().to_dict()}])
-    s0 = records[0]["nonlinear"]
-    shares = {r["nonlinear"]["fit"]["config"].get("production_share", PRODUCTION_SHARE) for r in records}
-    if len(shares) != 1:
-        raise ValueError(f"the stored variants have different production shares {sorted(shares)}")
-    share = float(shares.pop())
     return [
-        f"Structure: {s0['structure']}; glucose state of the uptake factor {s0['glucose_state']}; "
-        "the insulin-dependent uptake of row 4 made multiplicative in glucose, so insulin lowers "
-        "glucose less at low glucose, as in the plant (`study/control/lunze_nonlinear.py`). Fitted "
-        "from the linear fit (its parameters refined with gamma) on the same training data; its "
-        "Jacobian at basal is "
-        "its own linear part, which the `identified-nonlinear` controller uses in the CFTOC. The "
-        f"gut term ({(s0.get('gut') or {}).get('form', 'linear')}; `gut r`, `gut b`, `gut d`): for "
-        "`clock`, the outflow of the liquid stomach x11 runs at r times its linear rate while the "
-        "solid fraction x12 / (x12 + x11 + 1 g) is between d and b, at the linear rate outside: "
-        "the plant's size-dependent emptying as a profile in time after each meal. The production "
-        "floor (`production floor` in the structure; `floor mg/dl/min`): the row-4 insulin rate "
-        f"(share {share:g} of it) is bounded below by the basal production carried to row 4, as the "
-        "plant's max(EGP, 0), so after a large bolus insulin stops lowering glucose through the "
-        "liver; the glucose factor multiplies the floored rate, so the bound is `floor` at basal "
-        "glucose, larger above it and smaller below it.\n",
+        _variant_structure(records),
         f"- fixed test, adult#001 >= 85 %: {a1:.1f} % ({mark(a1 >= 85)})",
         f"- fixed test, median >= 75 %: {fixed.median():.1f} % ({mark(fixed.median() >= 75)})",
         f"- fixed test, every patient >= 50 %: lowest {fixed.min():.1f} % "
