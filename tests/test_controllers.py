@@ -283,6 +283,21 @@ def test_the_glucose_prediction_is_the_models_steps_with_input_and_disturbance_h
     assert ctl._predict_glucose(7.0) == pytest.approx(float(x[0]) + 138.56, abs=1e-9)
 
 
+def test_the_low_glucose_forecast_is_the_lowest_of_the_models_steps_with_basal_and_no_disturbance() -> None:
+    """After a bolus the forecast is the minimum of ``A^j x`` over 6 h (u = 0, d = 0), and it sees
+    the bolus's low the 30-min prediction does not."""
+    ctl = _mpc()
+    for k in range(6):
+        ctl.step(Tick(5.0 * k, 150.0 + 3.0 * k, bolus_u=4.0 if k == 2 else 0.0))
+    x, lowest = ctl.estimator.x.copy(), math.inf
+    for _ in range(round(ctl.cfg.forecast_min / ctl.ts)):
+        x = ctl.model.a @ x
+        lowest = min(lowest, float(x[0]) + 138.56)
+    assert ctl.forecast_low() == pytest.approx(lowest, abs=1e-9)
+    assert ctl.forecast_low() < 70.0 < ctl._predict_glucose(0.0)
+    assert math.isnan(_mpc(ControllerConfig(forecast_min=0.0)).forecast_low())
+
+
 def test_cancel_meal_never_takes_out_more_than_the_filter_holds() -> None:
     """With an uncertain meal the readings take part of it out first; cancelling it then leaves the
     gut states at zero, not below."""

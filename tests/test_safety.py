@@ -63,8 +63,14 @@ def test_safety_layer_rules() -> None:
     rates = [limited.apply(0.1, 150, 150)[0] for _ in range(24)]
     for i in range(len(rates) - 11):
         assert 5 * sum(rates[i : i + 12]) <= 1.0 + 1e-12
+    assert layer.apply(0.05, 120, 120, 65.0) == (0.0, "forecast_low_suspend")
+    assert layer.apply(0.05, 65, 120, 65.0) == (0.0, "low_glucose_suspend")  # the CGM's reason first
+    assert layer.apply(0.05, 120, 120, math.nan) == (0.05, "")
+    no_forecast = RateGuard(SafetyConfig(forecast_suspend=False), U_MAX, 5.0)
+    assert no_forecast.apply(0.05, 120, 120, 65.0) == (0.05, "")
     off = RateGuard(SafetyConfig(enabled=False), U_MAX, 5.0)
     assert off.apply(0.05, 40, 40) == (0.05, "")
+    assert off.apply(0.05, 120, 120, 40.0) == (0.05, "")
     assert off.apply(-1.0, 40, 40)[0] == 0.0
 
 
@@ -317,6 +323,24 @@ def test_gate_keeps_a_child_out_of_hypoglycaemia_when_meals_are_not_eaten() -> N
 
     assert lt54(SafetyConfig(), "meal_phantom=4") > 1.0
     assert lt54(GATED, "meal_phantom=4") <= lt54(GATED, "none") + 0.5
+
+
+def test_forecast_suspend_softens_the_low_a_childs_cr_bolus_causes_hours_later() -> None:
+    """child#008 (23.7 kg, CR 15), the paper's adult-sized meals, GP-MPC with the safety layer,
+    2 days: without the forecast suspend the lunch bolus of day 1 (6 U for 90 g) takes it below 54
+    mg/dl about 6 h later (measured 2.1 % of the 2 days, 70-180 47.6 %); with it, withholding
+    basal in the hours before (55 ticks), none (0.0 %; 70-180 51.9 %)."""
+
+    def run(forecast: bool) -> tuple[float, int]:
+        cfg = ClosedLoopConfig(patient="child#008", controller="gp-mpc", days=2, seed=1,
+                               safety=SafetyConfig(forecast_suspend=forecast))  # fmt: skip
+        res = run_closed_loop(cfg)
+        m = res.metrics.set_index(["window", "metric"]).value
+        return float(m["day_and_night", "pct_lt_54"]), int((res.trace.safety == "forecast_low_suspend").sum())
+
+    without, with_ = run(False), run(True)
+    assert without[0] > 1.0 and without[1] == 0
+    assert with_[0] < without[0] and with_[0] <= 1.0 and with_[1] > 0
 
 
 def test_insulin_on_board_is_what_the_activity_curve_has_still_to_deliver() -> None:

@@ -117,7 +117,8 @@ TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.
        "(used by the safety layer)"),
     _C("sensor", "text", "CGM guard's verdict on the reading: ok, missing, range, jump, stuck"),
     _C("safety", "text", "what the safety layer or bolus gate changed ('' nothing): nonfinite, clipped, "
-       "low_glucose_suspend, hourly_limit, no_cgm_basal, iob_limit, meal_unconfirmed, bolus_withheld_..."),
+       "low_glucose_suspend, forecast_low_suspend, hourly_limit, no_cgm_basal, iob_limit, meal_unconfirmed, "
+       "bolus_withheld_..."),
     _C("fault", "text", "fault injected at the tick ('' none), e.g. cgm_gap, solver_status"),
 ))  # fmt: skip
 

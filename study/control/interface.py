@@ -69,6 +69,8 @@ class Command:
     it came from (``cftoc``, a fallback, ``basal``...), ``bolus_u`` an extra bolus the controller asks
     for now (U; e.g. a correction), ``glucose_predicted_mg_dl`` the controller's glucose prediction
     at the safety layer's horizon with this rate (NaN if it has no model),
+    ``glucose_forecast_low_mg_dl`` the lowest glucose of its longer forecast with the basal rate
+    continuing (the safety layer's forecast suspend; NaN if it has none),
     ``glucose_without_meal_next_mg_dl`` the controller's open-loop prediction for the next tick
     of the glucose as it would be had the last announced meal not been eaten (NaN if no meal is
     recent or it has no model; the bolus guard confirms a meal against it) and
@@ -81,6 +83,7 @@ class Command:
     source: str
     bolus_u: float = 0.0
     glucose_predicted_mg_dl: float = math.nan
+    glucose_forecast_low_mg_dl: float = math.nan
     solver_status: str = ""
     solve_time_s: float = math.nan
     solver_time_s: float = math.nan

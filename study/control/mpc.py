@@ -78,7 +78,12 @@ class ControllerConfig:
     standard-therapy baseline (used when the run's controller is ``basal-bolus``).
     ``plan_hold_max_min``: how long the last plan may
     be followed while the sensor is out (min). ``prediction_min``: horizon of the glucose
-    prediction handed to the safety layer (min).
+    prediction handed to the safety layer (min). ``forecast_min``: length of the low-glucose
+    forecast handed to the safety layer (min; 0: none; see :meth:`MPCController.forecast_low`).
+    Why 360: Loop's forecast length (the action of its rapid-acting insulin curve), and the
+    plant's own response is that slow: open loop from fasting, a 50 or 90 g meal with its CR bolus
+    reaches its nadir after 6.9 / 7.0 h (median of the 30 patients; quartiles 5.8-8.0 h for 50 g),
+    so a shorter forecast ends before the lowest point of the insulin already given.
     """
 
     reference_mg_dl: float | None = None
@@ -90,6 +95,7 @@ class ControllerConfig:
     basal_bolus: BasalBolusConfig = field(default_factory=BasalBolusConfig)
     plan_hold_max_min: float = 30.0
     prediction_min: float = 30.0
+    forecast_min: float = 360.0
 
     def __post_init__(self) -> None:
         if self.reference_mg_dl is not None:
@@ -97,6 +103,7 @@ class ControllerConfig:
         check_choice("model", self.model, MODELS)
         check_range("plan_hold_max_min", self.plan_hold_max_min, 0.0, 1440.0)
         check_range("prediction_min", self.prediction_min, 0.0, 240.0)
+        check_range("forecast_min", self.forecast_min, 0.0, 720.0)
         for name, kind in (("cftoc", CFTOCConfig), ("gp", GPHyperparameters), ("filter", FilterConfig),
                            ("training", TrainingConfig), ("basal_bolus", BasalBolusConfig)):  # fmt: skip
             if not isinstance(getattr(self, name), kind):
@@ -173,6 +180,7 @@ class MPCController:
         self._last_meal_min = -math.inf
         self._last_good_min = -math.inf
         self._pred_row, self._pred_u, self._pred_d = self._prediction_rows(cfg.prediction_min)
+        self._forecast_rows = self._glucose_rows(cfg.forecast_min)
         self._shadow: Array | None = None  # see _advance_shadow
         self._shadow_d = 0.0
         self._shadow_from = -math.inf
@@ -355,6 +363,37 @@ class MPCController:
             power = a @ power
         return power[0].copy(), float(total[0] @ self.model.b), float(total[0] @ self.model.bk)
 
+    def _glucose_rows(self, minutes: float) -> Array:
+        """The first rows of ``A^j``, ``j = 1 .. minutes / Ts``: ``x1`` ``j`` steps ahead of ``x``
+        with basal held and no disturbance is row ``j - 1`` times ``x`` (computed once)."""
+        a = self.model.a
+        rows = np.empty((round(minutes / self.ts), len(a)))
+        power = np.eye(len(a))
+        for j in range(len(rows)):
+            power = a @ power
+            rows[j] = power[0]
+        return rows
+
+    def forecast_low(self) -> float:
+        """The lowest glucose (mg/dl) of the model's forecast over the next ``forecast_min``
+        minutes with the basal rate continuing (``u = 0``) and the disturbance not extrapolated
+        (``d = 0``); NaN with ``forecast_min`` 0.
+
+        The forecast is Loop's suspend rule (zero temporary basal while any forecast glucose is
+        below the suspend threshold): the state carries the insulin already given (depot and
+        plasma states) and the announced meal still in the gut, so the forecast sees the low that
+        a meal bolus causes hours later, beyond the 30-min prediction and the CFTOC's 150-min
+        horizon. Basal held: the rule asks whether the insulin already given is too much, whatever
+        the plan. Why ``d = 0``: a disturbance estimate held for hours extrapolates a transient
+        (held, it suspended child#004 for most of its run, 70-180 92.9 -> 46.1 %), as Loop decays
+        its retrospective correction within an hour. The same forecast for MPC and GP-MPC: the
+        safety rule does not depend on the learning part. The model's linear part (that of the
+        CFTOC) also with the nonlinear variant in the filter.
+        """
+        if len(self._forecast_rows) == 0:
+            return math.nan
+        return float(np.min(self._forecast_rows @ self.estimator.x)) + self.basal_glucose
+
     def _predict_glucose(self, u: float) -> float:
         """The filter's glucose (mg/dl) ``prediction_min`` ahead with ``u`` held and the disturbance
         kept."""
@@ -384,6 +423,7 @@ class MPCController:
             rate_u_per_min=(self.basal_mU + u) / 1000.0,
             source=source,
             glucose_predicted_mg_dl=self._predict_glucose(u),
+            glucose_forecast_low_mg_dl=self.forecast_low(),
             solver_status=sol.status,
             solve_time_s=sol.wall_time_s,
             solver_time_s=sol.solver_time_s,

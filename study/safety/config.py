@@ -32,6 +32,7 @@ class SafetyConfig:
     bolus_release_window_min: float = 120.0
     no_cgm_above_basal: bool = True
     iob_limit: bool = True
+    forecast_suspend: bool = True
     drop_rule: Literal["high-or-1800", "high", "measured-or-1800", "measured"] = "high-or-1800"
     insulin_peak_min: float = 75.0
     insulin_duration_min: float = 300.0
@@ -50,7 +51,7 @@ class SafetyConfig:
         check_range("safety.bolus_confirm_rise_mg_dl", self.bolus_confirm_rise_mg_dl, 0.0, 200.0)
         if self.drop_rule not in DROP_RULES:
             raise InputError("safety.drop_rule", f"{self.drop_rule!r}: one of {', '.join(DROP_RULES)}")
-        for name in ("iob_limit", "no_cgm_above_basal"):
+        for name in ("iob_limit", "no_cgm_above_basal", "forecast_suspend"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"safety.{name}", f"{getattr(self, name)!r}: true or false")
         check_range("safety.insulin_duration_min", self.insulin_duration_min, 120.0, 600.0)

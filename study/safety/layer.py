@@ -15,6 +15,13 @@ command:
 * always finite and within ``[0, u_max]`` (boluses are separate and unchanged);
 * low-glucose suspend: 0 while the accepted CGM, or the filter's glucose predicted 30 min ahead,
   is below ``suspend_below_mg_dl`` (70);
+* forecast suspend (``forecast_suspend``, on by default): 0 while the controller's forecast with
+  the basal rate continuing falls below the same threshold anywhere in the next 6 h (Loop's rule;
+  :meth:`~study.control.mpc.MPCController.forecast_low`). Why: a meal bolus lowers glucose
+  for 6-7 h, and its low comes when the meal is absorbed, long after the 30-min prediction and
+  the CFTOC's 150-min horizon; with the paper's adult-sized meals the CR bolus alone takes a
+  child's plant below 54 mg/dl hours later, and only insulin withheld in the hours before can
+  soften that low;
 * at most ``max_u_per_hour`` of controller insulin (basal-rate channel) in any 60-min window;
 * nothing above basal without an accepted reading (``no_cgm_basal``, ``no_cgm_above_basal``): a
   plan made on readings that are now missing or rejected may lower insulin but not raise it, as
@@ -185,12 +192,15 @@ class SafetyLayer:
             self.iob.dose(self._now, given)
         return given
 
-    def command(self, rate_u_per_min: float, predicted_mg_dl: float) -> tuple[float, str]:
-        """The pump rate (U/min) for the controller's request and its glucose prediction, and the
-        reason when it differs (``""`` if the request passes unchanged). The rate above basal is
-        first held within the budget of any meal the CGM has not yet confirmed (bolus gate on,
-        ``meal_unconfirmed``) and within the insulin-on-board room (``iob_limit``), and at basal
-        without an accepted reading (``no_cgm_basal``)."""
+    def command(
+        self, rate_u_per_min: float, predicted_mg_dl: float, forecast_low_mg_dl: float = math.nan
+    ) -> tuple[float, str]:
+        """The pump rate (U/min) for the controller's request, its glucose prediction and the lowest
+        glucose of its forecast with basal continuing (NaN: none), and the reason when it differs
+        (``""`` if the request passes unchanged). The rate above basal is first held within the
+        budget of any meal the CGM has not yet confirmed (bolus gate on, ``meal_unconfirmed``) and
+        within the insulin-on-board room (``iob_limit``), and at basal without an accepted reading
+        (``no_cgm_basal``)."""
         caps = [(self.basal + self.bolus.rate_cap(self._screened.value), "meal_unconfirmed")]
         if self.iob is not None:
             caps.append((self.iob.rate_cap(self._now, self._screened.value), "iob_limit"))
@@ -198,7 +208,9 @@ class SafetyLayer:
             caps.insert(0, (self.basal, "no_cgm_basal"))  # first: the reason when caps tie
         cap, held_reason = min(caps, key=lambda c: c[0])
         held = math.isfinite(rate_u_per_min) and rate_u_per_min > cap
-        rate, reason = self.rate.apply(cap if held else rate_u_per_min, self._screened.value, predicted_mg_dl)
+        rate, reason = self.rate.apply(
+            cap if held else rate_u_per_min, self._screened.value, predicted_mg_dl, forecast_low_mg_dl
+        )
         self.bolus.count_rate(rate - self.basal)
         if self.iob is not None:
             self.iob.dose(self._now, (rate - self.basal) * self.ts)

@@ -18,8 +18,16 @@ class RateGuard:
         self.ts = ts_min
         self._window: deque[float] = deque(maxlen=max(1, round(60.0 / ts_min) - 1))
 
-    def apply(self, rate_u_per_min: float, cgm_mg_dl: float, predicted_mg_dl: float) -> tuple[float, str]:
-        """``(rate, reason)``; ``reason`` is ``""`` when the request passes unchanged."""
+    def apply(
+        self,
+        rate_u_per_min: float,
+        cgm_mg_dl: float,
+        predicted_mg_dl: float,
+        forecast_low_mg_dl: float = math.nan,
+    ) -> tuple[float, str]:
+        """``(rate, reason)``; ``reason`` is ``""`` when the request passes unchanged.
+        ``forecast_low_mg_dl``: the lowest glucose of the controller's forecast with basal continuing
+        (NaN: none), for the forecast suspend."""
         reason = ""
         rate = rate_u_per_min
         if not math.isfinite(rate):
@@ -35,6 +43,10 @@ class RateGuard:
             ):
                 if rate > 0:
                     reason = "low_glucose_suspend"
+                rate = 0.0
+            elif self.cfg.forecast_suspend and math.isfinite(forecast_low_mg_dl) and forecast_low_mg_dl < low:
+                if rate > 0:
+                    reason = "forecast_low_suspend"
                 rate = 0.0
             room = (self.cfg.max_u_per_hour - self.ts * sum(self._window)) / self.ts
             if rate > room:

@@ -252,7 +252,9 @@ class ClosedLoop:
             float(t), screened.value, screened.verdict, grams, bolus, delivered, release.not_eaten_g,
             float(release.announced_min),
         ))  # fmt: skip
-        rate, reason = safety.command(cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl)
+        rate, reason = safety.command(
+            cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl, cmd.glucose_forecast_low_mg_dl
+        )
         self.without_meal = cmd.glucose_without_meal_next_mg_dl
         self.meal_effect = cmd.meal_effect_next_mg_dl
         bolus += safety.extra_bolus(cmd.bolus_u)
