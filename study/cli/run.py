@@ -311,8 +311,8 @@ def _add_controller_options(run: argparse.ArgumentParser) -> None:
         "--safety",
         choices=["on", "off"],
         default="on",
-        help="safety layer (low-glucose suspend, hourly limit, sensor guard): on (default) or off "
-        "(the paper's controller)",
+        help="safety layer (sensor guard, low-glucose and 6-h forecast suspend, insulin-on-board and "
+        "hourly limits): on (default) or off (the paper's controller)",
     )
     run.add_argument(
         "--split-bolus",

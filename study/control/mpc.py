@@ -12,8 +12,9 @@ Each call of :meth:`MPCController.step` is one control tick (every ``Ts = 5`` mi
    hard terminal the softened problem (through the same backend), then the previous plan shifted
    by one step, else suspend below the reference and basal above it; the reason is logged.
 
-The safety layer (low-glucose suspend, hourly limit) acts after the controller, in the loop; the
-controller learns what was delivered at the next tick.
+The safety layer (low-glucose suspend on the 30-min prediction and on the 6-h forecast of
+:meth:`MPCController.forecast_low`, insulin-on-board and hourly limits) acts after the controller, in
+the loop; the controller learns what was delivered at the next tick.
 """
 
 from __future__ import annotations
