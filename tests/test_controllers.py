@@ -283,19 +283,28 @@ def test_the_glucose_prediction_is_the_models_steps_with_input_and_disturbance_h
     assert ctl._predict_glucose(7.0) == pytest.approx(float(x[0]) + 138.56, abs=1e-9)
 
 
-def test_the_low_glucose_forecast_is_the_lowest_of_the_models_steps_with_basal_and_no_disturbance() -> None:
-    """After a bolus the forecast is the minimum of ``A^j x`` over 6 h (u = 0, d = 0), and it sees
-    the bolus's low the 30-min prediction does not."""
+def test_the_low_glucose_forecast_is_the_lowest_of_the_models_steps_from_the_reading() -> None:
+    """After a bolus the forecast is the reading plus the lowest change of ``A^j x`` over
+    ``j = 1..72`` (6 h; u = 0, d = 0), the filter's glucose without a reading; it sees the bolus's
+    low that the 30-min prediction does not, and it is what the command hands to the safety layer."""
     ctl = _mpc()
     for k in range(6):
-        ctl.step(Tick(5.0 * k, 150.0 + 3.0 * k, bolus_u=4.0 if k == 2 else 0.0))
-    x, lowest = ctl.estimator.x.copy(), math.inf
-    for _ in range(round(ctl.cfg.forecast_min / ctl.ts)):
+        cmd = ctl.step(Tick(5.0 * k, 150.0 + 3.0 * k, bolus_u=4.0 if k == 2 else 0.0))
+    x0 = ctl.estimator.x.copy()
+    x, changes = x0.copy(), []
+    for _ in range(72):
         x = ctl.model.a @ x
-        lowest = min(lowest, float(x[0]) + 138.56)
-    assert ctl.forecast_low() == pytest.approx(lowest, abs=1e-9)
+        changes.append(float(x[0] - x0[0]))
+    estimate = float(x0[0]) + 138.56
+    assert ctl.forecast_low() == pytest.approx(estimate + min(changes), abs=1e-9)
+    assert ctl.forecast_low(165.0) == pytest.approx(165.0 + min(changes), abs=1e-9)
+    assert cmd.glucose_forecast_low_mg_dl == pytest.approx(ctl.forecast_low(165.0), abs=1e-9)
+    assert 0 < int(np.argmin(changes)) < 71  # the low lies inside the horizon, not at its end
     assert ctl.forecast_low() < 70.0 < ctl._predict_glucose(0.0)
     assert math.isnan(_mpc(ControllerConfig(forecast_min=0.0)).forecast_low())
+    for bad in (2.0, 362.0):  # not whole steps: refused, not rounded
+        with pytest.raises(InputError, match=r"^forecast_min: "):
+            _mpc(ControllerConfig(forecast_min=bad))
 
 
 def test_cancel_meal_never_takes_out_more_than_the_filter_holds() -> None:

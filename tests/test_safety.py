@@ -65,7 +65,11 @@ def test_safety_layer_rules() -> None:
         assert 5 * sum(rates[i : i + 12]) <= 1.0 + 1e-12
     assert layer.apply(0.05, 120, 120, 65.0) == (0.0, "forecast_low_suspend")
     assert layer.apply(0.05, 65, 120, 65.0) == (0.0, "low_glucose_suspend")  # the CGM's reason first
-    assert layer.apply(0.05, 120, 120, math.nan) == (0.05, "")
+    assert layer.apply(0.05, 120, 120, math.nan) == (0.05, "")  # no forecast (basal-bolus)
+    assert layer.apply(0.05, 120, 120, 70.0) == (0.05, "")  # at the threshold: not below it
+    assert layer.apply(0.05, 120, 120, -math.inf) == (0.0, "forecast_low_suspend")  # a diverged forecast
+    assert layer.apply(0.0, 120, 120, 65.0) == (0.0, "")  # nothing requested, nothing withheld
+    assert layer.apply(1e-13, 120, 120, 65.0) == (0.0, "")  # a solver's "zero" is no intervention
     no_forecast = RateGuard(SafetyConfig(forecast_suspend=False), U_MAX, 5.0)
     assert no_forecast.apply(0.05, 120, 120, 65.0) == (0.05, "")
     off = RateGuard(SafetyConfig(enabled=False), U_MAX, 5.0)
@@ -231,7 +235,7 @@ def _through_the_layer(ctl: MPCController, layer: SafetyLayer, k: int, value: fl
     """One tick as the loop runs it: screen, controller, rate checks."""
     screened = layer.screen(5.0 * k, value)
     cmd = ctl.step(Tick(5.0 * k, screened.value, screened.verdict))
-    return layer.command(cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl)[0]
+    return layer.command(cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl, cmd.glucose_forecast_low_mg_dl)[0]
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -329,18 +333,21 @@ def test_forecast_suspend_softens_the_low_a_childs_cr_bolus_causes_hours_later()
     """child#008 (23.7 kg, CR 15), the paper's adult-sized meals, GP-MPC with the safety layer,
     2 days: without the forecast suspend the lunch bolus of day 1 (6 U for 90 g) takes it below 54
     mg/dl about 6 h later (measured 2.1 % of the 2 days, 70-180 47.6 %); with it, withholding
-    basal in the hours before (55 ticks), none (0.0 %; 70-180 51.9 %)."""
+    basal in the hours before (63 ticks of insulin actually requested), none (0.0 %; 70-180
+    51.9 %): the rule does not buy the low's absence with time in range."""
 
-    def run(forecast: bool) -> tuple[float, int]:
+    def run(forecast: bool) -> tuple[float, float, int]:
         cfg = ClosedLoopConfig(patient="child#008", controller="gp-mpc", days=2, seed=1,
                                safety=SafetyConfig(forecast_suspend=forecast))  # fmt: skip
         res = run_closed_loop(cfg)
         m = res.metrics.set_index(["window", "metric"]).value
-        return float(m["day_and_night", "pct_lt_54"]), int((res.trace.safety == "forecast_low_suspend").sum())
+        held = int((res.trace.safety == "forecast_low_suspend").sum())
+        return float(m["day_and_night", "pct_lt_54"]), float(m["day_and_night", "pct_70_180"]), held
 
     without, with_ = run(False), run(True)
-    assert without[0] > 1.0 and without[1] == 0
-    assert with_[0] < without[0] and with_[0] <= 1.0 and with_[1] > 0
+    assert without[0] > 1.0 and without[2] == 0
+    assert with_[0] < without[0] and with_[0] <= 1.0 and with_[2] > 0
+    assert with_[1] >= without[1]
 
 
 def test_insulin_on_board_is_what_the_activity_curve_has_still_to_deliver() -> None:

@@ -115,6 +115,8 @@ TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.
     _C("glucose_est", "mg/dl", "the filter's estimate of glucose"),
     _C("glucose_pred_30", "mg/dl", "glucose the controller model predicts 30 min ahead under the command "
        "(used by the safety layer)"),
+    _C("glucose_forecast_low", "mg/dl", "lowest glucose of the controller model's forecast over forecast_min "
+       "(360 min) with basal continuing, from the reading (the safety layer's forecast suspend; NaN: none)"),
     _C("sensor", "text", "CGM guard's verdict on the reading: ok, missing, range, jump, stuck"),
     _C("safety", "text", "what the safety layer or bolus gate changed ('' nothing): nonfinite, clipped, "
        "low_glucose_suspend, forecast_low_suspend, hourly_limit, no_cgm_basal, iob_limit, meal_unconfirmed, "

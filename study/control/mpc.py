@@ -80,11 +80,12 @@ class ControllerConfig:
     ``plan_hold_max_min``: how long the last plan may
     be followed while the sensor is out (min). ``prediction_min``: horizon of the glucose
     prediction handed to the safety layer (min). ``forecast_min``: length of the low-glucose
-    forecast handed to the safety layer (min; 0: none; see :meth:`MPCController.forecast_low`).
-    Why 360: Loop's forecast length (the action of its rapid-acting insulin curve), and the
-    plant's own response is that slow: open loop from fasting, a 50 or 90 g meal with its CR bolus
-    reaches its nadir after 6.9 / 7.0 h (median of the 30 patients; quartiles 5.8-8.0 h for 50 g),
-    so a shorter forecast ends before the lowest point of the insulin already given.
+    forecast handed to the safety layer (min, a multiple of the control period; 0: no forecast,
+    which leaves the safety layer's forecast suspend without input; see
+    :meth:`MPCController.forecast_low`). Why 360: Loop's forecast length (the action of its
+    rapid-acting insulin curve), and the plants are that slow: open loop from fasting, a meal with
+    its CR bolus reaches its nadir about 7 h later (the README has the figures), so a shorter
+    forecast ends before the lowest point of the insulin already given.
     """
 
     reference_mg_dl: float | None = None
@@ -366,34 +367,55 @@ class MPCController:
 
     def _glucose_rows(self, minutes: float) -> Array:
         """The first rows of ``A^j``, ``j = 1 .. minutes / Ts``: ``x1`` ``j`` steps ahead of ``x``
-        with basal held and no disturbance is row ``j - 1`` times ``x`` (computed once)."""
+        with basal held and no disturbance is row ``j - 1`` times ``x`` (computed once). A horizon
+        that is not a whole number of steps is refused rather than rounded (2 min would round to
+        no forecast at all)."""
+        steps = minutes / self.ts
+        if minutes != 0.0 and not (steps >= 1 and math.isclose(steps, round(steps))):
+            allowed = f"0 or a whole multiple of the control period ({self.ts} min)"
+            raise InputError("forecast_min", f"{minutes}: {allowed}")
         a = self.model.a
-        rows = np.empty((round(minutes / self.ts), len(a)))
+        rows = np.empty((round(steps), len(a)))
         power = np.eye(len(a))
         for j in range(len(rows)):
             power = a @ power
             rows[j] = power[0]
         return rows
 
-    def forecast_low(self) -> float:
+    def forecast_low(self, cgm_mg_dl: float = math.nan) -> float:
         """The lowest glucose (mg/dl) of the model's forecast over the next ``forecast_min``
-        minutes with the basal rate continuing (``u = 0``) and the disturbance not extrapolated
-        (``d = 0``); NaN with ``forecast_min`` 0.
+        minutes, with the basal rate continuing and the disturbance not extrapolated, started
+        from the reading:
 
-        The forecast is Loop's suspend rule (zero temporary basal while any forecast glucose is
-        below the suspend threshold): the state carries the insulin already given (depot and
-        plasma states) and the announced meal still in the gut, so the forecast sees the low that
-        a meal bolus causes hours later, beyond the 30-min prediction and the CFTOC's 150-min
-        horizon. Basal held: the rule asks whether the insulin already given is too much, whatever
-        the plan. Why ``d = 0``: a disturbance estimate held for hours extrapolates a transient
-        (held, it suspended child#004 for most of its run, 70-180 92.9 -> 46.1 %), as Loop decays
-        its retrospective correction within an hour. The same forecast for MPC and GP-MPC: the
-        safety rule does not depend on the learning part. The model's linear part (that of the
-        CFTOC) also with the nonlinear variant in the filter.
+        ``G_low = G_0 + min_{j = 1..n} (e_1' A^j x - e_1' x)``, ``n = forecast_min / Ts``,
+
+        ``x`` the filter's state after this tick's update (deviations from basal; ``x_1`` in
+        mg/dl), ``A`` the model's (linear) transition over ``Ts``, ``G_0`` the accepted CGM
+        reading ``cgm_mg_dl`` or, without one, the filter's glucose ``x_1 + Gb``. NaN with
+        ``forecast_min`` 0.
+
+        It is the forecast of Loop's suspend rule (zero temporary basal while any forecast
+        glucose is below the suspend threshold), built as Loop builds it: the model's predicted
+        change added to the current reading, so a filter that lags a fast meal rise (child#008:
+        estimate 342 against a reading of 508 mg/dl) does not suspend at 500 mg/dl. The state
+        carries the insulin already given (depot and plasma states) and the announced meal still
+        in the gut, so the forecast sees the low that a meal bolus causes hours later, beyond the
+        30-min prediction and the CFTOC's 150-min horizon. Basal continuing (``u = 0``): the
+        rule asks whether the insulin already given is too much, whatever the plan (a plan above
+        basal held for hours always forecasts a low). ``d = 0``: a disturbance estimate held for
+        hours extrapolates a transient (the README has what holding it did); a departure from
+        Loop, which decays its retrospective correction over about an hour rather than dropping it
+        (the decay was not compared).
+        The same forecast for MPC and GP-MPC, so the safety rule does not depend on the learning
+        part; the model's linear part (the CFTOC's) also with the nonlinear variant in the filter,
+        for the same reason the CFTOC uses it: one linear prediction per tick, computed as ``n``
+        precomputed rows times ``x``.
         """
         if len(self._forecast_rows) == 0:
             return math.nan
-        return float(np.min(self._forecast_rows @ self.estimator.x)) + self.basal_glucose
+        x = self.estimator.x
+        start = cgm_mg_dl if math.isfinite(cgm_mg_dl) else float(x[0]) + self.basal_glucose
+        return float(np.min(self._forecast_rows @ x)) - float(x[0]) + start
 
     def _predict_glucose(self, u: float) -> float:
         """The filter's glucose (mg/dl) ``prediction_min`` ahead with ``u`` held and the disturbance
@@ -424,7 +446,7 @@ class MPCController:
             rate_u_per_min=(self.basal_mU + u) / 1000.0,
             source=source,
             glucose_predicted_mg_dl=self._predict_glucose(u),
-            glucose_forecast_low_mg_dl=self.forecast_low(),
+            glucose_forecast_low_mg_dl=self.forecast_low(tick.cgm_mg_dl),
             solver_status=sol.status,
             solve_time_s=sol.wall_time_s,
             solver_time_s=sol.solver_time_s,

@@ -15,13 +15,16 @@ command:
 * always finite and within ``[0, u_max]`` (boluses are separate and unchanged);
 * low-glucose suspend: 0 while the accepted CGM, or the filter's glucose predicted 30 min ahead,
   is below ``suspend_below_mg_dl`` (70);
-* forecast suspend (``forecast_suspend``, on by default): 0 while the controller's forecast with
-  the basal rate continuing falls below the same threshold anywhere in the next 6 h (Loop's rule;
-  :meth:`~study.control.mpc.MPCController.forecast_low`). Why: a meal bolus lowers glucose
-  for 6-7 h, and its low comes when the meal is absorbed, long after the 30-min prediction and
+* forecast suspend (``forecast_suspend``, on by default): 0 while the controller's forecast falls
+  below the same threshold anywhere in the next ``forecast_min`` (360) minutes, the forecast
+  being ``G_0 + min_j (e_1' A^j x - e_1' x)``: the model's predicted change with the basal rate
+  continuing and no disturbance, added to the reading ``G_0`` (mg/dl; Loop's rule, see
+  :meth:`~study.control.mpc.MPCController.forecast_low`). Why: a meal bolus lowers glucose for
+  6-7 h, and its low comes when the meal has been absorbed, long after the 30-min prediction and
   the CFTOC's 150-min horizon; with the paper's adult-sized meals the CR bolus alone takes a
   child's plant below 54 mg/dl hours later, and only insulin withheld in the hours before can
-  soften that low;
+  soften that low. It needs a model that forecasts that low: with the identified models it does,
+  with the printed or gain-scaled ones it barely acts (the README has the figures);
 * at most ``max_u_per_hour`` of controller insulin (basal-rate channel) in any 60-min window;
 * nothing above basal without an accepted reading (``no_cgm_basal``, ``no_cgm_above_basal``): a
   plan made on readings that are now missing or rejected may lower insulin but not raise it, as

@@ -7,6 +7,10 @@ from collections import deque
 
 from study.safety.config import SafetyConfig
 
+#: Below this a request counts as none when a suspend's reason is logged (U/min): the CFTOC's
+#: solvers return "zero" insulin as ~1e-13, which is no intervention.
+NEGLIGIBLE_U_PER_MIN = 1e-9
+
 
 class RateGuard:
     """Final check of the basal-rate command: finite, within ``[0, u_max]``, low-glucose suspend,
@@ -27,7 +31,8 @@ class RateGuard:
     ) -> tuple[float, str]:
         """``(rate, reason)``; ``reason`` is ``""`` when the request passes unchanged.
         ``forecast_low_mg_dl``: the lowest glucose of the controller's forecast with basal continuing
-        (NaN: none), for the forecast suspend."""
+        (NaN: the controller has none; -inf suspends, so a diverged forecast does not switch the
+        rule off), for the forecast suspend."""
         reason = ""
         rate = rate_u_per_min
         if not math.isfinite(rate):
@@ -41,11 +46,11 @@ class RateGuard:
             if (math.isfinite(cgm_mg_dl) and cgm_mg_dl < low) or (
                 math.isfinite(predicted_mg_dl) and predicted_mg_dl < low
             ):
-                if rate > 0:
+                if rate > NEGLIGIBLE_U_PER_MIN:
                     reason = "low_glucose_suspend"
                 rate = 0.0
-            elif self.cfg.forecast_suspend and math.isfinite(forecast_low_mg_dl) and forecast_low_mg_dl < low:
-                if rate > 0:
+            elif self.cfg.forecast_suspend and forecast_low_mg_dl < low:  # NaN compares False
+                if rate > NEGLIGIBLE_U_PER_MIN:
                     reason = "forecast_low_suspend"
                 rate = 0.0
             room = (self.cfg.max_u_per_hour - self.ts * sum(self._window)) / self.ts

@@ -12,7 +12,8 @@ COLUMNS = (
     "time_min", "bg", "cgm", "insulin", "bolus", "cho", "announced", "unannounced", "k_is",
     "gp_mean", "gp_std", "train_time_min", "train_value", "train_kept", "train_reason",
     "solver_status", "command_source", "solve_time_s", "solver_time_s", "iterations",
-    "disturbance_est", "glucose_est", "glucose_pred_30", "sensor", "safety", "fault",
+    "disturbance_est", "glucose_est", "glucose_pred_30", "glucose_forecast_low", "sensor", "safety",
+    "fault",
 )  # fmt: skip
 
 
@@ -45,7 +46,8 @@ class TraceRecorder:
             "solve_time_s": cmd.solve_time_s, "solver_time_s": cmd.solver_time_s,
             "iterations": cmd.iterations,
             "disturbance_est": cmd.disturbance, "glucose_est": cmd.glucose_estimate_mg_dl,
-            "glucose_pred_30": cmd.glucose_predicted_mg_dl, "sensor": sensor, "safety": safety,
+            "glucose_pred_30": cmd.glucose_predicted_mg_dl,
+            "glucose_forecast_low": cmd.glucose_forecast_low_mg_dl, "sensor": sensor, "safety": safety,
             "fault": fault,
         })  # fmt: skip
 
