@@ -34,7 +34,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures test test-fast lint lock check-lock bench bench-quick bench-solvers golden population \
+.PHONY: figures test test-fast lint lock check-lock bench bench-quick bench-solvers golden population populations \
         faults-population campaign clean qpset qpset-quick
 
 $(UV):
@@ -100,6 +100,15 @@ results/population/summary.csv: experiments/population.toml $(STUDY_SRC) | $(STA
 build/population/REPORT.md: paper_figures/population_report.py results/population/summary.csv $(COMMON)
 	$(PY) -m paper_figures.population_report --results results/population --out build/population
 population: build/population/REPORT.md
+
+# Every population sweep of the README's table (experiments/population*.toml), each with its report;
+# static pattern rules, so that a summary removed from results/ is rerun, not taken as intermediate
+POPULATION_MORE := $(filter-out population,$(basename $(notdir $(wildcard experiments/population*.toml))))
+$(POPULATION_MORE:%=results/%/summary.csv): results/%/summary.csv: experiments/%.toml $(STUDY_SRC) | $(STAMP)
+	$(PY) -m study sweep $< --out results/$* --resume
+$(POPULATION_MORE:%=build/%/REPORT.md): build/%/REPORT.md: paper_figures/population_report.py results/%/summary.csv $(COMMON)
+	$(PY) -m paper_figures.population_report --results results/$* --out build/$*
+populations: build/population/REPORT.md $(POPULATION_MORE:%=build/%/REPORT.md)
 
 # Fault robustness across all 30 patients (beyond the campaign's three)
 results/faults_population/summary.csv: experiments/faults_population.toml $(STUDY_SRC) | $(STAMP)
