@@ -353,34 +353,38 @@ class MPCController:
             u, source = self._fallback(glucose)
         return (float(np.clip(u, self._u_lo, self._u_hi)) if math.isfinite(u) else self._u_lo), source
 
+    def _power_rows(self, steps: int) -> Array:
+        """The first rows of ``A^j``, ``j = 0 .. steps`` (row ``j``): ``x1`` ``j`` steps ahead of
+        ``x`` with no input and no disturbance is row ``j`` times ``x``."""
+        a = self.model.a
+        rows = np.empty((steps + 1, len(a)))
+        power = np.eye(len(a))
+        for j in range(steps + 1):
+            rows[j] = power[0]
+            power = a @ power
+        return rows
+
     def _prediction_rows(self, minutes: float) -> tuple[Array, float, float]:
         """``x1`` after ``n = minutes / Ts`` steps of ``x+ = A x + B u + B^kIS d`` with ``u`` and
         ``d`` held, as ``r . x + g_u u + g_d d``: ``r`` the first row of ``A^n``, ``g_u`` and ``g_d``
         that of ``sum_{j<n} A^j`` times ``B`` and ``B^kIS`` (computed once: a tick then costs one dot
         product instead of ``n`` matrix-vector products)."""
-        a = self.model.a
-        power, total = np.eye(len(a)), np.zeros_like(a)
-        for _ in range(round(minutes / self.ts)):
-            total += power
-            power = a @ power
-        return power[0].copy(), float(total[0] @ self.model.b), float(total[0] @ self.model.bk)
+        n = round(minutes / self.ts)
+        rows = self._power_rows(n)
+        total = np.zeros(rows.shape[1])
+        for row in rows[:n]:
+            total += row
+        return rows[n].copy(), float(total @ self.model.b), float(total @ self.model.bk)
 
     def _glucose_rows(self, minutes: float) -> Array:
-        """The first rows of ``A^j``, ``j = 1 .. minutes / Ts``: ``x1`` ``j`` steps ahead of ``x``
-        with basal held and no disturbance is row ``j - 1`` times ``x`` (computed once). A horizon
+        """The first rows of ``A^j``, ``j = 1 .. minutes / Ts``, for :meth:`forecast_low`. A horizon
         that is not a whole number of steps is refused rather than rounded (2 min would round to
         no forecast at all)."""
         steps = minutes / self.ts
         if minutes != 0.0 and not (steps >= 1 and math.isclose(steps, round(steps))):
             allowed = f"0 or a whole multiple of the control period ({self.ts} min)"
             raise InputError("forecast_min", f"{minutes}: {allowed}")
-        a = self.model.a
-        rows = np.empty((round(steps), len(a)))
-        power = np.eye(len(a))
-        for j in range(len(rows)):
-            power = a @ power
-            rows[j] = power[0]
-        return rows
+        return self._power_rows(round(steps))[1:]
 
     def forecast_low(self, cgm_mg_dl: float = math.nan) -> float:
         """The lowest glucose (mg/dl) of the model's forecast over the next ``forecast_min``
