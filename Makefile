@@ -17,6 +17,13 @@ export UV_PYTHON := $(PYTHON)
 # changes the rounding of the identification's least squares, whose path then differs
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
+# worker processes of every parallel step (sweeps, studies, benchmarks, make models, the tests):
+# the machine's cores unless given, e.g. `make test JOBS=1`; the CLI and the tests read it too
+JOBS ?= $(shell nproc 2>/dev/null || echo 1)
+export JOBS
+# bytecode compiled once at install: with PYTHONDONTWRITEBYTECODE=1 (set on many machines and
+# containers) every process would otherwise compile cvxpy, scipy and pandas again at import
+export UV_COMPILE_BYTECODE := 1
 LOCK_STALE := error: uv.lock does not match pyproject.toml; run 'make lock' and commit uv.lock
 
 # every file of the study package: a change reruns the experiments (each skips itself if its key
@@ -85,7 +92,7 @@ $(OUT)/table3_meals.md: paper_figures/table3_meals.py $(TABLEDEPS) $(PAPER) $(UN
 	$(PY) -m paper_figures.table3_meals
 # the study over its configurations and ten CGM-noise seeds, and Table II with spreads
 results/study/done.stamp: $(STUDY_SRC) paper_figures/run_study.py | $(STAMP)
-	$(PY) -m paper_figures.run_study --jobs 2
+	$(PY) -m paper_figures.run_study --jobs $(JOBS)
 $(OUT)/table2_seeds.md: paper_figures/table2_seeds.py $(TABLEDEPS) results/study/done.stamp $(COMMON)
 	$(PY) -m paper_figures.table2_seeds
 
@@ -170,7 +177,7 @@ clean:
 # `make models` is the only writer; the reports and figures read the files and never re-identify.
 .PHONY: models identification-report
 models: | $(STAMP)
-	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m study.identification --patient all --out study/data/models --jobs 2
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m study.identification --patient all --out study/data/models --jobs $(JOBS)
 build/identification/REPORT.md: paper_figures/identification_report.py $(STUDY_SRC) | $(STAMP)
 	$(PY) -m paper_figures.identification_report
 identification-report: build/identification/REPORT.md

@@ -23,6 +23,7 @@ from paper_figures.paths import RESULTS
 from study.common.atomic import write_json
 from study.common.errors import InputError
 from study.common.progress import Progress
+from study.common.workers import default_jobs
 from study.control.gp import GPHyperparameters
 from study.experiments.hyperparameters import fit_by_paper_rule
 from study.experiments.paper import CONFIGURATIONS, StudyRun, experiment_config, fit_run_config, study_runs
@@ -74,7 +75,8 @@ def fitted_hyperparameters(configurations: list[str], workers: int) -> dict[str,
 
 
 def _options(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (>= 1)")
+    ap.add_argument("--jobs", type=int, default=default_jobs(), metavar="N",
+                    help="worker processes (>= 1; default: $JOBS, else the number of cores)")  # fmt: skip
     ap.add_argument("--configurations", nargs="+", default=list(CONFIGURATIONS), metavar="NAME",
                     help=f"configurations to run; allowed: {', '.join(CONFIGURATIONS)}")  # fmt: skip
 

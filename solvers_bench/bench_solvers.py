@@ -10,7 +10,7 @@ and profile the median / p95 / max per-step time, the overhead share (wall minus
 success rate, iterations, failures by kind, the shifted geometric mean relative to the best, whether
 the solver changed any clinical metric, and the hard-terminal robustness table.
 
-Usage: ``python -m solvers_bench.bench_solvers [--quick] [--jobs 2] [--out build/bench]``. Progress
+Usage: ``python -m solvers_bench.bench_solvers [--quick] [--jobs N] [--out build/bench]``. Progress
 (runs done/total, elapsed, remaining) goes to stderr. Timings mean something only on a quiet
 machine with ``--jobs 1`` (``make bench``).
 """
@@ -36,6 +36,7 @@ from study.common.plotstyle import save_figure, use_style
 from study.common.progress import Progress
 from study.common.provenance import header_lines
 from study.common.report import markdown
+from study.common.workers import default_jobs
 from study.control.cftoc import CFTOC, CFTOCConfig
 from study.control.mpc import ControllerConfig
 from study.control.native import NativeCFTOC, available, residuals
@@ -355,7 +356,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--jobs",
         type=_positive_int,
-        default=2,
+        default=default_jobs(),
         metavar="N",
         help="closed-loop runs in parallel processes (1 for timings: no second loop on the other core)",
     )

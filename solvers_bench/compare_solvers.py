@@ -16,6 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import pandas as pd
 
+from study.common.workers import default_jobs
 from study.experiments.paper import experiment_config
 from study.sim.loop import run_closed_loop
 
@@ -45,7 +46,11 @@ def main(argv: list[str] | None = None) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )  # fmt: skip
     ap.add_argument(
-        "--jobs", type=int, default=2, metavar="N", help="closed-loop runs in parallel processes (>= 1)"
+        "--jobs",
+        type=int,
+        default=default_jobs(),
+        metavar="N",
+        help="closed-loop runs in parallel processes (>= 1)",
     )
     args = ap.parse_args(argv)
     if args.jobs < 1:

@@ -4,14 +4,25 @@
 from __future__ import annotations
 
 import os
+import sys
 import warnings
 from pathlib import Path
 
-import pytest
-from hypothesis import settings
+# One BLAS thread per process unless the caller chose otherwise (the portable variants run two):
+# the Makefile exports the same, so `pytest` by hand runs what `make test` runs. Set before numpy
+# is imported; if a plugin imported it first, its thread pool is limited the same way.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+if "numpy" in sys.modules:
+    from threadpoolctl import threadpool_limits
 
-from study.experiments.paper import RUNS, experiment_config
-from study.sim.loop import ClosedLoopResult, run_closed_loop
+    threadpool_limits(limits=int(os.environ["OPENBLAS_NUM_THREADS"]), user_api="blas")
+
+import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+from study.experiments.paper import RUNS, experiment_config  # noqa: E402
+from study.sim.loop import ClosedLoopResult, run_closed_loop  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
 

@@ -21,6 +21,7 @@ from study.common.schema import (
     Table,
     undocumented,
 )
+from study.common.workers import default_jobs
 from study.control.native import available
 
 pytestmark = pytest.mark.slow  # every solver x path x profile in the closed loop
@@ -29,7 +30,7 @@ pytestmark = pytest.mark.slow  # every solver x path x profile in the closed loo
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("bench")
-    assert main(["--quick", "--jobs", "2", "--out", str(out)]) == 0
+    assert main(["--quick", "--jobs", str(default_jobs()), "--out", str(out)]) == 0
     return out
 
 

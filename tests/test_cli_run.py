@@ -31,7 +31,7 @@ def test_second_run_into_the_same_folder_is_refused_and_the_first_is_intact(tmp_
     forced = study(*ONE_DAY, "--seed", "2", "--out", str(out), "--force")
     assert forced.returncode == 0, forced.stderr
     assert json.loads((out / "run.json").read_text())["config"]["seed"] == 2
-    assert sorted(p.name for p in out.parent.iterdir()) == [".gp.lock", "gp"]  # no temporary left
+    assert sorted(p.name for p in out.parent.iterdir()) == ["gp"]  # no temporary or lock file left
 
 
 def test_a_folder_being_written_refuses_a_second_writer(tmp_path: Path) -> None:

@@ -14,6 +14,7 @@ import pytest
 from paper_figures.cli import run_main
 from paper_figures.paths import ROOT
 from study.common.errors import InputError
+from study.common.workers import default_jobs
 
 SCRIPTS = [
     *(f"paper_figures.{m}" for m in (
@@ -61,7 +62,7 @@ def test_help_of_the_installed_command_line_runs_nothing() -> None:
     """The same through ``python -m`` (the module's ``__main__`` path)."""
     out = subprocess.run([sys.executable, "-m", "solvers_bench.bench_solvers", "--help"], capture_output=True,
                          text=True, timeout=120, cwd=ROOT)  # fmt: skip
-    assert out.returncode == 0 and "--jobs N" in out.stdout and "(default: 2)" in out.stdout
+    assert out.returncode == 0 and "--jobs N" in out.stdout and f"(default: {default_jobs()})" in out.stdout
 
 
 def test_bad_input_is_one_line_and_status_2(capsys: pytest.CaptureFixture[str]) -> None:

@@ -11,6 +11,7 @@ import pytest
 from cli_helpers import assert_bad_input, study
 
 from study.common.errors import InputError
+from study.common.workers import default_jobs
 from study.experiments.sweep import load_sweep, parse_sweep, run_sweep
 from study.sim.results import TIMING_COLUMNS
 
@@ -104,8 +105,10 @@ def _frames(out: Path) -> dict[str, tuple[pd.DataFrame, pd.DataFrame]]:
 @pytest.mark.slow  # starts a Dask LocalCluster
 def test_dask_local_cluster_equals_local_processes(tmp_path: Path) -> None:
     spec = parse_sweep(SMALL)
-    local = run_sweep(spec, tmp_path / "local", jobs=2)
-    dask = run_sweep(spec, tmp_path / "dask", dask="local:2")
+    # at least two of each, so that the comparison is between two parallel paths
+    workers = max(2, default_jobs())
+    local = run_sweep(spec, tmp_path / "local", jobs=workers)
+    dask = run_sweep(spec, tmp_path / "dask", dask=f"local:{workers}")
     assert local["ran"] == dask["ran"] == 3 and not local["failed"] and not dask["failed"]
     a, b = _frames(tmp_path / "local"), _frames(tmp_path / "dask")
     assert a.keys() == b.keys() and len(a) == 3
@@ -113,7 +116,7 @@ def test_dask_local_cluster_equals_local_processes(tmp_path: Path) -> None:
         pd.testing.assert_frame_equal(a[key][0], b[key][0])
         pd.testing.assert_frame_equal(a[key][1], b[key][1])
     # a rerun recomputes nothing
-    again = run_sweep(spec, tmp_path / "local", jobs=2)
+    again = run_sweep(spec, tmp_path / "local", jobs=workers)
     assert again["ran"] == 0
 
 

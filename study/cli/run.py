@@ -155,7 +155,9 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     sw.add_argument("config", help="sweep file, e.g. experiments/population.toml")
     sw.add_argument(
-        "--jobs", default=None, help="local worker processes, 1-256 (default: the number of cores)"
+        "--jobs",
+        default=None,
+        help="local worker processes, 1-256 (default: $JOBS, else the number of cores)",
     )
     sw.add_argument(
         "--dask",

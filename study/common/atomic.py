@@ -14,6 +14,8 @@ from typing import IO, Any
 
 import pandas as pd
 
+from study.common.errors import InputError
+
 
 def umask() -> int:
     """The process's file-creation mask (read without changing it for longer than the call)."""
@@ -33,6 +35,20 @@ def folder_mode() -> int:
     """The permissions ``mkdir`` gives a new folder under the current umask (``0o777 & ~umask``);
     ``tempfile.mkdtemp`` would give 0700."""
     return 0o777 & ~umask()
+
+
+def make_folder(folder: str | Path, field: str = "out") -> Path:
+    """Create ``folder`` (and its parents) for a command's output, or raise :class:`InputError`
+    naming ``field`` with the system's reason (a parent that is a file, a read-only or virtual file
+    system such as ``/proc``), before anything is computed or written."""
+    path = Path(folder)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(field, f"{folder}: cannot create this folder ({exc.strerror or exc})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise InputError(field, f"{folder}: this folder is not writable")
+    return path
 
 
 def _atomic(path: Path, write: Callable[[IO[str]], None], replace: bool = True) -> None:

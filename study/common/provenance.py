@@ -4,6 +4,7 @@ report carries."""
 from __future__ import annotations
 
 import datetime as dt
+import hashlib
 import os
 import platform
 import subprocess
@@ -36,19 +37,20 @@ def package_versions() -> dict[str, str]:
 
 
 def git_commit() -> str:
-    """The checkout's commit (with ``-dirty`` if it has uncommitted changes), or ``unknown``."""
+    """The checkout's commit, or ``unknown``. With uncommitted changes to tracked files:
+    ``SHA-dirty-DIFF``, where ``DIFF`` is the first 12 hex digits of the SHA-256 of ``git diff
+    HEAD``, so that a result written from a dirty tree still names the exact change it ran."""
     root = Path(__file__).resolve().parent.parent
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True, timeout=10
         ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=root, capture_output=True, text=True, check=True, timeout=10,
-        ).stdout.strip()  # fmt: skip
+        diff = subprocess.run(
+            ["git", "diff", "HEAD", "--binary"], cwd=root, capture_output=True, check=True, timeout=30
+        ).stdout
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-    return sha + ("-dirty" if dirty else "")
+    return sha + (f"-dirty-{hashlib.sha256(diff).hexdigest()[:12]}" if diff else "")
 
 
 def machine() -> dict[str, str]:

@@ -12,7 +12,7 @@ what the gate costs when every announcement is right.
 Writes (to ``OUT/REPORT.md``, and prints) a Markdown table: per patient the faults injected by
 kind (events), crashes, non-finite or out-of-range pump commands, the commands' sources, and time
 < 54 / < 70 / 70-180 mg/dl of the faulted and fault-free runs. Usage:
-``python -m study.experiments.campaign [--jobs 2] [--out build/campaign]``.
+``python -m study.experiments.campaign [--jobs N] [--out build/campaign]``.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from typing import Any
 from study.common.atomic import write_text
 from study.common.errors import InputError
 from study.common.settings import apply_settings
+from study.common.workers import default_jobs
 from study.safety.layer import SafetyConfig
 from study.sim.faults import KINDS, FaultSpec
 from study.sim.loop import ClosedLoopConfig, run_closed_loop
@@ -136,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         "runs without faults (about 30 s on 2 cores). Writes OUT/REPORT.md and prints the same table; "
         "exit status 1 if a criterion fails.",
     )
-    ap.add_argument("--jobs", type=int, default=2, help="worker processes, >= 1 (default 2)")
+    ap.add_argument("--jobs", type=int, default=default_jobs(),
+                    help="worker processes, >= 1 (default: $JOBS, else the number of cores)")  # fmt: skip
     ap.add_argument(
         "--model",
         choices=["per-patient", "identified", "identified-nonlinear", "paper"],

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import sys
 import time
 import tomllib
@@ -27,10 +26,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TextIO
 
-from study.common.atomic import write_json
+from study.common.atomic import make_folder, write_json
 from study.common.errors import InputError
 from study.common.progress import Progress
 from study.common.settings import apply_settings, flatten
+from study.common.workers import default_jobs
 from study.control.mpc import MODELS, ControllerConfig
 from study.patient.patients import patient_names
 from study.patient.sensitivity import load_profile
@@ -328,7 +328,7 @@ def run_sweep(
     and the failures."""
     out = Path(out)
     with claim(out):
-        out.mkdir(parents=True, exist_ok=True)
+        make_folder(out)
         keys = [result_key(c) for c in spec.configs]
         todo = [c for c, k in zip(spec.configs, keys, strict=True) if not is_done(out / "runs" / k, k)]
         progress = Progress(len(todo), "sweep", stream=stream)
@@ -346,7 +346,7 @@ def run_sweep(
             if dask:
                 _dask(todo, str(out), dask, report)
             else:
-                _local(todo, str(out), jobs or os.cpu_count() or 1, report)
+                _local(todo, str(out), jobs or default_jobs(), report)
         progress.close()
         wall = time.perf_counter() - t0
         index = [

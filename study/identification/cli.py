@@ -13,7 +13,10 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
+from study.common.atomic import make_folder
 from study.common.errors import InputError
+from study.common.provenance import git_commit
+from study.control.models import model_path
 from study.identification.identify import IdentifyConfig, identify
 from study.identification.store import write_model
 from study.patient.patients import load_patient, patient_names
@@ -23,7 +26,7 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="study identify", description=__doc__.splitlines()[0])
     ap.add_argument("--patient", required=True, help="a patient name (e.g. adult#001) or 'all'")
     ap.add_argument("--out", required=True, help="folder for the <patient>.json models")
-    ap.add_argument("--jobs", type=int, default=1, help="parallel processes (1-8, default 1)")
+    ap.add_argument("--jobs", type=int, default=1, help="parallel processes (1-256, default 1)")
     ap.add_argument("--cgm-noise", type=int, default=None, metavar="SEED",
                     help="fit on the noisy CGM reading drawn with SEED instead of noise-free BG")  # fmt: skip
     return ap
@@ -44,23 +47,36 @@ def _one(patient: str, out: str, cfg: IdentifyConfig) -> str:
     )
 
 
+def _refuse_dirty_store(out: Path) -> None:
+    """The package's own models are committed data: a record names the commit that wrote it, so
+    it is written only from a checkout without uncommitted changes (anywhere else, a record of a
+    dirty tree names the diff's hash, see :func:`study.common.provenance.git_commit`)."""
+    store = model_path("x").parent.resolve()
+    if out.resolve() == store and "-dirty" in git_commit():
+        raise InputError(
+            "out", f"{out} holds the committed models and the checkout has uncommitted changes: commit them "
+            "first, so that the records name a commit that reproduces them",
+        )  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command; returns the exit code (2 for bad input)."""
     args = _parser().parse_args(argv)
     try:
         names = patient_names() if args.patient == "all" else [load_patient(args.patient).name]
-        if not (1 <= args.jobs <= 8):
-            raise InputError("jobs", f"{args.jobs}: must be in [1, 8]")
+        if not (1 <= args.jobs <= 256):
+            raise InputError("jobs", f"{args.jobs}: must be in [1, 256]")
         cfg = (
             IdentifyConfig() if args.cgm_noise is None else replace(IdentifyConfig(), cgm_seed=args.cgm_noise)
         )
         out = Path(args.out)
         if out.exists() and not out.is_dir():
             raise InputError("out", f"{out} exists and is not a folder")
+        _refuse_dirty_store(out)
+        make_folder(out)
     except InputError as exc:
         print(f"study identify: error: {exc}", file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     if args.jobs == 1:
         for n in names:

@@ -14,14 +14,16 @@ from typing import Any
 
 from study.common.atomic import write_json
 from study.common.errors import InputError
-from study.common.provenance import git_commit, package_versions
+from study.common.provenance import git_commit, machine, package_versions
 from study.control.models import model_path
 
 
 def write_model(record: dict[str, Any], models_dir: str | Path | None = None) -> Path:
     """Write ``record`` (from ``identify.identify``) atomically, with provenance; return the path."""
     path = model_path(str(record["patient"]), models_dir)
-    write_json({**record, "provenance": {"git_commit": git_commit(), "versions": package_versions()}}, path)
+    # the machine too: the fit's floating point, and so its last digits, depend on the CPU and BLAS
+    prov = {"git_commit": git_commit(), "versions": package_versions(), "machine": machine()}
+    write_json({**record, "provenance": prov}, path)
     return path
 
 

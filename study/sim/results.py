@@ -29,7 +29,7 @@ from typing import Any
 
 import pandas as pd
 
-from study.common.atomic import folder_mode, write_csv, write_json
+from study.common.atomic import folder_mode, make_folder, write_csv, write_json
 from study.common.errors import InputError
 from study.common.provenance import git_commit, package_versions
 from study.common.tables import read_frame
@@ -108,19 +108,34 @@ def check_out(folder: Path, replace: bool = False, flag: str = "--force") -> Non
 
 @contextlib.contextmanager
 def claim(folder: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``folder`` (a lock file ``.NAME.lock`` beside it, released when the
-    process ends however it ends). A second claim of the same folder raises :class:`InputError`."""
-    folder.parent.mkdir(parents=True, exist_ok=True)
+    """Hold an exclusive lock on ``folder`` (a lock file ``.NAME.lock`` beside it, removed when the
+    claim ends and released by the system however the process ends). A second claim of the same
+    folder raises :class:`InputError`; a parent that cannot be created too (field ``out``).
+
+    The lock file is unlinked while still locked, so a claimant that opened it before the unlink
+    finds, once it holds the lock, that the path no longer names its file and starts again on a
+    new one: two claims never both hold the folder."""
+    make_folder(folder.parent)
     lock = folder.parent / f".{folder.name}.lock"
-    with open(lock, "a") as fh:
+    while True:
+        fh = open(lock, "a")
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            fh.close()
             raise InputError("out", f"{folder}: another run is writing into this folder") from None
         try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+            same = os.stat(lock).st_ino == os.fstat(fh.fileno()).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        fh.close()
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
+        fh.close()
 
 
 def run_metadata(result: ClosedLoopResult, cfg: ClosedLoopConfig) -> dict[str, Any]:
@@ -148,7 +163,7 @@ def write_run(
     """
     folder = Path(folder)
     check_out(folder, replace)
-    folder.parent.mkdir(parents=True, exist_ok=True)
+    make_folder(folder.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
     try:
         os.chmod(tmp, folder_mode())
