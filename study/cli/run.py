@@ -146,6 +146,21 @@ def _cmd_settings(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from study.patient.sensitivity import SENSITIVITY_VARIANTS
+    from study.sim.scenarios import LIBRARY
+
+    width = max(map(len, LIBRARY))
+    print("scenarios (study run --scenario NAME, sweep key scenarios):")
+    for name, scenario in LIBRARY.items():
+        print(f"  {name:<{width}}  {scenario.description}")
+    print("sensitivity variants (study run --sensitivity NAME, sweep key sensitivity; study profiles):")
+    width = max(map(len, SENSITIVITY_VARIANTS))
+    for name, text in SENSITIVITY_VARIANTS.items():
+        print(f"  {name:<{width}}  {text}")
+    return 0
+
+
 def _add_sweep(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     sw = sub.add_parser(
         "sweep",
@@ -192,6 +207,13 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "file's [SECTION] table, with its type and default value.",
     )
     st.set_defaults(func=_cmd_settings)
+    sc = sub.add_parser(
+        "scenarios",
+        help="list the scenarios of study run --scenario and sweeps, and the sensitivity variants",
+        description="List every scenario of the library with its one-line description, then the "
+        "insulin-sensitivity variants that can be crossed with any of them.",
+    )
+    sc.set_defaults(func=_cmd_scenarios)
 
 
 def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -230,10 +252,10 @@ def _add_scenario_options(run: argparse.ArgumentParser) -> None:
     )
     run.add_argument(
         "--scenario",
-        choices=["paper", "paper-unannounced", "random"],
         default="paper",
-        help="meals: paper (the paper's announced meals), paper-unannounced (day 3 breakfast not "
-        "announced) or random (seeded meals by the paper's rules); default paper",
+        help="meals and announcements: paper (the paper's announced meals), paper-unannounced, random, "
+        "everyday, carb-errors, missed-bolus, late-bolus or fasting; `study scenarios` describes each "
+        "(default paper)",
     )
     run.add_argument(
         "--seed",
@@ -248,7 +270,8 @@ def _add_scenario_options(run: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--sensitivity",
         default="paper",
-        help="k_IS profile: a name from study profiles or a CSV file hour,k_is (default paper)",
+        help="k_IS profile: a name from study profiles (the variants of study scenarios: paper, "
+        "constant, paper-strong) or a CSV file hour,k_is (default paper)",
     )
     run.add_argument(
         "--cgm-noise",

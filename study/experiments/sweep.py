@@ -38,7 +38,7 @@ from study.safety.layer import SafetyConfig
 from study.sim.faults import FaultSpec
 from study.sim.loop import CONTROLLERS, MEAL_SIZES, ClosedLoopConfig, run_closed_loop
 from study.sim.results import claim, result_key, stored_key, write_run
-from study.sim.scenario import SCENARIOS
+from study.sim.scenarios import SCENARIOS, get_scenario
 
 KEYS = {
     "patients", "controllers", "scenarios", "seeds", "solvers", "days", "sensitivity", "reference",
@@ -213,8 +213,11 @@ def parse_sweep(text: str, source: str = "sweep", overrides: Mapping[str, Any] |
     path = table.get("path", "cvxpy")
     if path not in ("cvxpy", "native"):
         raise InputError("sweep.path", f"{path!r}: allowed are cvxpy, native")
-    if days > 7 and set(axes["scenario"]) - {"random"}:
-        raise InputError("sweep.days", f"{days}: the paper scenarios have at most 7 days")
+    for name in axes["scenario"]:
+        try:
+            get_scenario(name).check_days(days)
+        except InputError as exc:
+            raise InputError("sweep.days", str(exc).removeprefix("days: ")) from None
     base = ClosedLoopConfig(
         scenario=axes["scenario"][0], days=days, controller_settings=_settings(table), safety=_safety(table)
     )

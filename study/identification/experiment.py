@@ -35,7 +35,8 @@ from study.patient.gain import bolus_drop_per_unit
 from study.patient.patients import load_patient
 from study.patient.plant import Plant
 from study.sim.open_loop import OpenLoopConfig, simulate_open_loop
-from study.sim.scenario import Bolus, intake_per_minute, scenario_meals
+from study.sim.scenario import Bolus, intake_per_minute
+from study.sim.scenarios import get_scenario
 
 Array = npt.NDArray[np.float64]
 
@@ -186,7 +187,7 @@ def designed_experiment(patient: str, cfg: DesignConfig, cgm_seed: int | None = 
 def fixed_test(patient: str, days: int = 7) -> Experiment:
     """The fixed operating-range test: the ``paper`` scenario open loop (see module docstring)."""
     p = load_patient(patient)
-    meals = scenario_meals("paper", days)
+    meals = get_scenario("paper").events(days).meals
     boluses = tuple(Bolus(m.minute, round(m.grams / p.CR, 2)) for m in meals)
     frame = simulate_open_loop(OpenLoopConfig(patient=patient, days=days, meals=meals, boluses=boluses))
     insulin = frame["insulin"].to_numpy(dtype=float)

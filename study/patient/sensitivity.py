@@ -21,6 +21,10 @@ Named profiles live in ``data/sensitivity_profiles.csv``:
     overnight): measured 1.18 -> 1.7 / 6.9 %, 1.19 -> 2.7 / 10.7 %, 1.2 -> 3.7 / 14.7 %
     (and, before the soft-terminal weight was raised to 1e5, 1.15 -> 0.8 / 3.2 %,
     1.25 -> 7.2 / 28.8 %). GP-MPC was judged only after this was fixed.
+``paper-strong``
+    The ``paper`` profile with its swing about 1 doubled, each level ``1 + 2 (k - 1)``: night
+    1.36, dawn 0.4, day 1.0. A stronger rhythm than the paper's, for the question the GP exists to
+    answer: does learning the changing sensitivity pay off when it changes more?
 ``design-prototype``
     The same shape with a night level of 1.3 (the first prototype's choice).
 ``visentin-low-breakfast`` / ``-lunch`` / ``-dinner``
@@ -41,6 +45,12 @@ from study.common.errors import InputError
 from study.common.tables import CsvTable, data_file, read_csv_table
 
 MINUTES_PER_DAY = 1440.0
+#: the sensitivity axis of the scenario library: profile name -> what it is
+SENSITIVITY_VARIANTS = {
+    "paper": "the paper's k_IS profile (the default): night 1.18, dawn 0.7, day 1.0",
+    "constant": "flat: k_IS = 1 all day",
+    "paper-strong": "the paper's swing about 1 doubled, 1 + 2 (k - 1): night 1.36, dawn 0.4, day 1.0",
+}
 _COLUMNS = ("hour", "k_is")
 
 

@@ -40,7 +40,8 @@ from study.patient.sensitivity import load_profile
 from study.safety.layer import SafetyConfig, SafetyLayer
 from study.sim.faults import CGMFaults, FaultPlan, FaultSpec, FaultyCFTOC, apply_meal_faults, draw_plan
 from study.sim.metrics import metrics_table
-from study.sim.scenario import SCENARIOS, Meal, intake_per_minute, scenario_meals
+from study.sim.scenario import Meal, intake_per_minute
+from study.sim.scenarios import SCENARIOS, get_scenario
 from study.sim.trace import TraceRecorder
 
 TS_MIN = 5
@@ -87,8 +88,7 @@ class ClosedLoopConfig:
         check_choice("meal_size", self.meal_size, MEAL_SIZES)
         if isinstance(self.days, bool) or not (isinstance(self.days, int) and 1 <= self.days <= 365):
             raise InputError("days", f"{self.days!r}: must be a whole number of days in [1, 365]")
-        if self.scenario != "random" and self.days > 7:
-            raise InputError("days", f"{self.days}: the {self.scenario} scenario has at most 7 days")
+        get_scenario(self.scenario).check_days(self.days)
         if isinstance(self.seed, bool) or not (isinstance(self.seed, int) and 0 <= self.seed < 2**63):
             raise InputError("seed", f"{self.seed!r}: must be a whole number >= 0")
         if not isinstance(self.cgm_noise, bool):
@@ -119,12 +119,13 @@ class ClosedLoopResult:
 
 @dataclass(frozen=True)
 class Schedule:
-    """What happens when: meals (after meal faults), announcements and unannounced meals per tick,
-    carbohydrate eaten and k_IS per minute, and the fault plan."""
+    """What happens when: meals (after meal faults), announcements, unannounced meals and the
+    scenario's own boluses (U) per tick, carbohydrate eaten and k_IS per minute, and the fault plan."""
 
     meals: tuple[Meal, ...]
     announced: dict[int, float]
     unannounced: dict[int, float]
+    boluses: dict[int, float]
     cho: list[float]
     k_is: list[float]
     faults: FaultPlan
@@ -148,22 +149,28 @@ def build_schedule(
     cfg: ClosedLoopConfig, meal_ss: np.random.SeedSequence, fault_ss: np.random.SeedSequence
 ) -> Schedule:
     """The run's events from its configuration and seed streams; announced meals (and their
-    boluses) are given at the first tick at or after their start."""
+    boluses) are given at the first tick at or after their announcement (the start, unless the
+    scenario announces late), the scenario's own boluses at the first tick at or after theirs."""
     minutes = cfg.days * 1440
-    meals = scenario_meals(cfg.scenario, cfg.days, np.random.default_rng(meal_ss))
-    if cfg.meal_size == "weight":
-        factor = meal_size_factor(cfg.patient)
-        meals = tuple(replace(m, grams=m.grams * factor) for m in meals)
+    scale = meal_size_factor(cfg.patient) if cfg.meal_size == "weight" else 1.0
+    events = get_scenario(cfg.scenario).events(cfg.days, np.random.default_rng(meal_ss), grams_scale=scale)
     fault_rng = np.random.default_rng(fault_ss)
     plan = draw_plan(cfg.faults, minutes, TS_MIN, fault_rng)
-    meals = apply_meal_faults(meals, plan, fault_rng)
+    meals = apply_meal_faults(events.meals, plan, fault_rng)
     announced: dict[int, float] = {}
     for m in meals:
-        if m.told_grams > 0 and _tick_of(m.minute) < minutes:
-            announced[_tick_of(m.minute)] = announced.get(_tick_of(m.minute), 0.0) + m.told_grams
+        tick = _tick_of(m.announced_minute)
+        if m.told_grams > 0 and tick < minutes:
+            announced[tick] = announced.get(tick, 0.0) + m.told_grams
     unannounced = {_tick_of(m.minute): m.grams for m in meals if not m.announced and m.eaten}
+    boluses: dict[int, float] = {}
+    for b in events.boluses:
+        if _tick_of(b.minute) < minutes:
+            boluses[_tick_of(b.minute)] = boluses.get(_tick_of(b.minute), 0.0) + b.units
     k_is = load_profile(cfg.sensitivity).at_minutes(np.arange(minutes)).tolist()
-    return Schedule(meals, announced, unannounced, intake_per_minute(meals, minutes).tolist(), k_is, plan)
+    cho = intake_per_minute(meals, minutes).tolist()
+    return Schedule(meals=meals, announced=announced, unannounced=unannounced, boluses=boluses, cho=cho,
+                    k_is=k_is, faults=plan)  # fmt: skip
 
 
 def patient_context(params: PatientParams, cfg: ClosedLoopConfig) -> PatientContext:
@@ -247,7 +254,8 @@ class ClosedLoop:
         grams = sched.announced.get(t, 0.0)
         bolus = safety.meal_bolus(t, grams / self.params.CR, grams) if grams > 0 else 0.0
         release = safety.bolus_due(t, self.without_meal, self.meal_effect)
-        bolus += release.units
+        # the person's own bolus (a scenario's): past the safety layer, but the controller is told
+        bolus += release.units + sched.boluses.get(t, 0.0)
         cmd: Command = self.controller.step(Tick(
             float(t), screened.value, screened.verdict, grams, bolus, delivered, release.not_eaten_g,
             float(release.announced_min),

@@ -3,6 +3,7 @@
 Times are minutes since 00:00 of day 1. A meal of ``G`` grams starting at minute ``t`` is eaten at
 5 g/min (simglucose's ``EAT_RATE``): 5 g in each minute from ``t`` until less than 5 g are left,
 then the remainder. Meals that overlap queue up exactly as in simglucose's ``_announce_meal``.
+The named, seeded scenarios that generate these events are in :mod:`study.sim.scenarios`.
 """
 
 from __future__ import annotations
@@ -21,13 +22,21 @@ from study.patient.plant import EAT_RATE_G_PER_MIN
 @dataclass(frozen=True)
 class Meal:
     """A meal: start ``minute``, carbohydrate ``grams``, whether it is announced, the grams the
-    announcement says (``announced_grams``; None means ``grams``), and whether it is eaten."""
+    announcement says (``announced_grams``; None means ``grams``), whether it is eaten, and how
+    many minutes after the start the announcement (and with it the meal bolus) is made
+    (``announce_delay_min``, >= 0; 0 is at the start)."""
 
     minute: int
     grams: float
     announced: bool = True
     announced_grams: float | None = None
     eaten: bool = True
+    announce_delay_min: int = 0
+
+    @property
+    def announced_minute(self) -> int:
+        """Minute of the announcement, since 00:00 of day 1."""
+        return self.minute + self.announce_delay_min
 
     @property
     def told_grams(self) -> float:
@@ -52,6 +61,12 @@ def validate_events(meals: Sequence[Meal], boluses: Sequence[Bolus], minutes: in
             raise InputError("meal", f"time {m.minute} min is outside the run [0, {minutes})")
         if not (np.isfinite(m.grams) and 0.0 < m.grams <= 500.0):
             raise InputError("meal", f"{m.grams} g at minute {m.minute}: grams must be in (0, 500]")
+        if isinstance(m.announce_delay_min, bool) or not (
+            isinstance(m.announce_delay_min, int) and m.announce_delay_min >= 0
+        ):
+            raise InputError(
+                "meal", f"announcement delay {m.announce_delay_min!r}: a whole number of min >= 0"
+            )
     for b in boluses:
         if not (0 <= b.minute < minutes):
             raise InputError("bolus", f"time {b.minute} min is outside the run [0, {minutes})")
@@ -75,8 +90,6 @@ def intake_per_minute(meals: Iterable[Meal], minutes: int) -> npt.NDArray[np.flo
             queue = max(0.0, queue - eat)
     return out
 
-
-SCENARIOS = ("paper", "paper-unannounced", "random")
 
 #: The paper's rules for random meals (section V): (name, earliest, latest minute of day, min g, max g).
 RANDOM_MEAL_RULES = (
@@ -105,34 +118,3 @@ def paper_meal_table() -> list[TableMeal]:
         day = int(r["day"])
         out.append(TableMeal(day, r["meal"], (day - 1) * 1440 + hh * 60 + mm, float(r["grams"])))
     return out
-
-
-def scenario_meals(name: str, days: int, rng: np.random.Generator | None = None) -> tuple[Meal, ...]:
-    """Meals of a named scenario for ``days`` days.
-
-    ``paper``: Table III, all announced. ``paper-unannounced``: the same, with the 60 g breakfast of
-    day 3 not announced (no bolus, not in the controller model). ``random``: each day a breakfast,
-    lunch and dinner drawn by the paper's rules, times uniform on a 5-min grid (the controller's
-    tick, so that a meal and its bolus are seen at the tick they start), sizes uniform in whole
-    grams; needs ``rng``.
-    """
-    if name in ("paper", "paper-unannounced"):
-        table = [m for m in paper_meal_table() if m.day <= days]
-        if days > 7:
-            raise InputError("days", f"{days}: the paper scenario has 7 days")
-        return tuple(
-            Meal(
-                m.minute, m.grams, not (name == "paper-unannounced" and m.day == 3 and m.name == "breakfast")
-            )
-            for m in table
-        )
-    if name == "random":
-        if rng is None:
-            raise ValueError("the random scenario needs a generator")
-        meals = []
-        for d in range(days):
-            for _, lo, hi, g_lo, g_hi in RANDOM_MEAL_RULES:
-                minute = d * 1440 + 5 * int(rng.integers(lo // 5, hi // 5 + 1))
-                meals.append(Meal(minute, float(rng.integers(int(g_lo), int(g_hi) + 1))))
-        return tuple(meals)
-    raise InputError("scenario", f"{name!r}: allowed are {', '.join(SCENARIOS)}")
