@@ -41,7 +41,7 @@ from study.safety.layer import SafetyConfig, SafetyLayer
 from study.sim.faults import CGMFaults, FaultPlan, FaultSpec, FaultyCFTOC, apply_meal_faults, draw_plan
 from study.sim.metrics import metrics_table
 from study.sim.scenario import Meal, intake_per_minute
-from study.sim.scenarios import SCENARIOS, get_scenario
+from study.sim.scenarios import get_scenario
 from study.sim.trace import TraceRecorder
 
 TS_MIN = 5
@@ -84,7 +84,6 @@ class ClosedLoopConfig:
 
     def __post_init__(self) -> None:
         check_choice("controller", self.controller, CONTROLLERS)
-        check_choice("scenario", self.scenario, SCENARIOS)
         check_choice("meal_size", self.meal_size, MEAL_SIZES)
         if isinstance(self.days, bool) or not (isinstance(self.days, int) and 1 <= self.days <= 365):
             raise InputError("days", f"{self.days!r}: must be a whole number of days in [1, 365]")

@@ -122,7 +122,8 @@ class Scenario:
 
 @dataclass(frozen=True)
 class Paper(Scenario):
-    """The paper's Table III (``data/paper_meals.csv``, 7 days), every meal announced."""
+    """The paper's Table III (``data/paper_meals.csv``, 7 days), every meal announced with its exact
+    grams."""
 
     name: ClassVar[str] = "paper"
     description: ClassVar[str] = "the paper's 7-day meal table (Table III), every meal announced"
@@ -202,17 +203,27 @@ class MealSlot:
             raise InputError(field, "sd_min must be > 0, sd_g >= 0, mean_g > 0")
 
 
-#: simglucose's ``RandomScenario.create_scenario`` (simulation/scenario_gen.py): six slots,
-#: probabilities, truncated-normal times (bounds in h, means in h, SDs in min), normal sizes (g).
-#: Main meals are announced, snacks are not (people rarely bolus for a 10 g snack).
-SIMGLUCOSE_SLOTS = (
-    MealSlot("breakfast", 0.95, 5 * 60, 9 * 60, 7 * 60, 60, 45, 10, True),
-    MealSlot("morning snack", 0.3, 9 * 60, 10 * 60, 9.5 * 60, 30, 10, 5, False),
-    MealSlot("lunch", 0.95, 10 * 60, 14 * 60, 12 * 60, 60, 70, 10, True),
-    MealSlot("afternoon snack", 0.3, 14 * 60, 16 * 60, 15 * 60, 30, 10, 5, False),
-    MealSlot("dinner", 0.95, 16 * 60, 20 * 60, 18 * 60, 60, 80, 10, True),
-    MealSlot("evening snack", 0.3, 20 * 60, 23 * 60, 21.5 * 60, 30, 10, 5, False),
-)
+def _simglucose_slots() -> tuple[MealSlot, ...]:
+    """simglucose's ``RandomScenario.create_scenario`` (``simulation/scenario_gen.py``), one row per
+    slot of its columns ``prob``, ``time_lb``, ``time_ub``, ``time_mu`` (h), ``time_sigma`` (min),
+    ``amount_mu``, ``amount_sigma`` (g). Main meals are announced, snacks are not (people rarely
+    bolus for a 10 g snack)."""
+    rows = (
+        ("breakfast", 0.95, 5, 9, 7, 60, 45, 10),
+        ("morning snack", 0.3, 9, 10, 9.5, 30, 10, 5),
+        ("lunch", 0.95, 10, 14, 12, 60, 70, 10),
+        ("afternoon snack", 0.3, 14, 16, 15, 30, 10, 5),
+        ("dinner", 0.95, 16, 20, 18, 60, 80, 10),
+        ("evening snack", 0.3, 20, 23, 21.5, 30, 10, 5),
+    )
+    return tuple(
+        MealSlot(name=n, probability=p, earliest_min=lb_h * 60, latest_min=ub_h * 60, mean_min=mu_h * 60,
+                 sd_min=sd_min, mean_g=g, sd_g=sd_g, announced=not n.endswith("snack"))
+        for n, p, lb_h, ub_h, mu_h, sd_min, g, sd_g in rows
+    )  # fmt: skip
+
+
+SIMGLUCOSE_SLOTS = _simglucose_slots()
 
 
 @dataclass(frozen=True)
