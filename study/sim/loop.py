@@ -8,8 +8,11 @@ gets its bolus ``G / CR`` (the patient's carbohydrate ratio) through the safety 
 guard; the controller sees only the screened reading, the announcement, the bolus and what the pump
 delivered; its request passes the safety layer's rate checks; the pump then holds that rate until
 the next tick and delivers the bolus within the tick's minute. Unannounced meals give neither bolus
-nor announcement. Seeds: one ``seed`` per run feeds, through ``numpy.random.SeedSequence``,
-independent streams for the CGM noise, the random meals and the faults.
+nor announcement; a meal announced late (``Meal.announce_delay_min``) is eaten from its start and
+told, with its bolus, at the first tick at or after the announcement. The meals come from the
+scenario library (:mod:`study.sim.scenarios`). Seeds: one ``seed`` per run feeds, through
+``numpy.random.SeedSequence``, independent streams for the CGM noise, the random meals and the
+faults.
 """
 
 from __future__ import annotations
@@ -62,9 +65,11 @@ class ClosedLoopConfig:
     ``controller`` is the kind (``mpc``, ``gp-mpc``, ``basal-bolus``); everything about how the MPC
     is set up and solved (model, reference, horizon, weights, terminal, solver, QP path, options,
     GP, filter, training rules) is in ``controller_settings`` and nowhere else; the safety layer's
-    rules are ``safety``. ``cgm_noise`` False gives a noise-free sensor. ``meal_size``: the
-    scenario's meal sizes as they are (``paper``, an adult's), or scaled by the patient's body
-    weight relative to the cohort's mean adult weight (``weight``; see :func:`meal_size_factor`).
+    rules are ``safety``. ``scenario`` is a name of the scenario library (``study scenarios``),
+    ``sensitivity`` a k_IS profile (``study profiles``). ``cgm_noise`` False gives a noise-free
+    sensor. ``meal_size``: the scenario's meal sizes as they are (``paper``, an adult's), or scaled
+    by the patient's body weight relative to the cohort's mean adult weight (``weight``; see
+    :func:`meal_size_factor`), what is announced with what is eaten.
     """
 
     patient: str = "adult#001"
