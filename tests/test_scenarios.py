@@ -23,6 +23,7 @@ from study.common.errors import InputError
 from study.experiments.sweep import parse_sweep
 from study.patient.sensitivity import SENSITIVITY_VARIANTS, load_profile
 from study.sim import scenarios as library
+from study.sim.faults import FaultSpec
 from study.sim.loop import ClosedLoopConfig, meal_size_factor, run_closed_loop
 from study.sim.scenario import RANDOM_MEAL_RULES, Bolus, Meal, paper_meal_table
 from study.sim.scenarios import (
@@ -273,6 +274,12 @@ def test_fasting_alternates_a_random_day_and_a_day_without_food() -> None:
     assert {m.minute // 1440 for m in _meals("fasting", 2, 1)} == {0}
 
 
+def test_meal_faults_fit_the_scenarios_meals() -> None:
+    assert ClosedLoopConfig(scenario="fasting", days=2, faults=FaultSpec.parse("meal_forgot=3")).days == 2
+    with pytest.raises(InputError, match="4 meal faults, but 3 meals"):
+        ClosedLoopConfig(scenario="fasting", days=2, faults=FaultSpec.parse("meal_forgot=4"))
+
+
 # ---- bad names, seeds and parameters -------------------------------------------------------------
 
 
@@ -292,6 +299,11 @@ def test_fasting_alternates_a_random_day_and_a_day_without_food() -> None:
         (lambda: Everyday(slots=()), "scenario.slots"),
         (lambda: ClosedLoopConfig(scenario="fasting", days=1), "days"),
         (lambda: ClosedLoopConfig(scenario="late-bolus", seed=-1), "seed"),
+        # counted on the run's own meals: 3 on the fed day, none on the fasting day
+        (
+            lambda: ClosedLoopConfig(scenario="fasting", days=2, faults=FaultSpec.parse("meal_forgot=4")),
+            "faults",
+        ),
     ],
 )
 def test_bad_parameters_name_the_field(make: object, field: str) -> None:
@@ -310,6 +322,7 @@ def test_bad_parameters_name_the_field(make: object, field: str) -> None:
         (["--scenario", "paper", "--days", "8"], "days"),
         (["--scenario", "late-bolus", "--days", "400"], "days"),
         (["--scenario", "missed-bolus", "--sensitivity", "strong"], "sensitivity"),
+        (["--scenario", "fasting", "--days", "2", "--faults", "meal_size=4"], "faults"),
     ],
 )
 def test_cli_bad_input_is_one_line_status_2_nothing_written(

@@ -50,7 +50,6 @@ from study.sim.trace import TraceRecorder
 TS_MIN = 5
 CONTROLLERS = ("mpc", "gp-mpc", "basal-bolus")
 MEAL_SIZES = ("paper", "weight")
-MEALS_PER_DAY = 3
 
 #: ``wrap_cftoc``: wraps each CFTOC backend the controller builds (e.g. to record its steps)
 BackendWrapper = Callable[[CFTOCBackend], CFTOCBackend]
@@ -98,9 +97,11 @@ class ClosedLoopConfig:
         if not isinstance(self.cgm_noise, bool):
             raise InputError("cgm_noise", f"{self.cgm_noise!r}: true or false")
         meal_faults = sum(n for k, n in self.faults.counts if k.startswith("meal_"))
-        if meal_faults > MEALS_PER_DAY * self.days:
-            meals = MEALS_PER_DAY * self.days
-            raise InputError("faults", f"{meal_faults} meal faults, but {meals} meals (one fault per meal)")
+        if meal_faults:  # counted on the run's own meals: some scenarios skip meals or whole days
+            meal_rng = np.random.default_rng(seed_streams(self.seed)[1])
+            n = len(get_scenario(self.scenario).events(self.days, meal_rng).meals)
+            if meal_faults > n:
+                raise InputError("faults", f"{meal_faults} meal faults, but {n} meals (one fault per meal)")
 
     def with_cftoc(self, **changes: Any) -> ClosedLoopConfig:
         """This configuration with the CFTOC settings changed (solver, path, terminal, N...)."""
@@ -133,6 +134,12 @@ class Schedule:
     cho: list[float]
     k_is: list[float]
     faults: FaultPlan
+
+
+def seed_streams(seed: int) -> tuple[np.random.SeedSequence, np.random.SeedSequence, np.random.SeedSequence]:
+    """The run's independent random streams from its ``seed``: CGM noise, meals, faults."""
+    cgm, meals, faults = np.random.SeedSequence(seed).spawn(3)
+    return cgm, meals, faults
 
 
 def _tick_of(minute: int) -> int:
@@ -229,7 +236,7 @@ class ClosedLoop:
         params = load_patient(cfg.patient)
         self.params = params
         self.minutes = cfg.days * 1440
-        cgm_ss, meal_ss, fault_ss = np.random.SeedSequence(cfg.seed).spawn(3)
+        cgm_ss, meal_ss, fault_ss = seed_streams(cfg.seed)
         self.schedule = build_schedule(cfg, meal_ss, fault_ss)
         self.now = 0
         ctx = patient_context(params, cfg)
