@@ -145,7 +145,7 @@ SWEEP_SUMMARY = Table("summary.csv (sweep)", "study sweep", "one row per configu
     _C("key", "text", "result key: hash of the configuration and code version (the run's folder runs/<key>)"),
     _C("patient", "text", "virtual patient, e.g. adult#001"),
     _C("controller", "text", "mpc, gp-mpc or basal-bolus"),
-    _C("scenario", "text", "meal scenario: paper, paper-unannounced, random"),
+    _C("scenario", "text", "meal scenario: a name of study scenarios (paper, random, everyday, ...)"),
     _C("seed", "1", "seed of the CGM noise and the random scenario"),
     _C("solver", "text", "QP solver of the CFTOC"),
     _C("sensitivity", "text", "k_IS(t) profile name or file"),
