@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -452,3 +453,13 @@ def test_a_scenarios_own_bolus_is_given_and_told(monkeypatch: pytest.MonkeyPatch
     )
     bolus = res.trace.set_index("time_min").bolus
     assert bolus[6 * 60 + 5] == pytest.approx(1.0) and bolus.drop(6 * 60 + 5).sum() == 0.0
+
+
+def test_run_help_names_every_scenario(capsys: pytest.CaptureFixture[str]) -> None:
+    """The option's help is written by hand (the CLI imports no simulation code to build its parser)."""
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "--help"])
+    assert exit_.value.code == 0
+    text = re.sub(r"-\s+", "-", capsys.readouterr().out)  # argparse wraps lines after a hyphen
+    assert all(name in text for name in library.SCENARIOS)
+    assert all(name in text for name in SENSITIVITY_VARIANTS)

@@ -51,7 +51,7 @@ def _check_days(name: str, days: object, lo: int, hi: int) -> int:
         if hi < 365:
             rule += f": the {name} scenario has at most {hi} days"
         elif lo > 1:
-            rule += f": the {name} scenario needs at least {lo}"
+            rule += f": the {name} scenario needs at least {lo} days"
         raise InputError("days", f"{days!r}: a whole number of days {rule}")
     return days
 
