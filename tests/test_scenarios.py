@@ -25,7 +25,7 @@ from study.experiments.sweep import parse_sweep
 from study.patient.sensitivity import SENSITIVITY_VARIANTS, load_profile
 from study.sim import scenarios as library
 from study.sim.faults import FaultSpec
-from study.sim.loop import ClosedLoopConfig, meal_size_factor, run_closed_loop
+from study.sim.loop import ClosedLoopConfig, meal_size_factor, run_closed_loop, seed_streams
 from study.sim.scenario import RANDOM_MEAL_RULES, Bolus, Meal, paper_meal_table
 from study.sim.scenarios import (
     SIMGLUCOSE_SLOTS,
@@ -43,8 +43,8 @@ NEW = ("everyday", "carb-errors", "missed-bolus", "late-bolus", "fasting")
 
 
 def _rng(seed: int) -> np.random.Generator:
-    """The meal stream of a run with ``seed`` (as :class:`study.sim.loop.ClosedLoop` draws it)."""
-    return np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[1])
+    """The meal stream of a run with ``seed``, as the closed loop draws it."""
+    return np.random.default_rng(seed_streams(seed)[1])
 
 
 def _meals(name: str, days: int, seed: int = 1, scale: float = 1.0) -> tuple[Meal, ...]:
