@@ -41,7 +41,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures test test-fast lint lock check-lock bench bench-quick bench-solvers golden population populations \
+.PHONY: figures test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers golden population populations \
         faults-population campaign clean qpset qpset-quick
 
 $(UV):
@@ -136,11 +136,21 @@ test: check-lock $(STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
-	$(PY) -m pytest
+	$(PY) -m pytest -q
+	# the numerically sensitive tests again as an AVX2 machine with a two-threaded BLAS computes them
+	$(PY) tests/variants.py --variants other-cpu --out build/portable-ci
 
-# the tests not marked slow (a few minutes less); `make test` runs them all
+# the tests not marked slow (under a minute, none over 5 s); `make test` runs them all
 test-fast: $(STAMP)
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -q -m "not slow"
+
+# the numerically sensitive tests (marker `portable`) under every floating-point variant of
+# tests/variants.py and on every Python the project allows that this machine has (3.11-3.13);
+# the table goes to build/portable/REPORT.md
+PYTHONS_ALLOWED := 3.12 3.13
+test-portable: $(STAMP)
+	$(PY) tests/variants.py --out build/portable \
+	  --pythons $(foreach v,$(PYTHONS_ALLOWED),$(if $(shell command -v python$(v)),$(v)))
 
 lint: $(STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
@@ -181,3 +191,11 @@ models: | $(STAMP)
 build/identification/REPORT.md: paper_figures/identification_report.py $(STUDY_SRC) | $(STAMP)
 	$(PY) -m paper_figures.identification_report
 identification-report: build/identification/REPORT.md
+# the 30 patients re-identified as an AVX2 machine with a two-threaded BLAS computes them, against the
+# stored models (what a user sees: predicted glucose and fit) -> build/portable/IDENTIFICATION.md
+.PHONY: identification-portability
+identification-portability: | $(STAMP)
+	OMP_NUM_THREADS=2 OPENBLAS_NUM_THREADS=2 OPENBLAS_CORETYPE=Haswell \
+	  NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR" \
+	  $(PY) -m study.identification --patient all --out build/portable/models-other-cpu --jobs $(JOBS)
+	$(PY) -m paper_figures.identification_portability

@@ -166,22 +166,32 @@ def _reason(log: str) -> str:
     return (lines[-1] if lines else "no output")[:240]
 
 
+def installer() -> list[str] | None:
+    """The command that builds a package into a folder with this interpreter's packages: pip if
+    the environment has it, else the project's uv (the ``.venv`` that uv makes has no pip); None
+    if neither is there."""
+    if importlib.util.find_spec("pip") is not None:
+        return [sys.executable, "-m", "pip", "install", "--disable-pip-version-check"]
+    root = Path(__file__).resolve().parents[1]
+    for uv in (
+        root / ".tools" / "uv" / "bin" / "uv",
+        *(Path(d, "uv") for d in os.environ.get("PATH", "").split(os.pathsep)),
+    ):
+        if uv.is_file():
+            return [str(uv), "pip", "install", "--python", sys.executable]
+    return None
+
+
 def _compile(code_dir: Path) -> tuple[bool, str]:
-    """Build the generated extension in place, as cvxpygen's own wrapper step does (pip, no build
-    isolation: the venv's scikit-build-core, pybind11 and cmake), capturing its log."""
-    cmd = [
-        sys.executable,
-        "-m",
-        "pip",
-        "install",
-        "--no-build-isolation",
-        "--no-deps",
-        "--no-compile",
-        "--disable-pip-version-check",
-        "--target",
-        ".",
-        ".",
-    ]
+    """Build the generated extension in place, as cvxpygen's own wrapper step does (pip's or uv's
+    install, no build isolation: the venv's scikit-build-core, pybind11 and cmake), capturing its
+    log."""
+    base = installer()
+    if base is None:
+        log = "neither pip nor uv is available to build the generated extension"
+        (code_dir / "build.log").write_text(log)
+        return False, log
+    cmd = [*base, "--no-build-isolation", "--no-deps", "--no-compile", "--target", ".", "."]
     proc = subprocess.run(cmd, cwd=code_dir, capture_output=True, text=True, check=False)
     log = proc.stdout + proc.stderr
     (code_dir / "build.log").write_text(log)

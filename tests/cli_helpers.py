@@ -16,3 +16,21 @@ def assert_bad_input(result: subprocess.CompletedProcess[str], field: str) -> No
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in result.stderr, result.stderr
+
+
+def study_here(*args: str) -> subprocess.CompletedProcess[str]:
+    """``study ARGS`` in this process (``study.cli.main.main``), as :func:`study` returns it: for the
+    bad-input checks, which then cost milliseconds instead of an interpreter's start. An exception
+    the CLI does not turn into its one-line error propagates, so a would-be traceback fails the test."""
+    import contextlib
+    import io
+
+    from study.cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as exc:  # argparse's usage errors
+            code = exc.code if isinstance(exc.code, int) else 1
+    return subprocess.CompletedProcess(["study", *args], code, out.getvalue(), err.getvalue())

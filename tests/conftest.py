@@ -18,6 +18,17 @@ if "numpy" in sys.modules:
 
     threadpool_limits(limits=int(os.environ["OPENBLAS_NUM_THREADS"]), user_api="blas")
 
+# PIQP ships an AVX-512 and an AVX2 build and loads the first its ``instruction_set`` module allows;
+# a stand-in module that reports no AVX-512 loads the AVX2 build, as on a CPU without AVX-512
+# (``tests/variants.py``'s ``piqp-avx2`` variant). Only this process: the CLI's subprocesses load
+# what the machine offers.
+if os.environ.get("STUDY_PIQP_ISA") == "avx2":
+    import types
+
+    _isa = types.ModuleType("piqp.instruction_set")
+    _isa.avx512f, _isa.avx2 = False, True  # type: ignore[attr-defined]
+    sys.modules["piqp.instruction_set"] = _isa
+
 import pytest  # noqa: E402
 from hypothesis import settings  # noqa: E402
 
@@ -26,14 +37,78 @@ from study.sim.loop import ClosedLoopResult, run_closed_loop  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
 
-#: Fixtures that run 7-day closed loops: a test using one is ``slow`` (``make test-fast`` skips it).
-SLOW_FIXTURES = frozenset({"paper_results"})
+#: Fixtures that run 7-day closed loops or an identification: a test using one is ``slow``
+#: (``make test-fast`` skips it).
+SLOW_FIXTURES = frozenset({"paper_results", "record"})
 
 # CI: derandomised (the examples follow from each test's source, the same on every run), no
 # example database carried between runs, no deadline (a shared CI machine's timing is not a test).
 settings.register_profile("ci", derandomize=True, database=None, deadline=None, print_blob=True)
 settings.register_profile("dev", deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "dev"))
+
+
+class DriftLog:
+    """What the numerically sensitive tests measured against their golden values: one row per
+    quantity (its value, the golden value, the tolerance). ``tests/variants.py`` runs the
+    ``portable`` tests under other machines' floating point and tabulates the worst drift of each
+    quantity against its tolerance from these rows (``$STUDY_DRIFT_FILE``, a CSV, when set)."""
+
+    def __init__(self) -> None:
+        self.rows: list[dict[str, object]] = []
+
+    def __call__(self, group: str, quantity: str, value: float, golden: float, tolerance: float) -> None:
+        """Record one comparison (``group``: the kind of golden value, e.g. ``golden metric``)."""
+        self.rows.append(
+            {"group": group, "quantity": quantity, "value": value, "golden": golden, "tolerance": tolerance}
+        )
+
+
+_DRIFTS = DriftLog()
+
+
+@pytest.fixture(scope="session")
+def drift() -> DriftLog:
+    """The session's :class:`DriftLog`."""
+    return _DRIFTS
+
+
+def floating_point_environment() -> dict[str, object]:
+    """What decides this process's rounding: Python, numpy's SIMD paths, each BLAS's kernel and
+    threads, and which PIQP build is loaded (None if PIQP is not imported)."""
+    import platform
+
+    import numpy as np
+    from numpy._core._multiarray_umath import (  # type: ignore[import-not-found]
+        __cpu_dispatch__,
+        __cpu_features__,
+    )
+    from threadpoolctl import threadpool_info
+
+    piqp = [m.rsplit(".", 1)[1] for m in sys.modules if m.startswith("piqp.piqp_python")]
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        # the dispatched SIMD targets in use (NPY_DISABLE_CPU_FEATURES switches them off here)
+        "numpy_simd": [f for f in __cpu_dispatch__ if __cpu_features__.get(f)],
+        "blas": sorted(
+            {f"{i['prefix']}:{i.get('architecture')}:{i['num_threads']}" for i in threadpool_info()}
+        ),
+        "piqp_build": piqp[0] if piqp else None,
+    }
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    target = os.environ.get("STUDY_DRIFT_FILE")
+    if target:
+        import json
+
+        import pandas as pd
+
+        pd.DataFrame(_DRIFTS.rows, columns=["group", "quantity", "value", "golden", "tolerance"]).to_csv(
+            target, index=False, float_format="%.10g"
+        )
+        Path(target).with_suffix(".env.json").write_text(json.dumps(floating_point_environment(), indent=1))
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from cli_helpers import assert_bad_input, study
+from cli_helpers import assert_bad_input, study, study_here
 
 from study.sim.results import claim
 
@@ -34,6 +34,7 @@ def test_second_run_into_the_same_folder_is_refused_and_the_first_is_intact(tmp_
     assert sorted(p.name for p in out.parent.iterdir()) == ["gp"]  # no temporary or lock file left
 
 
+@pytest.mark.slow
 def test_a_folder_being_written_refuses_a_second_writer(tmp_path: Path) -> None:
     """The claim is a real lock held by another process: the CLI refuses before it runs."""
     out = tmp_path / "busy"
@@ -83,7 +84,7 @@ def test_bad_setting_is_one_line_naming_the_field(
     tmp_path: Path, setting: str, field: str, says: str
 ) -> None:
     extra = ("--safety", "off") if "floor" in setting else ()
-    r = study(*ONE_DAY, *extra, "--set", setting, "--out", str(tmp_path / "o"))
+    r = study_here(*ONE_DAY, *extra, "--set", setting, "--out", str(tmp_path / "o"))
     assert_bad_input(r, field)
     assert says in r.stderr and not (tmp_path / "o").exists()
 

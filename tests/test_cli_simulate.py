@@ -6,9 +6,10 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from cli_helpers import assert_bad_input, study
+from cli_helpers import assert_bad_input, study, study_here
 
 
+@pytest.mark.slow
 def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
     out = tmp_path / "o.csv"
     r = study(
@@ -76,12 +77,13 @@ def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
 )
 def test_bad_input_is_one_line_exit_2_no_file(tmp_path: Path, args: list[str], field: str) -> None:
     out = tmp_path / "o.csv"
-    r = study("simulate", *args, "--out", str(out))
+    r = study_here("simulate", *args, "--out", str(out))
     assert_bad_input(r, field)
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_output_parents_are_created_and_an_unwritable_path_is_refused(tmp_path: Path) -> None:
     out = tmp_path / "new" / "folder" / "o.csv"
     assert study("simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(out)).returncode == 0
@@ -92,6 +94,7 @@ def test_output_parents_are_created_and_an_unwritable_path_is_refused(tmp_path: 
     assert_bad_input(r, "out")
 
 
+@pytest.mark.slow
 def test_existing_output_file_is_refused_unless_force(tmp_path: Path) -> None:
     out = tmp_path / "o.csv"
     assert study("simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(out)).returncode == 0

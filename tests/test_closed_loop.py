@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from cli_helpers import assert_bad_input, study
+from cli_helpers import assert_bad_input, study, study_here
 
 from study.control.interface import Tick
 from study.control.lunze import discretise
@@ -83,6 +83,7 @@ def test_unannounced_meal_is_discarded_and_does_not_change_next_day(
     assert abs(insulin_06_12_day4(un) - ref) <= 0.10 * ref
 
 
+@pytest.mark.slow
 def test_same_configuration_same_results() -> None:
     a = _run(controller="gp-mpc", scenario="random", days=1, seed=5).trace
     b = _run(controller="gp-mpc", scenario="random", days=1, seed=5).trace
@@ -92,6 +93,7 @@ def test_same_configuration_same_results() -> None:
     assert not np.allclose(a.cgm, c.cgm)
 
 
+@pytest.mark.slow
 def test_random_scenario_follows_the_papers_rules() -> None:
     res = _run(controller="mpc", scenario="random", days=3, seed=11)
     for m in res.meals:
@@ -105,6 +107,7 @@ def test_random_scenario_follows_the_papers_rules() -> None:
     assert len(res.meals) == 9
 
 
+@pytest.mark.slow
 def test_hard_terminal_falls_back_safely() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -128,6 +131,7 @@ def test_controller_survives_missing_and_absurd_readings() -> None:
         assert math.isfinite(out.rate_u_per_min) and 0.0 <= out.rate_u_per_min <= 0.1
 
 
+@pytest.mark.slow
 def test_cli_run_writes_the_three_files(tmp_path: Path) -> None:
     out = tmp_path / "run"
     r = study("run", "--controller", "mpc", "--scenario", "random", "--days", "1", "--out", str(out))
@@ -136,6 +140,7 @@ def test_cli_run_writes_the_three_files(tmp_path: Path) -> None:
     assert len(pd.read_csv(out / "trace.csv")) == 288
 
 
+@pytest.mark.slow
 def test_cli_run_options_reach_the_run(tmp_path: Path) -> None:
     """Faults, safety, bolus gate, model and QP path typed on the command line are what ran."""
     out = tmp_path / "run"
@@ -184,6 +189,6 @@ def test_cli_run_options_reach_the_run(tmp_path: Path) -> None:
 )
 def test_cli_run_bad_input(tmp_path: Path, args: list[str], field: str) -> None:
     out = tmp_path / "run"
-    r = study("run", *args, "--out", str(out))
+    r = study_here("run", *args, "--out", str(out))
     assert_bad_input(r, field)
     assert not out.exists()

@@ -6,6 +6,7 @@ differences: no rerun that passes can flip a claim."""
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import pandas as pd
 import pytest
@@ -15,6 +16,9 @@ from paper_figures.paths import GOLDEN
 from study.experiments.claims import CLAIMS, Claim
 from study.experiments.paper import RUNS, experiment_config, result_key
 from study.sim.loop import ClosedLoopResult
+
+if TYPE_CHECKING:
+    from conftest import DriftLog
 
 GOLD = pd.read_csv(GOLDEN)
 PER_RUN = GOLD[GOLD.controller != DIFFERENCE]
@@ -40,29 +44,33 @@ def test_every_claim_has_a_paired_row_whose_tolerance_pins_its_sign() -> None:
 
 
 @pytest.mark.slow  # the paper_results fixture: four 7-day closed loops
+@pytest.mark.portable
 @pytest.mark.parametrize(("experiment", "controller"), RUNS)
 def test_metrics_within_tolerance(
-    paper_results: dict[tuple[str, str], ClosedLoopResult], experiment: str, controller: str
+    paper_results: dict[tuple[str, str], ClosedLoopResult], experiment: str, controller: str, drift: DriftLog
 ) -> None:
     res = paper_results[experiment, controller]
     gold = PER_RUN[(PER_RUN.experiment == experiment) & (PER_RUN.controller == controller)]
     off = []
     for r in gold.itertuples(index=False):
         v = _metric(res, str(r.window), str(r.metric))
+        drift("golden metric", f"{experiment}/{controller}/{r.window}/{r.metric}", v, r.value, r.atol)
         if abs(v - r.value) > r.atol:
             off.append(f"{r.window}/{r.metric}: {v:.3f} vs golden {r.value:.3f} +- {r.atol}")
     assert not off, "; ".join(off)
 
 
 @pytest.mark.slow
+@pytest.mark.portable
 @pytest.mark.parametrize("c", CLAIMS, ids=[c.name for c in CLAIMS])
 def test_paired_difference_within_tolerance(
-    paper_results: dict[tuple[str, str], ClosedLoopResult], c: Claim
+    paper_results: dict[tuple[str, str], ClosedLoopResult], c: Claim, drift: DriftLog
 ) -> None:
     mpc = _metric(paper_results[c.experiment, "mpc"], c.window, c.metric)
     gp = _metric(paper_results[c.experiment, "gp-mpc"], c.window, c.metric)
     (row,) = PAIRED[(PAIRED.window == c.window) & (PAIRED.metric == c.metric)].itertuples(index=False)
     diff = c.difference(mpc, gp)
+    drift("paired difference", c.name, diff, row.value, row.atol)
     assert abs(diff - row.value) <= row.atol, f"{c.name}: {diff:.3f} vs golden {row.value:.3f} +- {row.atol}"
     assert c.holds(mpc, gp)
 

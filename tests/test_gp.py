@@ -11,6 +11,10 @@ from sklearn.gaussian_process.kernels import ConstantKernel, ExpSineSquared, Mat
 
 from study.control.gp import GPHyperparameters, IncrementalGP, fit_theta_lp, kernel, log_marginal_likelihood
 
+# compared with another implementation or a high-accuracy solve: rerun under other machines'
+# floating point by tests/variants.py
+pytestmark = pytest.mark.portable
+
 
 def _sklearn(hp: GPHyperparameters) -> GaussianProcessRegressor:
     k = ConstantKernel(hp.theta**2, "fixed") * Matern(hp.l_e_min, "fixed", nu=0.5) * ExpSineSquared(

@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+
+if TYPE_CHECKING:
+    from conftest import DriftLog
 
 from study.common.errors import InputError
 from study.control.lunze import discretise, discretise_matrices
 from study.control.models import controller_model, model_path
 from study.identification.cli import main
+from study.identification.compare import compare
 from study.identification.evaluate import nrmse_fit
 from study.identification.experiment import DesignConfig, design, designed_experiment
 from study.identification.fit import (
@@ -39,13 +43,11 @@ PATIENT = "adult#001"
 @pytest.fixture(scope="module")
 def record(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """adult#001 re-identified with the default (stored) settings by the command `make models` runs,
-    in a fresh process with one BLAS thread as there, whatever the test process has: with two
-    threads the fit's optimum moves by up to 1.5e-2 in ``A`` (the least-squares path follows the
-    rounding to a nearby optimum), so a test process with more threads would compare another fit."""
+    in a fresh process with this process's floating-point environment (BLAS threads and kernel,
+    numpy's SIMD paths: what ``tests/variants.py`` varies)."""
     out = tmp_path_factory.mktemp("models")
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "study.identification", "--patient", PATIENT, "--out", str(out)]
-    run = subprocess.run(cmd, env=env, cwd=Path(__file__).parents[1], capture_output=True, text=True)
+    run = subprocess.run(cmd, cwd=Path(__file__).parents[1], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     data: dict = json.loads(model_path(PATIENT, out).read_text())
     return data
@@ -130,26 +132,48 @@ def test_identified_model_is_stable_gains_right_and_beats_baselines(record: dict
     assert np.array_equal(np.sign(a), np.sign(a0))
 
 
-def test_identification_is_deterministic_and_matches_the_stored_model(record: dict) -> None:
-    """Re-identifying adult#001 in a new process gives the model `make models` stored (rtol 1e-6: the
-    fit is deterministic for a given BLAS build and thread count, which `make models` and the fixture
-    fix at one thread; another summation order can move the optimum as two threads do), with the
-    same validation fit."""
+#: How far a re-identification may predict from the stored model (RMSE between the two
+#: predictions, mg/dl; difference of fits, points) on the validation and fixed tests. The fit ends
+#: at its evaluation budget, not at a converged optimum, so another machine's rounding moves it
+#: along the cost's flat directions: the parameters move by up to 1e-2 in log-multiplier, the
+#: predictions much less. Measured for adult#001 against the stored model: identical on the
+#: machine that wrote it (one BLAS thread), 0.43 mg/dl and 0.45 points with numpy's AVX-512 paths
+#: off and OpenBLAS's Haswell kernels (build/portable/REPORT.md has every variant); the tolerance
+#: is twice the largest measured.
+REIDENTIFY_RMSE_MG_DL = 1.0
+REIDENTIFY_FIT_PTS = 1.0
+
+
+@pytest.mark.portable
+def test_reidentified_model_predicts_as_the_stored_model(record: dict, drift: DriftLog) -> None:
+    """Re-identifying adult#001 gives the model `make models` stored, judged as a user sees a
+    model: its predicted glucose on the validation and fixed tests (both model kinds, the linear
+    model and the nonlinear variant), not its matrix entries."""
     stored = json.loads(model_path(PATIENT).read_text())
-    np.testing.assert_allclose(np.array(record["a"]), np.array(stored["a"]), rtol=1e-6, atol=1e-12)
-    np.testing.assert_allclose(np.array(record["b"]), np.array(stored["b"]), rtol=1e-6, atol=1e-12)
-    assert math.isclose(record["meal_scale"], stored["meal_scale"], rel_tol=1e-6)
-    v_new = record["scores"]["validation"]["identified"]["fit_pct"]
-    assert v_new == pytest.approx(stored["scores"]["validation"]["identified"]["fit_pct"], abs=1e-3)
-    # and the nonlinear variant, its gut term included
-    nl, nl_stored = record["nonlinear"], stored["nonlinear"]
-    np.testing.assert_allclose(np.array(nl["a"]), np.array(nl_stored["a"]), rtol=1e-6, atol=1e-12)
-    assert nl["gamma"] == pytest.approx(nl_stored["gamma"], rel=1e-6)
-    assert nl["gut"]["form"] == nl_stored["gut"]["form"]
-    for key in ("r", "b", "d", "q_ref"):
-        assert nl["gut"][key] == pytest.approx(nl_stored["gut"][key], rel=1e-6)
-    floor = "production_floor_mg_dl_min"
-    assert nl[floor] == pytest.approx(nl_stored[floor], rel=1e-6)
+    diffs = compare(stored, record)
+    assert {(d.model, d.test) for d in diffs} == {
+        (m, t) for m in ("identified", "nonlinear") for t in ("validation", "fixed")
+    }
+    for d in diffs:
+        name = f"{d.patient}/{d.model}/{d.test}"
+        drift("re-identified prediction RMSE (mg/dl)", name, d.rmse_mg_dl, 0.0, REIDENTIFY_RMSE_MG_DL)
+        drift("re-identified fit (points)", name, d.fit_b_pct, d.fit_a_pct, REIDENTIFY_FIT_PTS)
+    off = [d for d in diffs if d.rmse_mg_dl > REIDENTIFY_RMSE_MG_DL or d.fit_diff_pts > REIDENTIFY_FIT_PTS]
+    assert not off, off
+    # what must not move at all: the structure and the stored settings
+    assert record["fit"]["config"] == stored["fit"]["config"]
+    assert record["nonlinear"]["gut"]["form"] == stored["nonlinear"]["gut"]["form"]
+
+
+def test_compare_sees_a_changed_model() -> None:
+    """The comparison is not blind: the stored model with its insulin input scaled by 5 % predicts
+    differently by more than the tolerance."""
+    stored = json.loads(model_path(PATIENT).read_text())
+    other = json.loads(json.dumps(stored))
+    other["b"] = [1.05 * v for v in stored["b"]]
+    d = {(x.model, x.test): x for x in compare(stored, other)}
+    assert d["identified", "fixed"].rmse_mg_dl > REIDENTIFY_RMSE_MG_DL
+    assert d["nonlinear", "fixed"].rmse_mg_dl == 0.0  # its own block untouched
 
 
 def test_loader_gives_the_stored_model_and_guards_its_inputs() -> None:

@@ -17,6 +17,10 @@ from study.control.native import ADAPTERS, NativeCFTOC, available, compile_qp, r
 from study.safety.layer import SafetyConfig
 from study.sim.loop import ClosedLoopConfig, run_closed_loop
 
+# compared with another implementation or a high-accuracy solve: rerun under other machines'
+# floating point by tests/variants.py
+pytestmark = pytest.mark.portable
+
 MODEL = discretise()
 
 

@@ -19,6 +19,10 @@ from study.patient.patients import load_patient
 from study.patient.plant import Plant
 from study.sim.scenario import Meal, intake_per_minute
 
+# compared with another implementation or a high-accuracy solve: rerun under other machines'
+# floating point by tests/variants.py
+pytestmark = pytest.mark.portable
+
 REF = pd.read_csv(Path(__file__).parent / "data" / "simglucose_reference.csv")
 
 

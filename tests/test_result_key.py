@@ -32,6 +32,7 @@ def test_code_version_hashes_the_whole_package(copy: Path) -> None:
     assert code_version() == code_version(copy)  # by relative path and content, not location
 
 
+@pytest.mark.slow
 def test_any_changed_file_changes_the_code_version(copy: Path) -> None:
     base = code_version(copy)
     files = sorted(p for p in copy.rglob("*") if p.is_file())
@@ -76,6 +77,7 @@ print(json.dumps(sorted({m.__file__ for m in list(sys.modules.values()) if getat
 """
 
 
+@pytest.mark.slow
 def test_a_run_executes_nothing_of_the_repository_outside_study() -> None:
     out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, check=True,
                          cwd=ROOT, timeout=600)  # fmt: skip

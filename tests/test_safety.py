@@ -274,6 +274,7 @@ def test_hard_terminal_falls_back_to_the_softened_problem() -> None:
     assert (res.trace.command_source == "fallback_soft").sum() > 0
 
 
+@pytest.mark.slow
 def test_phantom_meal_bolus_is_withheld_and_forgotten_meal_gets_none() -> None:
     spec = FaultSpec.parse("meal_phantom=1,meal_forgot=1")
     res = run_closed_loop(
@@ -291,6 +292,7 @@ def test_phantom_meal_bolus_is_withheld_and_forgotten_meal_gets_none() -> None:
     assert tr.bolus[phantom[0].minute + 30] == 0.0
 
 
+@pytest.mark.slow
 def test_fault_runs_are_deterministic() -> None:
     spec = FaultSpec.parse("all=1,cgm_gap=3,solver_nan=3")  # one fault per meal: 3 meals in a day
     a = run_closed_loop(ClosedLoopConfig(days=1, faults=spec, seed=9)).trace
@@ -310,6 +312,7 @@ def test_fault_spec_all() -> None:
     assert not FaultSpec.parse("none")
 
 
+@pytest.mark.slow
 def test_gate_keeps_a_child_out_of_hypoglycaemia_when_meals_are_not_eaten() -> None:
     """child#001 (the plant drops 101 mg/dl per unit), 3 days, 4 meals announced but not eaten:
     without the gate their boluses cause time < 54 (measured 21.6 %); with it, none (0.0 %, as
@@ -329,6 +332,7 @@ def test_gate_keeps_a_child_out_of_hypoglycaemia_when_meals_are_not_eaten() -> N
     assert lt54(GATED, "meal_phantom=4") <= lt54(GATED, "none") + 0.5
 
 
+@pytest.mark.slow
 def test_forecast_suspend_softens_the_low_a_childs_cr_bolus_causes_hours_later() -> None:
     """child#008 (23.7 kg, CR 15), the paper's adult-sized meals, GP-MPC with the safety layer,
     2 days: without the forecast suspend the lunch bolus of day 1 (6 U for 90 g) takes it below 54

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from cli_helpers import assert_bad_input, study
+from cli_helpers import assert_bad_input, study_here
 
 from study.common.errors import InputError
 from study.common.workers import default_jobs
@@ -120,6 +120,7 @@ def test_dask_local_cluster_equals_local_processes(tmp_path: Path) -> None:
     assert again["ran"] == 0
 
 
+@pytest.mark.slow
 def test_interrupted_sweep_resumes(tmp_path: Path) -> None:
     spec = parse_sweep(SMALL)
     run_sweep(spec, tmp_path, jobs=1)
@@ -133,13 +134,17 @@ def test_interrupted_sweep_resumes(tmp_path: Path) -> None:
 def test_cli_sweep_bad_input(tmp_path: Path) -> None:
     cfg = tmp_path / "s.toml"
     cfg.write_text("[sweep]\ncontrollers = ['pid']\n")
-    assert_bad_input(study("sweep", str(cfg), "--out", str(tmp_path / "o")), "sweep.controllers")
+    assert_bad_input(study_here("sweep", str(cfg), "--out", str(tmp_path / "o")), "sweep.controllers")
     assert not (tmp_path / "o").exists()
-    assert_bad_input(study("sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")), "config")
+    assert_bad_input(
+        study_here("sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")), "config"
+    )
     good = tmp_path / "good.toml"
     good.write_text(SMALL)
-    assert_bad_input(study("sweep", str(good), "--dask", "nowhere", "--out", str(tmp_path / "o")), "dask")
-    assert_bad_input(study("sweep", str(good), "--jobs", "0", "--out", str(tmp_path / "o")), "jobs")
+    assert_bad_input(
+        study_here("sweep", str(good), "--dask", "nowhere", "--out", str(tmp_path / "o")), "dask"
+    )
+    assert_bad_input(study_here("sweep", str(good), "--jobs", "0", "--out", str(tmp_path / "o")), "jobs")
     assert not (tmp_path / "o").exists()
 
 
@@ -178,6 +183,7 @@ def test_fault_population_report_counts_bad_commands(tmp_path: Path) -> None:
     assert bad_commands(tmp_path, ["k1", "k2"]) == 3
 
 
+@pytest.mark.slow
 def test_fault_population_report_of_a_real_sweep(tmp_path: Path) -> None:
     """The report of a real (1-day, 2-patient) fault sweep: one row per patient, every command of
     the traces within the pump's range, and the report written with its provenance header."""

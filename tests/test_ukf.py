@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.stats import chi2
 
 from study.control.estimator import DisturbanceEstimator
 from study.control.lunze import NX, discretise
 from study.control.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
+
+# compared with another implementation or a high-accuracy solve: rerun under other machines'
+# floating point by tests/variants.py
+pytestmark = pytest.mark.portable
 
 
 def kalman_step(x, P, F, Q, H, R, y):  # type: ignore[no-untyped-def]

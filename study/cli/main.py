@@ -232,11 +232,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     _add_simulate(sub)
-    pat = sub.add_parser("patients", help="list the 30 virtual patients (weight, fasting glucose, basal, CR)")
+    what = "list the 30 virtual patients (weight, fasting glucose, basal, CR) as CSV on stdout"
+    pat = sub.add_parser("patients", help=what, description=what[0].upper() + what[1:] + ".")
     pat.set_defaults(func=_cmd_patients)
-    prof = sub.add_parser(
-        "profiles", help="list the named insulin-sensitivity profiles (clock time and k_IS)"
-    )
+    what = "list the named insulin-sensitivity profiles (clock time and k_IS) as CSV on stdout"
+    prof = sub.add_parser("profiles", help=what, description=what[0].upper() + what[1:] + ".")
     prof.set_defaults(func=_cmd_profiles)
 
     from study.cli.run import add_run_commands

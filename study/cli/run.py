@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -21,6 +22,8 @@ SECTIONS = (
     "gp (GPHyperparameters), filter (FilterConfig), training (TrainingConfig), safety (SafetyConfig), "
     "and the top-level fields reference_mg_dl, model"
 )
+#: A run whose CFTOC gives its own command on fewer ticks (%) says so in its summary.
+OWN_COMMAND_PCT = 99.0
 FAULT_KINDS = (
     "cgm_gap, cgm_jump, cgm_range, cgm_stuck, solver_exception, solver_status, solver_timeout, "
     "solver_nan, meal_forgot, meal_phantom, meal_size"
@@ -84,12 +87,21 @@ def _run_config(args: argparse.Namespace) -> ClosedLoopConfig:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from study.control.cftoc import FIRST_ORDER_SOLVERS
     from study.sim.loop import run_closed_loop
     from study.sim.results import check_out, claim, write_run
 
     cfg = _run_config(args)
     out = Path(args.out)
     check_out(out, args.force)
+    solver = cfg.controller_settings.cftoc.solver
+    mpc = cfg.controller in ("mpc", "gp-mpc")
+    if mpc and solver in FIRST_ORDER_SOLVERS:
+        print(
+            f"study run: note: {solver} is a first-order solver: on this CFTOC it can stop at its iteration "
+            "limit, and the loop then applies a fallback (make bench-solvers measures how often)",
+            file=sys.stderr,
+        )
     with claim(out):
         check_out(out, args.force)
         with warnings.catch_warnings():
@@ -104,6 +116,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"commands: {', '.join(f'{k} {v:.1f} %' for k, v in result.command_shares.items())} "
         f"({result.wall_time_s:.1f} s) -> {out}"
     )
+    own = result.command_shares.get("cftoc", 0.0)
+    if mpc and own < OWN_COMMAND_PCT:
+        print(
+            f"study run: note: the CFTOC's own command on {own:.1f} % of ticks with {solver} (fewer than "
+            f"{OWN_COMMAND_PCT:g} %); the rest are fallbacks (command_source in trace.csv)",
+            file=sys.stderr,
+        )
     return 0
 
 

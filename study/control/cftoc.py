@@ -88,6 +88,13 @@ CVXPY_OPTIONS: dict[str, frozenset[str]] = {
 }  # fmt: skip
 #: Solvers with a native fast path (:mod:`study.control.native` has one adapter for each).
 NATIVE_SOLVERS = ("PROXQP", "PIQP", "CLARABEL", "OSQP", "DAQP")
+#: First-order solvers (ADMM), which stop at their iteration limit where the CFTOC is badly
+#: conditioned: with an identified model (slow modes up to 5000 min, an exact-penalty weight of
+#: 1e5) OSQP returned the CFTOC's own command on 59 % (cvxpy) and 69 % (native) of two days'
+#: ticks of adult#001, against 100 % for the interior-point and active-set solvers, and raising its
+#: iteration limit to 1e5 reached 73 % at ten times the time (``make bench-solvers`` measures it).
+#: A run with one of them says so at its start and, if its CFTOC fell back, in its summary.
+FIRST_ORDER_SOLVERS = frozenset({"OSQP", "SCS"})
 #: Options of the native fast path: generic names each adapter maps to its solver's own.
 NATIVE_OPTIONS = frozenset({"eps_abs", "eps_rel", "mu_in", "mu_eq", "bounds"})
 

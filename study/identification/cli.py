@@ -12,18 +12,25 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from study.common.atomic import make_folder
 from study.common.errors import InputError
 from study.common.provenance import git_commit
 from study.control.models import model_path
-from study.identification.identify import IdentifyConfig, identify
-from study.identification.store import write_model
 from study.patient.patients import load_patient, patient_names
+
+if TYPE_CHECKING:
+    from study.identification.identify import IdentifyConfig
+
+DESCRIPTION = (
+    "Identify the controller model of one or all patients from designed open-loop experiments, "
+    "one <patient>.json per patient."
+)
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="study identify", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="study identify", description=DESCRIPTION)
     ap.add_argument("--patient", required=True, help="a patient name (e.g. adult#001) or 'all'")
     ap.add_argument("--out", required=True, help="folder for the <patient>.json models")
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes (1-256, default 1)")
@@ -33,6 +40,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _one(patient: str, out: str, cfg: IdentifyConfig) -> str:
+    # the fit's modules (scipy.optimize and the plant) are imported here, not for --help
+    from study.identification.identify import identify
+    from study.identification.store import write_model
+
     t0 = time.perf_counter()
     rec = identify(patient, cfg)
     write_model(rec, out)
@@ -62,6 +73,8 @@ def _refuse_dirty_store(out: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the command; returns the exit code (2 for bad input)."""
     args = _parser().parse_args(argv)
+    from study.identification.identify import IdentifyConfig
+
     try:
         names = patient_names() if args.patient == "all" else [load_patient(args.patient).name]
         if not (1 <= args.jobs <= 256):

@@ -138,9 +138,10 @@ def load_patient(name: str) -> PatientParams:
     """
     table = _table()
     if name not in table:
-        raise InputError(
-            "patient",
-            f"unknown patient {name!r}; valid names are adolescent#001-#010, adult#001-#010, "
-            f"child#001-#010 ({', '.join(table)})",
-        )
+        cohorts: dict[str, list[str]] = {}
+        for known in table:
+            cohort, _, number = known.partition("#")
+            cohorts.setdefault(cohort, []).append(number)
+        ranges = ", ".join(f"{c}#{min(n)}-{c}#{max(n)}" for c, n in cohorts.items())
+        raise InputError("patient", f"unknown patient {name!r}; valid names are {ranges}")
     return table[name]
