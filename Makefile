@@ -136,9 +136,12 @@ test: check-lock $(STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
-	$(PY) -m pytest -q
-	# the numerically sensitive tests again as an AVX2 machine with a two-threaded BLAS computes them
-	$(PY) tests/variants.py --variants other-cpu --out build/portable-ci
+	@# the whole suite, and beside it on the other core the numerically sensitive tests again as an
+	@# AVX2 machine computes them (tests/variants.py avx2-cpu; its report is printed after pytest's)
+	@mkdir -p build/portable-ci
+	@$(PY) tests/variants.py --variants avx2-cpu --out build/portable-ci > build/portable-ci/run.log 2>&1 & \
+	  variant=$$!; $(PY) -m pytest -q; suite=$$?; wait $$variant; portable=$$?; \
+	  cat build/portable-ci/run.log; test $$suite -eq 0 && test $$portable -eq 0
 
 # the tests not marked slow (under a minute, none over 5 s); `make test` runs them all
 test-fast: $(STAMP)

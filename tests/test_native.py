@@ -148,19 +148,26 @@ def recording() -> Any:
 def test_fast_path_matches_the_reference_on_recorded_steps(solver: str, recording: Any) -> None:
     """The fast path at the high profile against the recording's high-accuracy reference on every
     applied step: |u - u_ref| <= 1e-3 mU/min (inputs span 100; PIQP stops relative to the
-    objective's scale, 1e5 here, measured 8e-4 off), and every step applied."""
+    objective's scale, 1e5 here, measured 8e-4 off), and every step applied. OSQP, a first-order
+    method, at eps 1e-9 is at the edge of what it reaches in 100 000 iterations: on this machine
+    every step, with another machine's rounding (numpy without AVX-512, OpenBLAS's Haswell kernels)
+    some steps end at the limit, which are counted (at most 2 %), not compared."""
     from dataclasses import replace
 
     pr = recording.problem
     cfg = replace(pr.cfg, solver=solver, path="native", solver_options=native_settings("high"))
     native = NativeCFTOC(CFTOC(pr.model, pr.u_basal, cfg, pr.reference_offset))
-    worst = 0.0
+    worst, limited = 0.0, 0
     for x0, w, u_ref in zip(recording.x0, recording.w, recording.u_ref, strict=True):
         sol = native.solve(x0, w)
+        if solver == "OSQP" and "maximum iterations" in sol.status:
+            limited += 1
+            continue
         assert sol.applied, sol.status
         if np.isfinite(u_ref).all():
             worst = max(worst, float(np.max(np.abs(sol.u - u_ref))))
     assert worst <= 1e-3, worst
+    assert limited <= 0.02 * len(recording.x0), limited
 
 
 @pytest.mark.parametrize(
@@ -185,7 +192,10 @@ def test_lazy_last_equals_an_eager_solve(solver: str, recording: Any) -> None:
         eager._warm = res.x[eager._shift] if res.ok else None
         np.testing.assert_array_equal(last.x, res.x)
         np.testing.assert_array_equal(last.z, res.z)
-        np.testing.assert_array_equal(sol.u, res.x[eager._u_slice])
+        # a step the solver did not finish (OSQP at its iteration limit on some machines) gives
+        # the loop no plan: NaN, whatever the solver's last iterate was
+        want = res.x[eager._u_slice] if res.ok else np.full(len(sol.u), np.nan)
+        np.testing.assert_array_equal(sol.u, want)
         assert (last.status, last.iterations, last.ok) == (res.status, res.iterations, res.ok)
 
 

@@ -10,7 +10,7 @@ tolerance (1.0 = at the tolerance).
 
 Usage: ``python tests/variants.py [--variants NAME ...] [--out build/portable] [-- PYTEST ARGS]``;
 ``make test-portable`` runs every variant and every Python the project allows that the machine
-has; ``make test`` runs ``other-cpu``. Exit status 1 if any variant fails a test.
+has; ``make test`` runs ``avx2-cpu`` beside the whole suite. Exit status 1 if any variant fails a test.
 """
 
 from __future__ import annotations
@@ -50,6 +50,8 @@ VARIANTS = {
         Variant("no-avx512", "a CPU without AVX-512 for numpy's own loops", {"NPY_DISABLE_CPU_FEATURES": NO_AVX512}),
         Variant("openblas-haswell", "an AVX2 CPU's OpenBLAS kernels", {"OPENBLAS_CORETYPE": "Haswell"}),
         Variant("piqp-avx2", "PIQP's AVX2 build (a CPU without AVX-512)", {"STUDY_PIQP_ISA": "avx2"}),
+        Variant("avx2-cpu", "an AVX2 CPU (numpy, OpenBLAS and PIQP without AVX-512), one BLAS thread", {
+            "NPY_DISABLE_CPU_FEATURES": NO_AVX512, "OPENBLAS_CORETYPE": "Haswell", "STUDY_PIQP_ISA": "avx2"}),
         Variant("other-cpu", "all four at once: an AVX2 machine with a two-threaded BLAS", {
             "OMP_NUM_THREADS": "2", "OPENBLAS_NUM_THREADS": "2", "NPY_DISABLE_CPU_FEATURES": NO_AVX512,
             "OPENBLAS_CORETYPE": "Haswell", "STUDY_PIQP_ISA": "avx2"}),
@@ -223,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "REPORT.md").write_text(text)
     print(text, end="")
+    # pytest's own closing line would name one variant only: this one counts them all
+    passed = sum(o.tests - o.failed - o.skipped for o in outcomes)
+    print(f"portable: {passed} passed, {sum(o.failed for o in outcomes)} failed")
     return 1 if any(o.failed or (o.error and o.variant.python is None) for o in outcomes) else 0
 
 
