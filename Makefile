@@ -41,7 +41,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers golden population populations \
+.PHONY: figures docs test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers golden population populations \
         faults-population campaign clean qpset qpset-quick
 
 $(UV):
@@ -64,8 +64,21 @@ $(STAMP): pyproject.toml uv.lock | $(UV)
 # the benchmark's extra packages (code generation, qpbenchmark), on top of the locked set-up
 BENCH_STAMP := $(VENV)/.installed-bench
 $(BENCH_STAMP): $(STAMP)
-	$(UV) sync --frozen --extra dev --extra bench --quiet
+	$(UV) sync --frozen --inexact --extra dev --extra bench --quiet
 	touch $@
+
+# the API reference site's packages (Sphinx, numpydoc, myst-parser), on top of the locked set-up;
+# --inexact adds them without removing another extra's packages (the bench's), which an exact sync
+# would take away while this stamp stays newer than it
+DOCS_STAMP := $(VENV)/.installed-docs
+$(DOCS_STAMP): $(STAMP)
+	$(UV) sync --frozen --inexact --extra dev --extra docs --quiet
+	touch $@
+
+# The API reference site, built from the docstrings into build/docs/ (index.html). Warnings are
+# errors (-W), and every page is read again (-E: a warning of an unchanged page is not skipped).
+docs: $(DOCS_STAMP)
+	$(PY) -m sphinx -W -E -q -b html docs build/docs
 
 figures: $(OUT)/REPORT.md
 
@@ -132,10 +145,12 @@ campaign: $(STAMP)
 golden: $(RESULTS) paper_figures/make_golden.py | $(STAMP)
 	$(PY) -m paper_figures.make_golden
 
-test: check-lock $(STAMP)
+test: check-lock $(STAMP) $(DOCS_STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
+	@# the API reference site, warnings as errors (a malformed docstring fails the tests)
+	$(MAKE) --no-print-directory docs
 	@# the whole suite, and beside it on the other core the numerically sensitive tests again as an
 	@# AVX2 machine computes them (tests/variants.py avx2-cpu; its report is printed after pytest's)
 	@mkdir -p build/portable-ci

@@ -2,4 +2,6 @@
 
 from study.cli.main import main
 
-raise SystemExit(main())
+# guarded, so that importing the module (a documentation build listing every module) runs nothing
+if __name__ == "__main__":
+    raise SystemExit(main())

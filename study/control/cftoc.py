@@ -1,4 +1,4 @@
-"""The constrained finite-time optimal control problem of the (GP-)MPC (paper eq. 5-7), in cvxpy.
+"""The constrained finite-time optimal control problem of the (GP-)MPC (paper eq. 5-7), in cvxpy::
 
     min_U  sum_{k=0}^{N-1} Q y_k^2 + R (u_k - u_ss_k)^2   [+ rho |y_N|  (soft terminal)]
     s.t.   x_{k+1} = A_d x_k + B_d u_k + B^kIS_d w_k,  x_0 = x(t),  y_k = C x_k,

@@ -3,7 +3,7 @@
 For a state of dimension ``n``, ``lambda = alpha^2 (n + kappa) - n`` and the ``2n + 1`` sigma points
 are ``x``, ``x +- columns of sqrt((n + lambda) P)`` (Cholesky factor). Mean weights
 ``Wm0 = lambda / (n + lambda)``, ``Wmi = 1 / (2 (n + lambda))``; covariance weights
-``Wc0 = Wm0 + 1 - alpha^2 + beta``, ``Wci = Wmi``. Process and measurement noise are additive:
+``Wc0 = Wm0 + 1 - alpha^2 + beta``, ``Wci = Wmi``. Process and measurement noise are additive::
 
     predict:  X_i = f(chi_i),  x- = sum Wm_i X_i,  P- = sum Wc_i (X_i - x-)(X_i - x-)^T + Q
     update:   Z_i = h(chi_i),  S = sum Wc_i (Z_i - z)(Z_i - z)^T + R,  Pxz = sum Wc_i (X_i - x)(Z_i - z)^T

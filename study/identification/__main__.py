@@ -8,4 +8,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 from study.identification.cli import main  # noqa: E402
 
-raise SystemExit(main())
+# guarded, so that importing the module (a documentation build listing every module) runs nothing
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -11,8 +11,8 @@ minute like the inputs.
 
 Integration: classical fourth-order Runge-Kutta with a fixed step of ``1 / substeps`` minute
 (default 1, h = 1 min, one step per input interval so no step straddles an input change). The
-model's fastest eigenvalue is about -0.9 /min (liver/plasma insulin exchange), so |lambda h| < 1 is
-inside RK4's stability region (|lambda h| < 2.78). Against simglucose's adaptive DOPRI5 (scipy
+model's fastest eigenvalue is about -0.9 /min (liver/plasma insulin exchange), so ``|lambda h| < 1`` is
+inside RK4's stability region (``|lambda h| < 2.78``). Against simglucose's adaptive DOPRI5 (scipy
 ``ode`` defaults, rtol 1e-6) over 24 h with meals and boluses, the largest BG difference measured is
 0.006 mg/dl at h = 1 min, 0.0017 at 0.5 min and 0.0005 at 0.25 min (adolescent/adult/child#001); the
 test holds it to 0.05 mg/dl. The right-hand side is written in plain Python floats, because for 13
