@@ -23,13 +23,18 @@ start-up do not pay for numpy, pandas and cvxpy before a name is asked for.
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+
+# typing.TYPE_CHECKING without importing typing, which would be most of this module's import time;
+# type checkers take any constant of this name as true
+TYPE_CHECKING = False
 
 # the type checkers' and readers' view of the lazy names below (never executed at run time);
 # tests/test_public_api.py checks that it, _LAZY and __all__ name the same objects
 if TYPE_CHECKING:
+    from typing import Any
+
     from study.control.basal_bolus import BasalBolusConfig, BasalBolusController
     from study.control.cftoc import CFTOCConfig
     from study.control.interface import Command, Controller, PatientContext, Tick

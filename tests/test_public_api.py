@@ -26,7 +26,8 @@ def _type_checking_imports() -> dict[str, str]:
         if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
             for imp in node.body:
                 assert isinstance(imp, ast.ImportFrom) and imp.module
-                out.update({a.asname or a.name: imp.module for a in imp.names})
+                if imp.module.startswith("study."):  # not typing's own names used in annotations
+                    out.update({a.asname or a.name: imp.module for a in imp.names})
     return out
 
 

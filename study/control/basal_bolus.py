@@ -33,7 +33,16 @@ class BasalBolusConfig:
 
 
 class BasalBolusController:
-    """Basal rate always; a correction bolus at meals with high glucose (module docstring)."""
+    """Basal rate always; a correction bolus at meals with high glucose (module docstring).
+
+    Parameters
+    ----------
+    patient : PatientContext
+        The patient's therapy settings: its basal rate (U/min) is the command at every tick and
+        its correction factor (mg/dl/U) sizes the correction.
+    cfg : BasalBolusConfig
+        When a meal gets a correction and the glucose it aims at.
+    """
 
     def __init__(self, patient: PatientContext, cfg: BasalBolusConfig = BasalBolusConfig()) -> None:
         self.patient = patient
@@ -45,7 +54,18 @@ class BasalBolusController:
         return {}
 
     def step(self, tick: Tick) -> Command:
-        """Basal, plus ``(CGM - target) / CF`` units at a meal when ``CGM`` is above the threshold."""
+        """Basal, plus ``(CGM - target) / CF`` units at a meal when ``CGM`` is above the threshold.
+
+        Parameters
+        ----------
+        tick : Tick
+            This tick's screened CGM reading (mg/dl) and announcement (g).
+
+        Returns
+        -------
+        Command
+            The basal rate (U/min), source ``basal`` or ``correction``, and the correction (U).
+        """
         cgm = tick.cgm_mg_dl
         correction = 0.0
         if tick.announced_g > 0 and math.isfinite(cgm) and cgm > self.cfg.correction_above_mg_dl:

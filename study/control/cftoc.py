@@ -123,13 +123,18 @@ def solves_qps(solver: str) -> bool:
 
 @dataclass(frozen=True)
 class CFTOCConfig:
-    """CFTOC settings (paper section II-B): horizon ``N``, weights ``Q`` and ``R``, ``u_max`` (mU/min).
+    """CFTOC settings (paper section II-B): horizon ``N``, weights ``Q`` and ``R``, input bound.
 
-    ``terminal`` is ``"soft"`` (exact L1 penalty with weight ``soft_weight``) or ``"hard"`` (the
-    paper's ``y_N = 0``). ``solver`` is a cvxpy QP solver name; ``path`` is ``"cvxpy"`` (through
-    ``Problem.solve``) or ``"native"`` (the fast path compiled from the same problem);
-    ``solver_options`` are the solver's own option names on the cvxpy path
-    (:data:`CVXPY_OPTIONS`) and the generic :data:`NATIVE_OPTIONS` on the native one.
+    ``N`` is in control periods (steps of ``Ts``), ``Q`` weighs the squared glucose error ``y``
+    (mg/dl) and ``R`` the squared input deviation ``u - u_ss`` (mU/min), ``u_max_mU_per_min`` is the
+    largest insulin rate the CFTOC may plan (mU/min, absolute, not above basal). ``form`` is
+    ``"condensed"`` (states eliminated, ``N`` decision variables) or ``"state-space"`` (states as
+    variables, the paper's form as written; see :mod:`study.control.cftoc`). ``terminal`` is
+    ``"soft"`` (exact L1 penalty with weight ``soft_weight``) or ``"hard"`` (the paper's ``y_N =
+    0``). ``solver`` is a cvxpy QP solver name; ``path`` is ``"cvxpy"`` (through ``Problem.solve``)
+    or ``"native"`` (the fast path compiled from the same problem); ``solver_options`` are the
+    solver's own option names on the cvxpy path (:data:`CVXPY_OPTIONS`) and the generic
+    :data:`NATIVE_OPTIONS` on the native one.
     """
 
     N: int = 30

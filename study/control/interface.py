@@ -76,7 +76,13 @@ class Command:
     recent or it has no model; the bolus guard confirms a meal against it) and
     ``meal_effect_next_mg_dl`` that meal's own effect on glucose at the next tick as the model
     predicts it (the two predictions differ by it; NaN likewise). The remaining fields
-    are diagnostics for the trace (NaN, -1 or empty when a controller has none).
+    are diagnostics for the trace (NaN, -1 or empty when a controller has none):
+    ``solver_status`` the CFTOC solve's status text, ``solve_time_s`` the wall time of the solve
+    call and ``solver_time_s`` the solver's own reported time (s), ``iterations`` the solver's
+    iteration count, ``gp_mean`` and ``gp_std`` the GP's predicted disturbance for the first
+    horizon step and its standard deviation (mg/dl/min), ``training`` the training point formed at
+    this tick (None if none), ``disturbance`` the filter's disturbance estimate (mg/dl/min) and
+    ``glucose_estimate_mg_dl`` the filter's glucose estimate (mg/dl).
     """
 
     rate_u_per_min: float
@@ -107,5 +113,16 @@ class Controller(Protocol):
         ...
 
     def step(self, tick: Tick) -> Command:
-        """The command for this tick."""
+        """The command for this tick.
+
+        Parameters
+        ----------
+        tick : Tick
+            What the controller learns at this tick (time, screened CGM, announcement, bolus).
+
+        Returns
+        -------
+        Command
+            The rate to hold until the next tick (U/min), any extra bolus (U) and what led to it.
+        """
         ...

@@ -77,7 +77,10 @@ class ControllerConfig:
     printed model with a fixed set point can overdose a patient whose insulin gain is several times
     the model's (a child; the README has the measurements). ``basal_bolus``: the settings of the
     standard-therapy baseline (used when the run's controller is ``basal-bolus``).
-    ``plan_hold_max_min``: how long the last plan may
+    ``cftoc``: the CFTOC's horizon, weights, bound and solver (:class:`CFTOCConfig`); ``gp``:
+    the GP's hyperparameters (paper Table I); ``filter``: the noise model of the UKF and
+    disturbance estimator; ``training``: the thresholds that keep or discard a training point of
+    the GP. ``plan_hold_max_min``: how long the last plan may
     be followed while the sensor is out (min). ``prediction_min``: horizon of the glucose
     prediction handed to the safety layer (min). ``forecast_min``: length of the low-glucose
     forecast handed to the safety layer (min, a multiple of the control period; 0: no forecast,
@@ -196,7 +199,17 @@ class MPCController:
         linear gut block from the announcement to now, and never more than the filter still holds
         in each gut state (gut contents cannot be negative; with ``filter.meal_cv`` > 0 the
         readings may already have taken part of the meal out, and the nonlinear variant's gut
-        empties on its own clock, which the linear propagation only approximates)."""
+        empties on its own clock, which the linear propagation only approximates).
+
+        Parameters
+        ----------
+        grams : float
+            Carbohydrate of the announced meal (g), as announced.
+        announced_min : float
+            Minute of the announcement (min since 00:00 of day 1).
+        now_min : float
+            The current tick's time (min since 00:00 of day 1), at or after the announcement.
+        """
         steps = round((now_min - announced_min) / self.ts)
         idx = [GUT_OUT, GUT_IN]
         gut = self.model.a[np.ix_(idx, idx)]
@@ -414,6 +427,17 @@ class MPCController:
         part; the model's linear part (the CFTOC's) also with the nonlinear variant in the filter,
         for the same reason the CFTOC uses it: one linear prediction per tick, computed as ``n``
         precomputed rows times ``x``.
+
+        Parameters
+        ----------
+        cgm_mg_dl : float
+            The accepted CGM reading of this tick (mg/dl); NaN (the default) when there is none,
+            and the forecast starts from the filter's glucose.
+
+        Returns
+        -------
+        float
+            The forecast's lowest glucose (mg/dl), NaN without a forecast.
         """
         if len(self._forecast_rows) == 0:
             return math.nan
@@ -430,7 +454,20 @@ class MPCController:
         )
 
     def step(self, tick: Tick) -> Command:
-        """One control tick (module docstring); the rate (U/min) to hold until the next tick."""
+        """One control tick (module docstring); the rate (U/min) to hold until the next tick.
+
+        Parameters
+        ----------
+        tick : Tick
+            This tick's screened CGM reading (mg/dl), announcement (g), meal bolus (U) and the
+            rate the pump delivered over the last period (U/min).
+
+        Returns
+        -------
+        Command
+            The rate, its source (``cftoc`` or a fallback), the predictions the safety layer
+            uses and the trace's diagnostics.
+        """
         clock = time.perf_counter
         t0 = clock()
         self._time_update(tick)

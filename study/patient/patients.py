@@ -131,6 +131,17 @@ def patient_names() -> list[str]:
 def load_patient(name: str) -> PatientParams:
     """Return the parameters of patient ``name`` (e.g. ``"adult#001"``).
 
+    Parameters
+    ----------
+    name : str
+        ``adolescent#001`` to ``adolescent#010``, ``adult#001`` to ``adult#010`` or ``child#001``
+        to ``child#010`` (see :func:`patient_names`).
+
+    Returns
+    -------
+    PatientParams
+        The patient's Dalla Man model parameters, basal state and therapy settings.
+
     Raises
     ------
     InputError

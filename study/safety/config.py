@@ -14,9 +14,57 @@ DROP_RULES = ("high-or-1800", "high", "measured-or-1800", "measured")
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """Limits of the guard and the safety layer. ``enabled`` False reproduces the paper exactly
-    (no guard beyond dropping non-finite readings, no suspend, no hourly limit; the command is still
-    clipped to ``[0, u_max]`` and never non-finite)."""
+    """Limits of the guard and the safety layer (what each rule does and why: :mod:`study.safety.layer`).
+
+    Parameters
+    ----------
+    enabled : bool
+        False reproduces the paper exactly (no guard beyond dropping non-finite readings, no
+        suspend, no hourly limit; the command is still clipped to ``[0, u_max]`` and never
+        non-finite).
+    plausible_lo_mg_dl, plausible_hi_mg_dl : float
+        The plausible range of a CGM reading (mg/dl); a reading outside it is rejected (``range``).
+    max_jump_mg_dl_per_5min : float
+        The largest change from the last accepted reading per 5 min since it (mg/dl); a larger one
+        is rejected (``jump``).
+    stuck_window_min : float
+        A reading unchanged (within 0.01 mg/dl) for this long (min) is rejected (``stuck``).
+    suspend_below_mg_dl : float
+        Low-glucose suspend threshold (mg/dl): no insulin while the accepted reading, the
+        controller's short prediction or (with ``forecast_suspend``) its forecast is below it.
+    max_u_per_hour : float
+        The most controller insulin (basal-rate channel, U) in any 60-min window.
+    bolus_upfront_fraction : float
+        The share of a meal bolus given at the announcement (1: all of it; below 1, the rest only
+        after the CGM confirms the meal).
+    bolus_confirm_min : float
+        When the split bolus's confirmation is judged (min after the announcement).
+    bolus_confirm_rise_mg_dl : float
+        The CGM rise since the announcement that confirms a meal as eaten (mg/dl).
+    bolus_fasting_floor_mg_dl : float
+        The glucose gate's floor (mg/dl): a meal's units never exceed what the glucose the meal
+        accounts for above it can absorb without food; 0 is no gate.
+    bolus_release_window_min : float
+        How long after the announcement the gated rest of a bolus may still be released (min);
+        what is left then is withheld.
+    no_cgm_above_basal : bool
+        Nothing above basal without an accepted reading.
+    iob_limit : bool
+        Insulin above basal only while the net insulin on board stays within what the reading
+        and the carbohydrate on board justify.
+    forecast_suspend : bool
+        Suspend also while the controller's low-glucose forecast (over
+        ``ControllerConfig.forecast_min``) falls below ``suspend_below_mg_dl``.
+    drop_rule : str
+        How the glucose drop per unit of the gate and the insulin-on-board limit is obtained: one
+        of :data:`DROP_RULES` (:func:`study.patient.gain.guard_drop_per_unit`).
+    insulin_peak_min : float
+        Peak of the insulin activity curve for insulin on board (min).
+    insulin_duration_min : float
+        Duration of insulin action for insulin on board (min).
+    carb_absorption_min : float
+        Carbohydrate on board is absorbed linearly over this time (min).
+    """
 
     enabled: bool = True
     plausible_lo_mg_dl: float = 39.0

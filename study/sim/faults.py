@@ -43,7 +43,24 @@ class FaultSpec:
 
     @classmethod
     def parse(cls, text: str) -> FaultSpec:
-        """Parse ``KIND=COUNT,...`` (see module docstring); ``none`` or empty for no faults."""
+        """Parse ``KIND=COUNT,...`` (see module docstring); ``none`` or empty for no faults.
+
+        Parameters
+        ----------
+        text : str
+            E.g. ``cgm_gap=2,meal_phantom=1`` or ``all=1``; counts are whole numbers in
+            [0, 10000].
+
+        Returns
+        -------
+        FaultSpec
+            The counts, sorted by kind.
+
+        Raises
+        ------
+        InputError
+            A malformed pair, an unknown kind or a count out of range (field ``faults``).
+        """
         text = text.strip()
         if text in ("", "none", "off"):
             return cls()
@@ -66,7 +83,18 @@ class FaultSpec:
         return cls(tuple(sorted(counts.items())))
 
     def count(self, kind: str) -> int:
-        """How many faults of ``kind``."""
+        """How many faults of ``kind``.
+
+        Parameters
+        ----------
+        kind : str
+            A fault kind of the module docstring (e.g. ``cgm_gap``).
+
+        Returns
+        -------
+        int
+            Its count, 0 if the specification does not name it.
+        """
         return dict(self.counts).get(kind, 0)
 
     def __bool__(self) -> bool:

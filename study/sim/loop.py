@@ -61,14 +61,22 @@ ControllerFactory = Callable[[PatientContext, "ClosedLoopConfig", BackendFactory
 class ClosedLoopConfig:
     """One closed-loop run.
 
-    ``controller`` is the kind (``mpc``, ``gp-mpc``, ``basal-bolus``); everything about how the MPC
-    is set up and solved (model, reference, horizon, weights, terminal, solver, QP path, options,
-    GP, filter, training rules) is in ``controller_settings`` and nowhere else; the safety layer's
-    rules are ``safety``. ``scenario`` is a name of the scenario library (``study scenarios``),
-    ``sensitivity`` a k_IS profile (``study profiles``). ``cgm_noise`` False gives a noise-free
-    sensor. ``meal_size``: the scenario's meal sizes as they are (``paper``, an adult's), or scaled
-    by the patient's body weight relative to the cohort's mean adult weight (``weight``; see
-    :func:`meal_size_factor`), what is announced with what is eaten.
+    ``patient`` is a name of the patient table (``adult#001``...;
+    :func:`~study.patient.patients.patient_names`), ``days`` the length of the run (whole days, 1 to
+    365, within what the scenario allows) and ``seed`` the run's one seed (a whole number >= 0) from
+    which the CGM noise, the random meals and the faults draw their independent streams
+    (:func:`seed_streams`). ``controller`` is the kind (``mpc``, ``gp-mpc``, ``basal-bolus``);
+    everything about how the MPC is set up and solved (model, reference, horizon, weights, terminal,
+    solver, QP path, options, GP, filter, training rules) is in ``controller_settings`` and nowhere
+    else; the safety layer's rules are ``safety``. ``scenario`` is a name of the scenario library
+    (``study scenarios``), ``sensitivity`` a k_IS profile (``study profiles``). ``cgm_noise`` False
+    gives a noise-free sensor. ``meal_size``: the scenario's meal sizes as they are (``paper``, an
+    adult's), or scaled by the patient's body weight relative to the cohort's mean adult weight
+    (``weight``; see :func:`meal_size_factor`), what is announced with what is eaten. ``sensor`` and
+    ``pump`` are device names of ``data/sensor_params.csv`` (``Dexcom``, ``GuardianRT``,
+    ``Navigator``) and ``data/pumps.csv`` (``Insulet``, ``Cozmo``). ``plant``: the plant's
+    integration settings; ``faults``: how many sensor, solver and meal faults to inject (none by
+    default).
     """
 
     patient: str = "adult#001"
@@ -104,15 +112,34 @@ class ClosedLoopConfig:
                 raise InputError("faults", f"{meal_faults} meal faults, but {n} meals (one fault per meal)")
 
     def with_cftoc(self, **changes: Any) -> ClosedLoopConfig:
-        """This configuration with the CFTOC settings changed (solver, path, terminal, N...)."""
+        """This configuration with the CFTOC settings changed (solver, path, terminal, N...).
+
+        Parameters
+        ----------
+        **changes
+            Fields of :class:`~study.control.cftoc.CFTOCConfig` and their new values, e.g.
+            ``solver="OSQP", path="native"``.
+
+        Returns
+        -------
+        ClosedLoopConfig
+            A new configuration; this one is unchanged.
+        """
         cs = self.controller_settings
         return replace(self, controller_settings=replace(cs, cftoc=replace(cs.cftoc, **changes)))
 
 
 @dataclass(frozen=True)
 class ClosedLoopResult:
-    """The trace (one row per tick), the metrics table, the meals of the run, its wall time, the
-    wall time per block, and the share of ticks by command source (``cftoc``, each fallback)."""
+    """What a closed-loop run gives.
+
+    ``trace``: one row per control tick (the columns of ``trace.csv``, see the output columns
+    page); ``metrics``: the long table of :func:`~study.sim.metrics.metrics_table` on the plasma
+    glucose; ``meals``: the meals of the run, after meal faults; ``wall_time_s``: the run's wall
+    time (s); ``phase_time_s``: the wall time per block (s; ``plant`` and the controller's
+    blocks); ``command_shares``: the share of ticks by command source (%, ``cftoc`` and each
+    fallback).
+    """
 
     trace: pd.DataFrame
     metrics: pd.DataFrame
@@ -309,10 +336,25 @@ def run_closed_loop(
 ) -> ClosedLoopResult:
     """Run one closed loop (see module docstring).
 
-    ``progress(step, total)`` is called at every control tick if given; ``wrap_cftoc(backend)``
-    wraps each CFTOC backend the controller builds (e.g. to record its inputs) and must return a
-    :class:`~study.control.cftoc.CFTOCBackend`; ``controller_factory(context, cfg, backend)``
-    builds one's own controller instead of the configured one.
+    Parameters
+    ----------
+    cfg : ClosedLoopConfig
+        The run: patient, controller and its settings, scenario, days, seed, devices, safety.
+    progress : callable, optional
+        ``progress(step, total)`` is called at every control tick (ticks done, ticks in the run).
+    wrap_cftoc : callable, optional
+        ``wrap_cftoc(backend)`` wraps each CFTOC backend the controller builds (e.g. to record
+        its inputs) and must return a :class:`~study.control.cftoc.CFTOCBackend`.
+    controller_factory : callable, optional
+        ``controller_factory(context, cfg, backend)`` builds one's own controller (a
+        :class:`~study.control.interface.Controller`) from the patient's
+        :class:`~study.control.interface.PatientContext`, this configuration and the CFTOC
+        backend factory, instead of the configured one.
+
+    Returns
+    -------
+    ClosedLoopResult
+        The trace, the metrics, the meals and the timings.
     """
     t_start = time.perf_counter()
     loop = ClosedLoop(cfg, wrap_cftoc, controller_factory)

@@ -44,14 +44,40 @@ WINDOWS = ("day_and_night", "overnight")
 
 
 def risk(g: Array) -> tuple[float, float]:
-    """LBGI and HBGI of a glucose series (mg/dl)."""
+    """LBGI and HBGI of a glucose series (mg/dl).
+
+    Parameters
+    ----------
+    g : numpy.ndarray
+        Glucose samples on a regular grid (mg/dl); values below 1 count as 1.
+
+    Returns
+    -------
+    tuple of float
+        LBGI and HBGI (dimensionless risk indices, module docstring).
+    """
     f = 1.509 * (np.log(np.maximum(g, 1.0)) ** 1.084 - 5.381)
     r = 10.0 * f * f
     return float(np.mean(np.where(f < 0, r, 0.0))), float(np.mean(np.where(f > 0, r, 0.0)))
 
 
 def glucose_metrics(g: Array, time_min: Array | None = None) -> dict[str, float]:
-    """All metrics of one window of glucose ``g`` (mg/dl); ``time_min`` locates 07:00 samples."""
+    """All metrics of one window of glucose ``g`` (mg/dl); ``time_min`` locates 07:00 samples.
+
+    Parameters
+    ----------
+    g : numpy.ndarray
+        Glucose samples on a regular grid (mg/dl).
+    time_min : numpy.ndarray, optional
+        The samples' times (min since 00:00 of day 1), same length as ``g``; without it
+        ``mean_at_0700`` is NaN.
+
+    Returns
+    -------
+    dict of str to float
+        Each metric of :data:`METRICS` by name (% of samples, mg/dl, or dimensionless); all NaN
+        for an empty series.
+    """
     g = np.asarray(g, dtype=float)
     if len(g) == 0:
         return {name: float("nan") for name, _ in METRICS}
@@ -88,12 +114,37 @@ def glucose_metrics(g: Array, time_min: Array | None = None) -> dict[str, float]
 
 
 def overnight_mask(time_min: Array) -> Array:
-    """Samples with 00:00 <= time of day < 06:00."""
+    """Samples with 00:00 <= time of day < 06:00.
+
+    Parameters
+    ----------
+    time_min : numpy.ndarray
+        Sample times (min since 00:00 of day 1).
+
+    Returns
+    -------
+    numpy.ndarray
+        Boolean mask, True for the overnight samples.
+    """
     return (np.asarray(time_min) % 1440) < 6 * 60
 
 
 def metrics_table(time_min: Array, g: Array) -> pd.DataFrame:
-    """Long table ``window, metric, value`` for day-and-night and overnight."""
+    """Long table ``window, metric, value`` for day-and-night and overnight.
+
+    Parameters
+    ----------
+    time_min : numpy.ndarray
+        Sample times (min since 00:00 of day 1), e.g. a trace's ``time_min``.
+    g : numpy.ndarray
+        Glucose at those times (mg/dl), e.g. a trace's ``bg``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``window`` (``day_and_night``, ``overnight``), ``metric`` (:data:`METRICS`'s
+        names) and ``value``.
+    """
     time_min = np.asarray(time_min)
     g = np.asarray(g, dtype=float)
     night = overnight_mask(time_min)

@@ -20,6 +20,11 @@ from study.sim.scenario import Bolus, Meal, intake_per_minute, validate_events
 class OpenLoopConfig:
     """An open-loop run.
 
+    ``patient`` is a name of the patient table (``adult#001``...), ``days`` the length (days, may be
+    fractional, in (0, 365]); ``meals`` and ``boluses`` the events (minutes since 00:00 of day 1,
+    within the run; the meals' announcements play no part without a controller); ``sensitivity`` a
+    k_IS profile name (``study profiles``) or a CSV file with columns ``hour,k_is``; ``sensor`` and
+    ``pump`` device names as in the closed loop; ``plant`` the plant's integration settings.
     ``basal_u_per_min`` None means the patient's own basal (``u2ss * BW / 6000``, U/min);
     ``cgm_seed`` None means a noise-free sensor.
     """
@@ -44,8 +49,22 @@ class OpenLoopConfig:
 def simulate_open_loop(cfg: OpenLoopConfig) -> pd.DataFrame:
     """Run the patient open loop and return one row per minute.
 
-    Columns: ``minute``, ``bg`` and ``cgm`` (mg/dl; cgm is the last sensor reading),
-    ``insulin`` (U/min delivered over the minute), ``cho`` (g/min eaten), ``k_is`` (1).
+    Parameters
+    ----------
+    cfg : OpenLoopConfig
+        The run: patient, days, meals, boluses, basal rate, k_IS profile, devices.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns: ``minute``, ``bg`` and ``cgm`` (mg/dl; cgm is the last sensor reading),
+        ``insulin`` (U/min delivered over the minute), ``cho`` (g/min eaten), ``k_is`` (1).
+
+    Raises
+    ------
+    InputError
+        Days out of range, events outside the run, a negative or non-finite basal rate, or an
+        unknown patient, profile or device.
     """
     if not (np.isfinite(cfg.days) and 0 < cfg.days <= 365):
         raise InputError("days", f"{cfg.days}: must be in (0, 365]")

@@ -21,10 +21,10 @@ from study.patient.plant import EAT_RATE_G_PER_MIN
 
 @dataclass(frozen=True)
 class Meal:
-    """A meal: start ``minute``, carbohydrate ``grams``, whether it is announced, the grams the
-    announcement says (``announced_grams``; None means ``grams``), whether it is eaten, and how
-    many minutes after the start the announcement (and with it the meal bolus) is made
-    (``announce_delay_min``, >= 0; 0 is at the start)."""
+    """A meal: start ``minute`` (min since 00:00 of day 1), carbohydrate ``grams`` (g), whether it
+    is ``announced``, the grams the announcement says (``announced_grams``; None means ``grams``),
+    whether it is ``eaten``, and how many minutes after the start the announcement (and with it the
+    meal bolus) is made (``announce_delay_min``, >= 0; 0 is at the start)."""
 
     minute: int
     grams: float

@@ -84,7 +84,19 @@ class Scenario:
     max_days: ClassVar[int] = 365
 
     def check_days(self, days: object) -> int:
-        """``days`` if this scenario allows it, else :class:`InputError` (field ``days``)."""
+        """``days`` if this scenario allows it, else :class:`InputError` (field ``days``).
+
+        Parameters
+        ----------
+        days : object
+            The number of days asked for; allowed is a whole number in [``min_days``,
+            ``max_days``].
+
+        Returns
+        -------
+        int
+            ``days``.
+        """
         return _check_days(self.name, days, self.min_days, self.max_days)
 
     def events(
@@ -179,9 +191,10 @@ def _day_of(meal: Meal) -> int:
 
 @dataclass(frozen=True)
 class MealSlot:
-    """One slot of a day: taken with ``probability``; start truncated-normal (``mean_min``,
-    ``sd_min``) on [``earliest_min``, ``latest_min``] minutes of the day, rounded to the minute;
-    grams normal (``mean_g``, ``sd_g``) rounded to whole grams, a slot of 0 g being no meal."""
+    """One slot of a day, called ``name`` (e.g. ``breakfast``): taken with ``probability``; start
+    truncated-normal (``mean_min``, ``sd_min``) on [``earliest_min``, ``latest_min``] minutes of the
+    day, rounded to the minute; grams normal (``mean_g``, ``sd_g``) rounded to whole grams, a slot
+    of 0 g being no meal; ``announced``: whether its meal is announced (with its exact grams)."""
 
     name: str
     probability: float
@@ -301,7 +314,18 @@ class CarbErrors(Scenario):
             raise InputError("scenario.factor_edges", f"{edges!r}: 0 < lo < under <= 1 <= over < hi <= 5")
 
     def factor(self, gen: np.random.Generator) -> float:
-        """One meal's announced-over-eaten factor (g/g)."""
+        """One meal's announced-over-eaten factor (g/g).
+
+        Parameters
+        ----------
+        gen : numpy.random.Generator
+            The run's meal stream (one class draw and one uniform draw per meal).
+
+        Returns
+        -------
+        float
+            The factor, in the drawn class's interval of ``factor_edges``.
+        """
         lo, under, over, hi = self.factor_edges
         kind = int(gen.choice(3, p=self.class_shares))
         bounds = ((under, over), (lo, under), (over, hi))[kind]
@@ -403,6 +427,17 @@ SCENARIOS = tuple(LIBRARY)
 
 def get_scenario(name: str) -> Scenario:
     """The library's scenario called ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A name of the library (``study scenarios`` lists them): ``paper``, ``paper-unannounced``,
+        ``random``, ``everyday``, ``carb-errors``, ``missed-bolus``, ``late-bolus``, ``fasting``.
+
+    Returns
+    -------
+    Scenario
+        The scenario with its default parameters.
 
     Raises
     ------
