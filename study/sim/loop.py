@@ -61,22 +61,41 @@ ControllerFactory = Callable[[PatientContext, "ClosedLoopConfig", BackendFactory
 class ClosedLoopConfig:
     """One closed-loop run.
 
-    ``patient`` is a name of the patient table (``adult#001``...;
-    :func:`~study.patient.patients.patient_names`), ``days`` the length of the run (whole days, 1 to
-    365, within what the scenario allows) and ``seed`` the run's one seed (a whole number >= 0) from
-    which the CGM noise, the random meals and the faults draw their independent streams
-    (:func:`seed_streams`). ``controller`` is the kind (``mpc``, ``gp-mpc``, ``basal-bolus``);
-    everything about how the MPC is set up and solved (model, reference, horizon, weights, terminal,
-    solver, QP path, options, GP, filter, training rules) is in ``controller_settings`` and nowhere
-    else; the safety layer's rules are ``safety``. ``scenario`` is a name of the scenario library
-    (``study scenarios``), ``sensitivity`` a k_IS profile (``study profiles``). ``cgm_noise`` False
-    gives a noise-free sensor. ``meal_size``: the scenario's meal sizes as they are (``paper``, an
-    adult's), or scaled by the patient's body weight relative to the cohort's mean adult weight
-    (``weight``; see :func:`meal_size_factor`), what is announced with what is eaten. ``sensor`` and
-    ``pump`` are device names of ``data/sensor_params.csv`` (``Dexcom``, ``GuardianRT``,
-    ``Navigator``) and ``data/pumps.csv`` (``Insulet``, ``Cozmo``). ``plant``: the plant's
-    integration settings; ``faults``: how many sensor, solver and meal faults to inject (none by
-    default).
+    Parameters
+    ----------
+    patient : str
+        A name of the patient table (``adult#001``...; :func:`~study.patient.patients.patient_names`).
+    controller : {"mpc", "gp-mpc", "basal-bolus"}
+        The kind of controller; everything about how the MPC is set up and solved (model,
+        reference, horizon, weights, terminal, solver, QP path, options, GP, filter, training
+        rules) is in ``controller_settings`` and nowhere else.
+    scenario : str
+        A name of the scenario library (``study scenarios``; :func:`~study.sim.scenarios.get_scenario`).
+    seed : int
+        The run's one seed (a whole number >= 0), from which the CGM noise, the random meals and
+        the faults draw their independent streams (:func:`seed_streams`).
+    days : int
+        Length of the run (whole days, 1 to 365, within what the scenario allows).
+    sensitivity : str
+        A k_IS profile (``study profiles``) or a CSV file with columns ``hour,k_is``.
+    meal_size : {"paper", "weight"}
+        The scenario's meal sizes as they are (``paper``, an adult's), or scaled by the patient's
+        body weight relative to the cohort's mean adult weight (``weight``; see
+        :func:`meal_size_factor`), what is announced with what is eaten.
+    cgm_noise : bool
+        False gives a noise-free sensor.
+    sensor : str
+        A sensor of ``data/sensor_params.csv``: ``Dexcom``, ``GuardianRT`` or ``Navigator``.
+    pump : str
+        A pump of ``data/pumps.csv``: ``Insulet`` or ``Cozmo``.
+    controller_settings : ControllerConfig
+        The MPC's settings (also the basal-bolus baseline's, in ``basal_bolus``).
+    safety : SafetyConfig
+        The safety layer's rules.
+    plant : PlantConfig
+        The plant's integration settings.
+    faults : FaultSpec
+        How many sensor, solver and meal faults to inject (none by default).
     """
 
     patient: str = "adult#001"
@@ -133,12 +152,20 @@ class ClosedLoopConfig:
 class ClosedLoopResult:
     """What a closed-loop run gives.
 
-    ``trace``: one row per control tick (the columns of ``trace.csv``, see the output columns
-    page); ``metrics``: the long table of :func:`~study.sim.metrics.metrics_table` on the plasma
-    glucose; ``meals``: the meals of the run, after meal faults; ``wall_time_s``: the run's wall
-    time (s); ``phase_time_s``: the wall time per block (s; ``plant`` and the controller's
-    blocks); ``command_shares``: the share of ticks by command source (%, ``cftoc`` and each
-    fallback).
+    Parameters
+    ----------
+    trace : pandas.DataFrame
+        One row per control tick: the columns of ``trace.csv`` (the outputs page).
+    metrics : pandas.DataFrame
+        The long table of :func:`~study.sim.metrics.metrics_table` on the plasma glucose.
+    meals : tuple of Meal
+        The meals of the run, after meal faults.
+    wall_time_s : float
+        The run's wall time (s).
+    phase_time_s : dict of str to float
+        Wall time per block (s): ``plant`` and the controller's blocks.
+    command_shares : dict of str to float
+        Share of ticks by command source (%): ``cftoc`` and each fallback.
     """
 
     trace: pd.DataFrame

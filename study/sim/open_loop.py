@@ -20,13 +20,29 @@ from study.sim.scenario import Bolus, Meal, intake_per_minute, validate_events
 class OpenLoopConfig:
     """An open-loop run.
 
-    ``patient`` is a name of the patient table (``adult#001``...), ``days`` the length (days, may be
-    fractional, in (0, 365]); ``meals`` and ``boluses`` the events (minutes since 00:00 of day 1,
-    within the run; the meals' announcements play no part without a controller); ``sensitivity`` a
-    k_IS profile name (``study profiles``) or a CSV file with columns ``hour,k_is``; ``sensor`` and
-    ``pump`` device names as in the closed loop; ``plant`` the plant's integration settings.
-    ``basal_u_per_min`` None means the patient's own basal (``u2ss * BW / 6000``, U/min);
-    ``cgm_seed`` None means a noise-free sensor.
+    Parameters
+    ----------
+    patient : str
+        A name of the patient table (``adult#001``...).
+    days : float
+        Length of the run (days, may be fractional, in (0, 365]).
+    meals : tuple of Meal
+        The meals (start in minutes since 00:00 of day 1, within the run); without a controller
+        their announcements play no part.
+    boluses : tuple of Bolus
+        Insulin boluses (U, at minutes since 00:00 of day 1, within the run).
+    basal_u_per_min : float or None
+        Basal rate (U/min); None means the patient's own basal (``u2ss * BW / 6000``).
+    sensitivity : str
+        A k_IS profile name (``study profiles``) or a CSV file with columns ``hour,k_is``.
+    cgm_seed : int or None
+        Seed of the CGM noise; None means a noise-free sensor.
+    sensor : str
+        A sensor of ``data/sensor_params.csv`` (``Dexcom``, ``GuardianRT``, ``Navigator``).
+    pump : str
+        A pump of ``data/pumps.csv`` (``Insulet``, ``Cozmo``).
+    plant : PlantConfig
+        The plant's integration settings.
     """
 
     patient: str = "adult#001"
