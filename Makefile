@@ -77,8 +77,12 @@ $(DOCS_STAMP): $(STAMP)
 
 # The API reference site, built from the docstrings into build/docs/ (index.html). Warnings are
 # errors (-W), and every page is read again (-E: a warning of an unchanged page is not skipped).
+# The module pages are generated into docs/api/generated/ at each build (not committed); removed
+# first, so that the page of a module that no longer exists does not linger and fail the build.
 docs: $(DOCS_STAMP)
+	rm -rf docs/api/generated
 	$(PY) -m sphinx -W -E -q -b html docs build/docs
+	@echo "wrote build/docs/index.html"
 
 figures: $(OUT)/REPORT.md
 

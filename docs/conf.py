@@ -43,7 +43,15 @@ templates_path = ["_templates"]
 # member tables (which expect a page per member) are off
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
-numpydoc_xref_param_type = False
+# the types of Parameters / Returns entries link to their pages: the public names by their short
+# names, numpy's and pandas' by theirs (unresolved ones stay text: the build is not nitpicky, since
+# the internal types of signatures, e.g. DiscreteLunze, have no page)
+numpydoc_xref_param_type = True
+numpydoc_xref_aliases = {name: f"study.{name}" for name in study.__all__}
+# numpydoc's own alias of bool is a label of Python's documentation, which needs intersphinx (a
+# download at build time); as a plain class name it stays text
+numpydoc_xref_aliases["bool"] = "bool"
+numpydoc_xref_ignore = {"optional", "or", "of", "to", "default"}
 # the structure checks of numpydoc's validator (each failure is a warning, so an error under -W):
 # unknown section (GL06), sections out of order (GL07), no summary (SS01), a parameter whose
 # description is missing (PR07); that every parameter is documented is tests/test_docstrings.py's

@@ -7,6 +7,7 @@ from __future__ import annotations
 import ast
 import importlib
 import inspect
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -62,3 +63,14 @@ def test_star_import_gives_the_public_names() -> None:
     namespace: dict[str, object] = {}
     exec("from study import *", namespace)
     assert set(study.__all__) <= set(namespace)
+
+
+def test_every_public_name_has_its_entry_on_an_api_page() -> None:
+    """A name added to ``study.__all__`` is documented on the site (docs/api/*.rst), once."""
+    pages = sorted((INIT.parent.parent / "docs" / "api").glob("*.rst"))
+    entries = [
+        m.group(1)
+        for page in pages
+        for m in re.finditer(r"^\.\. auto(?:function|class):: (\w+)$", page.read_text(), re.M)
+    ]
+    assert sorted(entries) == sorted(study.__all__)
