@@ -194,11 +194,11 @@ models: | $(STAMP)
 build/identification/REPORT.md: paper_figures/identification_report.py $(STUDY_SRC) | $(STAMP)
 	$(PY) -m paper_figures.identification_report
 identification-report: build/identification/REPORT.md
-# the 30 patients re-identified as an AVX2 machine with a two-threaded BLAS computes them, against the
+# the 30 patients re-identified as an AVX2 machine computes them (one BLAS thread), against the
 # stored models (what a user sees: predicted glucose and fit) -> build/portable/IDENTIFICATION.md
 .PHONY: identification-portability
 identification-portability: | $(STAMP)
-	OMP_NUM_THREADS=2 OPENBLAS_NUM_THREADS=2 OPENBLAS_CORETYPE=Haswell \
+	OPENBLAS_CORETYPE=Haswell \
 	  NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR" \
 	  $(PY) -m study.identification --patient all --out build/portable/models-other-cpu --jobs $(JOBS)
 	$(PY) -m paper_figures.identification_portability

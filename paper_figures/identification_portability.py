@@ -3,7 +3,7 @@
 A pure function of two folders of identified records: the stored models (``study/data/models``,
 written by ``make models``) and the same 30 patients re-identified under another machine's
 floating point (``make identification-portability`` runs ``study identify --patient all`` with
-numpy's AVX-512 paths off, OpenBLAS's Haswell kernels and two BLAS threads). Per patient and model
+numpy's AVX-512 paths off and OpenBLAS's Haswell kernels, one BLAS thread). Per patient and model
 kind (the linear model, its nonlinear variant): the RMSE between the two models' predicted glucose
 and the difference of their fits on the validation experiment and on the fixed test, against the
 tolerances of :mod:`study.identification.compare`.
@@ -89,7 +89,7 @@ def _options(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
         "--out", type=Path, default=OUT, help="folder for IDENTIFICATION.md and identification.csv"
     )
-    ap.add_argument("--note", default="numpy AVX-512 off, OpenBLAS Haswell kernels, two BLAS threads",
+    ap.add_argument("--note", default="numpy AVX-512 off, OpenBLAS Haswell kernels, one BLAS thread",
                     help="how the records in --other were computed, for the report")  # fmt: skip
 
 
