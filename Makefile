@@ -67,6 +67,14 @@ $(BENCH_STAMP): $(STAMP)
 	$(UV) sync --frozen --extra dev --extra bench --quiet
 	touch $@
 
+# the gymnasium environment's package (study.envs), on top of the locked set-up: `make test` installs
+# it so that the environment's tests run in CI instead of skipping; --inexact keeps the benchmark's
+# extras if they are installed (an exact sync would remove them)
+GYM_STAMP := $(VENV)/.installed-gym
+$(GYM_STAMP): $(STAMP)
+	$(UV) sync --frozen --extra dev --extra gym --inexact --quiet
+	touch $@
+
 figures: $(OUT)/REPORT.md
 
 results/%/trace.csv: $(STUDY_SRC) paper_figures/run_experiments.py | $(STAMP)
@@ -132,7 +140,7 @@ campaign: $(STAMP)
 golden: $(RESULTS) paper_figures/make_golden.py | $(STAMP)
 	$(PY) -m paper_figures.make_golden
 
-test: check-lock $(STAMP)
+test: check-lock $(GYM_STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
@@ -144,7 +152,7 @@ test: check-lock $(STAMP)
 	  cat build/portable-ci/run.log; test $$suite -eq 0 && test $$portable -eq 0
 
 # the tests not marked slow (under a minute, none over 5 s); `make test` runs them all
-test-fast: $(STAMP)
+test-fast: $(GYM_STAMP)
 	$(PY) -m pytest -q -m "not slow"
 
 # the numerically sensitive tests (marker `portable`) under every floating-point variant of
@@ -155,7 +163,7 @@ test-portable: $(STAMP)
 	$(PY) tests/variants.py --out build/portable \
 	  --pythons $(foreach v,$(PYTHONS_ALLOWED),$(if $(shell command -v python$(v)),$(v)))
 
-lint: $(STAMP)
+lint: $(GYM_STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
