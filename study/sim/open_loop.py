@@ -1,4 +1,9 @@
-"""Open-loop simulation: a patient, a meal and bolus schedule, a basal rate, k_IS(t) and a CGM."""
+"""Open-loop simulation: a patient, a meal and bolus schedule, a basal rate, k_IS(t) and a CGM.
+
+:class:`OpenLoopRun` holds the run's plant, CGM and pump and advances them one minute at a time at a
+basal rate given each minute; :func:`simulate_open_loop` steps it at one fixed rate, and the
+gymnasium environment (:mod:`study.envs`) at the rate its agent chooses every control period.
+"""
 
 from __future__ import annotations
 
@@ -41,36 +46,87 @@ class OpenLoopConfig:
         return round(self.days * 1440)
 
 
+class OpenLoopRun:
+    """The plant, CGM and pump of one open-loop run, advanced one minute at a time.
+
+    Each :meth:`step` records the minute's blood glucose and CGM reading (before the plant moves),
+    delivers the requested basal rate plus the schedule's bolus through the pump, and steps the
+    plant over the minute with the schedule's carbohydrate and k_IS.
+
+    Parameters
+    ----------
+    cfg : OpenLoopConfig
+        The run; its ``basal_u_per_min`` is the rate :func:`simulate_open_loop` holds
+        (:attr:`basal_u_per_min`).
+
+    Raises
+    ------
+    InputError
+        Days outside (0, 365], an unknown patient, sensitivity profile, sensor or pump, events
+        outside the run, or a basal rate that is not a finite number >= 0 U/min.
+    """
+
+    def __init__(self, cfg: OpenLoopConfig) -> None:
+        if not (np.isfinite(cfg.days) and 0 < cfg.days <= 365):
+            raise InputError("days", f"{cfg.days}: must be in (0, 365]")
+        params = load_patient(cfg.patient)
+        self.minutes = cfg.minutes
+        validate_events(cfg.meals, cfg.boluses, self.minutes)
+        basal = params.basal_u_per_min if cfg.basal_u_per_min is None else cfg.basal_u_per_min
+        if not (np.isfinite(basal) and basal >= 0):
+            raise InputError("basal", f"{basal}: must be a finite rate >= 0 U/min")
+        #: the configured basal rate, U/min
+        self.basal_u_per_min = basal
+        self._k_is = load_profile(cfg.sensitivity).at_minutes(np.arange(self.minutes)).tolist()
+        self._cho = intake_per_minute(cfg.meals, self.minutes).tolist()
+        self._bolus_u = [0.0] * self.minutes
+        for b in cfg.boluses:
+            self._bolus_u[b.minute] += b.units
+        self.plant = Plant(params, cfg.plant)
+        self.cgm = CGM(load_sensor(cfg.sensor), self.minutes, cfg.cgm_seed)
+        self.pump = Pump(load_pump(cfg.pump))
+        self._bg = np.empty(self.minutes)
+        self._reading = np.empty(self.minutes)
+        self._insulin = np.empty(self.minutes)
+        #: the next minute to simulate (minutes since the start)
+        self.minute = 0
+
+    def observe(self) -> tuple[float, float]:
+        """Blood glucose and CGM reading (mg/dl) now, at :attr:`minute`; the plant does not move."""
+        return self.plant.bg, self.cgm.read(self.minute, self.plant.sensor_glucose)
+
+    def step(self, basal_u_per_min: float) -> float:
+        """Record this minute, deliver ``basal_u_per_min`` (U/min, clipped by the pump) plus the
+        schedule's bolus, advance the plant one minute; returns the insulin delivered (U/min)."""
+        t = self.minute
+        if t >= self.minutes:
+            raise RuntimeError(f"the run ended at minute {self.minutes}")
+        self._bg[t], self._reading[t] = self.observe()
+        insulin = self._insulin[t] = self.pump.deliver(basal_u_per_min, self._bolus_u[t])
+        self.plant.step(self._cho[t], insulin, self._k_is[t])
+        self.minute = t + 1
+        return insulin
+
+    def frame(self) -> pd.DataFrame:
+        """The minutes simulated so far, one row each.
+
+        Columns: ``minute``, ``bg`` and ``cgm`` (mg/dl; cgm is the last sensor reading),
+        ``insulin`` (U/min delivered over the minute), ``cho`` (g/min eaten), ``k_is`` (1).
+        """
+        n = self.minute
+        return pd.DataFrame(
+            {"minute": np.arange(n), "bg": self._bg[:n], "cgm": self._reading[:n],
+             "insulin": self._insulin[:n], "cho": self._cho[:n], "k_is": self._k_is[:n]}
+        )  # fmt: skip
+
+
 def simulate_open_loop(cfg: OpenLoopConfig) -> pd.DataFrame:
-    """Run the patient open loop and return one row per minute.
+    """Run the patient open loop at the configured basal and return one row per minute.
 
     Columns: ``minute``, ``bg`` and ``cgm`` (mg/dl; cgm is the last sensor reading),
     ``insulin`` (U/min delivered over the minute), ``cho`` (g/min eaten), ``k_is`` (1).
     """
-    if not (np.isfinite(cfg.days) and 0 < cfg.days <= 365):
-        raise InputError("days", f"{cfg.days}: must be in (0, 365]")
-    params = load_patient(cfg.patient)
-    minutes = cfg.minutes
-    validate_events(cfg.meals, cfg.boluses, minutes)
-    basal = params.basal_u_per_min if cfg.basal_u_per_min is None else cfg.basal_u_per_min
-    if not (np.isfinite(basal) and basal >= 0):
-        raise InputError("basal", f"{basal}: must be a finite rate >= 0 U/min")
-    k_is = load_profile(cfg.sensitivity).at_minutes(np.arange(minutes)).tolist()
-    cho = intake_per_minute(cfg.meals, minutes).tolist()
-    bolus = [0.0] * minutes
-    for b in cfg.boluses:
-        bolus[b.minute] += b.units
-    plant = Plant(params, cfg.plant)
-    cgm = CGM(load_sensor(cfg.sensor), minutes, cfg.cgm_seed)
-    pump = Pump(load_pump(cfg.pump))
-    bg = np.empty(minutes)
-    reading = np.empty(minutes)
-    insulin = np.empty(minutes)
-    for t in range(minutes):
-        bg[t] = plant.bg
-        reading[t] = cgm.read(t, plant.sensor_glucose)
-        insulin[t] = pump.deliver(basal, bolus[t])
-        plant.step(cho[t], insulin[t], k_is[t])
-    return pd.DataFrame(
-        {"minute": np.arange(minutes), "bg": bg, "cgm": reading, "insulin": insulin, "cho": cho, "k_is": k_is}
-    )
+    run = OpenLoopRun(cfg)
+    for _ in range(run.minutes):
+        run.step(run.basal_u_per_min)
+    return run.frame()
