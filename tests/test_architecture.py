@@ -27,6 +27,8 @@ LAYERS: dict[str, set[str]] = {
     "experiments": {"common", "data", "patient", "devices", "control", "safety", "sim", "identification"},
     "cli": {"common", "data", "patient", "devices", "control", "safety", "sim", "identification",
             "experiments"},
+    # the gymnasium environment: an open-loop run stepped by an agent (nothing imports it)
+    "envs": {"common", "data", "patient", "devices", "sim"},
 }  # fmt: skip
 TOP = {
     "study": {"study"},
