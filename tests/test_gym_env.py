@@ -33,6 +33,8 @@ def test_registered_id_builds_the_environment() -> None:
     assert gymnasium.spec(ENV_ID).entry_point == "study.envs.glucose:GlucoseEnv"
     env = gymnasium.make(ENV_ID, patient="child#003", days=1)
     assert isinstance(env.unwrapped, GlucoseEnv) and env.unwrapped.patient == "child#003"
+    # gymnasium's "module:id" form imports the registering package itself
+    assert isinstance(gymnasium.make(f"study.envs:{ENV_ID}", days=1).unwrapped, GlucoseEnv)
 
 
 def test_gymnasium_env_checker_passes() -> None:

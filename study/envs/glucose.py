@@ -186,6 +186,8 @@ class GlucoseEnv(gymnasium.Env[Array, Array]):
         events = self._scenario.events(self.days, np.random.default_rng(meal_seed))
         self._meals = events.meals
         self._announced = announced_per_period(events.meals, self.minutes)
+        if any(g > MAX_ANNOUNCED_G for g in self._announced.values()):  # outside the observation space
+            raise RuntimeError(f"more than {MAX_ANNOUNCED_G:g} g announced in one period")
         self._run = OpenLoopRun(OpenLoopConfig(
             patient=self.patient, days=float(self.days), meals=events.meals, boluses=events.boluses,
             sensitivity=self.sensitivity, cgm_seed=cgm_seed, sensor=_SENSOR, pump=_PUMP,
