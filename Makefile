@@ -56,23 +56,18 @@ lock: | $(UV)
 check-lock: | $(UV)
 	@$(UV) lock --check --quiet 2>/dev/null || { echo "$(LOCK_STALE)" >&2; exit 1; }
 
+# the set-up of both commands: the run-time packages, the test tools (dev) and gymnasium (gym, small:
+# the environment's tests then run in CI instead of skipping)
+EXTRAS := --extra dev --extra gym
 $(STAMP): pyproject.toml uv.lock | $(UV)
 	@$(UV) lock --check --quiet 2>/dev/null || { echo "$(LOCK_STALE)" >&2; exit 1; }
-	$(UV) sync --frozen --extra dev --quiet
+	$(UV) sync --frozen $(EXTRAS) --quiet
 	touch $@
 
 # the benchmark's extra packages (code generation, qpbenchmark), on top of the locked set-up
 BENCH_STAMP := $(VENV)/.installed-bench
 $(BENCH_STAMP): $(STAMP)
-	$(UV) sync --frozen --extra dev --extra bench --quiet
-	touch $@
-
-# the gymnasium environment's package (study.envs), on top of the locked set-up: `make test` installs
-# it so that the environment's tests run in CI instead of skipping; --inexact keeps the benchmark's
-# extras if they are installed (an exact sync would remove them)
-GYM_STAMP := $(VENV)/.installed-gym
-$(GYM_STAMP): $(STAMP)
-	$(UV) sync --frozen --extra dev --extra gym --inexact --quiet
+	$(UV) sync --frozen $(EXTRAS) --extra bench --quiet
 	touch $@
 
 figures: $(OUT)/REPORT.md
@@ -140,7 +135,7 @@ campaign: $(STAMP)
 golden: $(RESULTS) paper_figures/make_golden.py | $(STAMP)
 	$(PY) -m paper_figures.make_golden
 
-test: check-lock $(GYM_STAMP)
+test: check-lock $(STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
@@ -152,7 +147,7 @@ test: check-lock $(GYM_STAMP)
 	  cat build/portable-ci/run.log; test $$suite -eq 0 && test $$portable -eq 0
 
 # the tests not marked slow (under a minute, none over 5 s); `make test` runs them all
-test-fast: $(GYM_STAMP)
+test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
 
 # the numerically sensitive tests (marker `portable`) under every floating-point variant of
@@ -163,7 +158,7 @@ test-portable: $(STAMP)
 	$(PY) tests/variants.py --out build/portable \
 	  --pythons $(foreach v,$(PYTHONS_ALLOWED),$(if $(shell command -v python$(v)),$(v)))
 
-lint: $(GYM_STAMP)
+lint: $(STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy

@@ -13,7 +13,7 @@ try:
 except ModuleNotFoundError as exc:  # one line that says how to get it, not a bare import error
     raise ModuleNotFoundError(
         "study.envs needs gymnasium, the optional extra 'gym': pip install 'gpmpc-study[gym]' "
-        "(in this repository: make .venv/.installed-gym)"
+        "(in this repository: make .venv/.installed, which installs it)"
     ) from exc
 
 from study.envs.glucose import GlucoseEnv
