@@ -19,6 +19,7 @@ SECTIONS = (
     "cftoc (CFTOCConfig: N, Q, R, u_max_mU_per_min, terminal, soft_weight, form, solver, "
     "solver_options.KEY), "
     "gp (GPHyperparameters), filter (FilterConfig), training (TrainingConfig), safety (SafetyConfig), "
+    "oref (OrefConfig: isf_rule, target_mg_dl, dia_h, timeout_s...), "
     "and the top-level fields reference_mg_dl, model"
 )
 FAULT_KINDS = (
@@ -199,7 +200,7 @@ def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     _add_sweep(sub)
     run = sub.add_parser(
         "run",
-        help="closed-loop MPC / GP-MPC run (paper section V)",
+        help="closed-loop run (paper section V): MPC, GP-MPC, basal-bolus, oref0 or oref1",
         description="One closed-loop run: writes trace.csv, metrics.csv and run.json into --out.",
     )
     _add_scenario_options(run)
@@ -223,10 +224,12 @@ def _add_scenario_options(run: argparse.ArgumentParser) -> None:
     )
     run.add_argument(
         "--controller",
-        choices=["mpc", "gp-mpc", "basal-bolus"],
+        choices=["mpc", "gp-mpc", "basal-bolus", "oref0", "oref1"],
         required=True,
-        help="mpc (the paper's MPC), gp-mpc, or basal-bolus (standard therapy: basal, CR meal boluses "
-        "and a correction above 150 mg/dl at meals); required",
+        help="mpc (the paper's MPC), gp-mpc, basal-bolus (standard therapy: basal, CR meal boluses "
+        "and a correction above 150 mg/dl at meals), oref0 (OpenAPS's algorithm, temp basals; needs "
+        "Node and oref0: make node_modules/.installed) or oref1 (oref0 with super micro-boluses and "
+        "unannounced-meal detection); required",
     )
     run.add_argument(
         "--scenario",

@@ -76,6 +76,11 @@ SOURCES: tuple[Column, ...] = (
            "or unknown: insulin suspended"),
     Column("basal", "text", "the basal-bolus baseline: the patient's basal rate"),
     Column("correction", "text", "the basal-bolus baseline: basal with a correction bolus at a meal"),
+    Column("oref", "text", "oref0 / oref1: the temp basal it runs (or the scheduled basal when none runs or "
+           "it expired), with oref1's super micro-bolus"),
+    Column("oref_fault", "text", "oref0 / oref1: the Node process crashed, hung or answered malformed "
+           "(solver_status says which): basal, the temp cancelled"),
+    Column("oref_no_cgm", "text", "oref0 / oref1: no CGM reading accepted yet, oref0 not asked: basal"),
 )  # fmt: skip
 
 PLACEHOLDERS: dict[str, tuple[str, ...]] = {
@@ -122,6 +127,13 @@ TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.
        "low_glucose_suspend, forecast_low_suspend, hourly_limit, no_cgm_basal, iob_limit, meal_unconfirmed, "
        "bolus_withheld_..."),
     _C("fault", "text", "fault injected at the tick ('' none), e.g. cgm_gap, solver_status"),
+    _C("controller_reason", "text", "the controller's own explanation of its command (oref0's reason text; "
+       "'' for the others)"),
+    _C("eventual_bg", "mg/dl", "the controller's eventual glucose (oref0's eventualBG; NaN for the others)"),
+    _C("iob", "U", "insulin on board as the controller counts it (oref0's IOB; NaN for the others)"),
+    _C("cob", "g", "carbohydrate on board as the controller counts it (oref0's COB; NaN for the others)"),
+    _C("bolus_asked", "U", "extra bolus the controller asked for at the tick (oref1's SMB, the "
+       "baseline's correction), before the safety layer and the pump"),
 ))  # fmt: skip
 
 OPEN_LOOP = Table("open-loop CSV", "study simulate, paper_figures.open_loop_demo",

@@ -25,7 +25,8 @@ class PatientContext:
     ``carb_ratio_g_per_u`` (g/U), ``correction_factor_mg_dl_per_u`` (mg/dl/U), ``weight_kg``,
     ``glucose_volume_dl_per_kg`` (the distribution volume of glucose, dl/kg, for the meal input of
     the controller model), ``ts_min`` (control period, min), ``u_max_u_per_min`` (largest
-    basal-channel rate, U/min) and the patient's ``name`` (to load a model identified for it).
+    basal-channel rate, U/min), the patient's ``name`` (to load a model identified for it) and
+    ``total_daily_insulin_u`` (U/day, the patient table's; NaN if unknown).
     """
 
     name: str
@@ -37,6 +38,7 @@ class PatientContext:
     glucose_volume_dl_per_kg: float
     ts_min: float = 5.0
     u_max_u_per_min: float = 0.1
+    total_daily_insulin_u: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -48,7 +50,9 @@ class Tick:
     ``announced_g`` carbohydrate announced now (g) and ``bolus_u`` the meal bolus delivered now
     (U); ``delivered_u_per_min`` the basal-channel rate the pump delivered over the last period
     (U/min; 0 at the first tick); ``not_eaten_g`` and ``not_eaten_announced_min``: a meal
-    announced earlier that was found not to be eaten (0 if none).
+    announced earlier that was found not to be eaten (0 if none); ``last_bolus_delivered_u`` the
+    bolus the pump delivered at the previous tick, all of it (meal, released and the controller's
+    own; U; 0 at the first tick).
     """
 
     time_min: float
@@ -59,6 +63,7 @@ class Tick:
     delivered_u_per_min: float = 0.0
     not_eaten_g: float = 0.0
     not_eaten_announced_min: float = 0.0
+    last_bolus_delivered_u: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -76,7 +81,10 @@ class Command:
     recent or it has no model; the bolus guard confirms a meal against it) and
     ``meal_effect_next_mg_dl`` that meal's own effect on glucose at the next tick as the model
     predicts it (the two predictions differ by it; NaN likewise). The remaining fields
-    are diagnostics for the trace (NaN, -1 or empty when a controller has none).
+    are diagnostics for the trace (NaN, -1 or empty when a controller has none); among them
+    ``reason`` (the controller's own explanation of the command, text), ``eventual_bg_mg_dl`` (its
+    eventual glucose, mg/dl), ``iob_u`` (insulin on board as it counts it, U) and ``cob_g``
+    (carbohydrate on board, g).
     """
 
     rate_u_per_min: float
@@ -95,6 +103,10 @@ class Command:
     glucose_estimate_mg_dl: float = math.nan
     glucose_without_meal_next_mg_dl: float = math.nan
     meal_effect_next_mg_dl: float = math.nan
+    reason: str = ""
+    eventual_bg_mg_dl: float = math.nan
+    iob_u: float = math.nan
+    cob_g: float = math.nan
 
 
 class Controller(Protocol):

@@ -35,6 +35,7 @@ from study.control.gp import GPHyperparameters, IncrementalGP
 from study.control.interface import Command, Tick
 from study.control.lunze import GUT_IN, GUT_OUT, NX, Array, DiscreteLunze
 from study.control.lunze_nonlinear import step as nonlinear_step
+from study.control.oref0.profile import OrefConfig
 from study.control.training import (
     KEPT,
     SENSOR,
@@ -76,7 +77,8 @@ class ControllerConfig:
     basal in the CFTOC and for the training data). The defaults are the ones safe for any patient: the
     printed model with a fixed set point can overdose a patient whose insulin gain is several times
     the model's (a child; the README has the measurements). ``basal_bolus``: the settings of the
-    standard-therapy baseline (used when the run's controller is ``basal-bolus``).
+    standard-therapy baseline (used when the run's controller is ``basal-bolus``); ``oref``: the
+    profile rules of OpenAPS's algorithm (used when it is ``oref0`` or ``oref1``).
     ``plan_hold_max_min``: how long the last plan may
     be followed while the sensor is out (min). ``prediction_min``: horizon of the glucose
     prediction handed to the safety layer (min). ``forecast_min``: length of the low-glucose
@@ -95,6 +97,7 @@ class ControllerConfig:
     filter: FilterConfig = field(default_factory=FilterConfig)
     training: TrainingConfig = field(default_factory=TrainingConfig)
     basal_bolus: BasalBolusConfig = field(default_factory=BasalBolusConfig)
+    oref: OrefConfig = field(default_factory=OrefConfig)
     plan_hold_max_min: float = 30.0
     prediction_min: float = 30.0
     forecast_min: float = 360.0

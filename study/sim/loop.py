@@ -31,6 +31,7 @@ from study.control.lunze import discretise
 from study.control.models import controller_model
 from study.control.mpc import BackendFactory, ControllerConfig, MPCController, cvxpy_backend
 from study.control.native import native_backend
+from study.control.oref0.controller import OrefController
 from study.devices.pump import Pump, load_pump
 from study.devices.sensor import CGM, load_sensor
 from study.patient.gain import guard_drop_per_unit, insulin_gain
@@ -44,7 +45,7 @@ from study.sim.scenario import SCENARIOS, Meal, intake_per_minute, scenario_meal
 from study.sim.trace import TraceRecorder
 
 TS_MIN = 5
-CONTROLLERS = ("mpc", "gp-mpc", "basal-bolus")
+CONTROLLERS = ("mpc", "gp-mpc", "basal-bolus", "oref0", "oref1")
 MEAL_SIZES = ("paper", "weight")
 MEALS_PER_DAY = 3
 
@@ -58,7 +59,9 @@ ControllerFactory = Callable[[PatientContext, "ClosedLoopConfig", BackendFactory
 class ClosedLoopConfig:
     """One closed-loop run.
 
-    ``controller`` is the kind (``mpc``, ``gp-mpc``, ``basal-bolus``); everything about how the MPC
+    ``controller`` is the kind (``mpc``, ``gp-mpc``, ``basal-bolus``, ``oref0``, ``oref1``: OpenAPS's
+    algorithm, temp basals only or with SMB and UAM; its profile rules are
+    ``controller_settings.oref``); everything about how the MPC
     is set up and solved (model, reference, horizon, weights, terminal, solver, QP path, options,
     GP, filter, training rules) is in ``controller_settings`` and nowhere else; the safety layer's
     rules are ``safety``. ``cgm_noise`` False gives a noise-free sensor. ``meal_size``: the
@@ -67,7 +70,7 @@ class ClosedLoopConfig:
     """
 
     patient: str = "adult#001"
-    controller: Literal["mpc", "gp-mpc", "basal-bolus"] = "gp-mpc"
+    controller: Literal["mpc", "gp-mpc", "basal-bolus", "oref0", "oref1"] = "gp-mpc"
     scenario: str = "paper"
     seed: int = 1
     days: int = 7
@@ -107,7 +110,9 @@ class ClosedLoopConfig:
 @dataclass(frozen=True)
 class ClosedLoopResult:
     """The trace (one row per tick), the metrics table, the meals of the run, its wall time, the
-    wall time per block, and the share of ticks by command source (``cftoc``, each fallback)."""
+    wall time per block, the share of ticks by command source (``cftoc``, each fallback), and what
+    the controller records of itself (``controller_record``: oref0's profile with its rules; empty
+    for the others)."""
 
     trace: pd.DataFrame
     metrics: pd.DataFrame
@@ -115,6 +120,7 @@ class ClosedLoopResult:
     wall_time_s: float
     phase_time_s: dict[str, float] = field(default_factory=dict)
     command_shares: dict[str, float] = field(default_factory=dict)
+    controller_record: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -173,16 +179,20 @@ def patient_context(params: PatientParams, cfg: ClosedLoopConfig) -> PatientCont
         carb_ratio_g_per_u=params.CR, correction_factor_mg_dl_per_u=params.CF, weight_kg=params.BW,
         glucose_volume_dl_per_kg=params.Vg, ts_min=TS_MIN,
         u_max_u_per_min=cfg.controller_settings.cftoc.u_max_mU_per_min / 1000.0,
+        total_daily_insulin_u=params.TDI,
     )  # fmt: skip
 
 
 def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: BackendFactory) -> Controller:
     """The run's controller: the basal-bolus baseline, or the MPC / GP-MPC on the configured
     model (identified for the patient, the printed one, or the printed one with ``B`` scaled to the
-    patient's insulin gain measured on the plant)."""
+    patient's insulin gain measured on the plant), or oref0 / oref1 (a Node process running
+    OpenAPS's code, killed when the run ends)."""
     settings = cfg.controller_settings
     if cfg.controller == "basal-bolus":
         return BasalBolusController(ctx, settings.basal_bolus)
+    if cfg.controller in ("oref0", "oref1"):
+        return OrefController(ctx, settings.oref, smb=cfg.controller == "oref1")
     vg, bw = ctx.glucose_volume_dl_per_kg, ctx.weight_kg
     if settings.model in ("identified", "identified-nonlinear"):
         model = controller_model(settings.model, ctx.name, vg, bw, TS_MIN)
@@ -238,8 +248,10 @@ class ClosedLoop:
         self.plant_s = 0.0
         self.without_meal = self.meal_effect = math.nan
 
-    def tick(self, t: int, delivered: float) -> tuple[float, float]:
-        """One control tick at minute ``t``: the rate to hold (U/min) and the bolus to give now (U)."""
+    def tick(self, t: int, delivered: float, last_bolus: float = 0.0) -> tuple[float, float]:
+        """One control tick at minute ``t``: the rate to hold (U/min) and the bolus to give now (U);
+        ``delivered`` the basal-channel rate of the last period (U/min), ``last_bolus`` the bolus
+        the pump delivered at the last tick (U)."""
         self.now = t
         sched, safety = self.schedule, self.safety
         reading = self.cgm_faults.apply(t, self.cgm.read(t, self.plant.sensor_glucose))
@@ -250,7 +262,7 @@ class ClosedLoop:
         bolus += release.units
         cmd: Command = self.controller.step(Tick(
             float(t), screened.value, screened.verdict, grams, bolus, delivered, release.not_eaten_g,
-            float(release.announced_min),
+            float(release.announced_min), last_bolus,
         ))  # fmt: skip
         rate, reason = safety.command(
             cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl, cmd.glucose_forecast_low_mg_dl
@@ -265,17 +277,19 @@ class ClosedLoop:
 
     def run(self, progress: Callable[[int, int], None] | None = None) -> None:
         """All minutes of the run; ``progress(tick, ticks)`` after each control tick if given."""
-        rate, bolus, delivered = self.params.basal_u_per_min, 0.0, 0.0
+        rate, bolus, delivered, last_bolus = self.params.basal_u_per_min, 0.0, 0.0, 0.0
         n_ticks = self.minutes // TS_MIN
         sched, pump = self.schedule, self.pump
         for t in range(self.minutes):
             on_tick = t % TS_MIN == 0
             if on_tick:
-                rate, bolus = self.tick(t, delivered)
+                rate, bolus = self.tick(t, delivered, last_bolus)
                 if progress is not None:
                     progress(t // TS_MIN + 1, n_ticks)
             delivered = pump.deliver(rate)
             delivered_bolus = pump.deliver(0.0, bolus) if on_tick else 0.0
+            if on_tick:
+                last_bolus = delivered_bolus
             self.recorder.minute(delivered / TS_MIN, delivered_bolus, sched.cho[t])
             t0 = time.perf_counter()
             self.plant.step(sched.cho[t], delivered + delivered_bolus, sched.k_is[t])
@@ -293,16 +307,24 @@ def run_closed_loop(
     ``progress(step, total)`` is called at every control tick if given; ``wrap_cftoc(backend)``
     wraps each CFTOC backend the controller builds (e.g. to record its inputs) and must return a
     :class:`~study.control.cftoc.CFTOCBackend`; ``controller_factory(context, cfg, backend)``
-    builds one's own controller instead of the configured one.
+    builds one's own controller instead of the configured one. A controller with a ``close()``
+    (oref0's Node process) is closed when the run ends, however it ends.
     """
     t_start = time.perf_counter()
     loop = ClosedLoop(cfg, wrap_cftoc, controller_factory)
-    loop.run(progress)
+    close = getattr(loop.controller, "close", None)
+    try:
+        loop.run(progress)
+    finally:
+        if callable(close):
+            close()
     trace = loop.recorder.frame()
     if len(trace) != loop.minutes // TS_MIN:
         raise RuntimeError("the trace must have one row per tick")
     metrics = metrics_table(trace.time_min.to_numpy(), trace.bg.to_numpy())
     phases = {"plant": loop.plant_s, **loop.controller.phase_time_s}
     shares = (trace.command_source.value_counts(normalize=True) * 100.0).round(4).to_dict()
+    record = getattr(loop.controller, "record", None)
     return ClosedLoopResult(trace, metrics, loop.schedule.meals, time.perf_counter() - t_start, phases,
-                            {str(k): float(v) for k, v in sorted(shares.items())})  # fmt: skip
+                            {str(k): float(v) for k, v in sorted(shares.items())},
+                            record() if callable(record) else {})  # fmt: skip

@@ -131,6 +131,7 @@ def run_metadata(result: ClosedLoopResult, cfg: ClosedLoopConfig) -> dict[str, A
         "seed": cfg.seed,
         "meals": [dataclasses.asdict(m) for m in result.meals],
         "command_shares": result.command_shares,
+        "controller": result.controller_record,
         "versions": package_versions(),
         "git_commit": git_commit(),
     }

@@ -13,7 +13,7 @@ COLUMNS = (
     "gp_mean", "gp_std", "train_time_min", "train_value", "train_kept", "train_reason",
     "solver_status", "command_source", "solve_time_s", "solver_time_s", "iterations",
     "disturbance_est", "glucose_est", "glucose_pred_30", "glucose_forecast_low", "sensor", "safety",
-    "fault",
+    "fault", "controller_reason", "eventual_bg", "iob", "cob", "bolus_asked",
 )  # fmt: skip
 
 
@@ -48,7 +48,8 @@ class TraceRecorder:
             "disturbance_est": cmd.disturbance, "glucose_est": cmd.glucose_estimate_mg_dl,
             "glucose_pred_30": cmd.glucose_predicted_mg_dl,
             "glucose_forecast_low": cmd.glucose_forecast_low_mg_dl, "sensor": sensor, "safety": safety,
-            "fault": fault,
+            "fault": fault, "controller_reason": cmd.reason, "eventual_bg": cmd.eventual_bg_mg_dl,
+            "iob": cmd.iob_u, "cob": cmd.cob_g, "bolus_asked": cmd.bolus_u,
         })  # fmt: skip
 
     def minute(self, insulin_per_tick: float, bolus_u: float, cho_g: float) -> None:
