@@ -10,8 +10,9 @@
 //   {"op": "init", "inputs": {...lib/profile inputs...}, "now_ms": T}  -> {"profile": {...}}
 //   {"op": "step", "now_ms": T, "glucose": [...], "history": [...], "carbs": [...],
 //    "currenttemp": {...}, "microBolusAllowed": bool}                   -> the decision (see step())
-//   {"op": "determine", "args": [...]}   determine-basal called with these arguments as given
-//                                        (the string "tempBasalFunctions" stands for oref0's own)
+//   {"op": "determine", "args": [...], "now_ms": T}   determine-basal called with these arguments
+//                                        as given (the string "tempBasalFunctions" stands for oref0's
+//                                        own, null for an argument left out), the clock at T
 //   {"op": "ping"}                                                     -> {"pong": true}
 // Errors are answers too: {"id": ..., "error": "message"}.
 
@@ -30,19 +31,27 @@ if (!OREF0) {
 // a value are untouched. Installed before oref0 is loaded, so every module sees it.
 let simNowMs = 0;
 const RealDate = Date;
-class SimDate extends RealDate {
-    constructor(...args) {
-        if (args.length === 0) {
-            super(simNowMs);
-        } else {
-            super(...args);
-        }
+// A plain function, not a subclass: a subclass constructor costs oref0 more than a tenth of its time.
+// It hands back real Dates; sharing the prototype keeps `x instanceof Date` true for them.
+function SimDate(a, b, c, d, e, f, g) {
+    if (!new.target) {
+        return new RealDate(simNowMs).toString();
     }
-
-    static now() {
-        return simNowMs;
+    switch (arguments.length) {
+    case 0:
+        return new RealDate(simNowMs);
+    case 1:
+        return new RealDate(a);
+    default:
+        return new RealDate(a, b, c === undefined ? 1 : c, d || 0, e || 0, f || 0, g || 0);
     }
 }
+SimDate.prototype = RealDate.prototype;
+SimDate.now = function () {
+    return simNowMs;
+};
+SimDate.parse = RealDate.parse;
+SimDate.UTC = RealDate.UTC;
 global.Date = SimDate;
 
 // oref0 explains itself on console.error, several dozen lines per call; that log is not part of
@@ -52,6 +61,11 @@ const quiet = process.env.OREF0_BRIDGE_LOG !== '1';
 if (quiet) {
     console.error = function () {};
     console.log = function () {};
+    // determine-basal and lib/iob also write to process.stderr directly; Node's own fatal errors
+    // bypass this function and still reach stderr
+    process.stderr.write = function () {
+        return true;
+    };
 }
 
 const generateProfile = require(path.join(OREF0, 'lib/profile'));
@@ -115,6 +129,9 @@ function step(req) {
 }
 
 function determine(req) {
+    if (typeof req.now_ms === 'number') {
+        simNowMs = req.now_ms;
+    }
     const args = req.args.map(function (a) {
         if (a === 'tempBasalFunctions') {
             return tempBasalFunctions;

@@ -3,8 +3,9 @@
 One :class:`NodeBridge` is one Node process running ``bridge.js`` (shipped beside this module),
 which loads oref0 from the project's ``node_modules/oref0`` (installed by ``make`` with
 ``npm ci --ignore-scripts`` from the committed ``package-lock.json``). Requests and answers are
-JSON lines over the process's stdin and stdout; its stderr is drained by a thread (the last lines
-are kept for error messages), so that a chatty process can never block on a full pipe. An answer
+JSON lines over the process's stdin and stdout, read in the calling thread with ``select`` (a
+reader thread and a queue cost a millisecond per answer); its stderr is drained by a thread (the
+last lines are kept for error messages), so that a chatty process can never block on a full pipe. An answer
 that does not come within the timeout, a process that died, or an answer that is not the JSON
 object asked for raises :class:`BridgeFault`; the caller decides what the loop does then.
 
@@ -20,7 +21,7 @@ from __future__ import annotations
 import collections
 import json
 import os
-import queue
+import select
 import shutil
 import subprocess
 import threading
@@ -82,18 +83,13 @@ def unavailable_reason() -> str | None:
     return None
 
 
-def _drain(stream: Any, sink: collections.deque[str] | queue.Queue[str | None]) -> None:
-    """Copy lines from ``stream`` into ``sink`` until it closes (a queue gets None at the end)."""
+def _drain(stream: Any, sink: collections.deque[str]) -> None:
+    """Copy lines from ``stream`` into ``sink`` until it closes."""
     try:
         for line in stream:
-            if isinstance(sink, queue.Queue):
-                sink.put(line)
-            else:
-                sink.append(line.rstrip("\n"))
+            sink.append(line.rstrip("\n"))
     except (OSError, ValueError):
         pass
-    if isinstance(sink, queue.Queue):
-        sink.put(None)
 
 
 class NodeBridge:
@@ -113,7 +109,7 @@ class NodeBridge:
             raise BridgeFault("crash", unavailable_reason() or "no Node")
         self.timeout_s = timeout_s
         self.stderr_tail: collections.deque[str] = collections.deque(maxlen=20)
-        self._answers: queue.Queue[str | None] = queue.Queue()
+        self._buffer = b""
         self._next_id = 0
         # TZ=UTC: oref0 reads schedules by local clock hours; simulated time is UTC minutes
         env = {**os.environ, "TZ": "UTC"}
@@ -121,16 +117,15 @@ class NodeBridge:
         try:
             self.process = subprocess.Popen(
                 [node, str(BRIDGE_JS), str(oref0_dir)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE, text=True, bufsize=1, env=env,
+                stderr=subprocess.PIPE, bufsize=0, env=env,
             )  # fmt: skip
         except OSError as exc:
             raise BridgeFault("crash", f"cannot start {node}: {exc}") from None
-        self._threads = [
-            threading.Thread(target=_drain, args=(self.process.stdout, self._answers), daemon=True),
-            threading.Thread(target=_drain, args=(self.process.stderr, self.stderr_tail), daemon=True),
-        ]
-        for t in self._threads:
-            t.start()
+        assert self.process.stdout is not None and self.process.stderr is not None
+        self._stdout = self.process.stdout.fileno()
+        stderr = open(self.process.stderr.fileno(), errors="replace", closefd=False)
+        self._thread = threading.Thread(target=_drain, args=(stderr, self.stderr_tail), daemon=True)
+        self._thread.start()
         self.call({"op": "ping"})
         self.startup_s = time.perf_counter() - t0
 
@@ -154,17 +149,10 @@ class NodeBridge:
         rid = self._next_id
         try:
             assert self.process.stdin is not None
-            self.process.stdin.write(json.dumps({**request, "id": rid}, allow_nan=False) + "\n")
-            self.process.stdin.flush()
+            self.process.stdin.write(json.dumps({**request, "id": rid}, allow_nan=False).encode() + b"\n")
         except (OSError, ValueError) as exc:
             raise self._fault("crash", f"cannot write to Node: {exc}") from None
-        try:
-            line = self._answers.get(timeout=self.timeout_s)
-        except queue.Empty:
-            raise self._fault("timeout", f"no answer within {self.timeout_s:g} s") from None
-        if line is None:
-            self._answers.put(None)  # every later call sees the closed pipe too
-            raise self._fault("crash", f"Node exited (status {self.process.poll()})")
+        line = self._read_line()
         try:
             answer = json.loads(line)
         except ValueError:
@@ -174,6 +162,21 @@ class NodeBridge:
         if answer.get("error"):
             raise self._fault("error", str(answer["error"])[:300])
         return answer
+
+    def _read_line(self) -> str:
+        """The next line of stdout, waiting at most ``timeout_s`` in all."""
+        deadline = time.monotonic() + self.timeout_s
+        while b"\n" not in self._buffer:
+            left = deadline - time.monotonic()
+            ready, _, _ = select.select([self._stdout], [], [], max(left, 0.0))
+            if not ready:
+                raise self._fault("timeout", f"no answer within {self.timeout_s:g} s")
+            chunk = os.read(self._stdout, 1 << 16)
+            if not chunk:
+                raise self._fault("crash", f"Node exited (status {self.process.poll()})")
+            self._buffer += chunk
+        line, _, self._buffer = self._buffer.partition(b"\n")
+        return line.decode(errors="replace")
 
     def close(self) -> None:
         """Kill the process (if running) and wait for it; safe to call twice."""

@@ -1,0 +1,331 @@
+"""oref0 / oref1 as a controller: the profile rules, oref0's own determine-basal test cases replayed
+through the bridge, the Python side against recorded answers (no Node), one closed-loop day of each,
+and the controller faults (a killed and a hung Node process, malformed answers).
+
+The live tests need Node >= 18 and oref0 in node_modules/ (``make node_modules/.installed``, which
+``make test`` runs first); they skip with one line where neither can be found.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import warnings
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from study.common.errors import InputError
+from study.control.interface import Command, PatientContext, Tick
+from study.control.oref0 import (
+    BridgeFault,
+    NodeBridge,
+    OrefConfig,
+    OrefController,
+    find_node,
+    find_oref0,
+    oref_profile,
+    unavailable_reason,
+)
+from study.patient.patients import load_patient
+from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
+
+HERE = Path(__file__).parent
+ANSWERS = HERE / "data" / "oref0_answers.json"
+REPLAY_JS = HERE / "oref0_replay.js"
+WHY_NOT = unavailable_reason()
+live = pytest.mark.skipif(WHY_NOT is not None, reason=f"oref0 bridge unavailable: {WHY_NOT}")
+
+
+def _context(name: str = "adult#001") -> PatientContext:
+    p = load_patient(name)
+    return PatientContext(
+        p.name, p.basal_u_per_min, p.Gb, p.CR, p.CF, p.BW, p.Vg, total_daily_insulin_u=p.TDI
+    )
+
+
+# -- the profile ---------------------------------------------------------------------------------
+
+
+def test_profile_follows_the_written_rules() -> None:
+    p = load_patient("adult#001")
+    prof = oref_profile(p.name, p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(), smb=False)
+    assert prof.isf_mg_dl_per_u == pytest.approx(1800.0 / p.TDI)
+    assert prof.carb_ratio_g_per_u == p.CR
+    assert prof.basal_u_per_h == pytest.approx(p.basal_u_per_min * 60.0, abs=5e-4)
+    assert (prof.dia_h, prof.curve, prof.target_mg_dl) == (5.0, "rapid-acting", 100.0)
+    assert (prof.max_daily_safety_multiplier, prof.current_basal_safety_multiplier) == (3.0, 4.0)
+    assert prof.max_basal_u_per_h == pytest.approx(min(4 * prof.basal_u_per_h, 10.0))
+    assert prof.max_iob_u == pytest.approx(min(0.5 * p.TDI / 3 + 3 * prof.basal_u_per_h, 7.0))
+    smb = oref_profile(p.name, p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(), smb=True)
+    assert smb.max_iob_u == pytest.approx(min(0.5 * p.TDI / 3 + 3 * prof.basal_u_per_h, 22.0))
+    table = oref_profile(
+        p.name, p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(isf_rule="table"), smb=False
+    )
+    assert table.isf_mg_dl_per_u == p.CF
+    record = prof.record()
+    assert set(record["rules"]) >= {"isf_mg_dl_per_u", "max_iob_u", "max_basal_u_per_h", "carb_ratio_g_per_u"}
+    assert "1800 / TDI" in record["rules"]["isf_mg_dl_per_u"]
+    inputs = prof.profile_inputs()
+    assert inputs["isf"]["sensitivities"][0]["sensitivity"] == prof.isf_mg_dl_per_u
+    assert inputs["enableUAM"] is False and smb.profile_inputs()["enableSMB_with_COB"] is True
+
+
+def test_profile_age_groups_cap_by_androidaps_hard_limits() -> None:
+    for name, group, basal_cap in (("child#001", "child", 2.0), ("adolescent#001", "teenage", 5.0)):
+        p = load_patient(name)
+        prof = oref_profile(name, p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(), smb=False)
+        assert prof.age_group == group and prof.max_basal_u_per_h <= basal_cap
+        assert prof.max_iob_u <= {"child": 3.0, "teenage": 5.0}[group]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"isf_rule": "2000"}, "oref.isf_rule"),
+        ({"dia_h": 3.0}, "oref.dia_h"),
+        ({"timeout_s": 0.0}, "oref.timeout_s"),
+    ],
+)
+def test_bad_oref_settings_are_one_line_input_errors(kwargs: dict[str, Any], field: str) -> None:
+    with pytest.raises(InputError) as err:
+        OrefConfig(**kwargs)
+    assert err.value.field == field and "\n" not in str(err.value)
+
+
+def test_a_patient_without_a_positive_tdi_is_refused() -> None:
+    p = load_patient("adult#001")
+    with pytest.raises(InputError, match="TDI"):
+        oref_profile(p.name, p.basal_u_per_min, p.CR, p.CF, math.nan, OrefConfig(), smb=False)
+    with pytest.raises(InputError, match="age group"):
+        oref_profile("dog#001", p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(), smb=False)
+
+
+# -- the Python side against recorded answers (no Node) ----------------------------------------
+
+
+class RecordedBridge:
+    """Answers each request with the recorded answer, after checking it is the recorded request."""
+
+    def __init__(self, exchanges: list[dict[str, Any]]) -> None:
+        self.exchanges = list(exchanges)
+        self.closed = False
+
+    def call(self, request: dict[str, Any]) -> dict[str, Any]:
+        expected = self.exchanges.pop(0)
+        assert json.loads(json.dumps(request)) == expected["request"]
+        return dict(expected["answer"])
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def _recorded() -> dict[str, Any]:
+    doc: dict[str, Any] = json.loads(ANSWERS.read_text())
+    return doc
+
+
+def test_python_side_sends_the_recorded_requests_and_applies_the_recorded_answers() -> None:
+    doc = _recorded()
+    bridge = RecordedBridge(doc["exchanges"])
+    ctl = OrefController(_context(), smb=True, bridge_factory=lambda timeout_s: bridge)
+    for tick, want in zip(doc["ticks"], doc["commands"], strict=True):
+        cmd = ctl.step(Tick(**tick))
+        assert cmd.source == want["source"] and cmd.solver_status == want["solver_status"]
+        assert cmd.rate_u_per_min == pytest.approx(want["rate_u_per_min"], abs=1e-12)
+        assert cmd.bolus_u == pytest.approx(want["bolus_u"], abs=1e-12)
+        assert (cmd.reason, cmd.iob_u, cmd.cob_g) == (want["reason"], want["iob_u"], want["cob_g"])
+    assert not bridge.exchanges
+    ctl.close()
+    assert bridge.closed
+    sources = {c["source"] for c in doc["commands"]}
+    assert sources == {"oref"} and any(c["bolus_u"] > 0 for c in doc["commands"])  # SMBs in the record
+
+
+def test_temp_basals_run_their_duration_then_expire_to_basal() -> None:
+    ctx = _context()
+
+    class OneTemp(RecordedBridge):
+        def call(self, request: dict[str, Any]) -> dict[str, Any]:
+            if request["op"] == "init":
+                return {"profile": {}}
+            first = request["now_ms"] == 1_767_225_600_000
+            return {"rate": 2.0, "duration": 30} if first else {"reason": "no change"}
+
+    ctl = OrefController(ctx, bridge_factory=lambda timeout_s: OneTemp([]))
+    rates = [ctl.step(Tick(5.0 * k, 120.0)).rate_u_per_min for k in range(8)]
+    assert rates[:6] == [pytest.approx(2.0 / 60)] * 6  # minutes 0-25: the 30-min temp runs
+    assert rates[6:] == [ctx.basal_u_per_min] * 2  # minute 30 on: expired, scheduled basal
+
+
+@pytest.mark.parametrize(
+    "answer",
+    [{"rate": float("nan"), "duration": 30}, {"rate": -1.0, "duration": 30}, {"rate": 50.0, "duration": 30},
+     {"rate": 1.0}, {"rate": 1.0, "duration": 30, "units": "2"}, {"rate": True, "duration": 30}],
+)  # fmt: skip
+def test_malformed_answers_are_controller_faults_on_basal(answer: dict[str, Any]) -> None:
+    ctx = _context()
+
+    class Bad(RecordedBridge):
+        def call(self, request: dict[str, Any]) -> dict[str, Any]:
+            return {"profile": {}} if request["op"] == "init" else dict(answer)
+
+    ctl = OrefController(ctx, bridge_factory=lambda timeout_s: Bad([]))
+    cmd = ctl.step(Tick(0.0, 150.0))
+    assert cmd.source == "oref_fault" and cmd.solver_status.startswith("fault: malformed")
+    assert cmd.rate_u_per_min == ctx.basal_u_per_min and cmd.bolus_u == 0.0
+
+
+def test_delivered_insulin_not_the_request_goes_into_the_history() -> None:
+    ctx = _context()
+    seen: list[dict[str, Any]] = []
+
+    class Spy(RecordedBridge):
+        def call(self, request: dict[str, Any]) -> dict[str, Any]:
+            seen.append(request)
+            return {"profile": {}} if request["op"] == "init" else {"rate": 3.0, "duration": 30, "units": 0.5}
+
+    ctl = OrefController(ctx, smb=True, bridge_factory=lambda timeout_s: Spy([]))
+    ctl.step(Tick(0.0, 150.0, announced_g=40.0, bolus_u=4.0))
+    # the safety layer held the rate at basal and the pump gave 4.2 U of the 4.5 U asked
+    ctl.step(Tick(5.0, 152.0, delivered_u_per_min=ctx.basal_u_per_min, last_bolus_delivered_u=4.2))
+    history = seen[-1]["history"]
+    temps = [h for h in history if h.get("eventType") == "Temp Basal"]
+    boluses = [h for h in history if h.get("_type") == "Bolus"]
+    assert [(t["rate"], t["duration"]) for t in temps] == [(round(ctx.basal_u_per_min * 60, 6), 5.0)]
+    assert [b["amount"] for b in boluses] == [4.2]
+    assert seen[-1]["carbs"] == [{"carbs": 40.0, "created_at": 1_767_225_600_000}]
+    assert seen[-1]["currenttemp"]["rate"] == 3.0 and seen[-1]["currenttemp"]["duration"] == 25.0
+
+
+# -- live: oref0's own test cases through the bridge -------------------------------------------
+
+
+def _replay_cases() -> list[dict[str, Any]]:
+    node, oref0 = find_node(), find_oref0()
+    assert node is not None and oref0 is not None
+    out = subprocess.run([node, str(REPLAY_JS), str(oref0)], capture_output=True, text=True, timeout=120,
+                         check=True, env={**os.environ, "TZ": "UTC"})  # fmt: skip
+    cases: list[dict[str, Any]] = json.loads(out.stdout)["cases"]
+    return cases
+
+
+@live
+def test_oref0_own_determine_basal_cases_give_the_same_answers_through_the_bridge() -> None:
+    cases = _replay_cases()
+    failed = [f"{c['name']}: {c['error']}" for c in cases if not c["passed"]]
+    assert failed == [], "oref0's own assertions fail in this Node"
+    calls = [(c["name"], call) for c in cases for call in c["calls"]]
+    assert len(calls) >= 40, "determine-basal.test.js should have about 42 determine_basal cases"
+    with NodeBridge(timeout_s=30.0) as bridge:
+        for name, call in calls:
+            answer = bridge.call({"op": "determine", "args": call["args"], "now_ms": call["now_ms"]}) \
+                if not call["output"].get("error") else None  # fmt: skip
+            if answer is None:  # an error case: the bridge reports it as an error answer
+                with pytest.raises(BridgeFault, match="error"):
+                    bridge.call({"op": "determine", "args": call["args"], "now_ms": call["now_ms"]})
+                continue
+            got = {k: answer.get(k) for k in ("rate", "duration", "units")}
+            want = {k: call["output"].get(k) for k in ("rate", "duration", "units")}
+            assert got == want, name
+
+
+@live
+def test_recorded_answers_are_what_oref0_answers_now() -> None:
+    doc = _recorded()
+    with NodeBridge(timeout_s=30.0) as bridge:
+        for e in doc["exchanges"]:
+            answer = bridge.call(e["request"])
+            for key in ("rate", "duration", "units", "reason", "eventualBG", "IOB", "COB"):
+                assert answer.get(key) == e["answer"].get(key), key
+
+
+# -- live: closed loops and faults --------------------------------------------------------------
+
+
+def _run(controller: str, factory: Any = None) -> ClosedLoopResult:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        cfg = ClosedLoopConfig(patient="adult#001", controller=controller, scenario="paper", seed=1, days=1)  # type: ignore[arg-type]
+        return run_closed_loop(cfg, controller_factory=factory)
+
+
+def _sane(result: ClosedLoopResult) -> None:
+    tr = result.trace
+    assert len(tr) == 288
+    assert tr.insulin.notna().all() and (tr.insulin >= 0).all() and (tr.insulin <= 0.1 + 1e-12).all()
+    assert tr.bolus.notna().all() and (tr.bolus >= 0).all() and tr.bg.notna().all()
+
+
+@live
+@pytest.mark.parametrize("controller", ["oref0", "oref1"])
+def test_one_day_closed_loop_is_sane(controller: str) -> None:
+    result = _run(controller)
+    _sane(result)
+    m = result.metrics.set_index(["window", "metric"]).value
+    assert 70.0 <= m["day_and_night", "pct_70_180"] <= 100.0  # basal-bolus: 84 % on this day
+    assert m["day_and_night", "pct_lt_54"] <= 1.0 and 90.0 <= m["day_and_night", "mean"] <= 180.0
+    tr = result.trace
+    assert result.command_shares == {"oref": 100.0}
+    # oref0 leaves eventualBG out when it stops early (a CGM reading unchanged, a low-glucose rule)
+    assert tr.iob.notna().all() and tr.eventual_bg.notna().mean() > 0.8
+    assert (tr.controller_reason.str.len() > 0).all()
+    assert result.controller_record["profile"]["smb"] is (controller == "oref1")
+    if controller == "oref1":
+        assert (tr.bolus_asked > 0).sum() > 0  # SMBs were given
+    else:
+        assert (tr.bolus_asked == 0).all()
+
+
+class _Sabotaged(OrefController):
+    """Kills (``sig`` SIGKILL) or freezes (SIGSTOP) its Node process at minute ``at``."""
+
+    def __init__(self, ctx: PatientContext, cfg: ClosedLoopConfig, sig: int, at: float) -> None:
+        oref = OrefConfig(timeout_s=0.5)
+        super().__init__(ctx, oref, smb=cfg.controller == "oref1")
+        self.sig, self.at = sig, at
+        self.processes: list[subprocess.Popen[bytes]] = []
+
+    def step(self, tick: Tick) -> Command:
+        if self._bridge is not None and self._bridge.process not in self.processes:
+            self.processes.append(self._bridge.process)
+        if tick.time_min == self.at and self._bridge is not None:
+            os.kill(self._bridge.process.pid, self.sig)
+        return super().step(tick)
+
+
+@live
+@pytest.mark.parametrize(("sig", "kind"), [(signal.SIGKILL, "crash"), (signal.SIGSTOP, "timeout")])
+def test_a_killed_or_hung_node_process_is_a_fault_in_the_trace_not_a_crashed_run(sig: int, kind: str) -> None:
+    made: list[_Sabotaged] = []
+
+    def factory(ctx: PatientContext, cfg: ClosedLoopConfig, backend: Any) -> _Sabotaged:
+        made.append(_Sabotaged(ctx, cfg, sig, at=600.0))
+        return made[0]
+
+    result = _run("oref1", factory)
+    _sane(result)
+    tr = result.trace.set_index("time_min")
+    assert tr.loc[600, "command_source"] == "oref_fault"
+    assert tr.loc[600, "solver_status"].startswith(f"fault: {kind}")
+    assert tr.loc[600, "insulin"] == pytest.approx(load_patient("adult#001").basal_u_per_min)
+    assert (tr.command_source == "oref_fault").sum() == 1  # restarted at the next tick
+    assert tr.loc[605, "command_source"] == "oref"
+    assert result.controller_record["restarts"] == 1
+    assert len(made[0].processes) == 2 and all(p.poll() is not None for p in made[0].processes)
+
+
+def test_build_controller_makes_oref_controllers_from_the_configuration() -> None:
+    p = load_patient("adult#001")
+    from study.sim.loop import patient_context
+
+    for name in ("oref0", "oref1"):
+        cfg = ClosedLoopConfig(controller=name, days=1)  # type: ignore[arg-type]
+        ctl = build_controller(patient_context(p, cfg), cfg, backend=None)  # type: ignore[arg-type]
+        assert isinstance(ctl, OrefController) and ctl.smb is (name == "oref1")
+        assert ctl.profile.isf_mg_dl_per_u == pytest.approx(1800.0 / p.TDI)
+        ctl.close()  # nothing started yet: the process starts at the first tick
