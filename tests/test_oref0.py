@@ -31,6 +31,7 @@ from study.control.oref0 import (
     oref_profile,
     unavailable_reason,
 )
+from study.experiments.sweep import parse_sweep, with_settings
 from study.patient.patients import load_patient
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
 
@@ -317,6 +318,42 @@ def test_a_killed_or_hung_node_process_is_a_fault_in_the_trace_not_a_crashed_run
     assert tr.loc[605, "command_source"] == "oref"
     assert result.controller_record["restarts"] == 1
     assert len(made[0].processes) == 2 and all(p.poll() is not None for p in made[0].processes)
+
+
+@live
+def test_sending_only_the_needed_history_gives_the_answers_of_24_hours_of_it() -> None:
+    needed = _run("oref1").trace
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        cfg = with_settings(ClosedLoopConfig(controller="oref1", days=1), {"oref.history": "24h"})
+        full = run_closed_loop(cfg).trace
+    cols = ["insulin", "bolus", "bolus_asked", "iob", "cob", "eventual_bg", "controller_reason"]
+    assert needed[cols].fillna(-1).equals(full[cols].fillna(-1))
+
+
+@live
+def test_study_run_and_sweep_accept_oref(tmp_path: Path) -> None:
+    from study.cli.main import main
+
+    assert main(["run", "--controller", "oref0", "--days", "1", "--out", str(tmp_path / "run")]) == 0
+    meta = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert meta["config"]["controller"] == "oref0"
+    assert meta["config"]["controller_settings"]["oref"]["isf_rule"] == "1800"
+    assert meta["controller"]["profile"]["rules"]["isf_mg_dl_per_u"].startswith("1800 / TDI")
+    spec = parse_sweep('[sweep]\npatients = ["adult#001"]\ncontrollers = ["oref0", "oref1"]\n'
+                       'scenarios = ["paper"]\ndays = 1\n[oref]\nisf_rule = "table"\n')  # fmt: skip
+    assert [c.controller for c in spec.configs] == ["oref0", "oref1"]
+    assert {c.controller_settings.oref.isf_rule for c in spec.configs} == {"table"}
+
+
+def test_bad_oref_setting_on_the_command_line_is_one_line_and_exit_2(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from study.cli.main import main
+
+    assert main(["run", "--controller", "oref0", "--set", "oref.isf_rule=2000", "--out", "unused"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "oref.isf_rule" in err and "\n" not in err
 
 
 def test_build_controller_makes_oref_controllers_from_the_configuration() -> None:

@@ -96,7 +96,7 @@ def test_describe_lists_every_leaf_field() -> None:
     lines = describe_settings(ControllerConfig())
     safety = describe_settings(SafetyConfig(), "safety.")
     assert "cftoc.N = 30  (whole number)" in lines and "safety.max_u_per_hour = 4.0  (number)" in safety
-    # reference, model, cftoc, gp, filter, training, basal_bolus, plan_hold_max_min, prediction_min,
-    # forecast_min
-    assert len(lines) == 1 + 1 + 10 + 5 + 7 + 3 + 2 + 1 + 1 + 1
+    # reference, model, cftoc, gp, filter, training, basal_bolus, oref, plan_hold_max_min,
+    # prediction_min, forecast_min
+    assert len(lines) == 1 + 1 + 10 + 5 + 7 + 3 + 2 + 9 + 1 + 1 + 1
     assert len(safety) == 19

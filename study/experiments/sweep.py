@@ -3,10 +3,10 @@ run in local processes or on a Dask cluster, each stored at once under its confi
 
 A sweep is a TOML file with one ``[sweep]`` table (see ``experiments/population.toml``) and,
 optionally, tables named after the sections of the controller's configuration (``[cftoc]``,
-``[gp]``, ``[filter]``, ``[training]``, ``[safety]``) whose keys are the fields of those
-dataclasses, applied to every run (:func:`study.common.settings.apply_settings`; the same names
-as ``study run --set``). Unknown keys and bad values are an
-:class:`~study.common.errors.InputError` naming the key. ``run_sweep`` skips
+``[gp]``, ``[filter]``, ``[training]``, ``[safety]``, ``[oref]`` for oref0 / oref1) whose keys are
+the fields of those dataclasses, applied to every run
+(:func:`study.common.settings.apply_settings`; the same names as ``study run --set``). Unknown
+keys and bad values are an :class:`~study.common.errors.InputError` naming the key. ``run_sweep`` skips
 runs whose folder already holds a complete result with the same key, so an interrupted sweep
 resumes where it stopped and a rerun recomputes nothing; results are the same whichever executor
 ran them, because each run is a deterministic function of its configuration.
@@ -46,7 +46,7 @@ KEYS = {
 }  # fmt: skip
 GROUPS = ("adolescent", "adult", "child")
 #: tables of a sweep file besides [sweep]: the sections of ``ControllerConfig``
-SECTIONS = ("cftoc", "gp", "filter", "training", "safety")
+SECTIONS = ("cftoc", "gp", "filter", "training", "safety", "oref")
 #: what a sweep's folder holds
 SWEEP_FILES = ("sweep.json", "summary.csv", "runs")
 

@@ -16,10 +16,12 @@ At every tick the controller does what an OpenAPS rig does, in simulated time:
    sets them) and then expires back to the scheduled basal; no rate in the answer keeps the
    running temp; a duration of 0 cancels it; an SMB (``units``) is a bolus now.
 
-Only the history the answer depends on is sent: insulin of the last DIA hours for the insulin on
-board, plus the hours of the carbohydrate window (6 h, oref0's) when carbs were entered, because
-``lib/meal`` reconstructs the deviations since each meal with the insulin activity at each reading;
-without carbs, the last hour (its 45-min deviation window) instead.
+Only the history the answer depends on is sent: the CGM readings of the last hour (``lib/meal``'s
+45-min deviation window and the three readings before it; glucose-get-last needs 45 min), or
+since the oldest carb entry of oref0's 6-h carbohydrate window if that is longer (``lib/meal``
+reconstructs each meal's absorption from the readings since it), and the insulin of the DIA hours
+before the first of those readings (the insulin activity at each of them). ``OrefConfig.history``
+``"24h"`` sends 24 h of everything instead; the answers are the same (checked by the tests).
 
 A crash of the Node process, a hang (no answer within ``OrefConfig.timeout_s``) or a malformed
 answer is a controller fault: the tick's command is the patient's basal, the running temp is
@@ -45,6 +47,7 @@ EPOCH_MS = 1_767_225_600_000
 CARB_WINDOW_MIN = 360.0  # oref0's carbohydrate window (lib/meal: carbs of the last 6 h)
 DEVIATION_WINDOW_MIN = 60.0  # lib/meal's deviation window (45 min) and its 3 older readings
 TICK_MIN = 5.0
+FULL_HISTORY_MIN = 1440.0  # OrefConfig.history "24h": what an OpenAPS rig reads from its pump
 
 
 def sim_ms(time_min: float) -> int:
@@ -166,12 +169,15 @@ class OrefController:
     def _request(self, t: float) -> dict[str, Any]:
         """The step request for minute ``t``, with only the history the answer depends on."""
         carbs = {m: g for m, g in self._carbs.items() if t - CARB_WINDOW_MIN < m <= t}
-        back = (t - min(carbs) + 2 * TICK_MIN) if carbs else DEVIATION_WINDOW_MIN
+        # lib/meal's deviations need the last hour whatever the carbs; each meal's absorption needs
+        # the readings since the meal and one before it
+        back = max(DEVIATION_WINDOW_MIN, (t - min(carbs) + 2 * TICK_MIN) if carbs else 0.0)
         g_from, h_from = t - back, t - back - 60.0 * self.profile.dia_h
-        self._glucose = [g for g in self._glucose if g[0] >= t - CARB_WINDOW_MIN - 3 * TICK_MIN]
-        self._temps = [
-            x for x in self._temps if x[0] + x[1] >= t - CARB_WINDOW_MIN - 60.0 * self.profile.dia_h
-        ]
+        if self.cfg.history == "24h":
+            g_from = h_from = t - FULL_HISTORY_MIN
+        keep = min(h_from, t - CARB_WINDOW_MIN - 60.0 * self.profile.dia_h)
+        self._glucose = [g for g in self._glucose if g[0] >= min(g_from, t - CARB_WINDOW_MIN - 3 * TICK_MIN)]
+        self._temps = [x for x in self._temps if x[0] + x[1] >= keep]
         history: list[dict[str, Any]] = [
             {"eventType": "Temp Basal", "rate": r, "duration": d, "timestamp": sim_ms(s)}
             for s, d, r in self._temps if s + d >= h_from

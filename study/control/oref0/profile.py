@@ -74,7 +74,10 @@ class OrefConfig:
     the pump's max temp setting); ``meals_per_day`` and ``bolus_share`` (of the TDI) for the
     average meal bolus of the max_iob rule; ``timeout_s`` (s) the longest a call to Node may take
     before it counts as hung; ``max_restarts`` how often a failed Node process is restarted in one
-    run (after that the run stays on basal).
+    run (after that the run stays on basal); ``history``: ``"needed"`` (default) sends oref0 only
+    the history its answer depends on (see :mod:`study.control.oref0.controller`), ``"24h"`` the
+    last 24 hours of it, as an OpenAPS rig reads its pump (the same answers, slower: the check of
+    the first).
     """
 
     isf_rule: Literal["1800", "table"] = "1800"
@@ -85,6 +88,7 @@ class OrefConfig:
     bolus_share: float = 0.5
     timeout_s: float = 5.0
     max_restarts: int = 3
+    history: Literal["needed", "24h"] = "needed"
 
     def __post_init__(self) -> None:
         check_choice("oref.isf_rule", self.isf_rule, ISF_RULES)
@@ -95,6 +99,7 @@ class OrefConfig:
         check_range("oref.bolus_share", self.bolus_share, 0.0, 1.0)
         check_range("oref.timeout_s", self.timeout_s, 0.01, 600.0)
         check_range("oref.max_restarts", self.max_restarts, 0, 1000)
+        check_choice("oref.history", self.history, ("needed", "24h"))
 
 
 @dataclass(frozen=True)
