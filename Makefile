@@ -34,7 +34,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures test test-fast lint lock check-lock bench bench-quick bench-solvers golden population populations \
+.PHONY: figures test test-fast lint lock check-lock bench bench-quick bench-solvers bench-oref0 golden population populations \
         faults-population campaign clean qpset qpset-quick
 
 $(UV):
@@ -128,7 +128,7 @@ population: build/population/REPORT.md
 # Every population sweep of the README's table (experiments/population*.toml), each with its report;
 # static pattern rules, so that a summary removed from results/ is rerun, not taken as intermediate
 POPULATION_MORE := $(filter-out population,$(basename $(notdir $(wildcard experiments/population*.toml))))
-$(POPULATION_MORE:%=results/%/summary.csv): results/%/summary.csv: experiments/%.toml $(STUDY_SRC) | $(STAMP)
+$(POPULATION_MORE:%=results/%/summary.csv): results/%/summary.csv: experiments/%.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
 	$(PY) -m study sweep $< --out results/$* --resume
 $(POPULATION_MORE:%=build/%/REPORT.md): build/%/REPORT.md: paper_figures/population_report.py results/%/summary.csv $(COMMON)
 	$(PY) -m paper_figures.population_report --results results/$* --out build/$*
@@ -180,6 +180,10 @@ qpset: $(BENCH_STAMP)
 	$(PY) -m solvers_bench.qpset --out build/qpset
 qpset-quick: $(BENCH_STAMP)
 	$(PY) -m solvers_bench.qpset --quick --out build/qpset-quick
+
+# oref0 / oref1 per call and per closed loop beside basal-bolus (about 1 min)
+bench-oref0: $(STAMP) $(NODE_STAMP)
+	$(PY) -m solvers_bench.oref0_bench --days 7
 
 bench-quick: $(STAMP)
 	$(PY) -m solvers_bench.bench_solvers --quick --out build/bench-quick

@@ -236,6 +236,10 @@ def _boot_ci(x: np.ndarray, rng: np.random.Generator) -> str:
     return f"{x.mean():.1f} [{lo:.1f}, {hi:.1f}]"
 
 
+#: the controllers of the cohort table, in its order (those of a sweep that has them)
+CONTROLLER_ORDER = ("basal-bolus", "mpc", "gp-mpc", "oref0", "oref1")
+
+
 def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Per meal-size rule, controller and cohort (and all patients): mean of time 70-180, < 70 and
     < 54 mg/dl with a bootstrap 95 % CI over the patients (seeded), and the worst patient's < 54."""
@@ -247,7 +251,7 @@ def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     rows = []
     for rule in meal_rules:
         by_rule = ok[ok.meal_size == rule] if "meal_size" in ok.columns else ok
-        for ctrl in [c for c in ("basal-bolus", "mpc", "gp-mpc") if c in set(by_rule.controller)]:
+        for ctrl in [c for c in CONTROLLER_ORDER if c in set(by_rule.controller)]:
             runs = by_rule[by_rule.controller == ctrl]
             for cohort in ("adolescent", "adult", "child", "all"):
                 g = runs if cohort == "all" else runs[runs.patient.str.startswith(cohort + "#")]

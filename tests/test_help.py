@@ -21,7 +21,8 @@ SCRIPTS = [
         "fig5_unannounced", "fig6_unannounced_closeup", "table1_hyperparameters", "table2_results",
         "table3_meals", "report", "make_golden", "run_experiments", "population_report",
         "faults_population_report", "open_loop_demo", "columns")),
-    *(f"solvers_bench.{m}" for m in ("bench_solvers", "bench_closed_loop", "bench_plant", "compare_solvers")),
+    *(f"solvers_bench.{m}" for m in ("bench_solvers", "bench_closed_loop", "bench_plant", "compare_solvers",
+                                      "oref0_bench")),
 ]  # fmt: skip
 
 

@@ -13,6 +13,7 @@ import math
 import os
 import signal
 import subprocess
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -241,6 +242,25 @@ def test_recorded_answers_are_what_oref0_answers_now() -> None:
     with NodeBridge(timeout_s=30.0) as bridge:
         for e in doc["exchanges"]:
             answer = bridge.call(e["request"])
+            for key in ("rate", "duration", "units", "reason", "eventualBG", "IOB", "COB"):
+                assert answer.get(key) == e["answer"].get(key), key
+
+
+@live
+def test_times_as_numbers_give_the_answers_of_iso_strings() -> None:
+    doc = _recorded()
+
+    def iso(ms: int) -> str:
+        return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(ms // 1000)) + f".{ms % 1000:03d}Z"
+
+    with NodeBridge(timeout_s=30.0) as bridge:
+        for e in doc["exchanges"]:
+            request = json.loads(json.dumps(e["request"]))
+            for h in request.get("history", []):
+                h["timestamp"] = iso(h["timestamp"])
+            for c in request.get("carbs", []):
+                c["created_at"] = iso(c["created_at"])
+            answer = bridge.call(request)
             for key in ("rate", "duration", "units", "reason", "eventualBG", "IOB", "COB"):
                 assert answer.get(key) == e["answer"].get(key), key
 
