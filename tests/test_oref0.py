@@ -34,7 +34,13 @@ from study.control.oref0 import (
 )
 from study.experiments.sweep import parse_sweep, with_settings
 from study.patient.patients import load_patient
-from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
+from study.sim.loop import (
+    ClosedLoopConfig,
+    ClosedLoopResult,
+    build_controller,
+    patient_context,
+    run_closed_loop,
+)
 
 HERE = Path(__file__).parent
 ANSWERS = HERE / "data" / "oref0_answers.json"
@@ -45,9 +51,7 @@ live = pytest.mark.skipif(WHY_NOT is not None, reason=f"oref0 bridge unavailable
 
 def _context(name: str = "adult#001") -> PatientContext:
     p = load_patient(name)
-    return PatientContext(
-        p.name, p.basal_u_per_min, p.Gb, p.CR, p.CF, p.BW, p.Vg, total_daily_insulin_u=p.TDI
-    )
+    return patient_context(p, ClosedLoopConfig(patient=p.name))
 
 
 # -- the profile ---------------------------------------------------------------------------------
@@ -178,8 +182,9 @@ def test_malformed_answers_are_controller_faults_on_basal(answer: dict[str, Any]
 
     ctl = OrefController(ctx, bridge_factory=lambda timeout_s: Bad([]))
     cmd = ctl.step(Tick(0.0, 150.0))
-    assert cmd.source == "oref_fault" and cmd.solver_status.startswith("fault: malformed")
+    assert cmd.source == "oref_fault" and cmd.solver_status.startswith("fault: invalid")
     assert cmd.rate_u_per_min == ctx.basal_u_per_min and cmd.bolus_u == 0.0
+    assert ctl.restarts == 0 and ctl._bridge is not None  # in step: kept, not restarted
 
 
 def test_delivered_insulin_not_the_request_goes_into_the_history() -> None:
@@ -376,10 +381,43 @@ def test_bad_oref_setting_on_the_command_line_is_one_line_and_exit_2(
     assert "oref.isf_rule" in err and "\n" not in err
 
 
+FAULTS = (
+    "cgm_gap=2,cgm_jump=2,cgm_range=1,cgm_stuck=1,solver_exception=1,solver_status=1,solver_timeout=1,"
+    "solver_nan=1,meal_forgot=1,meal_phantom=1,meal_size=1"
+)
+
+
+@live
+@pytest.mark.parametrize("patient", ["adolescent#001", "adult#001", "child#001"])
+def test_every_fault_kind_on_oref1_is_in_the_trace_and_the_run_completes(patient: str) -> None:
+    from study.sim.faults import FaultSpec
+
+    cfg = ClosedLoopConfig(patient=patient, controller="oref1", days=1, faults=FaultSpec.parse(FAULTS))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = run_closed_loop(cfg)
+    _sane(result)
+    tr = result.trace
+    kinds = set(tr.fault) - {""}
+    assert {"cgm_gap", "cgm_jump", "cgm_range", "cgm_stuck"} <= kinds
+    solver = tr[tr.fault.str.startswith("solver_")]
+    assert sorted(solver.fault) == ["solver_exception", "solver_nan", "solver_status", "solver_timeout"]
+    assert (solver.command_source == "oref_fault").all()
+    by_kind = dict(zip(solver.fault, solver.solver_status, strict=True))
+    assert by_kind["solver_exception"].startswith("fault: crash")
+    assert by_kind["solver_timeout"].startswith("fault: timeout")
+    assert by_kind["solver_status"].startswith("fault: error")
+    assert by_kind["solver_nan"].startswith("fault: invalid")
+    assert result.controller_record["restarts"] == 2  # after the crash and the hang only
+
+
 def test_build_controller_makes_oref_controllers_from_the_configuration() -> None:
     p = load_patient("adult#001")
-    from study.sim.loop import patient_context
-
+    if WHY_NOT is not None:
+        cfg = ClosedLoopConfig(controller="oref0", days=1)
+        with pytest.raises(InputError, match="oref0"):
+            build_controller(patient_context(p, cfg), cfg, backend=None)  # type: ignore[arg-type]
+        return
     for name in ("oref0", "oref1"):
         cfg = ClosedLoopConfig(controller=name, days=1)  # type: ignore[arg-type]
         ctl = build_controller(patient_context(p, cfg), cfg, backend=None)  # type: ignore[arg-type]

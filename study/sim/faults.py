@@ -7,7 +7,9 @@ A fault specification is ``KIND=COUNT[,KIND=COUNT...]`` (or ``all=COUNT``), with
 * ``cgm_range``: one reading outside [39, 400] (0, negative, 500-10^6);
 * ``cgm_stuck``: the reading freezes for 45-90 min;
 * ``solver_exception``, ``solver_status``, ``solver_timeout``, ``solver_nan``: at one tick the
-  CFTOC raises, returns a non-optimal status, hits its time limit, or returns non-finite numbers;
+  CFTOC raises, returns a non-optimal status, hits its time limit, or returns non-finite numbers
+  (for oref0 / oref1, :class:`FaultyBridge`: the Node process crashes, answers with an error,
+  hangs, or answers a non-finite rate);
 * ``meal_forgot``: a meal eaten but not announced (no bolus);
 * ``meal_phantom``: a meal announced (with its bolus) but not eaten;
 * ``meal_size``: a meal announced at +-50 % of what is eaten.
@@ -21,12 +23,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
 from study.common.errors import InputError
 from study.control.cftoc import CFTOCBackend, CFTOCConfig, CFTOCSolution, RawSolve, checked
 from study.control.lunze import Array
+from study.control.oref0.bridge import BridgeFault
 from study.sim.scenario import Meal
 
 CGM_KINDS = ("cgm_gap", "cgm_jump", "cgm_range", "cgm_stuck")
@@ -233,3 +237,31 @@ class FaultyCFTOC:
     def solve(self, x0: Array, w: Array) -> CFTOCSolution:
         """``checked(solve_raw(x0, w))``."""
         return checked(self.solve_raw(x0, w), self.cfg.N)
+
+
+class FaultyBridge:
+    """An oref0 bridge (:class:`~study.control.oref0.bridge.NodeBridge`) that wraps another and
+    injects the plan's solver faults into its step calls at their ticks (``now()`` is the loop's
+    current minute): ``solver_exception`` a crashed process, ``solver_timeout`` a hung one (both
+    as the bridge reports them, without waiting), ``solver_status`` an error answer, ``solver_nan``
+    an answer whose rate is NaN (which the controller's check refuses)."""
+
+    def __init__(self, inner: Any, plan: FaultPlan, now: Callable[[], int]) -> None:
+        self.inner = inner
+        self.plan = plan
+        self.now = now
+
+    def call(self, request: dict[str, Any]) -> dict[str, Any]:
+        """The wrapped bridge's answer, with this tick's fault applied."""
+        kind = self.plan.solver.get(self.now()) if request.get("op") == "step" else None
+        injected = {"solver_exception": "crash", "solver_timeout": "timeout", "solver_status": "error"}
+        if kind in injected:
+            raise BridgeFault(injected[kind], f"injected {kind}")
+        answer: dict[str, Any] = self.inner.call(request)
+        if kind == "solver_nan":
+            answer = {**answer, "rate": math.nan, "duration": 30}
+        return answer
+
+    def close(self) -> None:
+        """Close the wrapped bridge."""
+        self.inner.close()

@@ -31,6 +31,7 @@ from study.control.lunze import discretise
 from study.control.models import controller_model
 from study.control.mpc import BackendFactory, ControllerConfig, MPCController, cvxpy_backend
 from study.control.native import native_backend
+from study.control.oref0.bridge import NodeBridge, unavailable_reason
 from study.control.oref0.controller import OrefController
 from study.devices.pump import Pump, load_pump
 from study.devices.sensor import CGM, load_sensor
@@ -39,7 +40,15 @@ from study.patient.patients import PatientParams, load_patient, patient_names
 from study.patient.plant import Plant, PlantConfig
 from study.patient.sensitivity import load_profile
 from study.safety.layer import SafetyConfig, SafetyLayer
-from study.sim.faults import CGMFaults, FaultPlan, FaultSpec, FaultyCFTOC, apply_meal_faults, draw_plan
+from study.sim.faults import (
+    CGMFaults,
+    FaultPlan,
+    FaultSpec,
+    FaultyBridge,
+    FaultyCFTOC,
+    apply_meal_faults,
+    draw_plan,
+)
 from study.sim.metrics import metrics_table
 from study.sim.scenario import SCENARIOS, Meal, intake_per_minute, scenario_meals
 from study.sim.trace import TraceRecorder
@@ -183,16 +192,25 @@ def patient_context(params: PatientParams, cfg: ClosedLoopConfig) -> PatientCont
     )  # fmt: skip
 
 
-def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: BackendFactory) -> Controller:
+def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: BackendFactory,
+                     wrap_bridge: Callable[[Any], Any] | None = None) -> Controller:  # fmt: skip
     """The run's controller: the basal-bolus baseline, or the MPC / GP-MPC on the configured
     model (identified for the patient, the printed one, or the printed one with ``B`` scaled to the
     patient's insulin gain measured on the plant), or oref0 / oref1 (a Node process running
-    OpenAPS's code, killed when the run ends)."""
+    OpenAPS's code, killed when the run ends; ``wrap_bridge(bridge)``, if given, wraps each Node
+    bridge it starts, e.g. to inject faults)."""
     settings = cfg.controller_settings
     if cfg.controller == "basal-bolus":
         return BasalBolusController(ctx, settings.basal_bolus)
     if cfg.controller in ("oref0", "oref1"):
-        return OrefController(ctx, settings.oref, smb=cfg.controller == "oref1")
+        why = unavailable_reason()
+        if why is not None:
+            raise InputError("controller", f"{cfg.controller}: {why}")
+
+        def bridge(timeout_s: float) -> Any:
+            return NodeBridge(timeout_s) if wrap_bridge is None else wrap_bridge(NodeBridge(timeout_s))
+
+        return OrefController(ctx, settings.oref, smb=cfg.controller == "oref1", bridge_factory=bridge)
     vg, bw = ctx.glucose_volume_dl_per_kg, ctx.weight_kg
     if settings.model in ("identified", "identified-nonlinear"):
         model = controller_model(settings.model, ctx.name, vg, bw, TS_MIN)
@@ -232,8 +250,13 @@ class ClosedLoop:
         self.schedule = build_schedule(cfg, meal_ss, fault_ss)
         self.now = 0
         ctx = patient_context(params, cfg)
-        backend = backend_factory(cfg, self.schedule.faults, lambda: self.now, wrap_cftoc)
-        self.controller = (controller_factory or build_controller)(ctx, cfg, backend)
+        plan = self.schedule.faults
+        backend = backend_factory(cfg, plan, lambda: self.now, wrap_cftoc)
+        if controller_factory is not None:
+            self.controller = controller_factory(ctx, cfg, backend)
+        else:
+            wrap = (lambda b: FaultyBridge(b, plan, lambda: self.now)) if plan.solver else None
+            self.controller = build_controller(ctx, cfg, backend, wrap)
         self.plant = Plant(params, cfg.plant)
         seed = int(cgm_ss.generate_state(1)[0]) if cfg.cgm_noise else None
         self.cgm = CGM(load_sensor(cfg.sensor), self.minutes, seed)
@@ -262,7 +285,7 @@ class ClosedLoop:
         bolus += release.units
         cmd: Command = self.controller.step(Tick(
             float(t), screened.value, screened.verdict, grams, bolus, delivered, release.not_eaten_g,
-            float(release.announced_min), last_bolus,
+            float(release.announced_min), last_bolus_delivered_u=last_bolus,
         ))  # fmt: skip
         rate, reason = safety.command(
             cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl, cmd.glucose_forecast_low_mg_dl
@@ -327,4 +350,4 @@ def run_closed_loop(
     record = getattr(loop.controller, "record", None)
     return ClosedLoopResult(trace, metrics, loop.schedule.meals, time.perf_counter() - t_start, phases,
                             {str(k): float(v) for k, v in sorted(shares.items())},
-                            record() if callable(record) else {})  # fmt: skip
+                            controller_record=record() if callable(record) else {})  # fmt: skip

@@ -21,6 +21,7 @@ from study.control.interface import Command, PatientContext, Tick
 from study.control.oref0.bridge import NodeBridge
 from study.control.oref0.controller import OrefController
 from study.patient.patients import load_patient
+from study.sim.loop import ClosedLoopConfig, patient_context
 
 OUT = Path(__file__).with_name("oref0_answers.json")
 TICKS = 30
@@ -30,9 +31,7 @@ MEAL_MIN, MEAL_G = 60, 50.0
 def context() -> PatientContext:
     """adult#001's context as the loop builds it."""
     p = load_patient("adult#001")
-    return PatientContext(
-        p.name, p.basal_u_per_min, p.Gb, p.CR, p.CF, p.BW, p.Vg, total_daily_insulin_u=p.TDI
-    )
+    return patient_context(p, ClosedLoopConfig(patient=p.name))
 
 
 def glucose(minute: float) -> float:

@@ -23,11 +23,13 @@ reconstructs each meal's absorption from the readings since it), and the insulin
 before the first of those readings (the insulin activity at each of them). ``OrefConfig.history``
 ``"24h"`` sends 24 h of everything instead; the answers are the same (checked by the tests).
 
-A crash of the Node process, a hang (no answer within ``OrefConfig.timeout_s``) or a malformed
-answer is a controller fault: the tick's command is the patient's basal, the running temp is
-cancelled (the pump falls back to basal), the fault is the command's ``source`` (``oref_fault``)
-and its ``solver_status`` (``fault: KIND: message``); the process is restarted at the next tick
-(at most ``OrefConfig.max_restarts`` times a run).
+A crash of the Node process, a hang (no answer within ``OrefConfig.timeout_s``), a malformed
+answer, an error answer or an answer whose numbers are out of range is a controller fault: the
+tick's command is the patient's basal, the running temp is cancelled (the pump falls back to
+basal), the fault is the command's ``source`` (``oref_fault``) and its ``solver_status``
+(``fault: KIND: message``). After a crash, a hang or a malformed answer the process is killed and
+a new one started at the next tick (at most ``OrefConfig.max_restarts`` times a run); after the
+others it is in step and kept.
 """
 
 from __future__ import annotations
@@ -86,6 +88,7 @@ class OrefController:
         self._factory = bridge_factory
         self._bridge: Any = None
         self.restarts = 0
+        self._started = False
         self.faults: list[tuple[float, str]] = []
         self._glucose: list[tuple[float, float]] = []  # (minute, mg/dl), oldest first
         self._temps: list[list[float]] = []  # [start_min, duration_min, rate_u_per_h], oldest first
@@ -120,10 +123,11 @@ class OrefController:
 
     def _ensure_bridge(self) -> Any:
         if self._bridge is None:
-            if self.faults and self.restarts >= self.cfg.max_restarts:
+            if self._started and self.restarts >= self.cfg.max_restarts:
                 raise BridgeFault("crash", f"not restarted: {self.restarts} restarts already")
-            if self.faults:
+            if self._started:
                 self.restarts += 1
+            self._started = True
             self._bridge = self._start()
         return self._bridge
 
@@ -235,9 +239,11 @@ class OrefController:
         )  # fmt: skip
 
     def _fault(self, t: float, exc: BridgeFault) -> Command:
-        """A controller fault: basal, the temp cancelled, the process closed for a restart."""
+        """A controller fault: basal, the temp cancelled, the process closed for a restart if it
+        is out of step."""
         self.faults.append((t, exc.kind))
-        self.close()
+        if exc.restart:
+            self.close()
         self._temp = None
         status = f"fault: {exc}"[:200]
         return Command(self.patient.basal_u_per_min, "oref_fault", solver_status=status, reason=status)
@@ -255,7 +261,7 @@ def _iso(time_min: float) -> str:
 def _checked(answer: dict[str, Any], profile: OrefProfile) -> dict[str, Any]:
     """The answer with ``rate`` (U/h), ``duration`` (min) and ``units`` (U) checked: each absent
     (None) or a finite number in range (the rate up to max_basal plus oref0's rounding step);
-    else :class:`BridgeFault` (``malformed``)."""
+    else :class:`BridgeFault` (``invalid``)."""
     limits = {"rate": profile.max_basal_u_per_h + 0.1, "duration": 24 * 60.0, "units": 30.0}
     out = dict(answer)
     for key, hi in limits.items():
@@ -264,8 +270,8 @@ def _checked(answer: dict[str, Any], profile: OrefProfile) -> dict[str, Any]:
             out[key] = None
             continue
         if isinstance(value, bool) or not isinstance(value, int | float) or not (0.0 <= value <= hi):
-            raise BridgeFault("malformed", f"{key} = {value!r} is not a number in [0, {hi:g}]")
+            raise BridgeFault("invalid", f"{key} = {value!r} is not a number in [0, {hi:g}]")
         out[key] = float(value)
     if (out["rate"] is None) != (out["duration"] is None):
-        raise BridgeFault("malformed", "a rate without a duration or a duration without a rate")
+        raise BridgeFault("invalid", "a rate without a duration or a duration without a rate")
     return out

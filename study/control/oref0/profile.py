@@ -87,7 +87,7 @@ class OrefConfig:
     meals_per_day: int = 3
     bolus_share: float = 0.5
     timeout_s: float = 5.0
-    max_restarts: int = 3
+    max_restarts: int = 20
     history: Literal["needed", "24h"] = "needed"
 
     def __post_init__(self) -> None:
