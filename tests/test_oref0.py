@@ -32,6 +32,7 @@ from study.control.oref0 import (
     oref_profile,
     unavailable_reason,
 )
+from study.control.oref0.controller import sim_ms
 from study.experiments.sweep import parse_sweep, with_settings
 from study.patient.patients import load_patient
 from study.sim.loop import (
@@ -239,6 +240,22 @@ def test_oref0_own_determine_basal_cases_give_the_same_answers_through_the_bridg
             got = {k: answer.get(k) for k in ("rate", "duration", "units")}
             want = {k: call["output"].get(k) for k in ("rate", "duration", "units")}
             assert got == want, name
+
+
+@live
+def test_lib_profile_reads_the_simulated_clock_not_the_machines() -> None:
+    p = load_patient("adult#001")
+    inputs = oref_profile(
+        p.name, p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(), smb=False
+    ).profile_inputs()
+    inputs["basals"] = [{"i": 0, "start": "00:00:00", "minutes": 0, "rate": 1.0},
+                        {"i": 1, "start": "12:00:00", "minutes": 720, "rate": 2.0}]  # fmt: skip
+    # simulated hours on both sides of the schedule's noon change: whatever the machine's clock
+    # says, half of them would get the other rate if lib/profile read it
+    with NodeBridge(timeout_s=30.0) as bridge:
+        for hour, rate in ((1, 1.0), (13, 2.0), (25, 1.0), (36, 2.0)):
+            answer = bridge.call({"op": "init", "inputs": inputs, "now_ms": sim_ms(60.0 * hour)})
+            assert answer["profile"]["current_basal"] == rate, hour
 
 
 @live

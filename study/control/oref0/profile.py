@@ -6,7 +6,8 @@ safety settings. The rules, each with its source (all of them in :func:`oref_pro
 place the numbers are made):
 
 - **basal** (U/h): the patient's own basal rate (``PatientContext.basal_u_per_min`` x 60), one
-  flat schedule entry.
+  flat schedule entry (every schedule here has one entry, so the profile, built once per run, is
+  the same at every time of day).
 - **carbohydrate ratio** (g/U): the patient table's ``CR`` (simglucose's ``Quest.csv``), the same
   ratio the loop's meal boluses use.
 - **ISF** (mg/dl/U), ``isf_rule``:
