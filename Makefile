@@ -145,9 +145,11 @@ faults-population: build/faults_population/REPORT.md
 campaign: $(STAMP)
 	$(PY) -m study.experiments.campaign --out build/campaign
 
-# The golden metrics are written by this rule only (tests/golden/paper_metrics.csv).
-golden: $(RESULTS) paper_figures/make_golden.py | $(STAMP)
+# The golden metrics are written by this rule only (tests/golden/paper_metrics.csv, and
+# tests/golden/oref_metrics.csv from one day of oref0 and of oref1).
+golden: $(RESULTS) paper_figures/make_golden.py paper_figures/make_golden_oref.py | $(STAMP) $(NODE_STAMP)
 	$(PY) -m paper_figures.make_golden
+	$(PY) -m paper_figures.make_golden_oref
 
 test: check-lock $(STAMP) $(NODE_STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests

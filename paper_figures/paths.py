@@ -8,6 +8,7 @@ ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "results"
 BUILD = ROOT / "build" / "paper"
 GOLDEN = ROOT / "tests" / "golden" / "paper_metrics.csv"
+GOLDEN_OREF = ROOT / "tests" / "golden" / "oref_metrics.csv"
 
 
 def run_dir(experiment: str, controller: str) -> Path:

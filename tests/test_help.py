@@ -19,7 +19,7 @@ SCRIPTS = [
     *(f"paper_figures.{m}" for m in (
         "fig1_block_diagram", "fig2_training_data", "fig3_announced", "fig4_announced_closeup",
         "fig5_unannounced", "fig6_unannounced_closeup", "table1_hyperparameters", "table2_results",
-        "table3_meals", "report", "make_golden", "run_experiments", "population_report",
+        "table3_meals", "report", "make_golden", "make_golden_oref", "run_experiments", "population_report",
         "faults_population_report", "open_loop_demo", "columns")),
     *(f"solvers_bench.{m}" for m in ("bench_solvers", "bench_closed_loop", "bench_plant", "compare_solvers",
                                       "oref0_bench")),

@@ -18,8 +18,11 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 import pytest
 
+from paper_figures.make_golden_oref import golden_config, golden_rows
+from paper_figures.paths import GOLDEN_OREF
 from study.common.errors import InputError
 from study.control.interface import Command, PatientContext, Tick
 from study.control.oref0 import (
@@ -304,10 +307,20 @@ def _sane(result: ClosedLoopResult) -> None:
     assert tr.bolus.notna().all() and (tr.bolus >= 0).all() and tr.bg.notna().all()
 
 
+@pytest.fixture(scope="module")
+def golden_runs() -> dict[str, ClosedLoopResult]:
+    """The golden day of oref0 and of oref1, run once for the tests that read them."""
+    if WHY_NOT is not None:
+        pytest.skip(f"oref0 bridge unavailable: {WHY_NOT}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return {c: run_closed_loop(golden_config(c)) for c in ("oref0", "oref1")}
+
+
 @live
 @pytest.mark.parametrize("controller", ["oref0", "oref1"])
-def test_one_day_closed_loop_is_sane(controller: str) -> None:
-    result = _run(controller)
+def test_one_day_closed_loop_is_sane(controller: str, golden_runs: dict[str, ClosedLoopResult]) -> None:
+    result = golden_runs[controller]
     _sane(result)
     m = result.metrics.set_index(["window", "metric"]).value
     assert 70.0 <= m["day_and_night", "pct_70_180"] <= 100.0  # basal-bolus: 84 % on this day
@@ -322,6 +335,17 @@ def test_one_day_closed_loop_is_sane(controller: str) -> None:
         assert (tr.bolus_asked > 0).sum() > 0  # SMBs were given
     else:
         assert (tr.bolus_asked == 0).all()
+
+
+@live
+def test_golden_day_within_tolerance(golden_runs: dict[str, ClosedLoopResult]) -> None:
+    golden = pd.read_csv(GOLDEN_OREF)
+    assert set(golden.controller) == {"oref0", "oref1"} and golden.why.str.len().min() > 10
+    got = {(r["controller"], r["metric"]): float(r["value"])
+           for c, res in golden_runs.items() for r in golden_rows(c, res)}  # fmt: skip
+    off = [f"{r.controller} {r.metric}: {got[r.controller, r.metric]:.4g} vs golden {r.value:.4g} +- {r.atol:g}"
+           for r in golden.itertuples() if abs(got[r.controller, r.metric] - r.value) > r.atol]  # fmt: skip
+    assert not off, "; ".join(off) + " (regenerate with make golden if the change is meant)"
 
 
 class _Sabotaged(OrefController):
