@@ -9,7 +9,7 @@
 // Requests (one JSON object per line, answered with the same "id"):
 //   {"op": "init", "inputs": {...lib/profile inputs...}, "now_ms": T}  -> {"profile": {...}}
 //   {"op": "step", "now_ms": T, "glucose": [...], "history": [...], "carbs": [...],
-//    "currenttemp": {...}, "microBolusAllowed": bool}                   -> the decision (see step())
+//    "currenttemp": {...}, "microBolusAllowed": bool, "iob_from_ms": T0} -> the decision (see step())
 //   {"op": "determine", "args": [...], "now_ms": T}   determine-basal called with these arguments
 //                                        as given (the string "tempBasalFunctions" stands for oref0's
 //                                        own, null for an argument left out), the clock at T
@@ -95,6 +95,19 @@ function ms(t0) {
     return Number(process.hrtime.bigint() - t0) / 1e6;
 }
 
+// lib/iob needs only the records that end after iob_from_ms (now - DIA: older insulin has no
+// effect now or later); lib/meal gets the whole history sent (it needs the insulin activity at each
+// reading since the oldest meal). Without iob_from_ms both get everything.
+function iobHistory(req) {
+    if (typeof req.iob_from_ms !== 'number') {
+        return req.history;
+    }
+    return req.history.filter(function (h) {
+        const start = typeof h.timestamp === 'number' ? h.timestamp : Date.parse(h.timestamp);
+        return start + (h.duration || 0) * 60000 >= req.iob_from_ms;
+    });
+}
+
 function step(req) {
     if (profile === null) {
         throw new Error('step before init');
@@ -108,7 +121,7 @@ function step(req) {
     // lib/profile's object is shared by every call; lib/meal's carb absorption writes
     // current_basal into it, so each call works on a copy
     const prof = clone(profile);
-    const iobArray = getIob({history: req.history, profile: prof, clock: clock});
+    const iobArray = getIob({history: iobHistory(req), profile: prof, clock: clock});
     const t2 = process.hrtime.bigint();
     const meal = getMeal({
         history: req.history, profile: prof, basalprofile: prof.basalprofile, clock: clock,

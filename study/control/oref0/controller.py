@@ -20,7 +20,8 @@ Only the history the answer depends on is sent: the CGM readings of the last hou
 45-min deviation window and the three readings before it; glucose-get-last needs 45 min), or
 since the oldest carb entry of oref0's 6-h carbohydrate window if that is longer (``lib/meal``
 reconstructs each meal's absorption from the readings since it), and the insulin of the DIA hours
-before the first of those readings (the insulin activity at each of them). ``OrefConfig.history``
+before the first of those readings (the insulin activity at each of them), of which ``lib/iob``
+reads only the last DIA hours (the bridge's ``iob_from_ms``). ``OrefConfig.history``
 ``"24h"`` sends 24 h of everything instead; the answers are the same (checked by the tests).
 
 A crash of the Node process, a hang (no answer within ``OrefConfig.timeout_s``), a malformed
@@ -197,9 +198,12 @@ class OrefController:
         if temp is not None:
             current = {"duration": temp.start_min + temp.duration_min - t, "rate": temp.rate_u_per_h,
                        "temp": "absolute"}  # fmt: skip
-        return {"op": "step", "now_ms": sim_ms(t), "glucose": glucose, "history": history,
-                "carbs": [{"carbs": g, "created_at": sim_ms(m)} for m, g in sorted(carbs.items())[::-1]],
-                "currenttemp": current, "microBolusAllowed": self.smb}  # fmt: skip
+        request = {"op": "step", "now_ms": sim_ms(t), "glucose": glucose, "history": history,
+                   "carbs": [{"carbs": g, "created_at": sim_ms(m)} for m, g in sorted(carbs.items())[::-1]],
+                   "currenttemp": current, "microBolusAllowed": self.smb}  # fmt: skip
+        if self.cfg.history == "needed":
+            request["iob_from_ms"] = sim_ms(t - 60.0 * self.profile.dia_h)
+        return request
 
     # -- the tick ----------------------------------------------------------------------------
 
