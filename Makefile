@@ -185,7 +185,7 @@ qpset-quick: $(BENCH_STAMP)
 
 # oref0 / oref1 per call and per closed loop beside basal-bolus (about 1 min)
 bench-oref0: $(STAMP) $(NODE_STAMP)
-	$(PY) -m solvers_bench.oref0_bench --days 7
+	$(PY) -m solvers_bench.oref0_bench --days 7 --profile
 
 bench-quick: $(STAMP)
 	$(PY) -m solvers_bench.bench_solvers --quick --out build/bench-quick

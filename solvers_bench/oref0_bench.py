@@ -6,19 +6,28 @@ the Node process; the round-trip latency of a call to oref0 (median, 95th percen
 part of it spent in oref0's own code (glucose status, ``lib/iob``, ``lib/meal``,
 ``determine-basal``); the wall time of each closed loop; the 1-day clinical figures; and the same
 latency with the last 24 h of history sent instead of only the history the answer needs (the
-answers are the same). Timings mean something only on a quiet machine. Needs Node and oref0
+answers are the same); with ``--profile``, where oref0's time goes: the requests of the 1-day oref1
+run replayed into a fresh bridge under Node's CPU profiler, the functions with the most self time.
+Timings mean something only on a quiet machine. Needs Node and oref0
 (``make node_modules/.installed``).
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import json
+import os
 import statistics
+import subprocess
+import tempfile
 import time
 import warnings
-from typing import Any
+from pathlib import Path
+from typing import Any, ClassVar
 
-from study.control.oref0 import NodeBridge, OrefController, unavailable_reason
+from study.control.oref0 import NodeBridge, OrefController, find_node, find_oref0, unavailable_reason
+from study.control.oref0.bridge import BRIDGE_JS
 from study.experiments.sweep import with_settings
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
 
@@ -59,6 +68,42 @@ def latency_line(label: str, ctl: OrefController) -> str:
     )  # fmt: skip
 
 
+class RecordingBridge(NodeBridge):
+    """A bridge that keeps every request it sends (for the CPU profile's replay)."""
+
+    requests: ClassVar[list[dict[str, Any]]] = []
+
+    def call(self, request: dict[str, Any]) -> dict[str, Any]:
+        """Keep the request, then send it."""
+        RecordingBridge.requests.append(request)
+        return super().call(request)
+
+
+def cpu_profile(top: int = 12) -> list[str]:
+    """Replay a 1-day oref1 run's requests under ``node --cpu-prof``: the ``top`` functions by self
+    time, as lines ``share % ms function file:line``."""
+    RecordingBridge.requests = []
+    cfg = ClosedLoopConfig(patient="adult#001", controller="oref1", days=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        run_closed_loop(cfg, controller_factory=lambda ctx, c, b: OrefController(
+            ctx, c.controller_settings.oref, smb=True, bridge_factory=RecordingBridge))  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        lines = "".join(json.dumps({**r, "id": i}) + "\n" for i, r in enumerate(RecordingBridge.requests))
+        argv = [str(find_node()), "--cpu-prof", f"--cpu-prof-dir={tmp}", str(BRIDGE_JS), str(find_oref0())]
+        env = {**os.environ, "TZ": "UTC"}
+        subprocess.run(argv, input=lines, text=True, capture_output=True, check=True, env=env)
+        prof = json.loads(next(Path(tmp).glob("*.cpuprofile")).read_text())
+    nodes = {n["id"]: n["callFrame"] for n in prof["nodes"]}
+    self_us: collections.Counter[str] = collections.Counter()
+    for node_id, dt in zip(prof["samples"], prof["timeDeltas"], strict=True):
+        f = nodes[node_id]
+        where = "/".join(f["url"].split("/")[-2:])
+        self_us[f"{f['functionName'] or '(anonymous)'} {where}:{f['lineNumber'] + 1}"] += dt
+    total = sum(self_us.values())
+    return [f"{100 * us / total:5.1f} % {us / 1000:7.0f} ms  {name}" for name, us in self_us.most_common(top)]
+
+
 def metrics_line(controller: str, result: ClosedLoopResult) -> str:
     """70-180, < 70, < 54, mean and insulin per day of one run."""
     m = result.metrics.set_index(["window", "metric"]).value["day_and_night"]
@@ -79,6 +124,11 @@ def main(argv: list[str] | None = None) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )  # fmt: skip
     ap.add_argument("--days", type=int, default=7, metavar="N", help="length of the long runs, 1-7 days")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="also print where oref0's time goes (CPU profile of a replayed day)",
+    )
     args = ap.parse_args(argv)
     if not 1 <= args.days <= 7:
         ap.error(f"argument --days: {args.days}: a whole number in [1, 7]")
@@ -96,6 +146,10 @@ def main(argv: list[str] | None = None) -> None:
             print("    " + latency_line(f"{controller} per call", ctl))
     _, full = run("oref1", 1, history="24h")
     print("    " + latency_line("oref1 per call with 24 h of history sent", full))
+    if args.profile:
+        print("where the time of a replayed oref1 day goes (self time, Node's CPU profiler):")
+        for line in cpu_profile():
+            print("  " + line)
     print(f"{args.days} days, same patient and meals:")
     for controller in ("basal-bolus", "oref0", "oref1"):
         result, ctl = run(controller, args.days)
