@@ -26,6 +26,7 @@ import shutil
 import subprocess
 import threading
 import time
+import weakref
 from functools import lru_cache
 from pathlib import Path
 from types import TracebackType
@@ -96,6 +97,12 @@ def _drain(stream: Any, sink: collections.deque[str]) -> None:
         pass
 
 
+def _kill(process: subprocess.Popen[bytes]) -> None:
+    if process.poll() is None:
+        process.kill()
+        process.wait(timeout=10)
+
+
 class NodeBridge:
     """One Node process running oref0 (module docstring); a context manager that kills it on exit.
 
@@ -130,7 +137,13 @@ class NodeBridge:
         stderr = open(self.process.stderr.fileno(), errors="replace", closefd=False)
         self._thread = threading.Thread(target=_drain, args=(stderr, self.stderr_tail), daemon=True)
         self._thread.start()
-        self.call({"op": "ping"})
+        # a bridge dropped without close() still takes its process with it
+        self._finalizer = weakref.finalize(self, _kill, self.process)
+        try:
+            self.call({"op": "ping"})
+        except BridgeFault:
+            self.close()
+            raise
         self.startup_s = time.perf_counter() - t0
 
     @property
