@@ -352,7 +352,7 @@ class _Sabotaged(OrefController):
     """Kills (``sig`` SIGKILL) or freezes (SIGSTOP) its Node process at minute ``at``."""
 
     def __init__(self, ctx: PatientContext, cfg: ClosedLoopConfig, sig: int, at: float) -> None:
-        oref = OrefConfig(timeout_s=0.5)
+        oref = OrefConfig(timeout_s=3.0)  # a hang costs this once; well above a slow call on a busy machine
         super().__init__(ctx, oref, smb=cfg.controller == "oref1")
         self.sig, self.at = sig, at
         self.processes: list[subprocess.Popen[bytes]] = []
