@@ -35,6 +35,7 @@ from study.control.gp import GPHyperparameters, IncrementalGP
 from study.control.interface import Command, Tick
 from study.control.lunze import GUT_IN, GUT_OUT, NX, Array, DiscreteLunze
 from study.control.lunze_nonlinear import step as nonlinear_step
+from study.control.oref0.profile import OrefConfig
 from study.control.training import (
     KEPT,
     SENSOR,
@@ -76,7 +77,8 @@ class ControllerConfig:
     basal in the CFTOC and for the training data). The defaults are the ones safe for any patient: the
     printed model with a fixed set point can overdose a patient whose insulin gain is several times
     the model's (a child; the README has the measurements). ``basal_bolus``: the settings of the
-    standard-therapy baseline (used when the run's controller is ``basal-bolus``).
+    standard-therapy baseline (used when the run's controller is ``basal-bolus``); ``oref``: the
+    profile rules of OpenAPS's algorithm (used when it is ``oref0`` or ``oref1``).
     ``cftoc``: the CFTOC's horizon, weights, bound and solver (:class:`CFTOCConfig`); ``gp``:
     the GP's hyperparameters (paper Table I); ``filter``: the noise model of the UKF and
     disturbance estimator; ``training``: the thresholds that keep or discard a training point of
@@ -98,6 +100,7 @@ class ControllerConfig:
     filter: FilterConfig = field(default_factory=FilterConfig)
     training: TrainingConfig = field(default_factory=TrainingConfig)
     basal_bolus: BasalBolusConfig = field(default_factory=BasalBolusConfig)
+    oref: OrefConfig = field(default_factory=OrefConfig)
     plan_hold_max_min: float = 30.0
     prediction_min: float = 30.0
     forecast_min: float = 360.0
