@@ -5,14 +5,16 @@ The public API is this namespace: ``import study`` and compose a run from its na
 Every name is defined in a submodule and documented there; ``study.__all__`` lists them by area:
 
 * simulation: :func:`run_closed_loop` with :class:`ClosedLoopConfig` and :class:`ClosedLoopResult`,
-  :func:`simulate_open_loop` with :class:`OpenLoopConfig`, and the :class:`PlantConfig` and
+  :func:`simulate_open_loop` with :class:`OpenLoopConfig` (or :class:`OpenLoopRun`, one minute at a
+  time), and the :class:`PlantConfig` and
   :class:`FaultSpec` a run is configured with;
 * patients: :func:`load_patient`, :func:`patient_names`;
 * scenarios: :func:`get_scenario`, the :class:`Scenario` classes of the library, :class:`Meal`,
   :class:`Bolus`;
 * controllers: the :class:`Controller` protocol with :class:`PatientContext`, :class:`Tick` and
   :class:`Command`; :class:`MPCController` with :class:`ControllerConfig` and :class:`CFTOCConfig`;
-  :class:`BasalBolusController` with :class:`BasalBolusConfig`;
+  :class:`BasalBolusController` with :class:`BasalBolusConfig`; OpenAPS's :class:`OrefController`
+  with :class:`OrefConfig`;
 * safety: :class:`SafetyConfig`;
 * metrics: :func:`glucose_metrics`, :func:`metrics_table`, :func:`risk`, :func:`overnight_mask`.
 
@@ -39,13 +41,15 @@ if TYPE_CHECKING:
     from study.control.cftoc import CFTOCConfig
     from study.control.interface import Command, Controller, PatientContext, Tick
     from study.control.mpc import ControllerConfig, MPCController
+    from study.control.oref0.controller import OrefController
+    from study.control.oref0.profile import OrefConfig
     from study.patient.patients import load_patient, patient_names
     from study.patient.plant import PlantConfig
     from study.safety.config import SafetyConfig
     from study.sim.faults import FaultSpec
     from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, run_closed_loop
     from study.sim.metrics import glucose_metrics, metrics_table, overnight_mask, risk
-    from study.sim.open_loop import OpenLoopConfig, simulate_open_loop
+    from study.sim.open_loop import OpenLoopConfig, OpenLoopRun, simulate_open_loop
     from study.sim.scenario import Bolus, Meal
     from study.sim.scenarios import (
         CarbErrors,
@@ -70,6 +74,7 @@ _LAZY: dict[str, str] = {
     "ClosedLoopResult": "study.sim.loop",
     "simulate_open_loop": "study.sim.open_loop",
     "OpenLoopConfig": "study.sim.open_loop",
+    "OpenLoopRun": "study.sim.open_loop",
     "PlantConfig": "study.patient.plant",
     "FaultSpec": "study.sim.faults",
     # patients
@@ -100,6 +105,8 @@ _LAZY: dict[str, str] = {
     "CFTOCConfig": "study.control.cftoc",
     "BasalBolusController": "study.control.basal_bolus",
     "BasalBolusConfig": "study.control.basal_bolus",
+    "OrefController": "study.control.oref0.controller",
+    "OrefConfig": "study.control.oref0.profile",
     # safety
     "SafetyConfig": "study.safety.config",
     # metrics
@@ -118,6 +125,7 @@ __all__ = [  # noqa: RUF022
     "ClosedLoopResult",
     "simulate_open_loop",
     "OpenLoopConfig",
+    "OpenLoopRun",
     "PlantConfig",
     "FaultSpec",
     # patients
@@ -148,6 +156,8 @@ __all__ = [  # noqa: RUF022
     "CFTOCConfig",
     "BasalBolusController",
     "BasalBolusConfig",
+    "OrefController",
+    "OrefConfig",
     # safety
     "SafetyConfig",
     # metrics

@@ -118,7 +118,23 @@ class OpenLoopRun:
 
     def step(self, basal_u_per_min: float) -> float:
         """Record this minute, deliver ``basal_u_per_min`` (U/min, clipped by the pump) plus the
-        schedule's bolus, advance the plant one minute; returns the insulin delivered (U/min)."""
+        schedule's bolus, advance the plant one minute; returns the insulin delivered (U/min).
+
+        Parameters
+        ----------
+        basal_u_per_min : float
+            The basal rate asked of the pump for this minute (U/min).
+
+        Returns
+        -------
+        float
+            The insulin delivered over the minute, basal and bolus (U/min).
+
+        Raises
+        ------
+        RuntimeError
+            The run has already reached its last minute.
+        """
         t = self.minute
         if t >= self.minutes:
             raise RuntimeError(f"the run ended at minute {self.minutes}")

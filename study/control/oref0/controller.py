@@ -70,10 +70,21 @@ class _Temp:
 class OrefController:
     """oref0 (``smb`` False) or oref1 (``smb`` True) behind the :class:`Controller` protocol.
 
-    ``patient`` is the patient's context (basal, CR, CF, TDI, name); ``cfg`` the profile rules
-    (default :class:`OrefConfig`).
-    ``bridge_factory(timeout_s)`` starts the Node process (default :class:`NodeBridge`); tests
-    pass their own. Call :meth:`close` (or use it as a context manager) to kill the process.
+    Call :meth:`close` (or use it as a context manager) to kill the Node process.
+
+    Parameters
+    ----------
+    patient : PatientContext
+        The patient's context: basal rate (U/min), carbohydrate ratio (g/U), correction factor
+        (mg/dl/U), total daily insulin (U) and name, from which the oref0 profile is written.
+    cfg : OrefConfig, optional
+        The profile rules and the bridge's limits (default :class:`OrefConfig`).
+    smb : bool
+        False is oref0 (temporary basals only), True oref1 (with super-micro-boluses and
+        unannounced-meal detection).
+    bridge_factory : callable
+        ``bridge_factory(timeout_s)`` starts the Node process (default :class:`NodeBridge`);
+        tests pass their own.
     """
 
     def __init__(self, patient: PatientContext, cfg: OrefConfig | None = None, *, smb: bool = False,
@@ -208,7 +219,20 @@ class OrefController:
     # -- the tick ----------------------------------------------------------------------------
 
     def step(self, tick: Tick) -> Command:
-        """Record the delivery, ask oref0, apply its answer like a pump (module docstring)."""
+        """Record the delivery, ask oref0, apply its answer like a pump (module docstring).
+
+        Parameters
+        ----------
+        tick : Tick
+            This tick's screened CGM reading (mg/dl), announcement (g), meal bolus (U) and the
+            rate the pump delivered over the last period (U/min).
+
+        Returns
+        -------
+        Command
+            The rate to hold (U/min), any super-micro-bolus (U), and oref0's reason, eventual
+            glucose, insulin and carbohydrate on board for the trace.
+        """
         t = tick.time_min
         self._record_delivery(tick)
         if self._temp is not None and t >= self._temp.start_min + self._temp.duration_min - 1e-9:
