@@ -74,3 +74,13 @@ def test_every_public_name_has_its_entry_on_an_api_page() -> None:
         for m in re.finditer(r"^\.\. auto(?:function|class):: (\w+)$", page.read_text(), re.M)
     ]
     assert sorted(entries) == sorted(study.__all__)
+
+
+@pytest.mark.slow
+def test_the_sites_python_example_runs() -> None:
+    """The example on the site's index page (docs/index.md) runs as written."""
+    text = (INIT.parent.parent / "docs" / "index.md").read_text()
+    blocks = re.findall(r"^```python\n(.*?)^```$", text, re.S | re.M)
+    assert blocks
+    for block in blocks:
+        exec(compile(block, "docs/index.md", "exec"), {})
