@@ -57,9 +57,10 @@ lock: | $(UV)
 check-lock: | $(UV)
 	@$(UV) lock --check --quiet 2>/dev/null || { echo "$(LOCK_STALE)" >&2; exit 1; }
 
-# the set-up of both commands: the run-time packages, the test tools (dev) and gymnasium (gym, small:
-# the environment's tests then run in CI instead of skipping)
-EXTRAS := --extra dev --extra gym
+# the set-up of both commands: the run-time packages, the test tools (dev), gymnasium (gym) and the
+# API reference site's Sphinx (docs): both extras are small, and with them the environment's tests
+# and the docs build run in CI instead of skipping; one exact sync, so no extra removes another's
+EXTRAS := --extra dev --extra gym --extra docs
 $(STAMP): pyproject.toml uv.lock | $(UV)
 	@$(UV) lock --check --quiet 2>/dev/null || { echo "$(LOCK_STALE)" >&2; exit 1; }
 	$(UV) sync --frozen $(EXTRAS) --quiet
@@ -92,22 +93,14 @@ $(NODE_STAMP): package.json package-lock.json
 # the benchmark's extra packages (code generation, qpbenchmark), on top of the locked set-up
 BENCH_STAMP := $(VENV)/.installed-bench
 $(BENCH_STAMP): $(STAMP)
-	$(UV) sync --frozen --inexact $(EXTRAS) --extra bench --quiet
-	touch $@
-
-# the API reference site's packages (Sphinx, numpydoc, myst-parser), on top of the locked set-up;
-# --inexact adds them without removing another extra's packages (the bench's), which an exact sync
-# would take away while this stamp stays newer than it
-DOCS_STAMP := $(VENV)/.installed-docs
-$(DOCS_STAMP): $(STAMP)
-	$(UV) sync --frozen --inexact $(EXTRAS) --extra docs --quiet
+	$(UV) sync --frozen $(EXTRAS) --extra bench --quiet
 	touch $@
 
 # The API reference site, built from the docstrings into build/docs/ (index.html). Warnings are
 # errors (-W), and every page is read again (-E: a warning of an unchanged page is not skipped).
 # The module pages are generated into docs/api/generated/ at each build (not committed); removed
 # first, so that the page of a module that no longer exists does not linger and fail the build.
-docs: $(DOCS_STAMP)
+docs: $(STAMP)
 	rm -rf docs/api/generated
 	$(PY) -m sphinx -W -E -q -b html docs build/docs
 	@echo "wrote build/docs/index.html"
@@ -179,7 +172,7 @@ golden: $(RESULTS) paper_figures/make_golden.py paper_figures/make_golden_oref.p
 	$(PY) -m paper_figures.make_golden
 	$(PY) -m paper_figures.make_golden_oref
 
-test: check-lock $(STAMP) $(NODE_STAMP) $(DOCS_STAMP)
+test: check-lock $(STAMP) $(NODE_STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
