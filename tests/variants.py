@@ -134,8 +134,21 @@ def run_variant(variant: Variant, out: Path, pytest_args: list[str]) -> Outcome:
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     (base / "pytest.log").write_text(proc.stdout + proc.stderr)
+    (base / "wall_s.txt").write_text(f"{wall:.1f}\n")
     if not junit.exists():
         return Outcome(variant, 0, 0, 0, wall, {}, [], f"pytest exited {proc.returncode} without a report")
+    return load_outcome(variant, base, wall)
+
+
+def load_outcome(variant: Variant, base: Path, wall: float | None = None) -> Outcome:
+    """The outcome of ``variant`` from the files its run left in ``base`` (junit report, drifts,
+    environment, wall time), so that variants run by separate processes make one report."""
+    junit, drifts = base / "junit.xml", base / "drifts.csv"
+    if wall is None:
+        wall_file = base / "wall_s.txt"
+        wall = float(wall_file.read_text()) if wall_file.exists() else 0.0
+    if not junit.exists():
+        return Outcome(variant, 0, 0, 0, wall, {}, [], "not run")
     suite = ET.parse(junit).getroot()
     suite = suite if suite.tag == "testsuite" else suite[0]
     count = {k: int(suite.get(k, "0")) for k in ("tests", "failures", "errors", "skipped")}
@@ -208,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pythons", nargs="*", default=[], metavar="X.Y",
                     help="other Python versions to run the default environment on (each in its own venv)")  # fmt: skip
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "portable", metavar="FOLDER")
+    ap.add_argument("--collect", action="store_true",
+                    help="run nothing: the report of the variants' files already in --out")  # fmt: skip
     args = ap.parse_args(words)
     unknown = sorted(set(args.variants) - set(VARIANTS))
     if unknown:
@@ -215,6 +230,9 @@ def main(argv: list[str] | None = None) -> int:
     chosen = [VARIANTS[n] for n in args.variants] + [python_variant(v) for v in args.pythons]
     outcomes = []
     for variant in chosen:
+        if args.collect:
+            outcomes.append(load_outcome(variant, args.out / variant.name))
+            continue
         print(f"variant {variant.name}: {variant.imitates} ...", file=sys.stderr, flush=True)
         outcomes.append(run_variant(variant, args.out, pytest_args))
         o = outcomes[-1]
