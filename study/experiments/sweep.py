@@ -36,7 +36,7 @@ from study.patient.patients import patient_names
 from study.patient.sensitivity import load_profile
 from study.safety.layer import SafetyConfig
 from study.sim.faults import FaultSpec
-from study.sim.loop import CONTROLLERS, MEAL_SIZES, ClosedLoopConfig, run_closed_loop
+from study.sim.loop import MEAL_SIZES, ClosedLoopConfig, controller_names, run_closed_loop
 from study.sim.results import claim, result_key, stored_key, write_run
 from study.sim.scenarios import SCENARIOS, get_scenario
 
@@ -139,7 +139,7 @@ def _axes(table: dict[str, Any]) -> dict[str, list[Any]]:
         load_profile(p)
     return {
         "patient": _patients(table.get("patients", "all")),
-        "controller": _choices(table, "controllers", ["mpc", "gp-mpc"], CONTROLLERS),
+        "controller": _choices(table, "controllers", ["mpc", "gp-mpc"], controller_names()),
         "scenario": _choices(table, "scenarios", ["paper"], SCENARIOS),
         "seed": seeds,
         "solver": solvers,

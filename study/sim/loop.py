@@ -65,6 +65,35 @@ MEAL_SIZES = ("paper", "weight")
 BackendWrapper = Callable[[CFTOCBackend], CFTOCBackend]
 #: ``controller_factory``: builds a controller of one's own from the patient's context
 ControllerFactory = Callable[[PatientContext, "ClosedLoopConfig", BackendFactory], Controller]
+#: controllers registered by name through the Python API (:func:`register_controller`)
+_REGISTERED: dict[str, ControllerFactory] = {}
+
+
+def register_controller(name: str, factory: ControllerFactory) -> None:
+    """Make a controller of one's own a kind of :class:`ClosedLoopConfig` (``controller=name``),
+    usable by :func:`run_closed_loop`, sweeps and the benchmark like the built-in ones.
+
+    The registry lives in the Python process: a local sweep's worker processes inherit it (they
+    are forked from the registering process); a Dask worker must register the same name itself.
+
+    Parameters
+    ----------
+    name : str
+        The controller's name in configurations, sweeps and reports; not a built-in one.
+    factory : callable
+        ``factory(context, cfg, backend)`` builds the controller (a
+        :class:`~study.control.interface.Controller`) from the patient's context, the run's
+        configuration and the CFTOC backend factory (as ``run_closed_loop``'s
+        ``controller_factory``).
+    """
+    if not isinstance(name, str) or not name or name in CONTROLLERS:
+        raise InputError("controller", f"{name!r}: a new name, not one of {', '.join(CONTROLLERS)}")
+    _REGISTERED[name] = factory
+
+
+def controller_names() -> tuple[str, ...]:
+    """The built-in controllers, then the registered ones (:func:`register_controller`)."""
+    return CONTROLLERS + tuple(_REGISTERED)
 
 
 @dataclass(frozen=True)
@@ -75,9 +104,10 @@ class ClosedLoopConfig:
     ----------
     patient : str
         A name of the patient table (``adult#001``...; :func:`~study.patient.patients.patient_names`).
-    controller : {"mpc", "gp-mpc", "basal-bolus", "oref0", "oref1"}
-        The kind of controller (``oref0``, ``oref1``: OpenAPS's algorithm, temp basals only or
-        with SMB and UAM; its profile rules are ``controller_settings.oref``); everything about how
+    controller : str
+        The kind of controller: ``mpc``, ``gp-mpc``, ``basal-bolus``, ``oref0``, ``oref1``
+        (OpenAPS's algorithm, temp basals only or with SMB and UAM; its profile rules are
+        ``controller_settings.oref``) or a name given to :func:`register_controller`; everything about how
         the MPC is set up and solved (model, reference, horizon, weights, terminal, solver, QP
         path, options, GP, filter, training rules) is in ``controller_settings`` and nowhere else.
     scenario : str
@@ -111,7 +141,7 @@ class ClosedLoopConfig:
     """
 
     patient: str = "adult#001"
-    controller: Literal["mpc", "gp-mpc", "basal-bolus", "oref0", "oref1"] = "gp-mpc"
+    controller: str = "gp-mpc"
     scenario: str = "paper"
     seed: int = 1
     days: int = 7
@@ -126,7 +156,7 @@ class ClosedLoopConfig:
     faults: FaultSpec = field(default_factory=FaultSpec)
 
     def __post_init__(self) -> None:
-        check_choice("controller", self.controller, CONTROLLERS)
+        check_choice("controller", self.controller, controller_names())
         check_choice("meal_size", self.meal_size, MEAL_SIZES)
         if isinstance(self.days, bool) or not (isinstance(self.days, int) and 1 <= self.days <= 365):
             raise InputError("days", f"{self.days!r}: must be a whole number of days in [1, 365]")
@@ -325,6 +355,7 @@ class ClosedLoop:
         ctx = patient_context(params, cfg)
         plan = self.schedule.faults
         backend = backend_factory(cfg, plan, lambda: self.now, wrap_cftoc)
+        controller_factory = controller_factory or _REGISTERED.get(cfg.controller)
         if controller_factory is not None:
             self.controller = controller_factory(ctx, cfg, backend)
         else:

@@ -1,0 +1,509 @@
+"""Benchmark report: every controller on the scenario library's days, judged by the consensus targets.
+
+A pure function of a benchmark sweep's results folder (``study sweep experiments/benchmark.toml
+--out results/benchmark``; ``make benchmark`` runs both). It writes ``REPORT.md``, the long table of
+every run (``runs.csv``: one row per patient x scenario x controller x seed, units in the column
+names), the per-patient table (``patients.csv``), the per-cohort table (``cohorts.csv``) and the
+figures (``heatmap_tir.png``, ``consensus.png``, ``agp.png``).
+
+The consensus targets are those of Battelino et al., "Clinical Targets for Continuous Glucose
+Monitoring Data Interpretation: Recommendations From the International Consensus on Time in Range",
+Diabetes Care 42 (2019) 1593-1603: > 70 % of the time in 70-180 mg/dl, < 4 % below 70, < 1 % below
+54, < 25 % above 180, < 5 % above 250, coefficient of variation <= 36 %. A patient is judged on
+the mean of its seeds' metrics. Per cohort and scenario: means over patients with bootstrap 95 %
+CIs (resamples of patients, seeded), the number of patients meeting every target, the worst
+patient's time below 54 mg/dl, paired differences against basal-bolus with the Wilcoxon
+signed-rank test (two-sided, Pratt's handling of zero differences), and a rank per controller:
+first by the patients meeting every target (more is better), then by the mean time in 70-180 mg/dl.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.stats import wilcoxon
+
+from paper_figures.cli import parse_args, run_main
+from study.common.atomic import write_csv, write_text
+from study.common.errors import InputError
+from study.common.plotstyle import use_style
+from study.common.provenance import header_lines
+from study.common.report import markdown
+from study.common.tables import load_json, read_frame
+
+use_style()
+import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
+
+BOOT = 10_000
+BASELINE = "basal-bolus"
+COHORTS = ("adolescent", "adult", "child")
+#: the built-in controllers in the report's order; registered ones follow, sorted
+CONTROLLER_ORDER = ("basal-bolus", "mpc", "gp-mpc", "oref0", "oref1")
+#: the run labels of the long table
+LABELS = ("patient", "cohort", "controller", "scenario", "sensitivity", "meal_size", "seed", "days", "key")
+#: long-table column -> summary.csv column (day and night)
+METRIC_COLUMNS = {
+    "time_70_180_pct": "day_and_night:pct_70_180",
+    "time_lt_70_pct": "day_and_night:pct_lt_70",
+    "time_lt_54_pct": "day_and_night:pct_lt_54",
+    "time_gt_180_pct": "day_and_night:pct_gt_180",
+    "time_gt_250_pct": "day_and_night:pct_gt_250",
+    "cv_pct": "day_and_night:cv",
+    "mean_glucose_mg_dl": "day_and_night:mean",
+    "lbgi": "day_and_night:lbgi",
+    "hbgi": "day_and_night:hbgi",
+}
+METRICS = (*METRIC_COLUMNS, "insulin_u_per_day")
+
+
+@dataclass(frozen=True)
+class Target:
+    """One consensus target: ``column`` of the long table, ``limit`` (its unit), ``above`` True if
+    the value must exceed the limit, ``strict`` False if equality meets it, ``label`` for people."""
+
+    column: str
+    limit: float
+    above: bool
+    strict: bool
+    label: str
+
+    def met(self, values: pd.Series) -> pd.Series:
+        """Whether each value meets the target."""
+        if self.above:
+            return values > self.limit if self.strict else values >= self.limit
+        return values < self.limit if self.strict else values <= self.limit
+
+
+#: Battelino et al. 2019 (module docstring)
+TARGETS = (
+    Target("time_70_180_pct", 70.0, True, True, "> 70 % in 70-180"),
+    Target("time_lt_70_pct", 4.0, False, True, "< 4 % below 70"),
+    Target("time_lt_54_pct", 1.0, False, True, "< 1 % below 54"),
+    Target("time_gt_180_pct", 25.0, False, True, "< 25 % above 180"),
+    Target("time_gt_250_pct", 5.0, False, True, "< 5 % above 250"),
+    Target("cv_pct", 36.0, False, False, "CV <= 36 %"),
+)
+
+
+def cohort_of(patient: str) -> str:
+    """The cohort of a patient name (``adult#001`` -> ``adult``)."""
+    return patient.split("#", 1)[0]
+
+
+def controller_order(names: Iterable[object]) -> list[str]:
+    """The controllers present, built-in first in their order, then registered ones sorted."""
+    present = {str(n) for n in names}
+    return [c for c in CONTROLLER_ORDER if c in present] + sorted(present - set(CONTROLLER_ORDER))
+
+
+def insulin_per_day(trace: pd.DataFrame) -> float:
+    """Insulin delivered per day (U/day): the basal channel (U/min, held over each 5-min tick) and
+    the boluses (U) of a trace."""
+    ticks_per_day = 1440 / 5
+    return float((trace.insulin * 5).sum() + trace.bolus.sum()) * ticks_per_day / len(trace)
+
+
+def long_table(results: Path) -> pd.DataFrame:
+    """One row per stored run of the sweep in ``results``: its labels, the consensus metrics (CV in
+    %) and the insulin per day read from its trace. Failed runs are left out (counted by
+    :func:`failures`). Raises :class:`InputError` (field ``results``) if the sweep is missing."""
+    summary = read_frame(
+        results / "summary.csv", ("patient", "controller", "scenario"), text_columns=("key",)
+    )
+    reason = summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string").fillna("")
+    ok = summary[reason == ""].copy()
+    if ok.empty:
+        raise InputError("results", f"{results}: no completed run in summary.csv")
+    ok["cohort"] = ok.patient.map(cohort_of)
+    for col in ("sensitivity", "meal_size"):
+        if col not in ok.columns:
+            ok[col] = "paper"
+    out = ok[list(LABELS)].reset_index(drop=True)
+    for name, src in METRIC_COLUMNS.items():
+        out[name] = ok[src].to_numpy(dtype=float) * (100.0 if name == "cv_pct" else 1.0)
+    out["insulin_u_per_day"] = [
+        insulin_per_day(read_frame(results / "runs" / k / "trace.csv", ("insulin", "bolus"))) for k in out.key
+    ]
+    return out
+
+
+def failures(results: Path) -> int:
+    """How many runs of the sweep failed or were not stored."""
+    summary = read_frame(results / "summary.csv", ("patient",), text_columns=("key",))
+    reason = summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string").fillna("")
+    return int((reason != "").sum())
+
+
+def consensus(frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame`` with one boolean column per target (``meets <label>``) and ``meets_all_targets``."""
+    out = frame.copy()
+    flags = []
+    for t in TARGETS:
+        out[f"meets {t.label}"] = t.met(out[t.column])
+        flags.append(f"meets {t.label}")
+    out["meets_all_targets"] = out[flags].all(axis=1)
+    return out
+
+
+def per_patient(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per patient x scenario x sensitivity x controller: each metric's mean over the seeds, the
+    number of seeds, and the consensus flags judged on those means."""
+    keys = ["cohort", "patient", "scenario", "sensitivity", "controller"]
+    grouped = runs.groupby(keys, sort=True)
+    means = grouped[list(METRICS)].mean()
+    means.insert(0, "seeds", grouped.size())
+    return consensus(means.reset_index())
+
+
+def bootstrap_ci(
+    values: np.ndarray, seed: int = 0, n_boot: int = BOOT, level: float = 0.95
+) -> tuple[float, float, float]:
+    """The mean of ``values`` and its percentile bootstrap CI (resamples of the values, seeded).
+
+    Parameters
+    ----------
+    values : numpy.ndarray
+        One value per patient (any unit; the result has the same).
+    seed : int
+        Seed of the resampling (the same seed gives the same interval).
+    n_boot : int
+        Number of resamples.
+    level : float
+        Coverage of the interval (0.95: the 2.5 and 97.5 percentiles).
+
+    Returns
+    -------
+    tuple of float
+        Mean, lower and upper bound.
+    """
+    x = np.asarray(values, dtype=float)
+    rng = np.random.default_rng(seed)
+    boots = x[rng.integers(0, len(x), size=(n_boot, len(x)))].mean(axis=1)
+    tail = 100.0 * (1.0 - level) / 2.0
+    lo, hi = np.percentile(boots, [tail, 100.0 - tail])
+    return float(x.mean()), float(lo), float(hi)
+
+
+def paired_test(treated: np.ndarray, baseline: np.ndarray) -> tuple[float, float]:
+    """Mean paired difference ``treated - baseline`` (same unit as the inputs) and the two-sided
+    Wilcoxon signed-rank p (Pratt's handling of zeros); p = 1 when every difference is 0, NaN with
+    fewer than two pairs (no test)."""
+    d = np.asarray(treated, dtype=float) - np.asarray(baseline, dtype=float)
+    if len(d) == 0:
+        return float("nan"), float("nan")
+    if not np.any(d != 0):
+        return 0.0, 1.0
+    if len(d) < 2:
+        return float(d.mean()), float("nan")
+    return float(d.mean()), float(wilcoxon(d, zero_method="pratt").pvalue)
+
+
+def rank_controllers(stats: pd.DataFrame) -> pd.Series:
+    """Rank (1 = best) of each row of one cohort x scenario: by ``patients_meeting_all`` (more is
+    better), then ``time_70_180_pct`` (higher), then ``time_lt_54_pct`` (lower); rows equal on all
+    three share a rank."""
+    order = stats.sort_values(
+        ["patients_meeting_all", "time_70_180_pct", "time_lt_54_pct"], ascending=[False, False, True]
+    )
+    keys = list(zip(order.patients_meeting_all, order.time_70_180_pct, order.time_lt_54_pct, strict=True))
+    ranks, rank = [], 0
+    for i, k in enumerate(keys):
+        if i == 0 or k != keys[i - 1]:
+            rank = i + 1
+        ranks.append(rank)
+    return pd.Series(ranks, index=order.index).reindex(stats.index)
+
+
+def _cell_stats(group: pd.DataFrame, base: pd.DataFrame | None, seed: int) -> dict[str, object]:
+    """The statistics of one cohort x scenario x controller (``base``: basal-bolus's patients)."""
+    row: dict[str, object] = {"patients": len(group)}
+    for col in ("time_70_180_pct", "time_lt_54_pct", "mean_glucose_mg_dl", "insulin_u_per_day"):
+        mean, lo, hi = bootstrap_ci(group[col].to_numpy(), seed)
+        row[col], row[f"{col} ci_lo"], row[f"{col} ci_hi"] = mean, lo, hi
+    row["patients_meeting_all"] = int(group.meets_all_targets.sum())
+    worst = group.iloc[int(np.argmax(group.time_lt_54_pct.to_numpy()))]
+    row["worst_time_lt_54_pct"], row["worst_patient"] = float(worst.time_lt_54_pct), str(worst.patient)
+    for col in ("time_70_180_pct", "time_lt_54_pct"):
+        diff, p = float("nan"), float("nan")
+        if base is not None:
+            both = group.merge(base, on="patient", suffixes=("", "|base"))
+            diff, p = paired_test(both[col].to_numpy(), both[f"{col}|base"].to_numpy())
+        row[f"diff {col} vs {BASELINE}"], row[f"wilcoxon_p {col}"] = diff, p
+    return row
+
+
+def cohort_stats(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
+    """Per cohort (and ``all``) x scenario x sensitivity x controller: the statistics of the module
+    docstring, with the rank of each controller within its cohort x scenario x sensitivity."""
+    rows = []
+    everyone = patients.assign(cohort="all")
+    for (cohort, scenario, sens), cell in pd.concat([patients, everyone]).groupby(
+        ["cohort", "scenario", "sensitivity"], sort=True
+    ):
+        base = cell[cell.controller == BASELINE]
+        for ctrl in controller_order(cell.controller.unique()):
+            stats = _cell_stats(cell[cell.controller == ctrl], base if len(base) else None, seed)
+            rows.append(
+                {"cohort": cohort, "scenario": scenario, "sensitivity": sens, "controller": ctrl, **stats}
+            )
+    out = pd.DataFrame(rows)
+    out["rank"] = 0
+    for _, idx in out.groupby(["cohort", "scenario", "sensitivity"]).groups.items():
+        out.loc[idx, "rank"] = rank_controllers(out.loc[idx])
+    return out
+
+
+def _fmt_ci(row: pd.Series, col: str, digits: int = 1) -> str:
+    return f"{row[col]:.{digits}f} [{row[f'{col} ci_lo']:.{digits}f}, {row[f'{col} ci_hi']:.{digits}f}]"
+
+
+def cohort_markdown(stats: pd.DataFrame) -> pd.DataFrame:
+    """The per-cohort table as people read it (units in the column names)."""
+    base = f"vs {BASELINE}"
+    return pd.DataFrame(
+        {
+            "cohort": stats.cohort,
+            "scenario": stats.scenario
+            + np.where(stats.sensitivity == "paper", "", " / " + stats.sensitivity),
+            "controller": stats.controller,
+            "rank": stats["rank"],
+            "patients meeting every target": [
+                f"{m} of {n}" for m, n in zip(stats.patients_meeting_all, stats.patients, strict=True)
+            ],
+            "70-180 [%] mean [95 % CI]": [_fmt_ci(r, "time_70_180_pct") for _, r in stats.iterrows()],
+            "<54 [%] mean [95 % CI]": [_fmt_ci(r, "time_lt_54_pct", 2) for _, r in stats.iterrows()],
+            "worst <54 [%] (patient)": [
+                f"{v:.2f} ({p})" for v, p in zip(stats.worst_time_lt_54_pct, stats.worst_patient, strict=True)
+            ],
+            "mean [mg/dl]": stats.mean_glucose_mg_dl.round(0).astype(int),
+            "insulin [U/day]": stats.insulin_u_per_day.round(1),
+            f"70-180 {base} [pp]": stats[f"diff time_70_180_pct {base}"].round(1),
+            "Wilcoxon p (70-180)": [f"{p:.3g}" for p in stats["wilcoxon_p time_70_180_pct"]],
+        }
+    )
+
+
+def patient_markdown(patients: pd.DataFrame) -> pd.DataFrame:
+    """The per-patient table: metrics (mean over seeds) and which targets are met (Y/n per target
+    in :data:`TARGETS`' order)."""
+    flags = [f"meets {t.label}" for t in TARGETS]
+    return pd.DataFrame(
+        {
+            "patient": patients.patient,
+            "scenario": patients.scenario,
+            "controller": patients.controller,
+            "70-180 [%]": patients.time_70_180_pct.round(1),
+            "<70 [%]": patients.time_lt_70_pct.round(2),
+            "<54 [%]": patients.time_lt_54_pct.round(2),
+            ">180 [%]": patients.time_gt_180_pct.round(1),
+            ">250 [%]": patients.time_gt_250_pct.round(1),
+            "CV [%]": patients.cv_pct.round(1),
+            "mean [mg/dl]": patients.mean_glucose_mg_dl.round(0).astype(int),
+            "LBGI": patients.lbgi.round(2),
+            "HBGI": patients.hbgi.round(2),
+            "insulin [U/day]": patients.insulin_u_per_day.round(1),
+            "targets met": ["".join("Y" if r[f] else "n" for f in flags) for _, r in patients.iterrows()],
+            "all": np.where(patients.meets_all_targets, "yes", "no"),
+        }
+    )
+
+
+def winner_sentences(stats: pd.DataFrame) -> list[str]:
+    """One generated sentence per cohort x scenario: who ranks first and by how much."""
+    lines = []
+    for (cohort, scenario, sens), cell in stats.groupby(["cohort", "scenario", "sensitivity"], sort=True):
+        cell = cell.sort_values("rank")
+        first = cell.iloc[0]
+        tied = cell[cell["rank"] == 1].controller.tolist()
+        who = (
+            tied[0] + " ranks first"
+            if len(tied) == 1
+            else f"{', '.join(tied[:-1])} and {tied[-1]} share first place"
+        )
+        day = scenario if sens == "paper" else f"{scenario} (sensitivity {sens})"
+        runner = cell[cell["rank"] > 1]
+        after = ""
+        if len(runner):
+            r = runner.iloc[0]
+            after = (
+                f"; next {r.controller} ({r.patients_meeting_all} of {r.patients}, {r.time_70_180_pct:.1f} %)"
+            )
+        lines.append(
+            f"- {cohort}, {day}: {who} ({first.patients_meeting_all} of {first.patients} patients meet every"
+            f" target, {first.time_70_180_pct:.1f} % in 70-180 mg/dl){after}."
+        )
+    return lines
+
+
+def failure_sentences(patients: pd.DataFrame) -> list[str]:
+    """One generated sentence per controller: how often it misses each target."""
+    lines = []
+    for ctrl in controller_order(patients.controller.unique()):
+        g = patients[patients.controller == ctrl]
+        misses = [(int((~g[f"meets {t.label}"]).sum()), t.label) for t in TARGETS]
+        missed = [f"{t} ({n})" for n, t in sorted(misses, key=lambda m: -m[0]) if n > 0]
+        text = ", ".join(missed) if missed else "none"
+        lines.append(
+            f"- {ctrl}: meets every target on {int(g.meets_all_targets.sum())} of {len(g)} patient-scenarios;"
+            f" misses (patient-scenarios): {text}."
+        )
+    return lines
+
+
+def heatmap_figure(patients: pd.DataFrame) -> plt.Figure:
+    """Patient x scenario heat map of the time in 70-180 mg/dl (%), one panel per controller."""
+    ctrls = controller_order(patients.controller.unique())
+    scen = sorted(patients.scenario.unique())
+    names = sorted(patients.patient.unique())
+    fig, axes = plt.subplots(1, len(ctrls), figsize=(1.2 + 1.1 * len(ctrls) * max(2, len(scen)) / 3,
+                             1.5 + 0.18 * len(names)), sharey=True, squeeze=False)  # fmt: skip
+    image = None
+    for ax, ctrl in zip(axes[0], ctrls, strict=True):
+        grid = (
+            patients[patients.controller == ctrl]
+            .pivot_table(index="patient", columns="scenario", values="time_70_180_pct")
+            .reindex(index=names, columns=scen)
+        )
+        image = ax.imshow(grid.to_numpy(), vmin=0, vmax=100, cmap="RdYlGn", aspect="auto")
+        ax.set_xticks(range(len(scen)), scen, rotation=60, ha="right", fontsize=6)
+        ax.set_yticks(range(len(names)), names, fontsize=6)
+        ax.set_title(ctrl, fontsize=8)
+        ax.grid(False)
+    if image is not None:
+        fig.colorbar(image, ax=axes[0].tolist(), label="time in 70-180 mg/dl [%]", shrink=0.8)
+    return fig
+
+
+def consensus_figure(patients: pd.DataFrame) -> plt.Figure:
+    """Consensus-pass matrix: patients x (scenario, controller), the number of the six targets met
+    (green: all six)."""
+    ctrls = controller_order(patients.controller.unique())
+    flags = [f"meets {t.label}" for t in TARGETS]
+    frame = patients.assign(met=patients[flags].sum(axis=1))
+    cols = [(s, c) for s in sorted(frame.scenario.unique()) for c in ctrls]
+    grid = frame.pivot_table(index="patient", columns=["scenario", "controller"], values="met").reindex(
+        columns=pd.MultiIndex.from_tuples(cols)
+    )
+    fig, ax = plt.subplots(figsize=(2.0 + 0.16 * len(cols), 1.5 + 0.18 * len(grid)))
+    image = ax.imshow(grid.to_numpy(), vmin=0, vmax=len(TARGETS), cmap="RdYlGn", aspect="auto")
+    ax.set_xticks(range(len(cols)), [f"{s} | {c}" for s, c in cols], rotation=80, ha="right", fontsize=5)
+    ax.set_yticks(range(len(grid)), grid.index, fontsize=6)
+    ax.set_title("consensus targets met (of 6; Battelino et al. 2019)", fontsize=8)
+    ax.grid(False)
+    fig.colorbar(image, ax=ax, label="targets met", shrink=0.8)
+    return fig
+
+
+def agp_figure(results: Path, runs: pd.DataFrame) -> plt.Figure:
+    """AGP bands per cohort (rows) and controller (columns): median and 5-95 / 25-75 % of the
+    glucose by time of day, pooled over every scenario, seed and patient of the cohort."""
+    ctrls = controller_order(runs.controller.unique())
+    cohorts = [c for c in COHORTS if c in set(runs.cohort)]
+    fig, axes = plt.subplots(len(cohorts), len(ctrls), figsize=(2.0 * len(ctrls), 1.8 * len(cohorts)),
+                             sharex=True, sharey=True, squeeze=False)  # fmt: skip
+    for i, cohort in enumerate(cohorts):
+        for j, ctrl in enumerate(ctrls):
+            sel = runs[(runs.cohort == cohort) & (runs.controller == ctrl)]
+            bg = pd.concat([read_frame(results / "runs" / k / "trace.csv", ("time_min", "bg"))
+                            for k in sel.key])  # fmt: skip
+            hours = ((bg.time_min % 1440) // 30) / 2
+            q = bg.bg.groupby(hours).quantile(np.array([0.05, 0.25, 0.5, 0.75, 0.95])).unstack()
+            ax = axes[i][j]
+            ax.axhspan(70, 180, color="0.9", zorder=0)
+            ax.fill_between(q.index, q[0.05], q[0.95], color="tab:blue", alpha=0.15, lw=0)
+            ax.fill_between(q.index, q[0.25], q[0.75], color="tab:blue", alpha=0.35, lw=0)
+            ax.plot(q.index, q[0.5], color="tab:blue", lw=1)
+            ax.set_title(f"{cohort}, {ctrl}", fontsize=7)
+            ax.set_xticks(range(0, 25, 6))
+        axes[i][0].set_ylabel("BG [mg/dl]")
+    for ax in axes[-1]:
+        ax.set_xlabel("time of day [h]")
+    fig.tight_layout()
+    return fig
+
+
+def write_figures(results: Path, runs: pd.DataFrame, patients: pd.DataFrame, out: Path) -> None:
+    """The report's figures into ``out`` (each a pure function of the tables and traces)."""
+    for name, fig in (
+        ("heatmap_tir.png", heatmap_figure(patients)),
+        ("consensus.png", consensus_figure(patients)),
+        ("agp.png", agp_figure(results, runs)),
+    ):
+        fig.savefig(out / name, bbox_inches="tight", dpi=150)
+        plt.close(fig)
+
+
+def report_text(
+    results: Path, runs: pd.DataFrame, patients: pd.DataFrame, stats: pd.DataFrame, failed: int
+) -> str:
+    """REPORT.md's text (every number generated from the tables)."""
+    ctrls = controller_order(runs.controller.unique())
+    targets = "; ".join(t.label for t in TARGETS)
+    seeds = ", ".join(str(s) for s in sorted(runs.seed.unique()))
+    days = ", ".join(str(d) for d in sorted(runs.days.unique()))
+    lines = [
+        "# Benchmark: every controller on the scenario library's days", "",
+        *header_lines(),
+        f"- results: `{results}`; {len(runs)} runs ({failed} failed or missing), {runs.patient.nunique()}"
+        f" patients, scenarios {', '.join(sorted(runs.scenario.unique()))}, controllers {', '.join(ctrls)},"
+        f" seeds {seeds}, {days} day(s) each, meal sizes {', '.join(sorted(runs.meal_size.unique()))}",
+        f"- consensus targets (Battelino et al., Diabetes Care 2019): {targets}; a patient is judged on the"
+        " mean of its seeds",
+        "- rank: patients meeting every target, then mean time in 70-180; paired differences against"
+        f" {BASELINE} (Wilcoxon signed-rank, two-sided); 95 % CIs: bootstrap over patients, {BOOT} resamples,"
+        " seed 0",
+        "", "## Who wins where", "", *winner_sentences(stats), "",
+        "## Which targets each controller misses", "", *failure_sentences(patients), "",
+        "## Per cohort and scenario", "", markdown(cohort_markdown(stats)), "",
+        "## Figures", "",
+        "![](heatmap_tir.png)", "",
+        "Time in 70-180 mg/dl per patient and scenario, one panel per controller.", "",
+        "![](consensus.png)", "", "How many of the six consensus targets each patient meets, per scenario and"
+        " controller (6 = all).", "",
+        "![](agp.png)", "", "Ambulatory glucose profile per cohort and controller: median, 25-75 % and 5-95 %"
+        " of the glucose by time of day, every scenario and seed pooled; grey: 70-180 mg/dl.", "",
+        "## Per patient (mean over seeds; targets in the order above, Y met, n missed)", "",
+        markdown(patient_markdown(patients)), "",
+        "The long table of every run: `runs.csv` (one row per patient x scenario x controller x seed).", "",
+    ]  # fmt: skip
+    return "\n".join(lines)
+
+
+def _options(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--results", type=Path, default=Path("results/benchmark"), metavar="FOLDER",
+                    help="the benchmark sweep's results folder (summary.csv, sweep.json, runs/)")  # fmt: skip
+    ap.add_argument("--out", type=Path, default=Path("build/benchmark"), metavar="FOLDER",
+                    help="where to write REPORT.md, the tables (CSV) and the figures (PNG)")  # fmt: skip
+
+
+def build_report(results: Path, out: Path) -> pd.DataFrame:
+    """Write the whole report of ``results`` into ``out``; returns the long table."""
+    if not isinstance(load_json(results / "sweep.json"), list):
+        raise InputError("results", f"{results / 'sweep.json'}: expected a list of runs")
+    runs = long_table(results)
+    patients = per_patient(runs)
+    stats = cohort_stats(patients)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(runs, out / "runs.csv")
+    write_csv(patients, out / "patients.csv")
+    write_csv(stats, out / "cohorts.csv")
+    write_figures(results, runs, patients, out)
+    write_text(report_text(results, runs, patients, stats, failures(results)), out / "REPORT.md")
+    return runs
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
+    args = parse_args(__doc__, __file__, argv, add=_options)
+    build_report(args.results, args.out)
+    print(f"wrote {args.out}/REPORT.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_main(main))
