@@ -42,7 +42,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
 .PHONY: figures docs test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers bench-oref0 golden \
-        population populations \
+        population populations benchmark benchmark-quick \
         faults-population campaign clean qpset qpset-quick
 
 $(UV):
@@ -155,6 +155,21 @@ $(POPULATION_MORE:%=build/%/REPORT.md): build/%/REPORT.md: paper_figures/populat
 	$(PY) -m paper_figures.population_report --results results/$* --out build/$*
 populations: build/population/REPORT.md $(POPULATION_MORE:%=build/%/REPORT.md)
 
+# The benchmark: every controller (oref0 / oref1 need Node) on the scenario library's days for all
+# 30 patients; the sweep is resumable and keyed, the report a pure function of it. The quick tier
+# (one patient per cohort, three scenarios, one day) is what the tests check against
+# tests/golden/benchmark_quick.csv.
+results/benchmark/summary.csv: experiments/benchmark.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
+	$(PY) -m study sweep experiments/benchmark.toml --out results/benchmark --resume
+build/benchmark/REPORT.md: paper_figures/benchmark_report.py results/benchmark/summary.csv $(COMMON)
+	$(PY) -m paper_figures.benchmark_report --results results/benchmark --out build/benchmark
+benchmark: build/benchmark/REPORT.md
+results/benchmark-quick/summary.csv: experiments/benchmark_quick.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
+	$(PY) -m study sweep experiments/benchmark_quick.toml --out results/benchmark-quick --resume
+build/benchmark-quick/REPORT.md: paper_figures/benchmark_report.py results/benchmark-quick/summary.csv $(COMMON)
+	$(PY) -m paper_figures.benchmark_report --results results/benchmark-quick --out build/benchmark-quick
+benchmark-quick: build/benchmark-quick/REPORT.md
+
 # Fault robustness across all 30 patients (beyond the campaign's three)
 results/faults_population/summary.csv: experiments/faults_population.toml $(STUDY_SRC) | $(STAMP)
 	$(PY) -m study sweep experiments/faults_population.toml --out results/faults_population --resume
@@ -166,11 +181,14 @@ faults-population: build/faults_population/REPORT.md
 campaign: $(STAMP)
 	$(PY) -m study.experiments.campaign --out build/campaign
 
-# The golden metrics are written by this rule only (tests/golden/paper_metrics.csv, and
-# tests/golden/oref_metrics.csv from one day of oref0 and of oref1).
-golden: $(RESULTS) paper_figures/make_golden.py paper_figures/make_golden_oref.py | $(STAMP) $(NODE_STAMP)
+# The golden metrics are written by this rule only (tests/golden/paper_metrics.csv,
+# tests/golden/oref_metrics.csv from one day of oref0 and of oref1, and
+# tests/golden/benchmark_quick.csv from the benchmark's quick tier).
+golden: $(RESULTS) results/benchmark-quick/summary.csv paper_figures/make_golden.py \
+        paper_figures/make_golden_oref.py paper_figures/make_golden_benchmark.py | $(STAMP) $(NODE_STAMP)
 	$(PY) -m paper_figures.make_golden
 	$(PY) -m paper_figures.make_golden_oref
+	$(PY) -m paper_figures.make_golden_benchmark --results results/benchmark-quick
 
 test: check-lock $(STAMP) $(NODE_STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests

@@ -9,6 +9,7 @@ RESULTS = ROOT / "results"
 BUILD = ROOT / "build" / "paper"
 GOLDEN = ROOT / "tests" / "golden" / "paper_metrics.csv"
 GOLDEN_OREF = ROOT / "tests" / "golden" / "oref_metrics.csv"
+GOLDEN_BENCHMARK = ROOT / "tests" / "golden" / "benchmark_quick.csv"
 
 
 def run_dir(experiment: str, controller: str) -> Path:

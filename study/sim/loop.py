@@ -75,6 +75,8 @@ def register_controller(name: str, factory: ControllerFactory) -> None:
 
     The registry lives in the Python process: a local sweep's worker processes inherit it (they
     are forked from the registering process); a Dask worker must register the same name itself.
+    A stored result's key holds the name, not the factory's code: give a changed controller a new
+    name (or a new results folder), or a resumed sweep keeps the old one's runs.
 
     Parameters
     ----------
