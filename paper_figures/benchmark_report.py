@@ -438,12 +438,41 @@ def write_figures(results: Path, runs: pd.DataFrame, patients: pd.DataFrame, out
         plt.close(fig)
 
 
+def timing_table(results: Path, runs: pd.DataFrame) -> pd.DataFrame:
+    """Where the time goes, per controller, from ``results/timing/<key>.json`` (the sweep writes one
+    per run it ran; runs without one are not counted): runs timed, median and total wall time per
+    run (s), and each block's share of the timed wall time (%; the rest is the loop itself)."""
+    rows = []
+    for ctrl in controller_order(runs.controller.unique()):
+        walls: list[float] = []
+        blocks: dict[str, float] = {}
+        for key in runs[runs.controller == ctrl].key:
+            path = results / "timing" / f"{key}.json"
+            if not path.is_file():
+                continue
+            t = load_json(path)
+            walls.append(float(t["wall_s"]))
+            for name, sec in t["phase_time_s"].items():
+                blocks[name] = blocks.get(name, 0.0) + float(sec)
+        if not walls:
+            continue
+        total = sum(walls)
+        shares = ", ".join(
+            f"{n} {100 * v / total:.0f} %" for n, v in sorted(blocks.items(), key=lambda b: -b[1])
+        )
+        rows.append({"controller": ctrl, "runs timed": len(walls),
+                     "median wall per run [s]": round(float(np.median(walls)), 2),
+                     "total wall [s]": round(total, 1), "share of wall time per block": shares})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
 def report_text(
     results: Path, runs: pd.DataFrame, patients: pd.DataFrame, stats: pd.DataFrame, failed: int
 ) -> str:
     """REPORT.md's text (every number generated from the tables)."""
     ctrls = controller_order(runs.controller.unique())
     targets = "; ".join(t.label for t in TARGETS)
+    timing = timing_table(results, runs)
     seeds = ", ".join(str(s) for s in sorted(runs.seed.unique()))
     days = ", ".join(str(d) for d in sorted(runs.days.unique()))
     lines = [
@@ -460,6 +489,9 @@ def report_text(
         "", "## Who wins where", "", *winner_sentences(stats), "",
         "## Which targets each controller misses", "", *failure_sentences(patients), "",
         "## Per cohort and scenario", "", markdown(cohort_markdown(stats)), "",
+        "## Where the time goes (summed over worker processes; a resumed run counts when it ran)", "",
+        "Blocks may nest (oref0's server time is inside its call time); the rest is the loop itself.", "",
+        markdown(timing) if len(timing) else "No timing stored (runs written before timings were kept).", "",
         "## Figures", "",
         "![](heatmap_tir.png)", "",
         "Time in 70-180 mg/dl per patient and scenario, one panel per controller.", "",

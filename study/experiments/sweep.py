@@ -47,8 +47,8 @@ KEYS = {
 GROUPS = ("adolescent", "adult", "child")
 #: tables of a sweep file besides [sweep]: the sections of ``ControllerConfig``
 SECTIONS = ("cftoc", "gp", "filter", "training", "safety", "oref")
-#: what a sweep's folder holds
-SWEEP_FILES = ("sweep.json", "summary.csv", "runs")
+#: what a sweep's folder holds (``timing``: each run's wall time and time per block, ``<key>.json``)
+SWEEP_FILES = ("sweep.json", "summary.csv", "runs", "timing")
 
 
 @dataclass(frozen=True)
@@ -267,6 +267,8 @@ def check_sweep_out(out: Path, resume: bool) -> None:
 def execute(cfg: ClosedLoopConfig, out: str) -> tuple[str, str, float]:
     """Run one configuration and store it under ``out/runs/<key>`` (:func:`study.sim.results.write_run`:
     atomic, a temporary folder renamed into place, replacing an incomplete earlier attempt).
+    Its wall time and time per block (s) go to ``out/timing/<key>.json``, beside the run rather than
+    in it, because they measure the machine and the run's files do not.
     Returns ``(key, error or "", wall seconds)``. Runs in a worker process."""
     key = result_key(cfg)
     folder = Path(out) / "runs" / key
@@ -278,9 +280,13 @@ def execute(cfg: ClosedLoopConfig, out: str) -> tuple[str, str, float]:
             warnings.simplefilter("ignore")
             result = run_closed_loop(cfg)
         write_run(result, cfg, folder, replace=True)
+        wall = time.perf_counter() - t0
+        timing = {"controller": cfg.controller, "wall_s": wall, "phase_time_s": result.phase_time_s}
+        make_folder(Path(out) / "timing")
+        write_json(timing, Path(out) / "timing" / f"{key}.json")
     except Exception as exc:
         return key, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0
-    return key, "", time.perf_counter() - t0
+    return key, "", wall
 
 
 Report = Callable[[str, str, float], None]
