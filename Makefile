@@ -168,7 +168,9 @@ results/benchmark-quick/summary.csv: experiments/benchmark_quick.toml $(STUDY_SR
 	$(PY) -m study sweep experiments/benchmark_quick.toml --out results/benchmark-quick --resume
 build/benchmark-quick/REPORT.md: paper_figures/benchmark_report.py results/benchmark-quick/summary.csv $(COMMON)
 	$(PY) -m paper_figures.benchmark_report --results results/benchmark-quick --out build/benchmark-quick
+# fails (status 1) when a metric of the quick tier moves beyond its golden tolerance
 benchmark-quick: build/benchmark-quick/REPORT.md
+	$(PY) -m paper_figures.make_golden_benchmark --check --results results/benchmark-quick
 
 # Fault robustness across all 30 patients (beyond the campaign's three)
 results/faults_population/summary.csv: experiments/faults_population.toml $(STUDY_SRC) | $(STAMP)

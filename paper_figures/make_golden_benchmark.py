@@ -1,4 +1,6 @@
-"""Regenerate tests/golden/benchmark_quick.csv from the benchmark's quick tier (make golden).
+"""Regenerate tests/golden/benchmark_quick.csv from the benchmark's quick tier (make golden), or,
+with ``--check``, compare a quick tier's results with it (make benchmark-quick): exit status 1 and
+one line per metric beyond its tolerance.
 
 Nothing else writes this golden file. It reads a results folder of
 ``study sweep experiments/benchmark_quick.toml`` (one patient per cohort, three scenarios, every
@@ -17,6 +19,7 @@ layer is what the tolerances are there to catch.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -25,6 +28,7 @@ from paper_figures.benchmark_report import METRICS, long_table
 from paper_figures.cli import parse_args, run_main
 from paper_figures.paths import GOLDEN_BENCHMARK
 from study.common.atomic import write_csv
+from study.common.tables import read_frame
 
 #: the columns that name a run of the quick tier
 RUN_COLUMNS = ("patient", "scenario", "controller", "seed")
@@ -58,15 +62,40 @@ def golden_rows(runs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def off_tolerance(fresh: pd.DataFrame, golden: pd.DataFrame) -> list[str]:
+    """One line per golden row whose run is missing from ``fresh`` or whose value moved beyond its
+    ``atol`` (both tables as :func:`golden_rows` writes them)."""
+    keys = [*RUN_COLUMNS, "metric"]
+    values = fresh.set_index(keys).value
+    off = []
+    for r in golden.itertuples(index=False):
+        where = "/".join(str(getattr(r, k)) for k in keys)
+        index = tuple(getattr(r, k) for k in keys)
+        gold, atol = float(r.value), float(r.atol)  # type: ignore[arg-type]
+        if index not in values.index:
+            off.append(f"{where}: missing")
+        elif abs(float(values[index]) - gold) > atol:
+            off.append(f"{where}: {float(values[index]):.3f} vs golden {gold:.3f} +- {atol}")
+    return off
+
+
 def _options(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--results", type=Path, default=Path("results/benchmark-quick"), metavar="FOLDER",
                     help="results folder of the quick tier's sweep")  # fmt: skip
+    ap.add_argument("--check", action="store_true",
+                    help="compare with the golden file instead of writing it")  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the script (see the module docstring); ``argv`` as on the command line."""
     args = parse_args(__doc__, __file__, argv, outputs=[GOLDEN_BENCHMARK], add=_options)
     rows = golden_rows(long_table(args.results))
+    if args.check:
+        off = off_tolerance(rows, read_frame(GOLDEN_BENCHMARK, ("metric", "value", "atol"), field="golden"))
+        for line in off:
+            print(f"beyond tolerance: {line}", file=sys.stderr)
+        print(f"{len(off)} of {len(rows)} golden metrics beyond tolerance ({GOLDEN_BENCHMARK.name})")
+        return 1 if off else 0
     write_csv(rows, GOLDEN_BENCHMARK)
     print(f"wrote {GOLDEN_BENCHMARK} ({len(rows)} rows)")
     return 0

@@ -18,7 +18,8 @@ from scipy.stats import wilcoxon
 
 import study.sim.loop as loop
 from paper_figures import benchmark_report as br
-from paper_figures.make_golden_benchmark import RUN_COLUMNS, golden_rows
+from paper_figures.cli import run_main
+from paper_figures.make_golden_benchmark import RUN_COLUMNS, golden_rows, off_tolerance
 from paper_figures.paths import GOLDEN_BENCHMARK, ROOT
 from study.common.errors import InputError
 from study.control.interface import Command, PatientContext, Tick
@@ -142,6 +143,16 @@ def test_bad_sweep_and_missing_results_are_one_line_errors(tmp_path: Path) -> No
     assert not (tmp_path / "report").exists()
 
 
+def test_report_without_results_exits_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["--results", str(tmp_path / "none"), "--out", str(tmp_path / "report")]
+    assert run_main(lambda: br.main(args)) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "error: results: " in err and "sweep.json: no such file" in err
+    assert not (tmp_path / "report").exists()
+
+
 @dataclass
 class HalfBasal:
     """A user's controller: half the patient's basal rate, always (nothing learned, no bolus)."""
@@ -207,15 +218,18 @@ def test_the_golden_file_covers_the_quick_tier_with_reasons() -> None:
 @pytest.mark.slow  # the quick tier: 45 one-day closed loops, about 1 min on 2 cores
 @pytest.mark.portable
 def test_quick_tier_metrics_within_golden_tolerance(quick_tier: tuple[pd.DataFrame, Path]) -> None:
-    fresh = golden_rows(quick_tier[0]).set_index([*RUN_COLUMNS, "metric"]).value
-    off = []
-    for r in GOLD.itertuples(index=False):
-        v = float(fresh[r.patient, r.scenario, r.controller, r.seed, r.metric])
-        if abs(v - r.value) > r.atol:
-            off.append(
-                f"{r.patient}/{r.scenario}/{r.controller}/{r.metric}: {v:.3f} vs {r.value:.3f} +- {r.atol}"
-            )
+    off = off_tolerance(golden_rows(quick_tier[0]), GOLD)
     assert not off, "; ".join(off)
+
+
+def test_the_golden_check_catches_a_moved_metric() -> None:
+    moved = GOLD.copy()
+    assert off_tolerance(moved, GOLD) == []
+    i = int(np.flatnonzero(moved.metric == "time_70_180_pct")[0])
+    moved.loc[i, "value"] += 1.01 * moved.loc[i, "atol"]
+    (line,) = off_tolerance(moved, GOLD)
+    assert "time_70_180_pct" in line and "vs golden" in line
+    assert off_tolerance(moved.drop(index=i), GOLD)[0].endswith("missing")
 
 
 @pytest.mark.slow
@@ -233,3 +247,4 @@ def test_quick_tier_report_has_every_part(quick_tier: tuple[pd.DataFrame, Path])
         assert part in text
     for ctrl in loop.CONTROLLERS:
         assert f"- {ctrl}: meets every target on" in text
+        assert f"| {ctrl} | 9 |" in text  # the timing table: nine timed runs per controller
