@@ -288,6 +288,19 @@ def cohort_markdown(stats: pd.DataFrame) -> pd.DataFrame:
     )
 
 
+def rank_matrix(stats: pd.DataFrame) -> pd.DataFrame:
+    """Ranks at a glance: one row per cohort x scenario, one column per controller, each cell its
+    rank and, in parentheses, the patients meeting every target of the patients run."""
+    cells = stats.assign(
+        day=stats.scenario + np.where(stats.sensitivity == "paper", "", " / " + stats.sensitivity),
+        cell=[f"{k} ({m} of {n})" for k, m, n in zip(stats["rank"], stats.patients_meeting_all,
+                                                     stats.patients, strict=True)],
+    )  # fmt: skip
+    wide = cells.pivot(index=["cohort", "day"], columns="controller", values="cell")
+    wide = wide[controller_order(stats.controller.unique())].fillna("-").reset_index()
+    return wide.rename(columns={"day": "scenario"}).rename_axis(columns=None)
+
+
 def patient_markdown(patients: pd.DataFrame) -> pd.DataFrame:
     """The per-patient table: metrics (mean over seeds) and which targets are met (Y/n per target
     in :data:`TARGETS`' order)."""
@@ -488,6 +501,8 @@ def report_text(
         " seed 0",
         "", "## Who wins where", "", *winner_sentences(stats), "",
         "## Which targets each controller misses", "", *failure_sentences(patients), "",
+        "## Ranks at a glance (rank, and patients meeting every target)", "",
+        markdown(rank_matrix(stats)), "",
         "## Per cohort and scenario", "", markdown(cohort_markdown(stats)), "",
         "## Where the time goes (summed over worker processes; a resumed run counts when it ran)", "",
         "Blocks may nest (oref0's server time is inside its call time); the rest is the loop itself.", "",

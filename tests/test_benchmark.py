@@ -113,6 +113,9 @@ def test_cohort_statistics_of_a_synthetic_table() -> None:
     assert adult.loc["mpc", "rank"] == 1 and adult.loc["basal-bolus", "rank"] == 2
     assert adult.loc["mpc", "time_70_180_pct"] == pytest.approx(76.5)
     assert set(stats.cohort) == {"adult", "all"}
+    glance = br.rank_matrix(stats)
+    assert glance.columns.tolist() == ["cohort", "scenario", "basal-bolus", "mpc"]
+    assert glance.set_index("cohort").loc["adult", "mpc"] == "1 (4 of 4)"
     (sentence,) = br.winner_sentences(stats[stats.cohort == "adult"])
     assert sentence.startswith("- adult, everyday: mpc ranks first (4 of 4 patients")
 
