@@ -29,6 +29,8 @@ import pandas as pd
 from scipy.stats import wilcoxon
 
 from paper_figures.cli import parse_args, run_main
+from paper_figures.population_report import _cvga_axes as cvga_axes
+from paper_figures.population_report import _zone as cvga_zone
 from study.common.atomic import write_csv, write_text
 from study.common.errors import InputError
 from study.common.plotstyle import use_style
@@ -59,6 +61,8 @@ METRIC_COLUMNS = {
     "hbgi": "day_and_night:hbgi",
 }
 METRICS = (*METRIC_COLUMNS, "insulin_u_per_day")
+#: read from each trace beside the insulin: the run's lowest and highest glucose (CVGA)
+EXTREMES = ("min_glucose_mg_dl", "max_glucose_mg_dl")
 
 
 @dataclass(frozen=True)
@@ -101,6 +105,13 @@ def controller_order(names: Iterable[object]) -> list[str]:
     return [c for c in CONTROLLER_ORDER if c in present] + sorted(present - set(CONTROLLER_ORDER))
 
 
+def trace_values(trace: pd.DataFrame) -> dict[str, float]:
+    """What the long table reads from a trace: insulin per day (U/day) and the lowest and
+    highest plasma glucose (mg/dl)."""
+    return {"insulin_u_per_day": insulin_per_day(trace), "min_glucose_mg_dl": float(trace.bg.min()),
+            "max_glucose_mg_dl": float(trace.bg.max())}  # fmt: skip
+
+
 def insulin_per_day(trace: pd.DataFrame) -> float:
     """Insulin delivered per day (U/day): the basal channel (U/min, held over each 5-min tick) and
     the boluses (U) of a trace."""
@@ -126,10 +137,13 @@ def long_table(results: Path) -> pd.DataFrame:
     out = ok[list(LABELS)].reset_index(drop=True)
     for name, src in METRIC_COLUMNS.items():
         out[name] = ok[src].to_numpy(dtype=float) * (100.0 if name == "cv_pct" else 1.0)
-    out["insulin_u_per_day"] = [
-        insulin_per_day(read_frame(results / "runs" / k / "trace.csv", ("insulin", "bolus"))) for k in out.key
-    ]
-    return out
+    traces = pd.DataFrame(
+        [
+            trace_values(read_frame(results / "runs" / k / "trace.csv", ("insulin", "bolus", "bg")))
+            for k in out.key
+        ]
+    )
+    return pd.concat([out, traces], axis=1)
 
 
 def failures(results: Path) -> int:
@@ -155,7 +169,7 @@ def per_patient(runs: pd.DataFrame) -> pd.DataFrame:
     number of seeds, and the consensus flags judged on those means."""
     keys = ["cohort", "patient", "scenario", "sensitivity", "controller"]
     grouped = runs.groupby(keys, sort=True)
-    means = grouped[list(METRICS)].mean()
+    means = grouped[[*METRICS, *EXTREMES]].mean()
     means.insert(0, "seeds", grouped.size())
     return consensus(means.reset_index())
 
@@ -440,12 +454,39 @@ def agp_figure(results: Path, runs: pd.DataFrame) -> plt.Figure:
     return fig
 
 
+def cvga_figure(patients: pd.DataFrame) -> plt.Figure:
+    """Control variability grid analysis (Magni et al. 2008), one panel per controller: each
+    patient x scenario at its lowest and highest glucose (means over seeds), zones A-E shaded
+    (drawn as in the population report), the count per zone in the title."""
+    ctrls = controller_order(patients.controller.unique())
+    lo, hi = patients.min_glucose_mg_dl, patients.max_glucose_mg_dl
+    xlim = (max(115.0, float(lo.max()) + 5.0), min(45.0, float(lo.min()) - 5.0))
+    ylim = (min(105.0, float(hi.min()) - 5.0), max(410.0, float(hi.max()) + 15.0))
+    fig, axes = plt.subplots(1, len(ctrls), figsize=(2.6 * len(ctrls), 2.9), sharey=True, squeeze=False)
+    for ax, ctrl in zip(axes[0], ctrls, strict=True):
+        g = patients[patients.controller == ctrl]
+        zones = [cvga_zone(a, b)[-1] for a, b in zip(g.min_glucose_mg_dl, g.max_glucose_mg_dl, strict=True)]
+        cvga_axes(ax, xlim, ylim)
+        ax.plot(
+            g.min_glucose_mg_dl, g.max_glucose_mg_dl, "o", ms=3, color="k", mec="white", mew=0.3, zorder=3
+        )
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+        ax.grid(False)
+        ax.set_title(f"{ctrl}: " + " ".join(f"{z} {zones.count(z)}" for z in "ABCDE"), fontsize=7)
+        ax.set_xlabel("lowest BG [mg/dl]")
+    axes[0][0].set_ylabel("highest BG [mg/dl]")
+    fig.tight_layout()
+    return fig
+
+
 def write_figures(results: Path, runs: pd.DataFrame, patients: pd.DataFrame, out: Path) -> None:
     """The report's figures into ``out`` (each a pure function of the tables and traces)."""
     for name, fig in (
         ("heatmap_tir.png", heatmap_figure(patients)),
         ("consensus.png", consensus_figure(patients)),
         ("agp.png", agp_figure(results, runs)),
+        ("cvga.png", cvga_figure(patients)),
     ):
         fig.savefig(out / name, bbox_inches="tight", dpi=150)
         plt.close(fig)
@@ -514,6 +555,9 @@ def report_text(
         " controller (6 = all).", "",
         "![](agp.png)", "", "Ambulatory glucose profile per cohort and controller: median, 25-75 % and 5-95 %"
         " of the glucose by time of day, every scenario and seed pooled; grey: 70-180 mg/dl.", "",
+        "![](cvga.png)", "",
+        "Control variability grid (Magni et al. 2008): each patient and scenario at its lowest"
+        " and highest glucose (mean over seeds); zone counts in each panel's title.", "",
         "## Per patient (mean over seeds; targets in the order above, Y met, n missed)", "",
         markdown(patient_markdown(patients)), "",
         "The long table of every run: `runs.csv` (one row per patient x scenario x controller x seed).", "",

@@ -239,7 +239,7 @@ def test_the_golden_check_catches_a_moved_metric() -> None:
 def test_quick_tier_report_has_every_part(quick_tier: tuple[pd.DataFrame, Path]) -> None:
     runs, out = quick_tier
     assert {p.name for p in out.iterdir()} >= {"REPORT.md", "runs.csv", "patients.csv", "cohorts.csv",
-                                              "heatmap_tir.png", "consensus.png", "agp.png"}  # fmt: skip
+                                              "heatmap_tir.png", "consensus.png", "agp.png", "cvga.png"}  # fmt: skip
     assert len(runs) == 45 and len(pd.read_csv(out / "runs.csv")) == 45
     text = (out / "REPORT.md").read_text()
     for part in (
