@@ -241,7 +241,9 @@ def _cell_stats(group: pd.DataFrame, base: pd.DataFrame | None, seed: int) -> di
         row[col], row[f"{col} ci_lo"], row[f"{col} ci_hi"] = mean, lo, hi
     row["patients_meeting_all"] = int(group.meets_all_targets.sum())
     worst = group.iloc[int(np.argmax(group.time_lt_54_pct.to_numpy()))]
-    row["worst_time_lt_54_pct"], row["worst_patient"] = float(worst.time_lt_54_pct), str(worst.patient)
+    row["worst_time_lt_54_pct"] = float(worst.time_lt_54_pct)
+    # no patient is "worst" when none spends any time below 54
+    row["worst_patient"] = str(worst.patient) if worst.time_lt_54_pct > 0 else "none"
     for col in ("time_70_180_pct", "time_lt_54_pct"):
         diff, p = float("nan"), float("nan")
         if base is not None:

@@ -109,6 +109,7 @@ def test_cohort_statistics_of_a_synthetic_table() -> None:
     assert adult.patients_meeting_all.to_dict() == {"basal-bolus": 2, "mpc": 4}
     assert adult.loc["basal-bolus", "worst_patient"] == "adult#003"
     assert adult.loc["basal-bolus", "worst_time_lt_54_pct"] == 2.0
+    assert adult.loc["mpc", "worst_patient"] == "none"  # no time below 54 at all
     assert adult.loc["mpc", "diff time_70_180_pct vs basal-bolus"] == pytest.approx(5.0)
     assert adult.loc["mpc", "rank"] == 1 and adult.loc["basal-bolus", "rank"] == 2
     assert adult.loc["mpc", "time_70_180_pct"] == pytest.approx(76.5)
