@@ -523,7 +523,7 @@ def timing_table(results: Path, runs: pd.DataFrame) -> pd.DataFrame:
 
 
 def report_text(
-    results: Path, runs: pd.DataFrame, patients: pd.DataFrame, stats: pd.DataFrame, failed: int
+    results: Path, runs: pd.DataFrame, *, patients: pd.DataFrame, stats: pd.DataFrame, failed: int
 ) -> str:
     """REPORT.md's text (every number generated from the tables)."""
     ctrls = controller_order(runs.controller.unique())
@@ -586,7 +586,10 @@ def build_report(results: Path, out: Path) -> pd.DataFrame:
     write_csv(patients, out / "patients.csv")
     write_csv(stats, out / "cohorts.csv")
     write_figures(results, runs, patients, out)
-    write_text(report_text(results, runs, patients, stats, failures(results)), out / "REPORT.md")
+    write_text(
+        report_text(results, runs, patients=patients, stats=stats, failed=failures(results)),
+        out / "REPORT.md",
+    )
     return runs
 
 
