@@ -215,7 +215,7 @@ test-fast: $(STAMP) $(NODE_STAMP)
 PYTHONS_ALLOWED := 3.12 3.13
 test-portable: $(STAMP)
 	$(PY) tests/variants.py --out build/portable \
-	  --pythons $(foreach v,$(PYTHONS_ALLOWED),$(if $(shell command -v python$(v)),$(v)))
+	  --pythons $(PYTHONS_ALLOWED)
 
 lint: $(STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests

@@ -64,6 +64,17 @@ def python_variant(version: str) -> Variant:
     return Variant(f"python-{version}", f"Python {version} (its own venv from the same lock)", python=version)
 
 
+def find_python(version: str) -> str | None:
+    """An interpreter of ``version`` that runs: ``pythonX.Y`` on PATH, else pyenv's installed
+    versions (pyenv's shim on PATH fails unless that version is selected)."""
+    candidates = [shutil.which(f"python{version}")]
+    candidates += sorted(str(p) for p in Path.home().glob(f".pyenv/versions/{version}.*/bin/python{version}"))
+    for c in candidates:
+        if c and subprocess.run([c, "-c", "pass"], capture_output=True).returncode == 0:
+            return c
+    return None
+
+
 def interpreter(variant: Variant) -> str:
     """The Python of ``variant``: this one, or a venv of the locked packages for another version,
     made (once) by the project's uv; raises ``RuntimeError`` if that Python is not on the machine."""
@@ -72,7 +83,7 @@ def interpreter(variant: Variant) -> str:
     venv = ROOT / f".venv-py{variant.python}"
     exe = venv / "bin" / "python"
     if not exe.exists():
-        found = shutil.which(f"python{variant.python}")
+        found = find_python(variant.python)
         if found is None:
             raise RuntimeError(f"python{variant.python} is not on this machine")
         uv = ROOT / ".tools" / "uv" / "bin" / "uv"
