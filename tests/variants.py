@@ -227,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     pytest_args = words[words.index("--") + 1 :] if "--" in words else []
     words = words[: words.index("--")] if "--" in words else words
     ap = argparse.ArgumentParser(prog="python tests/variants.py", description=__doc__.splitlines()[0])
-    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), metavar="NAME",
+    ap.add_argument("--variants", nargs="*", default=list(VARIANTS), metavar="NAME",
                     help=f"variants to run: {', '.join(VARIANTS)}")  # fmt: skip
     ap.add_argument("--pythons", nargs="*", default=[], metavar="X.Y",
                     help="other Python versions to run the default environment on (each in its own venv)")  # fmt: skip
