@@ -165,6 +165,18 @@ def test_reidentified_model_predicts_as_the_stored_model(record: dict, drift: Dr
     assert record["nonlinear"]["gut"]["form"] == stored["nonlinear"]["gut"]["form"]
 
 
+def test_stored_models_converged_and_name_a_commit() -> None:
+    """Every stored model's time-domain fit converged (a fit stopped by its budget ends where the
+    machine's rounding put it) and names the commit that wrote it, not a dirty tree."""
+    from study.identification.store import read_model
+    from study.patient.patients import patient_names
+
+    records = [read_model(n) for n in patient_names()]
+    assert [r["patient"] for r in records if not r["fit"].get("converged")] == []
+    commits = {r["provenance"]["git_commit"] for r in records}
+    assert all(len(c) == 40 and "-dirty" not in c for c in commits), commits
+
+
 def test_compare_sees_a_changed_model() -> None:
     """The comparison is not blind: the stored model with its insulin input scaled by 5 % predicts
     differently by more than the tolerance."""

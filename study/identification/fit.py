@@ -38,6 +38,15 @@ deterministic), two candidates from two starts, chosen between by the caller on 
   same time-domain refinement.
 
 Both parametric stages add ``ridge * s``.
+
+Termination: the time-domain refinement runs until ``least_squares`` converges (its relative
+tolerances ``tol`` on the cost, the step and the gradient); the evaluation budget ``nfev_time`` is
+a cap above what the fits need, not the rule. A fit stopped by a budget ends wherever its path is
+at that count, and the path depends on the machine's floating point (numpy's vector code paths,
+the BLAS kernel): the same data gave models whose predicted glucose differed by 0.4 mg/dl RMSE
+across two CPU variants. Converged fits end at the same minimum to within that minimum's flatness,
+which is what a model is compared by (``study.identification.compare``). The response fit (stage
+2) only gives a start and keeps its small budget.
 """
 
 from __future__ import annotations
@@ -48,7 +57,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import expm
 from scipy.optimize import least_squares
-from scipy.signal import fftconvolve
+from scipy.signal import lfilter
 
 from study.common.errors import InputError
 from study.control.lunze import GUT_IN, GUT_OUT, NX, continuous_model
@@ -168,6 +177,11 @@ def discrete(model: LunzeModel, ts_min: float = TICK_MIN) -> tuple[Array, Array]
 MODAL_COND = 1e8
 
 
+def _input_columns(model: LunzeModel, bd: Array) -> Array:
+    """The state kicks (12, 3) of a 1 g meal, a 1 U bolus and 1 mU/min held over a tick."""
+    return np.column_stack([model.meal_scale * np.eye(NX)[GUT_IN], model.b * 1000.0, bd])
+
+
 def impulse_responses(model: LunzeModel, n: int) -> tuple[Array, Array, Array]:
     """BG responses (mg/dl) at lags ``0..n-1`` ticks to a 1 g meal, a 1 U bolus (impulses at lag 0)
     and 1 mU/min held over the tick at lag 0: ``C A_d^i v`` in modal form ``A_d = V diag(lambda) V^-1``."""
@@ -175,7 +189,7 @@ def impulse_responses(model: LunzeModel, n: int) -> tuple[Array, Array, Array]:
     lam, v = np.linalg.eig(ad)
     powers = np.exp(np.arange(n)[:, None] * np.log(lam.astype(complex))[None, :])
     row = v[0, :]
-    coeff = np.linalg.solve(v, np.column_stack([model.meal_scale * np.eye(NX)[GUT_IN], model.b * 1000.0, bd]))
+    coeff = np.linalg.solve(v, _input_columns(model, bd))
     h = (powers @ (row[:, None] * coeff)).real
     h_u = np.r_[0.0, h[: n - 1, 2]]
     return h[:, 0], h[:, 1], h_u
@@ -184,15 +198,23 @@ def impulse_responses(model: LunzeModel, n: int) -> tuple[Array, Array, Array]:
 def simulate(model: LunzeModel, inp: TickInputs) -> Array:
     """Simulated BG (mg/dl) at each tick: ``x+ = A_d (x + impulses) + B_d u``, ``BG = Gb + x1``.
 
-    Computed as the superposition of the three impulse responses (``fftconvolve``), exact up to
-    rounding for a diagonalisable ``A_d`` and much faster than stepping the state; a model with an
-    ill-conditioned eigenbasis is stepped directly.
+    Computed in the modal form ``A_d = V diag(lambda) V^-1``: each mode ``z_j`` is a first-order
+    recursion ``z_j[k] = lambda_j z_j[k-1] + d_j[k]`` driven by ``d = V^-1 (meal_scale e_12 G[k] +
+    1000 B U[k] + B_d u[k-1])`` (``scipy.signal.lfilter``, one call per mode), and ``BG - Gb =
+    Re(V_1. z)``: exact up to rounding for a diagonalisable ``A_d``, and about 3.5 times faster than
+    the superposition of the three impulse responses by FFT convolution (3.2 against 11.2 ms for
+    10 days, 2880 ticks), the fit's inner cost. A model with an ill-conditioned eigenbasis is
+    stepped directly.
     """
     n = len(inp.u)
     ad, bd = discrete(model)
-    if np.linalg.cond(np.linalg.eig(ad)[1]) < MODAL_COND:
-        h_m, h_b, h_u = impulse_responses(model, n)
-        y = fftconvolve(inp.meal_g, h_m)[:n] + fftconvolve(inp.bolus_u, h_b)[:n] + fftconvolve(inp.u, h_u)[:n]
+    lam, v = np.linalg.eig(ad)
+    if np.linalg.cond(v) < MODAL_COND:
+        coeff = np.linalg.solve(v, _input_columns(model, bd))
+        drive = np.column_stack([inp.meal_g, inp.bolus_u, np.r_[0.0, inp.u[: n - 1]]]) @ coeff.T
+        y = np.zeros(n)
+        for j in range(NX):
+            y += (v[0, j] * lfilter([1.0], [1.0, -lam[j]], drive[:, j])).real
         return y + inp.gb
     imp = np.outer(inp.meal_g, np.eye(NX)[GUT_IN] * model.meal_scale) + np.outer(
         inp.bolus_u, model.b * 1000.0
@@ -206,19 +228,27 @@ def simulate(model: LunzeModel, inp: TickInputs) -> Array:
     return y + inp.gb
 
 
+#: Cap of the time-domain stage's evaluations: converged fits need fewer (adult#001: 718 from the
+#: ``fir`` start); a fit that reaches the cap is recorded as not converged.
+NFEV_TIME_CAP = 2000
+
+
 @dataclass(frozen=True)
 class FitConfig:
     """Fit settings.
 
     ``lags``: length (ticks) of the non-parametric impulse responses of stage 1; ``ridge``: weight
     of the pull of the log-multipliers towards the printed model; ``nfev_bla`` / ``nfev_time``:
-    function-evaluation budgets of stage 2 (responses) and stage 3 (time domain).
+    function-evaluation budgets of stage 2 (responses) and stage 3 (time domain; a cap, see the
+    module docstring); ``tol``: ``ftol = xtol = gtol`` of stage 3 (scipy's default, explicit here
+    because the stored models are defined by it).
     """
 
     lags: int = 288
     ridge: float = 0.002
     nfev_bla: int = 100
-    nfev_time: int = 120
+    nfev_time: int = NFEV_TIME_CAP
+    tol: float = 1e-8
     stability_weight: float = 1e4
 
     def __post_init__(self) -> None:
@@ -229,6 +259,8 @@ class FitConfig:
         for name in ("nfev_bla", "nfev_time"):
             if not (0 <= getattr(self, name) <= 10000):
                 raise InputError(name, f"{getattr(self, name)}: must be in [0, 10000]")
+        if not (1e-15 <= self.tol <= 1e-2):
+            raise InputError("tol", f"{self.tol}: must be in [1e-15, 1e-2]")
 
 
 def _lagged(signal: Array, lags: int) -> Array:
@@ -302,24 +334,35 @@ def _residuals(s: Array, data: list[TickInputs], vg: float, bw: float, dc: float
     return np.concatenate([*parts, cfg.ridge * s, [_unstable(model, cfg)]])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class FitResult:
-    """The fitted parameters, model, cost, function evaluations and the start it came from."""
+    """The fitted parameters, model, cost, function evaluations, the start it came from and
+    whether the time-domain stage converged (False: it stopped at its budget)."""
 
     s: Array
     model: LunzeModel
     cost: float
     nfev: int
     start: str
+    converged: bool
 
 
 def _time_fit(
     s0: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig
-) -> tuple[Array, int]:
+) -> tuple[Array, int, bool]:
+    """Stage 3 from ``s0``: the parameters, evaluations and whether it converged."""
     if not cfg.nfev_time:
-        return s0, 0
-    r = least_squares(_residuals, s0, args=(data, vg, bw, dc, cfg), max_nfev=cfg.nfev_time)
-    return r.x, int(r.nfev)
+        return s0, 0, False
+    r = least_squares(
+        _residuals,
+        s0,
+        args=(data, vg, bw, dc, cfg),
+        max_nfev=cfg.nfev_time,
+        ftol=cfg.tol,
+        xtol=cfg.tol,
+        gtol=cfg.tol,
+    )
+    return r.x, int(r.nfev), bool(r.status > 0)
 
 
 def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: FitConfig) -> list[FitResult]:
@@ -327,16 +370,17 @@ def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: Fit
     (``start = "printed"``) and from the structure fitted to the FIR responses (``"fir"``). The
     caller chooses between them on validation data."""
     out = []
-    s_printed, n_printed = _time_fit(np.zeros(N_PARAMS), data, vg, bw, dc_target, cfg)
-    starts = [("printed", s_printed, n_printed)]
+    s_printed, n_printed, ok_printed = _time_fit(np.zeros(N_PARAMS), data, vg, bw, dc_target, cfg)
+    starts = [("printed", s_printed, n_printed, ok_printed)]
     if cfg.nfev_bla:
         fir = fir_responses(data[0], cfg.lags)
         r1 = least_squares(
             _bla_residuals, np.zeros(N_PARAMS), args=(fir, vg, bw, dc_target, cfg), max_nfev=cfg.nfev_bla
         )
-        s_fir, n_fir = _time_fit(r1.x, data, vg, bw, dc_target, cfg)
-        starts.append(("fir", s_fir, n_fir + int(r1.nfev)))
-    for label, s, nfev in starts:
+        s_fir, n_fir, ok_fir = _time_fit(r1.x, data, vg, bw, dc_target, cfg)
+        starts.append(("fir", s_fir, n_fir + int(r1.nfev), ok_fir))
+    for label, s, nfev, ok in starts:
         cost = float(0.5 * np.sum(_residuals(s, data, vg, bw, dc_target, cfg) ** 2))
-        out.append(FitResult(s, build(s, vg, bw, dc_target), cost, nfev, label))
+        model = build(s, vg, bw, dc_target)
+        out.append(FitResult(s=s, model=model, cost=cost, nfev=nfev, start=label, converged=ok))
     return out

@@ -34,6 +34,7 @@ from scipy.optimize import least_squares
 from study.common.errors import InputError
 from study.control.lunze import GUT_IN, GUT_OUT, NX, ROW_KIS
 from study.control.lunze_nonlinear import (
+    CLOCK_WIDTH,
     GUT_FORMS,
     INSULIN_STATE,
     LINEAR_GUT,
@@ -41,9 +42,7 @@ from study.control.lunze_nonlinear import (
     GutEmptying,
     gut_term,
     production_floor,
-    saturate_glucose,
     substep_matrices,
-    uptake_term,
 )
 from study.identification.experiment import TICK_MIN
 from study.identification.fit import MARGIN, N_PARAMS, LunzeModel, TickInputs, build
@@ -238,7 +237,7 @@ class NonlinearParams:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Batch:
     """Sub-step matrices of ``P`` models: ``a_h`` (P, 12, 12), ``b_h`` (P, 12), ``g_h`` (P, 12),
     the gut term's column ``g_gut`` (P, 12), the bolus impulse ``b * 1000`` (P, 12), ``meal_scale``
@@ -274,48 +273,87 @@ def batch(
         a_h[i], b_h[i], g_h[i], g_gut[i] = substep_matrices(mdl.a, mdl.b, TICK_MIN / substeps, form)
     scale = np.array([mdl.meal_scale for mdl in models])
     return Batch(
-        a_h,
-        b_h,
-        g_h,
-        g_gut,
-        np.array([mdl.b * 1000.0 for mdl in models]),
-        scale,
-        np.array([mdl.a[ROW_KIS, INSULIN_STATE] for mdl in models]),
-        np.asarray(prm.gamma, dtype=float) / gb,
-        np.asarray(prm.rho, dtype=float),
-        np.array([-mdl.a[GUT_IN, GUT_IN] for mdl in models]),
-        1.0 / (scale * prm.q_g),
-        prm.r,
-        prm.b,
-        prm.d,
-        np.array([production_floor(mdl.a, gb) if floor else -np.inf for mdl in models]),
+        a_h=a_h,
+        b_h=b_h,
+        g_h=g_h,
+        g_gut=g_gut,
+        bolus=np.array([mdl.b * 1000.0 for mdl in models]),
+        meal_scale=scale,
+        a45=np.array([mdl.a[ROW_KIS, INSULIN_STATE] for mdl in models]),
+        inv_g=np.asarray(prm.gamma, dtype=float) / gb,
+        rho=np.asarray(prm.rho, dtype=float),
+        k_empty=np.array([-mdl.a[GUT_IN, GUT_IN] for mdl in models]),
+        inv_q=1.0 / (scale * prm.q_g),
+        r=prm.r,
+        b=prm.b,
+        d=prm.d,
+        lo=np.array([production_floor(mdl.a, gb) if floor else -np.inf for mdl in models]),
     )
+
+
+#: ``x @ A`` for a stack of states and matrices: ``numpy.vecmat`` (numpy >= 2.2) is about 40 % faster
+#: than ``matmul`` on the (P, 12) x (P, 12, 15) products of :func:`simulate_batch`, the step's largest
+#: cost; ``matmul`` on a row vector is the same product on older numpy.
+_vecmat = getattr(np, "vecmat", None)
 
 
 def simulate_batch(bt: Batch, inp: TickInputs, cfg: NonlinearFitConfig) -> Array:
     """Simulated BG (mg/dl), shape (P, n_ticks), of the ``P`` models stepped together
-    (``study.control.lunze_nonlinear.step`` with per-model matrices)."""
+    (``study.control.lunze_nonlinear.step`` with per-model matrices).
+
+    The fit's cost is this loop (one Python iteration per sub-step; numpy's per-call overhead, not
+    arithmetic, at P ~ 40 models), so each sub-step is one stacked product of the augmented state
+    ``[x, u, term, gut term]`` with ``[A_h; B_h; Gamma_h; g_gut]`` (P, 15, 12) and the terms of
+    ``uptake_term`` and ``gut_term`` (``"clock"``) written out with their constants hoisted out of the
+    loop: the same arithmetic in the same order except the product's summation, so the result equals
+    the separate products to rounding (the tests compare it with ``step`` to 1e-9).
+    """
     n = len(inp.u)
     p = len(bt.a45)
-    x = np.zeros((p, NX))
-    y = np.empty((p, n))
+    columns = [bt.b_h[:, None, :], bt.g_h[:, None, :], bt.g_gut[:, None, :]]
+    m = np.concatenate([np.transpose(bt.a_h, (0, 2, 1)), *columns], axis=1)
+    v = np.zeros((p, NX + 3))
+    y = np.empty((n, p))
     floor = -inp.gb if cfg.saturate else None
-    a_t = np.ascontiguousarray(np.transpose(bt.a_h, (0, 2, 1)))
+    state = cfg.state
     gut_on = cfg.term and cfg.gut != "linear"
+    clock = gut_on and cfg.gut == "clock"
+    inv_g, a45, lo, rho = bt.inv_g, bt.a45, bt.lo, bt.rho
+    share = cfg.production_share
+    rho_on = bool(np.any(rho != 0.0))  # rho = 0: the factor's denominator is exactly 1
+    lo_on = bool(np.any(np.isfinite(lo)))  # lo = -inf: the floor's correction is exactly 0
+    lhi, llo = np.log(bt.b), np.log(bt.d)
+    span = 0.5 * (1.0 - bt.r)
+    w = CLOCK_WIDTH
     for k in range(n):
-        y[:, k] = x[:, 0]
+        y[k] = v[:, 0]
         if inp.meal_g[k]:
-            x[:, GUT_IN] += bt.meal_scale * inp.meal_g[k]
+            v[:, GUT_IN] += bt.meal_scale * inp.meal_g[k]
         if inp.bolus_u[k]:
-            x += bt.bolus * inp.bolus_u[k]
+            v[:, :NX] += bt.bolus * inp.bolus_u[k]
+        v[:, NX] = inp.u[k]
         for _ in range(cfg.substeps):
-            nl = uptake_term(x, bt.a45, bt.inv_g, bt.rho, cfg.state, bt.lo, cfg.production_share)
-            x_next = np.matmul(x[:, None, :], a_t)[:, 0, :] + inp.u[k] * bt.b_h + nl[:, None] * bt.g_h
-            if gut_on:
-                phi = gut_term(x, bt.k_empty, bt.inv_q, cfg.gut, bt.r, bt.b, bt.d)
-                x_next += phi[:, None] * bt.g_gut
-            x = saturate_glucose(x_next, floor, cfg.state)
-    return y + inp.gb
+            xi = np.maximum(v[:, state] * inv_g, -1.0)
+            lin = a45 * v[:, INSULIN_STATE]
+            g = xi / (1.0 + rho * (1.0 + xi)) if rho_on else xi
+            nl = lin * g
+            if lo_on:
+                sl = share * lin
+                nl += (np.maximum(sl, lo) - sl) * (1.0 + g)
+            v[:, NX + 1] = nl
+            if clock:
+                q = np.maximum(v[:, GUT_IN], 0.0) * bt.inv_q
+                x11 = np.maximum(v[:, GUT_OUT], 0.0)
+                z = np.log(np.maximum(q / (q + x11 * bt.inv_q + 1.0), 1e-300))
+                h = bt.r + span * (np.tanh((z - lhi) / w) - np.tanh((z - llo) / w) + 2.0)
+                v[:, NX + 2] = x11 * (h - 1.0)
+            elif gut_on:
+                v[:, NX + 2] = gut_term(v[:, :NX], bt.k_empty, bt.inv_q, cfg.gut, r=bt.r, b=bt.b, d=bt.d)
+            v[:, :NX] = _vecmat(v, m) if _vecmat is not None else np.matmul(v[:, None, :], m)[:, 0, :]
+            if floor is not None:
+                for i in {0, state}:
+                    np.maximum(v[:, i], floor, out=v[:, i])
+    return y.T + inp.gb
 
 
 def simulate_nonlinear(
@@ -367,7 +405,7 @@ def _residual_rows(
     )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class NonlinearFit:
     """Fitted ``theta`` (``N_THETA``), the linear part, ``gamma``, ``rho`` (0 unless saturating), the
     gastric emptying, cost and evaluations."""
@@ -408,17 +446,33 @@ def _refine(
         t[free] = z
         return t
 
+    def points(z: Array) -> tuple[Array, Array]:
+        """``z`` and its forward-difference neighbours (rows), and the steps actually taken."""
+        eps = np.sqrt(np.finfo(float).eps)
+        pts = np.repeat(z[None, :], len(z) + 1, axis=0)
+        diag = np.arange(len(z))
+        pts[1:][diag, diag] += eps * np.maximum(1.0, np.abs(z))
+        return np.array([full(p) for p in pts]), pts[1:][diag, diag] - z
+
+    # A batch of P models costs little more than one (the simulation's cost is numpy's per-call
+    # overhead: 20 ms for P = 44 against 16 ms for P = 1 on adult#001's validation days), so each
+    # residual evaluation also simulates the neighbours of its point, and the Jacobian least_squares
+    # asks for after an accepted step (at the point just evaluated) is read back: one batch per
+    # iteration instead of two.
+    last: dict[bytes, tuple[Array, Array]] = {}
+
     def fun(z: Array) -> Array:
-        out: Array = _residual_rows(full(z)[None, :], data, vg, bw, dc, cfg)[0]
+        pts, h = points(z)
+        rows = _residual_rows(pts, data, vg, bw, dc, cfg)
+        last.clear()
+        last[z.tobytes()] = (rows, h)
+        out: Array = rows[0]
         return out
 
     def jac(z: Array) -> Array:
-        eps = np.sqrt(np.finfo(float).eps)
-        h = eps * np.maximum(1.0, np.abs(z))
-        pts = np.repeat(z[None, :], len(z) + 1, axis=0)
-        pts[1:][np.arange(len(z)), np.arange(len(z))] += h
-        h = pts[1:][np.arange(len(z)), np.arange(len(z))] - z  # the steps actually taken
-        rows = _residual_rows(np.array([full(p) for p in pts]), data, vg, bw, dc, cfg)
+        if z.tobytes() not in last:
+            fun(z)
+        rows, h = last[z.tobytes()]
         out: Array = ((rows[1:] - rows[0]) / h[:, None]).T
         return out
 
@@ -453,4 +507,12 @@ def fit_nonlinear(
     prm = NonlinearParams.of(theta[None, :], cfg)
     model = build(theta[:N_PARAMS], vg, bw, dc_target)
     gut = prm.gut(0, model.meal_scale, cfg.gut) if cfg.term else LINEAR_GUT
-    return NonlinearFit(theta, model, float(prm.gamma[0]), float(prm.rho[0]), gut, cost, nfev + n_pre)
+    return NonlinearFit(
+        theta=theta,
+        model=model,
+        gamma=float(prm.gamma[0]),
+        rho=float(prm.rho[0]),
+        gut=gut,
+        cost=cost,
+        nfev=nfev + n_pre,
+    )

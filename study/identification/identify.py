@@ -23,10 +23,12 @@ import numpy as np
 
 from study.common.errors import InputError
 from study.control.lunze_nonlinear import GutEmptying, production_floor
+from study.identification.compare import SAME_FIT_PTS
 from study.identification.evaluate import model_response, nrmse_fit, plant_response, residual_table, rmse
 from study.identification.experiment import DesignConfig, Experiment, designed_experiment, fixed_test
 from study.identification.fit import (
     FitConfig,
+    FitResult,
     LunzeModel,
     TickInputs,
     fir_responses,
@@ -178,6 +180,24 @@ def _nonlinear_block(
     return {"nonlinear": block}
 
 
+#: Validation fits (points) this close count as a tie between the two starts' fits: the tolerance
+#: within which two models are the same fit (``study.identification.compare.SAME_FIT_PTS``).
+START_TIE_PTS = SAME_FIT_PTS
+
+
+def choose_start(candidates: list[FitResult], val_fit: dict[str, float]) -> FitResult:
+    """The candidate with the best validation fit, unless another is within :data:`START_TIE_PTS`
+    of it: then, among those, the one of lowest training cost. Converged fits from the two starts
+    often end within a few hundredths of a point of each other on validation (adult#001: 74.22
+    and 74.27 %), where which one validates better is the machine's rounding (the printed start's
+    fit moved by 0.03 points between two CPU variants and the choice flipped); the training cost
+    of the fir start's fit was the same to 1e-6 on both, so the tie rule makes the choice, and the
+    nonlinear fit's start, the same on every machine."""
+    best = max(val_fit[c.start] for c in candidates)
+    tied = [c for c in candidates if val_fit[c.start] >= best - START_TIE_PTS]
+    return min(tied, key=lambda c: c.cost)
+
+
 def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, Any]:
     """Identify ``patient`` and return the record that ``store.write_model`` stores."""
     p = load_patient(patient)
@@ -187,7 +207,7 @@ def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, 
     val_inp = tick_inputs(validation)
     candidates = fit([train], p.Vg, p.BW, target, cfg.fit)
     val_fit = {c.start: nrmse_fit(simulate(c.model, val_inp), val_inp.bg) for c in candidates}
-    result = max(candidates, key=lambda c: val_fit[c.start])
+    result = choose_start(candidates, val_fit)
     models = {"printed": printed_model(p.Vg, p.BW), "identified": result.model}
     lin = linearise(patient)
     fixed = fixed_test(patient)
@@ -214,6 +234,7 @@ def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, 
         "fit": {
             "cost": result.cost,
             "nfev": result.nfev,
+            "converged": result.converged,
             "start": result.start,
             "validation_fit_by_start": val_fit,
             "config": dataclasses.asdict(cfg.fit),
