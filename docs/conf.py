@@ -58,3 +58,27 @@ numpydoc_xref_ignore = {"optional", "or", "of", "to", "default"}
 # check, which also knows the dataclass fields documented in the class docstring
 numpydoc_validation_checks = {"GL06", "GL07", "SS01", "PR07"}
 myst_heading_anchors = 3
+
+
+def quote_role(name, rawtext, text, lineno, inliner, options=None, content=None):
+    """``{quote}`TEXT <SOURCE | ROW | COLUMN>```: TEXT, with its source as the hover title.
+
+    The quote's syntax and its check against the source are ``paper_figures/quotes.py``'s
+    (``tests/test_docs_quotes.py``); a malformed quote is an error of the build.
+    """
+    from docutils import nodes
+
+    from paper_figures.quotes import QuoteError, parse_quotes
+
+    try:
+        (quote,) = parse_quotes(f"{{quote}}`{text}`")
+    except (QuoteError, ValueError) as err:
+        message = inliner.reporter.error(f"malformed quote {rawtext}: {err}", line=lineno)
+        return [inliner.problematic(rawtext, rawtext, message)], [message]
+    return [nodes.abbreviation(rawtext, quote.text, explanation=f"from {text.partition('<')[2][:-1]}")], []
+
+
+def setup(app):
+    """The ``quote`` role of the pages (measured figures, each naming its generated source)."""
+    app.add_role("quote", quote_role)
+    return {"parallel_read_safe": True}
