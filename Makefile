@@ -134,9 +134,9 @@ results/study/done.stamp: $(STUDY_SRC) paper_figures/run_study.py | $(STAMP)
 $(OUT)/table2_seeds.md: paper_figures/table2_seeds.py $(TABLEDEPS) results/study/done.stamp $(COMMON)
 	$(PY) -m paper_figures.table2_seeds
 
-$(OUT)/REPORT.md: paper_figures/report.py paper_figures/readme_block.py $(ARTEFACTS) $(OUT)/table2_seeds.md build/identification/REPORT.md $(RESULTS) $(COMMON)
+$(OUT)/REPORT.md: paper_figures/report.py paper_figures/claims_block.py $(ARTEFACTS) $(OUT)/table2_seeds.md build/identification/REPORT.md $(RESULTS) $(COMMON)
 	$(PY) -m paper_figures.report
-	$(PY) -m paper_figures.readme_block
+	$(PY) -m paper_figures.claims_block
 	@echo "wrote $@"
 
 # Population study: the sweep is resumable and keyed, the report a pure function of it.
@@ -146,7 +146,7 @@ build/population/REPORT.md: paper_figures/population_report.py results/populatio
 	$(PY) -m paper_figures.population_report --results results/population --out build/population
 population: build/population/REPORT.md
 
-# Every population sweep of the README's table (experiments/population*.toml), each with its report;
+# Every population sweep (experiments/population*.toml, docs/population.md), each with its report;
 # static pattern rules, so that a summary removed from results/ is rerun, not taken as intermediate
 POPULATION_MORE := $(filter-out population,$(basename $(notdir $(wildcard experiments/population*.toml))))
 $(POPULATION_MORE:%=results/%/summary.csv): results/%/summary.csv: experiments/%.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)

@@ -1,6 +1,6 @@
 """Write docs/columns.md, the documentation of every output column, from study.common.schema.
 
-The README's tables of columns are this file's text. With --check nothing is written: the exit
+docs/outputs.md shows the file on the site. With --check nothing is written: the exit
 status is 1 if docs/columns.md differs from what the schema gives (a test runs this check).
 """
 

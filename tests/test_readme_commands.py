@@ -1,4 +1,5 @@
-"""Every fenced block of README.md is run (or checked), so that the README cannot drift from the code.
+"""Every fenced block of README.md and of the documentation pages (docs/*.md) is run (or checked),
+so that neither can drift from the code.
 
 Each block runs in a temporary folder that mirrors the checkout (symlinks to its files, but no
 ``build/``, ``results/`` or ``runs/``), so that whatever the commands write lands there. Shell
@@ -6,7 +7,7 @@ blocks (``sh``): ``.venv/bin/study`` commands run as written, closed loops short
 ``--days 1`` and sweeps with ``--dry-run``; ``make TARGET`` is checked with ``make -n TARGET`` (the
 rule exists and names its commands) and ``--help`` of every script of ours the rule calls.
 ``python`` blocks are executed; ``toml`` blocks are parsed as sweep files; ``text`` blocks are
-output, not run.
+output, not run; the pages' MyST directives (``{toctree}``, ``{include}``) are not code.
 """
 
 from __future__ import annotations
@@ -21,22 +22,26 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
+#: the pages whose blocks are run: the README and the site's Markdown pages (columns.md is generated)
+PAGES = [README, *sorted(p for p in (ROOT / "docs").glob("*.md") if p.name != "columns.md")]
 LANGUAGES = {"sh", "python", "toml", "text"}
 #: what the mirror leaves out: outputs of earlier runs, and git's own files
 NOT_MIRRORED = {"build", "results", "runs", ".git", "run.csv", ".pytest_cache", ".mypy_cache", ".ruff_cache"}
 OUR_PACKAGES = ("study", "solvers_bench", "paper_figures")
 
 
-def readme_blocks() -> list[tuple[str, str, int]]:
-    """``(language, text, line number)`` of every fenced block of README.md."""
+def readme_blocks(page: Path = README) -> list[tuple[str, str, int]]:
+    """``(language, text, line number)`` of every fenced block of a page (README.md by default),
+    except MyST directives."""
     blocks: list[tuple[str, str, int]] = []
-    lines = README.read_text().splitlines()
+    lines = page.read_text().splitlines()
     i = 0
     while i < len(lines):
-        m = re.fullmatch(r"```(\S*)\s*", lines[i])
+        m = re.match(r"```(\S*)", lines[i])
         if m:
             end = next(j for j in range(i + 1, len(lines)) if lines[j].startswith("```"))
-            blocks.append((m.group(1), "\n".join(lines[i + 1 : end]) + "\n", i + 1))
+            if not m.group(1).startswith("{"):
+                blocks.append((m.group(1), "\n".join(lines[i + 1 : end]) + "\n", i + 1))
             i = end
         i += 1
     return blocks
@@ -100,9 +105,11 @@ def script_help_checks(make_output: str) -> list[list[str]]:
     return checks
 
 
-SH_BLOCKS = [(text, line) for lang, text, line in readme_blocks() if lang == "sh"]
-PY_BLOCKS = [(text, line) for lang, text, line in readme_blocks() if lang == "python"]
-TOML_BLOCKS = [(text, line) for lang, text, line in readme_blocks() if lang == "toml"]
+#: ``(language, text, "page:line")`` of every block of every page
+BLOCKS = [(lang, text, f"{page.name}:{line}") for page in PAGES for lang, text, line in readme_blocks(page)]
+SH_BLOCKS = [(text, where) for lang, text, where in BLOCKS if lang == "sh"]
+PY_BLOCKS = [(text, where) for lang, text, where in BLOCKS if lang == "python"]
+TOML_BLOCKS = [(text, where) for lang, text, where in BLOCKS if lang == "toml"]
 
 
 def _slow(text: str) -> bool:
@@ -111,15 +118,15 @@ def _slow(text: str) -> bool:
     return any(w in text for w in words) or any(split(c)[0] == "make" for c in commands(text))
 
 
-def _params(blocks: list[tuple[str, int]]) -> list[object]:
+def _params(blocks: list[tuple[str, str]]) -> list[object]:
     return [
-        pytest.param(text, id=f"line{line}", marks=[pytest.mark.slow] if _slow(text) else [])
-        for text, line in blocks
+        pytest.param(text, id=where, marks=[pytest.mark.slow] if _slow(text) else [])
+        for text, where in blocks
     ]
 
 
 def test_every_block_says_its_language() -> None:
-    langs = {(lang, line) for lang, _, line in readme_blocks()}
+    langs = {(lang, where) for lang, _, where in BLOCKS}
     assert all(lang in LANGUAGES for lang, _ in langs), sorted(langs)
     assert len(SH_BLOCKS) >= 4 and PY_BLOCKS and TOML_BLOCKS
 

@@ -1,7 +1,7 @@
 """The output schema: every column the suite writes, with its unit and meaning.
 
 One table per output file (closed-loop trace, open-loop CSV, metrics, sweep summary, benchmark
-tables). ``docs/columns.md`` (and the README's tables of columns) is rendered from here by
+tables). ``docs/columns.md`` (shown on the site by ``docs/outputs.md``) is rendered from here by
 ``python -m paper_figures.columns``, and the tests fail if a written column has no entry.
 
 A column name may hold placeholders in angle brackets, ``<window>:<metric>`` for example; each

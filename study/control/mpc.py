@@ -76,7 +76,7 @@ class ControllerConfig:
     arrangement: the identified reduced nonlinear variant in the filter, its linearisation at
     basal in the CFTOC and for the training data). The defaults are the ones safe for any patient: the
     printed model with a fixed set point can overdose a patient whose insulin gain is several times
-    the model's (a child; the README has the measurements). ``basal_bolus``: the settings of the
+    the model's (a child; docs/population.md). ``basal_bolus``: the settings of the
     standard-therapy baseline (used when the run's controller is ``basal-bolus``); ``oref``: the
     profile rules of OpenAPS's algorithm (used when it is ``oref0`` or ``oref1``).
     ``cftoc``: the CFTOC's horizon, weights, bound and solver (:class:`CFTOCConfig`); ``gp``:
@@ -89,7 +89,7 @@ class ControllerConfig:
     which leaves the safety layer's forecast suspend without input; see
     :meth:`MPCController.forecast_low`). Why 360: Loop's forecast length (the action of its
     rapid-acting insulin curve), and the plants are that slow: open loop from fasting, a meal with
-    its CR bolus reaches its nadir about 7 h later (the README has the figures), so a shorter
+    its CR bolus reaches its nadir about 7 h later (docs/population.md has the check), so a shorter
     forecast ends before the lowest point of the insulin already given.
     """
 
@@ -423,7 +423,7 @@ class MPCController:
         30-min prediction and the CFTOC's 150-min horizon. Basal continuing (``u = 0``): the
         rule asks whether the insulin already given is too much, whatever the plan (a plan above
         basal held for hours always forecasts a low). ``d = 0``: a disturbance estimate held for
-        hours extrapolates a transient (the README has what holding it did); a departure from
+        hours extrapolates a transient (docs/safety.md says what holding it did); a departure from
         Loop, which decays its retrospective correction over about an hour rather than dropping it
         (the decay was not compared).
         The same forecast for MPC and GP-MPC, so the safety rule does not depend on the learning

@@ -93,7 +93,7 @@ CONFIGURATIONS: dict[str, PaperConfiguration] = {
 
 
 #: The study's QP path: PIQP through the native fast path compiled from the cvxpy problem. Any QP
-#: solver gives the same closed loop here (the README's solver comparison), and this one is the
+#: solver gives the same closed loop here (``make bench-solvers``, docs/solvers.md), and this one is the
 #: fastest full-accuracy path, which the ten seeds per configuration need.
 STUDY_CFTOC = CFTOCConfig(solver="PIQP", path="native", terminal="soft")
 

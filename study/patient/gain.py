@@ -103,8 +103,8 @@ def guard_drop_per_unit(name: str, rule: str = "high-or-1800") -> float:
     so they take the estimate that assumes the most of it. Why not ``measured`` alone: the plant's
     drop per unit grows with glucose, so the drop measured at fasting glucose understates what a
     unit does when a meal or a correction is given above it (adult#009: a 9.6 U bolus at
-    190 mg/dl fell 145 mg/dl, 15 mg/dl/U against 7.9 measured at basal). The fault campaign's
-    figures with each rule are in the README.
+    190 mg/dl fell 145 mg/dl, 15 mg/dl/U against 7.9 measured at basal). What each rule did in
+    the fault sweeps: docs/safety.md.
     """
     base, _, clinical = rule.partition("-or-")
     if base not in ("measured", "high") or clinical not in ("", "1800"):

@@ -24,7 +24,7 @@ command:
   the CFTOC's 150-min horizon; with the paper's adult-sized meals the CR bolus alone takes a
   child's plant below 54 mg/dl hours later, and only insulin withheld in the hours before can
   soften that low. It needs a model that forecasts that low: with the identified models it does,
-  with the printed or gain-scaled ones it barely acts (the README has the figures);
+  with the printed or gain-scaled ones it barely acts (docs/safety.md);
 * at most ``max_u_per_hour`` of controller insulin (basal-rate channel) in any 60-min window;
 * nothing above basal without an accepted reading (``no_cgm_basal``, ``no_cgm_above_basal``): a
   plan made on readings that are now missing or rejected may lower insulin but not raise it, as
@@ -50,8 +50,8 @@ command:
 Why: a meal announced but not eaten, or announced too large, otherwise delivers a meal bolus into a
 patient without the food, which no basal suspension can undo (child#001's plant drops 101 mg/dl
 per unit from basal, 192 from 250 mg/dl). Why opt-in: both cost post-meal control when meals are
-announced correctly (the README has the campaign's fault-free time in range with and without the
-gate).
+announced correctly (``make campaign``'s report has the fault-free time in range with and without
+the gate; docs/safety.md).
 
 Each intervention is returned with its reason, for the trace.
 """

@@ -7,7 +7,7 @@ import pandas as pd
 
 from study.control.interface import Command
 
-#: The trace's columns, in order (units and meanings: the README's table of columns).
+#: The trace's columns, in order (units and meanings: docs/columns.md).
 COLUMNS = (
     "time_min", "bg", "cgm", "insulin", "bolus", "cho", "announced", "unannounced", "k_is",
     "gp_mean", "gp_std", "train_time_min", "train_value", "train_kept", "train_reason",
