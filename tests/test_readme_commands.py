@@ -199,3 +199,18 @@ def test_changed_bound_without_make_lock_fails_with_one_line(tmp_path: Path) -> 
     assert (work / "uv.lock").read_text() == (ROOT / "uv.lock").read_text()
     (work / "pyproject.toml").write_text(pyproject)
     assert _run(["make", "-s", "check-lock"], work).returncode == 0
+
+
+def test_the_readmes_links_resolve() -> None:
+    """Every relative link of README.md names a file of the checkout (outputs under build/ are made
+    by the make targets, so only their folder's writer is checked: it is named in the Makefile)."""
+    makefile = (ROOT / "Makefile").read_text()
+    links = re.findall(r"\]\(([^)#\s]+)\)", README.read_text())
+    assert links
+    for link in links:
+        if "://" in link:
+            continue
+        if link.startswith("build/"):
+            assert str(Path(link).parent) in makefile, link
+        else:
+            assert (ROOT / link).exists(), link
