@@ -18,7 +18,7 @@ class InputError(ValueError):
         self.field = field
 
 
-def check_positive(config: object, section: str, *names: str) -> None:
+def check_positive(config: object, section: str, names: tuple[str, ...]) -> None:
     """Raise :class:`InputError` for the first of ``names`` whose value on ``config`` is not a
     finite number > 0; the field is reported as ``section.name``."""
     for name in names:

@@ -151,7 +151,7 @@ class CFTOCConfig:
     def __post_init__(self) -> None:
         if not (isinstance(self.N, int) and 1 <= self.N <= 500):
             raise InputError("cftoc.N", f"{self.N!r}: must be a whole number in [1, 500]")
-        check_positive(self, "cftoc", "Q", "R", "u_max_mU_per_min", "soft_weight")
+        check_positive(self, "cftoc", ("Q", "R", "u_max_mU_per_min", "soft_weight"))
         check_choice("cftoc.terminal", self.terminal, ("soft", "hard"))
         check_choice("cftoc.form", self.form, ("condensed", "state-space"))
         check_choice("cftoc.path", self.path, ("cvxpy", "native"))

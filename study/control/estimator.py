@@ -66,7 +66,9 @@ class FilterConfig:
 
     def __post_init__(self) -> None:
         check_positive(
-            self, "filter", "q_state", "q_disturbance", "r_mg_dl", "p0_glucose", "p0_state", "p0_disturbance"
+            self,
+            "filter",
+            ("q_state", "q_disturbance", "r_mg_dl", "p0_glucose", "p0_state", "p0_disturbance"),
         )
         check_range("filter.meal_cv", self.meal_cv, 0.0, 2.0)
 

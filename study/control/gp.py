@@ -49,7 +49,7 @@ class GPHyperparameters:
     sigma_n: float = 0.2
 
     def __post_init__(self) -> None:
-        check_positive(self, "gp", "theta", "period_min", "l_p", "l_e_min", "sigma_n")
+        check_positive(self, "gp", ("theta", "period_min", "l_p", "l_e_min", "sigma_n"))
 
 
 def kernel(t1: Array, t2: Array, hp: GPHyperparameters) -> Array:

@@ -50,7 +50,7 @@ class TrainingConfig:
     post_meal_holdoff_min: float = 360.0
 
     def __post_init__(self) -> None:
-        check_positive(self, "training", "ra_limit_mg_per_min", "max_abs")
+        check_positive(self, "training", ("ra_limit_mg_per_min", "max_abs"))
         check_range("training.post_meal_holdoff_min", self.post_meal_holdoff_min, 0.0, 7 * 1440.0)
 
 

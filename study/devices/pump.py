@@ -18,7 +18,7 @@ class PumpLimits:
     max_bolus_u: float = 30.0
 
     def __post_init__(self) -> None:
-        check_positive(self, "pump", "max_basal_u_per_min", "max_bolus_u")
+        check_positive(self, "pump", ("max_basal_u_per_min", "max_bolus_u"))
 
 
 def load_pump(name: str = "Insulet") -> PumpLimits:

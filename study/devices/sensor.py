@@ -45,7 +45,7 @@ class SensorParams:
 
     def __post_init__(self) -> None:
         check_range("sensor.pacf", self.pacf, 0.0, 0.99)
-        check_positive(self, "sensor", "lam", "delta", "sample_time_min", "lo")
+        check_positive(self, "sensor", ("lam", "delta", "sample_time_min", "lo"))
         if not self.lo < self.hi:
             raise InputError("sensor.hi", f"{self.hi!r}: must be above lo = {self.lo!r}")
 

@@ -92,8 +92,8 @@ class SafetyConfig:
         check_range("safety.plausible_lo_mg_dl", self.plausible_lo_mg_dl, 1.0, 100.0)
         check_range("safety.plausible_hi_mg_dl", self.plausible_hi_mg_dl, 200.0, 1000.0)
         check_positive(
-            self, "safety", "max_jump_mg_dl_per_5min", "stuck_window_min", "max_u_per_hour",
-            "bolus_confirm_min", "bolus_release_window_min",
+            self, "safety", ("max_jump_mg_dl_per_5min", "stuck_window_min", "max_u_per_hour",
+                             "bolus_confirm_min", "bolus_release_window_min"),
         )  # fmt: skip
         check_range("safety.suspend_below_mg_dl", self.suspend_below_mg_dl, 0.0, 200.0)
         check_range("safety.bolus_confirm_rise_mg_dl", self.bolus_confirm_rise_mg_dl, 0.0, 200.0)
