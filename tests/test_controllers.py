@@ -23,7 +23,10 @@ from study.patient.patients import load_patient
 from study.sim.faults import FaultSpec
 from study.sim.loop import ClosedLoopConfig, run_closed_loop
 
-CTX = PatientContext("adult#001", 0.02112, 138.56, 9.0, 8.8, 102.32, 1.9152)
+CTX = PatientContext(
+    name="adult#001", basal_u_per_min=0.02112, fasting_mg_dl=138.56, carb_ratio_g_per_u=9.0,
+    correction_factor_mg_dl_per_u=8.8, weight_kg=102.32, glucose_volume_dl_per_kg=1.9152,
+)  # fmt: skip
 
 
 class _Raising:

@@ -271,8 +271,9 @@ def test_gut_term_zero_at_basal_and_empties_at_a_rate_of_its_own_sign() -> None:
     x[:, 10], x[:, 11] = rng.uniform(-50, 3000, 400), rng.uniform(-50, 5000, 400)
     k = 0.01
     for gut in GUTS:
-        assert np.all(gut_term(np.zeros((1, NX)), k, 1.0 / gut.q_ref, gut.form, gut.r, gut.b, gut.d) == 0.0)
-        term = gut_term(x, k, 1.0 / gut.q_ref, gut.form, gut.r, gut.b, gut.d)
+        shape = {"r": gut.r, "b": gut.b, "d": gut.d}
+        assert np.all(gut_term(np.zeros((1, NX)), k, 1.0 / gut.q_ref, gut.form, **shape) == 0.0)
+        term = gut_term(x, k, 1.0 / gut.q_ref, gut.form, **shape)
         if gut.form != "tanh":  # tanh's profile peaks at 1 > h(0) ~ 0.99 on a full stomach
             assert np.all(term <= 1e-12)
         base = np.maximum(x[:, 10 if gut.form == "clock" else 11], 0.0) * (1.0 if gut.form == "clock" else k)
@@ -405,7 +406,7 @@ def test_production_part_of_the_insulin_rate_is_floored(
     x[0, INSULIN_STATE], x[0, 0] = x5, xg
     v = a45 * x5
     f = max(1.0 + gamma * xg / GB, 0.0)
-    total = v + uptake_term(x, a45, gamma / GB, 0.0, 0, lo, share)[0]
+    total = v + uptake_term(x, a45, gamma / GB, rho=0.0, state=0, lo=lo, share=share)[0]
     expected = f * ((1.0 - share) * v + max(share * v, lo))
     assert total == pytest.approx(expected, rel=1e-9, abs=1e-9)
     floorless = v + uptake_term(x, a45, gamma / GB, 0.0, 0)[0]

@@ -56,15 +56,19 @@ def test_claim_stats_judge_known_differences() -> None:
 
 
 def test_a_claim_holds_only_strictly_in_its_direction() -> None:
-    lower = Claim("x", "GP-MPC lower x", "paper", "overnight", "sd", "lower", "mg/dl")
+    lower = Claim(name="x", text="GP-MPC lower x", experiment="paper", window="overnight", metric="sd",
+                  direction="lower", unit="mg/dl")  # fmt: skip
     assert lower.holds(mpc=2.0, gp_mpc=1.0) and not lower.holds(2.0, 2.0) and not lower.holds(1.0, 2.0)
     assert lower.column == "overnight:sd" and lower.difference(2.0, 1.5) == -0.5
-    higher = Claim("y", "GP-MPC higher y", "paper", "day_and_night", "pct_70_180", "higher", "%")
+    higher = Claim(name="y", text="GP-MPC higher y", experiment="paper", window="day_and_night",
+                   metric="pct_70_180", direction="higher", unit="%")  # fmt: skip
     assert higher.holds(1.0, 2.0) and not higher.holds(2.0, 1.0)
     with pytest.raises(InputError, match=r"claim\.direction"):
-        Claim("z", "t", "paper", "overnight", "sd", "sideways", "1")  # type: ignore[arg-type]
+        Claim(name="z", text="t", experiment="paper", window="overnight", metric="sd",
+              direction="sideways", unit="1")  # type: ignore[arg-type]  # fmt: skip
     with pytest.raises(InputError, match=r"claim\.window"):
-        Claim("z", "t", "paper", "evening", "sd", "lower", "1")
+        Claim(name="z", text="t", experiment="paper", window="evening", metric="sd", direction="lower",
+              unit="1")  # fmt: skip
     assert len({c.name for c in CLAIMS}) == len(CLAIMS)
 
 

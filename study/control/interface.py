@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from typing import Protocol
 
 from study.control.training import TrainingPoint
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PatientContext:
     """The patient as the controller may know it (therapy settings and body size).
 
@@ -58,6 +58,7 @@ class Tick:
     time_min: float
     cgm_mg_dl: float
     sensor: str = "ok"
+    _: KW_ONLY
     announced_g: float = 0.0
     bolus_u: float = 0.0
     delivered_u_per_min: float = 0.0

@@ -404,6 +404,7 @@ def substep_matrices(
 def discretise_nonlinear(
     a: Array,
     b: Array,
+    *,
     gamma: float,
     gb: float,
     rho: float = 0.0,
@@ -468,10 +469,12 @@ def step(model: NonlinearLunze, x: Array, u: float | Array) -> Array:
     u_col = np.reshape(np.asarray(u, dtype=float), (-1, 1))
     g = model.gut
     for _ in range(model.substeps):
-        nl = uptake_term(x, model.a45, model.inv_g_ref, model.rho, model.state, model.lo, model.share)
+        nl = uptake_term(
+            x, model.a45, model.inv_g_ref, rho=model.rho, state=model.state, lo=model.lo, share=model.share
+        )
         x_next = x @ model.a_h.T + u_col * model.b_h + nl[:, None] * model.g_h
         if g.form != "linear":
-            phi = gut_term(x, model.k_empty, 1.0 / g.q_ref, g.form, g.r, g.b, g.d)
+            phi = gut_term(x, model.k_empty, 1.0 / g.q_ref, g.form, r=g.r, b=g.b, d=g.d)
             x_next += phi[:, None] * model.g_gut
         x = saturate_glucose(x_next, model.floor, model.state)
     return x

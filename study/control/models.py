@@ -105,9 +105,9 @@ def _with_nonlinear_variant(
         production = bool(fit.get("production", False))
         share = float(fit.get("production_share", PRODUCTION_SHARE))
         model = discretise_nonlinear(
-            a, b, float(nl["gamma"]), float(data["gb_mg_dl"]), float(nl["rho"]), ts_min,
-            int(fit["state"]), int(fit["substeps"]), bool(fit["saturate"]), _gut(nl.get("gut")),
-            production, share,
+            a, b, gamma=float(nl["gamma"]), gb=float(data["gb_mg_dl"]), rho=float(nl["rho"]), ts_min=ts_min,
+            state=int(fit["state"]), substeps=int(fit["substeps"]), saturate=bool(fit["saturate"]),
+            gut=_gut(nl.get("gut")), production=production, share=share,
         )  # fmt: skip
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(

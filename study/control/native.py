@@ -46,7 +46,7 @@ Array = npt.NDArray[np.float64]
 INF = 1e20
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CompiledQP:
     """The CFTOC's QP with its parameter map (see module docstring). Dense arrays."""
 
@@ -191,10 +191,13 @@ def compile_qp(cftoc: CFTOC, seed: int = 0) -> CompiledQP:
             else:
                 lb[j] = max(lb[j], g0[i] / a)
             keep[i] = False
-    return CompiledQP(P, A, F[keep], q0, Mq, b0, Mb, g0[keep], Mg[keep], u_index, k, lb, ub)
+    return CompiledQP(
+        P=P, A=A, F=F[keep], q0=q0, Mq=Mq, b0=b0, Mb=Mb, g0=g0[keep], Mg=Mg[keep], u_index=u_index,
+        n_params=k, lb=lb, ub=ub,
+    )  # fmt: skip
 
 
-@dataclass
+@dataclass(kw_only=True)
 class NativeResult:
     """A native solve: primal ``x``, duals ``y`` (equalities) and the inequality duals as parts
     (``z_parts``, joined on demand by :attr:`z`, so that the hot path does not pay for them), whether
@@ -289,7 +292,7 @@ class ProxQPAdapter(NativeAdapter):
         q, b, g = qp.vectors(np.zeros(qp.n_params))
         self._u_buf[:mg] = g
         mu = {k: settings[k] for k in ("mu_in", "mu_eq") if k in settings}
-        self.s.init(qp.P, q, qp.A if p else None, b if p else None, C, low, self._u_buf, **mu)
+        self.s.init(H=qp.P, g=q, A=qp.A if p else None, b=b if p else None, C=C, l=low, u=self._u_buf, **mu)
         if "mu_in" in mu:
             self.s.settings.default_mu_in = mu["mu_in"]
         if "mu_eq" in mu:
@@ -341,8 +344,9 @@ class ProxQPAdapter(NativeAdapter):
         """The last run's answer, copied."""
         info = self._info
         status = "PROXQP_SOLVED" if self._ok else str(info.status).split(".")[-1]
-        return NativeResult(self._x_view.copy(), self._y, (self._z,), self._ok, status,
-                            info.solve_time * 1e-6, info.iter, self._one_sided)  # fmt: skip
+        return NativeResult(x=self._x_view.copy(), y=self._y, z_parts=(self._z,), ok=self._ok, status=status,
+                            solver_time_s=info.solve_time * 1e-6, iterations=info.iter,
+                            dual_map=self._one_sided)  # fmt: skip
 
 
 class PIQPAdapter(NativeAdapter):
@@ -376,8 +380,9 @@ class PIQPAdapter(NativeAdapter):
         else:
             F, self._h, lb, ub = qp.F, g, qp.lb, qp.ub
             self._up, self._lo = np.isfinite(qp.ub), np.isfinite(qp.lb)
-        self.s.setup(np.asfortranarray(qp.P), q, np.asfortranarray(qp.A) if p else None, b if p else None,
-                     np.asfortranarray(F), None, self._h.copy(), lb, ub)  # fmt: skip
+        self.s.setup(P=np.asfortranarray(qp.P), c=q, A=np.asfortranarray(qp.A) if p else None,
+                     b=b if p else None, G=np.asfortranarray(F), h_l=None, h_u=self._h.copy(), x_l=lb,
+                     x_u=ub)  # fmt: skip
         # live views of PIQP's result buffers, read once (as for ProxQP: binding accesses are the
         # fast path's overhead in the closed loop)
         r = self.s.result
@@ -413,7 +418,8 @@ class PIQPAdapter(NativeAdapter):
         z = (z_u - z_l, z_bu[self._up], z_bl[self._lo])
         info = self._info
         status = "PIQP_SOLVED" if ok else str(self._status).split(".")[-1]
-        return NativeResult(x.copy(), y.copy(), z, ok, status, info.solve_time, info.iter)
+        return NativeResult(x=x.copy(), y=y.copy(), z_parts=z, ok=ok, status=status,
+                            solver_time_s=info.solve_time, iterations=info.iter)  # fmt: skip
 
 
 class ClarabelAdapter(NativeAdapter):
@@ -467,8 +473,9 @@ class ClarabelAdapter(NativeAdapter):
         """The last run's answer (Clarabel returns fresh arrays)."""
         r = self._r
         z = np.asarray(r.z)
-        return NativeResult(np.asarray(r.x), z[: self._p], (z[self._p :],), str(r.status) == "Solved",
-                            str(r.status), self._solve_s, int(r.iterations))  # fmt: skip
+        return NativeResult(x=np.asarray(r.x), y=z[: self._p], z_parts=(z[self._p :],),
+                            ok=str(r.status) == "Solved", status=str(r.status), solver_time_s=self._solve_s,
+                            iterations=int(r.iterations))  # fmt: skip
 
 
 class OSQPAdapter(NativeAdapter):
@@ -525,8 +532,9 @@ class OSQPAdapter(NativeAdapter):
         r = self._r
         y = np.asarray(r.y)
         p = self._p
-        return NativeResult(np.asarray(r.x), y[:p], (y[p:],), r.info.status == "solved", str(r.info.status),
-                            float(r.info.solve_time), int(r.info.iter), self._one_sided)  # fmt: skip
+        return NativeResult(x=np.asarray(r.x), y=y[:p], z_parts=(y[p:],), ok=r.info.status == "solved",
+                            status=str(r.info.status), solver_time_s=float(r.info.solve_time),
+                            iterations=int(r.info.iter), dual_map=self._one_sided)  # fmt: skip
 
 
 class DAQPAdapter(NativeAdapter):
@@ -589,8 +597,9 @@ class DAQPAdapter(NativeAdapter):
         n, p = self._n, self._p
         box = lam[:n]
         z = (lam[n + p :], np.maximum(box[self._up], 0.0), np.maximum(-box[self._lo], 0.0))
-        return NativeResult(np.asarray(x), lam[n : n + p], z, flag == 1, f"exitflag {flag}",
-                            float(info["solve_time"]), int(info["iterations"]))  # fmt: skip
+        return NativeResult(x=np.asarray(x), y=lam[n : n + p], z_parts=z, ok=flag == 1,
+                            status=f"exitflag {flag}", solver_time_s=float(info["solve_time"]),
+                            iterations=int(info["iterations"]))  # fmt: skip
 
 
 ADAPTERS: dict[str, Callable[[], NativeAdapter]] = {

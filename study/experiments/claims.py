@@ -17,7 +17,7 @@ from study.common.errors import InputError
 Direction = Literal["lower", "higher"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Claim:
     """GP-MPC's ``metric`` over ``window`` is ``direction`` than MPC's on ``experiment``.
 
@@ -59,11 +59,12 @@ class Claim:
 
 
 CLAIMS: tuple[Claim, ...] = (
-    Claim("less_hypo", "GP-MPC less time < 70 mg/dl (day and night)", "paper", "day_and_night",
-          "pct_lt_70", "lower", "%"),
-    Claim("less_hypo_overnight", "GP-MPC less time < 70 mg/dl (overnight)", "paper", "overnight",
-          "pct_lt_70", "lower", "%"),
-    Claim("lower_sd", "GP-MPC lower SD (day and night)", "paper", "day_and_night", "sd", "lower", "mg/dl"),
-    Claim("more_in_range", "GP-MPC more time 70-180 mg/dl (day and night)", "paper", "day_and_night",
-          "pct_70_180", "higher", "%"),
+    Claim(name="less_hypo", text="GP-MPC less time < 70 mg/dl (day and night)", experiment="paper",
+          window="day_and_night", metric="pct_lt_70", direction="lower", unit="%"),
+    Claim(name="less_hypo_overnight", text="GP-MPC less time < 70 mg/dl (overnight)", experiment="paper",
+          window="overnight", metric="pct_lt_70", direction="lower", unit="%"),
+    Claim(name="lower_sd", text="GP-MPC lower SD (day and night)", experiment="paper",
+          window="day_and_night", metric="sd", direction="lower", unit="mg/dl"),
+    Claim(name="more_in_range", text="GP-MPC more time 70-180 mg/dl (day and night)", experiment="paper",
+          window="day_and_night", metric="pct_70_180", direction="higher", unit="%"),
 )  # fmt: skip

@@ -74,7 +74,7 @@ class DesignConfig:
                 raise InputError(name, f"{(lo, hi)}: must be 0 <= low <= high")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Experiment:
     """Inputs and the plant's answer, one entry per minute.
 
@@ -175,7 +175,10 @@ def run_plant(
         rate = pump.deliver(float(basal[t]), float(bolus[t]))
         delivered[t] = rate - bolus[t]
         plant.step(float(cho[t]), rate, 1.0)
-    return Experiment(patient, cho, delivered, tuple(meals), tuple(boluses), bg, p.basal_u_per_min, p.Gb)
+    return Experiment(
+        patient=patient, cho=cho, basal=delivered, meals=tuple(meals), boluses=tuple(boluses), bg=bg,
+        basal_ref=p.basal_u_per_min, gb=p.Gb,
+    )  # fmt: skip
 
 
 def designed_experiment(patient: str, cfg: DesignConfig, cgm_seed: int | None = None) -> Experiment:
@@ -195,12 +198,12 @@ def fixed_test(patient: str, days: int = 7) -> Experiment:
     for b in boluses:
         bolus[b.minute] += b.units
     return Experiment(
-        patient,
-        frame["cho"].to_numpy(dtype=float),
-        insulin - bolus,
-        tuple((m.minute, m.grams) for m in meals),
-        tuple((b.minute, b.units) for b in boluses),
-        frame["bg"].to_numpy(dtype=float),
-        p.basal_u_per_min,
-        p.Gb,
+        patient=patient,
+        cho=frame["cho"].to_numpy(dtype=float),
+        basal=insulin - bolus,
+        meals=tuple((m.minute, m.grams) for m in meals),
+        boluses=tuple((b.minute, b.units) for b in boluses),
+        bg=frame["bg"].to_numpy(dtype=float),
+        basal_ref=p.basal_u_per_min,
+        gb=p.Gb,
     )

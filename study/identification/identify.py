@@ -125,6 +125,7 @@ def _gut_block(gut: GutEmptying, meal_scale: float) -> dict[str, Any]:
 
 def _nonlinear_block(
     s: np.ndarray,
+    *,
     train: TickInputs,
     validation: Experiment,
     fixed: Experiment,
@@ -178,6 +179,16 @@ def _nonlinear_block(
     return {"nonlinear": block}
 
 
+def _experiment_block(cfg: IdentifyConfig) -> dict[str, Any]:
+    """The record's ``experiment`` entry: the designs of the training and validation experiments."""
+    return {
+        "train": dataclasses.asdict(cfg.train),
+        "validation": dataclasses.asdict(cfg.validation),
+        "cgm_seed": cfg.cgm_seed,
+        "fixed": FIXED_TEST,
+    }
+
+
 def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, Any]:
     """Identify ``patient`` and return the record that ``store.write_model`` stores."""
     p = load_patient(patient)
@@ -223,18 +234,15 @@ def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, 
             "validation_fit_pct": nrmse_fit(simulate_fir(fir, val_inp), val_inp.bg),
             "fixed_fit_pct": nrmse_fit(simulate_fir(fir, fixed_inp), fixed_inp.bg),
         },
-        "experiment": {
-            "train": dataclasses.asdict(cfg.train),
-            "validation": dataclasses.asdict(cfg.validation),
-            "cgm_seed": cfg.cgm_seed,
-            "fixed": FIXED_TEST,
-        },
+        "experiment": _experiment_block(cfg),
         "scores": {"validation": _scores(validation, models, lin), "fixed": _scores(fixed, models, lin)},
         "responses": _responses(patient, models),
         "residuals": {
             "validation": residual_table(validation, simulate(m, val_inp)),
             "fixed": residual_table(fixed, simulate(m, fixed_inp)),
         },
-        **_nonlinear_block(result.s, train, validation, fixed, p, target, cfg.nonlinear),
+        **_nonlinear_block(
+            result.s, train=train, validation=validation, fixed=fixed, p=p, target=target, cfg=cfg.nonlinear
+        ),
         "code_version": code_version(),
     }

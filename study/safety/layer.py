@@ -126,6 +126,7 @@ class SafetyLayer:
         cfg: SafetyConfig,
         u_max_u_per_min: float,
         ts_min: float,
+        *,
         drop_per_unit_mg_dl: float = math.inf,
         fasting_mg_dl: float = math.inf,
         basal_u_per_min: float = 0.0,

@@ -371,8 +371,9 @@ class ClosedLoop:
         needs_drop = cfg.safety.enabled and (cfg.safety.bolus_fasting_floor_mg_dl > 0 or cfg.safety.iob_limit)
         drop = guard_drop_per_unit(cfg.patient, cfg.safety.drop_rule) if needs_drop else math.inf
         self.safety = SafetyLayer(
-            cfg.safety, ctx.u_max_u_per_min, TS_MIN, drop, params.Gb, params.basal_u_per_min, params.CR
-        )
+            cfg.safety, ctx.u_max_u_per_min, TS_MIN, drop_per_unit_mg_dl=drop, fasting_mg_dl=params.Gb,
+            basal_u_per_min=params.basal_u_per_min, carb_ratio_g_per_u=params.CR,
+        )  # fmt: skip
         self.recorder = TraceRecorder()
         self.plant_s = 0.0
         self.without_meal = self.meal_effect = math.nan
@@ -391,8 +392,9 @@ class ClosedLoop:
         # the person's own bolus (a scenario's): past the safety layer, but the controller is told
         bolus += release.units + sched.boluses.get(t, 0.0)
         cmd: Command = self.controller.step(Tick(
-            float(t), screened.value, screened.verdict, grams, bolus, delivered, release.not_eaten_g,
-            float(release.announced_min), last_bolus_delivered_u=last_bolus,
+            float(t), screened.value, screened.verdict, announced_g=grams, bolus_u=bolus,
+            delivered_u_per_min=delivered, not_eaten_g=release.not_eaten_g,
+            not_eaten_announced_min=float(release.announced_min), last_bolus_delivered_u=last_bolus,
         ))  # fmt: skip
         rate, reason = safety.command(
             cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl, cmd.glucose_forecast_low_mg_dl
@@ -401,8 +403,9 @@ class ClosedLoop:
         self.meal_effect = cmd.meal_effect_next_mg_dl
         bolus += safety.extra_bolus(cmd.bolus_u)
         fault = sched.faults.solver.get(t) or self.cgm_faults.kind(t)
-        self.recorder.tick(t, self.plant.bg, reading, grams, sched.unannounced.get(t, 0.0),
-                           sched.k_is[t], cmd, screened.verdict, release.reason or reason, fault)  # fmt: skip
+        self.recorder.tick(t, bg=self.plant.bg, reading=reading, announced_g=grams,
+                           unannounced_g=sched.unannounced.get(t, 0.0), k_is=sched.k_is[t], cmd=cmd,
+                           sensor=screened.verdict, safety=release.reason or reason, fault=fault)  # fmt: skip
         return rate, bolus
 
     def run(self, progress: Callable[[int, int], None] | None = None) -> None:

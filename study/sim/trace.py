@@ -32,7 +32,7 @@ class TraceRecorder:
             self._rows[-1] |= {"insulin": self._insulin, "bolus": self._bolus, "cho": self._cho}
         self._insulin = self._bolus = self._cho = 0.0
 
-    def tick(self, t: int, bg: float, reading: float, announced_g: float, unannounced_g: float,
+    def tick(self, t: int, *, bg: float, reading: float, announced_g: float, unannounced_g: float,
              k_is: float, cmd: Command, sensor: str, safety: str, fault: str) -> None:  # fmt: skip
         """Open the row of the tick at minute ``t`` (glucose in mg/dl, carbohydrate in g)."""
         self._close()

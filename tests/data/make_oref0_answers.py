@@ -73,8 +73,8 @@ def main() -> None:
         for k in range(TICKS):
             t = 5.0 * k
             grams = MEAL_G if t == MEAL_MIN else 0.0
-            tick = Tick(t, round(glucose(t), 1), "ok", grams, grams / ctx.carb_ratio_g_per_u, delivered,
-                        last_bolus_delivered_u=last_bolus)  # fmt: skip
+            tick = Tick(t, round(glucose(t), 1), "ok", announced_g=grams, bolus_u=grams / ctx.carb_ratio_g_per_u,
+                        delivered_u_per_min=delivered, last_bolus_delivered_u=last_bolus)  # fmt: skip
             cmd = ctl.step(tick)
             ticks.append(tick)
             commands.append(cmd)
