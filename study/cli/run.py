@@ -313,6 +313,19 @@ def _add_scenario_options(run: argparse.ArgumentParser) -> None:
 
 
 def _add_controller_options(run: argparse.ArgumentParser) -> None:
+    _add_cftoc_options(run)
+    _add_meal_and_safety_options(run)
+    run.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help=f"any controller setting, applied after the options above; repeatable. Sections: {SECTIONS}. "
+        "`study settings` lists every field with its type and default, e.g. --set cftoc.N=12",
+    )
+
+
+def _add_cftoc_options(run: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--solver",
         default="CLARABEL",
@@ -347,6 +360,9 @@ def _add_controller_options(run: argparse.ArgumentParser) -> None:
         "reduced nonlinear variant in the filter, its linearisation in the CFTOC, as the paper has "
         "them)",
     )
+
+
+def _add_meal_and_safety_options(run: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--meal-size",
         choices=["paper", "weight"],
@@ -374,12 +390,4 @@ def _add_controller_options(run: argparse.ArgumentParser) -> None:
         metavar="MG_DL",
         help="gate meal boluses so that without food glucose stays above this, 40-300 mg/dl, or off "
         "(default off; the campaign uses 70; needs --safety on)",
-    )
-    run.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="SECTION.FIELD=VALUE",
-        help=f"any controller setting, applied after the options above; repeatable. Sections: {SECTIONS}. "
-        "`study settings` lists every field with its type and default, e.g. --set cftoc.N=12",
     )

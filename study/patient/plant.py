@@ -6,6 +6,22 @@ States (simglucose order, per kg of body weight): ``Qsto1, Qsto2, Qgut`` (mg), `
 and insulin in U/min, both held constant over each minute. Blood glucose is ``Gp / Vg`` and the
 sensor sees ``Gs / Vg`` (mg/dl).
 
+The equations (Dalla Man et al. 2007, simglucose's form), which :func:`make_rhs` evaluates::
+
+    Qsto1' = -kmax Qsto1 + D
+    Qsto2' =  kmax Qsto1 - kgut(Qsto, Dbar) Qsto2
+    Qgut'  =  kgut Qsto2 - kabs Qgut
+    Ra     =  f kabs Qgut / BW
+    EGP    =  kp1 - kp2 Gp - k_IS kp3 Id
+    Gp'    =  max(EGP, 0) + Ra - Fsnc - E(Gp) - k1 Gp + k2 Gt
+    Gt'    = -(Vm0 + k_IS Vmx X) Gt / (Km0 + Gt) + k1 Gp - k2 Gt
+    Ip'    = -(m2 + m4) Ip + m1 Il + ka1 Isc1 + ka2 Isc2
+    X'     = -p2u X + p2u (Ip / Vi - Ib)
+    I1'    = -ki (I1 - Ip / Vi);    Id' = -ki (Id - I1)
+    Il'    = -(m1 + m30) Il + m2 Ip
+    Isc1'  =  u - (ka1 + kd) Isc1;  Isc2' = kd Isc1 - ka2 Isc2
+    Gs'    = -ksc Gs + ksc Gp
+
 Diurnal insulin sensitivity (paper eq. 8) scales ``Vmx`` and ``kp3`` by ``k_IS``, held over the
 minute like the inputs.
 
@@ -43,24 +59,9 @@ Rhs = Callable[[Sequence[float], float, float, float, float], list[float]]
 
 
 def make_rhs(p: PatientParams) -> Rhs:
-    """Build the model's right-hand side ``f(x, cho_mg_per_min, insulin_pmol_kg_min, Dbar, k_is)``.
-
-    Equations (Dalla Man et al. 2007, simglucose's form)::
-
-        Qsto1' = -kmax Qsto1 + D
-        Qsto2' =  kmax Qsto1 - kgut(Qsto, Dbar) Qsto2
-        Qgut'  =  kgut Qsto2 - kabs Qgut
-        Ra     =  f kabs Qgut / BW
-        EGP    =  kp1 - kp2 Gp - k_IS kp3 Id
-        Gp'    =  max(EGP, 0) + Ra - Fsnc - E(Gp) - k1 Gp + k2 Gt
-        Gt'    = -(Vm0 + k_IS Vmx X) Gt / (Km0 + Gt) + k1 Gp - k2 Gt
-        Ip'    = -(m2 + m4) Ip + m1 Il + ka1 Isc1 + ka2 Isc2
-        X'     = -p2u X + p2u (Ip / Vi - Ib)
-        I1'    = -ki (I1 - Ip / Vi);    Id' = -ki (Id - I1)
-        Il'    = -(m1 + m30) Il + m2 Ip
-        Isc1'  =  u - (ka1 + kd) Isc1;  Isc2' = kd Isc1 - ka2 Isc2
-        Gs'    = -ksc Gs + ksc Gp
-    """
+    """Build the model's right-hand side ``f(x, cho_mg_per_min, insulin_pmol_kg_min, Dbar, k_is)``:
+    the equations of the module docstring, in plain floats (one closure over the patient's
+    constants; the hot path of every simulation)."""
     kmax, kmin, kabs, b, dd = p.kmax, p.kmin, p.kabs, p.b, p.d
     f_bw = p.f * p.kabs / p.BW
     kp1, kp2, kp3 = p.kp1, p.kp2, p.kp3
