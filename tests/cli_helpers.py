@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Sequence
 
 
-def study(*args: str) -> subprocess.CompletedProcess[str]:
-    """``python -m study ARGS`` with captured output."""
+def study(args: Sequence[str]) -> subprocess.CompletedProcess[str]:
+    """``python -m study ARGS`` with captured output (``args`` a list, as for ``subprocess.run``)."""
     return subprocess.run([sys.executable, "-m", "study", *args], capture_output=True, text=True)
 
 
@@ -18,7 +19,7 @@ def assert_bad_input(result: subprocess.CompletedProcess[str], field: str) -> No
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in result.stderr, result.stderr
 
 
-def study_here(*args: str) -> subprocess.CompletedProcess[str]:
+def study_here(args: Sequence[str]) -> subprocess.CompletedProcess[str]:
     """``study ARGS`` in this process (``study.cli.main.main``), as :func:`study` returns it: for the
     bad-input checks, which then cost milliseconds instead of an interpreter's start. An exception
     the CLI does not turn into its one-line error propagates, so a would-be traceback fails the test."""

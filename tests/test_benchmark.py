@@ -138,9 +138,9 @@ def test_the_benchmark_files_cover_every_controller_and_scenario() -> None:
 def test_bad_sweep_and_missing_results_are_one_line_errors(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text('[sweep]\npatients = ["adult#001"]\ncontrollers = ["nope"]\n')
-    assert_bad_input(study_here("sweep", str(bad), "--out", str(tmp_path / "out")), "sweep.controllers")
+    assert_bad_input(study_here(["sweep", str(bad), "--out", str(tmp_path / "out")]), "sweep.controllers")
     bad.write_text('[sweep]\npatients = ["adult#001"]\nscenarios = ["nope"]\n')
-    assert_bad_input(study_here("sweep", str(bad), "--out", str(tmp_path / "out")), "sweep.scenarios")
+    assert_bad_input(study_here(["sweep", str(bad), "--out", str(tmp_path / "out")]), "sweep.scenarios")
     assert not (tmp_path / "out").exists()
     with pytest.raises(InputError, match="results"):
         br.build_report(tmp_path / "none", tmp_path / "report")

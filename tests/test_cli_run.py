@@ -20,15 +20,15 @@ ONE_DAY = ("run", "--controller", "mpc", "--days", "1", "--cgm-noise", "off")
 @pytest.mark.slow
 def test_second_run_into_the_same_folder_is_refused_and_the_first_is_intact(tmp_path: Path) -> None:
     out = tmp_path / "deep" / "er" / "gp"  # parents are created
-    first = study(*ONE_DAY, "--out", str(out))
+    first = study([*ONE_DAY, "--out", str(out)])
     assert first.returncode == 0, first.stderr
     before = {f.name: f.read_bytes() for f in out.iterdir()}
     assert set(before) == {"trace.csv", "metrics.csv", "run.json"}
-    second = study(*ONE_DAY, "--seed", "2", "--out", str(out))
+    second = study([*ONE_DAY, "--seed", "2", "--out", str(out)])
     assert_bad_input(second, "out")
     assert "--force" in second.stderr
     assert {f.name: f.read_bytes() for f in out.iterdir()} == before
-    forced = study(*ONE_DAY, "--seed", "2", "--out", str(out), "--force")
+    forced = study([*ONE_DAY, "--seed", "2", "--out", str(out), "--force"])
     assert forced.returncode == 0, forced.stderr
     assert json.loads((out / "run.json").read_text())["config"]["seed"] == 2
     assert sorted(p.name for p in out.parent.iterdir()) == ["gp"]  # no temporary or lock file left
@@ -45,7 +45,7 @@ def test_a_folder_being_written_refuses_a_second_writer(tmp_path: Path) -> None:
     )  # fmt: skip
     try:
         assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
-        r = study(*ONE_DAY, "--out", str(out))
+        r = study([*ONE_DAY, "--out", str(out)])
         assert_bad_input(r, "out")
         assert "another run is writing" in r.stderr and not out.exists()
     finally:
@@ -57,8 +57,8 @@ def test_a_folder_being_written_refuses_a_second_writer(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_set_reaches_the_controller_and_run_json(tmp_path: Path) -> None:
     out = tmp_path / "n12"
-    r = study(*ONE_DAY, "--set", "cftoc.N=12", "--set", "cftoc.R=50", "--set", "gp.theta=0.08",
-              "--set", "cftoc.solver=piqp", "--out", str(out))  # fmt: skip
+    r = study([*ONE_DAY, "--set", "cftoc.N=12", "--set", "cftoc.R=50", "--set", "gp.theta=0.08",
+               "--set", "cftoc.solver=piqp", "--out", str(out)])  # fmt: skip
     assert r.returncode == 0, r.stderr
     config = json.loads((out / "run.json").read_text())["config"]
     cftoc = config["controller_settings"]["cftoc"]
@@ -84,7 +84,7 @@ def test_bad_setting_is_one_line_naming_the_field(
     tmp_path: Path, setting: str, field: str, says: str
 ) -> None:
     extra = ("--safety", "off") if "floor" in setting else ()
-    r = study_here(*ONE_DAY, *extra, "--set", setting, "--out", str(tmp_path / "o"))
+    r = study_here([*ONE_DAY, *extra, "--set", setting, "--out", str(tmp_path / "o")])
     assert_bad_input(r, field)
     assert says in r.stderr and not (tmp_path / "o").exists()
 
@@ -117,19 +117,19 @@ def test_help_never_runs_the_job(tmp_path: Path) -> None:
             [sys.executable, "-m", *name.split(), "--help"], capture_output=True, text=True, cwd=tmp_path
         )
         assert r.returncode == 0 and r.stdout.startswith("usage"), (name, r.stderr)
-    r = study("run", "--controller", "mpc", "--out", str(tmp_path / "x"), "--help")
+    r = study(["run", "--controller", "mpc", "--out", str(tmp_path / "x"), "--help"])
     assert r.returncode == 0 and not (tmp_path / "x").exists()
     assert list(tmp_path.iterdir()) == []
 
 
 def test_profiles_prints_clock_times() -> None:
-    r = study("profiles")
+    r = study(["profiles"])
     assert r.returncode == 0
     assert "paper: 00:00 k_IS 1.18, 04:00 k_IS 0.7, 10:00 k_IS 1, 20:00 k_IS 1.18" in r.stdout
 
 
 def test_settings_lists_every_field_with_its_default() -> None:
-    r = study("settings")
+    r = study(["settings"])
     assert r.returncode == 0
     for line in ("cftoc.N = 30  (whole number)", "gp.theta = 0.071  (number)", "filter.r_mg_dl = 8.0  (number)",
                  "training.max_abs = 2.0  (number)", "safety.enabled = True  (true or false)"):  # fmt: skip
@@ -144,15 +144,15 @@ def test_sweep_folder_is_refused_unless_resume(tmp_path: Path) -> None:
     sweep = tmp_path / "s.toml"
     sweep.write_text(SMALL)
     out = tmp_path / "a" / "b"
-    first = study("sweep", str(sweep), "--out", str(out), "--jobs", "1")
+    first = study(["sweep", str(sweep), "--out", str(out), "--jobs", "1"])
     assert first.returncode == 0, first.stderr
     assert "1 ran now" in first.stdout
-    assert_bad_input(study("sweep", str(sweep), "--out", str(out)), "out")
-    again = study("sweep", str(sweep), "--out", str(out), "--resume")
+    assert_bad_input(study(["sweep", str(sweep), "--out", str(out)]), "out")
+    again = study(["sweep", str(sweep), "--out", str(out), "--resume"])
     assert (
         again.returncode == 0
         and "nothing to run: all stored" in again.stdout
         and "median" not in again.stdout
     )
-    dry = study("sweep", str(sweep), "--out", str(out), "--resume", "--dry-run")
+    dry = study(["sweep", str(sweep), "--out", str(out), "--resume", "--dry-run"])
     assert "1 runs, 1 already stored" in dry.stdout

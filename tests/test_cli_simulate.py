@@ -12,23 +12,8 @@ from cli_helpers import assert_bad_input, study, study_here
 @pytest.mark.slow
 def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
     out = tmp_path / "o.csv"
-    r = study(
-        "simulate",
-        "--patient",
-        "adult#001",
-        "--days",
-        "1",
-        "--meal",
-        "07:00=50",
-        "--bolus",
-        "420=5.5",
-        "--sensitivity",
-        "paper",
-        "--cgm-noise",
-        "3",
-        "--out",
-        str(out),
-    )
+    r = study(["simulate", "--patient", "adult#001", "--days", "1", "--meal", "07:00=50", "--bolus", "420=5.5",
+               "--sensitivity", "paper", "--cgm-noise", "3", "--out", str(out)])  # fmt: skip
     assert r.returncode == 0, r.stderr
     df = pd.read_csv(out)
     assert len(df) == 1440
@@ -38,25 +23,8 @@ def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
     assert df.bg.max() > 160 and (df.cgm >= 39).all()
     # same inputs give the same file
     out2 = tmp_path / "o2.csv"
-    study(
-        "simulate",
-        "--patient",
-        "adult#001",
-        "--days",
-        "1",
-        "--meal",
-        "07:00=50",
-        "--bolus",
-        "420=5.5",
-        "--sensitivity",
-        "paper",
-        "--cgm-noise",
-        "on",
-        "--seed",
-        "3",
-        "--out",
-        str(out2),
-    )
+    study(["simulate", "--patient", "adult#001", "--days", "1", "--meal", "07:00=50", "--bolus", "420=5.5",
+           "--sensitivity", "paper", "--cgm-noise", "on", "--seed", "3", "--out", str(out2)])  # fmt: skip
     assert out.read_bytes() == out2.read_bytes()  # a seed given to --cgm-noise is --cgm-noise on --seed
 
 
@@ -77,7 +45,7 @@ def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
 )
 def test_bad_input_is_one_line_exit_2_no_file(tmp_path: Path, args: list[str], field: str) -> None:
     out = tmp_path / "o.csv"
-    r = study_here("simulate", *args, "--out", str(out))
+    r = study_here(["simulate", *args, "--out", str(out)])
     assert_bad_input(r, field)
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []
@@ -86,27 +54,27 @@ def test_bad_input_is_one_line_exit_2_no_file(tmp_path: Path, args: list[str], f
 @pytest.mark.slow
 def test_output_parents_are_created_and_an_unwritable_path_is_refused(tmp_path: Path) -> None:
     out = tmp_path / "new" / "folder" / "o.csv"
-    assert study("simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(out)).returncode == 0
+    assert study(["simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(out)]).returncode == 0
     assert out.is_file()
     blocker = tmp_path / "a-file"
     blocker.write_text("x")
-    r = study("simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(blocker / "o.csv"))
+    r = study(["simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(blocker / "o.csv")])
     assert_bad_input(r, "out")
 
 
 @pytest.mark.slow
 def test_existing_output_file_is_refused_unless_force(tmp_path: Path) -> None:
     out = tmp_path / "o.csv"
-    assert study("simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(out)).returncode == 0
+    assert study(["simulate", "--patient", "adult#001", "--days", "0.1", "--out", str(out)]).returncode == 0
     first = out.read_text()
-    r = study("simulate", "--patient", "adult#001", "--days", "0.2", "--out", str(out))
+    r = study(["simulate", "--patient", "adult#001", "--days", "0.2", "--out", str(out)])
     assert_bad_input(r, "out")
     assert "--force" in r.stderr and out.read_text() == first
-    r = study("simulate", "--patient", "adult#001", "--days", "0.2", "--out", str(out), "--force")
+    r = study(["simulate", "--patient", "adult#001", "--days", "0.2", "--out", str(out), "--force"])
     assert r.returncode == 0 and out.read_text() != first
 
 
 def test_help_on_every_subcommand() -> None:
     for cmd in ([], ["simulate"], ["patients"], ["profiles"]):
-        r = study(*cmd, "--help")
+        r = study([*cmd, "--help"])
         assert r.returncode == 0 and "usage" in r.stdout

@@ -134,7 +134,7 @@ def test_controller_survives_missing_and_absurd_readings() -> None:
 @pytest.mark.slow
 def test_cli_run_writes_the_three_files(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    r = study("run", "--controller", "mpc", "--scenario", "random", "--days", "1", "--out", str(out))
+    r = study(["run", "--controller", "mpc", "--scenario", "random", "--days", "1", "--out", str(out)])
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["metrics.csv", "run.json", "trace.csv"]
     assert len(pd.read_csv(out / "trace.csv")) == 288
@@ -144,11 +144,11 @@ def test_cli_run_writes_the_three_files(tmp_path: Path) -> None:
 def test_cli_run_options_reach_the_run(tmp_path: Path) -> None:
     """Faults, safety, bolus gate, model and QP path typed on the command line are what ran."""
     out = tmp_path / "run"
-    r = study(
+    r = study([
         "run", "--controller", "gp-mpc", "--scenario", "random", "--days", "1", "--faults", "cgm_gap=3",
         "--bolus-floor", "90", "--model", "per-patient", "--path", "native", "--solver", "PROXQP",
         "--out", str(out),
-    )  # fmt: skip
+    ])  # fmt: skip
     assert r.returncode == 0, r.stderr
     tr = pd.read_csv(out / "trace.csv", keep_default_na=False)
     assert (tr.fault == "cgm_gap").sum() >= 3
@@ -156,8 +156,8 @@ def test_cli_run_options_reach_the_run(tmp_path: Path) -> None:
     for text in ('"per-patient"', '"native"', '"bolus_fasting_floor_mg_dl": 90.0', '"cgm_gap"'):
         assert text in run, text
     off = tmp_path / "off"
-    r = study("run", "--controller", "mpc", "--scenario", "random", "--days", "1", "--safety", "off",
-              "--out", str(off))  # fmt: skip
+    r = study(["run", "--controller", "mpc", "--scenario", "random", "--days", "1", "--safety", "off",
+               "--out", str(off)])  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert '"enabled": false' in (off / "run.json").read_text()
 
@@ -189,6 +189,6 @@ def test_cli_run_options_reach_the_run(tmp_path: Path) -> None:
 )
 def test_cli_run_bad_input(tmp_path: Path, args: list[str], field: str) -> None:
     out = tmp_path / "run"
-    r = study_here("run", *args, "--out", str(out))
+    r = study_here(["run", *args, "--out", str(out)])
     assert_bad_input(r, field)
     assert not out.exists()

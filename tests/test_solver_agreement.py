@@ -50,7 +50,7 @@ def test_every_solver_and_path_gives_the_cftoc_command_and_clarabels_metrics(tab
 
 def test_a_first_order_solver_says_so_at_the_start_and_in_the_summary(tmp_path) -> None:  # type: ignore[no-untyped-def]
     run = study(
-        "run", "--controller", "gp-mpc", "--days", "1", "--solver", "OSQP", "--out", str(tmp_path / "o")
+        ["run", "--controller", "gp-mpc", "--days", "1", "--solver", "OSQP", "--out", str(tmp_path / "o")]
     )
     assert run.returncode == 0, run.stderr
     assert "OSQP is a first-order solver" in run.stderr

@@ -134,17 +134,17 @@ def test_interrupted_sweep_resumes(tmp_path: Path) -> None:
 def test_cli_sweep_bad_input(tmp_path: Path) -> None:
     cfg = tmp_path / "s.toml"
     cfg.write_text("[sweep]\ncontrollers = ['pid']\n")
-    assert_bad_input(study_here("sweep", str(cfg), "--out", str(tmp_path / "o")), "sweep.controllers")
+    assert_bad_input(study_here(["sweep", str(cfg), "--out", str(tmp_path / "o")]), "sweep.controllers")
     assert not (tmp_path / "o").exists()
     assert_bad_input(
-        study_here("sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")), "config"
+        study_here(["sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")]), "config"
     )
     good = tmp_path / "good.toml"
     good.write_text(SMALL)
     assert_bad_input(
-        study_here("sweep", str(good), "--dask", "nowhere", "--out", str(tmp_path / "o")), "dask"
+        study_here(["sweep", str(good), "--dask", "nowhere", "--out", str(tmp_path / "o")]), "dask"
     )
-    assert_bad_input(study_here("sweep", str(good), "--jobs", "0", "--out", str(tmp_path / "o")), "jobs")
+    assert_bad_input(study_here(["sweep", str(good), "--jobs", "0", "--out", str(tmp_path / "o")]), "jobs")
     assert not (tmp_path / "o").exists()
 
 

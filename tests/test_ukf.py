@@ -15,7 +15,7 @@ from study.control.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
 pytestmark = pytest.mark.portable
 
 
-def kalman_step(x, P, F, Q, H, R, y):  # type: ignore[no-untyped-def]
+def kalman_step(x, P, *, F, Q, H, R, y):  # type: ignore[no-untyped-def]
     """Textbook linear Kalman filter (predict + update), written independently of study.control.ukf."""
     x = F @ x
     P = F @ P @ F.T + Q
@@ -47,7 +47,7 @@ def test_ukf_equals_kalman_filter_on_a_linear_model() -> None:
             y = rng.normal(size=2)
             state = ukf.predict(state, lambda pts: pts @ F.T)
             state = ukf.update(state, y, lambda pts: pts @ H.T).state
-            x, P = kalman_step(x, P, F, Q, H, R, y)
+            x, P = kalman_step(x, P, F=F, Q=Q, H=H, R=R, y=y)
             np.testing.assert_allclose(state.x, x, atol=1e-9, rtol=0)
             np.testing.assert_allclose(state.P, P, atol=1e-9, rtol=0)
 

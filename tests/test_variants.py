@@ -19,7 +19,9 @@ def test_worst_drift_is_the_largest_share_of_the_tolerance_per_group() -> None:
         {"group": "h", "quantity": "c", "value": "2.0", "golden": "2.5", "tolerance": "0.5"},
     ]
     assert worst_drifts(rows) == {"g": (0.75, "b"), "h": (1.0, "c")}
-    text = report([Outcome(VARIANTS["default"], 3, 0, 0, 1.0, {"python": "3.11"}, rows)])
+    outcome = Outcome(variant=VARIANTS["default"], tests=3, failed=0, skipped=0, wall_s=1.0,
+                      environment={"python": "3.11"}, drifts=rows)  # fmt: skip
+    text = report([outcome])
     assert "| default |" in text and "0.75 (b)" in text and "1.00 (c)" in text
 
 

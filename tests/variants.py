@@ -99,7 +99,7 @@ def interpreter(variant: Variant) -> str:
     return str(exe)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Outcome:
     """One variant's run: tests run, failed and skipped, wall time, environment and drifts."""
 
@@ -113,6 +113,12 @@ class Outcome:
     error: str = ""
 
 
+def _not_run(variant: Variant, wall_s: float, error: str) -> Outcome:
+    """The outcome of a variant whose tests did not run (or left no report), and why."""
+    return Outcome(variant=variant, tests=0, failed=0, skipped=0, wall_s=wall_s, environment={}, drifts=[],
+                   error=error)  # fmt: skip
+
+
 def run_variant(variant: Variant, out: Path, pytest_args: list[str]) -> Outcome:
     """``pytest -m portable`` under ``variant`` in a fresh process (``out`` holds its files)."""
     base = out / variant.name
@@ -123,7 +129,7 @@ def run_variant(variant: Variant, out: Path, pytest_args: list[str]) -> Outcome:
     try:
         exe = interpreter(variant)
     except (RuntimeError, subprocess.CalledProcessError) as exc:
-        return Outcome(variant, 0, 0, 0, 0.0, {}, [], f"not run: {exc}")
+        return _not_run(variant, 0.0, f"not run: {exc}")
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", **variant.env,
            "STUDY_DRIFT_FILE": str(drifts)}  # fmt: skip
     for key in ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE", "STUDY_PIQP_ISA"):
@@ -147,7 +153,7 @@ def run_variant(variant: Variant, out: Path, pytest_args: list[str]) -> Outcome:
     (base / "pytest.log").write_text(proc.stdout + proc.stderr)
     (base / "wall_s.txt").write_text(f"{wall:.1f}\n")
     if not junit.exists():
-        return Outcome(variant, 0, 0, 0, wall, {}, [], f"pytest exited {proc.returncode} without a report")
+        return _not_run(variant, wall, f"pytest exited {proc.returncode} without a report")
     return load_outcome(variant, base, wall)
 
 
@@ -159,15 +165,15 @@ def load_outcome(variant: Variant, base: Path, wall: float | None = None) -> Out
         wall_file = base / "wall_s.txt"
         wall = float(wall_file.read_text()) if wall_file.exists() else 0.0
     if not junit.exists():
-        return Outcome(variant, 0, 0, 0, wall, {}, [], "not run")
+        return _not_run(variant, wall, "not run")
     suite = ET.parse(junit).getroot()
     suite = suite if suite.tag == "testsuite" else suite[0]
     count = {k: int(suite.get(k, "0")) for k in ("tests", "failures", "errors", "skipped")}
     env_file = drifts.with_suffix(".env.json")
     environment = json.loads(env_file.read_text()) if env_file.exists() else {}
     rows = _read_drifts(drifts)
-    return Outcome(variant, count["tests"], count["failures"] + count["errors"], count["skipped"], wall,
-                   environment, rows)  # fmt: skip
+    return Outcome(variant=variant, tests=count["tests"], failed=count["failures"] + count["errors"],
+                   skipped=count["skipped"], wall_s=wall, environment=environment, drifts=rows)  # fmt: skip
 
 
 def _read_drifts(path: Path) -> list[dict[str, object]]:
