@@ -42,6 +42,7 @@ def _row(rec: dict[str, Any]) -> dict[str, Any]:
     row["validation fit FIR %"] = rec["linear_reference"]["validation_fit_pct"]
     row["fixed fit FIR %"] = rec["linear_reference"]["fixed_fit_pct"]
     row["start"] = rec["fit"]["start"]
+    row["evaluations"] = rec["fit"]["nfev"]
     dc = rec["dc_gain"]
     row["DC plant"] = dc["plant"]
     for k in KINDS:
@@ -289,8 +290,10 @@ def build_report(models_dir: Path | None = None) -> str:
         "FIR: the best linear model with 24 h of memory (finite impulse responses fitted by linear "
         "least squares on the training data): not a controller model, the ceiling of any linear "
         "time-invariant model on these data. `start`: which start of the fit won on the validation "
-        "experiment.\n",
-        markdown(_fmt(full[[*cols_fit, "start"]])),
+        "experiment; `evaluations`: its function evaluations (response and time-domain stages). "
+        f"Time-domain fits converged: {sum(bool(r['fit'].get('converged')) for r in records)} of "
+        f"{len(records)}.\n",
+        markdown(_fmt(full[[*cols_fit, "start", "evaluations"]])),
         "## RMSE (mg/dl)\n",
         markdown(_fmt(full[cols_rmse])),
         "## Steady-state insulin gain\n",

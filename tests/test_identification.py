@@ -133,15 +133,17 @@ def test_identified_model_is_stable_gains_right_and_beats_baselines(record: dict
 
 
 #: How far a re-identification may predict from the stored model (RMSE between the two
-#: predictions, mg/dl; difference of fits, points) on the validation and fixed tests. The fit ends
-#: at its evaluation budget, not at a converged optimum, so another machine's rounding moves it
-#: along the cost's flat directions: the parameters move by up to 1e-2 in log-multiplier, the
-#: predictions much less. Measured for adult#001 against the stored model: identical on the
-#: machine that wrote it (one BLAS thread), 0.43 mg/dl and 0.45 points with numpy's AVX-512 paths
-#: off and OpenBLAS's Haswell kernels (build/portable/REPORT.md has every variant); the tolerance
-#: is twice the largest measured.
-REIDENTIFY_RMSE_MG_DL = 1.0
-REIDENTIFY_FIT_PTS = 1.0
+#: predictions, mg/dl; difference of fits, points) on the validation and fixed tests. The linear
+#: fit runs to convergence and the starts' tie rule is the training cost, so another machine's
+#: rounding moves the result only within the minimum's flatness; the nonlinear variant's stages
+#: keep their budgets, from that start. Measured for adult#001 between this machine's defaults and
+#: numpy's AVX-512 paths off with OpenBLAS's Haswell kernels: 0.009 mg/dl and 0.004 points for the
+#: linear model, 0.062 mg/dl and 0.04 points for the variant (before convergence: 0.43 mg/dl and
+#: 0.45 points); every variant's drift is in build/portable/REPORT.md, all 30 patients' in
+#: build/portable/IDENTIFICATION.md. The tolerance is the tolerance of "the same model"
+#: (``study.identification.compare``) with a margin of 2.5 for the 2-thread BLAS variant.
+REIDENTIFY_RMSE_MG_DL = 0.25
+REIDENTIFY_FIT_PTS = 0.5
 
 
 @pytest.mark.portable
