@@ -46,12 +46,17 @@ at that count, and the path depends on the machine's floating point (numpy's vec
 the BLAS kernel): the same data gave models whose predicted glucose differed by 0.4 mg/dl RMSE
 across two CPU variants. Converged fits end at the same minimum to within that minimum's flatness,
 which is what a model is compared by (``study.identification.compare``). The response fit (stage
-2) only gives a start and keeps its small budget.
+2) gives the ``fir`` start, so it converges too: with its former 100-evaluation budget the start,
+and then the time-domain fit's minimum, depended on the machine (adolescent#001's converged
+``fir`` fit ended at a training cost of 0.0274 on one CPU variant and 0.0177 on another).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -228,6 +233,9 @@ def simulate(model: LunzeModel, inp: TickInputs) -> Array:
     return y + inp.gb
 
 
+#: Relative cost reduction below which a restart of the time-domain fit ends it (see ``_time_fit``).
+RESTART_GAIN = 1e-6
+
 #: Cap of the time-domain stage's evaluations: converged fits need fewer (adult#001: 718 from the
 #: ``fir`` start); a fit that reaches the cap is recorded as not converged.
 NFEV_TIME_CAP = 2000
@@ -246,7 +254,7 @@ class FitConfig:
 
     lags: int = 288
     ridge: float = 0.002
-    nfev_bla: int = 100
+    nfev_bla: int = NFEV_TIME_CAP
     nfev_time: int = NFEV_TIME_CAP
     tol: float = 1e-8
     stability_weight: float = 1e4
@@ -347,22 +355,35 @@ class FitResult:
     converged: bool
 
 
+def _converged(
+    fun: Callable[..., Array], x0: Array, args: tuple[Any, ...], cap: int, tol: float
+) -> tuple[Array, int, bool]:
+    """``least_squares`` of ``fun`` from ``x0`` run to convergence: the parameters, the evaluations
+    and whether it converged within ``cap`` evaluations.
+
+    ``least_squares`` stops when one step reduces the cost by less than ``tol`` of it, which in a
+    narrow curved valley also happens before the minimum, once the trust region has shrunk. So the
+    fit is restarted from where it stopped, with a fresh trust region, until a restart lowers the
+    cost by less than :data:`RESTART_GAIN` of it.
+    """
+    x, nfev, cost = x0, 0, math.inf
+    while nfev < cap:
+        r = least_squares(fun, x, args=args, max_nfev=cap - nfev, ftol=tol, xtol=tol, gtol=tol)
+        nfev += int(r.nfev)
+        gain = cost - float(r.cost)
+        x, cost = r.x, min(cost, float(r.cost))
+        if r.status > 0 and gain <= RESTART_GAIN * cost:
+            return x, nfev, True
+    return x, nfev, False
+
+
 def _time_fit(
     s0: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig
 ) -> tuple[Array, int, bool]:
     """Stage 3 from ``s0``: the parameters, evaluations and whether it converged."""
     if not cfg.nfev_time:
         return s0, 0, False
-    r = least_squares(
-        _residuals,
-        s0,
-        args=(data, vg, bw, dc, cfg),
-        max_nfev=cfg.nfev_time,
-        ftol=cfg.tol,
-        xtol=cfg.tol,
-        gtol=cfg.tol,
-    )
-    return r.x, int(r.nfev), bool(r.status > 0)
+    return _converged(_residuals, s0, (data, vg, bw, dc, cfg), cfg.nfev_time, cfg.tol)
 
 
 def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: FitConfig) -> list[FitResult]:
@@ -374,11 +395,12 @@ def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: Fit
     starts = [("printed", s_printed, n_printed, ok_printed)]
     if cfg.nfev_bla:
         fir = fir_responses(data[0], cfg.lags)
-        r1 = least_squares(
-            _bla_residuals, np.zeros(N_PARAMS), args=(fir, vg, bw, dc_target, cfg), max_nfev=cfg.nfev_bla
+        # the start of the fir fit is a fit too: converged, so that it is the same on every machine
+        s1, n1, ok1 = _converged(
+            _bla_residuals, np.zeros(N_PARAMS), (fir, vg, bw, dc_target, cfg), cfg.nfev_bla, cfg.tol
         )
-        s_fir, n_fir, ok_fir = _time_fit(r1.x, data, vg, bw, dc_target, cfg)
-        starts.append(("fir", s_fir, n_fir + int(r1.nfev), ok_fir))
+        s_fir, n_fir, ok_fir = _time_fit(s1, data, vg, bw, dc_target, cfg)
+        starts.append(("fir", s_fir, n_fir + n1, ok_fir and ok1))
     for label, s, nfev, ok in starts:
         cost = float(0.5 * np.sum(_residuals(s, data, vg, bw, dc_target, cfg) ** 2))
         model = build(s, vg, bw, dc_target)
