@@ -222,7 +222,7 @@ lint: $(STAMP)
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
 
-bench: $(BENCH_STAMP)
+bench: $(BENCH_STAMP) $(NODE_STAMP)
 	$(PY) -m solvers_bench.bench_plant
 	$(PY) -m solvers_bench.bench_closed_loop
 	$(PY) -m solvers_bench.bench_closed_loop --path native --solver PROXQP
@@ -232,6 +232,8 @@ bench: $(BENCH_STAMP)
 	$(PY) -m solvers_bench.overhead --out build/bench --append build/bench/REPORT.md
 	$(PY) -m solvers_bench.cvxpygen_bench --out build/bench --append build/bench/REPORT.md
 	$(PY) -m solvers_bench.findings --days 7 --out build/bench --append build/bench/REPORT.md
+	# oref0 / oref1 beside basal-bolus: call latency and 7-day loop time, measured in one run
+	$(PY) -m solvers_bench.oref0_bench --days 7 --out build/bench --append build/bench/REPORT.md
 
 # every CFTOC QP of the benchmark's closed-loop runs as a qpbenchmark test set, and its harness on it
 qpset: $(BENCH_STAMP)
@@ -241,7 +243,7 @@ qpset-quick: $(BENCH_STAMP)
 
 # oref0 / oref1 per call and per closed loop beside basal-bolus (about 1 min)
 bench-oref0: $(STAMP) $(NODE_STAMP)
-	$(PY) -m solvers_bench.oref0_bench --days 7 --profile
+	$(PY) -m solvers_bench.oref0_bench --days 7 --profile --out build/oref0
 
 bench-quick: $(STAMP)
 	$(PY) -m solvers_bench.bench_solvers --quick --out build/bench-quick

@@ -26,6 +26,10 @@ import warnings
 from pathlib import Path
 from typing import Any, ClassVar
 
+import pandas as pd
+
+from study.common.atomic import make_folder, write_csv, write_text
+from study.common.report import markdown
 from study.control.oref0 import NodeBridge, OrefController, find_node, find_oref0, unavailable_reason
 from study.control.oref0.bridge import BRIDGE_JS
 from study.experiments.sweep import with_settings
@@ -51,6 +55,48 @@ def run(controller: str, days: int, history: str = "needed") -> tuple[ClosedLoop
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         return run_closed_loop(cfg, controller_factory=factory), made[0]
+
+
+def latency_row(controller: str, days: int, result: ClosedLoopResult, ctl: Any) -> dict[str, Any]:
+    """One row of the report's table: the run's figures and, for oref0/oref1, its call latency (ms)."""
+    m = result.metrics.set_index(["window", "metric"]).value["day_and_night"]
+    row: dict[str, Any] = {
+        "controller": controller,
+        "days": days,
+        "loop_s": round(result.wall_time_s, 2),
+        "pct_70_180": round(float(m["pct_70_180"]), 1),
+        "pct_lt_70": round(float(m["pct_lt_70"]), 1),
+        "mean_mg_dl": round(float(m["mean"]), 1),
+    }
+    if isinstance(ctl, OrefController):
+        rt = [s * 1000.0 for s in ctl.latencies_s]
+        own = statistics.median(x.get("determine", 0.0) for x in ctl.server_ms)
+        row |= {
+            "calls": len(rt),
+            "call_median_ms": round(statistics.median(rt), 2),
+            "call_p95_ms": round(_pct(rt, 0.95), 2),
+            "call_max_ms": round(max(rt), 1),
+            "determine_basal_median_ms": round(own, 2),
+        }
+    return row
+
+
+def report_section(rows: list[dict[str, Any]], startup_ms: float) -> str:
+    """The Markdown section appended to the solver report."""
+    frame = pd.DataFrame(rows)
+    return "\n".join(
+        [
+            "## oref0 and oref1 in the closed loop, beside basal-bolus",
+            "",
+            "adult#001, `paper` meals, seed 1, safety layer on, one process, measured in one run of "
+            "`python -m solvers_bench.oref0_bench`: the wall time of each closed loop and, per call to "
+            "oref0 through the Node bridge, the round trip (median, 95th percentile, max) and oref0's own "
+            f"`determine-basal` time. Node start-up with oref0 loaded: {startup_ms:.0f} ms.",
+            "",
+            markdown(frame.astype(object).where(frame.notna(), "")),
+            "",
+        ]
+    )
 
 
 def latency_line(label: str, ctl: OrefController) -> str:
@@ -124,6 +170,10 @@ def main(argv: list[str] | None = None) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )  # fmt: skip
     ap.add_argument("--days", type=int, default=7, metavar="N", help="length of the long runs, 1-7 days")
+    ap.add_argument("--out", type=Path, default=None, metavar="FOLDER",
+                    help="also write FOLDER/oref0_latency.csv and FOLDER/oref0.md")  # fmt: skip
+    ap.add_argument("--append", type=Path, default=None, metavar="REPORT",
+                    help="append the Markdown section to this report (if it exists)")  # fmt: skip
     ap.add_argument(
         "--profile",
         action="store_true",
@@ -137,10 +187,13 @@ def main(argv: list[str] | None = None) -> None:
         ap.exit(2, f"oref0_bench: {why}\n")
     t0 = time.perf_counter()
     NodeBridge().close()
-    print(f"Node process start-up with oref0 loaded: {(time.perf_counter() - t0) * 1000:.0f} ms")
+    startup_ms = (time.perf_counter() - t0) * 1000
+    print(f"Node process start-up with oref0 loaded: {startup_ms:.0f} ms")
     print("1 day, adult#001, paper meals, seed 1:")
+    rows = []
     for controller in ("basal-bolus", "oref0", "oref1"):
         result, ctl = run(controller, 1)
+        rows.append(latency_row(controller, 1, result, ctl))
         print("  " + metrics_line(controller, result))
         if isinstance(ctl, OrefController):
             print("    " + latency_line(f"{controller} per call", ctl))
@@ -153,9 +206,18 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{args.days} days, same patient and meals:")
     for controller in ("basal-bolus", "oref0", "oref1"):
         result, ctl = run(controller, args.days)
+        rows.append(latency_row(controller, args.days, result, ctl))
         print("  " + metrics_line(controller, result))
         if isinstance(ctl, OrefController):
             print("    " + latency_line(f"{controller} per call", ctl))
+    if args.out is not None:
+        make_folder(args.out)
+        write_csv(pd.DataFrame(rows), args.out / "oref0_latency.csv")
+        text = report_section(rows, startup_ms)
+        write_text(text, args.out / "oref0.md")
+        if args.append is not None and args.append.exists():
+            write_text(args.append.read_text() + "\n" + text, args.append)
+        print(f"report section -> {args.out / 'oref0.md'}")
 
 
 if __name__ == "__main__":

@@ -465,3 +465,17 @@ def test_build_controller_makes_oref_controllers_from_the_configuration() -> Non
         assert isinstance(ctl, OrefController) and ctl.smb is (name == "oref1")
         assert ctl.profile.isf_mg_dl_per_u == pytest.approx(1800.0 / p.TDI)
         ctl.close()  # nothing started yet: the process starts at the first tick
+
+
+@live
+def test_bench_report_section_gives_call_latency_beside_basal_bolus() -> None:
+    """The benchmark's report section (``make bench``): oref0's per-call latency and loop time in
+    one table with basal-bolus, whose row has no call columns."""
+    from solvers_bench.oref0_bench import latency_row, report_section, run
+
+    rows = [latency_row(c, 1, *run(c, 1)) for c in ("basal-bolus", "oref0")]
+    assert "calls" not in rows[0] and rows[1]["calls"] == 288
+    assert rows[1]["call_max_ms"] >= rows[1]["call_p95_ms"] >= rows[1]["call_median_ms"] > 0.0
+    assert rows[1]["call_median_ms"] >= rows[1]["determine_basal_median_ms"] > 0.0
+    text = report_section(rows, startup_ms=100.0)
+    assert text.startswith("## oref0 and oref1") and "call_p95_ms" in text and "basal-bolus" in text
