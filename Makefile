@@ -249,7 +249,7 @@ bench-quick: $(STAMP)
 	$(PY) -m solvers_bench.bench_solvers --quick --out build/bench-quick
 
 bench-solvers: $(STAMP)
-	$(PY) -m solvers_bench.compare_solvers
+	$(PY) -m solvers_bench.compare_solvers --out build/solvers
 
 clean:
 	rm -rf build results
