@@ -24,7 +24,7 @@ from study.common.provenance import header_lines
 from study.common.report import markdown
 from study.identification.compare import SAME_FIT_PTS, SAME_RMSE_MG_DL, compare
 from study.identification.store import read_model
-from study.patient.patients import patient_names
+from study.patient.patients import Patient, patient_names
 
 ROOT = Path(__file__).resolve().parent.parent
 OTHER = ROOT / "build" / "portable" / "models-other-cpu"
@@ -38,7 +38,7 @@ def differences(other: Path, stored: Path | None = None) -> pd.DataFrame:
         path = other / f"{name}.json"
         if not path.exists():
             continue
-        for d in compare(read_model(name, stored), json.loads(path.read_text())):
+        for d in compare(read_model(name, stored), json.loads(path.read_text()), Patient.named(name)):
             rows.append(
                 {
                     "patient": d.patient,

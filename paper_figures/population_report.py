@@ -30,6 +30,7 @@ from study.common.tables import load_json, read_frame
 from study.control.lunze import discretise
 from study.experiments.claims import CLAIMS
 from study.patient.gain import insulin_gain
+from study.patient.patients import Patient
 
 use_style()
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
@@ -277,7 +278,7 @@ def tables(
     """The per-patient table (plant-measured insulin gain, MPC and GP-MPC side by side) and the
     pooled means per controller."""
     per = pd.DataFrame({"patient": pairs.patient})
-    per[GAIN.format(model_gain)] = [round(insulin_gain(p), 2) for p in pairs.patient]
+    per[GAIN.format(model_gain)] = [round(insulin_gain(Patient.named(p)), 2) for p in pairs.patient]
     for c in COLUMNS:
         per[f"{_short(c)} MPC"] = pairs[f"{c}|mpc"].round(1)
         per[f"{_short(c)} GP-MPC"] = pairs[f"{c}|gp-mpc"].round(1)

@@ -22,6 +22,7 @@ from study.control.lunze import discretise
 from study.experiments.claims import CLAIMS
 from study.experiments.paper import RUNS
 from study.patient.gain import insulin_gain
+from study.patient.patients import Patient
 
 
 def _figure(name: str) -> list[str]:
@@ -52,7 +53,7 @@ def _intro(mpc: Run, gp: Run) -> list[str]:
         "",
         *header_lines(results_commit=str(gp.meta.get("git_commit", "unknown"))),
         f"- set-up: adult#001 (stand-in for the paper's patient 1: the closest insulin gain of the 30 patients,"
-        f" {insulin_gain('adult#001'):.2f} mg/dl per mU/min against the model's {discretise().dc_gain:.2f}),"
+        f" {insulin_gain(Patient.named('adult#001')):.2f} mg/dl per mU/min against the model's {discretise().dc_gain:.2f}),"
         " 7 days, Table III meals, UVA/Padova CGM noise (seed 1), CLARABEL, soft terminal, reference 122 mg/dl,"
         " `paper` k_IS profile (calibrated on MPC only).",
         "",

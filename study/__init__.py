@@ -8,11 +8,15 @@ Every name is defined in a submodule and documented there; ``study.__all__`` lis
   :func:`simulate_open_loop` with :class:`OpenLoopConfig` (or :class:`OpenLoopRun`, one minute at a
   time), and the :class:`PlantConfig` and
   :class:`FaultSpec` a run is configured with;
-* patients: :func:`load_patient`, :func:`patient_names`;
+* patients and devices: :class:`Patient` (from the table by name, from a row or file of one's own,
+  or changed with ``replace``), :func:`load_patient`, :func:`patient_names`; the :class:`Sensor`
+  and :class:`InsulinPump` protocols a user's devices follow;
 * scenarios: :func:`get_scenario`, the :class:`Scenario` classes of the library, :class:`Meal`,
   :class:`Bolus`;
 * controllers: the :class:`Controller` protocol with :class:`PatientContext`, :class:`Tick` and
-  :class:`Command`; :class:`MPCController` with :class:`ControllerConfig` and :class:`CFTOCConfig`;
+  :class:`Command`, and :func:`register_controller` for one's own; :class:`MPCController` with
+  :class:`ControllerConfig` and :class:`CFTOCConfig`, and the :class:`Estimator` protocol it is
+  given (:class:`DisturbanceEstimator`, the UKF, by default, or :class:`TrueStateEstimator`);
   :class:`BasalBolusController` with :class:`BasalBolusConfig`; OpenAPS's :class:`OrefController`
   with :class:`OrefConfig`;
 * safety: :class:`SafetyConfig`;
@@ -39,17 +43,19 @@ if TYPE_CHECKING:
 
     from study.control.basal_bolus import BasalBolusConfig, BasalBolusController
     from study.control.cftoc import CFTOCConfig
+    from study.control.estimator import DisturbanceEstimator, Estimator, TrueStateEstimator
     from study.control.interface import Command, Controller, PatientContext, Tick
     from study.control.mpc import ControllerConfig, MPCController
     from study.control.oref0.controller import OrefController
     from study.control.oref0.profile import OrefConfig
-    from study.patient.patients import load_patient, patient_names
+    from study.patient.patients import Patient, load_patient, patient_names
     from study.patient.plant import PlantConfig
     from study.safety.config import SafetyConfig
     from study.sim.faults import FaultSpec
-    from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, run_closed_loop
+    from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, register_controller, run_closed_loop
     from study.sim.metrics import glucose_metrics, metrics_table, overnight_mask, risk
     from study.sim.open_loop import OpenLoopConfig, OpenLoopRun, simulate_open_loop
+    from study.sim.rig import InsulinPump, Sensor
     from study.sim.scenario import Bolus, Meal
     from study.sim.scenarios import (
         CarbErrors,
@@ -77,9 +83,12 @@ _LAZY: dict[str, str] = {
     "OpenLoopRun": "study.sim.open_loop",
     "PlantConfig": "study.patient.plant",
     "FaultSpec": "study.sim.faults",
-    # patients
+    # patients and devices
+    "Patient": "study.patient.patients",
     "load_patient": "study.patient.patients",
     "patient_names": "study.patient.patients",
+    "Sensor": "study.sim.rig",
+    "InsulinPump": "study.sim.rig",
     # scenarios
     "get_scenario": "study.sim.scenarios",
     "Scenario": "study.sim.scenarios",
@@ -100,8 +109,12 @@ _LAZY: dict[str, str] = {
     "PatientContext": "study.control.interface",
     "Tick": "study.control.interface",
     "Command": "study.control.interface",
+    "register_controller": "study.sim.loop",
     "MPCController": "study.control.mpc",
     "ControllerConfig": "study.control.mpc",
+    "Estimator": "study.control.estimator",
+    "DisturbanceEstimator": "study.control.estimator",
+    "TrueStateEstimator": "study.control.estimator",
     "CFTOCConfig": "study.control.cftoc",
     "BasalBolusController": "study.control.basal_bolus",
     "BasalBolusConfig": "study.control.basal_bolus",
@@ -128,9 +141,12 @@ __all__ = [  # noqa: RUF022
     "OpenLoopRun",
     "PlantConfig",
     "FaultSpec",
-    # patients
+    # patients and devices
+    "Patient",
     "load_patient",
     "patient_names",
+    "Sensor",
+    "InsulinPump",
     # scenarios
     "get_scenario",
     "Scenario",
@@ -151,8 +167,12 @@ __all__ = [  # noqa: RUF022
     "PatientContext",
     "Tick",
     "Command",
+    "register_controller",
     "MPCController",
     "ControllerConfig",
+    "Estimator",
+    "DisturbanceEstimator",
+    "TrueStateEstimator",
     "CFTOCConfig",
     "BasalBolusController",
     "BasalBolusConfig",

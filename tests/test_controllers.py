@@ -210,7 +210,7 @@ def test_weight_rule_scales_meals_by_body_weight() -> None:
     paper = run_closed_loop(child).meals
     scaled = run_closed_loop(replace(child, meal_size="weight")).meals
     factor = load_patient("child#001").BW / 86.0704
-    assert meal_size_factor("child#001") == pytest.approx(factor)
+    assert meal_size_factor(load_patient("child#001")) == pytest.approx(factor)
     assert [m.grams * factor for m in paper] == pytest.approx([m.grams for m in scaled])
     assert [m.minute for m in paper] == [m.minute for m in scaled]
 

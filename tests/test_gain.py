@@ -55,7 +55,7 @@ def test_insulin_gain_equals_the_steady_state_of_the_equations(name: str) -> Non
     step = STEP_MU_PER_MIN / 1000.0
     expected = (fasting_bg(p, p.basal_u_per_min + step) - fasting_bg(p, p.basal_u_per_min)) / STEP_MU_PER_MIN
     # 4 days settle the step to far below 1e-6 of the gain (the slowest mode is hours)
-    assert insulin_gain(name) == pytest.approx(expected, rel=1e-6)
+    assert insulin_gain(load_patient(name)) == pytest.approx(expected, rel=1e-6)
 
 
 @pytest.mark.parametrize("name", PATIENTS)
@@ -72,7 +72,7 @@ def test_bolus_drop_per_unit_equals_an_adaptive_integration(name: str) -> None:
     rest = solve_ivp(f(basal), (1.0, 600.0), first.y[:, -1], method="DOP853", rtol=1e-10, atol=1e-10,
                      t_eval=np.arange(1.0, 601.0))  # fmt: skip
     lowest = min(p.Gb, float(rest.y[3].min() / p.Vg))
-    assert bolus_drop_per_unit(name) == pytest.approx(p.Gb - lowest, rel=1e-3, abs=0.01)
+    assert bolus_drop_per_unit(load_patient(name)) == pytest.approx(p.Gb - lowest, rel=1e-3, abs=0.01)
 
 
 @pytest.mark.parametrize("name", ["adult#001", "child#001"])
@@ -82,10 +82,10 @@ def test_a_unit_lowers_glucose_more_when_glucose_is_high(name: str) -> None:
     rule of 1800."""
     from study.patient.gain import RULE_OF_1800, bolus_drop_per_unit_high, guard_drop_per_unit
 
-    high, basal = bolus_drop_per_unit_high(name), bolus_drop_per_unit(name)
+    high, basal = bolus_drop_per_unit_high(load_patient(name)), bolus_drop_per_unit(load_patient(name))
     assert high > 1.2 * basal
     rule = RULE_OF_1800 / load_patient(name).TDI
-    assert guard_drop_per_unit(name) == max(high, rule) >= max(basal, rule)
-    assert guard_drop_per_unit(name, "measured") == basal
+    assert guard_drop_per_unit(load_patient(name)) == max(high, rule) >= max(basal, rule)
+    assert guard_drop_per_unit(load_patient(name), "measured") == basal
     with pytest.raises(ValueError, match="rule must be"):
-        guard_drop_per_unit(name, "table")
+        guard_drop_per_unit(load_patient(name), "table")

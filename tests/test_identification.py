@@ -38,6 +38,8 @@ from study.patient.gain import insulin_gain
 from study.patient.patients import load_patient
 
 PATIENT = "adult#001"
+#: the patient object the identification functions take (resolved from the name here, once)
+P = load_patient(PATIENT)
 
 
 @pytest.fixture(scope="module")
@@ -54,9 +56,9 @@ def record(tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 
 def test_design_is_seeded_and_on_the_model_grid() -> None:
-    a = design(PATIENT, DesignConfig(days=2, seed=5))
-    b = design(PATIENT, DesignConfig(days=2, seed=5))
-    c = design(PATIENT, DesignConfig(days=2, seed=6))
+    a = design(P, DesignConfig(days=2, seed=5))
+    b = design(P, DesignConfig(days=2, seed=5))
+    c = design(P, DesignConfig(days=2, seed=6))
     assert a[0] == b[0] and a[1] == b[1] and np.array_equal(a[2], b[2])
     assert a[0] != c[0]
     assert all(m % 5 == 0 for m, _ in a[0] + a[1])
@@ -84,7 +86,7 @@ def test_printed_model_reproduces_the_controller_discretisation() -> None:
 
 def test_modal_simulation_equals_state_stepping() -> None:
     p = load_patient(PATIENT)
-    inp = tick_inputs(designed_experiment(PATIENT, DesignConfig(days=1, seed=3)))
+    inp = tick_inputs(designed_experiment(P, DesignConfig(days=1, seed=3)))
     m = printed_model(p.Vg, p.BW)
     ad = discretise(5.0, p.Vg, p.BW)
     x = np.zeros(12)
@@ -101,7 +103,7 @@ def test_fir_recovers_the_responses_of_a_linear_model() -> None:
     printed model's slowest mode is 130 min: 24 h of lags leave a tail of e^-11)."""
     p = load_patient(PATIENT)
     m = printed_model(p.Vg, p.BW)
-    inp = tick_inputs(designed_experiment(PATIENT, DesignConfig(days=8, seed=7)))
+    inp = tick_inputs(designed_experiment(P, DesignConfig(days=8, seed=7)))
     lin_data = TickInputs(inp.u, inp.meal_g, inp.bolus_u, simulate(m, inp), inp.gb)
     fir = fir_responses(lin_data, 288)
     h_m, h_b, h_u = impulse_responses(m, 289)
@@ -112,7 +114,7 @@ def test_fir_recovers_the_responses_of_a_linear_model() -> None:
 
 def test_jacobian_dc_gain_matches_a_small_step_on_the_linearisation() -> None:
     """The linearisation's DC gain is its own steady state: a 1 mU/min step held 20 days."""
-    lin = linearise(PATIENT)
+    lin = linearise(P)
     x_ss = -np.linalg.solve(lin.a, lin.b_u * 6.0 / lin.bw_kg)
     assert math.isclose(float(lin.c @ x_ss), lin.dc_gain, rel_tol=1e-12)
     assert lin.dc_gain < 0.0
@@ -152,7 +154,7 @@ def test_reidentified_model_predicts_as_the_stored_model(record: dict, drift: Dr
     model: its predicted glucose on the validation and fixed tests (both model kinds, the linear
     model and the nonlinear variant), not its matrix entries."""
     stored = json.loads(model_path(PATIENT).read_text())
-    diffs = compare(stored, record)
+    diffs = compare(stored, record, P)
     assert {(d.model, d.test) for d in diffs} == {
         (m, t) for m in ("identified", "nonlinear") for t in ("validation", "fixed")
     }
@@ -185,7 +187,7 @@ def test_compare_sees_a_changed_model() -> None:
     stored = json.loads(model_path(PATIENT).read_text())
     other = json.loads(json.dumps(stored))
     other["b"] = [1.05 * v for v in stored["b"]]
-    d = {(x.model, x.test): x for x in compare(stored, other)}
+    d = {(x.model, x.test): x for x in compare(stored, other, P)}
     assert d["identified", "fixed"].rmse_mg_dl > REIDENTIFY_RMSE_MG_DL
     assert d["nonlinear", "fixed"].rmse_mg_dl == 0.0  # its own block untouched
 
@@ -195,10 +197,10 @@ def test_loader_gives_the_stored_model_and_guards_its_inputs() -> None:
     ident = controller_model("identified", PATIENT, p.Vg, p.BW)
     paper = controller_model("paper", PATIENT, p.Vg, p.BW)
     np.testing.assert_array_equal(paper.a, discretise(5.0, p.Vg, p.BW).a)
-    assert abs(ident.dc_gain / insulin_gain(PATIENT) - 1.0) <= 0.10
+    assert abs(ident.dc_gain / insulin_gain(P) - 1.0) <= 0.10
     stored = json.loads(model_path(PATIENT).read_text())
     m = LunzeModel(np.array(stored["a"]), np.array(stored["b"]), stored["meal_scale"])
-    inp = tick_inputs(designed_experiment(PATIENT, DesignConfig(days=1, seed=9)))
+    inp = tick_inputs(designed_experiment(P, DesignConfig(days=1, seed=9)))
     assert nrmse_fit(simulate(m, inp), inp.bg) > 0.0
     with pytest.raises(InputError, match="model"):
         controller_model("other", PATIENT, p.Vg, p.BW)  # type: ignore[arg-type]
@@ -241,8 +243,8 @@ def test_loader_builds_the_production_floor_the_record_was_fitted_with(tmp_path)
 
 
 def test_jacobian_simulation_starts_at_basal() -> None:
-    exp = designed_experiment(PATIENT, DesignConfig(days=1, seed=4))
-    y = simulate_linearisation(linearise(PATIENT), exp)
+    exp = designed_experiment(P, DesignConfig(days=1, seed=4))
+    y = simulate_linearisation(linearise(P), exp)
     assert y[0] == pytest.approx(exp.gb)
 
 
@@ -258,12 +260,12 @@ def test_nonlinear_block_beside_unchanged_linear_model(record: dict) -> None:
     from its own log-multipliers; the variant's gain stays within 10 % of the plant's."""
     p = load_patient(PATIENT)
     nl = record["nonlinear"]
-    m = build(np.array(record["log_multipliers"]), p.Vg, p.BW, insulin_gain(PATIENT))
+    m = build(np.array(record["log_multipliers"]), p.Vg, p.BW, insulin_gain(P))
     np.testing.assert_allclose(np.array(record["a"]), m.a)
     assert nl["gamma"] > 0.0 and nl["stable"]
     assert nl["gut"]["form"] == "clock" and 0.0 < nl["gut"]["r"] < 1.0
     assert nl["fit"]["config"]["production"] and nl["production_floor_mg_dl_min"] < 0.0
-    assert abs(nl["dc_gain"] / insulin_gain(PATIENT) - 1.0) <= 0.10
+    assert abs(nl["dc_gain"] / insulin_gain(P) - 1.0) <= 0.10
     for name in ("validation", "fixed"):
         assert nl["scores"][name]["nonlinear"]["fit_pct"] > 70.0
 

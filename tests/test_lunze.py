@@ -37,9 +37,9 @@ def test_dc_gain_matches_the_paper_and_adult001() -> None:
     adult#001 stands in for the paper's patient 1)."""
     model_gain = discretise().dc_gain
     assert model_gain == pytest.approx(-7.402, abs=5e-4)
-    assert insulin_gain("adult#001") == pytest.approx(model_gain, rel=0.03)
+    assert insulin_gain(load_patient("adult#001")) == pytest.approx(model_gain, rel=0.03)
     names = [f"{g}#{i:03d}" for g in ("adolescent", "adult", "child") for i in range(1, 11)]
-    assert min(names, key=lambda n: abs(insulin_gain(n) - model_gain)) == "adult#001"
+    assert min(names, key=lambda n: abs(insulin_gain(load_patient(n)) - model_gain)) == "adult#001"
 
 
 def test_zoh_equals_scipy_cont2discrete() -> None:

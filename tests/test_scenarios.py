@@ -22,6 +22,7 @@ from scipy.stats import norm, truncnorm
 from study.cli.main import main
 from study.common.errors import InputError
 from study.experiments.sweep import parse_sweep
+from study.patient.patients import load_patient
 from study.patient.sensitivity import SENSITIVITY_VARIANTS, load_profile
 from study.sim import scenarios as library
 from study.sim.faults import FaultSpec
@@ -101,7 +102,7 @@ def test_existing_scenarios_match_the_digests_of_the_old_code(name: str, seed: i
 def test_existing_scenarios_equal_the_old_function(name: str, patient: str) -> None:
     """The same meals, bit for bit, as before, with the body-weight rule applied as it was
     (``grams * factor`` after generation), for many seeds and lengths."""
-    factor = meal_size_factor(patient)
+    factor = meal_size_factor(load_patient(patient))
     for seed in range(12):
         for days in (1, 2, 7):
             old = _old_scenario_meals(name, days, _rng(seed))
@@ -138,7 +139,7 @@ def test_perturbed_days_are_the_random_days(name: str) -> None:
 @pytest.mark.parametrize("name", NEW)
 def test_weight_rule_scales_true_and_announced_grams(name: str) -> None:
     """Scaling multiplies what is eaten and what is announced alike; nothing else changes."""
-    factor = meal_size_factor("child#001")
+    factor = meal_size_factor(load_patient("child#001"))
     plain, scaled = _meals(name, 3, 5), _meals(name, 3, 5, factor)
     assert len(plain) == len(scaled) > 0
     for p, s in zip(plain, scaled, strict=True):

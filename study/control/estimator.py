@@ -20,6 +20,10 @@ variant (:mod:`study.control.lunze_nonlinear`, whose Jacobian at basal is the CF
 Measurement noise: the CGM noise of the UVA/Padova sensor model has SD 11.7 mg/dl but is strongly
 autocorrelated (0.69 at 15 min); a white-noise filter cannot tell it from glucose. ``r_mg_dl`` sets
 the white-noise SD the filter assumes.
+
+The MPC is given its estimator (:class:`Estimator`, what it calls): this UKF by default, or
+:class:`TrueStateEstimator`, which knows the plant's true glucose (its docstring says what "true
+state" can and cannot mean for this model).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -74,7 +79,18 @@ class FilterConfig:
 
 
 class DisturbanceEstimator:
-    """UKF over ``[x, d]``; inputs and measurements in the controller's units."""
+    """UKF over ``[x, d]``; inputs and measurements in the controller's units (the default
+    :class:`Estimator` of the MPC).
+
+    Parameters
+    ----------
+    model : DiscreteLunze
+        The controller model (its nonlinear variant, if it has one, steps the sigma points).
+    basal_glucose_mg_dl : float
+        The patient's basal glucose ``Gb`` (mg/dl): the measurement is ``x_1 + Gb``.
+    cfg : FilterConfig
+        The noise model.
+    """
 
     def __init__(
         self, model: DiscreteLunze, basal_glucose_mg_dl: float, cfg: FilterConfig = FilterConfig()
@@ -134,7 +150,14 @@ class DisturbanceEstimator:
         return f
 
     def predict(self, u_mU_per_min: float) -> None:
-        """Time update over one step with insulin ``u`` (mU/min above basal) held."""
+        """Time update over one step with insulin ``u`` (mU/min above basal) held; a step that
+        would leave a non-finite or non-positive covariance is not taken.
+
+        Parameters
+        ----------
+        u_mU_per_min : float
+            The insulin delivered over the step, above basal (mU/min).
+        """
         try:
             new = self.ukf.predict(self.state, self._transition(u_mU_per_min))
         except np.linalg.LinAlgError:
@@ -143,9 +166,15 @@ class DisturbanceEstimator:
             self.state = new
 
     def add_impulse(self, dx: Array, variance: Array | None = None) -> None:
-        """Jump of the model states at this tick (announced meal, bolus), with ``variance`` (per
-        state, the squared units of the state) added to the covariance's diagonal when the jump
-        is uncertain."""
+        """Jump ``dx`` of the 12 model states at this tick (announced meal, bolus), with
+        ``variance`` (per state, the squared units of the state; optional) added to the
+        covariance's diagonal when the jump is uncertain.
+
+        Parameters
+        ----------
+        dx, variance : numpy.ndarray
+            As above.
+        """
         x = self.state.x.copy()
         x[:NX] += dx
         p = self.state.P
@@ -157,7 +186,18 @@ class DisturbanceEstimator:
     def update(self, cgm_mg_dl: float) -> float:
         """Measurement update with a CGM reading (mg/dl); returns the innovation (mg/dl), or NaN if
         the update was rejected because it would leave a non-finite or non-positive covariance (a
-        numerical guard: with the sensor guard off an absurd reading can reach the filter)."""
+        numerical guard: with the sensor guard off an absurd reading can reach the filter).
+
+        Parameters
+        ----------
+        cgm_mg_dl : float
+            The accepted reading (mg/dl).
+
+        Returns
+        -------
+        float
+            The innovation (mg/dl), or NaN.
+        """
         gb = self.basal_glucose
         try:
             res = self.ukf.update(self.state, cgm_mg_dl, lambda pts: pts[:, 0] + gb)
@@ -167,3 +207,149 @@ class DisturbanceEstimator:
             return float("nan")
         self.state = res.state
         return float(res.innovation[0])
+
+
+class Estimator(Protocol):
+    """What the MPC asks of its state estimator, once per tick in this order: :meth:`predict`
+    over the last period, :meth:`add_impulse` for an announced meal or a bolus, :meth:`update`
+    with the accepted CGM reading; then it reads :attr:`x` and :attr:`disturbance`. States are the
+    controller model's (deviations from basal; ``x_1`` glucose in mg/dl), inputs mU/min above
+    basal. :class:`DisturbanceEstimator` (the UKF, the default) and :class:`TrueStateEstimator`
+    are the two the suite has."""
+
+    @property
+    def x(self) -> Array:
+        """Estimate of the 12 model states."""
+        ...
+
+    @property
+    def disturbance(self) -> float:
+        """Estimate of the sensitivity disturbance ``d`` (mg/dl/min)."""
+        ...
+
+    def predict(self, u_mU_per_min: float) -> None:
+        """Time update over one step with insulin ``u`` (mU/min above basal) held.
+
+        Parameters
+        ----------
+        u_mU_per_min : float
+            The insulin delivered over the step, above basal (mU/min).
+        """
+        ...
+
+    def add_impulse(self, dx: Array, variance: Array | None = None) -> None:
+        """Jump of the model states at this tick (announced meal, bolus).
+
+        Parameters
+        ----------
+        dx : numpy.ndarray
+            The jump of each of the 12 states.
+        variance : numpy.ndarray, optional
+            Its uncertainty per state (the squared units of the state), if any.
+        """
+        ...
+
+    def update(self, cgm_mg_dl: float) -> float:
+        """Measurement update with the accepted CGM reading; returns the innovation (mg/dl).
+
+        Parameters
+        ----------
+        cgm_mg_dl : float
+            The reading (mg/dl).
+
+        Returns
+        -------
+        float
+            Glucose as measured minus as predicted (mg/dl); NaN if the update was not applied.
+        """
+        ...
+
+
+class TrueStateEstimator:
+    """The "true-state" estimator: the controller model's state with its glucose set to the
+    plant's true blood glucose at every accepted tick, the other states the model's own.
+
+    What "true state" means here: the plant (the 13-state UVA/Padova model) and the controller
+    model (the 12-state Lunze model) have different states, and no map from one to the other
+    exists in general, so the Lunze state of a UVA/Padova patient is not defined. What is defined
+    is its one measured state, glucose: this estimator sets ``x_1`` to the plant's plasma glucose
+    (``Gp / Vg``, without the sensor's lag and noise) minus ``Gb`` at each tick whose reading the
+    safety layer accepts (the CGM reading itself is not used), and steps the other 11 states (the
+    insulin depot and action, the gut) open loop with the model, the insulin the pump delivered
+    and the announced meals and boluses, with no noise and no correction. The disturbance ``d``
+    is held at 0: the glucose the model failed to predict shows in the next training point
+    (eq. 4) rather than in a filtered ``d``. So it is the MPC with perfect glucose knowledge, not
+    with perfect knowledge of the patient: the comparison it allows is how much the UKF's
+    glucose error (CGM noise and lag) costs the controller.
+
+    Parameters
+    ----------
+    model : DiscreteLunze
+        The controller model (its nonlinear variant steps the states if it has one).
+    basal_glucose_mg_dl : float
+        The patient's basal glucose ``Gb`` (mg/dl), the model's linearisation point.
+    true_glucose_mg_dl : callable
+        ``true_glucose_mg_dl()`` is the plant's blood glucose now (mg/dl); the closed loop passes
+        its plant's.
+    """
+
+    def __init__(self, model: DiscreteLunze, basal_glucose_mg_dl: float,
+                 true_glucose_mg_dl: Callable[[], float]) -> None:  # fmt: skip
+        self.model = model
+        self.basal_glucose = basal_glucose_mg_dl
+        self._true = true_glucose_mg_dl
+        self._x = np.zeros(NX)
+
+    @property
+    def x(self) -> Array:
+        """The 12 model states (``x_1`` the true glucose minus ``Gb`` after an update)."""
+        return self._x
+
+    @property
+    def disturbance(self) -> float:
+        """Always 0 (see the class docstring)."""
+        return 0.0
+
+    def predict(self, u_mU_per_min: float) -> None:
+        """Step the model states open loop over one step with ``u`` (mU/min above basal) held.
+
+        Parameters
+        ----------
+        u_mU_per_min : float
+            The insulin delivered over the step, above basal (mU/min).
+        """
+        nl = self.model.nonlinear
+        if nl is None:
+            self._x = self.model.a @ self._x + self.model.b * u_mU_per_min
+        else:
+            self._x = nonlinear_step(nl, self._x[None, :], u_mU_per_min)[0]
+
+    def add_impulse(self, dx: Array, variance: Array | None = None) -> None:
+        """Add ``dx`` (an announced meal's or a bolus's impulse, 12 values) to the states as it is;
+        ``variance`` (optional) is not used, for this estimator carries no uncertainty.
+
+        Parameters
+        ----------
+        dx, variance : numpy.ndarray
+            See above.
+        """
+        self._x = self._x + dx
+
+    def update(self, cgm_mg_dl: float) -> float:
+        """Set ``x_1`` to the plant's true glucose minus ``Gb``; returns the change (mg/dl).
+
+        Parameters
+        ----------
+        cgm_mg_dl : float
+            The accepted reading; not used (the plant's glucose is).
+
+        Returns
+        -------
+        float
+            True glucose minus the model's prediction of it (mg/dl).
+        """
+        glucose = float(self._true()) - self.basal_glucose
+        innovation = glucose - float(self._x[0])
+        self._x = self._x.copy()
+        self._x[0] = glucose
+        return innovation

@@ -30,7 +30,7 @@ import numpy as np
 from study.common.errors import InputError, check_choice, check_range
 from study.control.basal_bolus import BasalBolusConfig
 from study.control.cftoc import CFTOC, CFTOCBackend, CFTOCConfig, CFTOCSolution
-from study.control.estimator import DisturbanceEstimator, FilterConfig
+from study.control.estimator import DisturbanceEstimator, Estimator, FilterConfig
 from study.control.gp import GPHyperparameters, IncrementalGP
 from study.control.interface import Command, Tick
 from study.control.lunze import GUT_IN, GUT_OUT, NX, Array, DiscreteLunze
@@ -50,6 +50,9 @@ from study.control.training import (
 #: :mod:`study.identification`), the matrices printed in eq. 9, or those with ``B`` scaled to the
 #: patient's insulin gain.
 MODELS = ("identified", "identified-nonlinear", "paper", "per-patient")
+#: State estimators: the UKF with the disturbance state (:class:`DisturbanceEstimator`) or the
+#: true-glucose one (:class:`~study.control.estimator.TrueStateEstimator`).
+ESTIMATORS = ("ukf", "true-state")
 
 #: A way to solve a CFTOC problem: given the cvxpy problem (the definition), the backend to use.
 BackendFactory = Callable[[CFTOC], CFTOCBackend]
@@ -81,7 +84,10 @@ class ControllerConfig:
     profile rules of OpenAPS's algorithm (used when it is ``oref0`` or ``oref1``).
     ``cftoc``: the CFTOC's horizon, weights, bound and solver (:class:`CFTOCConfig`); ``gp``:
     the GP's hyperparameters (paper Table I); ``filter``: the noise model of the UKF and
-    disturbance estimator; ``training``: the thresholds that keep or discard a training point of
+    disturbance estimator; ``estimator``: ``"ukf"`` (the default, the paper's filter) or
+    ``"true-state"`` (the model's state with the plant's true glucose,
+    :class:`~study.control.estimator.TrueStateEstimator`; a simulation-only reference);
+    ``training``: the thresholds that keep or discard a training point of
     the GP. ``plan_hold_max_min``: how long the last plan may
     be followed while the sensor is out (min). ``prediction_min``: horizon of the glucose
     prediction handed to the safety layer (min). ``forecast_min``: length of the low-glucose
@@ -104,11 +110,13 @@ class ControllerConfig:
     plan_hold_max_min: float = 30.0
     prediction_min: float = 30.0
     forecast_min: float = 360.0
+    estimator: Literal["ukf", "true-state"] = "ukf"
 
     def __post_init__(self) -> None:
         if self.reference_mg_dl is not None:
             check_range("reference_mg_dl", self.reference_mg_dl, 40.0, 300.0)
         check_choice("model", self.model, MODELS)
+        check_choice("estimator", self.estimator, ESTIMATORS)
         check_range("plan_hold_max_min", self.plan_hold_max_min, 0.0, 1440.0)
         check_range("prediction_min", self.prediction_min, 0.0, 240.0)
         check_range("forecast_min", self.forecast_min, 0.0, 720.0)
@@ -151,6 +159,9 @@ class MPCController:
     backend : BackendFactory
         How the CFTOC is solved (:func:`cvxpy_backend`, the native path, or a wrapper); the
         softened fallback problem goes through the same factory.
+    estimator : Estimator, optional
+        The state estimator (:class:`~study.control.estimator.Estimator`); by default the UKF
+        (:class:`DisturbanceEstimator`) on ``model`` with ``cfg.filter``.
     """
 
     def __init__(
@@ -162,6 +173,7 @@ class MPCController:
         cfg: ControllerConfig,
         use_gp: bool = True,
         backend: BackendFactory = cvxpy_backend,
+        estimator: Estimator | None = None,
     ) -> None:
         self.cfg = cfg
         self.use_gp = use_gp
@@ -170,7 +182,9 @@ class MPCController:
         self.basal_mU = basal_u_per_min * 1000.0
         self.reference = reference_mg_dl
         self.basal_glucose = basal_glucose_mg_dl
-        self.estimator = DisturbanceEstimator(model, basal_glucose_mg_dl, cfg.filter)
+        self.estimator: Estimator = (
+            DisturbanceEstimator(model, basal_glucose_mg_dl, cfg.filter) if estimator is None else estimator
+        )
         self.gp = IncrementalGP(cfg.gp)
         offset = reference_mg_dl - basal_glucose_mg_dl
         self.cftoc = backend(CFTOC(model, self.basal_mU, cfg.cftoc, offset))

@@ -46,7 +46,7 @@ import pandas as pd
 from study.common.errors import InputError
 from study.devices.pump import load_pump
 from study.devices.sensor import load_sensor
-from study.patient.patients import load_patient
+from study.patient.patients import Patient, resolve_patient
 from study.patient.sensitivity import load_profile
 from study.sim.open_loop import OpenLoopConfig, OpenLoopRun
 from study.sim.scenario import Meal
@@ -107,8 +107,10 @@ class GlucoseEnv(gymnasium.Env[Array, Array]):
 
     Parameters
     ----------
-    patient : str
-        Virtual patient, e.g. ``"adult#001"`` (``study patients``).
+    patient : str or Patient
+        Virtual patient, e.g. ``"adult#001"`` (``study patients``), or a
+        :class:`~study.patient.patients.Patient` of one's own; looked up once, here (the
+        environment's ``patient`` is its name, ``params`` the object every episode runs).
     scenario : str
         Scenario of the meals (``study scenarios``), sizes as the scenario gives them.
     seed : int or None
@@ -128,10 +130,11 @@ class GlucoseEnv(gymnasium.Env[Array, Array]):
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (gymnasium's own attribute)
 
     def __init__(
-        self, *, patient: str = "adult#001", scenario: str = "random", seed: int | None = None,
+        self, *, patient: str | Patient = "adult#001", scenario: str = "random", seed: int | None = None,
         days: int = 7, sensitivity: str = "constant",
     ) -> None:  # fmt: skip
-        self.patient = load_patient(patient).name
+        self.params = resolve_patient(patient)
+        self.patient = self.params.name
         self._scenario = get_scenario(scenario)
         self.days = self._scenario.check_days(days)
         load_profile(sensitivity)  # checked now, not at the first reset
@@ -189,7 +192,7 @@ class GlucoseEnv(gymnasium.Env[Array, Array]):
         if any(g > MAX_ANNOUNCED_G for g in self._announced.values()):  # outside the observation space
             raise RuntimeError(f"more than {MAX_ANNOUNCED_G:g} g announced in one period")
         self._run = OpenLoopRun(OpenLoopConfig(
-            patient=self.patient, days=float(self.days), meals=events.meals, boluses=events.boluses,
+            patient=self.params, days=float(self.days), meals=events.meals, boluses=events.boluses,
             sensitivity=self.sensitivity, cgm_seed=cgm_seed, sensor=_SENSOR, pump=_PUMP,
         ))  # fmt: skip
         obs, bg = self._observe()

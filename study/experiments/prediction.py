@@ -18,7 +18,6 @@ import numpy as np
 
 from study.control.cftoc import CFTOC, CFTOCBackend, CFTOCConfig, CFTOCSolution, RawSolve
 from study.control.lunze import Array, DiscreteLunze
-from study.patient.patients import load_patient
 from study.sim.loop import TS_MIN, ClosedLoopConfig, run_closed_loop
 
 
@@ -63,7 +62,9 @@ def prediction_rmse(cfg: ClosedLoopConfig, horizon_min: float = 150.0) -> tuple[
         raise ValueError("prediction_rmse needs a run that solves the CFTOC at every tick")
     first = problems[0]
     model: DiscreteLunze = first.model if isinstance(first, CFTOC) else first.cftoc.model  # type: ignore[attr-defined]
-    patient = load_patient(cfg.patient)
+    patient = res.patient  # the run's own patient: nothing here looks a name up again
+    if patient is None:
+        raise RuntimeError("run_closed_loop gives the patient it ran")
     u_mU = tr.insulin.to_numpy() * 1000.0 - patient.basal_u_per_min * 1000.0
     meals, bolus, bg = tr.announced.to_numpy(), tr.bolus.to_numpy(), tr.bg.to_numpy()
     steps = round(horizon_min / TS_MIN)

@@ -377,7 +377,7 @@ def run_sweep(
 def _labels(cfg: ClosedLoopConfig) -> dict[str, Any]:
     faults = ",".join(f"{k}={n}" for k, n in cfg.faults.counts) or "none"
     return {
-        "patient": cfg.patient, "controller": cfg.controller, "scenario": cfg.scenario, "seed": cfg.seed,
+        "patient": cfg.patient_name, "controller": cfg.controller, "scenario": cfg.scenario, "seed": cfg.seed,
         "solver": cfg.controller_settings.cftoc.solver, "sensitivity": cfg.sensitivity, "days": cfg.days,
         "faults": faults, "model": cfg.controller_settings.model, "meal_size": cfg.meal_size,
     }  # fmt: skip

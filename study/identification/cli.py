@@ -45,7 +45,7 @@ def _one(patient: str, out: str, cfg: IdentifyConfig) -> str:
     from study.identification.store import write_model
 
     t0 = time.perf_counter()
-    rec = identify(patient, cfg)
+    rec = identify(load_patient(patient), cfg)  # the command line: a name becomes the patient here
     write_model(rec, out)
     v, f = rec["scores"]["validation"], rec["scores"]["fixed"]
     dc = rec["dc_gain"]

@@ -21,6 +21,7 @@ from study.identification.evaluate import nrmse_fit, rmse
 from study.identification.experiment import DesignConfig, designed_experiment, fixed_test
 from study.identification.fit import LunzeModel, TickInputs, simulate, tick_inputs
 from study.identification.fit_nonlinear import NonlinearFitConfig, simulate_nonlinear
+from study.patient.patients import Patient
 
 #: A model is "the same" when its prediction differs by at most this much RMSE (mg/dl) on the
 #: validation and fixed tests: a tenth of the CGM's resolution of 1 mg/dl.
@@ -85,8 +86,7 @@ def predictions(record: dict[str, Any], inp: TickInputs) -> dict[str, np.ndarray
     return out
 
 
-def _tests(record: dict[str, Any]) -> dict[str, TickInputs]:
-    patient = str(record["patient"])
+def _tests(record: dict[str, Any], patient: Patient) -> dict[str, TickInputs]:
     fields = {f.name for f in dataclasses.fields(DesignConfig)}
     raw: dict[str, Any] = {
         k: tuple(x) if isinstance(x, list) else x
@@ -97,12 +97,13 @@ def _tests(record: dict[str, Any]) -> dict[str, TickInputs]:
     return {"validation": validation, "fixed": tick_inputs(fixed_test(patient))}
 
 
-def compare(a: dict[str, Any], b: dict[str, Any]) -> list[Difference]:
-    """Every model kind of both records on the validation and fixed tests (``a``'s designs)."""
-    if a["patient"] != b["patient"]:
-        raise ValueError(f"records of two patients: {a['patient']!r} and {b['patient']!r}")
+def compare(a: dict[str, Any], b: dict[str, Any], patient: Patient) -> list[Difference]:
+    """Every model kind of both records of ``patient`` (whose plant runs the tests) on the
+    validation and fixed tests (``a``'s designs)."""
+    if not a["patient"] == b["patient"] == patient.name:
+        raise ValueError(f"records of {a['patient']!r} and {b['patient']!r}, patient {patient.name!r}")
     out = []
-    for test, inp in _tests(a).items():
+    for test, inp in _tests(a, patient).items():
         pa, pb = predictions(a, inp), predictions(b, inp)
         for kind in pa.keys() & pb.keys():
             out.append(

@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from study.identification.experiment import TICK_MIN, Experiment, run_plant
 from study.identification.fit import LunzeModel, TickInputs, simulate
-from study.patient.patients import load_patient
+from study.patient.patients import Patient
 
 Array = npt.NDArray[np.float64]
 
@@ -63,9 +63,9 @@ def model_response(model: LunzeModel, meal_g: float, bolus_u: float) -> Response
     return _extreme(y, TICK_MIN, peak=meal_g > 0)
 
 
-def plant_response(patient: str, meal_g: float, bolus_u: float) -> Response:
+def plant_response(patient: Patient, meal_g: float, bolus_u: float) -> Response:
     """The same on the plant (noise-free BG, every minute)."""
-    p = load_patient(patient)
+    p = patient
     meals = [(0, meal_g)] if meal_g > 0 else []
     boluses = [(0, bolus_u)] if bolus_u > 0 else []
     exp = run_plant(patient, meals, boluses, np.full(RESPONSE_MIN, p.basal_u_per_min))

@@ -29,12 +29,10 @@ import numpy as np
 import numpy.typing as npt
 
 from study.common.errors import InputError
-from study.devices.pump import Pump, load_pump
-from study.devices.sensor import CGM, load_sensor
 from study.patient.gain import bolus_drop_per_unit
-from study.patient.patients import load_patient
-from study.patient.plant import Plant
+from study.patient.patients import Patient
 from study.sim.open_loop import OpenLoopConfig, simulate_open_loop
+from study.sim.rig import build_rig
 from study.sim.scenario import Bolus, intake_per_minute
 from study.sim.scenarios import get_scenario
 
@@ -81,7 +79,7 @@ class Experiment:
     ``cho`` (g/min eaten), ``basal`` (U/min delivered besides boluses), ``meals`` and ``boluses``
     as ``(minute, grams)`` and ``(minute, units)`` tuples, ``bg`` (mg/dl; the CGM reading if the
     experiment was run with sensor noise), ``basal_ref`` the patient's basal (U/min), ``gb`` its
-    basal glucose (mg/dl).
+    basal glucose (mg/dl); ``patient`` the patient's name (a label).
     """
 
     patient: str
@@ -108,9 +106,11 @@ def _hold(basal: Array, start: int, hold: int, rate: float) -> None:
     basal[start : min(start + hold, len(basal))] = rate
 
 
-def design(patient: str, cfg: DesignConfig) -> tuple[list[tuple[int, float]], list[tuple[int, float]], Array]:
+def design(
+    patient: Patient, cfg: DesignConfig
+) -> tuple[list[tuple[int, float]], list[tuple[int, float]], Array]:
     """Draw the schedule: meals, boluses (both on the 5-min grid) and the per-minute basal (U/min)."""
-    p = load_patient(patient)
+    p = patient
     rng = np.random.default_rng(cfg.seed)
     minutes = cfg.days * 1440
     basal = np.full(minutes, p.basal_u_per_min)
@@ -150,14 +150,15 @@ def design(patient: str, cfg: DesignConfig) -> tuple[list[tuple[int, float]], li
 
 
 def run_plant(
-    patient: str,
+    patient: Patient,
     meals: list[tuple[int, float]],
     boluses: list[tuple[int, float]],
     basal: Array,
     cgm_seed: int | None = None,
 ) -> Experiment:
-    """Run the plant open loop (k_IS = 1, the Insulet pump's limits) on a schedule."""
-    p = load_patient(patient)
+    """Run the plant open loop (k_IS = 1, the Insulet pump's limits, the GuardianRT sensor's noise
+    if ``cgm_seed`` is given) on a schedule, on the rig of :func:`study.sim.rig.build_rig`."""
+    p = patient
     minutes = len(basal)
     from study.sim.scenario import Meal
 
@@ -165,9 +166,8 @@ def run_plant(
     bolus = np.zeros(minutes)
     for m, u in boluses:
         bolus[m] += u
-    plant = Plant(p)
-    pump = Pump(load_pump("Insulet"))
-    cgm = CGM(load_sensor("GuardianRT"), minutes, cgm_seed)
+    rig = build_rig(p, minutes, cgm_seed, sensor="GuardianRT", pump="Insulet")
+    plant, pump, cgm = rig.plant, rig.pump, rig.cgm
     bg = np.empty(minutes)
     delivered = np.empty(minutes)
     for t in range(minutes):
@@ -176,20 +176,20 @@ def run_plant(
         delivered[t] = rate - bolus[t]
         plant.step(float(cho[t]), rate, 1.0)
     return Experiment(
-        patient=patient, cho=cho, basal=delivered, meals=tuple(meals), boluses=tuple(boluses), bg=bg,
+        patient=p.name, cho=cho, basal=delivered, meals=tuple(meals), boluses=tuple(boluses), bg=bg,
         basal_ref=p.basal_u_per_min, gb=p.Gb,
     )  # fmt: skip
 
 
-def designed_experiment(patient: str, cfg: DesignConfig, cgm_seed: int | None = None) -> Experiment:
+def designed_experiment(patient: Patient, cfg: DesignConfig, cgm_seed: int | None = None) -> Experiment:
     """Design an experiment with ``cfg`` and run it on the plant."""
     meals, boluses, basal = design(patient, cfg)
     return run_plant(patient, meals, boluses, basal, cgm_seed)
 
 
-def fixed_test(patient: str, days: int = 7) -> Experiment:
+def fixed_test(patient: Patient, days: int = 7) -> Experiment:
     """The fixed operating-range test: the ``paper`` scenario open loop (see module docstring)."""
-    p = load_patient(patient)
+    p = patient
     meals = get_scenario("paper").events(days).meals
     boluses = tuple(Bolus(m.minute, round(m.grams / p.CR, 2)) for m in meals)
     frame = simulate_open_loop(OpenLoopConfig(patient=patient, days=days, meals=meals, boluses=boluses))
@@ -198,7 +198,7 @@ def fixed_test(patient: str, days: int = 7) -> Experiment:
     for b in boluses:
         bolus[b.minute] += b.units
     return Experiment(
-        patient=patient,
+        patient=p.name,
         cho=frame["cho"].to_numpy(dtype=float),
         basal=insulin - bolus,
         meals=tuple((m.minute, m.grams) for m in meals),

@@ -41,7 +41,7 @@ from study.identification.fit import (
 from study.identification.fit_nonlinear import NonlinearFitConfig, fit_nonlinear, simulate_nonlinear
 from study.identification.jacobian import Linearisation, linearise, simulate_linearisation
 from study.patient.gain import insulin_gain
-from study.patient.patients import load_patient
+from study.patient.patients import Patient
 
 #: Single-event checks: a 75 g meal without bolus, a 7.5 U bolus without food.
 MEAL_CHECK_G = 75.0
@@ -95,7 +95,7 @@ def _scores(
     return out
 
 
-def _responses(patient: str, models: dict[str, LunzeModel]) -> dict[str, dict[str, float]]:
+def _responses(patient: Patient, models: dict[str, LunzeModel]) -> dict[str, dict[str, float]]:
     out: dict[str, dict[str, float]] = {}
     for label, meal, bolus in (("meal_peak", MEAL_CHECK_G, 0.0), ("bolus_nadir", 0.0, BOLUS_CHECK_U)):
         plant = plant_response(patient, meal, bolus)
@@ -209,9 +209,10 @@ def _experiment_block(cfg: IdentifyConfig) -> dict[str, Any]:
     }
 
 
-def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, Any]:
-    """Identify ``patient`` and return the record that ``store.write_model`` stores."""
-    p = load_patient(patient)
+def identify(patient: Patient, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, Any]:
+    """Identify ``patient`` and return the record that ``store.write_model`` stores (under the
+    patient's name)."""
+    p = patient
     target = insulin_gain(patient)
     train = tick_inputs(designed_experiment(patient, cfg.train, cfg.cgm_seed))
     validation = designed_experiment(patient, cfg.validation)
@@ -225,7 +226,7 @@ def identify(patient: str, cfg: IdentifyConfig = IdentifyConfig()) -> dict[str, 
     fir, fixed_inp = fir_responses(train, cfg.fit.lags), tick_inputs(fixed)
     m = result.model
     return {
-        "patient": patient,
+        "patient": patient.name,
         "structure": "lunze-eq9",
         "vg_dl_per_kg": p.Vg,
         "bw_kg": p.BW,

@@ -16,7 +16,7 @@ import numpy.typing as npt
 from scipy.linalg import expm
 
 from study.identification.experiment import TICK_MIN, Experiment
-from study.patient.patients import N_STATES, load_patient
+from study.patient.patients import N_STATES, Patient
 from study.patient.plant import make_rhs
 
 Array = npt.NDArray[np.float64]
@@ -40,9 +40,8 @@ class Linearisation:
         return float(-self.c @ np.linalg.solve(self.a, self.b_u)) * 6.0 / self.bw_kg
 
 
-def linearise(patient: str) -> Linearisation:
-    """Central-difference Jacobian of the plant at its basal state."""
-    p = load_patient(patient)
+def linearise(p: Patient) -> Linearisation:
+    """Central-difference Jacobian of the plant of patient ``p`` at its basal state."""
     rhs = make_rhs(p)
     x0 = np.array(p.x0, dtype=float)
 

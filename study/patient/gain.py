@@ -4,6 +4,9 @@ Step test: from the basal steady state, insulin ``+step`` mU/min held for 4 days
 meals); the gain is the BG change over the step. 2 mU/min is about 10 % of an adult's basal, small
 enough for the nonlinear model to answer linearly and large enough to dominate rounding. This is
 the number the paper's model matches for adult#001 (-7.40) and that the population report compares.
+
+Each function takes the :class:`~study.patient.patients.Patient` itself (a user's as well as the
+table's) and caches its answer per patient (the object is frozen and hashable).
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import functools
 
 from scipy.optimize import brentq
 
-from study.patient.patients import PatientParams, load_patient
+from study.patient.patients import Patient
 from study.patient.plant import Plant
 
 STEP_MU_PER_MIN = 2.0
@@ -20,9 +23,8 @@ MINUTES = 4 * 1440
 
 
 @functools.cache
-def insulin_gain(name: str) -> float:
-    """Steady-state dBG/du of patient ``name`` (mg/dl per mU/min above basal)."""
-    p = load_patient(name)
+def insulin_gain(p: Patient) -> float:
+    """Steady-state dBG/du of patient ``p`` (mg/dl per mU/min above basal)."""
     plant = Plant(p)
     u = p.basal_u_per_min + STEP_MU_PER_MIN / 1000.0
     for _ in range(MINUTES):
@@ -31,7 +33,7 @@ def insulin_gain(name: str) -> float:
 
 
 @functools.cache
-def bolus_drop_per_unit(name: str) -> float:
+def bolus_drop_per_unit(p: Patient) -> float:
     """Deepest glucose drop (mg/dl) after 1 U of bolus insulin with no food, from the basal steady
     state, over 10 h: the correction factor measured on the plant (mg/dl/U).
 
@@ -39,7 +41,6 @@ def bolus_drop_per_unit(name: str) -> float:
     101 mg/dl per unit against a tabulated CF of 42.7 (adult#001: 9.4 vs 8.8), so a cap built on
     the table would let 2.4x too much insulin through for that child.
     """
-    p = load_patient(name)
     plant = Plant(p)
     lowest = p.Gb
     for t in range(600):
@@ -55,7 +56,7 @@ RULE_OF_1800 = 1800.0
 HIGH_MG_DL = 250.0
 
 
-def _settled(p: PatientParams, rate_u_per_min: float, minutes: int = 2 * 1440) -> Plant:
+def _settled(p: Patient, rate_u_per_min: float, minutes: int = 2 * 1440) -> Plant:
     plant = Plant(p)
     for _ in range(minutes):
         plant.step(0.0, rate_u_per_min, 1.0)
@@ -63,7 +64,7 @@ def _settled(p: PatientParams, rate_u_per_min: float, minutes: int = 2 * 1440) -
 
 
 @functools.cache
-def bolus_drop_per_unit_high(name: str, glucose_mg_dl: float = HIGH_MG_DL) -> float:
+def bolus_drop_per_unit_high(p: Patient, glucose_mg_dl: float = HIGH_MG_DL) -> float:
     """Deepest glucose drop (mg/dl) after 1 U of bolus insulin with no food, over 10 h, from the
     steady state the plant settles at (2 days) with its basal rate lowered until glucose sits at
     ``glucose_mg_dl`` (Brent's method on the rate; where the plant settles below it even
@@ -72,7 +73,6 @@ def bolus_drop_per_unit_high(name: str, glucose_mg_dl: float = HIGH_MG_DL) -> fl
     utilisation rises with tissue glucose, so a unit lowers glucose more when it is high
     (child#001: 192 mg/dl/U at 250 against 101 at basal).
     """
-    p = load_patient(name)
 
     def above(rate: float) -> float:
         return _settled(p, rate).bg - glucose_mg_dl
@@ -92,7 +92,7 @@ def bolus_drop_per_unit_high(name: str, glucose_mg_dl: float = HIGH_MG_DL) -> fl
     return start - lowest
 
 
-def guard_drop_per_unit(name: str, rule: str = "high-or-1800") -> float:
+def guard_drop_per_unit(p: Patient, rule: str = "high-or-1800") -> float:
     """Glucose drop per unit (mg/dl/U) the bolus gate and the insulin-on-board limit assume.
 
     ``measured``: :func:`bolus_drop_per_unit`, the plant's from its basal state; ``high``: the
@@ -109,9 +109,9 @@ def guard_drop_per_unit(name: str, rule: str = "high-or-1800") -> float:
     base, _, clinical = rule.partition("-or-")
     if base not in ("measured", "high") or clinical not in ("", "1800"):
         raise ValueError(f"rule must be measured, high, measured-or-1800 or high-or-1800, not {rule!r}")
-    drop = bolus_drop_per_unit(name)
+    drop = bolus_drop_per_unit(p)
     if base == "high":
-        drop = max(drop, bolus_drop_per_unit_high(name))
+        drop = max(drop, bolus_drop_per_unit_high(p))
     if clinical:
-        drop = max(drop, RULE_OF_1800 / load_patient(name).TDI)
+        drop = max(drop, RULE_OF_1800 / p.TDI)
     return drop

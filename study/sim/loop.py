@@ -29,6 +29,7 @@ import pandas as pd
 from study.common.errors import InputError, check_choice
 from study.control.basal_bolus import BasalBolusController
 from study.control.cftoc import CFTOC, CFTOCBackend
+from study.control.estimator import Estimator, TrueStateEstimator
 from study.control.interface import Command, Controller, PatientContext, Tick
 from study.control.lunze import discretise
 from study.control.models import controller_model
@@ -36,11 +37,9 @@ from study.control.mpc import BackendFactory, ControllerConfig, MPCController, c
 from study.control.native import native_backend
 from study.control.oref0.bridge import NodeBridge, unavailable_reason
 from study.control.oref0.controller import OrefController
-from study.devices.pump import Pump, load_pump
-from study.devices.sensor import CGM, load_sensor
 from study.patient.gain import guard_drop_per_unit, insulin_gain
-from study.patient.patients import PatientParams, load_patient, patient_names
-from study.patient.plant import Plant, PlantConfig
+from study.patient.patients import Patient, mean_adult_weight_kg, resolve_patient
+from study.patient.plant import PlantConfig
 from study.patient.sensitivity import load_profile
 from study.safety.layer import SafetyConfig, SafetyLayer
 from study.sim.faults import (
@@ -53,6 +52,7 @@ from study.sim.faults import (
     draw_plan,
 )
 from study.sim.metrics import metrics_table
+from study.sim.rig import PumpSpec, SensorSpec, build_rig, check_devices
 from study.sim.scenario import Meal, intake_per_minute
 from study.sim.scenarios import get_scenario
 from study.sim.trace import TraceRecorder
@@ -104,8 +104,11 @@ class ClosedLoopConfig:
 
     Parameters
     ----------
-    patient : str
-        A name of the patient table (``adult#001``...; :func:`~study.patient.patients.patient_names`).
+    patient : str or Patient
+        A name of the patient table (``adult#001``...; :func:`~study.patient.patients.patient_names`)
+        or a :class:`~study.patient.patients.Patient` of one's own (:meth:`Patient.from_row`,
+        :meth:`Patient.replace`...); a name is looked up once, when the run starts, and the
+        object is what the run's plant, controller and safety layer are given.
     controller : str
         The kind of controller: ``mpc``, ``gp-mpc``, ``basal-bolus``, ``oref0``, ``oref1``
         (OpenAPS's algorithm, temp basals only or with SMB and UAM; its profile rules are
@@ -127,10 +130,14 @@ class ClosedLoopConfig:
         :func:`meal_size_factor`), what is announced with what is eaten.
     cgm_noise : bool
         False gives a noise-free sensor.
-    sensor : str
-        A sensor of ``data/sensor_params.csv``: ``Dexcom``, ``GuardianRT`` or ``Navigator``.
-    pump : str
-        A pump of ``data/pumps.csv``: ``Insulet`` or ``Cozmo``.
+    sensor : str, SensorParams or callable
+        A sensor of ``data/sensor_params.csv`` (``Dexcom``, ``GuardianRT`` or ``Navigator``), a
+        parameter row of one's own, or a user's ``factory(minutes, seed)`` (e.g. a class) that
+        builds an object with ``read(minute, sensor_glucose)`` (:class:`~study.sim.rig.Sensor`);
+        ``seed`` is None when ``cgm_noise`` is false.
+    pump : str, PumpLimits or InsulinPump
+        A pump of ``data/pumps.csv`` (``Insulet`` or ``Cozmo``), its limits, or a user's object
+        with ``deliver(basal_u_per_min, bolus_u)`` (:class:`~study.sim.rig.InsulinPump`).
     controller_settings : ControllerConfig
         The MPC's settings (also the basal-bolus baseline's, in ``basal_bolus``, and oref0's, in
         ``oref``).
@@ -142,7 +149,7 @@ class ClosedLoopConfig:
         How many sensor, solver and meal faults to inject (none by default).
     """
 
-    patient: str = "adult#001"
+    patient: str | Patient = "adult#001"
     controller: str = "gp-mpc"
     scenario: str = "paper"
     seed: int = 1
@@ -150,14 +157,17 @@ class ClosedLoopConfig:
     sensitivity: str = "paper"
     meal_size: Literal["paper", "weight"] = "paper"
     cgm_noise: bool = True
-    sensor: str = "GuardianRT"
-    pump: str = "Insulet"
+    sensor: SensorSpec = "GuardianRT"
+    pump: PumpSpec = "Insulet"
     controller_settings: ControllerConfig = field(default_factory=ControllerConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
     faults: FaultSpec = field(default_factory=FaultSpec)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.patient, str | Patient):
+            raise InputError("patient", f"{self.patient!r}: a name of the table or a Patient")
+        check_devices(self.sensor, self.pump)
         check_choice("controller", self.controller, controller_names())
         check_choice("meal_size", self.meal_size, MEAL_SIZES)
         if isinstance(self.days, bool) or not (isinstance(self.days, int) and 1 <= self.days <= 365):
@@ -173,6 +183,11 @@ class ClosedLoopConfig:
             n = len(get_scenario(self.scenario).events(self.days, meal_rng).meals)
             if meal_faults > n:
                 raise InputError("faults", f"{meal_faults} meal faults, but {n} meals (one fault per meal)")
+
+    @property
+    def patient_name(self) -> str:
+        """The patient's name (a label: the table's name, or the one a user's patient was given)."""
+        return self.patient if isinstance(self.patient, str) else self.patient.name
 
     def with_cftoc(self, **changes: Any) -> ClosedLoopConfig:
         """This configuration with the CFTOC settings changed (solver, path, terminal, N...).
@@ -213,6 +228,8 @@ class ClosedLoopResult:
     controller_record : dict
         What the controller records of itself (oref0's profile with its rules; empty for the
         others).
+    patient : Patient or None
+        The patient the run simulated (the configuration's, looked up if it was a name).
     """
 
     trace: pd.DataFrame
@@ -222,6 +239,7 @@ class ClosedLoopResult:
     phase_time_s: dict[str, float] = field(default_factory=dict)
     command_shares: dict[str, float] = field(default_factory=dict)
     controller_record: dict[str, Any] = field(default_factory=dict)
+    patient: Patient | None = None
 
 
 @dataclass(frozen=True)
@@ -249,23 +267,22 @@ def _tick_of(minute: int) -> int:
     return -(-minute // TS_MIN) * TS_MIN
 
 
-def meal_size_factor(patient: str) -> float:
+def meal_size_factor(patient: Patient) -> float:
     """The ``weight`` rule: the patient's body weight over the mean adult weight of the cohort
     (86.1 kg). Why weight: the paper's meal ranges (40-90 g) are an adult's, about 1 g of
     carbohydrate per kg per main meal, and a child's energy, hence carbohydrate, needs scale with
     body mass; the adults' mean keeps the adults' meals as the paper has them on average."""
-    adults = [load_patient(n).BW for n in patient_names() if n.startswith("adult#")]
-    return load_patient(patient).BW / (sum(adults) / len(adults))
+    return patient.BW / mean_adult_weight_kg()
 
 
-def build_schedule(
-    cfg: ClosedLoopConfig, meal_ss: np.random.SeedSequence, fault_ss: np.random.SeedSequence
-) -> Schedule:
-    """The run's events from its configuration and seed streams; announced meals (and their
-    boluses) are given at the first tick at or after their announcement (the start, unless the
-    scenario announces late), the scenario's own boluses at the first tick at or after theirs."""
+def build_schedule(cfg: ClosedLoopConfig, meal_ss: np.random.SeedSequence, fault_ss: np.random.SeedSequence,
+                   patient: Patient) -> Schedule:  # fmt: skip
+    """The run's events from its configuration, seed streams and patient (its weight scales the
+    meals under ``meal_size="weight"``); announced meals (and their boluses) are given at the
+    first tick at or after their announcement (the start, unless the scenario announces late),
+    the scenario's own boluses at the first tick at or after theirs."""
     minutes = cfg.days * 1440
-    scale = meal_size_factor(cfg.patient) if cfg.meal_size == "weight" else 1.0
+    scale = meal_size_factor(patient) if cfg.meal_size == "weight" else 1.0
     events = get_scenario(cfg.scenario).events(cfg.days, np.random.default_rng(meal_ss), grams_scale=scale)
     fault_rng = np.random.default_rng(fault_ss)
     plan = draw_plan(cfg.faults, minutes, TS_MIN, fault_rng)
@@ -286,7 +303,7 @@ def build_schedule(
                     k_is=k_is, faults=plan)  # fmt: skip
 
 
-def patient_context(params: PatientParams, cfg: ClosedLoopConfig) -> PatientContext:
+def patient_context(params: Patient, cfg: ClosedLoopConfig) -> PatientContext:
     """What the controller is told of the patient."""
     return PatientContext(
         name=params.name, basal_u_per_min=params.basal_u_per_min, fasting_mg_dl=params.Gb,
@@ -298,12 +315,19 @@ def patient_context(params: PatientParams, cfg: ClosedLoopConfig) -> PatientCont
 
 
 def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: BackendFactory,
-                     wrap_bridge: Callable[[Any], Any] | None = None) -> Controller:  # fmt: skip
+                     wrap_bridge: Callable[[Any], Any] | None = None, *, patient: Patient | None = None,
+                     true_glucose: Callable[[], float] | None = None) -> Controller:  # fmt: skip
     """The run's controller: the basal-bolus baseline, or the MPC / GP-MPC on the configured
     model (identified for the patient, the printed one, or the printed one with ``B`` scaled to the
-    patient's insulin gain measured on the plant), or oref0 / oref1 (a Node process running
-    OpenAPS's code, killed when the run ends; ``wrap_bridge(bridge)``, if given, wraps each Node
-    bridge it starts, e.g. to inject faults)."""
+    patient's insulin gain measured on the plant of ``patient``), or oref0 / oref1 (a Node process
+    running OpenAPS's code, killed when the run ends; ``wrap_bridge(bridge)``, if given, wraps each
+    Node bridge it starts, e.g. to inject faults).
+
+    The identified model is read by the patient's name (``study/data/models/<name>.json``): a
+    patient changed with :meth:`Patient.replace` keeps its name, hence its base patient's
+    identified model (identified on the unchanged plant; a mismatch a real device would have
+    too). ``patient`` is needed by the ``per-patient`` model only, ``true_glucose()`` (the
+    plant's glucose now, mg/dl) by the ``true-state`` estimator only."""
     settings = cfg.controller_settings
     if cfg.controller == "basal-bolus":
         return BasalBolusController(ctx, settings.basal_bolus)
@@ -320,11 +344,20 @@ def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: Backen
     if settings.model in ("identified", "identified-nonlinear"):
         model = controller_model(settings.model, ctx.name, vg, bw, TS_MIN)
     else:
-        scale = insulin_gain(ctx.name) / discretise().dc_gain if settings.model == "per-patient" else 1.0
+        scale = 1.0
+        if settings.model == "per-patient":
+            if patient is None:
+                raise InputError("model", "per-patient: build_controller needs the patient")
+            scale = insulin_gain(patient) / discretise().dc_gain
         model = discretise(TS_MIN, vg, bw, scale)
+    estimator: Estimator | None = None
+    if settings.estimator == "true-state":
+        if true_glucose is None:
+            raise InputError("estimator", "true-state: build_controller needs the plant's glucose")
+        estimator = TrueStateEstimator(model, ctx.fasting_mg_dl, true_glucose)
     reference = ctx.fasting_mg_dl if settings.reference_mg_dl is None else settings.reference_mg_dl
     return MPCController(model, ctx.basal_u_per_min, ctx.fasting_mg_dl, reference, settings,
-                         use_gp=cfg.controller == "gp-mpc", backend=backend)  # fmt: skip
+                         use_gp=cfg.controller == "gp-mpc", backend=backend, estimator=estimator)  # fmt: skip
 
 
 def backend_factory(cfg: ClosedLoopConfig, plan: FaultPlan, now: Callable[[], int],
@@ -348,11 +381,11 @@ class ClosedLoop:
     def __init__(self, cfg: ClosedLoopConfig, wrap_cftoc: BackendWrapper | None = None,
                  controller_factory: ControllerFactory | None = None) -> None:  # fmt: skip
         self.cfg = cfg
-        params = load_patient(cfg.patient)
+        params = resolve_patient(cfg.patient)  # the run's one look-up of a name; below, the object
         self.params = params
         self.minutes = cfg.days * 1440
         cgm_ss, meal_ss, fault_ss = seed_streams(cfg.seed)
-        self.schedule = build_schedule(cfg, meal_ss, fault_ss)
+        self.schedule = build_schedule(cfg, meal_ss, fault_ss, params)
         self.now = 0
         ctx = patient_context(params, cfg)
         plan = self.schedule.faults
@@ -362,14 +395,14 @@ class ClosedLoop:
             self.controller = controller_factory(ctx, cfg, backend)
         else:
             wrap = (lambda b: FaultyBridge(b, plan, lambda: self.now)) if plan.solver else None
-            self.controller = build_controller(ctx, cfg, backend, wrap)
-        self.plant = Plant(params, cfg.plant)
+            self.controller = build_controller(ctx, cfg, backend, wrap, patient=params,
+                                               true_glucose=lambda: self.plant.bg)  # fmt: skip
         seed = int(cgm_ss.generate_state(1)[0]) if cfg.cgm_noise else None
-        self.cgm = CGM(load_sensor(cfg.sensor), self.minutes, seed)
+        rig = build_rig(params, self.minutes, seed, sensor=cfg.sensor, pump=cfg.pump, plant=cfg.plant)
+        self.plant, self.cgm, self.pump = rig.plant, rig.cgm, rig.pump
         self.cgm_faults = CGMFaults(self.schedule.faults)
-        self.pump = Pump(load_pump(cfg.pump))
         needs_drop = cfg.safety.enabled and (cfg.safety.bolus_fasting_floor_mg_dl > 0 or cfg.safety.iob_limit)
-        drop = guard_drop_per_unit(cfg.patient, cfg.safety.drop_rule) if needs_drop else math.inf
+        drop = guard_drop_per_unit(params, cfg.safety.drop_rule) if needs_drop else math.inf
         self.safety = SafetyLayer(
             cfg.safety, ctx.u_max_u_per_min, TS_MIN, drop_per_unit_mg_dl=drop, fasting_mg_dl=params.Gb,
             basal_u_per_min=params.basal_u_per_min, carb_ratio_g_per_u=params.CR,
@@ -475,4 +508,5 @@ def run_closed_loop(
     record = getattr(loop.controller, "record", None)
     return ClosedLoopResult(trace, metrics, loop.schedule.meals, time.perf_counter() - t_start, phases,
                             {str(k): float(v) for k, v in sorted(shares.items())},
-                            controller_record=record() if callable(record) else {})  # fmt: skip
+                            controller_record=record() if callable(record) else {},
+                            patient=loop.params)  # fmt: skip

@@ -13,11 +13,10 @@ import numpy as np
 import pandas as pd
 
 from study.common.errors import InputError
-from study.devices.pump import Pump, load_pump
-from study.devices.sensor import CGM, load_sensor
-from study.patient.patients import load_patient
-from study.patient.plant import Plant, PlantConfig
+from study.patient.patients import Patient, resolve_patient
+from study.patient.plant import PlantConfig
 from study.patient.sensitivity import load_profile
+from study.sim.rig import PumpSpec, SensorSpec, build_rig, check_devices
 from study.sim.scenario import Bolus, Meal, intake_per_minute, validate_events
 
 
@@ -27,8 +26,8 @@ class OpenLoopConfig:
 
     Parameters
     ----------
-    patient : str
-        A name of the patient table (``adult#001``...).
+    patient : str or Patient
+        A name of the patient table (``adult#001``...) or a :class:`~study.patient.patients.Patient`.
     days : float
         Length of the run (days, may be fractional, in (0, 365]).
     meals : tuple of Meal
@@ -42,24 +41,29 @@ class OpenLoopConfig:
         A k_IS profile name (``study profiles``) or a CSV file with columns ``hour,k_is``.
     cgm_seed : int or None
         Seed of the CGM noise; None means a noise-free sensor.
-    sensor : str
-        A sensor of ``data/sensor_params.csv`` (``Dexcom``, ``GuardianRT``, ``Navigator``).
-    pump : str
-        A pump of ``data/pumps.csv`` (``Insulet``, ``Cozmo``).
+    sensor : str, SensorParams or callable
+        A sensor of ``data/sensor_params.csv`` (``Dexcom``, ``GuardianRT``, ``Navigator``), a
+        parameter row, or a user's ``factory(minutes, seed)`` (:mod:`study.sim.rig`).
+    pump : str, PumpLimits or InsulinPump
+        A pump of ``data/pumps.csv`` (``Insulet``, ``Cozmo``), its limits, or a user's pump
+        object (:mod:`study.sim.rig`).
     plant : PlantConfig
         The plant's integration settings.
     """
 
-    patient: str = "adult#001"
+    patient: str | Patient = "adult#001"
     days: float = 1.0
     meals: tuple[Meal, ...] = ()
     boluses: tuple[Bolus, ...] = ()
     basal_u_per_min: float | None = None
     sensitivity: str = "constant"
     cgm_seed: int | None = None
-    sensor: str = "GuardianRT"
-    pump: str = "Insulet"
+    sensor: SensorSpec = "GuardianRT"
+    pump: PumpSpec = "Insulet"
     plant: PlantConfig = field(default_factory=PlantConfig)
+
+    def __post_init__(self) -> None:
+        check_devices(self.sensor, self.pump)
 
     @property
     def minutes(self) -> int:
@@ -90,7 +94,7 @@ class OpenLoopRun:
     def __init__(self, cfg: OpenLoopConfig) -> None:
         if not (np.isfinite(cfg.days) and 0 < cfg.days <= 365):
             raise InputError("days", f"{cfg.days}: must be in (0, 365]")
-        params = load_patient(cfg.patient)
+        params = resolve_patient(cfg.patient)  # the run's one look-up of a name
         self.minutes = cfg.minutes
         validate_events(cfg.meals, cfg.boluses, self.minutes)
         basal = params.basal_u_per_min if cfg.basal_u_per_min is None else cfg.basal_u_per_min
@@ -103,9 +107,8 @@ class OpenLoopRun:
         self._bolus_u = [0.0] * self.minutes
         for b in cfg.boluses:
             self._bolus_u[b.minute] += b.units
-        self.plant = Plant(params, cfg.plant)
-        self.cgm = CGM(load_sensor(cfg.sensor), self.minutes, cfg.cgm_seed)
-        self.pump = Pump(load_pump(cfg.pump))
+        rig = build_rig(params, self.minutes, cfg.cgm_seed, sensor=cfg.sensor, pump=cfg.pump, plant=cfg.plant)
+        self.plant, self.cgm, self.pump = rig.plant, rig.cgm, rig.pump
         self._bg = np.empty(self.minutes)
         self._reading = np.empty(self.minutes)
         self._insulin = np.empty(self.minutes)

@@ -33,7 +33,9 @@ from study.common.atomic import folder_mode, make_folder, write_csv, write_json
 from study.common.errors import InputError
 from study.common.provenance import git_commit, package_versions
 from study.common.tables import read_frame
+from study.patient.patients import table_name
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult
+from study.sim.rig import device_record
 
 #: Columns that every trace must have (units and meanings: ``study.common.schema``).
 TRACE_COLUMNS = (
@@ -45,9 +47,34 @@ TIMING_COLUMNS = ("solve_time_s", "solver_time_s")
 RUN_FILES = ("trace.csv", "metrics.csv", "run.json")
 
 
+#: Settings added after results were first stored, with the value every earlier run had: left out
+#: of :func:`config_dict` at that value, so an earlier configuration keeps its dictionary.
+ADDED_DEFAULTS = {("controller_settings", "estimator"): "ukf"}
+
+
 def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
-    """The configuration as plain JSON-able data."""
-    out: dict[str, Any] = json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+    """The configuration as plain JSON-able data.
+
+    The patient is its name when it is the table's patient unchanged (as configurations have
+    always recorded it, whether given by name or as that :class:`~study.patient.patients.Patient`),
+    and all its parameters otherwise (a user's patient, or a table patient changed with
+    :meth:`~study.patient.patients.Patient.replace`), so that two runs share a key only if they
+    ran the same patient. A user's sensor or pump is recorded as in
+    :func:`study.sim.rig.device_record` (a name, its parameters, or its class's qualified name);
+    settings of :data:`ADDED_DEFAULTS` at their old value are left out.
+    """
+    fields = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+    patient = cfg.patient
+    fields["patient"] = (
+        patient if isinstance(patient, str) else table_name(patient) or dataclasses.asdict(patient)
+    )
+    fields["sensor"], fields["pump"] = device_record(cfg.sensor), device_record(cfg.pump)
+    raw = {k: dataclasses.asdict(v) if dataclasses.is_dataclass(v) and not isinstance(v, type) else v
+           for k, v in fields.items()}  # fmt: skip
+    for (section, name), old in ADDED_DEFAULTS.items():
+        if raw[section].get(name) == old:
+            del raw[section][name]
+    out: dict[str, Any] = json.loads(json.dumps(raw, default=str))
     return out
 
 
