@@ -251,3 +251,34 @@ def test_a_run_of_a_patient_not_in_the_table_never_reads_the_table(monkeypatch: 
     assert len(frame) == 360
     with pytest.raises(AssertionError, match="the patient table was read"):
         run_closed_loop(replace(cfg, patient="adult#004"))  # the check itself: a name does read it
+
+
+def test_identification_and_the_environment_take_a_patient() -> None:
+    """The identification experiments run the plant of the patient they are given (a changed
+    one too), and the gymnasium environment takes a Patient as it takes a name."""
+    from study.identification.experiment import DesignConfig, designed_experiment
+
+    base = Patient.named("adult#002")
+    design = DesignConfig(days=1, seed=3)
+    plain = designed_experiment(base, design)
+    changed = designed_experiment(base.replace(Vmx=0.8 * base.Vmx), design)
+    assert plain.patient == changed.patient == "adult#002" and plain.basal_ref == changed.basal_ref
+    assert changed.bg.mean() > plain.bg.mean()
+    pytest.importorskip("gymnasium")
+    from study.envs.glucose import GlucoseEnv
+
+    env = GlucoseEnv(patient=base.replace(name="user#002"), scenario="paper", seed=1, days=1)
+    _obs, info = env.reset()
+    assert env.patient == "user#002" and info["bg_mg_dl"] == pytest.approx(base.Gb)
+
+
+def test_devices_as_data_rows_run_as_their_names() -> None:
+    from study.devices.pump import load_pump
+    from study.devices.sensor import load_sensor
+
+    cfg = ClosedLoopConfig(controller="basal-bolus", days=1, sensor="Dexcom", pump="Cozmo")
+    rows = replace(cfg, sensor=load_sensor("Dexcom"), pump=load_pump("Cozmo"))
+    pd.testing.assert_frame_equal(_trace(cfg), _trace(rows))
+    assert config_dict(rows)["sensor"]["kind"] == "SensorParams"
+    with pytest.raises(InputError, match="sensor"):
+        ClosedLoopConfig(sensor=BiasedSensor(1440, None))  # an instance: give its factory (the class)
