@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -159,7 +160,8 @@ class Patient:
         label = name if name is not None else row.get("Name")
         if not isinstance(label, str) or not label:
             raise InputError("patient", "a patient needs a name (the row's Name or name=...)")
-        x0_keys = sorted((k for k in row if k.startswith("x0_")), key=lambda k: int(k[3:]))
+        x0_keys = sorted((k for k in row if k.startswith("x0_") and k[3:].strip().isdigit()),
+                         key=lambda k: int(k[3:]))  # fmt: skip
         if len(x0_keys) != N_STATES:
             raise InputError("patient", f"{label}: {len(x0_keys)} initial states x0_*, need {N_STATES}")
         columns = {k: k for k in _SCALAR_FIELDS} | QUEST_COLUMNS
@@ -237,7 +239,7 @@ def _number(label: str, column: str, value: Any) -> float:
         out = float(value)
     except (TypeError, ValueError):
         raise InputError("patient", f"{label}: {column} = {value!r} is not a number") from None
-    if out != out or out in (float("inf"), float("-inf")):
+    if not math.isfinite(out):
         raise InputError("patient", f"{label}: {column} = {value!r} is not finite")
     return out
 
@@ -251,11 +253,7 @@ def _table() -> dict[str, Patient]:
     quest = {row["Name"]: row for row in _read_csv("Quest.csv")}
     out: dict[str, Patient] = {}
     for row in _read_csv("vpatient_params.csv"):
-        name = row["Name"]
-        x0 = tuple(float(row[k]) for k in row if k.startswith("x0_"))
-        if len(x0) != N_STATES:
-            raise RuntimeError(f"vpatient_params.csv: {name} has {len(x0)} initial states")
-        out[name] = Patient.from_row({**row, **quest[name]})
+        out[row["Name"]] = Patient.from_row({**row, **quest[row["Name"]]})
     return out
 
 
