@@ -36,18 +36,23 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def git_commit() -> str:
+def git_commit(outputs: Path | None = None) -> str:
     """The checkout's commit, or ``unknown``. With uncommitted changes to tracked files:
     ``SHA-dirty-DIFF``, where ``DIFF`` is the first 12 hex digits of the SHA-256 of ``git diff
-    HEAD``, so that a result written from a dirty tree still names the exact change it ran."""
+    HEAD``, so that a result written from a dirty tree still names the exact change it ran.
+
+    ``outputs``: a folder of tracked files that the job being recorded writes itself (the stored
+    models): its changes are the job's output, not a change to what produced it, so they are left
+    out (else every record after a job's first would name the job's own earlier records).
+    """
     root = Path(__file__).resolve().parent.parent
+    exclude = [] if outputs is None else ["--", ".", f":(exclude){Path(outputs).resolve()}"]
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True, timeout=10
         ).stdout.strip()
-        diff = subprocess.run(
-            ["git", "diff", "HEAD", "--binary"], cwd=root, capture_output=True, check=True, timeout=30
-        ).stdout
+        argv = ["git", "diff", "HEAD", "--binary", *exclude]
+        diff = subprocess.run(argv, cwd=root, capture_output=True, check=True, timeout=30).stdout
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return sha + (f"-dirty-{hashlib.sha256(diff).hexdigest()[:12]}" if diff else "")

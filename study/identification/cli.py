@@ -63,7 +63,7 @@ def _refuse_dirty_store(out: Path) -> None:
     it is written only from a checkout without uncommitted changes (anywhere else, a record of a
     dirty tree names the diff's hash, see :func:`study.common.provenance.git_commit`)."""
     store = model_path("x").parent.resolve()
-    if out.resolve() == store and "-dirty" in git_commit():
+    if out.resolve() == store and "-dirty" in git_commit(outputs=store):
         raise InputError(
             "out", f"{out} holds the committed models and the checkout has uncommitted changes: commit them "
             "first, so that the records name a commit that reproduces them",

@@ -22,7 +22,8 @@ def write_model(record: dict[str, Any], models_dir: str | Path | None = None) ->
     """Write ``record`` (from ``identify.identify``) atomically, with provenance; return the path."""
     path = model_path(str(record["patient"]), models_dir)
     # the machine too: the fit's floating point, and so its last digits, depend on the CPU and BLAS
-    prov = {"git_commit": git_commit(), "versions": package_versions(), "machine": machine()}
+    commit = git_commit(outputs=path.parent)
+    prov = {"git_commit": commit, "versions": package_versions(), "machine": machine()}
     write_json({**record, "provenance": prov}, path)
     return path
 
