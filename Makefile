@@ -41,7 +41,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures docs test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers bench-oref0 golden \
+.PHONY: figures docs test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers bench-oref0 bench-gym golden \
         population populations benchmark benchmark-quick \
         faults-population campaign clean qpset qpset-quick
 
@@ -242,6 +242,9 @@ qpset-quick: $(BENCH_STAMP)
 	$(PY) -m solvers_bench.qpset --quick --out build/qpset-quick
 
 # oref0 / oref1 per call and per closed loop beside basal-bolus (about 1 min)
+# the gymnasium environment's steps per second beside the open-loop simulator -> build/gym/
+bench-gym: $(STAMP)
+	$(PY) -m solvers_bench.gym_bench --out build/gym
 bench-oref0: $(STAMP) $(NODE_STAMP)
 	$(PY) -m solvers_bench.oref0_bench --days 7 --profile --out build/oref0
 

@@ -12,9 +12,12 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from study.common.atomic import make_folder, write_csv
 from study.patient.patients import load_patient
 from study.sim.open_loop import OpenLoopConfig, simulate_open_loop
 
@@ -51,6 +54,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--repeats", type=int, default=5, metavar="N", help="runs to take the median of (>= 1)")
     ap.add_argument("--patient", default="adult#001", help="virtual patient (see study patients)")
     ap.add_argument("--seed", type=int, default=1, help="the environment's seed (meals and CGM noise)")
+    ap.add_argument("--out", type=Path, default=None, metavar="FOLDER", help="write FOLDER/gym_bench.csv too")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"argument --repeats: {args.repeats}: a whole number >= 1")
@@ -67,6 +71,12 @@ def main(argv: list[str] | None = None) -> None:
           f"(min {min(env_s):.3f}, max {max(env_s):.3f})")  # fmt: skip
     print(f"open-loop simulator, the same {DAYS} days ({cfg.minutes} minutes): median {open_med:.3f} s "
           f"= {steps / open_med:,.0f} periods/s (min {min(open_s):.3f}, max {max(open_s):.3f})")  # fmt: skip
+    if args.out is not None:
+        make_folder(args.out)
+        row = {"patient": args.patient, "days": DAYS, "steps": steps, "repeats": args.repeats,
+               "env_median_s": env_med, "env_steps_per_s": round(steps / env_med),
+               "open_loop_median_s": open_med}  # fmt: skip
+        write_csv(pd.DataFrame([row]), args.out / "gym_bench.csv")
 
 
 if __name__ == "__main__":
