@@ -131,6 +131,11 @@ class NonlinearFitConfig:
     62.9 / 84.3 / 87.4 / 68.8: from the start child#005's fit ends in a worse optimum, training fit
     77.5 % with share 0.35 against 83.5 % for the fit without the floor with that floor merely
     switched on, hence the last stage).
+
+    These figures were measured from the linear fit at its former 120-evaluation budget; the linear
+    fit now converges (``study.identification.fit``), and the fits the stored variants reach from it
+    are in the identification report. The stages keep these budgets: run to convergence on adult#001
+    they took about 4.5 times the evaluations and fitted validation less well.
     """
 
     term: bool = True
