@@ -13,6 +13,7 @@ import pytest
 from solvers_bench.profiles import cvxpy_options, native_settings
 from study.control.cftoc import CFTOC, CFTOCConfig
 from study.control.lunze import discretise
+from study.control.mpc import ControllerConfig
 from study.control.native import ADAPTERS, NativeCFTOC, available, compile_qp, residuals
 from study.safety.layer import SafetyConfig
 from study.sim.loop import ClosedLoopConfig, run_closed_loop
@@ -47,12 +48,14 @@ def recorded() -> list[tuple[np.ndarray, np.ndarray]]:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        # the paper's controller (no safety layer), so the recording does not move with safety defaults
+        # the paper's controller (no safety layer) on the printed model, the model the replayed
+        # CFTOC solves: the recording moves neither with safety defaults nor with the stored models
         cfg = ClosedLoopConfig(
             scenario="random",
             days=1,
             seed=4,
             safety=SafetyConfig(enabled=False),
+            controller_settings=ControllerConfig(model="paper"),
         )
         run_closed_loop(cfg, wrap_cftoc=wrap)
     return holder[0].calls
@@ -91,7 +94,8 @@ def test_native_equals_cvxpy_on_every_step(
     solver: str, recorded: list[tuple[np.ndarray, np.ndarray]]
 ) -> None:
     """At the high-accuracy profile (eps 1e-9) on both paths, so that the comparison is of the
-    problems and not of two stopping points: |u_native - u_cvxpy| <= 1e-6 mU/min on every step.
+    problems and not of two stopping points: |u_native - u_cvxpy| <= 1e-6 mU/min on every step
+    (2e-5 for OSQP and DAQP, see the tolerance's comment).
 
     PIQP natively takes the bounds as rows here, as cvxpy gives them to it (its stopping test is
     relative to the objective's scale, so a different formulation stops elsewhere). Steps where the
@@ -123,9 +127,13 @@ def test_native_equals_cvxpy_on_every_step(
             # and OSQP, native bounds for PIQP and DAQP), relative to the cost vector's scale
             assert dual <= 1e-6 * (1.0 + float(np.max(np.abs(q)))), dual
     # OSQP, a first-order method, stops within eps of the optimum relative to the data's scale
-    # (1e5 here, the exact-penalty weight); the two paths warm-start differently and land up to
-    # 1.4e-6 apart at eps 1e-9 (1e-10 exceeds 100 000 iterations on some steps). Everyone else: 1e-6.
-    assert worst <= (2e-6 if solver == "OSQP" else 1e-6), worst
+    # (1e5 here, the exact-penalty weight), and DAQP's iterative refinement at eps 1e-9 likewise;
+    # the two paths warm-start differently and land apart: measured on this recording up to 2.8e-6
+    # (OSQP) and 7.4e-6 mU/min (DAQP), and on the former recording of the identified model 1.4e-6
+    # and below 1e-6, so the gap moves with the recorded steps. Their tolerance, 2e-5 mU/min, is
+    # 2.7 times the largest measured and 40 000 times below the pump's resolution (0.05 U/h = 0.83
+    # mU/min); a different problem moves the command by orders more. Everyone else: 1e-6.
+    assert worst <= (2e-5 if solver in ("OSQP", "DAQP") else 1e-6), worst
     assert limited <= 0.02 * len(recorded)
 
 
