@@ -1,4 +1,4 @@
-"""Objects a user builds (issue 23): a :class:`Patient` of one's own runs wherever a table patient
+"""Objects a user builds: a :class:`Patient` of one's own runs wherever a table patient
 does, a user's sensor, pump and controller run in the closed loop, the MPC is given its estimator,
 and the patient table is read in one place only (below the command line nothing resolves a name)."""
 

@@ -236,8 +236,8 @@ def simulate(model: LunzeModel, inp: TickInputs) -> Array:
 #: Relative cost reduction below which a restart of the time-domain fit ends it (see ``_time_fit``).
 RESTART_GAIN = 1e-6
 
-#: Cap of the time-domain stage's evaluations: converged fits need fewer (adult#001: 718 from the
-#: ``fir`` start); a fit that reaches the cap is recorded as not converged.
+#: Cap of the time-domain stage's evaluations: converged fits need fewer (adult#001: 792 with the
+#: response stage, from the ``fir`` start); a fit that reaches the cap is recorded as not converged.
 NFEV_TIME_CAP = 2000
 
 
