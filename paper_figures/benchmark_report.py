@@ -31,6 +31,7 @@ from scipy.stats import wilcoxon
 from paper_figures.cli import parse_args, run_main
 from paper_figures.population_report import _cvga_axes as cvga_axes
 from paper_figures.population_report import _zone as cvga_zone
+from paper_figures.population_report import insulin_per_day
 from study.common.atomic import write_csv, write_text
 from study.common.errors import InputError
 from study.common.plotstyle import use_style
@@ -110,13 +111,6 @@ def trace_values(trace: pd.DataFrame) -> dict[str, float]:
     highest plasma glucose (mg/dl)."""
     return {"insulin_u_per_day": insulin_per_day(trace), "min_glucose_mg_dl": float(trace.bg.min()),
             "max_glucose_mg_dl": float(trace.bg.max())}  # fmt: skip
-
-
-def insulin_per_day(trace: pd.DataFrame) -> float:
-    """Insulin delivered per day (U/day): the basal channel (U/min, held over each 5-min tick) and
-    the boluses (U) of a trace."""
-    ticks_per_day = 1440 / 5
-    return float((trace.insulin * 5).sum() + trace.bolus.sum()) * ticks_per_day / len(trace)
 
 
 def long_table(results: Path) -> pd.DataFrame:

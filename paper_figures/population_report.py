@@ -1,6 +1,8 @@
-"""Population report: the paper's claims tested across all virtual patients, MPC against GP-MPC.
+"""Population report: every controller of a sweep per cohort, and the paper's claims tested across
+all virtual patients, MPC against GP-MPC.
 
-Per patient and pooled Table II metrics, paired statistics across patients for each claim of
+Per cohort, each controller's time in range and below, mean glucose and insulin per day (from the
+traces) with bootstrap intervals over the patients; per patient and pooled Table II metrics, paired statistics across patients for each claim of
 study.experiments.claims (mean difference, bootstrap CI, Wilcoxon test, patients where it fails),
 how the paper's controller model fits each patient (insulin gain measured on the plant), and the
 standard population plots: ambulatory glucose profile per controller, control variability grid
@@ -36,6 +38,8 @@ use_style()
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
 
 BOOT = 10_000
+#: the column :func:`with_insulin` adds to the summary: insulin delivered per day (U/day), from the trace
+INSULIN = "day_and_night:insulin_u_per_day"
 GAIN = "insulin gain (model {:.2f})"
 
 
@@ -228,7 +232,31 @@ COLUMNS = (
 )  # fmt: skip
 
 
-COHORT_COLUMNS = ("day_and_night:pct_70_180", "day_and_night:pct_lt_70", "day_and_night:pct_lt_54")
+COHORT_COLUMNS = (
+    "day_and_night:pct_70_180", "day_and_night:pct_lt_70", "day_and_night:pct_lt_54", "day_and_night:mean",
+    INSULIN,
+)  # fmt: skip
+#: the cohort table's names of the columns whose summary name does not give the unit
+COHORT_LABELS = {"day_and_night:mean": "glucose mg/dl", INSULIN: "insulin U/day"}
+
+
+def insulin_per_day(trace: pd.DataFrame) -> float:
+    """Insulin delivered per day (U/day): the basal channel (U/min, held over each 5-min tick) and
+    the boluses (U) of a trace."""
+    ticks_per_day = 1440 / 5
+    return float((trace.insulin * 5).sum() + trace.bolus.sum()) * ticks_per_day / len(trace)
+
+
+def with_insulin(summary: pd.DataFrame, results: Path) -> pd.DataFrame:
+    """``summary`` with the insulin delivered per day (U/day, column :data:`INSULIN`) of each
+    completed run, read from its trace (NaN for a failed run, which has none)."""
+    reason = summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string").fillna("")
+    units = [
+        insulin_per_day(read_frame(results / "runs" / str(k) / "trace.csv", ("insulin", "bolus")))
+        if r == "" else float("nan")
+        for k, r in zip(summary.key, reason, strict=True)
+    ]  # fmt: skip
+    return summary.assign(**{INSULIN: units})
 
 
 def _boot_ci(x: np.ndarray, rng: np.random.Generator) -> str:
@@ -243,7 +271,9 @@ CONTROLLER_ORDER = ("basal-bolus", "mpc", "gp-mpc", "oref0", "oref1")
 
 def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Per meal-size rule, controller and cohort (and all patients): mean of time 70-180, < 70 and
-    < 54 mg/dl with a bootstrap 95 % CI over the patients (seeded), and the worst patient's < 54."""
+    < 54 mg/dl (%), mean glucose (mg/dl) and, where the summary has it (:func:`with_insulin`),
+    insulin per day (U/day), each with a bootstrap 95 % CI over the patients (seeded), and the
+    worst patient's < 54."""
     rng = np.random.default_rng(seed)
     # a column of no failures is read as all-NaN floats: compare as text
     reason = summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string")
@@ -259,13 +289,30 @@ def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
                 if g.empty:
                     continue
                 row: dict[str, object] = {"meals": rule, "controller": ctrl, "cohort": cohort, "n": len(g)}
-                for c in COHORT_COLUMNS:
-                    row[_short(c) + " mean [95 % CI]"] = _boot_ci(g[c].to_numpy(dtype=float), rng)
+                for c in [c for c in COHORT_COLUMNS if c in g.columns]:
+                    row[COHORT_LABELS.get(c, _short(c)) + " mean [95 % CI]"] = _boot_ci(
+                        g[c].to_numpy(dtype=float), rng
+                    )
                 lt54 = g["day_and_night:pct_lt_54"].to_numpy(dtype=float)
                 i = int(np.argmax(lt54))
                 row["worst < 54"] = f"{lt54[i]:.2f} ({g.patient.iloc[i]})"
                 rows.append(row)
     return pd.DataFrame(rows)
+
+
+#: how the report's title names each controller
+TITLE_NAMES = {
+    "basal-bolus": "basal-bolus",
+    "mpc": "MPC",
+    "gp-mpc": "GP-MPC",
+    "oref0": "oref0",
+    "oref1": "oref1",
+}
+
+
+def controller_names(summary: pd.DataFrame) -> list[str]:
+    """The sweep's controllers in the cohort table's order, as the title names them."""
+    return [TITLE_NAMES[c] for c in CONTROLLER_ORDER if c in set(summary.controller)]
 
 
 def _short(column: str) -> str:
@@ -286,7 +333,7 @@ def tables(
         [
             {"controller": ctrl, **{_short(c): round(float(summary[summary.controller == ctrl][c].mean()), 2)
                                     for c in COLUMNS}}
-            for ctrl in ("mpc", "gp-mpc")
+            for ctrl in [c for c in CONTROLLER_ORDER if c in set(summary.controller)]
         ]
     )  # fmt: skip
     return per, pooled
@@ -316,6 +363,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the script (see the module docstring); ``argv`` as on the command line."""
     args = parse_args(__doc__, __file__, argv, add=_options)
     summary = read_frame(args.results / "summary.csv", ("patient", "controller"), text_columns=("key",))
+    summary = with_insulin(summary, args.results)
     index = read_json_list(args.results / "sweep.json")
     args.out.mkdir(parents=True, exist_ok=True)
     pairs = paired(summary)
@@ -341,7 +389,7 @@ def main(argv: list[str] | None = None) -> int:
     if child.empty:
         child = gains
     lines = [
-        "# Population study: all virtual patients, MPC vs GP-MPC", "",
+        f"# Population study: all virtual patients, {', '.join(controller_names(summary))}", "",
         *header_lines(),
         f"- {len(pairs)} patients, {len(summary)} runs (results: `{args.results}`)",
         f"- each patient's own fasting glucose as reference, own basal and carbohydrate ratio; controller model: {', '.join(sorted(set(summary.get('model', pd.Series(['paper'])))))}",

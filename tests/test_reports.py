@@ -1,14 +1,16 @@
 """The reports' shared parts: the provenance header, and the population report's paired claim
-statistics on differences whose answer is known."""
+statistics and cohort table on data whose answer is known."""
 
 from __future__ import annotations
 
 import datetime as dt
+from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
-from paper_figures.population_report import claim_stats
+from paper_figures.population_report import claim_stats, cohort_table, with_insulin
 from study.common.errors import InputError
 from study.common.provenance import git_commit, header_lines
 from study.experiments.claims import CLAIMS, Claim
@@ -76,3 +78,28 @@ def test_every_claim_names_a_real_metric_and_run() -> None:
     for claim in CLAIMS:
         assert claim.metric in dict(METRICS) and claim.window in WINDOWS
         assert {(claim.experiment, "mpc"), (claim.experiment, "gp-mpc")} <= set(RUNS)
+
+
+def test_cohort_table_gives_each_controllers_insulin_per_day_from_its_traces(tmp_path: Path) -> None:
+    # two adults' oref0 runs and one failed run: 0.01 U/min basal for a day (14.4 U) and a 5-U
+    # bolus in the first; 0.02 U/min (28.8 U) in the second; the failed run has no trace
+    ticks = 288
+    rows = []
+    for i, (basal_u_per_min, bolus_u) in enumerate([(0.01, 5.0), (0.02, 0.0)]):
+        key = f"k{i}"
+        (tmp_path / "runs" / key).mkdir(parents=True)
+        bolus = np.zeros(ticks)
+        bolus[10] = bolus_u
+        pd.DataFrame({"insulin": basal_u_per_min, "bolus": bolus}, index=range(ticks)).to_csv(
+            tmp_path / "runs" / key / "trace.csv", index=False
+        )
+        rows.append({"key": key, "patient": f"adult#00{i + 1}", "controller": "oref0", "failure_reason": ""})
+    rows.append({"key": "k2", "patient": "adult#003", "controller": "oref0", "failure_reason": "crash"})
+    summary = pd.DataFrame(rows)
+    for column in ("day_and_night:pct_70_180", "day_and_night:pct_lt_70", "day_and_night:pct_lt_54",
+                   "day_and_night:mean"):  # fmt: skip
+        summary[column] = 50.0
+    table = cohort_table(with_insulin(summary, tmp_path)).set_index("cohort")
+    # the mean of 19.4 and 28.8 U/day; the bootstrap interval lies between the two patients
+    assert table.loc["adult", "insulin U/day mean [95 % CI]"].startswith("24.1 [")
+    assert table.loc["adult", "n"] == 2 and "glucose mg/dl mean [95 % CI]" in table.columns
