@@ -167,7 +167,9 @@ def cvxpygen_rows(steps: pd.DataFrame) -> pd.DataFrame:
     ok = steps[steps["mode"].notna()] if "mode" in steps.columns else steps.iloc[:0]
     notes = steps[steps["note"].notna()] if "note" in steps.columns else steps.iloc[:0]
     table = []
-    for (solver, profile, mode), g in ok.groupby(["solver", "profile", "mode"], sort=False):
+    # when no generator built, there are only note rows: nothing to group (and no profile column)
+    groups = ok.groupby(["solver", "profile", "mode"], sort=False) if len(ok) else []
+    for (solver, profile, mode), g in groups:
         success = g.applied.astype(bool) & (g.du <= U_TOL)
         row = {
             "solver": solver,

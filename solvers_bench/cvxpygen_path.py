@@ -192,7 +192,10 @@ def _compile(code_dir: Path) -> tuple[bool, str]:
         (code_dir / "build.log").write_text(log)
         return False, log
     cmd = [*base, "--no-build-isolation", "--no-deps", "--no-compile", "--target", ".", "."]
-    proc = subprocess.run(cmd, cwd=code_dir, capture_output=True, text=True, check=False)
+    # the Makefile exports UV_COMPILE_BYTECODE=1 for the venv's own install; uv refuses that
+    # setting together with --no-compile, so the build's installer does not inherit it
+    env = {k: v for k, v in os.environ.items() if k != "UV_COMPILE_BYTECODE"}
+    proc = subprocess.run(cmd, cwd=code_dir, capture_output=True, text=True, check=False, env=env)
     log = proc.stdout + proc.stderr
     (code_dir / "build.log").write_text(log)
     return proc.returncode == 0, log

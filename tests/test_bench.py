@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from solvers_bench.bench_solvers import SOLVERS, U_TOL, main
+from solvers_bench.cvxpygen_bench import cvxpygen_rows, section
 from solvers_bench.profiles import PROFILES
 from study.common.schema import (
     BENCH_CLINICAL,
@@ -97,3 +98,13 @@ def test_every_written_column_is_in_the_schema(bench: Path) -> None:
     assert undocumented(BENCH_HARD, _header(text, "## Hard terminal")) == []
     if "## Failures by kind\n\nnone" not in text:
         assert undocumented(BENCH_FAILURES, _header(text, "## Failures by kind")) == []
+
+
+def test_generators_that_did_not_build_are_report_rows_with_their_reason() -> None:
+    # what collect() returns when no generator builds (a missing installer, a failed compile)
+    steps = pd.DataFrame([{"solver": "OSQP", "note": "the build failed: see build.log"},
+                          {"solver": "QOCO", "note": "neither pip nor uv is available"}])  # fmt: skip
+    table = cvxpygen_rows(steps)
+    assert list(table.solver) == ["OSQP", "QOCO"] and list(table.path) == ["cvxpygen"] * 2
+    text = section(table, quick=True)
+    assert "the build failed: see build.log" in text and "neither pip nor uv is available" in text

@@ -48,7 +48,11 @@ def test_key_follows_the_problem_constants(rec: Recording) -> None:
     ) == problem_key(p)
 
 
-def test_generated_osqp_matches_the_reference(rec: Recording, root: Path) -> None:
+def test_generated_osqp_matches_the_reference(
+    rec: Recording, root: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # built as `make bench` builds it: the Makefile exports UV_COMPILE_BYTECODE=1
+    monkeypatch.setenv("UV_COMPILE_BYTECODE", "1")
     built = build(rec.problem, "OSQP", root)
     assert built.module is not None, built.reason
     from solvers_bench.cvxpygen_path import GeneratedCFTOC
