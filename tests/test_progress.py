@@ -57,3 +57,25 @@ def test_ci_gets_plain_lines_even_on_a_terminal(monkeypatch: pytest.MonkeyPatch)
     p = Progress(1, "x", stream=out, clock=Clock())
     p.update()
     assert out.getvalue() == "[x] 1/1 done, 0:00 elapsed\n"
+
+
+def test_a_job_of_unlike_kinds_estimates_the_work_left_per_kind() -> None:
+    # ten 1-s basal-bolus runs, then ten 10-s oref1 runs, one at a time (105 s in all)
+    clock, out = Clock(), io.StringIO()
+    p = Progress(20, "sweep", stream=out, clock=clock, kinds={"basal-bolus": 10, "oref1": 10})
+    naive = Progress(20, "sweep", stream=io.StringIO(), clock=clock)
+    for kind, seconds in [("basal-bolus", 1.0)] * 10 + [("oref1", 10.0)]:
+        clock.t += seconds
+        p.update(kind=kind, item_s=seconds)
+        naive.update()
+    # nine oref1 runs are left: 90 s; the mean over all finished items would say 16 s
+    assert p.remaining_s(elapsed=20.0) == pytest.approx(90.0)
+    assert naive.remaining_s(elapsed=20.0) == pytest.approx(20.0 / 11 * 9)
+
+
+def test_the_estimate_divides_the_work_left_by_the_parallelism_seen() -> None:
+    # two workers: two 10-s runs of each kind finished after 20 s, so 40 s of work in 20 s
+    p = Progress(8, "sweep", stream=io.StringIO(), clock=Clock(), kinds={"a": 4, "b": 4})
+    for kind in ("a", "a", "b", "b"):
+        p.update(kind=kind, item_s=10.0)
+    assert p.remaining_s(elapsed=20.0) == pytest.approx(4 * 10.0 / 2)

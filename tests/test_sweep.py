@@ -12,7 +12,7 @@ from cli_helpers import assert_bad_input, study_here
 
 from study.common.errors import InputError
 from study.common.workers import default_jobs
-from study.experiments.sweep import load_sweep, parse_sweep, run_sweep
+from study.experiments.sweep import interleave, load_sweep, parse_sweep, run_kind, run_sweep
 from study.sim.results import TIMING_COLUMNS
 
 SMALL = """
@@ -33,6 +33,19 @@ def test_population_file_expands_to_180_runs() -> None:
     assert {c.meal_size for c in spec.configs} == {"paper", "weight"}
     assert all(c.controller_settings.reference_mg_dl is None for c in spec.configs)
     assert all(c.controller_settings.model == "identified" for c in spec.configs)
+
+
+def test_runs_are_started_round_robin_over_their_kinds() -> None:
+    spec = parse_sweep(Path("experiments/population_oref.toml").read_text())
+    items = [(c, str(i)) for i, c in enumerate(spec.configs)]
+    order = interleave(items)
+    assert sorted(k for _, k in order) == sorted(k for _, k in items)  # every run once
+    kinds = [run_kind(c) for c, _ in order]
+    # the five controllers' 7-day runs alternate from the start, each kind in the file's order
+    assert kinds[:5] == [f"{c}/7d" for c in ("basal-bolus", "mpc", "gp-mpc", "oref0", "oref1")]
+    assert kinds[5:10] == kinds[:5]
+    first_oref1 = [k for c, k in order if c.controller == "oref1"]
+    assert first_oref1 == [k for c, k in items if c.controller == "oref1"]
 
 
 def test_faults_are_a_sweep_axis() -> None:

@@ -3,7 +3,11 @@
 On a terminal (and not in CI) one line is rewritten in place; otherwise (a log file, a pipe, CI)
 a plain line is written at most every ``every_s`` seconds and at the end, so that logs show the
 job is alive without one line per item. The estimate of the time remaining is the mean time per
-finished item times the items left: items of one job are alike (same days, same controller).
+finished item times the items left when the items are alike. When they are not (a sweep's oref1
+run takes several times a basal-bolus run), the job names each item's kind and reports how long
+each finished item took: the estimate is then the work left, each kind's items left times that
+kind's mean (the mean of all finished items for a kind not yet seen), divided by the parallelism
+measured so far (item time finished per elapsed time, at least 1).
 
 Usage::
 
@@ -19,7 +23,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import TextIO
 
 
@@ -49,6 +53,9 @@ class Progress:
         Least time between two plain lines (s); the first and the last item always write one.
     clock
         Time source in seconds (``time.perf_counter``; replaceable in tests).
+    kinds
+        How many items of each kind the job has (module docstring); then every :meth:`update`
+        names its ``kind`` and ``item_s``. None: the items are alike.
     """
 
     def __init__(
@@ -58,6 +65,7 @@ class Progress:
         stream: TextIO | None = None,
         every_s: float = 30.0,
         clock: Callable[[], float] = time.perf_counter,
+        kinds: Mapping[str, int] | None = None,
     ) -> None:
         if total < 0:
             raise ValueError(f"Progress.total must be >= 0, got {total}")
@@ -69,6 +77,8 @@ class Progress:
         self.clock = clock
         self.t0 = clock()
         self._last_line = -float("inf")
+        self._left = dict(kinds) if kinds is not None else None
+        self._item_s: dict[str, list[float]] = {}
 
     def line(self, note: str = "") -> str:
         """The status text: ``[label] 3/10 done, 1 failed, 0:42 elapsed, 1:38 remaining``."""
@@ -78,13 +88,34 @@ class Progress:
             text += f", {self.failed} failed"
         text += f", {_clock(elapsed)} elapsed"
         if 0 < self.done < self.total:
-            text += f", {_clock(elapsed / self.done * (self.total - self.done))} remaining"
+            text += f", {_clock(self.remaining_s(elapsed))} remaining"
         return text + (f" ({note})" if note else "")
 
-    def update(self, n: int = 1, failed: bool = False, note: str = "") -> None:
-        """Count ``n`` more items done (``failed``: they failed) and report."""
+    def remaining_s(self, elapsed: float) -> float:
+        """The estimate of the time left (s) after ``elapsed`` s (module docstring)."""
+        timed = [t for ts in self._item_s.values() for t in ts]
+        if self._left is None or not timed:
+            return elapsed / self.done * (self.total - self.done)
+        overall = sum(timed) / len(timed)
+        work = sum(
+            left * (sum(self._item_s[k]) / len(self._item_s[k]) if k in self._item_s else overall)
+            for k, left in self._left.items()
+        )
+        parallel = max(sum(timed) / elapsed, 1.0) if elapsed > 0 else 1.0
+        return work / parallel
+
+    def update(
+        self, n: int = 1, failed: bool = False, note: str = "", kind: str | None = None,
+        item_s: float | None = None,
+    ) -> None:  # fmt: skip
+        """Count ``n`` more items done (``failed``: they failed) and report; ``kind`` and
+        ``item_s`` (s, the time one of them took) feed the estimate of a job of several kinds."""
         self.done += n
         self.failed += n if failed else 0
+        if self._left is not None and kind is not None:
+            self._left[kind] = max(self._left.get(kind, 0) - n, 0)
+            if item_s is not None:
+                self._item_s.setdefault(kind, []).extend([item_s] * n)
         now = self.clock()
         if self.live:
             self.stream.write("\r\x1b[K" + self.line(note))

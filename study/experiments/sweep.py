@@ -20,6 +20,7 @@ import sys
 import time
 import tomllib
 import warnings
+from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
@@ -324,6 +325,23 @@ def _dask(configs: Iterable[ClosedLoopConfig], out: str, address: str, report: R
             cluster.close()
 
 
+def run_kind(cfg: ClosedLoopConfig) -> str:
+    """What a run's time depends on most: its controller and its days (an oref1 week takes several
+    times a basal-bolus week); the sweep's progress estimate counts time per kind."""
+    return f"{cfg.controller}/{cfg.days}d"
+
+
+def interleave(todo: list[tuple[ClosedLoopConfig, str]]) -> list[tuple[ClosedLoopConfig, str]]:
+    """The runs in round-robin order over their kinds (:func:`run_kind`), each kind in its own
+    order: every kind's time is seen early, so the progress estimate knows it before the kind's
+    runs are the ones left. Each run is stored under its own key, so the order changes no result."""
+    by_kind: dict[str, list[tuple[ClosedLoopConfig, str]]] = {}
+    for item in todo:
+        by_kind.setdefault(run_kind(item[0]), []).append(item)
+    queues = list(by_kind.values())
+    return [q[i] for i in range(max(map(len, queues), default=0)) for q in queues if i < len(q)]
+
+
 def run_sweep(
     spec: SweepSpec,
     out: str | Path,
@@ -339,8 +357,10 @@ def run_sweep(
     with claim(out):
         make_folder(out)
         keys = [result_key(c) for c in spec.configs]
-        todo = [c for c, k in zip(spec.configs, keys, strict=True) if not is_done(out / "runs" / k, k)]
-        progress = Progress(len(todo), "sweep", stream=stream)
+        todo = interleave([(c, k) for c, k in zip(spec.configs, keys, strict=True)
+                           if not is_done(out / "runs" / k, k)])  # fmt: skip
+        kind_of = {k: run_kind(c) for c, k in todo}
+        progress = Progress(len(todo), "sweep", stream=stream, kinds=Counter(kind_of.values()))
         failures: dict[str, str] = {}
         walls: dict[str, float] = {}
 
@@ -348,14 +368,15 @@ def run_sweep(
             if err:
                 failures[key] = err
             walls[key] = wall
-            progress.update(failed=bool(err), note=key)
+            progress.update(failed=bool(err), note=key, kind=kind_of.get(key), item_s=wall)
 
         t0 = time.perf_counter()
         if todo:
+            configs = [c for c, _ in todo]
             if dask:
-                _dask(todo, str(out), dask, report)
+                _dask(configs, str(out), dask, report)
             else:
-                _local(todo, str(out), jobs or default_jobs(), report)
+                _local(configs, str(out), jobs or default_jobs(), report)
         progress.close()
         wall = time.perf_counter() - t0
         index = [

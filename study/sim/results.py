@@ -18,6 +18,7 @@ import contextlib
 import dataclasses
 import errno
 import fcntl
+import functools
 import hashlib
 import json
 import os
@@ -81,8 +82,20 @@ def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
 def code_version(root: Path | None = None) -> str:
     """SHA-256 (16 hex digits) of every file of the ``study`` package (``root``, by default the
     installed one), code and data, by path, and of the versions of Python and the numerical
-    packages: everything a run executes (a run imports nothing else of the repository)."""
-    root = Path(__file__).resolve().parent.parent if root is None else root
+    packages: everything a run executes (a run imports nothing else of the repository).
+
+    The installed package's is computed once per process: reading the package's files takes about
+    16 ms, once per run's key (a minute for the benchmark's 3600 keys), and the code a process
+    runs is the code it imported, not what a later edit of the files says."""
+    return _installed_code_version() if root is None else _code_version(root)
+
+
+@functools.cache
+def _installed_code_version() -> str:
+    return _code_version(Path(__file__).resolve().parent.parent)
+
+
+def _code_version(root: Path) -> str:
     h = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
         h.update(str(path.relative_to(root)).encode())
