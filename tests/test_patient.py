@@ -282,3 +282,44 @@ def test_devices_as_data_rows_run_as_their_names() -> None:
     assert config_dict(rows)["sensor"]["kind"] == "SensorParams"
     with pytest.raises(InputError, match="sensor"):
         ClosedLoopConfig(sensor=BiasedSensor(1440, None))  # an instance: give its factory (the class)
+
+
+def test_patients_full_writes_rows_that_read_back_to_the_same_patients() -> None:
+    from cli_helpers import study_here
+
+    done = study_here(["patients", "--full"])
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(done.stdout.splitlines()))
+    assert len(rows) == 30
+    for row in rows:
+        assert Patient.from_row(row) == Patient.named(row["Name"])
+
+
+def test_a_patient_file_on_the_command_line_runs_the_users_row(tmp_path: Path) -> None:
+    """``study run --patient-file`` runs the named row of the user's file (adult#001 with Vmx x 0.8,
+    under its own name): the trace of the same Patient built in Python; a name the file lacks or
+    a file that is not there is one line and exit status 2, with nothing written."""
+    from cli_helpers import assert_bad_input, study_here
+
+    base = Patient.named("adult#001")
+    mine = base.replace(name="mine", Vmx=0.8 * base.Vmx)
+    path = tmp_path / "mine.csv"
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(mine.to_row()))
+        writer.writeheader()
+        writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in mine.to_row().items()})
+    out = tmp_path / "run"
+    args = ["run", "--controller", "basal-bolus", "--days", "1", "--patient-file", str(path)]
+    done = study_here([*args, "--patient", "mine", "--out", str(out)])
+    assert done.returncode == 0, done.stderr
+    from_cli = pd.read_csv(out / "trace.csv").drop(columns=TIMING)
+    in_python = _trace(ClosedLoopConfig(patient=mine, controller="basal-bolus", days=1))
+    # the same run: equal to the ten significant digits trace.csv is written with
+    np.testing.assert_allclose(from_cli.bg.to_numpy(), in_python.bg.to_numpy(), rtol=1e-9, atol=0)
+    assert (
+        from_cli.bg.mean()
+        != _trace(ClosedLoopConfig(patient=base, controller="basal-bolus", days=1)).bg.mean()
+    )
+    for bad in (["--patient", "nobody"], ["--patient", "mine", "--patient-file", str(tmp_path / "no.csv")]):
+        assert_bad_input(study_here([*args, *bad, "--out", str(tmp_path / "bad")]), "patient")
+    assert not (tmp_path / "bad").exists()

@@ -5,7 +5,8 @@ Each block runs in a temporary folder that mirrors the checkout (symlinks to its
 ``build/``, ``results/`` or ``runs/``), so that whatever the commands write lands there. Shell
 blocks (``sh``): ``.venv/bin/study`` commands run as written, closed loops shortened with
 ``--days 1`` and sweeps with ``--dry-run``; ``make TARGET`` is checked with ``make -n TARGET`` (the
-rule exists and names its commands) and ``--help`` of every script of ours the rule calls.
+rule exists and names its commands) and ``--help`` of every script of ours the rule calls; a
+command ending in ``> FILE`` has its standard output written to that file, as a shell does.
 ``python`` blocks are executed; ``toml`` blocks are parsed as sweep files; ``text`` blocks are
 output, not run; the pages' MyST directives (``{toctree}``, ``{include}``) are not code.
 """
@@ -144,8 +145,14 @@ def test_shell_block_runs(block: str, tmp_path: Path) -> None:
     failures: list[str] = []
     helped_already: set[str] = set()
     for command in commands(block):
+        into = None
+        if " > " in command:
+            command, target = command.rsplit(" > ", 1)
+            into = work / target.strip()
         argv = short_form(command)
         result = _run(argv, work)
+        if into is not None and result.returncode == 0:
+            into.write_text(result.stdout)
         if result.returncode != 0:
             failures.append(f"{shlex.join(argv)} -> {result.returncode}: {result.stderr.strip()[-500:]}")
             continue

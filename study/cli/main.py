@@ -13,7 +13,7 @@ import re
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from study.common.errors import InputError
 
@@ -84,6 +84,26 @@ def parse_number(
     return value
 
 
+#: the help of ``--patient-file`` (study run, study simulate)
+PATIENT_FILE_HELP = (
+    "CSV file of the user's own patients, one row each with the columns of `study patients` "
+    "(Name, the model parameters, x0_ 1 to x0_13, CR, CF, Age, TDI); --patient then names its row "
+    "(default: the suite's table of 30)"
+)
+
+
+def cli_patient(name: str, patient_file: str | None) -> Any:
+    """The patient of ``--patient`` / ``--patient-file``: the table's name as given (checked), or
+    the row of that name of the user's file as a :class:`~study.patient.patients.Patient`.
+    Raises :class:`InputError` (field ``patient``)."""
+    from study.patient.patients import Patient, load_patient
+
+    if patient_file is None:
+        load_patient(name)
+        return name
+    return Patient.from_csv(patient_file, name)
+
+
 def _cgm_seed(noise: str, seed: str) -> int | None:
     """The CGM noise seed of ``study simulate``: ``--cgm-noise on`` takes ``--seed`` (as ``study
     run`` does), ``off`` gives a noise-free sensor, and a number is the seed itself."""
@@ -117,7 +137,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if basal is not None and not (0 <= basal < float("inf")):
         raise InputError("basal", f"{basal}: must be a finite rate >= 0 U/min")
     cfg = OpenLoopConfig(
-        patient=args.patient,
+        patient=cli_patient(args.patient, args.patient_file),
         days=args.days,
         meals=meals,
         boluses=boluses,
@@ -143,8 +163,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_patients(args: argparse.Namespace) -> int:
-    from study.patient.patients import load_patient, patient_names
+    from study.patient.patients import Patient, load_patient, patient_names
 
+    if args.full:
+        import csv
+
+        rows = [Patient.named(n).to_row() for n in patient_names()]
+        writer = csv.DictWriter(sys.stdout, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows({k: repr(v) if isinstance(v, float) else v for k, v in r.items()} for r in rows)
+        return 0
     print("name,BW_kg,Gb_mg_dl,basal_U_per_min,CR_g_per_U")
     for n in patient_names():
         p = load_patient(n)
@@ -173,6 +201,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     sim.add_argument(
         "--patient", required=True, help="virtual patient, e.g. adult#001 (see study patients); required"
     )
+    sim.add_argument("--patient-file", metavar="CSV", default=None, help=PATIENT_FILE_HELP)
     sim.add_argument(
         "--days", type=_positive_float("days"), default=1.0, help="length in days, a number > 0 (default 1)"
     )
@@ -234,6 +263,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     what = "list the 30 virtual patients (weight, fasting glucose, basal, CR) as CSV on stdout"
     pat = sub.add_parser("patients", help=what, description=what[0].upper() + what[1:] + ".")
+    pat.add_argument(
+        "--full",
+        action="store_true",
+        help="every parameter, basal state and therapy setting, one row per patient: the form that "
+        "--patient-file of study run and study simulate reads (edit a row, or add one, and pass the file)",
+    )
     pat.set_defaults(func=_cmd_patients)
     what = "list the named insulin-sensitivity profiles (clock time and k_IS) as CSV on stdout"
     prof = sub.add_parser("profiles", help=what, description=what[0].upper() + what[1:] + ".")

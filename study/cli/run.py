@@ -9,7 +9,7 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from study.cli.main import parse_number
+from study.cli.main import PATIENT_FILE_HELP, cli_patient, parse_number
 from study.common.errors import InputError
 
 if TYPE_CHECKING:
@@ -54,13 +54,12 @@ def _run_config(args: argparse.Namespace) -> ClosedLoopConfig:
     from study.control.cftoc import CFTOCConfig
     from study.control.mpc import ControllerConfig
     from study.experiments.sweep import with_settings
-    from study.patient.patients import load_patient
     from study.patient.sensitivity import load_profile
     from study.safety.layer import SafetyConfig
     from study.sim.faults import FaultSpec
     from study.sim.loop import ClosedLoopConfig
 
-    load_patient(args.patient)
+    patient = cli_patient(args.patient, args.patient_file)
     load_profile(args.sensitivity)
     safety = SafetyConfig(
         enabled=args.safety == "on",
@@ -68,7 +67,7 @@ def _run_config(args: argparse.Namespace) -> ClosedLoopConfig:
         bolus_fasting_floor_mg_dl=_bolus_floor(args.bolus_floor),
     )
     cfg = ClosedLoopConfig(
-        patient=args.patient,
+        patient=patient,
         controller=args.controller,
         scenario=args.scenario,
         seed=_int_arg(args.seed, "seed", 0, 2**63 - 1),
@@ -265,6 +264,7 @@ def _add_scenario_options(run: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--patient", default="adult#001", help="virtual patient (default adult#001; see study patients)"
     )
+    run.add_argument("--patient-file", metavar="CSV", default=None, help=PATIENT_FILE_HELP)
     run.add_argument(
         "--controller",
         choices=["mpc", "gp-mpc", "basal-bolus", "oref0", "oref1"],

@@ -63,7 +63,12 @@ def controller_model(
         raise InputError("model", f"{kind!r}: allowed are {', '.join(KINDS)}")
     path = model_path(patient, models_dir)
     if not path.is_file():
-        raise InputError("model", f"no identified model for {patient!r} at {path} (run `make models`)")
+        raise InputError(
+            "model",
+            f"no identified model for {patient!r} at {path}: `make models` writes the table's; for a "
+            "patient of one's own, --model paper or per-patient, or the name of the table patient whose "
+            "model it takes",
+        )
     data = json.loads(path.read_text())
     for key, given in (("vg_dl_per_kg", vg_dl_per_kg), ("bw_kg", bw_kg)):
         if not math.isclose(float(data[key]), given, rel_tol=1e-9):

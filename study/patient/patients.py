@@ -171,6 +171,22 @@ class Patient:
         values = {field: _number(label, col, row[col]) for col, field in columns.items()}
         return cls(name=label, x0=tuple(_number(label, k, row[k]) for k in x0_keys), **values)
 
+    def to_row(self) -> dict[str, Any]:
+        """The patient as one row that :meth:`from_row` reads back to an equal patient: ``Name``,
+        ``x0_ 1`` to ``x0_13``, the scalar parameters and ``CR``, ``CF``, ``Age``, ``TDI`` (the
+        table's column names; what ``study patients --full`` writes).
+
+        Returns
+        -------
+        dict of str to str or float
+            Column name to value.
+        """
+        row: dict[str, Any] = {"Name": self.name}
+        row |= {f"x0_{i + 1:2d}": v for i, v in enumerate(self.x0)}
+        row |= {k: getattr(self, k) for k in _SCALAR_FIELDS}
+        row |= {col: getattr(self, field) for col, field in QUEST_COLUMNS.items()}
+        return row
+
     @classmethod
     def from_csv(cls, path: str | Path, name: str) -> Patient:
         """The patient ``name`` (column ``Name``) of a CSV file of rows as :meth:`from_row` takes.
