@@ -168,7 +168,7 @@ def cvxpygen_rows(steps: pd.DataFrame) -> pd.DataFrame:
     notes = steps[steps["note"].notna()] if "note" in steps.columns else steps.iloc[:0]
     table = []
     # when no generator built, there are only note rows: nothing to group (and no profile column)
-    groups = ok.groupby(["solver", "profile", "mode"], sort=False) if len(ok) else []
+    groups: Any = ok.groupby(["solver", "profile", "mode"], sort=False) if len(ok) else ()
     for (solver, profile, mode), g in groups:
         success = g.applied.astype(bool) & (g.du <= U_TOL)
         row = {

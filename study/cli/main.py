@@ -92,6 +92,18 @@ PATIENT_FILE_HELP = (
 )
 
 
+def add_patient_options(parser: argparse.ArgumentParser, *, required: bool) -> None:
+    """``--patient`` (required, or adult#001 by default) and ``--patient-file``."""
+    parser.add_argument(
+        "--patient",
+        required=required,
+        default=None if required else "adult#001",
+        help="virtual patient, e.g. adult#001 (see study patients); "
+        + ("required" if required else "default adult#001"),
+    )
+    parser.add_argument("--patient-file", metavar="CSV", default=None, help=PATIENT_FILE_HELP)
+
+
 def cli_patient(name: str, patient_file: str | None) -> Any:
     """The patient of ``--patient`` / ``--patient-file``: the table's name as given (checked), or
     the row of that name of the user's file as a :class:`~study.patient.patients.Patient`.
@@ -198,10 +210,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
         help="open-loop simulation of one virtual patient",
         description="Open-loop simulation: fixed basal, given meals and boluses; one CSV row per minute.",
     )
-    sim.add_argument(
-        "--patient", required=True, help="virtual patient, e.g. adult#001 (see study patients); required"
-    )
-    sim.add_argument("--patient-file", metavar="CSV", default=None, help=PATIENT_FILE_HELP)
+    add_patient_options(sim, required=True)
     sim.add_argument(
         "--days", type=_positive_float("days"), default=1.0, help="length in days, a number > 0 (default 1)"
     )

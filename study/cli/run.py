@@ -9,7 +9,7 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from study.cli.main import PATIENT_FILE_HELP, cli_patient, parse_number
+from study.cli.main import add_patient_options, cli_patient, parse_number
 from study.common.errors import InputError
 
 if TYPE_CHECKING:
@@ -261,10 +261,7 @@ def add_run_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
 
 
 def _add_scenario_options(run: argparse.ArgumentParser) -> None:
-    run.add_argument(
-        "--patient", default="adult#001", help="virtual patient (default adult#001; see study patients)"
-    )
-    run.add_argument("--patient-file", metavar="CSV", default=None, help=PATIENT_FILE_HELP)
+    add_patient_options(run, required=False)
     run.add_argument(
         "--controller",
         choices=["mpc", "gp-mpc", "basal-bolus", "oref0", "oref1"],
