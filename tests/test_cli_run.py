@@ -128,6 +128,7 @@ def test_profiles_prints_clock_times() -> None:
     assert "paper: 00:00 k_IS 1.18, 04:00 k_IS 0.7, 10:00 k_IS 1, 20:00 k_IS 1.18" in r.stdout
 
 
+@pytest.mark.slow
 def test_settings_lists_every_field_with_its_default() -> None:
     r = study(["settings"])
     assert r.returncode == 0

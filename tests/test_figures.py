@@ -176,6 +176,7 @@ def test_cvga_draws_every_run_at_its_true_values() -> None:
     plt.close(fig)
 
 
+@pytest.mark.slow
 def test_ecdf_one_panel_per_solver_and_distinct_curves(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     frames = [pd.DataFrame({"solver": s, "path": p, "profile": q, "wall_s": rng.lognormal(-9, 0.3, 50)})

@@ -60,6 +60,7 @@ def test_help_documents_every_option_and_runs_nothing(
     assert _snapshot() == before and not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_help_of_the_installed_command_line_runs_nothing() -> None:
     """The same through ``python -m`` (the module's ``__main__`` path)."""
     out = subprocess.run([sys.executable, "-m", "solvers_bench.bench_solvers", "--help"], capture_output=True,

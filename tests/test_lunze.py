@@ -31,6 +31,7 @@ def test_matrices_as_printed() -> None:
     assert np.all(np.linalg.eigvals(a).real < 0)
 
 
+@pytest.mark.slow
 def test_dc_gain_matches_the_paper_and_adult001() -> None:
     """The printed model's steady-state gain is the paper's -7.40 mg/dl per mU/min, and adult#001's,
     measured on the plant by a step test, is within 3 % of it (the closest of the 30 patients: why

@@ -90,6 +90,7 @@ def test_compiled_data_reproduce_cvxpy() -> None:
 @pytest.mark.parametrize(
     "solver", [s for s in ("CLARABEL", "PIQP", "PROXQP", "OSQP", "DAQP") if s in available()]
 )
+@pytest.mark.slow
 def test_native_equals_cvxpy_on_every_step(
     solver: str, recorded: list[tuple[np.ndarray, np.ndarray]]
 ) -> None:

@@ -317,6 +317,7 @@ def golden_runs() -> dict[str, ClosedLoopResult]:
         return {c: run_closed_loop(golden_config(c)) for c in ("oref0", "oref1")}
 
 
+@pytest.mark.slow
 @live
 @pytest.mark.parametrize("controller", ["oref0", "oref1"])
 def test_one_day_closed_loop_is_sane(controller: str, golden_runs: dict[str, ClosedLoopResult]) -> None:
@@ -337,6 +338,7 @@ def test_one_day_closed_loop_is_sane(controller: str, golden_runs: dict[str, Clo
         assert (tr.bolus_asked == 0).all()
 
 
+@pytest.mark.slow
 @live
 def test_golden_day_within_tolerance(golden_runs: dict[str, ClosedLoopResult]) -> None:
     golden = pd.read_csv(GOLDEN_OREF)
@@ -365,6 +367,7 @@ class _Sabotaged(OrefController):
         return super().step(tick)
 
 
+@pytest.mark.slow
 @live
 @pytest.mark.parametrize(("sig", "kind"), [(signal.SIGKILL, "crash"), (signal.SIGSTOP, "timeout")])
 def test_a_killed_or_hung_node_process_is_a_fault_in_the_trace_not_a_crashed_run(sig: int, kind: str) -> None:
@@ -386,6 +389,7 @@ def test_a_killed_or_hung_node_process_is_a_fault_in_the_trace_not_a_crashed_run
     assert len(made[0].processes) == 2 and all(p.poll() is not None for p in made[0].processes)
 
 
+@pytest.mark.slow
 @live
 def test_sending_only_the_needed_history_gives_the_answers_of_24_hours_of_it() -> None:
     needed = _run("oref1").trace
@@ -397,6 +401,7 @@ def test_sending_only_the_needed_history_gives_the_answers_of_24_hours_of_it() -
     assert needed[cols].fillna(-1).equals(full[cols].fillna(-1))
 
 
+@pytest.mark.slow
 @live
 def test_study_run_and_sweep_accept_oref(tmp_path: Path) -> None:
     from study.cli.main import main
@@ -428,6 +433,7 @@ FAULTS = (
 )
 
 
+@pytest.mark.slow
 @live
 @pytest.mark.parametrize("patient", ["adolescent#001", "adult#001", "child#001"])
 def test_every_fault_kind_on_oref1_is_in_the_trace_and_the_run_completes(patient: str) -> None:
@@ -467,6 +473,7 @@ def test_build_controller_makes_oref_controllers_from_the_configuration() -> Non
         ctl.close()  # nothing started yet: the process starts at the first tick
 
 
+@pytest.mark.slow
 @live
 def test_bench_report_section_gives_call_latency_beside_basal_bolus() -> None:
     """The benchmark's report section (``make bench``): oref0's per-call latency and loop time in

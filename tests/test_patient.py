@@ -46,6 +46,7 @@ def test_a_patient_from_the_table_row_is_the_table_patient() -> None:
     assert study.Patient is Patient is patients.PatientParams  # the earlier name is an alias
 
 
+@pytest.mark.slow
 def test_modified_patient_runs_its_own_plant_and_equals_a_row_with_that_value(tmp_path: Path) -> None:
     """adult#001 with Vmx x 0.8 as a Patient: its trace differs from the table's adult#001 and is
     the same as that of a row (a user's CSV file) holding that value."""
@@ -165,6 +166,7 @@ def test_a_users_controller_runs_in_the_closed_loop() -> None:
     assert res.trace.insulin.iloc[1] == pytest.approx(0.5 * basal, rel=1e-9)  # the user's pump delivered
 
 
+@pytest.mark.slow
 def test_mpc_with_the_true_state_estimator_runs_and_differs_from_the_ukf() -> None:
     cfg = ClosedLoopConfig(controller="mpc", days=1)
     ukf = _trace(cfg)
@@ -231,6 +233,7 @@ def test_patient_parameters_are_read_from_the_table_in_one_place_only() -> None:
     assert not offenders, offenders
 
 
+@pytest.mark.slow
 def test_a_run_of_a_patient_not_in_the_table_never_reads_the_table(monkeypatch: pytest.MonkeyPatch) -> None:
     """At run time: a user's patient whose name is not in the table runs the closed loop (MPC on
     the per-patient model, whose insulin gain is measured on that patient's plant; the safety

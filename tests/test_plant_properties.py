@@ -32,6 +32,7 @@ def test_basal_steady_state_holds_for_24h(name: str) -> None:
     assert worst <= 0.1
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None)
 @given(
     name=st.sampled_from(patient_names()),
@@ -44,6 +45,7 @@ def test_more_insulin_never_raises_steady_glucose(name: str, f_lo: float, df: fl
     assert hi <= lo + 1e-9
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None)
 @given(name=st.sampled_from(patient_names()), k_lo=st.floats(0.6, 1.4), dk=st.floats(0.05, 0.5))
 def test_higher_sensitivity_never_raises_steady_glucose(name: str, k_lo: float, dk: float) -> None:

@@ -37,6 +37,7 @@ def _pairs(diffs: dict[str, list[float]]) -> pd.DataFrame:
     return frame
 
 
+@pytest.mark.slow
 def test_claim_stats_judge_known_differences() -> None:
     n = 12
     pairs = _pairs({
