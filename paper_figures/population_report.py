@@ -274,12 +274,11 @@ def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     < 54 mg/dl (%), mean glucose (mg/dl) and, where the summary has it (:func:`with_insulin`),
     insulin per day (U/day), each with a bootstrap 95 % CI over the patients (seeded), and the
     worst patient's < 54."""
-    rng = np.random.default_rng(seed)
     # a column of no failures is read as all-NaN floats: compare as text
     reason = summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string")
     ok = summary[reason.fillna("") == ""]
     meal_rules = sorted(ok.meal_size.unique()) if "meal_size" in ok.columns else ["paper"]
-    rows = []
+    rows: list[dict[str, object]] = []
     for rule in meal_rules:
         by_rule = ok[ok.meal_size == rule] if "meal_size" in ok.columns else ok
         for ctrl in [c for c in CONTROLLER_ORDER if c in set(by_rule.controller)]:
@@ -289,7 +288,11 @@ def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
                 if g.empty:
                     continue
                 row: dict[str, object] = {"meals": rule, "controller": ctrl, "cohort": cohort, "n": len(g)}
-                for c in [c for c in COHORT_COLUMNS if c in g.columns]:
+                for i, c in enumerate(COHORT_COLUMNS):
+                    if c not in g.columns:
+                        continue
+                    # a generator per cell: a cell's interval does not depend on the cells before it
+                    rng = np.random.default_rng([seed, len(rows), i])
                     row[COHORT_LABELS.get(c, _short(c)) + " mean [95 % CI]"] = _boot_ci(
                         g[c].to_numpy(dtype=float), rng
                     )
@@ -300,19 +303,13 @@ def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-#: how the report's title names each controller
-TITLE_NAMES = {
-    "basal-bolus": "basal-bolus",
-    "mpc": "MPC",
-    "gp-mpc": "GP-MPC",
-    "oref0": "oref0",
-    "oref1": "oref1",
-}
+#: how the report's title names a controller (others by their own name)
+TITLE_NAMES = {"mpc": "MPC", "gp-mpc": "GP-MPC"}
 
 
 def controller_names(summary: pd.DataFrame) -> list[str]:
     """The sweep's controllers in the cohort table's order, as the title names them."""
-    return [TITLE_NAMES[c] for c in CONTROLLER_ORDER if c in set(summary.controller)]
+    return [TITLE_NAMES.get(c, c) for c in CONTROLLER_ORDER if c in set(summary.controller)]
 
 
 def _short(column: str) -> str:
@@ -395,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
         f"- each patient's own fasting glucose as reference, own basal and carbohydrate ratio; controller model: {', '.join(sorted(set(summary.get('model', pd.Series(['paper'])))))}",
         "- meals: `paper` (the paper's sizes, an adult's) and, where run, `weight` (scaled by body weight over the mean adult weight)",
         "",
-        "## Per cohort: time in range and below (mean over patients, bootstrap 95 % CI)", "", markdown(cohorts), "",
+        "## Per cohort: time in range and below, mean glucose and insulin per day (mean over patients, bootstrap 95 % CI)", "", markdown(cohorts), "",
         "## Do the paper's claims hold across patients?", "", markdown(stats), "",
         "## Pooled means", "", markdown(pooled), "",
         "## How the paper's model fits the patients", "",

@@ -18,7 +18,11 @@ from solvers_bench.recorded import Recording, loop_config, record
 from study.control.cftoc import CFTOC
 from study.sim.loop import run_closed_loop
 
-pytestmark = pytest.mark.skipif(bool(toolchain()), reason=toolchain() or "toolchain present")
+# slow: it records a day of GP-MPC and compiles C (skipped where `make bench`'s extra is absent)
+pytestmark = [
+    pytest.mark.skipif(bool(toolchain()), reason=toolchain() or "toolchain present"),
+    pytest.mark.slow,
+]
 
 #: the generated OSQP at eps 1e-9 against the high-accuracy reference (mU/min; inputs span 100)
 U_TOL_HIGH = 1e-3
@@ -51,7 +55,8 @@ def test_key_follows_the_problem_constants(rec: Recording) -> None:
 def test_generated_osqp_matches_the_reference(
     rec: Recording, root: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # built as `make bench` builds it: the Makefile exports UV_COMPILE_BYTECODE=1
+    # built as `make bench` builds it: the Makefile exports UV_COMPILE_BYTECODE=1, which uv (the
+    # installer where the venv has no pip, as uv makes it) refused beside --no-compile
     monkeypatch.setenv("UV_COMPILE_BYTECODE", "1")
     built = build(rec.problem, "OSQP", root)
     assert built.module is not None, built.reason

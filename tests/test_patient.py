@@ -323,6 +323,11 @@ def test_a_patient_file_on_the_command_line_runs_the_users_row(tmp_path: Path) -
         from_cli.bg.mean()
         != _trace(ClosedLoopConfig(patient=base, controller="basal-bolus", days=1)).bg.mean()
     )
-    for bad in (["--patient", "nobody"], ["--patient", "mine", "--patient-file", str(tmp_path / "no.csv")]):
+    # a name the file lacks, a file that is not there, a file without --patient (not adult#001's row)
+    for bad in (
+        ["--patient", "nobody"],
+        ["--patient", "mine", "--patient-file", str(tmp_path / "no.csv")],
+        [],
+    ):
         assert_bad_input(study_here([*args, *bad, "--out", str(tmp_path / "bad")]), "patient")
     assert not (tmp_path / "bad").exists()

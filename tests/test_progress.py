@@ -4,6 +4,7 @@ periodic plain lines otherwise."""
 from __future__ import annotations
 
 import io
+import math
 
 import pytest
 
@@ -73,9 +74,26 @@ def test_a_job_of_unlike_kinds_estimates_the_work_left_per_kind() -> None:
     assert naive.remaining_s(elapsed=20.0) == pytest.approx(20.0 / 11 * 9)
 
 
-def test_the_estimate_divides_the_work_left_by_the_parallelism_seen() -> None:
+def test_the_estimate_divides_the_work_left_by_the_workers_or_the_parallelism_seen() -> None:
     # two workers: two 10-s runs of each kind finished after 20 s, so 40 s of work in 20 s
-    p = Progress(8, "sweep", stream=io.StringIO(), clock=Clock(), kinds={"a": 4, "b": 4})
+    seen = Progress(8, "sweep", stream=io.StringIO(), clock=Clock(), kinds={"a": 4, "b": 4})
+    given = Progress(8, "sweep", stream=io.StringIO(), clock=Clock(), kinds={"a": 4, "b": 4}, workers=2)
     for kind in ("a", "a", "b", "b"):
-        p.update(kind=kind, item_s=10.0)
-    assert p.remaining_s(elapsed=20.0) == pytest.approx(4 * 10.0 / 2)
+        seen.update(kind=kind, item_s=10.0)
+        given.update(kind=kind, item_s=10.0)
+    assert seen.remaining_s(elapsed=20.0) == pytest.approx(4 * 10.0 / 2)
+    # early on the measured parallelism misses the runs still going; the workers given do not
+    assert given.remaining_s(elapsed=40.0) == pytest.approx(4 * 10.0 / 2)
+    assert seen.remaining_s(elapsed=40.0) == pytest.approx(4 * 10.0)
+
+
+def test_failed_items_count_as_done_but_not_in_their_kinds_time() -> None:
+    # two oref1 runs refused at once (0 s) and one of 10 s: the kind still costs 10 s a run;
+    # a kind not yet seen is costed at the mean of every finished run
+    p = Progress(6, "sweep", stream=io.StringIO(), clock=Clock(), kinds={"oref1": 4, "mpc": 2}, workers=1)
+    p.update(failed=True, kind="oref1", item_s=0.0)
+    p.update(failed=True, kind="oref1", item_s=0.0)
+    p.update(kind="oref1", item_s=10.0)
+    assert p.done == 3 and p.failed == 2
+    assert p.remaining_s(elapsed=10.0) == pytest.approx(1 * 10.0 + 2 * 10.0)
+    assert math.isnan(Progress(3, "x", stream=io.StringIO(), clock=Clock()).remaining_s(elapsed=0.0))

@@ -37,7 +37,7 @@ def _pairs(diffs: dict[str, list[float]]) -> pd.DataFrame:
     return frame
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # scipy's exact Wilcoxon on 12 tied pairs: a permutation test of about 2 s
 def test_claim_stats_judge_known_differences() -> None:
     n = 12
     pairs = _pairs({

@@ -134,6 +134,25 @@ def test_dask_local_cluster_equals_local_processes(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+def test_summary_keeps_the_sweep_files_order_whatever_order_the_runs_start_in(tmp_path: Path) -> None:
+    # the file's order is gp-mpc s2, gp-mpc s3, basal-bolus s2, basal-bolus s3; the runs start
+    # gp-mpc, basal-bolus, gp-mpc, basal-bolus
+    spec = parse_sweep(
+        SMALL.replace('controllers = ["gp-mpc"]', 'controllers = ["gp-mpc", "basal-bolus"]')
+        .replace('patients = ["adult#001", "adolescent#002", "child#003"]', 'patients = ["adult#001"]')
+        .replace("seeds = [2]", "seeds = [2, 3]")
+    )
+    order = [c.controller for c, _ in interleave([(c, str(i)) for i, c in enumerate(spec.configs)])]
+    assert order == ["gp-mpc", "basal-bolus"] * 2 != [c.controller for c in spec.configs]
+    run_sweep(spec, tmp_path, jobs=2)
+    summary = pd.read_csv(tmp_path / "summary.csv")
+    assert list(zip(summary.controller, summary.seed, strict=True)) == [
+        (c.controller, c.seed) for c in spec.configs
+    ]
+    assert summary.failure_reason.isna().all()
+
+
+@pytest.mark.slow
 def test_interrupted_sweep_resumes(tmp_path: Path) -> None:
     spec = parse_sweep(SMALL)
     run_sweep(spec, tmp_path, jobs=1)

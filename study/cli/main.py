@@ -13,9 +13,12 @@ import re
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 from study.common.errors import InputError
+
+if TYPE_CHECKING:
+    from study.patient.patients import Patient
 
 EXIT_USAGE = 2
 
@@ -84,11 +87,13 @@ def parse_number(
     return value
 
 
+#: the patient of ``study run`` when none is named
+DEFAULT_PATIENT = "adult#001"
 #: the help of ``--patient-file`` (study run, study simulate)
 PATIENT_FILE_HELP = (
-    "CSV file of the user's own patients, one row each with the columns of `study patients` "
-    "(Name, the model parameters, x0_ 1 to x0_13, CR, CF, Age, TDI); --patient then names its row "
-    "(default: the suite's table of 30)"
+    "CSV file of the user's own patients, one row each with the columns `study patients --full` "
+    "writes (Name, x0_ 1 to x0_13, the model parameters, CR, CF, Age, TDI); --patient, then "
+    "required, names its row (default: the suite's table of 30)"
 )
 
 
@@ -97,22 +102,25 @@ def add_patient_options(parser: argparse.ArgumentParser, *, required: bool) -> N
     parser.add_argument(
         "--patient",
         required=required,
-        default=None if required else "adult#001",
+        default=None,
         help="virtual patient, e.g. adult#001 (see study patients); "
         + ("required" if required else "default adult#001"),
     )
     parser.add_argument("--patient-file", metavar="CSV", default=None, help=PATIENT_FILE_HELP)
 
 
-def cli_patient(name: str, patient_file: str | None) -> Any:
-    """The patient of ``--patient`` / ``--patient-file``: the table's name as given (checked), or
-    the row of that name of the user's file as a :class:`~study.patient.patients.Patient`.
-    Raises :class:`InputError` (field ``patient``)."""
+def cli_patient(name: str | None, patient_file: str | None) -> str | Patient:
+    """The patient of ``--patient`` / ``--patient-file``: the table's name as given (checked;
+    adult#001 when none is given), or the row of that name of the user's file as a
+    :class:`~study.patient.patients.Patient`. Raises :class:`InputError` (field ``patient``),
+    also for a file without a name (the table's default name would not be the file's)."""
     from study.patient.patients import Patient, load_patient
 
     if patient_file is None:
-        load_patient(name)
-        return name
+        load_patient(name or DEFAULT_PATIENT)
+        return name or DEFAULT_PATIENT
+    if name is None:
+        raise InputError("patient", f"--patient-file {patient_file}: give --patient, the Name of its row")
     return Patient.from_csv(patient_file, name)
 
 

@@ -6,8 +6,10 @@ job is alive without one line per item. The estimate of the time remaining is th
 finished item times the items left when the items are alike. When they are not (a sweep's oref1
 run takes several times a basal-bolus run), the job names each item's kind and reports how long
 each finished item took: the estimate is then the work left, each kind's items left times that
-kind's mean (the mean of all finished items for a kind not yet seen), divided by the parallelism
-measured so far (item time finished per elapsed time, at least 1).
+kind's mean (the mean of all finished items for a kind not yet seen), divided by the number of
+workers when the job gives it (else by the parallelism measured so far: item time finished per
+elapsed time, at least 1, which counts no item still running). An item that failed counts as
+done but not in its kind's time (a run refused at once would make the kind look free).
 
 Usage::
 
@@ -20,6 +22,7 @@ Usage::
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -56,6 +59,8 @@ class Progress:
     kinds
         How many items of each kind the job has (module docstring); then every :meth:`update`
         names its ``kind`` and ``item_s``. None: the items are alike.
+    workers
+        How many items run at once (the estimate's divisor with ``kinds``); None: measured.
     """
 
     def __init__(
@@ -66,6 +71,7 @@ class Progress:
         every_s: float = 30.0,
         clock: Callable[[], float] = time.perf_counter,
         kinds: Mapping[str, int] | None = None,
+        workers: int | None = None,
     ) -> None:
         if total < 0:
             raise ValueError(f"Progress.total must be >= 0, got {total}")
@@ -79,6 +85,7 @@ class Progress:
         self._last_line = -float("inf")
         self._left = dict(kinds) if kinds is not None else None
         self._item_s: dict[str, list[float]] = {}
+        self.workers = workers
 
     def line(self, note: str = "") -> str:
         """The status text: ``[label] 3/10 done, 1 failed, 0:42 elapsed, 1:38 remaining``."""
@@ -92,29 +99,34 @@ class Progress:
         return text + (f" ({note})" if note else "")
 
     def remaining_s(self, elapsed: float) -> float:
-        """The estimate of the time left (s) after ``elapsed`` s (module docstring)."""
+        """The estimate of the time left (s) after ``elapsed`` s (module docstring); NaN before
+        the first item."""
         timed = [t for ts in self._item_s.values() for t in ts]
         if self._left is None or not timed:
-            return elapsed / self.done * (self.total - self.done)
+            return elapsed / self.done * (self.total - self.done) if self.done else math.nan
         overall = sum(timed) / len(timed)
         work = sum(
             left * (sum(self._item_s[k]) / len(self._item_s[k]) if k in self._item_s else overall)
             for k, left in self._left.items()
         )
-        parallel = max(sum(timed) / elapsed, 1.0) if elapsed > 0 else 1.0
+        if self.workers is not None:
+            parallel = float(max(self.workers, 1))
+        else:
+            parallel = max(sum(timed) / elapsed, 1.0) if elapsed > 0 else 1.0
         return work / parallel
 
     def update(
-        self, n: int = 1, failed: bool = False, note: str = "", kind: str | None = None,
+        self, n: int = 1, failed: bool = False, note: str = "", *, kind: str | None = None,
         item_s: float | None = None,
     ) -> None:  # fmt: skip
         """Count ``n`` more items done (``failed``: they failed) and report; ``kind`` and
-        ``item_s`` (s, the time one of them took) feed the estimate of a job of several kinds."""
+        ``item_s`` (s, the time one of them took) feed the estimate of a job of several kinds (a
+        failed item's time does not)."""
         self.done += n
         self.failed += n if failed else 0
         if self._left is not None and kind is not None:
             self._left[kind] = max(self._left.get(kind, 0) - n, 0)
-            if item_s is not None:
+            if item_s is not None and not failed:
                 self._item_s.setdefault(kind, []).extend([item_s] * n)
         now = self.clock()
         if self.live:

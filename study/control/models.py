@@ -66,8 +66,8 @@ def controller_model(
         raise InputError(
             "model",
             f"no identified model for {patient!r} at {path}: `make models` writes the table's; for a "
-            "patient of one's own, --model paper or per-patient, or the name of the table patient whose "
-            "model it takes",
+            "patient of one's own, the paper or per-patient model (--model, ControllerConfig(model=...)), "
+            "or the name of the table patient whose model it takes",
         )
     data = json.loads(path.read_text())
     for key, given in (("vg_dl_per_kg", vg_dl_per_kg), ("bw_kg", bw_kg)):

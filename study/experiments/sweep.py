@@ -38,7 +38,7 @@ from study.patient.sensitivity import load_profile
 from study.safety.layer import SafetyConfig
 from study.sim.faults import FaultSpec
 from study.sim.loop import MEAL_SIZES, ClosedLoopConfig, controller_names, run_closed_loop
-from study.sim.results import claim, result_key, stored_key, write_run
+from study.sim.results import claim, code_version, result_key, stored_key, write_run
 from study.sim.scenarios import SCENARIOS, get_scenario
 
 KEYS = {
@@ -327,14 +327,17 @@ def _dask(configs: Iterable[ClosedLoopConfig], out: str, address: str, report: R
 
 def run_kind(cfg: ClosedLoopConfig) -> str:
     """What a run's time depends on most: its controller and its days (an oref1 week takes several
-    times a basal-bolus week); the sweep's progress estimate counts time per kind."""
+    times a basal-bolus week); the sweep's progress estimate counts time per kind. The QP path
+    and solver are left out: a sweep file has one of each for all its runs."""
     return f"{cfg.controller}/{cfg.days}d"
 
 
 def interleave(todo: list[tuple[ClosedLoopConfig, str]]) -> list[tuple[ClosedLoopConfig, str]]:
     """The runs in round-robin order over their kinds (:func:`run_kind`), each kind in its own
     order: every kind's time is seen early, so the progress estimate knows it before the kind's
-    runs are the ones left. Each run is stored under its own key, so the order changes no result."""
+    runs are the ones left. Each run is stored under its own key and ``summary.csv`` keeps the
+    sweep file's order, so the order changes no result; only which runs share the machine at a
+    time (and so their measured wall times) changes."""
     by_kind: dict[str, list[tuple[ClosedLoopConfig, str]]] = {}
     for item in todo:
         by_kind.setdefault(run_kind(item[0]), []).append(item)
@@ -356,11 +359,14 @@ def run_sweep(
     out = Path(out)
     with claim(out):
         make_folder(out)
-        keys = [result_key(c) for c in spec.configs]
+        code = code_version()  # once for every key: the package as it is when the sweep starts
+        keys = [result_key(c, code=code) for c in spec.configs]
         todo = interleave([(c, k) for c, k in zip(spec.configs, keys, strict=True)
                            if not is_done(out / "runs" / k, k)])  # fmt: skip
         kind_of = {k: run_kind(c) for c, k in todo}
-        progress = Progress(len(todo), "sweep", stream=stream, kinds=Counter(kind_of.values()))
+        workers = None if dask else jobs or default_jobs()  # a cluster's size is not known here
+        progress = Progress(len(todo), "sweep", stream=stream, kinds=Counter(run_kind(c) for c, _ in todo),
+                            workers=workers)  # fmt: skip
         failures: dict[str, str] = {}
         walls: dict[str, float] = {}
 

@@ -18,7 +18,6 @@ import contextlib
 import dataclasses
 import errno
 import fcntl
-import functools
 import hashlib
 import json
 import os
@@ -82,20 +81,11 @@ def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
 def code_version(root: Path | None = None) -> str:
     """SHA-256 (16 hex digits) of every file of the ``study`` package (``root``, by default the
     installed one), code and data, by path, and of the versions of Python and the numerical
-    packages: everything a run executes (a run imports nothing else of the repository).
-
-    The installed package's is computed once per process: reading the package's files takes about
-    16 ms, once per run's key (a minute for the benchmark's 3600 keys), and the code a process
-    runs is the code it imported, not what a later edit of the files says."""
-    return _installed_code_version() if root is None else _code_version(root)
-
-
-@functools.cache
-def _installed_code_version() -> str:
-    return _code_version(Path(__file__).resolve().parent.parent)
-
-
-def _code_version(root: Path) -> str:
+    packages: everything a run executes (a run imports nothing else of the repository). Read
+    afresh at each call (about 16 ms): a data file such as a controller model may change while
+    a process lives; a caller that keys many runs at once computes it once (:func:`result_key`'s
+    ``code``)."""
+    root = Path(__file__).resolve().parent.parent if root is None else root
     h = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
         h.update(str(path.relative_to(root)).encode())
@@ -104,10 +94,25 @@ def _code_version(root: Path) -> str:
     return h.hexdigest()[:16]
 
 
-def result_key(cfg: ClosedLoopConfig) -> str:
+def result_key(cfg: ClosedLoopConfig, code: str | None = None) -> str:
     """Hash (16 hex digits) of the run's full configuration and the code version: the name under
-    which its results are stored, so that a rerun of an unchanged configuration recomputes nothing."""
-    blob = json.dumps({"config": config_dict(cfg), "code": code_version()}, sort_keys=True)
+    which its results are stored, so that a rerun of an unchanged configuration recomputes nothing.
+
+    Parameters
+    ----------
+    cfg : ClosedLoopConfig
+        The run's configuration.
+    code : str, optional
+        :func:`code_version`, when the caller has just computed it for many keys (a sweep's 3600
+        keys would otherwise read the package 3600 times, about a minute); by default computed here.
+
+    Returns
+    -------
+    str
+        The key.
+    """
+    code = code_version() if code is None else code
+    blob = json.dumps({"config": config_dict(cfg), "code": code}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
