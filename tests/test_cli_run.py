@@ -128,9 +128,8 @@ def test_profiles_prints_clock_times() -> None:
     assert "paper: 00:00 k_IS 1.18, 04:00 k_IS 0.7, 10:00 k_IS 1, 20:00 k_IS 1.18" in r.stdout
 
 
-@pytest.mark.slow
 def test_settings_lists_every_field_with_its_default() -> None:
-    r = study(["settings"])
+    r = study_here(["settings"])
     assert r.returncode == 0
     for line in ("cftoc.N = 30  (whole number)", "gp.theta = 0.071  (number)", "filter.r_mg_dl = 8.0  (number)",
                  "training.max_abs = 2.0  (number)", "safety.enabled = True  (true or false)"):  # fmt: skip
