@@ -140,6 +140,22 @@ def test_cli_run_writes_the_three_files(tmp_path: Path) -> None:
     assert len(pd.read_csv(out / "trace.csv")) == 288
 
 
+def test_each_meal_fault_is_in_the_trace_at_its_meals_start() -> None:
+    from study.sim.faults import FaultSpec
+
+    cfg = ClosedLoopConfig(controller="basal-bolus", days=1,
+                           faults=FaultSpec.parse("meal_forgot=1,meal_phantom=1,meal_size=1"))  # fmt: skip
+    res = run_closed_loop(cfg)
+    marked = res.trace[res.trace.fault != ""]
+    # what each faulted meal became (run.meals are after the faults): the kind at its start's tick
+    became = {m.minute: ("meal_forgot" if not m.announced else "meal_phantom" if not m.eaten
+                         else "meal_size" if m.announced_grams is not None else "") for m in res.meals}  # fmt: skip
+    assert dict(zip(marked.time_min.astype(int), marked.fault, strict=True)) == {
+        t: k for t, k in became.items() if k
+    }
+    assert sorted(marked.fault) == ["meal_forgot", "meal_phantom", "meal_size"]
+
+
 @pytest.mark.slow
 def test_cli_run_options_reach_the_run(tmp_path: Path) -> None:
     """Faults, safety, bolus gate, model and QP path typed on the command line are what ran."""

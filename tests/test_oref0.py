@@ -446,7 +446,15 @@ def test_every_fault_kind_on_oref1_is_in_the_trace_and_the_run_completes(patient
     _sane(result)
     tr = result.trace
     kinds = set(tr.fault) - {""}
-    assert {"cgm_gap", "cgm_jump", "cgm_range", "cgm_stuck"} <= kinds
+    assert {
+        "cgm_gap",
+        "cgm_jump",
+        "cgm_range",
+        "cgm_stuck",
+        "meal_forgot",
+        "meal_phantom",
+        "meal_size",
+    } <= kinds
     solver = tr[tr.fault.str.startswith("solver_")]
     assert sorted(solver.fault) == ["solver_exception", "solver_nan", "solver_status", "solver_timeout"]
     assert (solver.command_source == "oref_fault").all()

@@ -126,7 +126,8 @@ TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.
     _C("safety", "text", "what the safety layer or bolus gate changed ('' nothing): nonfinite, clipped, "
        "low_glucose_suspend, forecast_low_suspend, hourly_limit, no_cgm_basal, iob_limit, meal_unconfirmed, "
        "bolus_withheld_..."),
-    _C("fault", "text", "fault injected at the tick ('' none), e.g. cgm_gap, solver_status"),
+    _C("fault", "text", "fault injected at the tick ('' none), e.g. cgm_gap, solver_status; a meal's "
+       "fault (meal_forgot, meal_phantom, meal_size) at the tick of the meal's start"),
     _C("controller_reason", "text", "the controller's own explanation of its command (oref0's reason text; "
        "'' for the others)"),
     _C("eventual_bg", "mg/dl", "the controller's eventual glucose (oref0's eventualBG; NaN for the others)"),

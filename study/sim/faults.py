@@ -170,6 +170,13 @@ def draw_plan(spec: FaultSpec, minutes: int, ts_min: int, rng: np.random.Generat
     return plan
 
 
+def faulted_meals(n_meals: int, plan: FaultPlan) -> list[tuple[int, str]]:
+    """Which of ``n_meals`` meals each of the plan's meal faults hits: ``(index, kind)``, the
+    draw modulo the number of meals (the one rule of :func:`apply_meal_faults` and of the trace's
+    ``fault`` column at the meal's start)."""
+    return [(draw % n_meals, kind) for draw, kind in plan.meal_faults] if n_meals else []
+
+
 def apply_meal_faults(meals: tuple[Meal, ...], plan: FaultPlan, rng: np.random.Generator) -> tuple[Meal, ...]:
     """Meals with the plan's announcement faults applied, each to a distinct meal (consecutive draws
     modulo the number of meals).
@@ -187,8 +194,7 @@ def apply_meal_faults(meals: tuple[Meal, ...], plan: FaultPlan, rng: np.random.G
         )
     if not out:
         return meals
-    for draw, kind in plan.meal_faults:
-        i = draw % len(out)
+    for i, kind in faulted_meals(len(out), plan):
         m = out[i]
         if kind == "meal_forgot":
             out[i] = replace(m, announced=False)

@@ -50,6 +50,7 @@ from study.sim.faults import (
     FaultyCFTOC,
     apply_meal_faults,
     draw_plan,
+    faulted_meals,
 )
 from study.sim.metrics import metrics_table
 from study.sim.rig import PumpSpec, SensorSpec, build_rig, check_devices
@@ -254,6 +255,8 @@ class Schedule:
     cho: list[float]
     k_is: list[float]
     faults: FaultPlan
+    #: the tick at a faulted meal's start -> its fault's kind (for the trace's ``fault`` column)
+    meal_faults: dict[int, str] = field(default_factory=dict)
 
 
 def seed_streams(seed: int) -> tuple[np.random.SeedSequence, np.random.SeedSequence, np.random.SeedSequence]:
@@ -287,6 +290,9 @@ def build_schedule(cfg: ClosedLoopConfig, meal_ss: np.random.SeedSequence, fault
     fault_rng = np.random.default_rng(fault_ss)
     plan = draw_plan(cfg.faults, minutes, TS_MIN, fault_rng)
     meals = apply_meal_faults(events.meals, plan, fault_rng)
+    meal_faults = {
+        _tick_of(events.meals[i].minute): kind for i, kind in faulted_meals(len(events.meals), plan)
+    }
     announced: dict[int, float] = {}
     for m in meals:
         tick = _tick_of(m.announced_minute)
@@ -300,7 +306,7 @@ def build_schedule(cfg: ClosedLoopConfig, meal_ss: np.random.SeedSequence, fault
     k_is = load_profile(cfg.sensitivity).at_minutes(np.arange(minutes)).tolist()
     cho = intake_per_minute(meals, minutes).tolist()
     return Schedule(meals=meals, announced=announced, unannounced=unannounced, boluses=boluses, cho=cho,
-                    k_is=k_is, faults=plan)  # fmt: skip
+                    k_is=k_is, faults=plan, meal_faults=meal_faults)  # fmt: skip
 
 
 def patient_context(params: Patient, cfg: ClosedLoopConfig) -> PatientContext:
@@ -435,7 +441,8 @@ class ClosedLoop:
         self.without_meal = cmd.glucose_without_meal_next_mg_dl
         self.meal_effect = cmd.meal_effect_next_mg_dl
         bolus += safety.extra_bolus(cmd.bolus_u)
-        fault = sched.faults.solver.get(t) or self.cgm_faults.kind(t)
+        # a meal's fault is recorded at the meal's start; a sensor or solver fault there comes first
+        fault = sched.faults.solver.get(t) or self.cgm_faults.kind(t) or sched.meal_faults.get(t, "")
         self.recorder.tick(t, bg=self.plant.bg, reading=reading, announced_g=grams,
                            unannounced_g=sched.unannounced.get(t, 0.0), k_is=sched.k_is[t], cmd=cmd,
                            sensor=screened.verdict, safety=release.reason or reason, fault=fault)  # fmt: skip
