@@ -31,7 +31,7 @@ from scipy.stats import wilcoxon
 from paper_figures.cli import parse_args, run_main
 from paper_figures.population_report import _cvga_axes as cvga_axes
 from paper_figures.population_report import _zone as cvga_zone
-from paper_figures.population_report import insulin_per_day
+from paper_figures.population_report import failure_reasons, insulin_per_day
 from study.common.atomic import write_csv, write_text
 from study.common.errors import InputError
 from study.common.plotstyle import use_style
@@ -120,7 +120,7 @@ def long_table(results: Path) -> pd.DataFrame:
     summary = read_frame(
         results / "summary.csv", ("patient", "controller", "scenario"), text_columns=("key",)
     )
-    reason = summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string").fillna("")
+    reason = failure_reasons(summary)
     ok = summary[reason == ""].copy()
     if ok.empty:
         raise InputError("results", f"{results}: no completed run in summary.csv")
@@ -143,7 +143,7 @@ def long_table(results: Path) -> pd.DataFrame:
 def failures(results: Path) -> int:
     """How many runs of the sweep failed or were not stored."""
     summary = read_frame(results / "summary.csv", ("patient",), text_columns=("key",))
-    reason = summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string").fillna("")
+    reason = failure_reasons(summary)
     return int((reason != "").sum())
 
 

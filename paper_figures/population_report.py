@@ -247,10 +247,16 @@ def insulin_per_day(trace: pd.DataFrame) -> float:
     return float((trace.insulin * 5).sum() + trace.bolus.sum()) * ticks_per_day / len(trace)
 
 
+def failure_reasons(summary: pd.DataFrame) -> pd.Series:
+    """Each run's ``failure_reason`` as text, '' for a run that completed (also when the summary
+    has no such column; a column of no failures is read as all-NaN floats, hence as text)."""
+    return summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string").fillna("")
+
+
 def with_insulin(summary: pd.DataFrame, results: Path) -> pd.DataFrame:
     """``summary`` with the insulin delivered per day (U/day, column :data:`INSULIN`) of each
     completed run, read from its trace (NaN for a failed run, which has none)."""
-    reason = summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string").fillna("")
+    reason = failure_reasons(summary)
     units = [
         insulin_per_day(read_frame(results / "runs" / str(k) / "trace.csv", ("insulin", "bolus")))
         if r == "" else float("nan")
@@ -274,9 +280,7 @@ def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     < 54 mg/dl (%), mean glucose (mg/dl) and, where the summary has it (:func:`with_insulin`),
     insulin per day (U/day), each with a bootstrap 95 % CI over the patients (seeded), and the
     worst patient's < 54."""
-    # a column of no failures is read as all-NaN floats: compare as text
-    reason = summary.get("failure_reason", pd.Series("", index=summary.index)).astype("string")
-    ok = summary[reason.fillna("") == ""]
+    ok = summary[failure_reasons(summary) == ""]
     meal_rules = sorted(ok.meal_size.unique()) if "meal_size" in ok.columns else ["paper"]
     rows: list[dict[str, object]] = []
     for rule in meal_rules:

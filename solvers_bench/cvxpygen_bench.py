@@ -43,7 +43,7 @@ from solvers_bench.cvxpygen_path import (
     wrap_generated,
 )
 from solvers_bench.recorded import Recorder, Recording, loop_config, record
-from study.common.atomic import write_csv, write_text
+from study.common.atomic import append_section, write_csv, write_text
 from study.common.report import markdown
 from study.control.cftoc import CFTOCBackend
 from study.control.native import NativeCFTOC
@@ -246,8 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     write_csv(table, args.out / "cvxpygen_summary.csv")
     text = section(table, args.quick)
     write_text(text, args.out / "cvxpygen.md")
-    if args.append is not None and args.append.exists():
-        write_text(args.append.read_text() + "\n" + text, args.append)
+    append_section(text, args.append)
     print(f"cvxpygen rows -> {args.out}/cvxpygen.md")
     return 0
 

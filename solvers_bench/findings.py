@@ -36,7 +36,7 @@ import pandas as pd
 
 from solvers_bench.profiles import cvxpy_options
 from solvers_bench.recorded import Recording, record
-from study.common.atomic import write_csv, write_text
+from study.common.atomic import append_section, write_csv, write_text
 from study.common.errors import InputError
 from study.common.report import markdown
 from study.control.cftoc import CFTOC, CFTOCConfig
@@ -228,8 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     write_csv(clar, args.out / "finding_clarabel.csv")
     text = section(rec, daqp, failing, clar)
     write_text(text, args.out / "findings.md")
-    if args.append is not None and args.append.exists():
-        write_text(args.append.read_text() + "\n" + text, args.append)
+    append_section(text, args.append)
     print(f"findings -> {args.out}/findings.md ({time.perf_counter() - t0:.0f} s)")
     return 0
 

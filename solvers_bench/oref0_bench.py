@@ -28,7 +28,7 @@ from typing import Any, ClassVar
 
 import pandas as pd
 
-from study.common.atomic import make_folder, write_csv, write_text
+from study.common.atomic import append_section, make_folder, write_csv, write_text
 from study.common.report import markdown
 from study.control.oref0 import NodeBridge, OrefController, find_node, find_oref0, unavailable_reason
 from study.control.oref0.bridge import BRIDGE_JS
@@ -69,16 +69,26 @@ def latency_row(controller: str, days: int, result: ClosedLoopResult, ctl: Any) 
         "mean_mg_dl": round(float(m["mean"]), 1),
     }
     if isinstance(ctl, OrefController):
-        rt = [s * 1000.0 for s in ctl.latencies_s]
-        own = statistics.median(x.get("determine", 0.0) for x in ctl.server_ms)
+        st = call_stats(ctl)
         row |= {
-            "calls": len(rt),
-            "call_median_ms": round(statistics.median(rt), 2),
-            "call_p95_ms": round(_pct(rt, 0.95), 2),
-            "call_max_ms": round(max(rt), 1),
-            "determine_basal_median_ms": round(own, 2),
+            "calls": st["calls"],
+            "call_median_ms": round(st["median"], 2),
+            "call_p95_ms": round(st["p95"], 2),
+            "call_max_ms": round(st["max"], 1),
+            "determine_basal_median_ms": round(st["determine"], 2),
         }
     return row
+
+
+def call_stats(ctl: OrefController) -> dict[str, float]:
+    """Per call (ms): the round trip's median, 95th percentile and max, and the median of oref0's
+    own time in each library (glucose, iob, meal, determine); ``calls`` the number of calls."""
+    rt = [s * 1000.0 for s in ctl.latencies_s]
+    own = {
+        k: statistics.median(m.get(k, 0.0) for m in ctl.server_ms)
+        for k in ("glucose", "iob", "meal", "determine")
+    }
+    return {"calls": len(rt), "median": statistics.median(rt), "p95": _pct(rt, 0.95), "max": max(rt), **own}
 
 
 def report_section(rows: list[dict[str, Any]], startup_ms: float) -> str:
@@ -101,16 +111,11 @@ def report_section(rows: list[dict[str, Any]], startup_ms: float) -> str:
 
 def latency_line(label: str, ctl: OrefController) -> str:
     """Round trip and oref0's own time per call (ms)."""
-    rt = [s * 1000.0 for s in ctl.latencies_s]
-    parts = {
-        k: statistics.median(m.get(k, 0.0) for m in ctl.server_ms)
-        for k in ("glucose", "iob", "meal", "determine")
-    }
+    st = call_stats(ctl)
     return (
-        f"{label}: {len(rt)} calls, round trip median {statistics.median(rt):.2f} ms, "
-        f"p95 {_pct(rt, 0.95):.2f}, max {max(rt):.1f}; in oref0 (medians) glucose {parts['glucose']:.2f}, "
-        f"iob {parts['iob']:.2f}, "
-        f"meal {parts['meal']:.2f}, determine-basal {parts['determine']:.2f} ms"
+        f"{label}: {st['calls']} calls, round trip median {st['median']:.2f} ms, "
+        f"p95 {st['p95']:.2f}, max {st['max']:.1f}; in oref0 (medians) glucose {st['glucose']:.2f}, "
+        f"iob {st['iob']:.2f}, meal {st['meal']:.2f}, determine-basal {st['determine']:.2f} ms"
     )  # fmt: skip
 
 
@@ -215,8 +220,7 @@ def main(argv: list[str] | None = None) -> None:
         write_csv(pd.DataFrame(rows), args.out / "oref0_latency.csv")
         text = report_section(rows, startup_ms)
         write_text(text, args.out / "oref0.md")
-        if args.append is not None and args.append.exists():
-            write_text(args.append.read_text() + "\n" + text, args.append)
+        append_section(text, args.append)
         print(f"report section -> {args.out / 'oref0.md'}")
 
 

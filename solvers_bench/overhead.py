@@ -38,7 +38,7 @@ import pandas as pd
 
 from solvers_bench.profiles import native_settings
 from solvers_bench.recorded import Recording, record
-from study.common.atomic import write_csv, write_text
+from study.common.atomic import append_section, write_csv, write_text
 from study.common.report import markdown
 from study.control.cftoc import CFTOC, CFTOCSolution, RawSolve, checked
 from study.control.native import NativeCFTOC, available
@@ -217,8 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         write_text(text, args.out / "overhead.md")
         steps = pd.concat([df.assign(solver_name=s) for s, df in frames.items()], ignore_index=True)
         write_csv(steps, args.out / "overhead_steps.csv")
-    if args.append is not None and args.append.exists():
-        write_text(args.append.read_text() + "\n" + text, args.append)
+    append_section(text, args.append)
     return 0
 
 

@@ -84,6 +84,13 @@ def write_text(text: str, path: str | Path) -> None:
     _atomic(Path(path), put)
 
 
+def append_section(text: str, report: str | Path | None) -> None:
+    """Append ``text`` to ``report`` (after a blank line), rewriting the whole file atomically;
+    nothing if ``report`` is None or does not exist (the step that writes it has not run)."""
+    if report is not None and Path(report).exists():
+        write_text(Path(report).read_text() + "\n" + text, report)
+
+
 def write_json(obj: Any, path: str | Path) -> None:
     """Write ``obj`` as indented, key-sorted JSON atomically."""
     write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", path)

@@ -365,7 +365,7 @@ def run_sweep(
                            if not is_done(out / "runs" / k, k)])  # fmt: skip
         kind_of = {k: run_kind(c) for c, k in todo}
         workers = None if dask else jobs or default_jobs()  # a cluster's size is not known here
-        progress = Progress(len(todo), "sweep", stream=stream, kinds=Counter(run_kind(c) for c, _ in todo),
+        progress = Progress(len(todo), "sweep", stream=stream, kinds=Counter(kind_of[k] for _, k in todo),
                             workers=workers)  # fmt: skip
         failures: dict[str, str] = {}
         walls: dict[str, float] = {}
