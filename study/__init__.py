@@ -14,9 +14,11 @@ Every name is defined in a submodule and documented there; ``study.__all__`` lis
 * scenarios: :func:`get_scenario`, the :class:`Scenario` classes of the library, :class:`Meal`,
   :class:`Bolus`;
 * controllers: the :class:`Controller` protocol with :class:`PatientContext`, :class:`Tick` and
-  :class:`Command`, and :func:`register_controller` for one's own; :class:`MPCController` with
-  :class:`ControllerConfig` and :class:`CFTOCConfig`, and the :class:`Estimator` protocol it is
-  given (:class:`DisturbanceEstimator`, the UKF, by default, or :class:`TrueStateEstimator`);
+  :class:`Command`, the :class:`Forecaster` protocol (with :class:`Forecast`) that a controller
+  with a model implements for the safety layer, and :func:`register_controller` for one's own;
+  :class:`MPCController` with :class:`ControllerConfig` and :class:`CFTOCConfig`, and the
+  :class:`Estimator` protocol it is given (:class:`DisturbanceEstimator`, the UKF, by default, or
+  :class:`TrueStateEstimator`);
   :class:`BasalBolusController` with :class:`BasalBolusConfig`; OpenAPS's :class:`OrefController`
   with :class:`OrefConfig`;
 * safety: :class:`SafetyConfig`;
@@ -44,7 +46,7 @@ if TYPE_CHECKING:
     from study.control.basal_bolus import BasalBolusConfig, BasalBolusController
     from study.control.cftoc import CFTOCConfig
     from study.control.estimator import DisturbanceEstimator, Estimator, TrueStateEstimator
-    from study.control.interface import Command, Controller, PatientContext, Tick
+    from study.control.interface import Command, Controller, Forecast, Forecaster, PatientContext, Tick
     from study.control.mpc import ControllerConfig, MPCController
     from study.control.oref0.controller import OrefController
     from study.control.oref0.profile import OrefConfig
@@ -109,6 +111,8 @@ _LAZY: dict[str, str] = {
     "PatientContext": "study.control.interface",
     "Tick": "study.control.interface",
     "Command": "study.control.interface",
+    "Forecast": "study.control.interface",
+    "Forecaster": "study.control.interface",
     "register_controller": "study.sim.loop",
     "MPCController": "study.control.mpc",
     "ControllerConfig": "study.control.mpc",
@@ -167,6 +171,8 @@ __all__ = [  # noqa: RUF022
     "PatientContext",
     "Tick",
     "Command",
+    "Forecast",
+    "Forecaster",
     "register_controller",
     "MPCController",
     "ControllerConfig",

@@ -60,7 +60,7 @@ def test_softened_fallback_is_guarded_too() -> None:
     ctl = _mpc(hard, _Raising)
     assert ctl.soft_cftoc is not None
     out = ctl.step(Tick(0.0, 130.0))
-    assert out.source.startswith("fallback") and out.solver_status.startswith("exception")
+    assert out.source.startswith("fallback") and str(out.diagnostics["solver_status"]).startswith("exception")
     assert math.isfinite(out.rate_u_per_min)
 
 
@@ -72,11 +72,12 @@ def test_rejected_reading_adds_no_training_point() -> None:
         ctl.step(Tick(5.0 * k, 138.56))
     n = ctl.gp.n
     out = ctl.step(Tick(30.0, math.nan, "jump"))
-    assert out.training is not None and out.training.reason == SENSOR and ctl.gp.n == n
+    assert out.diagnostics["train_reason"] == SENSOR and ctl.gp.n == n
     out = ctl.step(Tick(35.0, math.nan, "missing"))
-    assert out.training is not None and not out.training.kept and ctl.gp.n == n
+    assert out.diagnostics["train_reason"] not in (KEPT, "none") and not out.diagnostics["train_kept"]
+    assert ctl.gp.n == n
     out = ctl.step(Tick(40.0, 138.56))
-    assert out.training is not None and out.training.reason == KEPT and ctl.gp.n == n + 1
+    assert out.diagnostics["train_reason"] == KEPT and out.diagnostics["train_kept"] and ctl.gp.n == n + 1
 
 
 @pytest.mark.parametrize("path", ["cvxpy", "native"])
@@ -292,7 +293,7 @@ def test_the_low_glucose_forecast_is_the_lowest_of_the_models_steps_from_the_rea
     low that the 30-min prediction does not, and it is what the command hands to the safety layer."""
     ctl = _mpc()
     for k in range(6):
-        cmd = ctl.step(Tick(5.0 * k, 150.0 + 3.0 * k, bolus_u=4.0 if k == 2 else 0.0))
+        ctl.step(Tick(5.0 * k, 150.0 + 3.0 * k, bolus_u=4.0 if k == 2 else 0.0))
     x0 = ctl.estimator.x.copy()
     x, changes = x0.copy(), []
     for _ in range(72):
@@ -301,7 +302,7 @@ def test_the_low_glucose_forecast_is_the_lowest_of_the_models_steps_from_the_rea
     estimate = float(x0[0]) + 138.56
     assert ctl.forecast_low() == pytest.approx(estimate + min(changes), abs=1e-9)
     assert ctl.forecast_low(165.0) == pytest.approx(165.0 + min(changes), abs=1e-9)
-    assert cmd.glucose_forecast_low_mg_dl == pytest.approx(ctl.forecast_low(165.0), abs=1e-9)
+    assert ctl.forecast().low_mg_dl == pytest.approx(ctl.forecast_low(165.0), abs=1e-9)
     assert 0 < int(np.argmin(changes)) < 71  # the low lies inside the horizon, not at its end
     assert ctl.forecast_low() < 70.0 < ctl._predict_glucose(0.0)
     assert math.isnan(_mpc(ControllerConfig(forecast_min=0.0)).forecast_low())

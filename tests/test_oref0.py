@@ -145,10 +145,11 @@ def test_python_side_sends_the_recorded_requests_and_applies_the_recorded_answer
     ctl = OrefController(_context(), smb=True, bridge_factory=lambda timeout_s: bridge)
     for tick, want in zip(doc["ticks"], doc["commands"], strict=True):
         cmd = ctl.step(Tick(**tick))
-        assert cmd.source == want["source"] and cmd.solver_status == want["solver_status"]
+        assert cmd.source == want["source"]
         assert cmd.rate_u_per_min == pytest.approx(want["rate_u_per_min"], abs=1e-12)
         assert cmd.bolus_u == pytest.approx(want["bolus_u"], abs=1e-12)
-        assert (cmd.reason, cmd.iob_u, cmd.cob_g) == (want["reason"], want["iob_u"], want["cob_g"])
+        got = {k: v for k, v in cmd.diagnostics.items() if k != "solve_time_s"}
+        assert got == pytest.approx(want["diagnostics"], nan_ok=True)
     assert not bridge.exchanges
     ctl.close()
     assert bridge.closed
@@ -186,7 +187,7 @@ def test_malformed_answers_are_controller_faults_on_basal(answer: dict[str, Any]
 
     ctl = OrefController(ctx, bridge_factory=lambda timeout_s: Bad([]))
     cmd = ctl.step(Tick(0.0, 150.0))
-    assert cmd.source == "oref_fault" and cmd.solver_status.startswith("fault: invalid")
+    assert cmd.source == "oref_fault" and str(cmd.diagnostics["solver_status"]).startswith("fault: invalid")
     assert cmd.rate_u_per_min == ctx.basal_u_per_min and cmd.bolus_u == 0.0
     assert ctl.restarts == 0 and ctl._bridge is not None  # in step: kept, not restarted
 

@@ -17,10 +17,11 @@ import pytest
 import study
 from study.common.errors import InputError
 from study.common.tables import data_file, read_csv_table
-from study.control.interface import Command, PatientContext, Tick
+from study.control.interface import Command, Forecast, Forecaster, PatientContext, Tick
 from study.patient import patients
 from study.patient.patients import Patient, load_patient
-from study.sim.loop import ClosedLoopConfig, register_controller, run_closed_loop
+from study.safety.config import SafetyConfig
+from study.sim.loop import ClosedLoopConfig, patient_context, register_controller, run_closed_loop
 from study.sim.open_loop import OpenLoopConfig, simulate_open_loop
 from study.sim.results import config_dict, result_key
 from study.sim.rig import InsulinPump, Sensor
@@ -164,6 +165,53 @@ def test_a_users_controller_runs_in_the_closed_loop() -> None:
     basal = Patient.named("adult#001").basal_u_per_min
     assert (res.trace.command_source == "user").all()
     assert res.trace.insulin.iloc[1] == pytest.approx(0.5 * basal, rel=1e-9)  # the user's pump delivered
+
+
+class ForecastsLowAtNight:
+    """A user's controller with a model of its own: basal always, a forecast of 60 mg/dl before
+    06:00 and of 150 after (a :class:`~study.control.interface.Forecaster`), and its own count
+    of the ticks in the trace's ``iob`` column."""
+
+    def __init__(self, ctx: PatientContext) -> None:
+        self.rate = ctx.basal_u_per_min
+        self.phase_time_s: dict[str, float] = {}
+        self.night = False
+        self.ticks = 0
+
+    def step(self, tick: Tick) -> Command:
+        self.night = (tick.time_min % 1440) < 360
+        self.ticks += 1
+        return Command(self.rate, "user", diagnostics={"iob": float(self.ticks), "controller_reason": "mine"})
+
+    def forecast(self) -> Forecast:
+        glucose = 60.0 if self.night else 150.0
+        return Forecast(glucose_mg_dl=glucose, low_mg_dl=glucose)
+
+
+def test_the_safety_layer_reads_a_users_forecast_and_the_trace_its_diagnostics() -> None:
+    """The forecast suspend acts on what the user's controller forecasts (suspends at night,
+    nothing by day), and its diagnostics land in their trace columns; a controller without a
+    forecast (the basal-only one) leaves the forecast columns NaN."""
+    cfg = ClosedLoopConfig(days=1, safety=SafetyConfig(enabled=True))
+    assert isinstance(ForecastsLowAtNight(patient_context(Patient.named("adult#001"), cfg)), Forecaster)
+    tr = run_closed_loop(cfg, controller_factory=lambda ctx, c, b: ForecastsLowAtNight(ctx)).trace
+    night = (tr.time_min % 1440) < 360
+    assert (tr.insulin[night] == 0.0).all() and tr.safety[night].str.endswith("_suspend").all()
+    assert (tr.insulin[~night] > 0.0).all() and (tr.safety[~night] == "").all()
+    np.testing.assert_array_equal(tr.glucose_pred_30, np.where(night, 60.0, 150.0))
+    np.testing.assert_array_equal(tr.iob, np.arange(1, len(tr) + 1, dtype=float))
+    assert (tr.controller_reason == "mine").all() and tr.gp_mean.isna().all()  # the rest: defaults
+    plain = run_closed_loop(replace(cfg, controller="test-basal-only")).trace
+    assert plain.glucose_pred_30.isna().all() and plain.glucose_forecast_low.isna().all()
+
+
+def test_a_diagnostic_that_is_not_a_controller_column_is_refused_by_name() -> None:
+    class Typo(BasalOnly):
+        def step(self, tick: Tick) -> Command:
+            return Command(self.rate, "user", diagnostics={"iob_units": 1.0})
+
+    with pytest.raises(ValueError, match=r"Command.diagnostics: iob_units is not a controller column"):
+        run_closed_loop(ClosedLoopConfig(days=1), controller_factory=lambda ctx, c, b: Typo(ctx))
 
 
 @pytest.mark.slow

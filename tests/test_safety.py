@@ -178,7 +178,7 @@ def test_controller_predicts_glucose_without_the_last_announced_meal() -> None:
     ctl = _controller()
     m = ctl.model
     cmd = ctl.step(Tick(0.0, 150.0))
-    assert math.isnan(cmd.glucose_without_meal_next_mg_dl)
+    assert math.isnan(ctl.forecast().without_meal_next_mg_dl)
     ctl.step(Tick(5.0, 150.0, delivered_u_per_min=cmd.rate_u_per_min))
     x_before = ctl.estimator.x.copy()
     d = ctl.estimator.disturbance
@@ -188,7 +188,7 @@ def test_controller_predicts_glucose_without_the_last_announced_meal() -> None:
     cmd = ctl.step(tick)
     u = cmd.rate_u_per_min * 1000.0 - 21.12
     expected = m.a[0] @ x0 + m.b[0] * u + m.bk[0] * d + 138.56
-    assert cmd.glucose_without_meal_next_mg_dl == pytest.approx(expected, abs=1e-9)
+    assert ctl.forecast().without_meal_next_mg_dl == pytest.approx(expected, abs=1e-9)
 
 
 def test_gate_gives_no_credit_for_glucose_already_high_at_the_announcement() -> None:
@@ -235,7 +235,8 @@ def _through_the_layer(ctl: MPCController, layer: SafetyLayer, k: int, value: fl
     """One tick as the loop runs it: screen, controller, rate checks."""
     screened = layer.screen(5.0 * k, value)
     cmd = ctl.step(Tick(5.0 * k, screened.value, screened.verdict))
-    return layer.command(cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl, cmd.glucose_forecast_low_mg_dl)[0]
+    forecast = ctl.forecast()
+    return layer.command(cmd.rate_u_per_min, forecast.glucose_mg_dl, forecast.low_mg_dl)[0]
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -262,7 +263,7 @@ def test_every_solver_fault_falls_back_to_a_safe_command() -> None:
         now[0] = 5 * k
         out = ctl.step(Tick(5.0 * k, 130.0))
         sources.append(out.source)
-        statuses.append(out.solver_status)
+        statuses.append(out.diagnostics["solver_status"])
         assert 0.0 <= out.rate_u_per_min <= U_MAX
     assert sources[0] == "cftoc" and all(s.startswith("fallback") for s in sources[1:5])
     # the NaN fault is caught by the solution check, not by the injector

@@ -10,6 +10,7 @@ placeholder stands for one of the names listed in :data:`PLACEHOLDERS`.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -18,11 +19,25 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class Column:
     """One column: ``name`` (may hold ``<placeholder>``s), ``unit`` (``1`` for a pure number,
-    ``text`` for labels, ``bool`` for flags) and ``meaning``."""
+    ``text`` for labels, ``bool`` for flags) and ``meaning``; for the trace, ``controller`` marks
+    a column the controller fills (its :class:`~study.control.interface.Command`'s
+    ``diagnostics``) and ``default`` the value a controller that does not report it gets
+    (None: by unit, see :meth:`empty`)."""
 
     name: str
     unit: str
     meaning: str
+    controller: bool = False
+    default: float | int | str | bool | None = None
+
+    def empty(self) -> float | int | str | bool:
+        """The value of a column nobody filled: ``default``, else ``""`` for text, False for a
+        flag, NaN for a number."""
+        if self.default is not None:
+            return self.default
+        if self.unit == "text":
+            return ""
+        return False if self.unit == "bool" else math.nan
 
 
 @dataclass(frozen=True)
@@ -103,21 +118,24 @@ TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.
     _C("unannounced", "g", "carbohydrate of a meal starting at the tick that was not announced"),
     _C("k_is", "1", "insulin-sensitivity multiplier k_IS(t) of the patient (scales Vmx and kp3)"),
     _C("gp_mean", "mg/dl/min", "GP's predicted disturbance u_kIS for the tick's first "
-       "horizon step (0 for MPC)"),
-    _C("gp_std", "mg/dl/min", "GP's predictive standard deviation there"),
-    _C("train_time_min", "min", "time of the training point formed at this tick (eq. 4; NaN: none)"),
-    _C("train_value", "mg/dl/min", "its value u_kIS"),
-    _C("train_kept", "bool", "whether the point was added to the GP's training data"),
+       "horizon step (0 for MPC)", controller=True),
+    _C("gp_std", "mg/dl/min", "GP's predictive standard deviation there", controller=True),
+    _C("train_time_min", "min", "time of the training point formed at this tick (eq. 4; NaN: none)",
+       controller=True),
+    _C("train_value", "mg/dl/min", "its value u_kIS", controller=True),
+    _C("train_kept", "bool", "whether the point was added to the GP's training data", controller=True),
     _C("train_reason", "text", "kept, or why discarded: meal (after an announced meal), range "
-       "(|u_kIS| > 2), sensor (no accepted CGM reading), none (no point formed)"),
+       "(|u_kIS| > 2), sensor (no accepted CGM reading), none (no point formed)", controller=True,
+       default="none"),
     _C("solver_status", "text", "status of the CFTOC solve (optimal, infeasible, exception: ..., "
-       "'->soft' appended when the soft-terminal problem replaced the hard one)"),
+       "'->soft' appended when the soft-terminal problem replaced the hard one)", controller=True),
     _C("command_source", "text", "where the command came from: cftoc or a fallback (see command sources)"),
-    _C("solve_time_s", "s", "wall time of the whole solve call (machine-dependent)"),
-    _C("solver_time_s", "s", "the solver's own reported time (machine-dependent; NaN if not reported)"),
-    _C("iterations", "1", "solver iterations (-1: not reported or no solve)"),
-    _C("disturbance_est", "mg/dl/min", "the filter's estimate of the disturbance state"),
-    _C("glucose_est", "mg/dl", "the filter's estimate of glucose"),
+    _C("solve_time_s", "s", "wall time of the whole solve call (machine-dependent)", controller=True),
+    _C("solver_time_s", "s", "the solver's own reported time (machine-dependent; NaN if not reported)",
+       controller=True),
+    _C("iterations", "1", "solver iterations (-1: not reported or no solve)", controller=True, default=-1),
+    _C("disturbance_est", "mg/dl/min", "the filter's estimate of the disturbance state", controller=True),
+    _C("glucose_est", "mg/dl", "the filter's estimate of glucose", controller=True),
     _C("glucose_pred_30", "mg/dl", "glucose the controller model predicts 30 min ahead under the command "
        "(used by the safety layer)"),
     _C("glucose_forecast_low", "mg/dl", "lowest glucose of the controller model's forecast over forecast_min "
@@ -129,10 +147,13 @@ TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.
     _C("fault", "text", "fault injected at the tick ('' none), e.g. cgm_gap, solver_status; a meal's "
        "fault (meal_forgot, meal_phantom, meal_size) at the tick of the meal's start"),
     _C("controller_reason", "text", "the controller's own explanation of its command (oref0's reason text; "
-       "'' for the others)"),
-    _C("eventual_bg", "mg/dl", "the controller's eventual glucose (oref0's eventualBG; NaN for the others)"),
-    _C("iob", "U", "insulin on board as the controller counts it (oref0's IOB; NaN for the others)"),
-    _C("cob", "g", "carbohydrate on board as the controller counts it (oref0's COB; NaN for the others)"),
+       "'' for the others)", controller=True),
+    _C("eventual_bg", "mg/dl", "the controller's eventual glucose (oref0's eventualBG; NaN for the others)",
+       controller=True),
+    _C("iob", "U", "insulin on board as the controller counts it (oref0's IOB; NaN for the others)",
+       controller=True),
+    _C("cob", "g", "carbohydrate on board as the controller counts it (oref0's COB; NaN for the others)",
+       controller=True),
     _C("bolus_asked", "U", "extra bolus the controller asked for at the tick (oref1's SMB, the "
        "baseline's correction), before the safety layer and the pump"),
 ))  # fmt: skip
@@ -286,9 +307,18 @@ def undocumented(table: Table, columns: Iterable[object]) -> list[str]:
     return [str(c) for c in columns if entry(table, str(c)) is None]
 
 
-def _rows(columns: Iterable[Column]) -> list[str]:
-    out = ["| column | unit | meaning |", "|---|---|---|"]
-    out += [f"| `{c.name}` | {c.unit} | {c.meaning.replace('|', '/')} |" for c in columns]
+def _rows(columns: tuple[Column, ...]) -> list[str]:
+    if not any(c.controller for c in columns):
+        out = ["| column | unit | meaning |", "|---|---|---|"]
+        return out + [f"| `{c.name}` | {c.unit} | {c.meaning.replace('|', '/')} |" for c in columns]
+    # the trace: say which columns a controller fills (Command.diagnostics) and what it gets if not
+    out = ["| column | unit | meaning | filled by |", "|---|---|---|---|"]
+    for c in columns:
+        empty = c.empty()
+        nan = isinstance(empty, float) and math.isnan(empty)
+        shown = "''" if empty == "" else "NaN" if nan else str(empty)
+        by = f"controller (else {shown})" if c.controller else "loop"
+        out.append(f"| `{c.name}` | {c.unit} | {c.meaning.replace('|', '/')} | {by} |")
     return out
 
 

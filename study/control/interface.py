@@ -4,17 +4,16 @@ The loop builds a controller once from a :class:`PatientContext` (what a clinici
 the device: basal rate, fasting glucose, carbohydrate ratio, correction factor, weight) and then,
 every ``ts_min`` minutes, hands it a :class:`Tick` and applies the :class:`Command` it returns,
 after the safety layer. The loop does not know which controller it runs: MPC, GP-MPC, the
-basal-bolus baseline, or a user's own class with the same two members.
+basal-bolus baseline, oref0, or a user's own class with the same two members; one that forecasts
+glucose also implements :class:`Forecaster`, which the safety layer reads.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import KW_ONLY, dataclass
-from typing import Protocol
-
-from study.control.training import TrainingPoint
+from dataclasses import KW_ONLY, dataclass, field
+from typing import Protocol, runtime_checkable
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,52 +66,77 @@ class Tick:
     last_bolus_delivered_u: float = 0.0
 
 
+#: A value of a trace column a controller reports (see :class:`Command`).
+Diagnostic = float | int | str | bool
+
+
 @dataclass(frozen=True)
 class Command:
-    """The controller's request and what led to it.
+    """The controller's request and what it wants the trace to show of it.
 
-    ``rate_u_per_min`` the basal-channel rate to hold until the next tick (U/min), ``source`` where
-    it came from (``cftoc``, a fallback, ``basal``...), ``bolus_u`` an extra bolus the controller asks
-    for now (U; e.g. a correction), ``glucose_predicted_mg_dl`` the controller's glucose prediction
-    at the safety layer's horizon with this rate (NaN if it has no model),
-    ``glucose_forecast_low_mg_dl`` the lowest glucose of its longer forecast with the basal rate
-    continuing (the safety layer's forecast suspend; NaN if it has none),
-    ``glucose_without_meal_next_mg_dl`` the controller's open-loop prediction for the next tick
-    of the glucose as it would be had the last announced meal not been eaten (NaN if no meal is
-    recent or it has no model; the bolus guard confirms a meal against it) and
-    ``meal_effect_next_mg_dl`` that meal's own effect on glucose at the next tick as the model
-    predicts it (the two predictions differ by it; NaN likewise). The remaining fields
-    are diagnostics for the trace (NaN, -1 or empty when a controller has none):
-    ``solver_status`` the CFTOC solve's status text, ``solve_time_s`` the wall time of the solve
-    call and ``solver_time_s`` the solver's own reported time (s), ``iterations`` the solver's
-    iteration count, ``gp_mean`` and ``gp_std`` the GP's predicted disturbance for the first
-    horizon step and its standard deviation (mg/dl/min), ``training`` the training point formed at
-    this tick (None if none), ``disturbance`` the filter's disturbance estimate (mg/dl/min),
-    ``glucose_estimate_mg_dl`` the filter's glucose estimate (mg/dl), ``reason`` (the controller's
-    own explanation of the command, text), ``eventual_bg_mg_dl`` (its eventual glucose, mg/dl),
-    ``iob_u`` (insulin on board as it counts it, U) and ``cob_g`` (carbohydrate on board, g).
+    Parameters
+    ----------
+    rate_u_per_min : float
+        The basal-channel rate to hold until the next tick (U/min).
+    source : str
+        Where it came from (``cftoc``, a fallback, ``basal``...; the trace's ``command_source``).
+    bolus_u : float
+        An extra bolus the controller asks for now (U; e.g. a correction); 0 for none.
+    diagnostics : mapping
+        Values of the trace's controller columns, keyed by column name (``gp_mean``,
+        ``solver_status``, ``iob``...: the columns the output schema marks as the controller's;
+        the recorder refuses any other name). A column left out gets its schema default (NaN, -1,
+        ``""`` or False). A new trace signal is one schema entry and one key here.
+
+    Notes
+    -----
+    What the safety layer reads from the controller's model is not part of the command: a
+    controller that forecasts glucose implements :class:`Forecaster`.
     """
 
     rate_u_per_min: float
     source: str
     bolus_u: float = 0.0
-    glucose_predicted_mg_dl: float = math.nan
-    glucose_forecast_low_mg_dl: float = math.nan
-    solver_status: str = ""
-    solve_time_s: float = math.nan
-    solver_time_s: float = math.nan
-    iterations: int = -1
-    gp_mean: float = math.nan
-    gp_std: float = math.nan
-    training: TrainingPoint | None = None
-    disturbance: float = math.nan
-    glucose_estimate_mg_dl: float = math.nan
-    glucose_without_meal_next_mg_dl: float = math.nan
+    diagnostics: Mapping[str, Diagnostic] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Forecast:
+    """What a controller's model forecasts at a tick, for the safety layer (mg/dl; NaN: none).
+
+    Parameters
+    ----------
+    glucose_mg_dl : float
+        Glucose at the safety layer's prediction horizon with the command's rate held (the
+        low-glucose suspend's prediction; the trace's ``glucose_pred``).
+    low_mg_dl : float
+        The lowest glucose of a longer forecast with the basal rate continuing (the forecast
+        suspend; the trace's ``glucose_forecast_low``).
+    without_meal_next_mg_dl : float
+        Glucose at the next tick as it would be had the last announced meal not been eaten (NaN
+        if no meal is recent); the bolus guard confirms the meal against it at the next tick.
+    meal_effect_next_mg_dl : float
+        That meal's own effect on glucose at the next tick (the two forecasts differ by it).
+    """
+
+    glucose_mg_dl: float = math.nan
+    low_mg_dl: float = math.nan
+    without_meal_next_mg_dl: float = math.nan
     meal_effect_next_mg_dl: float = math.nan
-    reason: str = ""
-    eventual_bg_mg_dl: float = math.nan
-    iob_u: float = math.nan
-    cob_g: float = math.nan
+
+
+#: A controller without a model: every forecast NaN, so the safety layer's forecast rules stay idle.
+NO_FORECAST = Forecast()
+
+
+@runtime_checkable
+class Forecaster(Protocol):
+    """A controller whose model forecasts glucose: the safety layer's suspend rules and the bolus
+    guard read :meth:`forecast` after each :meth:`Controller.step`."""
+
+    def forecast(self) -> Forecast:
+        """The forecasts behind the command the last :meth:`Controller.step` returned."""
+        ...
 
 
 class Controller(Protocol):

@@ -32,7 +32,7 @@ from study.control.basal_bolus import BasalBolusConfig
 from study.control.cftoc import CFTOC, CFTOCBackend, CFTOCConfig, CFTOCSolution
 from study.control.estimator import DisturbanceEstimator, Estimator, FilterConfig
 from study.control.gp import GPHyperparameters, IncrementalGP
-from study.control.interface import Command, Tick
+from study.control.interface import NO_FORECAST, Command, Diagnostic, Forecast, Tick
 from study.control.lunze import GUT_IN, GUT_OUT, NX, Array, DiscreteLunze
 from study.control.lunze_nonlinear import step as nonlinear_step
 from study.control.oref0.profile import OrefConfig
@@ -207,6 +207,7 @@ class MPCController:
         self._shadow_d = 0.0
         self._shadow_from = -math.inf
         self._meal_effect = np.zeros(NX)  # the last announced meal's own part of the state
+        self._forecast = NO_FORECAST  # the forecasts behind the last command (see forecast)
         #: wall time spent per block (s), for the closed-loop benchmark
         self.phase_time_s = {"filter": 0.0, "training": 0.0, "gp": 0.0, "cftoc": 0.0}
 
@@ -500,20 +501,29 @@ class MPCController:
         u, source = self._choose(sol, tick)
         est = self.estimator
         self._prev = _Step(tick.time_min, est.x.copy(), self.meal_ra.ra_mg_per_min)
-        return Command(
-            rate_u_per_min=(self.basal_mU + u) / 1000.0,
-            source=source,
-            glucose_predicted_mg_dl=self._predict_glucose(u),
-            glucose_forecast_low_mg_dl=self.forecast_low(tick.cgm_mg_dl),
-            solver_status=sol.status,
-            solve_time_s=sol.wall_time_s,
-            solver_time_s=sol.solver_time_s,
-            iterations=sol.iterations,
-            gp_mean=gp_mean,
-            gp_std=gp_std,
-            training=point,
-            disturbance=est.disturbance,
-            glucose_estimate_mg_dl=float(est.x[0] + self.basal_glucose),
-            glucose_without_meal_next_mg_dl=self._without_meal_next(u),
+        self._forecast = Forecast(
+            glucose_mg_dl=self._predict_glucose(u),
+            low_mg_dl=self.forecast_low(tick.cgm_mg_dl),
+            without_meal_next_mg_dl=self._without_meal_next(u),
             meal_effect_next_mg_dl=self._meal_effect_next(),
         )
+        diagnostics: dict[str, Diagnostic] = {
+            "solver_status": sol.status,
+            "solve_time_s": sol.wall_time_s,
+            "solver_time_s": sol.solver_time_s,
+            "iterations": sol.iterations,
+            "gp_mean": gp_mean,
+            "gp_std": gp_std,
+            "disturbance_est": est.disturbance,
+            "glucose_est": float(est.x[0] + self.basal_glucose),
+        }
+        if point is not None:
+            diagnostics |= {"train_time_min": point.time_min, "train_value": point.value,
+                            "train_kept": bool(point.kept), "train_reason": point.reason}  # fmt: skip
+        return Command((self.basal_mU + u) / 1000.0, source, diagnostics=diagnostics)
+
+    def forecast(self) -> Forecast:
+        """The forecasts behind the last command (:class:`~study.control.interface.Forecaster`):
+        glucose at ``prediction_min`` with its rate held, the lowest of :meth:`forecast_low`, and
+        the meal-free prediction the bolus guard confirms a meal against."""
+        return self._forecast

@@ -30,7 +30,14 @@ from study.common.errors import InputError, check_choice
 from study.control.basal_bolus import BasalBolusController
 from study.control.cftoc import CFTOC, CFTOCBackend
 from study.control.estimator import Estimator, TrueStateEstimator
-from study.control.interface import Command, Controller, PatientContext, Tick
+from study.control.interface import (
+    NO_FORECAST,
+    Command,
+    Controller,
+    Forecaster,
+    PatientContext,
+    Tick,
+)
 from study.control.lunze import discretise
 from study.control.models import controller_model
 from study.control.mpc import BackendFactory, ControllerConfig, MPCController, cvxpy_backend
@@ -403,6 +410,8 @@ class ClosedLoop:
             wrap = (lambda b: FaultyBridge(b, plan, lambda: self.now)) if plan.solver else None
             self.controller = build_controller(ctx, cfg, backend, wrap, patient=params,
                                                true_glucose=lambda: self.plant.bg)  # fmt: skip
+        # the safety layer's forecast rules read a controller's model only if it has one
+        self.forecaster = self.controller if isinstance(self.controller, Forecaster) else None
         seed = int(cgm_ss.generate_state(1)[0]) if cfg.cgm_noise else None
         rig = build_rig(params, self.minutes, seed, sensor=cfg.sensor, pump=cfg.pump, plant=cfg.plant)
         self.plant, self.cgm, self.pump = rig.plant, rig.cgm, rig.pump
@@ -435,17 +444,17 @@ class ClosedLoop:
             delivered_u_per_min=delivered, not_eaten_g=release.not_eaten_g,
             not_eaten_announced_min=float(release.announced_min), last_bolus_delivered_u=last_bolus,
         ))  # fmt: skip
-        rate, reason = safety.command(
-            cmd.rate_u_per_min, cmd.glucose_predicted_mg_dl, cmd.glucose_forecast_low_mg_dl
-        )
-        self.without_meal = cmd.glucose_without_meal_next_mg_dl
-        self.meal_effect = cmd.meal_effect_next_mg_dl
+        forecast = self.forecaster.forecast() if self.forecaster is not None else NO_FORECAST
+        rate, reason = safety.command(cmd.rate_u_per_min, forecast.glucose_mg_dl, forecast.low_mg_dl)
+        self.without_meal = forecast.without_meal_next_mg_dl
+        self.meal_effect = forecast.meal_effect_next_mg_dl
         bolus += safety.extra_bolus(cmd.bolus_u)
         # a meal's fault is recorded at the meal's start; a sensor or solver fault there comes first
         fault = sched.faults.solver.get(t) or self.cgm_faults.kind(t) or sched.meal_faults.get(t, "")
         self.recorder.tick(t, bg=self.plant.bg, reading=reading, announced_g=grams,
                            unannounced_g=sched.unannounced.get(t, 0.0), k_is=sched.k_is[t], cmd=cmd,
-                           sensor=screened.verdict, safety=release.reason or reason, fault=fault)  # fmt: skip
+                           forecast=forecast, sensor=screened.verdict, safety=release.reason or reason,
+                           fault=fault)  # fmt: skip
         return rate, bolus
 
     def run(self, progress: Callable[[int, int], None] | None = None) -> None:

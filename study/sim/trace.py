@@ -1,20 +1,22 @@
-"""The trace of a closed-loop run: one row per control tick, filled in the order of the loop."""
+"""The trace of a closed-loop run: one row per control tick, filled in the order of the loop.
+
+The columns are the output schema's (:data:`study.common.schema.TRACE`), in its order: the loop
+fills its own (glucose, delivery, meals, the safety layer's verdicts, the controller's forecasts)
+and each controller the columns the schema marks as the controller's, through its command's
+``diagnostics``; what a controller does not report gets the column's default.
+"""
 
 from __future__ import annotations
 
-import numpy as np
 import pandas as pd
 
-from study.control.interface import Command
+from study.common.schema import TRACE
+from study.control.interface import Command, Diagnostic, Forecast
 
-#: The trace's columns, in order (units and meanings: docs/columns.md).
-COLUMNS = (
-    "time_min", "bg", "cgm", "insulin", "bolus", "cho", "announced", "unannounced", "k_is",
-    "gp_mean", "gp_std", "train_time_min", "train_value", "train_kept", "train_reason",
-    "solver_status", "command_source", "solve_time_s", "solver_time_s", "iterations",
-    "disturbance_est", "glucose_est", "glucose_pred_30", "glucose_forecast_low", "sensor", "safety",
-    "fault", "controller_reason", "eventual_bg", "iob", "cob", "bolus_asked",
-)  # fmt: skip
+#: The trace's columns, in order (units and meanings: the output schema, docs/columns.md).
+COLUMNS = tuple(c.name for c in TRACE.columns)
+#: The controller's columns and the value of each when the controller does not report it.
+CONTROLLER_DEFAULTS = {c.name: c.empty() for c in TRACE.columns if c.controller}
 
 
 class TraceRecorder:
@@ -22,7 +24,7 @@ class TraceRecorder:
     minute's delivered insulin and eaten carbohydrate to it."""
 
     def __init__(self) -> None:
-        self._rows: list[dict[str, object]] = []
+        self._rows: list[dict[str, Diagnostic]] = []
         self._insulin = 0.0
         self._bolus = 0.0
         self._cho = 0.0
@@ -33,23 +35,27 @@ class TraceRecorder:
         self._insulin = self._bolus = self._cho = 0.0
 
     def tick(self, t: int, *, bg: float, reading: float, announced_g: float, unannounced_g: float,
-             k_is: float, cmd: Command, sensor: str, safety: str, fault: str) -> None:  # fmt: skip
-        """Open the row of the tick at minute ``t`` (glucose in mg/dl, carbohydrate in g)."""
+             k_is: float, cmd: Command, forecast: Forecast, sensor: str, safety: str,
+             fault: str) -> None:  # fmt: skip
+        """Open the row of the tick at minute ``t`` (glucose in mg/dl, carbohydrate in g).
+
+        Raises
+        ------
+        ValueError
+            If the command's diagnostics name a column that is not one of the controller's.
+        """
         self._close()
-        tp = cmd.training
-        self._rows.append({
+        unknown = set(cmd.diagnostics) - CONTROLLER_DEFAULTS.keys()
+        if unknown:
+            raise ValueError(
+                f"Command.diagnostics: {', '.join(sorted(unknown))} is not a controller column of the "
+                f"trace (allowed: {', '.join(CONTROLLER_DEFAULTS)})"
+            )
+        self._rows.append(CONTROLLER_DEFAULTS | dict(cmd.diagnostics) | {
             "time_min": t, "bg": bg, "cgm": reading, "announced": announced_g, "unannounced": unannounced_g,
-            "k_is": k_is, "gp_mean": cmd.gp_mean, "gp_std": cmd.gp_std,
-            "train_time_min": tp.time_min if tp else np.nan, "train_value": tp.value if tp else np.nan,
-            "train_kept": bool(tp.kept) if tp else False, "train_reason": tp.reason if tp else "none",
-            "solver_status": cmd.solver_status, "command_source": cmd.source,
-            "solve_time_s": cmd.solve_time_s, "solver_time_s": cmd.solver_time_s,
-            "iterations": cmd.iterations,
-            "disturbance_est": cmd.disturbance, "glucose_est": cmd.glucose_estimate_mg_dl,
-            "glucose_pred_30": cmd.glucose_predicted_mg_dl,
-            "glucose_forecast_low": cmd.glucose_forecast_low_mg_dl, "sensor": sensor, "safety": safety,
-            "fault": fault, "controller_reason": cmd.reason, "eventual_bg": cmd.eventual_bg_mg_dl,
-            "iob": cmd.iob_u, "cob": cmd.cob_g, "bolus_asked": cmd.bolus_u,
+            "k_is": k_is, "command_source": cmd.source, "glucose_pred_30": forecast.glucose_mg_dl,
+            "glucose_forecast_low": forecast.low_mg_dl, "sensor": sensor, "safety": safety,
+            "fault": fault, "bolus_asked": cmd.bolus_u,
         })  # fmt: skip
 
     def minute(self, insulin_per_tick: float, bolus_u: float, cho_g: float) -> None:

@@ -58,6 +58,16 @@ class Recorder:
         self.live.close()
 
 
+def _recorded(c: Command) -> dict[str, object]:
+    diagnostics = {k: v for k, v in c.diagnostics.items() if k != "solve_time_s"}
+    return {
+        "rate_u_per_min": c.rate_u_per_min,
+        "source": c.source,
+        "bolus_u": c.bolus_u,
+        "diagnostics": diagnostics,
+    }
+
+
 def main() -> None:
     ctx = context()
     bridges: list[Recorder] = []
@@ -86,9 +96,8 @@ def main() -> None:
         "about": "oref1 answers to a scripted morning; written by tests/data/make_oref0_answers.py",
         "ticks": [dataclasses.asdict(t) for t in ticks],
         "exchanges": exchanges,
-        "commands": [
-            {k: v for k, v in dataclasses.asdict(c).items() if k != "solve_time_s"} for c in commands
-        ],
+        # the diagnostics without the call's wall time (the machine's)
+        "commands": [_recorded(c) for c in commands],
     }
     OUT.write_text(json.dumps(doc, allow_nan=True) + "\n")
     print(f"wrote {OUT} ({len(exchanges)} answers)")

@@ -259,12 +259,12 @@ class OrefController:
         self, source: str, status: str, answer: Mapping[str, Any], elapsed: float = math.nan
     ) -> Command:
         rate = self._temp.rate_u_per_h / 60.0 if self._temp is not None else self.patient.basal_u_per_min
-        return Command(
-            rate, source, bolus_u=float(answer.get("units") or 0.0), solver_status=status,
-            solve_time_s=elapsed, reason=str(answer.get("reason") or ""),
-            eventual_bg_mg_dl=_num(answer.get("eventualBG")), iob_u=_num(answer.get("IOB")),
-            cob_g=_num(answer.get("COB")),
-        )  # fmt: skip
+        return Command(rate, source, bolus_u=float(answer.get("units") or 0.0), diagnostics={
+            "solver_status": status, "solve_time_s": elapsed,
+            "controller_reason": str(answer.get("reason") or ""),
+            "eventual_bg": _num(answer.get("eventualBG")), "iob": _num(answer.get("IOB")),
+            "cob": _num(answer.get("COB")),
+        })  # fmt: skip
 
     def _fault(self, t: float, exc: BridgeFault) -> Command:
         """A controller fault: basal, the temp cancelled, the process closed for a restart if it
@@ -274,7 +274,8 @@ class OrefController:
             self.close()
         self._temp = None
         status = f"fault: {exc}"[:200]
-        return Command(self.patient.basal_u_per_min, "oref_fault", solver_status=status, reason=status)
+        return Command(self.patient.basal_u_per_min, "oref_fault",
+                       diagnostics={"solver_status": status, "controller_reason": status})  # fmt: skip
 
 
 def _num(value: object) -> float:
