@@ -109,8 +109,8 @@ def controller_order(names: Iterable[object]) -> list[str]:
 def trace_values(trace: pd.DataFrame) -> dict[str, float]:
     """What the long table reads from a trace: insulin per day (U/day) and the lowest and
     highest plasma glucose (mg/dl)."""
-    return {"insulin_u_per_day": insulin_per_day(trace), "min_glucose_mg_dl": float(trace.bg.min()),
-            "max_glucose_mg_dl": float(trace.bg.max())}  # fmt: skip
+    return {"insulin_u_per_day": insulin_per_day(trace), "min_glucose_mg_dl": float(trace.bg_mg_dl.min()),
+            "max_glucose_mg_dl": float(trace.bg_mg_dl.max())}  # fmt: skip
 
 
 def long_table(results: Path) -> pd.DataFrame:
@@ -133,7 +133,9 @@ def long_table(results: Path) -> pd.DataFrame:
         out[name] = ok[src].to_numpy(dtype=float) * (100.0 if name == "cv_pct" else 1.0)
     traces = pd.DataFrame(
         [
-            trace_values(read_frame(results / "runs" / k / "trace.csv", ("insulin", "bolus", "bg")))
+            trace_values(
+                read_frame(results / "runs" / k / "trace.csv", ("insulin_u_per_min", "bolus_u", "bg_mg_dl"))
+            )
             for k in out.key
         ]
     )
@@ -432,10 +434,10 @@ def agp_figure(results: Path, runs: pd.DataFrame) -> plt.Figure:
     for i, cohort in enumerate(cohorts):
         for j, ctrl in enumerate(ctrls):
             sel = runs[(runs.cohort == cohort) & (runs.controller == ctrl)]
-            bg = pd.concat([read_frame(results / "runs" / k / "trace.csv", ("time_min", "bg"))
+            bg = pd.concat([read_frame(results / "runs" / k / "trace.csv", ("time_min", "bg_mg_dl"))
                             for k in sel.key])  # fmt: skip
             hours = ((bg.time_min % 1440) // 30) / 2
-            q = bg.bg.groupby(hours).quantile(np.array([0.05, 0.25, 0.5, 0.75, 0.95])).unstack()
+            q = bg.bg_mg_dl.groupby(hours).quantile(np.array([0.05, 0.25, 0.5, 0.75, 0.95])).unstack()
             ax = axes[i][j]
             ax.axhspan(70, 180, color="0.9", zorder=0)
             ax.fill_between(q.index, q[0.05], q[0.95], color="tab:blue", alpha=0.15, lw=0)

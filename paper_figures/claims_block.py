@@ -37,7 +37,7 @@ def _facts(conf: str) -> dict[str, str]:
     hard = read_trace(STUDY / conf / "paper-hard" / "mpc" / f"seed{FIGURE_SEED}" / "trace.csv")
     a, u = runs["gp-mpc"][SEEDS.index(FIGURE_SEED)], read_trace(
         STUDY / conf / "paper-unannounced" / "gp-mpc" / f"seed{FIGURE_SEED}" / "trace.csv")  # fmt: skip
-    meal = float(u.time_min[u.unannounced > 0].iloc[0])
+    meal = float(u.time_min[u.unannounced_g > 0].iloc[0])
     day, morning = unannounced_effect(a, u, meal), unannounced_effect(a, u, meal, (6.0, 12.0))
     return {
         "zero-insulin min within 3 h of a bolus, MPC / GP-MPC": f"{zero['mpc']:.0f} / {zero['gp-mpc']:.0f}",

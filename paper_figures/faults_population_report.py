@@ -54,7 +54,7 @@ def bad_commands(results: Path, keys: list[str]) -> int:
     """Pump commands (basal channel, U/min) that are non-finite or outside [0, U_MAX], all runs."""
     bad = 0
     for key in keys:
-        rate = read_frame(results / "runs" / key / "trace.csv", ("insulin",)).insulin
+        rate = read_frame(results / "runs" / key / "trace.csv", ("insulin_u_per_min",)).insulin_u_per_min
         bad += int((~rate.apply(math.isfinite) | (rate < 0) | (rate > U_MAX + 1e-12)).sum())
     return bad
 

@@ -42,7 +42,7 @@ def horizon_prediction(run: Run, t_min: float) -> GPPrediction:
     gp = IncrementalGP(GPHyperparameters(**cfg["gp"]))
     tr = run.trace
     kept = tr[(tr.train_reason == "kept") & (tr.time_min <= t_min)]
-    for t, y in zip(kept.train_time_min, kept.train_value, strict=True):
+    for t, y in zip(kept.train_time_min, kept.train_value_mg_dl_per_min, strict=True):
         gp.add(float(t), float(y))
     times = t_min + TS_MIN * np.arange(int(cfg["cftoc"]["N"]), dtype=float)
     return gp.predict(times)
@@ -54,7 +54,7 @@ def _training_points(ax: plt.Axes, tr: pd.DataFrame, ms: float) -> None:
         sel = pts[pts.train_reason == reason]
         ax.plot(
             sel.train_time_min / DAY_MIN,
-            sel.train_value.clip(-CLIP, CLIP),
+            sel.train_value_mg_dl_per_min.clip(-CLIP, CLIP),
             ".",
             ms=ms,
             color=color,
@@ -66,14 +66,14 @@ def _first_step(ax: plt.Axes, tr: pd.DataFrame, label: bool) -> None:
     days = tr.time_min / DAY_MIN
     ax.fill_between(
         days,
-        tr.gp_mean - 2 * tr.gp_std,
-        tr.gp_mean + 2 * tr.gp_std,
+        tr.gp_mean_mg_dl_per_min - 2 * tr.gp_std_mg_dl_per_min,
+        tr.gp_mean_mg_dl_per_min + 2 * tr.gp_std_mg_dl_per_min,
         color=PRED,
         alpha=0.18,
         lw=0,
         label="first-step prediction, mean +- 2 sigma" if label else None,
     )
-    ax.plot(days, tr.gp_mean, color=PRED, lw=1.0)
+    ax.plot(days, tr.gp_mean_mg_dl_per_min, color=PRED, lw=1.0)
 
 
 def _closeup(ax: plt.Axes, run: Run, t_min: float, letter: str) -> None:

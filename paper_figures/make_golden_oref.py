@@ -55,7 +55,7 @@ def golden_rows(controller: str, result: ClosedLoopResult) -> list[dict[str, obj
     day = result.metrics[result.metrics.window == "day_and_night"].dropna()
     values = {str(m): float(v) for m, v in zip(day.metric, day.value, strict=True)}
     tr = result.trace
-    values["insulin"] = float((tr.insulin * 5).sum() + tr.bolus.sum()) * 288 / len(tr)
+    values["insulin"] = float((tr.insulin_u_per_min * 5).sum() + tr.bolus_u.sum()) * 288 / len(tr)
     rows = []
     for metric, value in values.items():
         atol, why = tolerance(metric)

@@ -40,14 +40,14 @@ def plot(frame: pd.DataFrame, out: Path) -> None:
     use_style()
     import matplotlib.pyplot as plt
 
-    hours = frame.minute / 60.0
+    hours = frame.time_min / 60.0
     fig, ax = plt.subplots(3, 1, sharex=True, figsize=(8, 6), height_ratios=[3, 1.5, 1])
     ax[0].axhspan(70, 180, color="0.92")
-    ax[0].plot(hours, frame.bg, label="BG")
-    ax[0].plot(hours, frame.cgm, lw=0.8, alpha=0.7, label="CGM")
+    ax[0].plot(hours, frame.bg_mg_dl, label="BG")
+    ax[0].plot(hours, frame.cgm_mg_dl, lw=0.8, alpha=0.7, label="CGM")
     ax[0].set_ylabel("glucose [mg/dl]")
     ax[0].legend(loc="upper right")
-    ax[1].plot(hours, frame.insulin * 1000)
+    ax[1].plot(hours, frame.insulin_u_per_min * 1000)
     ax[1].set_yscale("log")
     ax[1].set_ylabel("insulin [mU/min]")
     ax[2].plot(hours, frame.k_is)
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     csv_path = args.out / "demo.csv"
     write_csv(simulate_open_loop(demo_config()), csv_path)
-    plot(read_frame(csv_path, ("minute", "bg", "cgm", "insulin", "k_is")), args.out)
+    plot(read_frame(csv_path, ("time_min", "bg_mg_dl", "cgm_mg_dl", "insulin_u_per_min", "k_is")), args.out)
     print(f"wrote {csv_path} and {args.out}/open_loop_demo.png")
 
 

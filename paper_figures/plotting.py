@@ -90,7 +90,7 @@ def get_renderer(fig: Any) -> RendererBase:
 
 def _insulin_top(runs: dict[str, Run], sel: dict[str, pd.Series]) -> float:
     """Upper limit of the insulin axis: the largest rate shown plus 15 %, to the next 5 mU/min."""
-    peak = max(float(1000 * run.trace.insulin[sel[name]].max()) for name, run in runs.items())
+    peak = max(float(1000 * run.trace.insulin_u_per_min[sel[name]].max()) for name, run in runs.items())
     return max(5.0, 5.0 * math.ceil(1.15 * peak / 5.0))
 
 
@@ -135,8 +135,8 @@ def place_staggered(
 def _boluses(ax: plt.Axes, runs: dict[str, Run], sel: dict[str, pd.Series]) -> list[Any]:
     """Meal boluses on their own strip: a tick at each bolus time and its size (U) above it, in
     staggered rows so that no two labels overlap. Drawn once if both controllers gave the same."""
-    frames = {name: run.trace[sel[name] & (run.trace.bolus > 0)] for name, run in runs.items()}
-    series = [f[["time_min", "bolus"]].to_numpy() for f in frames.values()]
+    frames = {name: run.trace[sel[name] & (run.trace.bolus_u > 0)] for name, run in runs.items()}
+    series = [f[["time_min", "bolus_u"]].to_numpy() for f in frames.values()]
     same = all(s.shape == series[0].shape and np.allclose(s, series[0]) for s in series)
     groups = {"both": next(iter(frames.values()))} if same else frames
     ax.set_ylim(0, 1)
@@ -152,7 +152,7 @@ def _boluses(ax: plt.Axes, runs: dict[str, Run], sel: dict[str, pd.Series]) -> l
     first = next(iter(groups.values()))
     ax.figure.canvas.draw()
     y0 = 0.22 + 0.16 * (len(groups) - 1)
-    return place_staggered(ax, list(first.time_min / DAY_MIN), [f"{v:g}" for v in first.bolus], y0=y0,
+    return place_staggered(ax, list(first.time_min / DAY_MIN), [f"{v:g}" for v in first.bolus_u], y0=y0,
                            gid="bolus-label", fontsize=6.5, color="0.2")  # fmt: skip
 
 
@@ -172,12 +172,12 @@ def glucose_insulin_figure(
     for name, run in runs.items():
         tr = run.trace[sel[name]]
         days = tr.time_min / DAY_MIN
-        ax_g.plot(days, tr.bg, color=COLORS[name], label=LABELS[name])
-        ax_i.step(days, 1000 * tr.insulin, where="post", color=COLORS[name], label=LABELS[name])
+        ax_g.plot(days, tr.bg_mg_dl, color=COLORS[name], label=LABELS[name])
+        ax_i.step(days, 1000 * tr.insulin_u_per_min, where="post", color=COLORS[name], label=LABELS[name])
     if mark_unannounced:
         tr = next(iter(runs.values())).trace
-        un = tr[(tr.unannounced > 0) & sel[next(iter(runs))]]
-        label = f"unannounced meal ({un.unannounced.iloc[0]:g} g)" if len(un) else "unannounced meal"
+        un = tr[(tr.unannounced_g > 0) & sel[next(iter(runs))]]
+        label = f"unannounced meal ({un.unannounced_g.iloc[0]:g} g)" if len(un) else "unannounced meal"
         ax_g.plot(un.time_min / DAY_MIN, [45] * len(un), "^", color="tab:orange", ms=8, label=label)
     ax_g.set_ylabel("BG [mg/dl]")
     ax_g.set_ylim(40, max(300, ax_g.get_ylim()[1]))

@@ -83,8 +83,8 @@ def _bg(results: Path, index: list[dict[str, object]], controller: str) -> pd.Da
     for e in index:
         if e["controller"] != controller:
             continue
-        tr = read_frame(results / "runs" / str(e["key"]) / "trace.csv", ("time_min", "bg"))[
-            ["time_min", "bg"]
+        tr = read_frame(results / "runs" / str(e["key"]) / "trace.csv", ("time_min", "bg_mg_dl"))[
+            ["time_min", "bg_mg_dl"]
         ]
         frames.append(tr.assign(patient=str(e["patient"])))
     return pd.concat(frames, ignore_index=True)
@@ -96,7 +96,7 @@ def agp(results: Path, index: list[dict[str, object]], out: Path) -> None:
     for ax, ctrl in zip(axes, ("mpc", "gp-mpc"), strict=True):
         bg = _bg(results, index, ctrl)
         bg["tod"] = (bg.time_min % 1440) / 60
-        q = bg.groupby("tod").bg.quantile(np.array([0.05, 0.25, 0.5, 0.75, 0.95])).unstack()
+        q = bg.groupby("tod").bg_mg_dl.quantile(np.array([0.05, 0.25, 0.5, 0.75, 0.95])).unstack()
         ax.fill_between(q.index, q[0.05], q[0.95], color=COLORS[ctrl], alpha=0.15, label="5-95 %")
         ax.fill_between(q.index, q[0.25], q[0.75], color=COLORS[ctrl], alpha=0.35, label="25-75 %")
         ax.plot(q.index, q[0.5], color=COLORS[ctrl], label="median")
@@ -183,7 +183,7 @@ def cvga(results: Path, index: list[dict[str, object]], out: Path) -> pd.DataFra
     for ctrl in ("mpc", "gp-mpc"):
         bg = _bg(results, index, ctrl)
         for patient, g in bg.groupby("patient"):
-            lo, hi = float(g.bg.min()), float(g.bg.max())
+            lo, hi = float(g.bg_mg_dl.min()), float(g.bg_mg_dl.max())
             rows.append(
                 {"controller": ctrl, "patient": patient, "min_bg": lo, "max_bg": hi, "zone": _zone(lo, hi)}
             )
@@ -244,7 +244,7 @@ def insulin_per_day(trace: pd.DataFrame) -> float:
     """Insulin delivered per day (U/day): the basal channel (U/min, held over each 5-min tick) and
     the boluses (U) of a trace."""
     ticks_per_day = 1440 / 5
-    return float((trace.insulin * 5).sum() + trace.bolus.sum()) * ticks_per_day / len(trace)
+    return float((trace.insulin_u_per_min * 5).sum() + trace.bolus_u.sum()) * ticks_per_day / len(trace)
 
 
 def failure_reasons(summary: pd.DataFrame) -> pd.Series:
@@ -258,7 +258,7 @@ def with_insulin(summary: pd.DataFrame, results: Path) -> pd.DataFrame:
     completed run, read from its trace (NaN for a failed run, which has none)."""
     reason = failure_reasons(summary)
     units = [
-        insulin_per_day(read_frame(results / "runs" / str(k) / "trace.csv", ("insulin", "bolus")))
+        insulin_per_day(read_frame(results / "runs" / str(k) / "trace.csv", ("insulin_u_per_min", "bolus_u")))
         if r == "" else float("nan")
         for k, r in zip(summary.key, reason, strict=True)
     ]  # fmt: skip

@@ -117,7 +117,7 @@ def _training(gp: Run) -> list[str]:
     """Fig. 2's training data, Figs. 3 and 4, and the heading of Figs. 5 and 6."""
     tr = gp.trace
     counts = tr.train_reason.value_counts()
-    night = tr[(tr.time_min >= 1440) & ((tr.time_min % 1440) < 360)].gp_mean.mean()
+    night = tr[(tr.time_min >= 1440) & ((tr.time_min % 1440) < 360)].gp_mean_mg_dl_per_min.mean()
     lines = [
         f"Of {int(counts.drop('none', errors='ignore').sum())} training points, {int(counts.get('kept', 0))} were"
         f" kept, {int(counts.get('meal', 0))} discarded for an announced meal and {int(counts.get('range', 0))}"
@@ -157,7 +157,7 @@ def _unannounced(un: Run, gp: Run) -> list[str]:
 
     def ins(t: pd.DataFrame) -> float:
         w = t[(t.time_min >= 3 * 1440 + 360) & (t.time_min < 3 * 1440 + 720)]
-        return float((w.insulin * 5 + w.bolus).sum())
+        return float((w.insulin_u_per_min * 5 + w.bolus_u).sum())
 
     a, b = ins(ut), ins(gp.trace)
     lines = [

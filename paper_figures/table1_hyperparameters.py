@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> None:
     run = load_run("paper", "gp-mpc")
     used = GPHyperparameters(**run.meta["config"]["controller_settings"]["gp"])
     kept = run.trace[run.trace.train_kept]
-    t, y = kept.train_time_min.to_numpy(), kept.train_value.to_numpy()
+    t, y = kept.train_time_min.to_numpy(), kept.train_value_mg_dl_per_min.to_numpy()
     fitted = fit_theta_lp(t, y, used)
     rows = []
     for name in ("theta", "period_min", "l_p", "l_e_min", "sigma_n"):

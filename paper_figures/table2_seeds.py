@@ -50,7 +50,7 @@ def _metrics(conf: str, signal: str) -> pd.DataFrame:
                 m = read_frame(folder / "metrics.csv", ("window", "metric", "value"))
             else:
                 tr = read_trace(folder / "trace.csv")
-                m = metrics_table(tr.time_min.to_numpy(), tr.cgm.to_numpy())
+                m = metrics_table(tr.time_min.to_numpy(), tr.cgm_mg_dl.to_numpy())
             frames.append(m.assign(controller=controller, seed=seed, configuration=conf))
     return pd.concat(frames, ignore_index=True)
 
@@ -127,7 +127,7 @@ def unannounced_section(conf: str) -> str:
     points kept), GP-MPC, seed 1."""
     a = read_trace(STUDY / conf / "paper" / "gp-mpc" / f"seed{FIGURE_SEED}" / "trace.csv")
     u = read_trace(STUDY / conf / "paper-unannounced" / "gp-mpc" / f"seed{FIGURE_SEED}" / "trace.csv")
-    meal = float(u.time_min[u.unannounced > 0].iloc[0])
+    meal = float(u.time_min[u.unannounced_g > 0].iloc[0])
     lines = []
     for hours, name in (((0.0, 24.0), "day 4"), ((6.0, 12.0), "day 4, 06:00-12:00")):
         e = unannounced_effect(a, u, meal, hours)

@@ -145,7 +145,7 @@ def _job(job: Job) -> tuple[pd.DataFrame, dict[str, Any]]:
         run[f"{r.window}:{r.metric}"] = float(str(r.value))
     run["loop_wall_s"] = wall
     run |= {f"source:{k}": int(v) for k, v in res.trace.command_source.value_counts().items()}
-    run["insulin"] = res.trace.insulin.to_numpy()
+    run["insulin"] = res.trace.insulin_u_per_min.to_numpy()
     return steps, run
 
 

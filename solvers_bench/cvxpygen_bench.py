@@ -91,7 +91,7 @@ def _loop(
         )
     base, got = _metrics(rec.result), _metrics(res)
     diff = max(abs(got[k] - base[k]) for k in base if not (math.isnan(got[k]) and math.isnan(base[k])))
-    ins_a, ins_b = res.trace.insulin.to_numpy(), rec.result.trace.insulin.to_numpy()
+    ins_a, ins_b = res.trace.insulin_u_per_min.to_numpy(), rec.result.trace.insulin_u_per_min.to_numpy()
     div = np.flatnonzero(np.abs(ins_a - ins_b) > 1e-6)
     return rows, {"max_metric_diff": diff, "first_divergent_minute": int(div[0]) if len(div) else -1}
 

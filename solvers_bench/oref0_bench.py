@@ -160,7 +160,7 @@ def metrics_line(controller: str, result: ClosedLoopResult) -> str:
     m = result.metrics.set_index(["window", "metric"]).value["day_and_night"]
     tr = result.trace
     days = len(tr) * 5 / 1440
-    insulin = ((tr.insulin * 5).sum() + tr.bolus.sum()) / days
+    insulin = ((tr.insulin_u_per_min * 5).sum() + tr.bolus_u.sum()) / days
     return (
         f"{controller:12s} 70-180 {m['pct_70_180']:5.1f} %, <70 {m['pct_lt_70']:4.1f} %, "
         f"<54 {m['pct_lt_54']:4.1f} %, mean {m['mean']:5.1f} mg/dl, "

@@ -19,17 +19,17 @@ from study.experiments.analysis import (
 def _trace(n: int = 12 * 24 * 2) -> pd.DataFrame:
     t = 5.0 * np.arange(n)
     return pd.DataFrame({
-        "time_min": t, "insulin": np.full(n, 0.02), "bolus": np.zeros(n), "gp_mean": np.zeros(n),
-        "train_time_min": t - 5.0, "train_value": np.zeros(n), "train_kept": np.ones(n, dtype=bool),
+        "time_min": t, "insulin_u_per_min": np.full(n, 0.02), "bolus_u": np.zeros(n), "gp_mean_mg_dl_per_min": np.zeros(n),
+        "train_time_min": t - 5.0, "train_value_mg_dl_per_min": np.zeros(n), "train_kept": np.ones(n, dtype=bool),
         "train_reason": ["kept"] * n, "solver_status": ["optimal"] * n,
     })  # fmt: skip
 
 
 def test_zero_insulin_after_boluses_counts_ticks_per_bolus() -> None:
     tr = _trace()
-    tr.loc[[10, 100], "bolus"] = 5.0
-    tr.loc[12:17, "insulin"] = 0.0  # 6 ticks = 30 min within 3 h of the first bolus
-    tr.loc[100 + 36 :, "insulin"] = 0.0  # from 3 h after the second bolus on: not counted
+    tr.loc[[10, 100], "bolus_u"] = 5.0
+    tr.loc[12:17, "insulin_u_per_min"] = 0.0  # 6 ticks = 30 min within 3 h of the first bolus
+    tr.loc[100 + 36 :, "insulin_u_per_min"] = 0.0  # from 3 h after the second bolus on: not counted
     assert zero_insulin_after_boluses(tr) == pytest.approx((30.0 + 0.0) / 2)
     assert math.isnan(zero_insulin_after_boluses(_trace()))
 
@@ -51,15 +51,15 @@ def test_seed_spread() -> None:
 def test_unannounced_effect_excludes_boluses_and_lists_kept_corrupted_points() -> None:
     a, u = _trace(), _trace()
     meal = 540.0  # 09:00 of day 1; the next day starts at 1440
-    u.loc[u.time_min >= 1440, "insulin"] = 0.022  # +10 % controller insulin the next day
-    a.loc[a.time_min == 1800, "bolus"] = u.loc[u.time_min == 1800, "bolus"] = 7.0
-    u.loc[u.time_min >= 1440, "gp_mean"] = 0.3
+    u.loc[u.time_min >= 1440, "insulin_u_per_min"] = 0.022  # +10 % controller insulin the next day
+    a.loc[a.time_min == 1800, "bolus_u"] = u.loc[u.time_min == 1800, "bolus_u"] = 7.0
+    u.loc[u.time_min >= 1440, "gp_mean_mg_dl_per_min"] = 0.3
     after = (u.train_time_min >= meal) & (u.train_time_min < meal + 360)
-    u.loc[after, "train_value"] = 3.0
+    u.loc[after, "train_value_mg_dl_per_min"] = 3.0
     u.loc[after, "train_kept"] = False
     u.loc[after, "train_reason"] = "range"
     first = u.index[after][0]
-    u.loc[first, ["train_value", "train_kept", "train_reason"]] = [1.9, True, "kept"]
+    u.loc[first, ["train_value_mg_dl_per_min", "train_kept", "train_reason"]] = [1.9, True, "kept"]
     eff = unannounced_effect(a, u, meal)
     assert eff["controller_insulin_u_announced"] == pytest.approx(0.02 * 1440)
     assert eff["controller_insulin_change_pct"] == pytest.approx(10.0)

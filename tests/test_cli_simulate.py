@@ -17,10 +17,12 @@ def test_simulate_writes_minute_csv(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     df = pd.read_csv(out)
     assert len(df) == 1440
-    assert {"minute", "bg", "cgm", "insulin", "cho", "k_is"} <= set(df.columns)
-    assert df.cho.sum() == pytest.approx(50.0)
-    assert df.insulin[420] == pytest.approx(5.5 + df.insulin[0])
-    assert df.bg.max() > 160 and (df.cgm >= 39).all()
+    assert {"time_min", "bg_mg_dl", "cgm_mg_dl", "insulin_u_per_min", "cho_g_per_min", "k_is"} <= set(
+        df.columns
+    )
+    assert df.cho_g_per_min.sum() == pytest.approx(50.0)
+    assert df.insulin_u_per_min[420] == pytest.approx(5.5 + df.insulin_u_per_min[0])
+    assert df.bg_mg_dl.max() > 160 and (df.cgm_mg_dl >= 39).all()
     # same inputs give the same file
     out2 = tmp_path / "o2.csv"
     study(["simulate", "--patient", "adult#001", "--days", "1", "--meal", "07:00=50", "--bolus", "420=5.5",

@@ -46,18 +46,18 @@ def test_trace_schema_and_bookkeeping(paper_runs: dict[str, ClosedLoopResult]) -
     tr = paper_runs["gp-mpc"].trace
     assert set(TRACE_COLUMNS) <= set(tr.columns)
     assert len(tr) == 7 * 288 and (np.diff(tr.time_min) == 5).all()
-    assert tr.cho.sum() == pytest.approx(sum(m.grams for m in paper_runs["gp-mpc"].meals))
-    assert tr.announced.sum() == tr.cho.sum()
-    assert tr.bolus.sum() == pytest.approx(tr.announced.sum() / 10.0)  # adult#001's CR is 10 g/U
-    assert (tr.insulin >= 0).all() and (tr.insulin <= 0.1 + 1e-12).all()
+    assert tr.cho_g.sum() == pytest.approx(sum(m.grams for m in paper_runs["gp-mpc"].meals))
+    assert tr.announced_g.sum() == tr.cho_g.sum()
+    assert tr.bolus_u.sum() == pytest.approx(tr.announced_g.sum() / 10.0)  # adult#001's CR is 10 g/U
+    assert (tr.insulin_u_per_min >= 0).all() and (tr.insulin_u_per_min <= 0.1 + 1e-12).all()
     assert (tr.solver_status == "optimal").all()
     assert set(tr.train_reason) <= {"kept", "meal", "range", "none"}
     kept = tr[tr.train_kept]
-    assert (kept.train_value.abs() <= 2).all() and len(kept) > 200
+    assert (kept.train_value_mg_dl_per_min.abs() <= 2).all() and len(kept) > 200
     # the GP learned a night-time (sensitive) dip: its mean at 02:00 on day 7 is negative
     late = tr[tr.time_min == 6 * 1440 + 120]
-    assert float(late.gp_mean.iloc[0]) < -0.3
-    assert (paper_runs["mpc"].trace.gp_mean == 0).all()
+    assert float(late.gp_mean_mg_dl_per_min.iloc[0]) < -0.3
+    assert (paper_runs["mpc"].trace.gp_mean_mg_dl_per_min == 0).all()
 
 
 def test_unannounced_meal_is_discarded_and_does_not_change_next_day(
@@ -67,17 +67,17 @@ def test_unannounced_meal_is_discarded_and_does_not_change_next_day(
     tr = un.trace
     meal = next(m for m in un.meals if not m.announced)
     assert meal.minute == 2 * 1440 + 9 * 60 and meal.grams == 60
-    assert tr.loc[tr.time_min == meal.minute, "announced"].iloc[0] == 0
-    assert tr.bolus[tr.time_min == meal.minute].iloc[0] == 0
+    assert tr.loc[tr.time_min == meal.minute, "announced_g"].iloc[0] == 0
+    assert tr.bolus_u[tr.time_min == meal.minute].iloc[0] == 0
     # from 30 min after the meal to the next (announced) meal, the points it corrupts are discarded
     win = tr[(tr.train_time_min >= meal.minute + 30) & (tr.train_time_min < meal.minute + 210)]
     assert (win.train_reason == "range").mean() >= 0.8
-    assert not win[win.train_value > 2].train_kept.any()
+    assert not win[win.train_value_mg_dl_per_min > 2].train_kept.any()
 
     def insulin_06_12_day4(res: ClosedLoopResult) -> float:
         t = res.trace
         w = t[(t.time_min >= 3 * 1440 + 360) & (t.time_min < 3 * 1440 + 720)]
-        return float((w.insulin * 5 + w.bolus).sum())
+        return float((w.insulin_u_per_min * 5 + w.bolus_u).sum())
 
     ref = insulin_06_12_day4(paper_runs["gp-mpc"])
     assert abs(insulin_06_12_day4(un) - ref) <= 0.10 * ref
@@ -90,7 +90,7 @@ def test_same_configuration_same_results() -> None:
     c = _run(controller="gp-mpc", scenario="random", days=1, seed=6).trace
     cols = [col for col in a.columns if col not in TIMING_COLUMNS]
     pd.testing.assert_frame_equal(a[cols], b[cols], check_exact=True)  # bit for bit, not to a tolerance
-    assert not np.allclose(a.cgm, c.cgm)
+    assert not np.allclose(a.cgm_mg_dl, c.cgm_mg_dl)
 
 
 @pytest.mark.slow
@@ -117,10 +117,10 @@ def test_hard_terminal_falls_back_safely() -> None:
     tr = res.trace
     fallback = tr[tr.command_source != "cftoc"]
     assert len(fallback) > 0 and (tr.solver_status[tr.command_source != "cftoc"] != "optimal").all()
-    assert (tr.insulin >= 0).all() and (tr.insulin <= 0.1 + 1e-12).all()
+    assert (tr.insulin_u_per_min >= 0).all() and (tr.insulin_u_per_min <= 0.1 + 1e-12).all()
     # a glucose-dependent fallback never delivers basal while the CGM is below the reference
     safe = tr[tr.command_source.isin(["fallback_basal", "fallback_suspend"])]
-    assert not ((safe.command_source == "fallback_basal") & (safe.cgm < 122)).any()
+    assert not ((safe.command_source == "fallback_basal") & (safe.cgm_mg_dl < 122)).any()
 
 
 def test_controller_survives_missing_and_absurd_readings() -> None:

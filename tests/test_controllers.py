@@ -165,12 +165,12 @@ def test_basal_bolus_corrects_only_high_glucose_at_meals() -> None:
 def test_basal_bolus_in_the_loop_gives_basal_and_meal_plus_correction_boluses() -> None:
     res = run_closed_loop(ClosedLoopConfig(controller="basal-bolus", days=1, scenario="random", seed=2))
     tr = res.trace
-    assert np.allclose(tr.insulin, 0.02112, atol=1e-4)
-    meals = tr[tr.announced > 0]
+    assert np.allclose(tr.insulin_u_per_min, 0.02112, atol=1e-4)
+    meals = tr[tr.announced_g > 0]
     cr = load_patient("adult#001").CR
-    assert len(meals) == 3 and (meals.bolus >= meals.announced / cr - 1e-9).all()
-    assert (meals.bolus > meals.announced / cr + 1e-9).sum() == (meals.cgm > 150).sum()
-    assert tr.bolus[tr.announced == 0].eq(0).all()
+    assert len(meals) == 3 and (meals.bolus_u >= meals.announced_g / cr - 1e-9).all()
+    assert (meals.bolus_u > meals.announced_g / cr + 1e-9).sum() == (meals.cgm_mg_dl > 150).sum()
+    assert tr.bolus_u[tr.announced_g == 0].eq(0).all()
     assert res.command_shares.keys() <= {"basal", "correction"}
 
 
@@ -200,7 +200,7 @@ def test_a_users_controller_plugs_into_the_loop() -> None:
     res = run_closed_loop(ClosedLoopConfig(days=1), controller_factory=factory)
     assert made[0].ticks == 288 and (res.trace.command_source == "constant").all()
     # the safety layer still acts on it: never above u_max, suspended when glucose is low
-    assert (res.trace.insulin <= 0.1 + 1e-12).all()
+    assert (res.trace.insulin_u_per_min <= 0.1 + 1e-12).all()
     assert res.command_shares == {"constant": 100.0}
 
 

@@ -80,7 +80,10 @@ def test_generated_osqp_runs_the_closed_loop(rec: Recording, root: Path) -> None
     ticks = res.trace[res.trace.solver_status.notna() & (res.trace.solver_status != "")]
     assert (ticks.command_source == "cftoc").mean() > 0.99
     # same insulin as the reference run to within the solvers' accuracy
-    assert np.max(np.abs(res.trace.insulin.to_numpy() - rec.result.trace.insulin.to_numpy())) < 0.05
+    assert (
+        np.max(np.abs(res.trace.insulin_u_per_min.to_numpy() - rec.result.trace.insulin_u_per_min.to_numpy()))
+        < 0.05
+    )
 
 
 def test_build_failure_reason_names_the_cause() -> None:

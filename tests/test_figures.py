@@ -85,9 +85,9 @@ def test_bolus_labels_never_overlap(name: str, runs_from: Path) -> None:
     renderer = plotting.get_renderer(fig)
     labels = [t for t in fig.axes[1].texts if t.get_gid() == "bolus-label"]
     tr = runs["mpc"].trace
-    shown = tr[(tr.time_min >= t0) & (tr.time_min < t1) & (tr.bolus > 0)]
+    shown = tr[(tr.time_min >= t0) & (tr.time_min < t1) & (tr.bolus_u > 0)]
     assert len(labels) == len(shown) > 0
-    assert [t.get_text() for t in labels] == [f"{v:g}" for v in shown.bolus]
+    assert [t.get_text() for t in labels] == [f"{v:g}" for v in shown.bolus_u]
     boxes = [t.get_window_extent(renderer) for t in labels]
     assert _overlaps(boxes) == []
     strip = fig.axes[1].get_window_extent(renderer)
@@ -103,7 +103,7 @@ def test_insulin_axis_fits_the_data_and_legend_covers_none(name: str, runs_from:
     fig.canvas.draw()
     ax_g, _, ax_i = fig.axes
     peak = max(
-        1000 * r.trace.insulin[(r.trace.time_min >= t0) & (r.trace.time_min < t1)].max()
+        1000 * r.trace.insulin_u_per_min[(r.trace.time_min >= t0) & (r.trace.time_min < t1)].max()
         for r in runs.values()
     )
     top = ax_i.get_ylim()[1]
@@ -144,8 +144,8 @@ def test_fig2_horizon_prediction_starts_where_the_controller_did(runs_from: Path
         pred = horizon_prediction(run, t)
         row = run.trace[run.trace.time_min == t].iloc[0]
         assert len(pred.mean) == n and pred.times[0] == t and pred.times[-1] == t + 5 * (n - 1)
-        assert pred.mean[0] == pytest.approx(row.gp_mean, abs=1e-8)
-        assert pred.std[0] == pytest.approx(row.gp_std, abs=1e-8)
+        assert pred.mean[0] == pytest.approx(row.gp_mean_mg_dl_per_min, abs=1e-8)
+        assert pred.std[0] == pytest.approx(row.gp_std_mg_dl_per_min, abs=1e-8)
     fig = training_figure(run)
     fig.canvas.draw()
     renderer = plotting.get_renderer(fig)

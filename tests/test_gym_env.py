@@ -79,7 +79,7 @@ def test_basal_only_week_is_study_simulate(tmp_path: Path) -> None:
         patient=patient, days=days, meals=meals, basal_u_per_min=rate_u_per_min, sensitivity=sensitivity,
         cgm_seed=info["cgm_seed"],
     ))  # fmt: skip
-    for column in ("bg", "cgm", "insulin", "cho"):
+    for column in ("bg_mg_dl", "cgm_mg_dl", "insulin_u_per_min", "cho_g_per_min"):
         assert np.array_equal(trace[column].to_numpy(), frame[column].to_numpy()), column
 
 
@@ -115,7 +115,7 @@ def test_an_action_is_clipped_as_the_pump_clips(rate_u_per_h: float) -> None:
     _, _, _, _, info = env.step(np.array([rate_u_per_h]))
     expected = Pump(load_pump("Insulet")).deliver(rate_u_per_h / 60.0)
     assert expected == (min(max(rate_u_per_h, 0.0), 30.0) / 60.0 if math.isfinite(rate_u_per_h) else 0.0)
-    assert env.trace().insulin.tolist() == [expected] * 5
+    assert env.trace().insulin_u_per_min.tolist() == [expected] * 5
     assert info["insulin_u_per_h"] == pytest.approx(expected * 60.0, rel=1e-12)  # a sum of five
     assert env.action_space.high[0] == 30.0
 

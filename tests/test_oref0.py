@@ -304,8 +304,12 @@ def _run(controller: str, factory: Any = None) -> ClosedLoopResult:
 def _sane(result: ClosedLoopResult) -> None:
     tr = result.trace
     assert len(tr) == 288
-    assert tr.insulin.notna().all() and (tr.insulin >= 0).all() and (tr.insulin <= 0.1 + 1e-12).all()
-    assert tr.bolus.notna().all() and (tr.bolus >= 0).all() and tr.bg.notna().all()
+    assert (
+        tr.insulin_u_per_min.notna().all()
+        and (tr.insulin_u_per_min >= 0).all()
+        and (tr.insulin_u_per_min <= 0.1 + 1e-12).all()
+    )
+    assert tr.bolus_u.notna().all() and (tr.bolus_u >= 0).all() and tr.bg_mg_dl.notna().all()
 
 
 @pytest.fixture(scope="module")
@@ -330,13 +334,13 @@ def test_one_day_closed_loop_is_sane(controller: str, golden_runs: dict[str, Clo
     tr = result.trace
     assert result.command_shares == {"oref": 100.0}
     # oref0 leaves eventualBG out when it stops early (a CGM reading unchanged, a low-glucose rule)
-    assert tr.iob.notna().all() and tr.eventual_bg.notna().mean() > 0.8
+    assert tr.iob_u.notna().all() and tr.eventual_bg_mg_dl.notna().mean() > 0.8
     assert (tr.controller_reason.str.len() > 0).all()
     assert result.controller_record["profile"]["smb"] is (controller == "oref1")
     if controller == "oref1":
-        assert (tr.bolus_asked > 0).sum() > 0  # SMBs were given
+        assert (tr.bolus_asked_u > 0).sum() > 0  # SMBs were given
     else:
-        assert (tr.bolus_asked == 0).all()
+        assert (tr.bolus_asked_u == 0).all()
 
 
 @pytest.mark.slow
@@ -383,7 +387,7 @@ def test_a_killed_or_hung_node_process_is_a_fault_in_the_trace_not_a_crashed_run
     tr = result.trace.set_index("time_min")
     assert tr.loc[600, "command_source"] == "oref_fault"
     assert tr.loc[600, "solver_status"].startswith(f"fault: {kind}")
-    assert tr.loc[600, "insulin"] == pytest.approx(load_patient("adult#001").basal_u_per_min)
+    assert tr.loc[600, "insulin_u_per_min"] == pytest.approx(load_patient("adult#001").basal_u_per_min)
     assert (tr.command_source == "oref_fault").sum() == 1  # restarted at the next tick
     assert tr.loc[605, "command_source"] == "oref"
     assert result.controller_record["restarts"] == 1
@@ -398,7 +402,15 @@ def test_sending_only_the_needed_history_gives_the_answers_of_24_hours_of_it() -
         warnings.simplefilter("ignore", RuntimeWarning)
         cfg = with_settings(ClosedLoopConfig(controller="oref1", days=1), {"oref.history": "24h"})
         full = run_closed_loop(cfg).trace
-    cols = ["insulin", "bolus", "bolus_asked", "iob", "cob", "eventual_bg", "controller_reason"]
+    cols = [
+        "insulin_u_per_min",
+        "bolus_u",
+        "bolus_asked_u",
+        "iob_u",
+        "cob_g",
+        "eventual_bg_mg_dl",
+        "controller_reason",
+    ]
     assert needed[cols].fillna(-1).equals(full[cols].fillna(-1))
 
 

@@ -68,7 +68,7 @@ def test_modified_patient_runs_its_own_plant_and_equals_a_row_with_that_value(tm
     modified = _trace(replace(cfg, patient=weaker))
     pd.testing.assert_frame_equal(modified, _trace(replace(cfg, patient=from_file)))
     # less insulin-dependent uptake: higher glucose, the same meals
-    assert modified.bg.mean() > table.bg.mean() + 1.0
+    assert modified.bg_mg_dl.mean() > table.bg_mg_dl.mean() + 1.0
     pd.testing.assert_frame_equal(table, _trace(replace(cfg, patient=base)))  # the object = the name
 
 
@@ -77,7 +77,7 @@ def test_open_loop_takes_a_patient() -> None:
     by_name = simulate_open_loop(OpenLoopConfig(patient="child#002", days=0.5))
     pd.testing.assert_frame_equal(by_name, simulate_open_loop(OpenLoopConfig(patient=base, days=0.5)))
     other = simulate_open_loop(OpenLoopConfig(patient=base.replace(kp3=1.2 * base.kp3), days=0.5))
-    assert not np.allclose(other.bg, by_name.bg)
+    assert not np.allclose(other.bg_mg_dl, by_name.bg_mg_dl)
 
 
 def test_replace_and_rows_refuse_what_is_not_a_patient(tmp_path: Path) -> None:
@@ -155,8 +155,8 @@ def test_a_users_sensor_class_runs_in_the_closed_loop() -> None:
     plain, biased = run_closed_loop(cfg).trace, run_closed_loop(replace(cfg, sensor=BiasedSensor)).trace
     assert BiasedSensor.built == [(1440, None)]
     # the same plant at the first tick, read 20 mg/dl high by the user's sensor
-    assert biased.cgm.iloc[0] == pytest.approx(plain.cgm.iloc[0] + 20.0, abs=1e-9)
-    assert not np.allclose(biased.bg, plain.bg)  # the controller saw it: corrections differ
+    assert biased.cgm_mg_dl.iloc[0] == pytest.approx(plain.cgm_mg_dl.iloc[0] + 20.0, abs=1e-9)
+    assert not np.allclose(biased.bg_mg_dl, plain.bg_mg_dl)  # the controller saw it: corrections differ
 
 
 def test_a_users_controller_runs_in_the_closed_loop() -> None:
@@ -164,7 +164,9 @@ def test_a_users_controller_runs_in_the_closed_loop() -> None:
     res = run_closed_loop(cfg)
     basal = Patient.named("adult#001").basal_u_per_min
     assert (res.trace.command_source == "user").all()
-    assert res.trace.insulin.iloc[1] == pytest.approx(0.5 * basal, rel=1e-9)  # the user's pump delivered
+    assert res.trace.insulin_u_per_min.iloc[1] == pytest.approx(
+        0.5 * basal, rel=1e-9
+    )  # the user's pump delivered
 
 
 class ForecastsLowAtNight:
@@ -181,7 +183,9 @@ class ForecastsLowAtNight:
     def step(self, tick: Tick) -> Command:
         self.night = (tick.time_min % 1440) < 360
         self.ticks += 1
-        return Command(self.rate, "user", diagnostics={"iob": float(self.ticks), "controller_reason": "mine"})
+        return Command(
+            self.rate, "user", diagnostics={"iob_u": float(self.ticks), "controller_reason": "mine"}
+        )
 
     def forecast(self) -> Forecast:
         glucose = 60.0 if self.night else 150.0
@@ -196,13 +200,15 @@ def test_the_safety_layer_reads_a_users_forecast_and_the_trace_its_diagnostics()
     assert isinstance(ForecastsLowAtNight(patient_context(Patient.named("adult#001"), cfg)), Forecaster)
     tr = run_closed_loop(cfg, controller_factory=lambda ctx, c, b: ForecastsLowAtNight(ctx)).trace
     night = (tr.time_min % 1440) < 360
-    assert (tr.insulin[night] == 0.0).all() and tr.safety[night].str.endswith("_suspend").all()
-    assert (tr.insulin[~night] > 0.0).all() and (tr.safety[~night] == "").all()
-    np.testing.assert_array_equal(tr.glucose_pred_30, np.where(night, 60.0, 150.0))
-    np.testing.assert_array_equal(tr.iob, np.arange(1, len(tr) + 1, dtype=float))
-    assert (tr.controller_reason == "mine").all() and tr.gp_mean.isna().all()  # the rest: defaults
+    assert (tr.insulin_u_per_min[night] == 0.0).all() and tr.safety[night].str.endswith("_suspend").all()
+    assert (tr.insulin_u_per_min[~night] > 0.0).all() and (tr.safety[~night] == "").all()
+    np.testing.assert_array_equal(tr.glucose_pred_mg_dl, np.where(night, 60.0, 150.0))
+    np.testing.assert_array_equal(tr.iob_u, np.arange(1, len(tr) + 1, dtype=float))
+    assert (
+        tr.controller_reason == "mine"
+    ).all() and tr.gp_mean_mg_dl_per_min.isna().all()  # the rest: defaults
     plain = run_closed_loop(replace(cfg, controller="test-basal-only")).trace
-    assert plain.glucose_pred_30.isna().all() and plain.glucose_forecast_low.isna().all()
+    assert plain.glucose_pred_mg_dl.isna().all() and plain.glucose_forecast_low_mg_dl.isna().all()
 
 
 def test_a_diagnostic_that_is_not_a_controller_column_is_refused_by_name() -> None:
@@ -222,11 +228,11 @@ def test_mpc_with_the_true_state_estimator_runs_and_differs_from_the_ukf() -> No
         replace(cfg, controller_settings=replace(cfg.controller_settings, estimator="true-state"))
     )
     assert (true_state.command_source == "cftoc").mean() > 0.9
-    assert not np.allclose(true_state.insulin, ukf.insulin)
+    assert not np.allclose(true_state.insulin_u_per_min, ukf.insulin_u_per_min)
     # its glucose is the plant's at every accepted tick; the UKF's is not
     ok = true_state.sensor == "ok"
-    np.testing.assert_allclose(true_state.glucose_est[ok], true_state.bg[ok], atol=1e-9)
-    assert np.abs(ukf.glucose_est - ukf.bg).max() > 1.0
+    np.testing.assert_allclose(true_state.glucose_est_mg_dl[ok], true_state.bg_mg_dl[ok], atol=1e-9)
+    assert np.abs(ukf.glucose_est_mg_dl - ukf.bg_mg_dl).max() > 1.0
 
 
 def _calls(tree: ast.AST) -> set[str]:
@@ -296,7 +302,7 @@ def test_a_run_of_a_patient_not_in_the_table_never_reads_the_table(monkeypatch: 
     cfg = ClosedLoopConfig(patient=mine, controller="mpc", days=1, sensor=BiasedSensor)
     cfg = replace(cfg, controller_settings=replace(cfg.controller_settings, model="per-patient"))
     res = run_closed_loop(cfg)
-    assert res.patient is mine and math.isfinite(res.trace.bg.mean())
+    assert res.patient is mine and math.isfinite(res.trace.bg_mg_dl.mean())
     assert (res.trace.command_source == "cftoc").mean() > 0.9
     frame = simulate_open_loop(OpenLoopConfig(patient=mine, days=0.25))
     assert len(frame) == 360
@@ -366,10 +372,10 @@ def test_a_patient_file_on_the_command_line_runs_the_users_row(tmp_path: Path) -
     from_cli = pd.read_csv(out / "trace.csv").drop(columns=TIMING)
     in_python = _trace(ClosedLoopConfig(patient=mine, controller="basal-bolus", days=1))
     # the same run: equal to the ten significant digits trace.csv is written with
-    np.testing.assert_allclose(from_cli.bg.to_numpy(), in_python.bg.to_numpy(), rtol=1e-9, atol=0)
+    np.testing.assert_allclose(from_cli.bg_mg_dl.to_numpy(), in_python.bg_mg_dl.to_numpy(), rtol=1e-9, atol=0)
     assert (
-        from_cli.bg.mean()
-        != _trace(ClosedLoopConfig(patient=base, controller="basal-bolus", days=1)).bg.mean()
+        from_cli.bg_mg_dl.mean()
+        != _trace(ClosedLoopConfig(patient=base, controller="basal-bolus", days=1)).bg_mg_dl.mean()
     )
     # a name the file lacks, a file that is not there, a file without --patient (not adult#001's row)
     for bad in (

@@ -91,7 +91,7 @@ def test_cohort_table_gives_each_controllers_insulin_per_day_from_its_traces(tmp
         (tmp_path / "runs" / key).mkdir(parents=True)
         bolus = np.zeros(ticks)
         bolus[10] = bolus_u
-        pd.DataFrame({"insulin": basal_u_per_min, "bolus": bolus}, index=range(ticks)).to_csv(
+        pd.DataFrame({"insulin_u_per_min": basal_u_per_min, "bolus_u": bolus}, index=range(ticks)).to_csv(
             tmp_path / "runs" / key / "trace.csv", index=False
         )
         rows.append({"key": key, "patient": f"adult#00{i + 1}", "controller": "oref0", "failure_reason": ""})

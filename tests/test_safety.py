@@ -288,9 +288,9 @@ def test_phantom_meal_bolus_is_withheld_and_forgotten_meal_gets_none() -> None:
     forgot = [m for m in res.meals if not m.announced]
     assert len(phantom) == 1 and len(forgot) == 1
     tr = res.trace.set_index("time_min")
-    assert tr.bolus[forgot[0].minute] == 0.0
+    assert tr.bolus_u[forgot[0].minute] == 0.0
     assert tr.safety[phantom[0].minute + 30] == "bolus_withheld_no_rise"
-    assert tr.bolus[phantom[0].minute + 30] == 0.0
+    assert tr.bolus_u[phantom[0].minute + 30] == 0.0
 
 
 @pytest.mark.slow
@@ -298,7 +298,9 @@ def test_fault_runs_are_deterministic() -> None:
     spec = FaultSpec.parse("all=1,cgm_gap=3,solver_nan=3")  # one fault per meal: 3 meals in a day
     a = run_closed_loop(ClosedLoopConfig(days=1, faults=spec, seed=9)).trace
     b = run_closed_loop(ClosedLoopConfig(days=1, faults=spec, seed=9)).trace
-    assert a.fault.tolist() == b.fault.tolist() and a.insulin.tolist() == b.insulin.tolist()
+    assert (
+        a.fault.tolist() == b.fault.tolist() and a.insulin_u_per_min.tolist() == b.insulin_u_per_min.tolist()
+    )
 
 
 @pytest.mark.parametrize("text", ["cgm_gap", "cgm_gap=x", "cgm_gap=-1", "teleport=3", "all=99999"])

@@ -415,10 +415,10 @@ def test_closed_loop_runs_on_every_new_scenario(name: str, smoke_runs: dict[str,
     assert len(trace) == (2 if name == "fasting" else 1) * 288
     meals = res.meals  # type: ignore[attr-defined]
     told = {(-(-m.announced_minute // 5)) * 5: m.told_grams for m in meals if m.told_grams > 0}
-    got = trace.set_index("time_min").announced
+    got = trace.set_index("time_min").announced_g
     assert got[got > 0].to_dict() == pytest.approx(told)
-    assert trace.cho.sum() == pytest.approx(sum(m.grams for m in meals if m.eaten))
-    boluses = trace.set_index("time_min").bolus
+    assert trace.cho_g.sum() == pytest.approx(sum(m.grams for m in meals if m.eaten))
+    boluses = trace.set_index("time_min").bolus_u
     assert all(boluses[t] > 0 for t in told)  # the meal bolus comes with the announcement, late or not
 
 
@@ -427,15 +427,15 @@ def test_late_announcement_reaches_the_controller_late(smoke_runs: dict[str, obj
     trace = res.trace.set_index("time_min")  # type: ignore[attr-defined]
     for m in res.meals:  # type: ignore[attr-defined]
         start = -(-m.minute // 5) * 5
-        assert trace.announced[start] == 0.0 and trace.bolus[start] == 0.0  # nothing at the start
-        assert trace.announced[start + m.announce_delay_min] == pytest.approx(m.grams)
+        assert trace.announced_g[start] == 0.0 and trace.bolus_u[start] == 0.0  # nothing at the start
+        assert trace.announced_g[start + m.announce_delay_min] == pytest.approx(m.grams)
 
 
 def test_fasting_day_has_no_food_and_no_bolus(smoke_runs: dict[str, object]) -> None:
     trace = smoke_runs["fasting"].trace  # type: ignore[attr-defined]
     day2 = trace[trace.time_min >= 1440]
-    assert day2.cho.sum() == 0.0 and day2.announced.sum() == 0.0
-    assert trace[trace.time_min < 1440].cho.sum() > 0
+    assert day2.cho_g.sum() == 0.0 and day2.announced_g.sum() == 0.0
+    assert trace[trace.time_min < 1440].cho_g.sum() > 0
 
 
 def test_a_scenarios_own_bolus_is_given_and_told(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -452,7 +452,7 @@ def test_a_scenarios_own_bolus_is_given_and_told(monkeypatch: pytest.MonkeyPatch
     res = run_closed_loop(
         ClosedLoopConfig(controller="basal-bolus", scenario="one-bolus", days=1, cgm_noise=False)
     )
-    bolus = res.trace.set_index("time_min").bolus
+    bolus = res.trace.set_index("time_min").bolus_u
     assert bolus[6 * 60 + 5] == pytest.approx(1.0) and bolus.drop(6 * 60 + 5).sum() == 0.0
 
 

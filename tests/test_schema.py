@@ -18,6 +18,7 @@ from study.common.schema import (
     SWEEP_SUMMARY,
     TRACE,
     WINDOWS,
+    Table,
     entry,
     render_markdown,
     undocumented,
@@ -45,7 +46,7 @@ def test_committed_columns_doc_is_the_rendered_schema() -> None:
 
 
 def test_undocumented_catches_unknown_columns_and_placeholders() -> None:
-    assert undocumented(TRACE, ["bg", "wibble"]) == ["wibble"]
+    assert undocumented(TRACE, ["bg_mg_dl", "wibble"]) == ["wibble"]
     assert undocumented(SWEEP_SUMMARY, ["overnight:pct_lt_70", "overnight:nope", "evening:mean"]) == [
         "overnight:nope",
         "evening:mean",
@@ -83,3 +84,20 @@ def test_sweep_summary_columns_all_documented(tmp_path: Path) -> None:
         run_sweep(spec, tmp_path, jobs=1)
     summary = pd.read_csv(tmp_path / "summary.csv")
     assert undocumented(SWEEP_SUMMARY, summary.columns) == []
+
+
+#: How a unit is spelled at the end of a column name (the trace's and the open-loop CSV's).
+UNIT_SUFFIX = {"mg/dl": "_mg_dl", "mg/dl/min": "_mg_dl_per_min", "U/min": "_u_per_min", "U": "_u", "g": "_g",
+               "g/min": "_g_per_min", "min": "_min", "s": "_s"}  # fmt: skip
+
+
+@pytest.mark.parametrize("table", [TRACE, OPEN_LOOP], ids=lambda t: t.name)
+def test_every_signal_column_names_its_unit(table: Table) -> None:
+    """A per-tick signal says its unit in its name (``bg_mg_dl``, ``insulin_u_per_min``), as the
+    patient table does (``Gb_mg_dl``); labels, flags and pure numbers (``k_is``) have none."""
+    wrong = [
+        (c.name, c.unit)
+        for c in table.columns
+        if c.unit not in ("1", "text", "bool") and not c.name.endswith(UNIT_SUFFIX.get(c.unit, "?"))
+    ]
+    assert not wrong, wrong

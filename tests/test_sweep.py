@@ -210,7 +210,7 @@ def test_fault_population_report_counts_bad_commands(tmp_path: Path) -> None:
 
     for key, rates in {"k1": [0.0, U_MAX, 0.05], "k2": [float("nan"), -0.01, U_MAX * 1.01, 0.02]}.items():
         (tmp_path / "runs" / key).mkdir(parents=True)
-        pd.DataFrame({"insulin": rates}).to_csv(tmp_path / "runs" / key / "trace.csv", index=False)
+        pd.DataFrame({"insulin_u_per_min": rates}).to_csv(tmp_path / "runs" / key / "trace.csv", index=False)
     assert bad_commands(tmp_path, ["k1"]) == 0
     assert bad_commands(tmp_path, ["k1", "k2"]) == 3
 

@@ -67,11 +67,11 @@ def _trace(tmp_path: Path, drop: str | None = None) -> Path:
 def test_read_trace_checks_the_schema(tmp_path: Path) -> None:
     assert list(read_trace(_trace(tmp_path)).columns) == list(TRACE_COLUMNS)
     with pytest.raises(InputError) as err:
-        read_trace(_trace(tmp_path, drop="bg"))
+        read_trace(_trace(tmp_path, drop="bg_mg_dl"))
     assert (
         err.value.field == "trace"
         and "trace.csv" in str(err.value)
-        and "missing columns bg" in str(err.value)
+        and "missing columns bg_mg_dl" in str(err.value)
     )
 
 

@@ -109,20 +109,20 @@ _C = Column
 TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.run_experiments",
               "one row per 5-min control tick of a closed-loop run", (
     _C("time_min", "min", "time since 00:00 of day 1 at the tick"),
-    _C("bg", "mg/dl", "plasma glucose of the virtual patient at the tick (the truth, not measured)"),
-    _C("cgm", "mg/dl", "CGM reading the controller received (NaN: no reading; faults applied)"),
-    _C("insulin", "U/min", "basal-channel insulin delivered, mean over the 5 min from the tick"),
-    _C("bolus", "U", "bolus insulin delivered at the tick"),
-    _C("cho", "g", "carbohydrate eaten in the 5 min from the tick"),
-    _C("announced", "g", "carbohydrate announced to the controller at the tick"),
-    _C("unannounced", "g", "carbohydrate of a meal starting at the tick that was not announced"),
+    _C("bg_mg_dl", "mg/dl", "plasma glucose of the virtual patient at the tick (the truth, not measured)"),
+    _C("cgm_mg_dl", "mg/dl", "CGM reading the controller received (NaN: no reading; faults applied)"),
+    _C("insulin_u_per_min", "U/min", "basal-channel insulin delivered, mean over the 5 min from the tick"),
+    _C("bolus_u", "U", "bolus insulin delivered at the tick"),
+    _C("cho_g", "g", "carbohydrate eaten in the 5 min from the tick"),
+    _C("announced_g", "g", "carbohydrate announced to the controller at the tick"),
+    _C("unannounced_g", "g", "carbohydrate of a meal starting at the tick that was not announced"),
     _C("k_is", "1", "insulin-sensitivity multiplier k_IS(t) of the patient (scales Vmx and kp3)"),
-    _C("gp_mean", "mg/dl/min", "GP's predicted disturbance u_kIS for the tick's first "
+    _C("gp_mean_mg_dl_per_min", "mg/dl/min", "GP's predicted disturbance u_kIS for the tick's first "
        "horizon step (0 for MPC)", controller=True),
-    _C("gp_std", "mg/dl/min", "GP's predictive standard deviation there", controller=True),
+    _C("gp_std_mg_dl_per_min", "mg/dl/min", "GP's predictive standard deviation there", controller=True),
     _C("train_time_min", "min", "time of the training point formed at this tick (eq. 4; NaN: none)",
        controller=True),
-    _C("train_value", "mg/dl/min", "its value u_kIS", controller=True),
+    _C("train_value_mg_dl_per_min", "mg/dl/min", "its value u_kIS", controller=True),
     _C("train_kept", "bool", "whether the point was added to the GP's training data", controller=True),
     _C("train_reason", "text", "kept, or why discarded: meal (after an announced meal), range "
        "(|u_kIS| > 2), sensor (no accepted CGM reading), none (no point formed)", controller=True,
@@ -134,12 +134,14 @@ TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.
     _C("solver_time_s", "s", "the solver's own reported time (machine-dependent; NaN if not reported)",
        controller=True),
     _C("iterations", "1", "solver iterations (-1: not reported or no solve)", controller=True, default=-1),
-    _C("disturbance_est", "mg/dl/min", "the filter's estimate of the disturbance state", controller=True),
-    _C("glucose_est", "mg/dl", "the filter's estimate of glucose", controller=True),
-    _C("glucose_pred_30", "mg/dl", "glucose the controller model predicts 30 min ahead under the command "
-       "(used by the safety layer)"),
-    _C("glucose_forecast_low", "mg/dl", "lowest glucose of the controller model's forecast over forecast_min "
-       "(360 min) with basal continuing, from the reading (the safety layer's forecast suspend; NaN: none)"),
+    _C("disturbance_est_mg_dl_per_min", "mg/dl/min", "the filter's estimate of the disturbance state",
+       controller=True),
+    _C("glucose_est_mg_dl", "mg/dl", "the filter's estimate of glucose", controller=True),
+    _C("glucose_pred_mg_dl", "mg/dl", "glucose the controller model predicts prediction_min (30 min) ahead "
+       "under the command (the safety layer's low-glucose suspend; NaN: no model)"),
+    _C("glucose_forecast_low_mg_dl", "mg/dl", "lowest glucose of the controller model's forecast over "
+       "forecast_min (360 min) with basal continuing, from the reading (the safety layer's forecast "
+       "suspend; NaN: none)"),
     _C("sensor", "text", "CGM guard's verdict on the reading: ok, missing, range, jump, stuck"),
     _C("safety", "text", "what the safety layer or bolus gate changed ('' nothing): nonfinite, clipped, "
        "low_glucose_suspend, forecast_low_suspend, hourly_limit, no_cgm_basal, iob_limit, meal_unconfirmed, "
@@ -148,23 +150,23 @@ TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.
        "fault (meal_forgot, meal_phantom, meal_size) at the tick of the meal's start"),
     _C("controller_reason", "text", "the controller's own explanation of its command (oref0's reason text; "
        "'' for the others)", controller=True),
-    _C("eventual_bg", "mg/dl", "the controller's eventual glucose (oref0's eventualBG; NaN for the others)",
+    _C("eventual_bg_mg_dl", "mg/dl", "the controller's eventual glucose (oref0's eventualBG; NaN for the "
+       "others)", controller=True),
+    _C("iob_u", "U", "insulin on board as the controller counts it (oref0's IOB; NaN for the others)",
        controller=True),
-    _C("iob", "U", "insulin on board as the controller counts it (oref0's IOB; NaN for the others)",
+    _C("cob_g", "g", "carbohydrate on board as the controller counts it (oref0's COB; NaN for the others)",
        controller=True),
-    _C("cob", "g", "carbohydrate on board as the controller counts it (oref0's COB; NaN for the others)",
-       controller=True),
-    _C("bolus_asked", "U", "extra bolus the controller asked for at the tick (oref1's SMB, the "
+    _C("bolus_asked_u", "U", "extra bolus the controller asked for at the tick (oref1's SMB, the "
        "baseline's correction), before the safety layer and the pump"),
 ))  # fmt: skip
 
 OPEN_LOOP = Table("open-loop CSV", "study simulate, paper_figures.open_loop_demo",
                   "one row per minute of an open-loop run", (
-    _C("minute", "min", "time since 00:00 of day 1"),
-    _C("bg", "mg/dl", "plasma glucose"),
-    _C("cgm", "mg/dl", "the last CGM reading (the sensor samples every few minutes)"),
-    _C("insulin", "U/min", "insulin delivered in the minute (basal plus bolus)"),
-    _C("cho", "g/min", "carbohydrate eaten in the minute"),
+    _C("time_min", "min", "time since 00:00 of day 1"),
+    _C("bg_mg_dl", "mg/dl", "plasma glucose"),
+    _C("cgm_mg_dl", "mg/dl", "the last CGM reading (the sensor samples every few minutes)"),
+    _C("insulin_u_per_min", "U/min", "insulin delivered in the minute (basal plus bolus)"),
+    _C("cho_g_per_min", "g/min", "carbohydrate eaten in the minute"),
     _C("k_is", "1", "insulin-sensitivity multiplier k_IS(t)"),
 ))  # fmt: skip
 

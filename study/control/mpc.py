@@ -512,13 +512,13 @@ class MPCController:
             "solve_time_s": sol.wall_time_s,
             "solver_time_s": sol.solver_time_s,
             "iterations": sol.iterations,
-            "gp_mean": gp_mean,
-            "gp_std": gp_std,
-            "disturbance_est": est.disturbance,
-            "glucose_est": float(est.x[0] + self.basal_glucose),
+            "gp_mean_mg_dl_per_min": gp_mean,
+            "gp_std_mg_dl_per_min": gp_std,
+            "disturbance_est_mg_dl_per_min": est.disturbance,
+            "glucose_est_mg_dl": float(est.x[0] + self.basal_glucose),
         }
         if point is not None:
-            diagnostics |= {"train_time_min": point.time_min, "train_value": point.value,
+            diagnostics |= {"train_time_min": point.time_min, "train_value_mg_dl_per_min": point.value,
                             "train_kept": bool(point.kept), "train_reason": point.reason}  # fmt: skip
         return Command((self.basal_mU + u) / 1000.0, source, diagnostics=diagnostics)
 

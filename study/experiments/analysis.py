@@ -28,8 +28,8 @@ def zero_insulin_after_boluses(trace: pd.DataFrame, hours: float = 3.0) -> float
     bolus; NaN without boluses). A tick counts ``TICK_MIN`` minutes; overlapping windows count a
     tick once per bolus, so the figure is per bolus."""
     t = trace.time_min.to_numpy(dtype=float)
-    zero = trace.insulin.to_numpy(dtype=float) <= 1e-12
-    starts = t[trace.bolus.to_numpy(dtype=float) > 0]
+    zero = trace.insulin_u_per_min.to_numpy(dtype=float) <= 1e-12
+    starts = t[trace.bolus_u.to_numpy(dtype=float) > 0]
     if len(starts) == 0:
         return float("nan")
     minutes = [TICK_MIN * int(np.sum(zero & (t >= s) & (t < s + 60.0 * hours))) for s in starts]
@@ -68,9 +68,9 @@ def unannounced_effect(
     insulin = {}
     for name, tr in (("announced", announced), ("unannounced", unannounced)):
         win = _window(tr, start, end)
-        insulin[name] = float(win.insulin.sum() * TICK_MIN)
+        insulin[name] = float(win.insulin_u_per_min.sum() * TICK_MIN)
         out[f"controller_insulin_u_{name}"] = insulin[name]
-        out[f"gp_mean_{name}"] = float(win.gp_mean.mean())
+        out[f"gp_mean_{name}"] = float(win.gp_mean_mg_dl_per_min.mean())
     out["controller_insulin_change_pct"] = 100.0 * (insulin["unannounced"] / insulin["announced"] - 1.0)
     t = unannounced.train_time_min
     pts = unannounced[(t >= meal_min + 60 * after[0]) & (t < meal_min + 60 * after[1])]
@@ -78,5 +78,5 @@ def unannounced_effect(
     out["points_after_meal"] = float(len(pts))
     out["points_discarded_range"] = float((pts.train_reason == "range").sum())
     out["corrupted_points_kept"] = float(len(kept))
-    out["corrupted_values_kept"] = [round(float(v), 3) for v in kept.train_value]
+    out["corrupted_values_kept"] = [round(float(v), 3) for v in kept.train_value_mg_dl_per_min]
     return out

@@ -79,7 +79,7 @@ def _run(job: tuple[str, bool, bool, str]) -> dict[str, Any]:
         return out
     tr = res.trace
     m = res.metrics.set_index(["window", "metric"]).value
-    rate = tr.insulin
+    rate = tr.insulin_u_per_min
     out |= {
         "crash": "",
         "bad_commands": int((~rate.apply(math.isfinite) | (rate < 0) | (rate > U_MAX + 1e-12)).sum()),

@@ -46,6 +46,6 @@ def fit_by_paper_rule(trace: pd.DataFrame, base: GPHyperparameters | None = None
     of the fit (default Table I)."""
     base = GPHyperparameters() if base is None else base
     kept = trace[trace.train_kept.astype(bool)]
-    t, y = kept.train_time_min.to_numpy(dtype=float), kept.train_value.to_numpy(dtype=float)
+    t, y = kept.train_time_min.to_numpy(dtype=float), kept.train_value_mg_dl_per_min.to_numpy(dtype=float)
     hp = replace(base, period_min=PERIOD_MIN, l_e_min=L_E_MIN, sigma_n=noise_sd(t, y))
     return fit_theta_lp(t, y, hp)

@@ -65,8 +65,8 @@ def prediction_rmse(cfg: ClosedLoopConfig, horizon_min: float = 150.0) -> tuple[
     patient = res.patient  # the run's own patient: nothing here looks a name up again
     if patient is None:
         raise RuntimeError("run_closed_loop gives the patient it ran")
-    u_mU = tr.insulin.to_numpy() * 1000.0 - patient.basal_u_per_min * 1000.0
-    meals, bolus, bg = tr.announced.to_numpy(), tr.bolus.to_numpy(), tr.bg.to_numpy()
+    u_mU = tr.insulin_u_per_min.to_numpy() * 1000.0 - patient.basal_u_per_min * 1000.0
+    meals, bolus, bg = tr.announced_g.to_numpy(), tr.bolus_u.to_numpy(), tr.bg_mg_dl.to_numpy()
     steps = round(horizon_min / TS_MIN)
     errors = []
     for k in range(len(tr) - steps):

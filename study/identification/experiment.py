@@ -193,17 +193,17 @@ def fixed_test(patient: Patient, days: int = 7) -> Experiment:
     meals = get_scenario("paper").events(days).meals
     boluses = tuple(Bolus(m.minute, round(m.grams / p.CR, 2)) for m in meals)
     frame = simulate_open_loop(OpenLoopConfig(patient=patient, days=days, meals=meals, boluses=boluses))
-    insulin = frame["insulin"].to_numpy(dtype=float)
+    insulin = frame["insulin_u_per_min"].to_numpy(dtype=float)
     bolus = np.zeros(len(insulin))
     for b in boluses:
         bolus[b.minute] += b.units
     return Experiment(
         patient=p.name,
-        cho=frame["cho"].to_numpy(dtype=float),
+        cho=frame["cho_g_per_min"].to_numpy(dtype=float),
         basal=insulin - bolus,
         meals=tuple((m.minute, m.grams) for m in meals),
         boluses=tuple((b.minute, b.units) for b in boluses),
-        bg=frame["bg"].to_numpy(dtype=float),
+        bg=frame["bg_mg_dl"].to_numpy(dtype=float),
         basal_ref=p.basal_u_per_min,
         gb=p.Gb,
     )

@@ -518,7 +518,7 @@ def run_closed_loop(
     trace = loop.recorder.frame()
     if len(trace) != loop.minutes // TS_MIN:
         raise RuntimeError("the trace must have one row per tick")
-    metrics = metrics_table(trace.time_min.to_numpy(), trace.bg.to_numpy())
+    metrics = metrics_table(trace.time_min.to_numpy(), trace.bg_mg_dl.to_numpy())
     phases = {"plant": loop.plant_s, **loop.controller.phase_time_s}
     shares = (trace.command_source.value_counts(normalize=True) * 100.0).round(4).to_dict()
     record = getattr(loop.controller, "record", None)

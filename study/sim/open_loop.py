@@ -155,8 +155,8 @@ class OpenLoopRun:
         """
         n = self.minute
         return pd.DataFrame(
-            {"minute": np.arange(n), "bg": self._bg[:n], "cgm": self._reading[:n],
-             "insulin": self._insulin[:n], "cho": self._cho[:n], "k_is": self._k_is[:n]}
+            {"time_min": np.arange(n), "bg_mg_dl": self._bg[:n], "cgm_mg_dl": self._reading[:n],
+             "insulin_u_per_min": self._insulin[:n], "cho_g_per_min": self._cho[:n], "k_is": self._k_is[:n]}
         )  # fmt: skip
 
 

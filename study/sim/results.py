@@ -39,8 +39,9 @@ from study.sim.rig import device_record
 
 #: Columns that every trace must have (units and meanings: ``study.common.schema``).
 TRACE_COLUMNS = (
-    "time_min", "bg", "cgm", "insulin", "bolus", "cho", "announced", "k_is", "gp_mean", "gp_std",
-    "train_value", "train_kept", "solver_status", "solve_time_s",
+    "time_min", "bg_mg_dl", "cgm_mg_dl", "insulin_u_per_min", "bolus_u", "cho_g", "announced_g", "k_is",
+    "gp_mean_mg_dl_per_min", "gp_std_mg_dl_per_min", "train_value_mg_dl_per_min", "train_kept",
+    "solver_status", "solve_time_s",
 )  # fmt: skip
 TIMING_COLUMNS = ("solve_time_s", "solver_time_s")
 #: The files of a complete run folder.

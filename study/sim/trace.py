@@ -31,7 +31,7 @@ class TraceRecorder:
 
     def _close(self) -> None:
         if self._rows:
-            self._rows[-1] |= {"insulin": self._insulin, "bolus": self._bolus, "cho": self._cho}
+            self._rows[-1] |= {"insulin_u_per_min": self._insulin, "bolus_u": self._bolus, "cho_g": self._cho}
         self._insulin = self._bolus = self._cho = 0.0
 
     def tick(self, t: int, *, bg: float, reading: float, announced_g: float, unannounced_g: float,
@@ -52,10 +52,11 @@ class TraceRecorder:
                 f"trace (allowed: {', '.join(CONTROLLER_DEFAULTS)})"
             )
         self._rows.append(CONTROLLER_DEFAULTS | dict(cmd.diagnostics) | {
-            "time_min": t, "bg": bg, "cgm": reading, "announced": announced_g, "unannounced": unannounced_g,
-            "k_is": k_is, "command_source": cmd.source, "glucose_pred_30": forecast.glucose_mg_dl,
-            "glucose_forecast_low": forecast.low_mg_dl, "sensor": sensor, "safety": safety,
-            "fault": fault, "bolus_asked": cmd.bolus_u,
+            "time_min": t, "bg_mg_dl": bg, "cgm_mg_dl": reading, "announced_g": announced_g,
+            "unannounced_g": unannounced_g,
+            "k_is": k_is, "command_source": cmd.source, "glucose_pred_mg_dl": forecast.glucose_mg_dl,
+            "glucose_forecast_low_mg_dl": forecast.low_mg_dl, "sensor": sensor, "safety": safety,
+            "fault": fault, "bolus_asked_u": cmd.bolus_u,
         })  # fmt: skip
 
     def minute(self, insulin_per_tick: float, bolus_u: float, cho_g: float) -> None:

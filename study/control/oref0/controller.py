@@ -262,8 +262,8 @@ class OrefController:
         return Command(rate, source, bolus_u=float(answer.get("units") or 0.0), diagnostics={
             "solver_status": status, "solve_time_s": elapsed,
             "controller_reason": str(answer.get("reason") or ""),
-            "eventual_bg": _num(answer.get("eventualBG")), "iob": _num(answer.get("IOB")),
-            "cob": _num(answer.get("COB")),
+            "eventual_bg_mg_dl": _num(answer.get("eventualBG")), "iob_u": _num(answer.get("IOB")),
+            "cob_g": _num(answer.get("COB")),
         })  # fmt: skip
 
     def _fault(self, t: float, exc: BridgeFault) -> Command:
