@@ -42,7 +42,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
 .PHONY: figures docs test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers bench-oref0 bench-gym golden \
-        population populations population-oref benchmark benchmark-quick \
+        population populations population-oref prediction benchmark benchmark-quick \
         faults-population campaign clean qpset qpset-quick
 
 $(UV):
@@ -156,6 +156,10 @@ $(POPULATION_MORE:%=build/%/REPORT.md): build/%/REPORT.md: paper_figures/populat
 populations: build/population/REPORT.md $(POPULATION_MORE:%=build/%/REPORT.md)
 # oref0 and oref1 beside basal-bolus, MPC and GP-MPC for all 30 patients (docs/oref0.md)
 population-oref: build/population_oref/REPORT.md
+# the controller's model against persistence: 2-h predictions on held-out days, all 30 patients
+build/prediction/REPORT.md: paper_figures/prediction_report.py $(STUDY_SRC) | $(STAMP)
+	$(PY) -m paper_figures.prediction_report --jobs $(JOBS)
+prediction: build/prediction/REPORT.md
 
 # The benchmark: every controller (oref0 / oref1 need Node) on the scenario library's days for all
 # 30 patients; the sweep is resumable and keyed, the report a pure function of it. The quick tier

@@ -53,6 +53,7 @@ def parse_args(
     script: str,
     argv: list[str] | None,
     inputs: Iterable[Path] = (),
+    *,
     outputs: Iterable[Path] = (),
     add: Callable[[argparse.ArgumentParser], None] | None = None,
 ) -> argparse.Namespace:

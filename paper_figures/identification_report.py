@@ -102,7 +102,7 @@ def variant_response(rec: dict[str, Any], meal_g: float, bolus_u: float) -> tupl
     meal[0], bolus[0] = meal_g, bolus_u
     gb = float(rec["gb_mg_dl"])
     inp = TickInputs(np.zeros(n), meal, bolus, np.zeros(n), gb)
-    dev = simulate_nonlinear(model, float(nl["gamma"]), inp, cfg, float(nl["rho"]), gut) - gb
+    dev = simulate_nonlinear(model, float(nl["gamma"]), inp, cfg, rho=float(nl["rho"]), gut=gut) - gb
     k = int(np.argmax(dev) if meal_g > 0 else np.argmin(dev))
     return float(dev[k]), float(k * TICK_MIN)
 

@@ -99,6 +99,7 @@ def place_staggered(
     xs: list[float],
     texts: list[str],
     y0: float = 0.0,
+    *,
     pad_px: float = 3.0,
     gid: str = "label",
     **kw: Any,
@@ -157,7 +158,7 @@ def _boluses(ax: plt.Axes, runs: dict[str, Run], sel: dict[str, pd.Series]) -> l
 
 
 def glucose_insulin_figure(
-    runs: dict[str, Run], title: str, t0_min: float, t1_min: float, mark_unannounced: bool = False
+    runs: dict[str, Run], title: str, t0_min: float, t1_min: float, *, mark_unannounced: bool = False
 ) -> plt.Figure:
     """BG (70-180 band, reference) over the meal boluses and the basal-rate insulin, MPC and
     GP-MPC, in ``[t0, t1)``; time in days, insulin axis scaled to the data, legend above the axes."""

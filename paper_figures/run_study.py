@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     gp = fitted_hyperparameters(args.configurations, args.jobs)
     runs: list[StudyRun] = list(study_runs(tuple(args.configurations)))
     jobs = [(r.label, experiment_config(r.experiment, r.controller, r.configuration, r.seed,
-                                       gp.get(r.configuration))) for r in runs]  # fmt: skip
+                                       gp=gp.get(r.configuration))) for r in runs]  # fmt: skip
     _execute(jobs, args.jobs, "study runs")
     (STUDY / "done.stamp").write_text(f"{len(jobs)} runs\n")
     sys.stderr.write(f"study: {len(jobs)} runs current in {time.perf_counter() - t0:.1f} s\n")

@@ -94,7 +94,7 @@ class StepRecorder:
             if last is not None and vectors is not None:
                 q, b, g = vectors
                 qp = self.inner.qp
-                prim, dual, gap = residuals(qp, q, b, g, last)
+                prim, dual, gap = residuals(qp, q, b, g, res=last)
                 obj = abs(float(last.x @ qp.P @ last.x / 2 + q @ last.x))
                 row |= {"prim": prim / (1 + np.max(np.abs(g))), "dual": dual / (1 + np.max(np.abs(q))),
                         "gap": gap / (1 + obj)}  # fmt: skip

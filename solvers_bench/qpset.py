@@ -162,7 +162,7 @@ def _qpbenchmark(out: Path, csv: Path, command: str, *extra: str) -> None:
 def _judge(
     qp: CompiledQP, q: np.ndarray, b: np.ndarray, g: np.ndarray, res: NativeResult
 ) -> dict[str, float]:
-    prim, dual, gap = residuals(qp, q, b, g, res)
+    prim, dual, gap = residuals(qp, q, b, g, res=res)
     obj = abs(float(res.x @ qp.P @ res.x / 2 + q @ res.x))
     return {
         "prim": prim,
@@ -281,7 +281,7 @@ How to read the two tables (same QPs, same solvers):
 """
 
 
-def report(out: Path, count: int, recs: list[Recording], table: pd.DataFrame, quick: bool) -> str:
+def report(out: Path, count: int, recs: list[Recording], table: pd.DataFrame, *, quick: bool) -> str:
     """``out/REPORT.md``: the set, how to rerun it, and the side-by-side table."""
     fmt = table.round(1)
     text = "\n".join(
@@ -335,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
     write_csv(mine, args.out / "ours_steps.csv")
     table = side_by_side(mine, harness)
     write_csv(table, args.out / "side_by_side.csv")
-    report(args.out, count, recs, table, args.quick)
+    report(args.out, count, recs, table, quick=args.quick)
     print(f"{count} QPs -> {args.out}/REPORT.md")
     return 0
 

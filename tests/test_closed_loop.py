@@ -125,7 +125,7 @@ def test_hard_terminal_falls_back_safely() -> None:
 
 def test_controller_survives_missing_and_absurd_readings() -> None:
     model = discretise()
-    ctl = MPCController(model, 0.02112, 138.56, 122.0, ControllerConfig())
+    ctl = MPCController(model, 0.02112, 138.56, 122.0, cfg=ControllerConfig())
     for k, cgm in enumerate([120.0, math.nan, 130.0, math.inf, -5.0, 1e6, 90.0]):
         out = ctl.step(Tick(5.0 * k, cgm, "ok" if math.isfinite(cgm) else "missing"))
         assert math.isfinite(out.rate_u_per_min) and 0.0 <= out.rate_u_per_min <= 0.1

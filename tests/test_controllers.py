@@ -49,8 +49,8 @@ class _Raising:
 def _mpc(cfg: ControllerConfig | None = None, backend: BackendFactory | None = None) -> MPCController:
     settings = ControllerConfig() if cfg is None else cfg
     if backend is None:
-        return MPCController(discretise(), 0.02112, 138.56, 122.0, settings)
-    return MPCController(discretise(), 0.02112, 138.56, 122.0, settings, backend=backend)
+        return MPCController(discretise(), 0.02112, 138.56, 122.0, cfg=settings)
+    return MPCController(discretise(), 0.02112, 138.56, 122.0, cfg=settings, backend=backend)
 
 
 def test_softened_fallback_is_guarded_too() -> None:

@@ -80,7 +80,7 @@ def _overlaps(boxes: list[Any]) -> list[tuple[int, int]]:
 def test_bolus_labels_never_overlap(name: str, runs_from: Path) -> None:
     experiment, t0, t1, mark = GLUCOSE[name]
     runs = _runs(experiment)
-    fig = plotting.glucose_insulin_figure(runs, name, t0, t1, mark)
+    fig = plotting.glucose_insulin_figure(runs, name, t0, t1, mark_unannounced=mark)
     fig.canvas.draw()
     renderer = plotting.get_renderer(fig)
     labels = [t for t in fig.axes[1].texts if t.get_gid() == "bolus-label"]
@@ -99,7 +99,7 @@ def test_bolus_labels_never_overlap(name: str, runs_from: Path) -> None:
 def test_insulin_axis_fits_the_data_and_legend_covers_none(name: str, runs_from: Path) -> None:
     experiment, t0, t1, mark = GLUCOSE[name]
     runs = _runs(experiment)
-    fig = plotting.glucose_insulin_figure(runs, name, t0, t1, mark)
+    fig = plotting.glucose_insulin_figure(runs, name, t0, t1, mark_unannounced=mark)
     fig.canvas.draw()
     ax_g, _, ax_i = fig.axes
     peak = max(

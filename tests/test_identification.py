@@ -77,7 +77,7 @@ def test_printed_model_reproduces_the_controller_discretisation() -> None:
     p = load_patient(PATIENT)
     m = build(np.zeros(N_PARAMS), p.Vg, p.BW, None)
     ref = discretise(5.0, p.Vg, p.BW)
-    mine = discretise_matrices(m.a, m.b, 5.0, m.meal_scale, p.Vg, p.BW)
+    mine = discretise_matrices(m.a, m.b, 5.0, m.meal_scale, vg_dl_per_kg=p.Vg, bw_kg=p.BW)
     np.testing.assert_allclose(mine.a, ref.a, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(mine.b, ref.b, rtol=1e-12, atol=1e-15)
     assert math.isclose(mine.meal_scale, ref.meal_scale, rel_tol=1e-12)

@@ -48,7 +48,7 @@ def test_jacobian_at_basal_is_linear_step(state: int, substeps: int) -> None:
     unit, and the tolerance 1e-7 covers that plus rounding (``1e-16 / 1e-4``)."""
     a, b = _model()
     nl = discretise_nonlinear(a, b, gamma=1.5, gb=GB, rho=0.7, state=state, substeps=substeps)
-    lin = discretise_matrices(a, b, 5.0, 1.0, VG, BW)
+    lin = discretise_matrices(a, b, 5.0, 1.0, vg_dl_per_kg=VG, bw_kg=BW)
     eps = 1e-4
     pts = np.vstack([np.eye(NX) * eps, -np.eye(NX) * eps])
     out = step(nl, pts, 0.0)
@@ -86,7 +86,7 @@ def test_total_uptake_factor_clamped(x5: float, xg: float, gamma: float, rho: fl
     x = np.zeros((1, NX))
     x[0, INSULIN_STATE] = x5
     x[0, state] = xg
-    total = a45 * x5 + uptake_term(x, a45, gamma / GB, rho, state)[0]
+    total = a45 * x5 + uptake_term(x, a45, gamma / GB, rho, state=state)[0]
     f = total / (a45 * x5)
     assert f >= -1e-12
     if rho > 0.0:
@@ -255,7 +255,7 @@ def test_gut_term_jacobian_at_basal_is_linear_step(gut: GutEmptying, substeps: i
     (for "clock" below ``|x| << Q``, here ``eps / Q ~ 2e-6``)."""
     a, b = _swapped_model() if gut.form == "clock" else _model()
     nl = discretise_nonlinear(a, b, gamma=1.5, gb=GB, state=0, substeps=substeps, gut=gut)
-    lin = discretise_matrices(a, b, 5.0, 1.0, VG, BW)
+    lin = discretise_matrices(a, b, 5.0, 1.0, vg_dl_per_kg=VG, bw_kg=BW)
     eps = 1e-4
     dirs = np.vstack([np.eye(NX), (np.eye(NX)[10] + np.eye(NX)[11]) / np.sqrt(2.0)])
     out = step(nl, np.vstack([dirs * eps, -dirs * eps]), 0.0)
@@ -313,7 +313,7 @@ def test_batched_step_with_gut_matches_control_step(gut: GutEmptying) -> None:
     model = type(model)(a, b, model.meal_scale)
     inp = _inputs(300)
     cfg = NonlinearFitConfig(state=0, gut=gut.form)
-    y = simulate_nonlinear(model, 1.3, inp, cfg, 0.0, gut)
+    y = simulate_nonlinear(model, 1.3, inp, cfg, rho=0.0, gut=gut)
     nl = discretise_nonlinear(a, b, gamma=1.3, gb=GB, state=0, gut=gut)
     ref = _stepped_bg(nl, b, model.meal_scale, inp)
     np.testing.assert_allclose(y, ref, atol=1e-9)
@@ -360,7 +360,7 @@ def test_jacobian_at_basal_with_the_production_floor_is_linear_step(substeps: in
     a, b = _stable_model()
     nl = discretise_nonlinear(a, b, gamma=1.5, gb=GB, state=0, substeps=substeps)
     assert np.isfinite(nl.lo) and nl.lo < 0.0
-    lin = discretise_matrices(a, b, 5.0, 1.0, VG, BW)
+    lin = discretise_matrices(a, b, 5.0, 1.0, vg_dl_per_kg=VG, bw_kg=BW)
     eps = 1e-4
     out = step(nl, np.vstack([np.eye(NX) * eps, -np.eye(NX) * eps]), 0.0)
     np.testing.assert_allclose((out[:NX] - out[NX:]).T / (2 * eps), lin.a, atol=1e-7)
@@ -409,7 +409,7 @@ def test_production_part_of_the_insulin_rate_is_floored(
     total = v + uptake_term(x, a45, gamma / GB, rho=0.0, state=0, lo=lo, share=share)[0]
     expected = f * ((1.0 - share) * v + max(share * v, lo))
     assert total == pytest.approx(expected, rel=1e-9, abs=1e-9)
-    floorless = v + uptake_term(x, a45, gamma / GB, 0.0, 0)[0]
+    floorless = v + uptake_term(x, a45, gamma / GB, 0.0, state=0)[0]
     if share * v >= lo:
         assert total == floorless  # bit for bit
     else:

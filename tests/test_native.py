@@ -122,7 +122,7 @@ def test_native_equals_cvxpy_on_every_step(
             assert b.applied, b.status
             worst = max(worst, float(np.max(np.abs(a.u - b.u))))
             q, bv, g = native.last_vectors  # type: ignore[misc]
-            prim, dual, _ = residuals(native.qp, q, bv, g, native.last)  # type: ignore[arg-type]
+            prim, dual, _ = residuals(native.qp, q, bv, g, res=native.last)  # type: ignore[arg-type]
             assert prim <= 1e-6
             # the duals too: this checks each adapter's dual convention (two-sided rows for ProxQP
             # and OSQP, native bounds for PIQP and DAQP), relative to the cost vector's scale

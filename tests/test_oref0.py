@@ -63,7 +63,9 @@ def _context(name: str = "adult#001") -> PatientContext:
 
 def test_profile_follows_the_written_rules() -> None:
     p = load_patient("adult#001")
-    prof = oref_profile(p.name, p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(), smb=False)
+    prof = oref_profile(
+        p.name, p.basal_u_per_min, p.CR, p.CF, total_daily_insulin_u=p.TDI, cfg=OrefConfig(), smb=False
+    )
     assert prof.isf_mg_dl_per_u == pytest.approx(1800.0 / p.TDI)
     assert prof.carb_ratio_g_per_u == p.CR
     assert prof.basal_u_per_h == pytest.approx(p.basal_u_per_min * 60.0, abs=5e-4)
@@ -71,10 +73,18 @@ def test_profile_follows_the_written_rules() -> None:
     assert (prof.max_daily_safety_multiplier, prof.current_basal_safety_multiplier) == (3.0, 4.0)
     assert prof.max_basal_u_per_h == pytest.approx(min(4 * prof.basal_u_per_h, 10.0))
     assert prof.max_iob_u == pytest.approx(min(0.5 * p.TDI / 3 + 3 * prof.basal_u_per_h, 7.0))
-    smb = oref_profile(p.name, p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(), smb=True)
+    smb = oref_profile(
+        p.name, p.basal_u_per_min, p.CR, p.CF, total_daily_insulin_u=p.TDI, cfg=OrefConfig(), smb=True
+    )
     assert smb.max_iob_u == pytest.approx(min(0.5 * p.TDI / 3 + 3 * prof.basal_u_per_h, 22.0))
     table = oref_profile(
-        p.name, p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(isf_rule="table"), smb=False
+        p.name,
+        p.basal_u_per_min,
+        p.CR,
+        p.CF,
+        total_daily_insulin_u=p.TDI,
+        cfg=OrefConfig(isf_rule="table"),
+        smb=False,
     )
     assert table.isf_mg_dl_per_u == p.CF
     record = prof.record()
@@ -88,7 +98,9 @@ def test_profile_follows_the_written_rules() -> None:
 def test_profile_age_groups_cap_by_androidaps_hard_limits() -> None:
     for name, group, basal_cap in (("child#001", "child", 2.0), ("adolescent#001", "teenage", 5.0)):
         p = load_patient(name)
-        prof = oref_profile(name, p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(), smb=False)
+        prof = oref_profile(
+            name, p.basal_u_per_min, p.CR, p.CF, total_daily_insulin_u=p.TDI, cfg=OrefConfig(), smb=False
+        )
         assert prof.age_group == group and prof.max_basal_u_per_h <= basal_cap
         assert prof.max_iob_u <= {"child": 3.0, "teenage": 5.0}[group]
 
@@ -110,9 +122,13 @@ def test_bad_oref_settings_are_one_line_input_errors(kwargs: dict[str, Any], fie
 def test_a_patient_without_a_positive_tdi_is_refused() -> None:
     p = load_patient("adult#001")
     with pytest.raises(InputError, match="TDI"):
-        oref_profile(p.name, p.basal_u_per_min, p.CR, p.CF, math.nan, OrefConfig(), smb=False)
+        oref_profile(
+            p.name, p.basal_u_per_min, p.CR, p.CF, total_daily_insulin_u=math.nan, cfg=OrefConfig(), smb=False
+        )
     with pytest.raises(InputError, match="age group"):
-        oref_profile("dog#001", p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(), smb=False)
+        oref_profile(
+            "dog#001", p.basal_u_per_min, p.CR, p.CF, total_daily_insulin_u=p.TDI, cfg=OrefConfig(), smb=False
+        )
 
 
 # -- the Python side against recorded answers (no Node) ----------------------------------------
@@ -250,7 +266,7 @@ def test_oref0_own_determine_basal_cases_give_the_same_answers_through_the_bridg
 def test_lib_profile_reads_the_simulated_clock_not_the_machines() -> None:
     p = load_patient("adult#001")
     inputs = oref_profile(
-        p.name, p.basal_u_per_min, p.CR, p.CF, p.TDI, OrefConfig(), smb=False
+        p.name, p.basal_u_per_min, p.CR, p.CF, total_daily_insulin_u=p.TDI, cfg=OrefConfig(), smb=False
     ).profile_inputs()
     inputs["basals"] = [{"i": 0, "start": "00:00:00", "minutes": 0, "rate": 1.0},
                         {"i": 1, "start": "12:00:00", "minutes": 720, "rate": 2.0}]  # fmt: skip

@@ -221,7 +221,7 @@ def test_gated_bolus_never_exceeds_what_the_highest_glucose_allows(
 
 
 def _controller(backend: Any = cvxpy_backend) -> MPCController:
-    return MPCController(discretise(), 0.02112, 138.56, 122.0, ControllerConfig(), backend=backend)
+    return MPCController(discretise(), 0.02112, 138.56, 122.0, cfg=ControllerConfig(), backend=backend)
 
 
 readings = st.one_of(
@@ -423,7 +423,7 @@ def test_insulin_on_board_keeps_every_dose_until_it_has_acted_and_credits_a_susp
     still acting), and insulin withheld below basal counts as negative insulin on board."""
     from study.safety.iob_guard import IOBGuard, iob_fraction
 
-    guard = IOBGuard(IOB, 5.0, 0.01, 100.0, 25.0, 140.0)
+    guard = IOBGuard(IOB, 5.0, 0.01, 100.0, carb_ratio_g_per_u=25.0, target_mg_dl=140.0)
     guard.dose(0.0, 5.0)
     for k in range(1, 100):
         guard.dose(k * 1.0, 0.001)
@@ -434,7 +434,7 @@ def test_insulin_on_board_keeps_every_dose_until_it_has_acted_and_credits_a_susp
     assert iob == pytest.approx(expected, rel=1e-12)
     guard.forget(400.0)
     assert guard.on_board(400.0)[0] == 0.0
-    suspended = IOBGuard(IOB, 5.0, 0.01, 100.0, 25.0, 140.0)
+    suspended = IOBGuard(IOB, 5.0, 0.01, 100.0, carb_ratio_g_per_u=25.0, target_mg_dl=140.0)
     for k in range(24):  # 2 h at zero: 1.2 U withheld
         suspended.dose(5.0 * k, -0.05)
     assert suspended.on_board(120.0)[0] < 0.0

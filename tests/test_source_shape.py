@@ -86,3 +86,55 @@ def test_the_checker_catches_a_bad_snippet() -> None:
         f"bad.py:{short_end + 2}: call with 7 positional arguments",
         f"bad.py:{short_end + 4}: call with 7 positional arguments",
     ]
+
+
+#: A function or constructor with more parameters than this takes the rest by keyword only.
+MAX_POSITIONAL_PARAMETERS = 4
+PACKAGES = ("study", "paper_figures", "solvers_bench")
+
+
+def positional_offenders(source: str, name: str) -> list[str]:
+    """The public module-level functions, methods and constructors of ``source`` with more than
+    :data:`MAX_POSITIONAL_PARAMETERS` parameters (``self`` and ``cls`` not counted) of which more
+    than that many may be given by position. Nested functions (closures handed to an integrator,
+    which calls them by position) and private names are not part of the interface."""
+    tree = ast.parse(source, filename=name)
+    functions = [n for n in tree.body if isinstance(n, ast.FunctionDef)]
+    for cls in (n for n in tree.body if isinstance(n, ast.ClassDef)):
+        functions += [n for n in cls.body if isinstance(n, ast.FunctionDef)]
+    bad = []
+    for f in functions:
+        if f.name.startswith("_") and f.name != "__init__":
+            continue
+        a = f.args
+        positional = [x for x in a.posonlyargs + a.args if x.arg not in ("self", "cls")]
+        if len(positional) + len(a.kwonlyargs) > MAX_POSITIONAL_PARAMETERS < len(positional):
+            bad.append(f"{name}:{f.lineno}: {f.name} takes {len(positional)} parameters by position")
+    return bad
+
+
+def test_wide_functions_take_keywords() -> None:
+    bad = [
+        line
+        for path in _sources()
+        if path.relative_to(ROOT).parts[0] in PACKAGES
+        for line in positional_offenders(path.read_text(), str(path.relative_to(ROOT)))
+    ]
+    assert not bad, f"{len(bad)} offender(s):\n" + "\n".join(bad)
+
+
+def test_the_keyword_rule_catches_a_wide_function() -> None:
+    snippet = (
+        "def wide(a, b, c, d, e): ...\n"
+        "def fine(a, b, c, d, *, e): ...\n"
+        "def _private(a, b, c, d, e): ...\n"
+        "class C:\n"
+        "    def __init__(self, a, b, c, d, e): ...\n"
+        "    def method(self, a, b, c, d): ...\n"
+        "def outer(a, *, b, c, d, e):\n"
+        "    def inner(x, y, z, u, v): ...\n"
+    )
+    assert positional_offenders(snippet, "w.py") == [
+        "w.py:1: wide takes 5 parameters by position",
+        "w.py:5: __init__ takes 5 parameters by position",
+    ]

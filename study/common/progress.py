@@ -69,6 +69,7 @@ class Progress:
         label: str,
         stream: TextIO | None = None,
         every_s: float = 30.0,
+        *,
         clock: Callable[[], float] = time.perf_counter,
         kinds: Mapping[str, int] | None = None,
         workers: int | None = None,

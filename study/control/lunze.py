@@ -122,7 +122,9 @@ def discretise(
     a, b, _, _ = continuous_model(1.0)
     gut_gain = GUT_TO_GLUCOSE * (-a[GUT_OUT, GUT_IN] / a[GUT_OUT, GUT_OUT]) / (-a[GUT_IN, GUT_IN])
     meal_scale = 0.9 * 1000.0 / (vg_dl_per_kg * bw_kg) / gut_gain
-    return discretise_matrices(a, b * insulin_gain_scale, ts_min, meal_scale, vg_dl_per_kg, bw_kg)
+    return discretise_matrices(
+        a, b * insulin_gain_scale, ts_min, meal_scale, vg_dl_per_kg=vg_dl_per_kg, bw_kg=bw_kg
+    )
 
 
 def steady_state_input_gain(model: DiscreteLunze) -> tuple[float, float]:
@@ -143,7 +145,7 @@ def steady_state_input_gain(model: DiscreteLunze) -> tuple[float, float]:
 
 
 def discretise_matrices(
-    a: Array, b: Array, ts_min: float, meal_scale: float, vg_dl_per_kg: float, bw_kg: float
+    a: Array, b: Array, ts_min: float, meal_scale: float, *, vg_dl_per_kg: float, bw_kg: float
 ) -> DiscreteLunze:
     """Zero-order-hold discretisation of a given continuous Lunze model (e.g. an identified one).
 

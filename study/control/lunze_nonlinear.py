@@ -123,6 +123,7 @@ def uptake_term(
     a45: float | Array,
     inv_g_ref: float | Array,
     rho: float | Array = 0.0,
+    *,
     state: int = ROW_KIS,
     lo: float | Array = -np.inf,
     share: float | Array = PRODUCTION_SHARE,
@@ -199,12 +200,13 @@ def nonlinear_rate(
     a45: float | Array,
     inv_g_ref: float | Array,
     rho: float | Array = 0.0,
+    *,
     state: int = ROW_KIS,
 ) -> Array:
     """The uptake term's part of the vector field, ``e_4 uptake_term(x)`` without the production floor
     (``lo = -inf``) and the gut term, shape (n_points, 12) (mg/dl/min in column 4, zero elsewhere)."""
     out = np.zeros_like(x)
-    out[:, ROW_KIS] = uptake_term(x, a45, inv_g_ref, rho, state)
+    out[:, ROW_KIS] = uptake_term(x, a45, inv_g_ref, rho, state=state)
     return out
 
 
@@ -292,6 +294,7 @@ def gut_term(
     k: float | Array,
     inv_q_ref: float | Array,
     form: str,
+    *,
     r: float | Array = 1.0,
     b: float | Array = 0.7,
     d: float | Array = 0.2,

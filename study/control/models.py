@@ -38,6 +38,7 @@ def controller_model(
     patient: str,
     vg_dl_per_kg: float,
     bw_kg: float,
+    *,
     ts_min: float = 5.0,
     models_dir: str | Path | None = None,
 ) -> DiscreteLunze:
@@ -79,8 +80,8 @@ def controller_model(
             np.array(data["b"], dtype=float),
             ts_min,
             float(data["meal_scale"]),
-            vg_dl_per_kg,
-            bw_kg,
+            vg_dl_per_kg=vg_dl_per_kg,
+            bw_kg=bw_kg,
         )
     return _with_nonlinear_variant(data, patient, path, ts_min, vg_dl_per_kg, bw_kg)
 
@@ -105,7 +106,9 @@ def _with_nonlinear_variant(
     try:
         a, b = np.array(nl["a"], dtype=float), np.array(nl["b"], dtype=float)
         fit = nl["fit"]["config"]
-        linear = discretise_matrices(a, b, ts_min, float(nl["meal_scale"]), vg_dl_per_kg, bw_kg)
+        linear = discretise_matrices(
+            a, b, ts_min, float(nl["meal_scale"]), vg_dl_per_kg=vg_dl_per_kg, bw_kg=bw_kg
+        )
         # a record written before the production floor existed is the variant's previous form
         production = bool(fit.get("production", False))
         share = float(fit.get("production_share", PRODUCTION_SHARE))

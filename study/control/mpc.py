@@ -170,6 +170,7 @@ class MPCController:
         basal_u_per_min: float,
         basal_glucose_mg_dl: float,
         reference_mg_dl: float,
+        *,
         cfg: ControllerConfig,
         use_gp: bool = True,
         backend: BackendFactory = cvxpy_backend,
@@ -325,7 +326,7 @@ class MPCController:
         if tick.sensor != "ok":
             return TrainingPoint(prev.time_min, value, SENSOR)
         since = prev.time_min - self._last_meal_min
-        reason = classify(value, prev.ra, self.meal_ra.ra_mg_per_min, self.cfg.training, since)
+        reason = classify(value, prev.ra, self.meal_ra.ra_mg_per_min, self.cfg.training, since_meal_min=since)
         if reason == KEPT:
             self.gp.add(prev.time_min, value)
         return TrainingPoint(prev.time_min, value, reason)

@@ -630,7 +630,9 @@ def available() -> list[str]:
     return out
 
 
-def residuals(qp: CompiledQP, q: Array, b: Array, g: Array, res: NativeResult) -> tuple[float, float, float]:
+def residuals(
+    qp: CompiledQP, q: Array, b: Array, g: Array, *, res: NativeResult
+) -> tuple[float, float, float]:
     """Primal residual, dual residual and duality gap of a returned point, computed from the QP data
     (as qpbenchmark does), with the bounds as rows (:meth:`CompiledQP.general_with_bounds`):
     ``max(|Ax - b|, (Fx - g)+)``, ``|Px + q + A'y + F'z|_inf`` and ``|x'Px + q'x + b'y + g'z|``."""

@@ -107,7 +107,7 @@ class AnnouncedMealAppearance:
 
 
 def classify(
-    value: float, ra_prev: float, ra_now: float, cfg: TrainingConfig, since_meal_min: float = math.inf
+    value: float, ra_prev: float, ra_now: float, cfg: TrainingConfig, *, since_meal_min: float = math.inf
 ) -> str:
     """Discard reason for a point (``meal`` takes precedence over ``range``), or ``kept``."""
     if max(ra_prev, ra_now) > cfg.ra_limit_mg_per_min or since_meal_min < cfg.post_meal_holdoff_min:

@@ -51,6 +51,7 @@ def unannounced_effect(
     unannounced: pd.DataFrame,
     meal_min: float,
     hours: tuple[float, float] = (0.0, 24.0),
+    *,
     after: tuple[float, float] = (0.0, 6.0),
 ) -> dict[str, float | list[float]]:
     """The unannounced meal's effect on the next day, measured as the paper means it.

@@ -114,6 +114,7 @@ def experiment_config(
     controller: str,
     configuration: str = "printed",
     seed: int = FIGURE_SEED,
+    *,
     gp: GPHyperparameters | None = None,
 ) -> ClosedLoopConfig:
     """The configuration of one run of the paper study; ``gp`` the hyperparameters fitted by the

@@ -350,6 +350,7 @@ def run_sweep(
     out: str | Path,
     jobs: int | None = None,
     dask: str | None = None,
+    *,
     stream: TextIO = sys.stderr,
 ) -> dict[str, Any]:
     """Run every configuration of ``spec`` not yet stored in ``out`` (created with its parents;

@@ -81,7 +81,7 @@ def predictions(record: dict[str, Any], inp: TickInputs) -> dict[str, np.ndarray
         cfg = _nonlinear_config(nl)
         m = _linear(nl)
         out["nonlinear"] = simulate_nonlinear(
-            m, float(nl["gamma"]), inp, cfg, float(nl["rho"]), _gut(nl["gut"])
+            m, float(nl["gamma"]), inp, cfg, rho=float(nl["rho"]), gut=_gut(nl["gut"])
         )
     return out
 

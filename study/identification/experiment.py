@@ -154,6 +154,7 @@ def run_plant(
     meals: list[tuple[int, float]],
     boluses: list[tuple[int, float]],
     basal: Array,
+    *,
     cgm_seed: int | None = None,
 ) -> Experiment:
     """Run the plant open loop (k_IS = 1, the Insulet pump's limits, the GuardianRT sensor's noise
@@ -184,7 +185,7 @@ def run_plant(
 def designed_experiment(patient: Patient, cfg: DesignConfig, cgm_seed: int | None = None) -> Experiment:
     """Design an experiment with ``cfg`` and run it on the plant."""
     meals, boluses, basal = design(patient, cfg)
-    return run_plant(patient, meals, boluses, basal, cgm_seed)
+    return run_plant(patient, meals, boluses, basal, cgm_seed=cgm_seed)
 
 
 def fixed_test(patient: Patient, days: int = 7) -> Experiment:

@@ -386,7 +386,7 @@ def _time_fit(
     return _converged(_residuals, s0, (data, vg, bw, dc, cfg), cfg.nfev_time, cfg.tol)
 
 
-def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: FitConfig) -> list[FitResult]:
+def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, *, cfg: FitConfig) -> list[FitResult]:
     """The candidate fits (see module docstring): the time-domain fit from the printed model
     (``start = "printed"``) and from the structure fitted to the FIR responses (``"fir"``). The
     caller chooses between them on validation data."""

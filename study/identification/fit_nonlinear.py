@@ -268,7 +268,13 @@ class Batch:
 
 
 def batch(
-    models: list[LunzeModel], prm: NonlinearParams, gb: float, substeps: int, form: str, floor: bool = False
+    models: list[LunzeModel],
+    prm: NonlinearParams,
+    gb: float,
+    substeps: int,
+    *,
+    form: str,
+    floor: bool = False,
 ) -> Batch:
     """Stack the sub-step discretisations of ``models`` with their nonlinear parameters ``prm``;
     ``floor``: with the production floor (``NonlinearFitConfig.floor_on``)."""
@@ -366,6 +372,7 @@ def simulate_nonlinear(
     gamma: float,
     inp: TickInputs,
     cfg: NonlinearFitConfig = NonlinearFitConfig(),
+    *,
     rho: float = 0.0,
     gut: GutEmptying = LINEAR_GUT,
 ) -> Array:
@@ -375,7 +382,7 @@ def simulate_nonlinear(
     one = np.ones(1)
     prm = NonlinearParams(gamma * one, rho * one, q_g * one, gut.r * one, gut.b * one, gut.d * one)
     form = gut.form if gut.form != "linear" else cfg.gut
-    bt = batch([model], prm, inp.gb, cfg.substeps, form, cfg.floor_on)
+    bt = batch([model], prm, inp.gb, cfg.substeps, form=form, floor=cfg.floor_on)
     with np.errstate(over="ignore", invalid="ignore"):
         out: Array = simulate_batch(bt, inp, dataclasses.replace(cfg, gut=form))[0]
     return out
@@ -391,7 +398,7 @@ def _residual_rows(
     parts = []
     for inp in data:
         with np.errstate(over="ignore", invalid="ignore"):
-            bt = batch(models, prm, inp.gb, cfg.substeps, cfg.gut, cfg.floor_on)
+            bt = batch(models, prm, inp.gb, cfg.substeps, form=cfg.gut, floor=cfg.floor_on)
             y = simulate_batch(bt, inp, cfg)
         parts.append((y - inp.bg) / np.linalg.norm(inp.bg - inp.bg.mean()))
     sim = np.concatenate(parts, axis=1)
@@ -488,7 +495,7 @@ def _refine(
 
 
 def fit_nonlinear(
-    s0: Array, data: list[TickInputs], vg: float, bw: float, dc_target: float, cfg: NonlinearFitConfig
+    s0: Array, data: list[TickInputs], vg: float, bw: float, *, dc_target: float, cfg: NonlinearFitConfig
 ) -> NonlinearFit:
     """Refine the linear fit ``s0`` (log-multipliers) to the nonlinear variant on ``data``: first,
     if ``cfg.gut_prefit_nfev``, the gut route alone (its two rates, the meal gain and the gut

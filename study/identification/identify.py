@@ -140,7 +140,7 @@ def _nonlinear_block(
     if cfg is None:
         return {}
     t0 = time.perf_counter()
-    nl = fit_nonlinear(s, [train], p.Vg, p.BW, target, cfg)
+    nl = fit_nonlinear(s, [train], p.Vg, p.BW, dc_target=target, cfg=cfg)
     seconds = time.perf_counter() - t0
     m = nl.model
     floor = cfg.floor_on
@@ -148,7 +148,7 @@ def _nonlinear_block(
     residuals = {}
     for name, exp in (("validation", validation), ("fixed", fixed)):
         inp = tick_inputs(exp)
-        y_nl = simulate_nonlinear(m, nl.gamma, inp, cfg, nl.rho, nl.gut)
+        y_nl = simulate_nonlinear(m, nl.gamma, inp, cfg, rho=nl.rho, gut=nl.gut)
         y_lin = simulate(m, inp)
         scores[name] = {
             "nonlinear": {"fit_pct": nrmse_fit(y_nl, inp.bg), "rmse_mg_dl": rmse(y_nl, inp.bg)},
@@ -217,7 +217,7 @@ def identify(patient: Patient, cfg: IdentifyConfig = IdentifyConfig()) -> dict[s
     train = tick_inputs(designed_experiment(patient, cfg.train, cfg.cgm_seed))
     validation = designed_experiment(patient, cfg.validation)
     val_inp = tick_inputs(validation)
-    candidates = fit([train], p.Vg, p.BW, target, cfg.fit)
+    candidates = fit([train], p.Vg, p.BW, target, cfg=cfg.fit)
     val_fit = {c.start: nrmse_fit(simulate(c.model, val_inp), val_inp.bg) for c in candidates}
     result = choose_start(candidates, val_fit)
     models = {"printed": printed_model(p.Vg, p.BW), "identified": result.model}

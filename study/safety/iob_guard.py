@@ -71,6 +71,7 @@ class IOBGuard:
         ts_min: float,
         basal_u_per_min: float,
         drop_per_unit_mg_dl: float,
+        *,
         carb_ratio_g_per_u: float,
         target_mg_dl: float,
     ) -> None:

@@ -150,7 +150,14 @@ class SafetyLayer:
         self.bolus = BolusGuard(cfg, ts_min, drop_per_unit_mg_dl, fasting_mg_dl)
         self.rate = RateGuard(cfg, u_max_u_per_min, ts_min)
         self.iob = (
-            IOBGuard(cfg, ts_min, basal_u_per_min, drop_per_unit_mg_dl, carb_ratio_g_per_u, fasting_mg_dl)
+            IOBGuard(
+                cfg,
+                ts_min,
+                basal_u_per_min,
+                drop_per_unit_mg_dl,
+                carb_ratio_g_per_u=carb_ratio_g_per_u,
+                target_mg_dl=fasting_mg_dl,
+            )
             if iob_on
             else None
         )

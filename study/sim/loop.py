@@ -355,7 +355,7 @@ def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: Backen
         return OrefController(ctx, settings.oref, smb=cfg.controller == "oref1", bridge_factory=bridge)
     vg, bw = ctx.glucose_volume_dl_per_kg, ctx.weight_kg
     if settings.model in ("identified", "identified-nonlinear"):
-        model = controller_model(settings.model, ctx.name, vg, bw, TS_MIN)
+        model = controller_model(settings.model, ctx.name, vg, bw, ts_min=TS_MIN)
     else:
         scale = 1.0
         if settings.model == "per-patient":
@@ -369,7 +369,7 @@ def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: Backen
             raise InputError("estimator", "true-state: build_controller needs the plant's glucose")
         estimator = TrueStateEstimator(model, ctx.fasting_mg_dl, true_glucose)
     reference = ctx.fasting_mg_dl if settings.reference_mg_dl is None else settings.reference_mg_dl
-    return MPCController(model, ctx.basal_u_per_min, ctx.fasting_mg_dl, reference, settings,
+    return MPCController(model, ctx.basal_u_per_min, ctx.fasting_mg_dl, reference, cfg=settings,
                          use_gp=cfg.controller == "gp-mpc", backend=backend, estimator=estimator)  # fmt: skip
 
 

@@ -95,7 +95,8 @@ class OrefController:
         self.smb = smb
         self.profile: OrefProfile = oref_profile(
             patient.name, patient.basal_u_per_min, patient.carb_ratio_g_per_u,
-            patient.correction_factor_mg_dl_per_u, patient.total_daily_insulin_u, cfg, smb=smb,
+            patient.correction_factor_mg_dl_per_u, total_daily_insulin_u=patient.total_daily_insulin_u,
+            cfg=cfg, smb=smb,
         )  # fmt: skip
         self._factory = bridge_factory
         self._bridge: Any = None

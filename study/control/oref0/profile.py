@@ -170,9 +170,9 @@ def oref_profile(
     basal_u_per_min: float,
     carb_ratio_g_per_u: float,
     correction_factor_mg_dl_per_u: float,
+    *,
     total_daily_insulin_u: float,
     cfg: OrefConfig,
-    *,
     smb: bool,
 ) -> OrefProfile:
     """The profile of one patient by the rules of the module docstring.
