@@ -104,6 +104,28 @@ def test_persistence_is_the_reading_against_the_glucose_one_horizon_later() -> N
     assert gap.rmse() == (1.0, 2.0, 2)  # the tick without a reading counts for neither
 
 
+def test_a_rejected_reading_has_no_prediction_and_no_persistence() -> None:
+    """With a CGM gap the controller skips the solve at the gap's ticks: there both errors are NaN,
+    and every other tick keeps the prediction it had (the solves line up with the ticks)."""
+    from dataclasses import replace
+
+    from paper_figures.prediction_report import run_config
+    from study.experiments.prediction import horizon_errors
+    from study.sim.faults import FaultSpec
+
+    cfg = run_config("adult#001", "mpc", days=1)
+    plain = horizon_errors(cfg, 120.0)
+    gapped = horizon_errors(replace(cfg, faults=FaultSpec.parse("cgm_gap=1")), 120.0)
+    missing = np.isnan(gapped.persistence_mg_dl)
+    assert missing.sum() >= 1
+    np.testing.assert_array_equal(np.isnan(gapped.model_mg_dl), missing)
+    # a prediction ending before the gap is the same in both runs (it uses the inputs applied up to
+    # its end, which differ from the gap on)
+    same = int(np.argmax(missing)) - 24
+    assert same > 0
+    np.testing.assert_allclose(gapped.model_mg_dl[:same], plain.model_mg_dl[:same], rtol=0, atol=1e-9)
+
+
 def test_the_prediction_report_counts_the_patients_meeting_the_target() -> None:
     from paper_figures.prediction_report import report
 

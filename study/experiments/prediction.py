@@ -53,8 +53,8 @@ class HorizonErrors:
     """Errors of the predictions made at each tick with a full horizon inside the run (mg/dl).
 
     ``time_min`` the tick (min since 00:00 of day 1); ``model_mg_dl`` the model's prediction minus
-    the plant's glucose one horizon later; ``persistence_mg_dl`` the tick's CGM reading minus that
-    glucose (NaN where the safety layer accepted no reading).
+    the plant's glucose one horizon later (NaN at a tick without a solve); ``persistence_mg_dl``
+    the tick's CGM reading minus that glucose (NaN where the safety layer accepted no reading).
     """
 
     time_min: Array
@@ -62,8 +62,9 @@ class HorizonErrors:
     persistence_mg_dl: Array
 
     def rmse(self) -> tuple[float, float, int]:
-        """Model RMSE, persistence RMSE (mg/dl) and the ticks scored: those with a reading."""
-        ok = np.isfinite(self.persistence_mg_dl)
+        """Model RMSE, persistence RMSE (mg/dl) and the ticks scored: those with a reading (and so
+        with a prediction)."""
+        ok = np.isfinite(self.persistence_mg_dl) & np.isfinite(self.model_mg_dl)
         model = float(math.sqrt(np.mean(np.square(self.model_mg_dl[ok]))))
         persistence = float(math.sqrt(np.mean(np.square(self.persistence_mg_dl[ok]))))
         return model, persistence, int(ok.sum())
@@ -71,13 +72,12 @@ class HorizonErrors:
 
 def horizon_errors(cfg: ClosedLoopConfig, horizon_min: float = 150.0) -> HorizonErrors:
     """The model's and persistence's ``horizon_min``-ahead errors along the run of ``cfg`` (module
-    docstring). The run must solve the CFTOC at every tick (no sensor or solver faults) so that
-    each tick has its state estimate.
+    docstring). A tick whose reading the safety layer rejected has no solve and no prediction.
 
     Raises
     ------
     ValueError
-        If some tick of the run had no CFTOC solve.
+        If the solves do not match the ticks with a reading (solver faults in the run).
     """
     store: list[tuple[Array, Array]] = []
     problems = []
@@ -90,8 +90,12 @@ def horizon_errors(cfg: ClosedLoopConfig, horizon_min: float = 150.0) -> Horizon
         warnings.simplefilter("ignore")
         res = run_closed_loop(cfg, wrap_cftoc=wrap)
     tr = res.trace
-    if len(store) != len(tr):
-        raise ValueError("horizon_errors needs a run that solves the CFTOC at every tick")
+    # the controller solves at every tick but those whose reading the safety layer rejected
+    # (after the first); persistence has no reading there either
+    solved = (tr.sensor.to_numpy() == "ok") | (np.arange(len(tr)) == 0)
+    if len(store) != int(solved.sum()):
+        raise ValueError("horizon_errors needs a run without solver faults (one CFTOC solve per tick)")
+    tick_of_solve = np.flatnonzero(solved)
     first = problems[0]
     model: DiscreteLunze = first.model if isinstance(first, CFTOC) else first.cftoc.model  # type: ignore[attr-defined]
     patient = res.patient  # the run's own patient: nothing here looks a name up again
@@ -102,10 +106,10 @@ def horizon_errors(cfg: ClosedLoopConfig, horizon_min: float = 150.0) -> Horizon
     cgm = np.where(tr.sensor.to_numpy() == "ok", tr.cgm_mg_dl.to_numpy(dtype=float), np.nan)
     steps = round(horizon_min / TS_MIN)
     n = len(tr) - steps
-    predicted = np.empty(n)
-    for k in range(n):
-        x = store[k][0].copy()
-        w = store[k][1]
+    predicted = np.full(n, np.nan)
+    for i, k in enumerate(tick_of_solve[tick_of_solve < n]):
+        x = store[i][0].copy()
+        w = store[i][1]
         for j in range(steps):
             if j > 0:  # the tick's own impulses are already in x0
                 x[GUT_IN] += model.meal_scale * meals[k + j]
@@ -118,6 +122,8 @@ def horizon_errors(cfg: ClosedLoopConfig, horizon_min: float = 150.0) -> Horizon
 
 def prediction_rmse(cfg: ClosedLoopConfig, horizon_min: float = 150.0) -> tuple[float, int]:
     """RMSE (mg/dl) of the model's ``horizon_min``-ahead glucose prediction along the run of ``cfg``
-    over every tick with a full horizon, and the number of those ticks (see :func:`horizon_errors`)."""
+    over every tick with a prediction and a full horizon, and the number of those ticks (see
+    :func:`horizon_errors`)."""
     errors = horizon_errors(cfg, horizon_min).model_mg_dl
+    errors = errors[np.isfinite(errors)]
     return float(math.sqrt(np.mean(np.square(errors)))), len(errors)
