@@ -265,6 +265,63 @@ def with_insulin(summary: pd.DataFrame, results: Path) -> pd.DataFrame:
     return summary.assign(**{INSULIN: units})
 
 
+#: the trace columns the GP section reads
+GP_COLUMNS = ("time_min", "k_is", "gp_mean_mg_dl_per_min", "train_time_min", "train_value_mg_dl_per_min",
+              "train_kept")  # fmt: skip
+
+
+def gp_run_stats(trace: pd.DataFrame) -> dict[str, float]:
+    """What one GP-MPC run's GP saw and predicted, from day 2 on (the periodic kernel needs a day).
+
+    ``kept_per_day``: training points added; ``sd_seen``: SD of their values (the residual
+    ``u_kIS`` of eq. 4, mg/dl/min); ``sd_predicted``: SD of the GP's prediction for each tick's first
+    horizon step; ``r2``: ``1 - SSE/SST`` of that prediction against the point later formed for the
+    same time (the prediction is made before the point is known: out of sample); ``r_k_is``: the
+    correlation of the prediction with the plant's ``k_IS(t)`` (the rhythm the GP is there for).
+    """
+    late = trace[trace.time_min >= 1440]
+    kept = late[late.train_kept.astype(bool)]
+    predicted = trace.set_index("time_min").gp_mean_mg_dl_per_min
+    y = kept.train_value_mg_dl_per_min.to_numpy(dtype=float)
+    y_hat = predicted.reindex(kept.train_time_min.to_numpy()).to_numpy(dtype=float)
+    ok = np.isfinite(y) & np.isfinite(y_hat)
+    y, y_hat = y[ok], y_hat[ok]
+    sst = float(np.sum((y - y.mean()) ** 2)) if len(y) else float("nan")
+    gp = late.gp_mean_mg_dl_per_min.to_numpy(dtype=float)
+    k = late.k_is.to_numpy(dtype=float)
+    moving = len(gp) > 1 and np.std(gp) > 0 and np.std(k) > 0
+    return {
+        "kept_per_day": len(kept) / max((trace.time_min.max() + 5 - 1440) / 1440, 1e-9),
+        "sd_seen": float(np.std(y)) if len(y) else float("nan"),
+        "sd_predicted": float(np.std(gp)),
+        "r2": 1.0 - float(np.sum((y - y_hat) ** 2)) / sst if sst > 0 else float("nan"),
+        "r_k_is": float(np.corrcoef(gp, k)[0, 1]) if moving else float("nan"),
+    }
+
+
+def gp_table(summary: pd.DataFrame, results: Path) -> pd.DataFrame:
+    """Per meal-size rule, sensitivity profile and cohort (and all patients): the medians over the
+    GP-MPC runs of :func:`gp_run_stats`."""
+    ok = summary[(failure_reasons(summary) == "") & (summary.controller == "gp-mpc")]
+    stats = pd.DataFrame(
+        [gp_run_stats(read_frame(results / "runs" / str(k) / "trace.csv", GP_COLUMNS)) for k in ok.key],
+        index=ok.index,
+    )
+    runs = pd.concat([ok, stats], axis=1)
+    rows = []
+    groups = [c for c in ("meal_size", "sensitivity") if c in runs.columns]
+    for labels, g in runs.groupby(groups, sort=True) if groups else [((), runs)]:
+        for cohort in ("adolescent", "adult", "child", "all"):
+            c = g if cohort == "all" else g[g.patient.str.startswith(cohort + "#")]
+            if c.empty:
+                continue
+            head = dict(zip(groups, labels if isinstance(labels, tuple) else (labels,), strict=True))
+            rows.append(head | {"cohort": cohort, "runs": len(c)} | {
+                f"median {name}": round(float(c[name].median()), 3) for name in stats.columns
+            })  # fmt: skip
+    return pd.DataFrame(rows)
+
+
 def _boot_ci(x: np.ndarray, rng: np.random.Generator) -> str:
     boots = x[rng.integers(0, len(x), size=(BOOT, len(x)))].mean(axis=1)
     lo, hi = np.percentile(boots, [2.5, 97.5])
@@ -377,8 +434,8 @@ def main(argv: list[str] | None = None) -> int:
         ignore_index=True,
     )
     cohorts = cohort_table(summary)
-    if "meal_size" in pairs.columns:
-        pairs = pairs[pairs.meal_size == "paper"]
+    if "meal_size" in pairs.columns:  # the per-patient table and plot: the paper's meals if run
+        pairs = pairs[pairs.meal_size == ("paper" if "paper" in rules else rules[0])]
     agp(args.results, index, args.out)
     zones = cvga(args.results, index, args.out)
     paired_plot(pairs, args.out)
@@ -399,6 +456,11 @@ def main(argv: list[str] | None = None) -> int:
         "## Per cohort: time in range and below, mean glucose and insulin per day (mean over patients, bootstrap 95 % CI)", "", markdown(cohorts), "",
         "## Do the paper's claims hold across patients?", "", markdown(stats), "",
         "## Pooled means", "", markdown(pooled), "",
+        "## The GP: what it sees and what it predicts (GP-MPC runs, day 2 on, medians)", "",
+        "sd_seen: SD of the training values u_kIS (mg/dl/min); sd_predicted: SD of the GP's prediction "
+        "for the next step; r2: that prediction against the value later observed for the same time "
+        "(out of sample); r_k_is: its correlation with the plant's k_IS(t).", "",
+        markdown(gp_table(summary, args.results)), "",
         "## How the paper's model fits the patients", "",
         f"The model's steady-state insulin gain is {model_gain:.2f} mg/dl per mU/min. Measured on the plant (2 mU/min step,"
         f" 4 days): median {gains.median():.2f}, range {gains.min():.2f} to {gains.max():.2f}; within +-25 % of the model for"

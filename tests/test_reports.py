@@ -104,3 +104,29 @@ def test_cohort_table_gives_each_controllers_insulin_per_day_from_its_traces(tmp
     # the mean of 19.4 and 28.8 U/day; the bootstrap interval lies between the two patients
     assert table.loc["adult", "insulin U/day mean [95 % CI]"].startswith("24.1 [")
     assert table.loc["adult", "n"] == 2 and "glucose mg/dl mean [95 % CI]" in table.columns
+
+
+def _gp_trace(predict: str) -> pd.DataFrame:
+    """Three days of ticks: k_IS a daily sine, the training value its mirror, and the GP's
+    prediction either exactly the value later observed or its mean."""
+    t = np.arange(0, 3 * 1440, 5, dtype=float)
+    k_is = 1.0 + 0.2 * np.sin(2 * np.pi * t / 1440)
+    value = -(k_is - 1.0)  # the point formed at tick t is for t - 5
+    train_value = np.r_[np.nan, value[:-1]]
+    gp = value if predict == "exact" else np.full(len(t), float(np.mean(value[288:])))
+    return pd.DataFrame({
+        "time_min": t, "k_is": k_is, "gp_mean_mg_dl_per_min": gp, "train_time_min": t - 5.0,
+        "train_value_mg_dl_per_min": train_value, "train_kept": np.r_[False, np.ones(len(t) - 1, dtype=bool)],
+    })  # fmt: skip
+
+
+def test_gp_stats_score_the_prediction_out_of_sample() -> None:
+    from paper_figures.population_report import gp_run_stats
+
+    exact = gp_run_stats(_gp_trace("exact"))
+    assert exact["r2"] == pytest.approx(1.0) and exact["r_k_is"] == pytest.approx(-1.0)
+    assert exact["kept_per_day"] == pytest.approx(288.0) and exact["sd_seen"] == pytest.approx(
+        0.2 / np.sqrt(2), rel=1e-2
+    )
+    flat = gp_run_stats(_gp_trace("mean"))
+    assert abs(flat["r2"]) < 0.01 and flat["sd_predicted"] == 0.0 and np.isnan(flat["r_k_is"])
