@@ -42,7 +42,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
 .PHONY: figures docs test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers bench-oref0 bench-gym golden \
-        population populations population-oref prediction benchmark benchmark-quick \
+        population populations population-oref population-sensitivity prediction benchmark benchmark-quick \
         faults-population campaign clean qpset qpset-quick
 
 $(UV):
@@ -156,6 +156,8 @@ $(POPULATION_MORE:%=build/%/REPORT.md): build/%/REPORT.md: paper_figures/populat
 populations: build/population/REPORT.md $(POPULATION_MORE:%=build/%/REPORT.md)
 # oref0 and oref1 beside basal-bolus, MPC and GP-MPC for all 30 patients (docs/oref0.md)
 population-oref: build/population_oref/REPORT.md
+# does the GP help: MPC against GP-MPC on held-out days, two k_IS profiles (docs/population.md)
+population-sensitivity: build/population_sensitivity/REPORT.md build/population_sensitivity_strong/REPORT.md
 # the controller's model against persistence: 2-h predictions on held-out days, all 30 patients
 build/prediction/REPORT.md: paper_figures/prediction_report.py $(STUDY_SRC) | $(STAMP)
 	$(PY) -m paper_figures.prediction_report --jobs $(JOBS)

@@ -276,8 +276,11 @@ def gp_run_stats(trace: pd.DataFrame) -> dict[str, float]:
     ``kept_per_day``: training points added; ``sd_seen``: SD of their values (the residual
     ``u_kIS`` of eq. 4, mg/dl/min); ``sd_predicted``: SD of the GP's prediction for each tick's first
     horizon step; ``r2``: ``1 - SSE/SST`` of that prediction against the point later formed for the
-    same time (the prediction is made before the point is known: out of sample); ``r_k_is``: the
-    correlation of the prediction with the plant's ``k_IS(t)`` (the rhythm the GP is there for).
+    same time (the prediction is made before the point is known: out of sample); ``r2_time_of_day``:
+    the share of the values' variance that their own mean profile by time of day explains (30-min
+    bins over the run's days, in sample, adjusted for the bins' degrees of freedom: what the best
+    daily rhythm could explain, the ceiling of a periodic GP); ``r_k_is``: the correlation of the prediction with the plant's ``k_IS(t)`` (the
+    rhythm the GP is there for).
     """
     late = trace[trace.time_min >= 1440]
     kept = late[late.train_kept.astype(bool)]
@@ -286,7 +289,10 @@ def gp_run_stats(trace: pd.DataFrame) -> dict[str, float]:
     y_hat = predicted.reindex(kept.train_time_min.to_numpy()).to_numpy(dtype=float)
     ok = np.isfinite(y) & np.isfinite(y_hat)
     y, y_hat = y[ok], y_hat[ok]
-    sst = float(np.sum((y - y.mean()) ** 2)) if len(y) else float("nan")
+    seen = kept[np.isfinite(kept.train_value_mg_dl_per_min.to_numpy(dtype=float))]
+    bins = (seen.train_time_min % 1440 // 30).to_numpy()
+    values = seen.train_value_mg_dl_per_min
+    profile = values.groupby(bins).transform("mean").to_numpy(dtype=float)
     gp = late.gp_mean_mg_dl_per_min.to_numpy(dtype=float)
     k = late.k_is.to_numpy(dtype=float)
     moving = len(gp) > 1 and np.std(gp) > 0 and np.std(k) > 0
@@ -294,9 +300,23 @@ def gp_run_stats(trace: pd.DataFrame) -> dict[str, float]:
         "kept_per_day": len(kept) / max((trace.time_min.max() + 5 - 1440) / 1440, 1e-9),
         "sd_seen": float(np.std(y)) if len(y) else float("nan"),
         "sd_predicted": float(np.std(gp)),
-        "r2": 1.0 - float(np.sum((y - y_hat) ** 2)) / sst if sst > 0 else float("nan"),
+        "r2": _explained(y, y_hat),
+        "r2_time_of_day": _adjusted(
+            _explained(values.to_numpy(dtype=float), profile), len(values), len(set(bins))
+        ),
         "r_k_is": float(np.corrcoef(gp, k)[0, 1]) if moving else float("nan"),
     }
+
+
+def _adjusted(r2: float, n: int, k: int) -> float:
+    """``r2`` of an in-sample fit with ``k`` free means to ``n`` values, adjusted for the share a fit
+    to pure noise would explain: ``1 - (1 - r2) (n - 1) / (n - k)``."""
+    return 1.0 - (1.0 - r2) * (n - 1) / (n - k) if n > k else float("nan")
+
+
+def _explained(y: np.ndarray, fit: np.ndarray) -> float:
+    sst = float(np.sum((y - y.mean()) ** 2)) if len(y) else 0.0
+    return 1.0 - float(np.sum((y - fit) ** 2)) / sst if sst > 0 else float("nan")
 
 
 def gp_table(summary: pd.DataFrame, results: Path) -> pd.DataFrame:
@@ -383,6 +403,8 @@ def tables(
     """The per-patient table (plant-measured insulin gain, MPC and GP-MPC side by side) and the
     pooled means per controller."""
     per = pd.DataFrame({"patient": pairs.patient})
+    if "seed" in pairs.columns and pairs.seed.nunique() > 1:  # a row per patient and seed
+        per["seed"] = pairs.seed
     per[GAIN.format(model_gain)] = [round(insulin_gain(Patient.named(p)), 2) for p in pairs.patient]
     for c in COLUMNS:
         per[f"{_short(c)} MPC"] = pairs[f"{c}|mpc"].round(1)
@@ -442,14 +464,15 @@ def main(argv: list[str] | None = None) -> int:
     model_gain = discretise().dc_gain
     per, pooled = tables(summary, pairs, model_gain)
     zone_counts = zones.groupby(["controller", "zone"]).size().unstack(fill_value=0).reset_index()
-    gains = per[GAIN.format(model_gain)]
-    child = gains[per.patient.str.startswith("child")]
+    one = per.drop_duplicates("patient")  # a patient's gain once, whatever its seeds
+    gains = one[GAIN.format(model_gain)]
+    child = gains[one.patient.str.startswith("child")]
     if child.empty:
         child = gains
     lines = [
         f"# Population study: all virtual patients, {', '.join(controller_names(summary))}", "",
         *header_lines(),
-        f"- {len(pairs)} patients, {len(summary)} runs (results: `{args.results}`)",
+        f"- {pairs.patient.nunique()} patients, {len(summary)} runs (results: `{args.results}`)",
         f"- each patient's own fasting glucose as reference, own basal and carbohydrate ratio; controller model: {', '.join(sorted(set(summary.get('model', pd.Series(['paper'])))))}",
         "- meals: `paper` (the paper's sizes, an adult's) and, where run, `weight` (scaled by body weight over the mean adult weight)",
         "",
@@ -459,7 +482,9 @@ def main(argv: list[str] | None = None) -> int:
         "## The GP: what it sees and what it predicts (GP-MPC runs, day 2 on, medians)", "",
         "sd_seen: SD of the training values u_kIS (mg/dl/min); sd_predicted: SD of the GP's prediction "
         "for the next step; r2: that prediction against the value later observed for the same time "
-        "(out of sample); r_k_is: its correlation with the plant's k_IS(t).", "",
+        "(out of sample); r2_time_of_day: what the values' own mean profile by time of day explains "
+        "(30-min bins, in sample, adjusted R^2: the ceiling of a daily rhythm); r_k_is: the prediction's correlation with the "
+        "plant's k_IS(t).", "",
         markdown(gp_table(summary, args.results)), "",
         "## How the paper's model fits the patients", "",
         f"The model's steady-state insulin gain is {model_gain:.2f} mg/dl per mU/min. Measured on the plant (2 mU/min step,"

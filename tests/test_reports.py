@@ -125,6 +125,8 @@ def test_gp_stats_score_the_prediction_out_of_sample() -> None:
 
     exact = gp_run_stats(_gp_trace("exact"))
     assert exact["r2"] == pytest.approx(1.0) and exact["r_k_is"] == pytest.approx(-1.0)
+    # a pure daily rhythm: its 30-min profile explains nearly all of it (within a bin it still moves)
+    assert 0.95 < exact["r2_time_of_day"] <= 1.0
     assert exact["kept_per_day"] == pytest.approx(288.0) and exact["sd_seen"] == pytest.approx(
         0.2 / np.sqrt(2), rel=1e-2
     )
