@@ -68,7 +68,9 @@ def claim_stats(pairs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
         boots = d[idx].mean(axis=1)
         lo, hi = np.percentile(boots, [2.5, 97.5])
         p = float(wilcoxon(d, zero_method="pratt").pvalue) if np.any(d != 0) else 1.0
-        fails = pairs.patient[sign * d < 0].tolist()
+        # a patient once, with how many of its seeds fail when there are several
+        counts = pairs.patient[sign * d < 0].value_counts(sort=False)
+        fails = [str(name) if n == 1 else f"{name} ({n} seeds)" for name, n in counts.items()]
         ties = int((d == 0).sum())
         holds = bool(sign * d.mean() > 0 and (sign * hi > 0 if sign > 0 else sign * lo > 0) and p < 0.05)
         rows.append({"claim": text, "mean diff": round(float(d.mean()), 3), "95 % CI": f"[{lo:.3f}, {hi:.3f}]",
