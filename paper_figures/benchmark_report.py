@@ -31,13 +31,14 @@ from scipy.stats import wilcoxon
 from paper_figures.cli import parse_args, run_main
 from paper_figures.population_report import _cvga_axes as cvga_axes
 from paper_figures.population_report import _zone as cvga_zone
-from paper_figures.population_report import failure_reasons, insulin_per_day
+from paper_figures.population_report import failure_reasons
 from study.common.atomic import write_csv, write_text
 from study.common.errors import InputError
 from study.common.plotstyle import use_style
 from study.common.provenance import header_lines
 from study.common.report import markdown
 from study.common.tables import load_json, read_frame
+from study.sim.metrics import insulin_per_day
 
 use_style()
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)

@@ -2,11 +2,12 @@
 and k_IS(t), over the 7 days of the GP-MPC run with announced meals.
 
 Two predictions are drawn. Over the week, the one the controller applied first at each tick: the
-GP's mean and standard deviation for that tick's first horizon point (``gp_mean``, ``gp_std`` in
-the trace). In the close-ups, the whole 2.5-h prediction (N = 30 points, 5 min apart) that the
-CFTOC used at a few chosen ticks, recomputed from the stored trace: the points the controller kept
-up to that tick, added in order to an :class:`~study.control.gp.IncrementalGP` with the run's
-hyperparameters (its first point reproduces the trace's ``gp_mean``). The chosen ticks are 03:00
+GP's mean and standard deviation for that tick's first horizon point
+(``gp_mean_mg_dl_per_min``, ``gp_std_mg_dl_per_min`` in the trace). In the close-ups, the whole
+2.5-h prediction (N = 30 points, 5 min apart) that the CFTOC used at a few chosen ticks,
+recomputed from the stored trace: the points the controller kept up to that tick, added in order
+to an :class:`~study.control.gp.IncrementalGP` with the run's hyperparameters (its first point
+reproduces the trace's ``gp_mean_mg_dl_per_min``). The chosen ticks are 03:00
 on days 2, 4 and 6: the hour before the dawn drop of k_IS, so that the horizon spans a change of
 the sensitivity, at three stages of the data collection (chosen from k_IS(t), not the results).
 """

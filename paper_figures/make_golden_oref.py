@@ -23,6 +23,7 @@ from paper_figures.cli import parse_args, run_main
 from paper_figures.paths import GOLDEN_OREF
 from study.common.atomic import write_csv
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, run_closed_loop
+from study.sim.metrics import insulin_per_day
 
 CONTROLLERS = ("oref0", "oref1")
 #: metric -> (atol, why)
@@ -54,8 +55,7 @@ def golden_rows(controller: str, result: ClosedLoopResult) -> list[dict[str, obj
     """The golden rows of one run: every metric of the whole day and the insulin per day."""
     day = result.metrics[result.metrics.window == "day_and_night"].dropna()
     values = {str(m): float(v) for m, v in zip(day.metric, day.value, strict=True)}
-    tr = result.trace
-    values["insulin"] = float((tr.insulin_u_per_min * 5).sum() + tr.bolus_u.sum()) * 288 / len(tr)
+    values["insulin"] = insulin_per_day(result.trace)
     rows = []
     for metric, value in values.items():
         atol, why = tolerance(metric)

@@ -33,6 +33,7 @@ from study.control.lunze import discretise
 from study.experiments.claims import CLAIMS
 from study.patient.gain import insulin_gain
 from study.patient.patients import Patient
+from study.sim.metrics import insulin_per_day
 
 use_style()
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
@@ -55,10 +56,28 @@ def paired(summary: pd.DataFrame) -> pd.DataFrame:
     return a.merge(b, on=keys, suffixes=("|mpc", "|gp-mpc"), how="inner")
 
 
+#: what names a run apart from its seed: a patient's runs with several seeds are one observation
+RUN_LABELS = ("patient", "controller", "scenario", "solver", "sensitivity", "faults", "meal_size", "model")
+
+
+def seed_means(frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame`` with each patient's runs (or pairs) over several seeds replaced by their mean, so
+    that the patients, not the patient-seed pairs, are what the intervals and tests count (a
+    patient's seeds are correlated). Unchanged when the frame has one seed."""
+    if "seed" not in frame.columns or frame.seed.nunique() <= 1:
+        return frame
+    labels = [c for c in RUN_LABELS if c in frame.columns]
+    numeric = [
+        c for c in frame.columns if c not in (*labels, "seed") and pd.api.types.is_numeric_dtype(frame[c])
+    ]
+    return frame.groupby(labels, as_index=False, sort=False)[numeric].mean()
+
+
 def claim_stats(pairs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
-    """Paired difference GP-MPC - MPC per claim: mean, bootstrap 95 % CI (10 000 resamples of
-    patients, seeded), Wilcoxon signed-rank p (two-sided, Pratt's handling of zero differences),
-    and the patients for which the claim's direction fails."""
+    """Paired difference GP-MPC - MPC per claim: mean, bootstrap 95 % CI (10 000 resamples of the
+    rows, seeded), Wilcoxon signed-rank p (two-sided, Pratt's handling of zero differences), and
+    the patients for which the claim's direction fails. A row per patient: give a sweep of several
+    seeds through :func:`seed_means` first."""
     rng = np.random.default_rng(seed)
     rows = []
     for claim in CLAIMS:
@@ -68,9 +87,7 @@ def claim_stats(pairs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
         boots = d[idx].mean(axis=1)
         lo, hi = np.percentile(boots, [2.5, 97.5])
         p = float(wilcoxon(d, zero_method="pratt").pvalue) if np.any(d != 0) else 1.0
-        # a patient once, with how many of its seeds fail when there are several
-        counts = pairs.patient[sign * d < 0].value_counts(sort=False)
-        fails = [str(name) if n == 1 else f"{name} ({n} seeds)" for name, n in counts.items()]
+        fails = pairs.patient[sign * d < 0].tolist()
         ties = int((d == 0).sum())
         holds = bool(sign * d.mean() > 0 and (sign * hi > 0 if sign > 0 else sign * lo > 0) and p < 0.05)
         rows.append({"claim": text, "mean diff": round(float(d.mean()), 3), "95 % CI": f"[{lo:.3f}, {hi:.3f}]",
@@ -242,13 +259,6 @@ COHORT_COLUMNS = (
 COHORT_LABELS = {"day_and_night:mean": "glucose mg/dl", INSULIN: "insulin U/day"}
 
 
-def insulin_per_day(trace: pd.DataFrame) -> float:
-    """Insulin delivered per day (U/day): the basal channel (U/min, held over each 5-min tick) and
-    the boluses (U) of a trace."""
-    ticks_per_day = 1440 / 5
-    return float((trace.insulin_u_per_min * 5).sum() + trace.bolus_u.sum()) * ticks_per_day / len(trace)
-
-
 def failure_reasons(summary: pd.DataFrame) -> pd.Series:
     """Each run's ``failure_reason`` as text, '' for a run that completed (also when the summary
     has no such column; a column of no failures is read as all-NaN floats, hence as text)."""
@@ -278,11 +288,13 @@ def gp_run_stats(trace: pd.DataFrame) -> dict[str, float]:
     ``kept_per_day``: training points added; ``sd_seen``: SD of their values (the residual
     ``u_kIS`` of eq. 4, mg/dl/min); ``sd_predicted``: SD of the GP's prediction for each tick's first
     horizon step; ``r2``: ``1 - SSE/SST`` of that prediction against the point later formed for the
-    same time (the prediction is made before the point is known: out of sample); ``r2_time_of_day``:
-    the share of the values' variance that their own mean profile by time of day explains (30-min
-    bins over the run's days, in sample, adjusted for the bins' degrees of freedom: what the best
-    daily rhythm could explain, the ceiling of a periodic GP); ``r_k_is``: the correlation of the prediction with the plant's ``k_IS(t)`` (the
-    rhythm the GP is there for).
+    same time (the prediction is made before the point is known: out of sample);
+    ``r2_time_of_day``: the share of the values' variance that their own mean profile by time of
+    day explains (30-min bins over the run's days, in sample, adjusted for the bins' degrees of
+    freedom: what the best daily rhythm could explain); ``r2_time_of_day_causal``: the same profile
+    from the earlier days only, predicting each day's values (a daily rhythm that knows only the
+    past, as the GP does); ``r_k_is``: the correlation of the prediction with the plant's
+    ``k_IS(t)`` (the rhythm the GP is there for).
     """
     late = trace[trace.time_min >= 1440]
     kept = late[late.train_kept.astype(bool)]
@@ -295,6 +307,7 @@ def gp_run_stats(trace: pd.DataFrame) -> dict[str, float]:
     bins = (seen.train_time_min % 1440 // 30).to_numpy()
     values = seen.train_value_mg_dl_per_min
     profile = values.groupby(bins).transform("mean").to_numpy(dtype=float)
+    in_sample = _explained(values.to_numpy(dtype=float), profile)
     gp = late.gp_mean_mg_dl_per_min.to_numpy(dtype=float)
     k = late.k_is.to_numpy(dtype=float)
     moving = len(gp) > 1 and np.std(gp) > 0 and np.std(k) > 0
@@ -303,11 +316,28 @@ def gp_run_stats(trace: pd.DataFrame) -> dict[str, float]:
         "sd_seen": float(np.std(y)) if len(y) else float("nan"),
         "sd_predicted": float(np.std(gp)),
         "r2": _explained(y, y_hat),
-        "r2_time_of_day": _adjusted(
-            _explained(values.to_numpy(dtype=float), profile), len(values), len(set(bins))
-        ),
+        "r2_time_of_day": _adjusted(in_sample, len(values), len(set(bins))),
+        "r2_time_of_day_causal": _explained(*_earlier_days_profile(trace)),
         "r_k_is": float(np.corrcoef(gp, k)[0, 1]) if moving else float("nan"),
     }
+
+
+def _earlier_days_profile(trace: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """The kept training values from day 2 on and, for each, the mean of the values of its 30-min
+    bin on the earlier days (day 1 included): a daily-rhythm predictor that, like the GP, knows
+    only the past. Points whose bin has no earlier value are left out."""
+    kept = trace[trace.train_kept.astype(bool)]
+    kept = kept[np.isfinite(kept.train_value_mg_dl_per_min.to_numpy(dtype=float))]
+    df = pd.DataFrame({"bin": (kept.train_time_min % 1440 // 30).to_numpy(),
+                       "day": (kept.train_time_min // 1440).to_numpy(),
+                       "y": kept.train_value_mg_dl_per_min.to_numpy(dtype=float)})  # fmt: skip
+    per_day = df.groupby(["bin", "day"]).y.agg(["sum", "count"]).reset_index().sort_values(["bin", "day"])
+    # the sums and counts of the days before each day, within its bin
+    before = per_day.groupby("bin")[["sum", "count"]].cumsum() - per_day[["sum", "count"]]
+    per_day["earlier"] = before["sum"] / before["count"].where(before["count"] > 0)
+    df = df.merge(per_day[["bin", "day", "earlier"]], on=["bin", "day"])
+    df = df[(df.day >= 1) & df.earlier.notna()]
+    return df.y.to_numpy(dtype=float), df.earlier.to_numpy(dtype=float)
 
 
 def _adjusted(r2: float, n: int, k: int) -> float:
@@ -359,7 +389,7 @@ def cohort_table(summary: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     < 54 mg/dl (%), mean glucose (mg/dl) and, where the summary has it (:func:`with_insulin`),
     insulin per day (U/day), each with a bootstrap 95 % CI over the patients (seeded), and the
     worst patient's < 54."""
-    ok = summary[failure_reasons(summary) == ""]
+    ok = seed_means(summary[failure_reasons(summary) == ""])
     meal_rules = sorted(ok.meal_size.unique()) if "meal_size" in ok.columns else ["paper"]
     rows: list[dict[str, object]] = []
     for rule in meal_rules:
@@ -421,6 +451,23 @@ def tables(
     return per, pooled
 
 
+def gp_section(summary: pd.DataFrame, results: Path) -> list[str]:
+    """The report's section on the GP (:func:`gp_table` with what its columns mean), as lines."""
+    return [
+        "## The GP: what it sees and what it predicts (GP-MPC runs, day 2 on, medians)",
+        "",
+        "sd_seen: SD of the training values u_kIS (mg/dl/min); sd_predicted: SD of the GP's prediction "
+        "for the next step; r2: that prediction against the value later observed for the same time "
+        "(out of sample); r2_time_of_day: what the values' own mean profile by time of day explains "
+        "(30-min bins, in sample, adjusted R^2: the ceiling of a daily rhythm); r2_time_of_day_causal: "
+        "that profile from the earlier days only, predicting each day; r_k_is: the prediction's "
+        "correlation with the plant's k_IS(t).",
+        "",
+        markdown(gp_table(summary, results)),
+        "",
+    ]
+
+
 def _options(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
         "--results",
@@ -452,7 +499,9 @@ def main(argv: list[str] | None = None) -> int:
     rules = sorted(pairs.meal_size.unique()) if "meal_size" in pairs.columns else [None]
     stats = pd.concat(
         [
-            claim_stats(pairs if r is None else pairs[pairs.meal_size == r]).assign(meals=r or "paper")
+            claim_stats(seed_means(pairs if r is None else pairs[pairs.meal_size == r])).assign(
+                meals=r or "paper"
+            )
             for r in rules
         ],
         ignore_index=True,
@@ -481,13 +530,7 @@ def main(argv: list[str] | None = None) -> int:
         "## Per cohort: time in range and below, mean glucose and insulin per day (mean over patients, bootstrap 95 % CI)", "", markdown(cohorts), "",
         "## Do the paper's claims hold across patients?", "", markdown(stats), "",
         "## Pooled means", "", markdown(pooled), "",
-        "## The GP: what it sees and what it predicts (GP-MPC runs, day 2 on, medians)", "",
-        "sd_seen: SD of the training values u_kIS (mg/dl/min); sd_predicted: SD of the GP's prediction "
-        "for the next step; r2: that prediction against the value later observed for the same time "
-        "(out of sample); r2_time_of_day: what the values' own mean profile by time of day explains "
-        "(30-min bins, in sample, adjusted R^2: the ceiling of a daily rhythm); r_k_is: the prediction's correlation with the "
-        "plant's k_IS(t).", "",
-        markdown(gp_table(summary, args.results)), "",
+        *gp_section(summary, args.results),
         "## How the paper's model fits the patients", "",
         f"The model's steady-state insulin gain is {model_gain:.2f} mg/dl per mU/min. Measured on the plant (2 mU/min step,"
         f" 4 days): median {gains.median():.2f}, range {gains.min():.2f} to {gains.max():.2f}; within +-25 % of the model for"

@@ -4,9 +4,12 @@ For every patient, the MPC's and GP-MPC's closed loops as the benchmark runs the
 model, native PIQP, safety layer on, meals scaled by body weight), over 7 days of the ``everyday``
 scenario with a seed (:data:`HELD_OUT_SEED`) that neither the identification (open-loop designed
 experiments) nor the benchmark (seeds 1-3) uses. At every tick the model's 2-h prediction from
-the filter's state, as the CFTOC predicts it, is scored against persistence (the tick's CGM
-reading), both against the plant's glucose 2 h later (:mod:`study.experiments.prediction`). A
-model is useful over the horizon when its RMSE is at most :data:`RATIO_TARGET` of persistence's.
+the filter's state is scored against persistence (the tick's CGM reading), both against the
+plant's glucose 2 h later (:mod:`study.experiments.prediction`): as the CFTOC predicts (its own
+plan, nothing announced after the tick; the target's figure) and, beside it, with the inputs the
+loop really applied (meals and boluses known in advance: how much of the error is the unknown
+future). A model is useful over the horizon when its RMSE is at most :data:`RATIO_TARGET` of
+persistence's.
 
 The runs write ``results/prediction/rmse.csv`` (one row per patient and controller, with the run's
 result key, so a rerun recomputes only what changed); the report is a pure function of that file.
@@ -30,7 +33,7 @@ from study.common.provenance import header_lines
 from study.common.report import markdown
 from study.common.tables import read_frame
 from study.common.workers import default_jobs
-from study.experiments.prediction import horizon_errors
+from study.experiments.prediction import horizon_errors_by_inputs
 from study.patient.patients import patient_names
 from study.safety.config import SafetyConfig
 from study.sim.loop import ClosedLoopConfig
@@ -46,8 +49,9 @@ CSV = RESULTS / "prediction" / "rmse.csv"
 OUT = ROOT / "build" / "prediction"
 #: the per-patient table's columns of each run (each run has its own trajectory, so its own persistence)
 PER_RUN = (("model RMSE mg/dl", "model_rmse_mg_dl"), ("persistence RMSE mg/dl", "persistence_rmse_mg_dl"),
-           ("ratio", "ratio"))  # fmt: skip
-COLUMNS = ("key", "patient", "controller", "model_rmse_mg_dl", "persistence_rmse_mg_dl", "ticks")
+           ("ratio", "ratio"), ("ratio, inputs known", "known_ratio"))  # fmt: skip
+COLUMNS = ("key", "patient", "controller", "model_rmse_mg_dl", "persistence_rmse_mg_dl", "ticks",
+           "known_inputs_rmse_mg_dl")  # fmt: skip
 
 
 def run_config(patient: str, controller: str, days: int = 7) -> ClosedLoopConfig:
@@ -63,17 +67,22 @@ def _score(job: tuple[str, str, str, int]) -> dict[str, object]:
     key, patient, controller, days = job
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        model, persistence, ticks = horizon_errors(run_config(patient, controller, days), HORIZON_MIN).rmse()
+        errors = horizon_errors_by_inputs(run_config(patient, controller, days), HORIZON_MIN)
+    model, persistence, ticks = errors["plan"].rmse()
     return {"key": key, "patient": patient, "controller": controller, "model_rmse_mg_dl": model,
-            "persistence_rmse_mg_dl": persistence, "ticks": ticks}  # fmt: skip
+            "persistence_rmse_mg_dl": persistence, "ticks": ticks,
+            "known_inputs_rmse_mg_dl": errors["applied"].rmse()[0]}  # fmt: skip
 
 
 def compute(days: int, jobs: int, csv: Path = CSV) -> pd.DataFrame:
     """Every patient's and controller's RMSEs, reusing the rows of ``csv`` whose key is current."""
     code = code_version()
-    wanted = [(result_key(run_config(p, c, days), code=code), p, c, days)
+    # the run's key and the horizon: a row holds for that run scored at that horizon only
+    wanted = [(f"{result_key(run_config(p, c, days), code=code)}-{HORIZON_MIN:g}", p, c, days)
               for p in patient_names() for c in CONTROLLERS]  # fmt: skip
-    old = read_frame(csv, COLUMNS, field="prediction") if csv.is_file() else pd.DataFrame(columns=COLUMNS)
+    old = read_frame(csv, field="prediction") if csv.is_file() else pd.DataFrame(columns=COLUMNS)
+    if set(old.columns) != set(COLUMNS):  # a cache of an older layout: computed anew
+        old = pd.DataFrame(columns=COLUMNS)
     have: dict[str, dict[str, object]] = {
         str(row["key"]): {str(k): v for k, v in row.items()} for row in old.to_dict("records")
     }
@@ -92,7 +101,8 @@ def compute(days: int, jobs: int, csv: Path = CSV) -> pd.DataFrame:
 
 def report(frame: pd.DataFrame) -> str:
     """The report's Markdown (module docstring) from the rows of :func:`compute`."""
-    f = frame.assign(ratio=frame.model_rmse_mg_dl / frame.persistence_rmse_mg_dl)
+    f = frame.assign(ratio=frame.model_rmse_mg_dl / frame.persistence_rmse_mg_dl,
+                     known_ratio=frame.known_inputs_rmse_mg_dl / frame.persistence_rmse_mg_dl)  # fmt: skip
     f["meets"] = f.ratio <= RATIO_TARGET
     summary = pd.DataFrame([{
         "controller": c, "patients meeting": f"{int(g.meets.sum())} of {len(g)}",
@@ -100,6 +110,7 @@ def report(frame: pd.DataFrame) -> str:
         "worst patient": str(g.patient.iloc[int(g.ratio.to_numpy().argmax())]),
         "median model RMSE mg/dl": round(float(g.model_rmse_mg_dl.median()), 1),
         "median persistence RMSE mg/dl": round(float(g.persistence_rmse_mg_dl.median()), 1),
+        "median ratio, inputs known": round(float(g.known_ratio.median()), 3),
     } for c, g in f.groupby("controller", sort=False)])  # fmt: skip
     table = pd.DataFrame([
         {"patient": patient}
@@ -111,7 +122,9 @@ def report(frame: pd.DataFrame) -> str:
         "",
         *header_lines(),
         "",
-        f"Target: model RMSE <= {RATIO_TARGET} x persistence's for every patient. Days: `everyday`, "
+        f"Target: model RMSE <= {RATIO_TARGET} x persistence's for every patient, the model predicting as "
+        "the CFTOC does (its plan, nothing announced after the tick); 'inputs known' scores it with "
+        "the inputs the loop really applied, future meals and boluses included. Days: `everyday`, "
         f"seed {HELD_OUT_SEED}, meals scaled by weight, safety on, identified model, native PIQP; "
         f"horizon {HORIZON_MIN:.0f} min; {int(f.ticks.median())} ticks per run scored.",
         "",

@@ -34,6 +34,7 @@ from study.control.oref0 import NodeBridge, OrefController, find_node, find_oref
 from study.control.oref0.bridge import BRIDGE_JS
 from study.experiments.sweep import with_settings
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
+from study.sim.metrics import insulin_per_day
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -158,9 +159,7 @@ def cpu_profile(top: int = 12) -> list[str]:
 def metrics_line(controller: str, result: ClosedLoopResult) -> str:
     """70-180, < 70, < 54, mean and insulin per day of one run."""
     m = result.metrics.set_index(["window", "metric"]).value["day_and_night"]
-    tr = result.trace
-    days = len(tr) * 5 / 1440
-    insulin = ((tr.insulin_u_per_min * 5).sum() + tr.bolus_u.sum()) / days
+    insulin = insulin_per_day(result.trace)
     return (
         f"{controller:12s} 70-180 {m['pct_70_180']:5.1f} %, <70 {m['pct_lt_70']:4.1f} %, "
         f"<54 {m['pct_lt_54']:4.1f} %, mean {m['mean']:5.1f} mg/dl, "

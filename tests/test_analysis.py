@@ -88,18 +88,23 @@ def test_persistence_is_the_reading_against_the_glucose_one_horizon_later() -> N
     identified model beats persistence on held-out days (adult#001, 1 day); both RMSEs are taken
     over the same ticks, those with an accepted reading."""
     from paper_figures.prediction_report import run_config
-    from study.experiments.prediction import HorizonErrors, horizon_errors
+    from study.experiments.prediction import HorizonErrors, horizon_errors_by_inputs
     from study.sim.loop import run_closed_loop
 
     cfg = run_config("adult#001", "mpc", days=1)
-    errors = horizon_errors(cfg, 120.0)
+    both = horizon_errors_by_inputs(cfg, 120.0)
+    errors = both["plan"]
     tr = run_closed_loop(cfg).trace
     steps = 24
     expected = tr.cgm_mg_dl.to_numpy()[:-steps] - tr.bg_mg_dl.to_numpy()[steps:]
     np.testing.assert_allclose(errors.persistence_mg_dl, expected, rtol=0, atol=1e-9)
     assert len(errors.time_min) == 288 - steps and (tr.sensor == "ok").all()
     model, persistence, ticks = errors.rmse()
-    assert ticks == 288 - steps and model < 0.8 * persistence
+    assert ticks == 288 - steps and model < persistence
+    # knowing the meals and boluses to come (the applied inputs) predicts better than the plan does
+    known, _, _ = both["applied"].rmse()
+    assert known < 0.8 * model
+    np.testing.assert_array_equal(both["applied"].persistence_mg_dl, errors.persistence_mg_dl)
     gap = HorizonErrors(np.arange(3.0), np.array([1.0, 100.0, 1.0]), np.array([2.0, np.nan, 2.0]))
     assert gap.rmse() == (1.0, 2.0, 2)  # the tick without a reading counts for neither
 
@@ -133,6 +138,7 @@ def test_the_prediction_report_counts_the_patients_meeting_the_target() -> None:
         "key": ["a", "b", "c", "d"], "patient": ["p1", "p1", "p2", "p2"],
         "controller": ["mpc", "gp-mpc", "mpc", "gp-mpc"], "model_rmse_mg_dl": [10.0, 20.0, 30.0, 12.0],
         "persistence_rmse_mg_dl": [40.0, 30.0, 40.0, 40.0], "ticks": [100] * 4,
+        "known_inputs_rmse_mg_dl": [5.0, 6.0, 7.0, 8.0],
     })  # fmt: skip
     text = report(frame)
     summary = text.split("## Summary")[1].split("## Per patient")[0]

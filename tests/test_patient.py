@@ -219,6 +219,22 @@ def test_a_diagnostic_that_is_not_a_controller_column_is_refused_by_name() -> No
     with pytest.raises(ValueError, match=r"Command.diagnostics: iob_units is not a controller column"):
         run_closed_loop(ClosedLoopConfig(days=1), controller_factory=lambda ctx, c, b: Typo(ctx))
 
+    class WrongKind(BasalOnly):
+        def step(self, tick: Tick) -> Command:
+            return Command(self.rate, "user", diagnostics={"iob_u": "1.5"})
+
+    with pytest.raises(ValueError, match=r"Command.diagnostics: iob_u = '1.5' is not a number"):
+        run_closed_loop(ClosedLoopConfig(days=1), controller_factory=lambda ctx, c, b: WrongKind(ctx))
+
+
+def test_a_forecast_that_is_not_a_forecast_is_refused_by_the_controllers_name() -> None:
+    class Sloppy(BasalOnly):
+        def forecast(self) -> float:
+            return 120.0
+
+    with pytest.raises(TypeError, match=r"Sloppy.forecast\(\) returned float, not a Forecast"):
+        run_closed_loop(ClosedLoopConfig(days=1), controller_factory=lambda ctx, c, b: Sloppy(ctx))
+
 
 @pytest.mark.slow
 def test_mpc_with_the_true_state_estimator_runs_and_differs_from_the_ukf() -> None:

@@ -108,7 +108,7 @@ def positional_offenders(source: str, name: str) -> list[str]:
             continue
         a = f.args
         positional = [x for x in a.posonlyargs + a.args if x.arg not in ("self", "cls")]
-        if len(positional) + len(a.kwonlyargs) > MAX_POSITIONAL_PARAMETERS < len(positional):
+        if len(positional) > MAX_POSITIONAL_PARAMETERS:  # then it has more than four parameters too
             bad.append(f"{name}:{f.lineno}: {f.name} takes {len(positional)} parameters by position")
     return bad
 

@@ -22,13 +22,15 @@ class Column:
     ``text`` for labels, ``bool`` for flags) and ``meaning``; for the trace, ``controller`` marks
     a column the controller fills (its :class:`~study.control.interface.Command`'s
     ``diagnostics``) and ``default`` the value a controller that does not report it gets
-    (None: by unit, see :meth:`empty`)."""
+    (None: by unit, see :meth:`empty`); ``forecast`` one the loop takes from the controller's
+    :class:`~study.control.interface.Forecast` (NaN for a controller without one)."""
 
     name: str
     unit: str
     meaning: str
     controller: bool = False
     default: float | int | str | bool | None = None
+    forecast: bool = False
 
     def empty(self) -> float | int | str | bool:
         """The value of a column nobody filled: ``default``, else ``""`` for text, False for a
@@ -138,10 +140,10 @@ TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.
        controller=True),
     _C("glucose_est_mg_dl", "mg/dl", "the filter's estimate of glucose", controller=True),
     _C("glucose_pred_mg_dl", "mg/dl", "glucose the controller model predicts prediction_min (30 min) ahead "
-       "under the command (the safety layer's low-glucose suspend; NaN: no model)"),
+       "under the command (the safety layer's low-glucose suspend; NaN: no model)", forecast=True),
     _C("glucose_forecast_low_mg_dl", "mg/dl", "lowest glucose of the controller model's forecast over "
        "forecast_min (360 min) with basal continuing, from the reading (the safety layer's forecast "
-       "suspend; NaN: none)"),
+       "suspend; NaN: none)", forecast=True),
     _C("sensor", "text", "CGM guard's verdict on the reading: ok, missing, range, jump, stuck"),
     _C("safety", "text", "what the safety layer or bolus gate changed ('' nothing): nonfinite, clipped, "
        "low_glucose_suspend, forecast_low_suspend, hourly_limit, no_cgm_basal, iob_limit, meal_unconfirmed, "
@@ -310,7 +312,7 @@ def undocumented(table: Table, columns: Iterable[object]) -> list[str]:
 
 
 def _rows(columns: tuple[Column, ...]) -> list[str]:
-    if not any(c.controller for c in columns):
+    if not any(c.controller or c.forecast for c in columns):
         out = ["| column | unit | meaning |", "|---|---|---|"]
         return out + [f"| `{c.name}` | {c.unit} | {c.meaning.replace('|', '/')} |" for c in columns]
     # the trace: say which columns a controller fills (Command.diagnostics) and what it gets if not
@@ -319,7 +321,13 @@ def _rows(columns: tuple[Column, ...]) -> list[str]:
         empty = c.empty()
         nan = isinstance(empty, float) and math.isnan(empty)
         shown = "''" if empty == "" else "NaN" if nan else str(empty)
-        by = f"controller (else {shown})" if c.controller else "loop"
+        by = (
+            f"controller (else {shown})"
+            if c.controller
+            else "controller's forecast()"
+            if c.forecast
+            else "loop"
+        )
         out.append(f"| `{c.name}` | {c.unit} | {c.meaning.replace('|', '/')} | {by} |")
     return out
 

@@ -83,9 +83,10 @@ class Command:
     bolus_u : float
         An extra bolus the controller asks for now (U; e.g. a correction); 0 for none.
     diagnostics : mapping
-        Values of the trace's controller columns, keyed by column name (``gp_mean``,
-        ``solver_status``, ``iob``...: the columns the output schema marks as the controller's;
-        the recorder refuses any other name). A column left out gets its schema default (NaN, -1,
+        Values of the trace's controller columns, keyed by column name
+        (``gp_mean_mg_dl_per_min``, ``solver_status``, ``iob_u``...: the columns the output schema
+        marks as the controller's; the recorder refuses any other name, and a value of the wrong
+        kind for its column: text, a flag or a number). A column left out gets its schema default (NaN, -1,
         ``""`` or False). A new trace signal is one schema entry and one key here.
 
     Notes
@@ -107,11 +108,13 @@ class Forecast:
     Parameters
     ----------
     glucose_mg_dl : float
-        Glucose at the safety layer's prediction horizon with the command's rate held (the
-        low-glucose suspend's prediction; the trace's ``glucose_pred``).
+        Glucose a short horizon ahead with the command's rate held, the horizon being the
+        controller's own (the MPC's ``ControllerConfig.prediction_min``, 30 min by default): the
+        low-glucose suspend stops the pump when it is below ``SafetyConfig.suspend_below_mg_dl``
+        (the trace's ``glucose_pred_mg_dl``).
     low_mg_dl : float
         The lowest glucose of a longer forecast with the basal rate continuing (the forecast
-        suspend; the trace's ``glucose_forecast_low``).
+        suspend; the trace's ``glucose_forecast_low_mg_dl``).
     without_meal_next_mg_dl : float
         Glucose at the next tick as it would be had the last announced meal not been eaten (NaN
         if no meal is recent); the bolus guard confirms the meal against it at the next tick.
@@ -132,7 +135,13 @@ NO_FORECAST = Forecast()
 @runtime_checkable
 class Forecaster(Protocol):
     """A controller whose model forecasts glucose: the safety layer's suspend rules and the bolus
-    guard read :meth:`forecast` after each :meth:`Controller.step`."""
+    guard read :meth:`forecast` after each :meth:`Controller.step`.
+
+    The loop decides once, from the controller it is given, whether it has a ``forecast`` method;
+    a wrapper around a forecasting controller (one that forwards ``step``) must forward
+    ``forecast`` too, or the forecast rules go idle for it. The call must return a
+    :class:`Forecast` (the loop raises :class:`TypeError` otherwise) made at the last step.
+    """
 
     def forecast(self) -> Forecast:
         """The forecasts behind the command the last :meth:`Controller.step` returned."""

@@ -180,7 +180,7 @@ class GlucoseEnv(gymnasium.Env[Array, Array]):
         observation : numpy.ndarray
             CGM reading (mg/dl) and carbohydrate announced (g) at minute 0.
         info : dict
-            ``minute``, ``bg_mg_dl`` (true blood glucose), ``meal_seed``, ``cgm_seed``.
+            ``time_min``, ``bg_mg_dl`` (true blood glucose), ``meal_seed``, ``cgm_seed``.
         """
         if seed is None and self._first_seed is not None:
             seed, self._first_seed = self._first_seed, None
@@ -196,7 +196,7 @@ class GlucoseEnv(gymnasium.Env[Array, Array]):
             sensitivity=self.sensitivity, cgm_seed=cgm_seed, sensor=_SENSOR, pump=_PUMP,
         ))  # fmt: skip
         obs, bg = self._observe()
-        return obs, {"minute": 0, "bg_mg_dl": bg, "meal_seed": meal_seed, "cgm_seed": cgm_seed}
+        return obs, {"time_min": 0, "bg_mg_dl": bg, "meal_seed": meal_seed, "cgm_seed": cgm_seed}
 
     def step(self, action: Array) -> tuple[Array, SupportsFloat, bool, bool, dict[str, Any]]:
         """Hold the insulin rate ``action`` (U/h, clipped by the pump) over one 5-min period.
@@ -217,7 +217,7 @@ class GlucoseEnv(gymnasium.Env[Array, Array]):
         truncated : bool
             The episode's last period is done.
         info : dict
-            ``minute``, ``bg_mg_dl`` (true blood glucose), ``insulin_u_per_h`` (delivered, mean
+            ``time_min``, ``bg_mg_dl`` (true blood glucose), ``insulin_u_per_h`` (delivered, mean
             over the period, with any scenario bolus).
         """
         run = self._run
@@ -229,7 +229,7 @@ class GlucoseEnv(gymnasium.Env[Array, Array]):
         obs, bg = self._observe()
         reward = risk_before - risk_index(self._cgm_mg_dl)
         terminated = not BG_LOW_MG_DL <= bg <= BG_HIGH_MG_DL
-        info = {"minute": run.minute, "bg_mg_dl": bg, "insulin_u_per_h": delivered_u / TICK_MIN * 60.0}
+        info = {"time_min": run.minute, "bg_mg_dl": bg, "insulin_u_per_h": delivered_u / TICK_MIN * 60.0}
         return obs, reward, terminated, run.minute >= run.minutes, info
 
     def _observe(self) -> tuple[Array, float]:

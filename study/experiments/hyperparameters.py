@@ -42,8 +42,8 @@ def noise_sd(times_min: np.ndarray, values: np.ndarray, spacing_min: float = 5.0
 
 def fit_by_paper_rule(trace: pd.DataFrame, base: GPHyperparameters | None = None) -> GPHyperparameters:
     """Hyperparameters by the paper's rule (module docstring) from a run's trace: the kept
-    training points (``train_kept``, ``train_time_min``, ``train_value``); ``base`` gives the start
-    of the fit (default Table I)."""
+    training points (``train_kept``, ``train_time_min``, ``train_value_mg_dl_per_min``); ``base``
+    gives the start of the fit (default Table I)."""
     base = GPHyperparameters() if base is None else base
     kept = trace[trace.train_kept.astype(bool)]
     t, y = kept.train_time_min.to_numpy(dtype=float), kept.train_value_mg_dl_per_min.to_numpy(dtype=float)

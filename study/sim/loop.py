@@ -34,6 +34,7 @@ from study.control.interface import (
     NO_FORECAST,
     Command,
     Controller,
+    Forecast,
     Forecaster,
     PatientContext,
     Tick,
@@ -445,6 +446,9 @@ class ClosedLoop:
             not_eaten_announced_min=float(release.announced_min), last_bolus_delivered_u=last_bolus,
         ))  # fmt: skip
         forecast = self.forecaster.forecast() if self.forecaster is not None else NO_FORECAST
+        if not isinstance(forecast, Forecast):
+            raise TypeError(f"{type(self.controller).__name__}.forecast() returned "
+                            f"{type(forecast).__name__}, not a Forecast")  # fmt: skip
         rate, reason = safety.command(cmd.rate_u_per_min, forecast.glucose_mg_dl, forecast.low_mg_dl)
         self.without_meal = forecast.without_meal_next_mg_dl
         self.meal_effect = forecast.meal_effect_next_mg_dl

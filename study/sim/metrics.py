@@ -137,7 +137,7 @@ def metrics_table(time_min: Array, g: Array) -> pd.DataFrame:
     time_min : numpy.ndarray
         Sample times (min since 00:00 of day 1), e.g. a trace's ``time_min``.
     g : numpy.ndarray
-        Glucose at those times (mg/dl), e.g. a trace's ``bg``.
+        Glucose at those times (mg/dl), e.g. a trace's ``bg_mg_dl``.
 
     Returns
     -------
@@ -153,3 +153,11 @@ def metrics_table(time_min: Array, g: Array) -> pd.DataFrame:
         values = glucose_metrics(g[sel], time_min[sel] if window == "day_and_night" else None)
         rows += [{"window": window, "metric": k, "value": v} for k, v in values.items()]
     return pd.DataFrame(rows)
+
+
+def insulin_per_day(trace: pd.DataFrame, tick_min: float = 5.0) -> float:
+    """Insulin delivered per day (U/day) by a closed-loop trace: the basal channel
+    (``insulin_u_per_min``, held over each ``tick_min``-minute tick) and the boluses (``bolus_u``),
+    ``(sum(insulin) tick_min + sum(bolus)) 1440 / (ticks tick_min)``."""
+    total = float((trace.insulin_u_per_min * tick_min).sum() + trace.bolus_u.sum())
+    return total * 1440.0 / (len(trace) * tick_min)

@@ -150,8 +150,8 @@ class OpenLoopRun:
     def frame(self) -> pd.DataFrame:
         """The minutes simulated so far, one row each.
 
-        Columns: ``minute``, ``bg`` and ``cgm`` (mg/dl; cgm is the last sensor reading),
-        ``insulin`` (U/min delivered over the minute), ``cho`` (g/min eaten), ``k_is`` (1).
+        Columns: ``time_min``, ``bg_mg_dl`` and ``cgm_mg_dl`` (the last sensor reading),
+        ``insulin_u_per_min`` (delivered over the minute), ``cho_g_per_min`` (eaten), ``k_is``.
         """
         n = self.minute
         return pd.DataFrame(
@@ -171,8 +171,8 @@ def simulate_open_loop(cfg: OpenLoopConfig) -> pd.DataFrame:
     Returns
     -------
     pandas.DataFrame
-        Columns: ``minute``, ``bg`` and ``cgm`` (mg/dl; cgm is the last sensor reading),
-        ``insulin`` (U/min delivered over the minute), ``cho`` (g/min eaten), ``k_is`` (1).
+        Columns: ``time_min``, ``bg_mg_dl`` and ``cgm_mg_dl`` (the last sensor reading),
+        ``insulin_u_per_min`` (delivered over the minute), ``cho_g_per_min`` (eaten), ``k_is``.
 
     Raises
     ------

@@ -8,6 +8,7 @@ and each controller the columns the schema marks as the controller's, through it
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 
 from study.common.schema import TRACE
@@ -17,6 +18,17 @@ from study.control.interface import Command, Diagnostic, Forecast
 COLUMNS = tuple(c.name for c in TRACE.columns)
 #: The controller's columns and the value of each when the controller does not report it.
 CONTROLLER_DEFAULTS = {c.name: c.empty() for c in TRACE.columns if c.controller}
+#: What each controller column holds: its unit's kind of value
+_KINDS: dict[str, tuple[type, ...]] = {
+    c.name: (str,) if c.unit == "text" else (bool, np.bool_) if c.unit == "bool" else (int, float, np.number)
+    for c in TRACE.columns
+    if c.controller
+}
+
+
+def _kind(name: str) -> str:
+    kinds = _KINDS[name]
+    return "text" if str in kinds else "a flag (bool)" if bool in kinds else "a number"
 
 
 class TraceRecorder:
@@ -42,7 +54,8 @@ class TraceRecorder:
         Raises
         ------
         ValueError
-            If the command's diagnostics name a column that is not one of the controller's.
+            If the command's diagnostics name a column that is not one of the controller's, or give
+            one a value of the wrong kind (text, a flag, a number).
         """
         self._close()
         unknown = set(cmd.diagnostics) - CONTROLLER_DEFAULTS.keys()
@@ -51,6 +64,10 @@ class TraceRecorder:
                 f"Command.diagnostics: {', '.join(sorted(unknown))} is not a controller column of the "
                 f"trace (allowed: {', '.join(CONTROLLER_DEFAULTS)})"
             )
+        for name, value in cmd.diagnostics.items():
+            kinds = _KINDS[name]  # a flag is an int to Python: no flag in a number's column
+            if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+                raise ValueError(f"Command.diagnostics: {name} = {value!r} is not {_kind(name)}")
         self._rows.append(CONTROLLER_DEFAULTS | dict(cmd.diagnostics) | {
             "time_min": t, "bg_mg_dl": bg, "cgm_mg_dl": reading, "announced_g": announced_g,
             "unannounced_g": unannounced_g,
