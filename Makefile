@@ -206,13 +206,12 @@ test: check-lock $(STAMP) $(NODE_STAMP)
 	$(PY) -m mypy
 	@# the API reference site, warnings as errors (a malformed docstring fails the tests)
 	$(MAKE) --no-print-directory docs
-	@# the whole suite on $(JOBS) workers, each test file on one (its session fixtures computed once),
-	@# its 12 slowest tests listed (where the time goes); beside it the numerically sensitive tests
-	@# again as an AVX2 machine computes them (tests/variants.py avx2-cpu; its report is printed after
-	@# pytest's)
+	@# the whole suite, its 12 slowest tests listed (where the time goes), and beside it on the other
+	@# core the numerically sensitive tests again as an AVX2 machine computes them (tests/variants.py
+	@# avx2-cpu; its report is printed after pytest's)
 	@mkdir -p build/portable-ci
 	@$(PY) tests/variants.py --variants avx2-cpu --out build/portable-ci > build/portable-ci/run.log 2>&1 & \
-	  variant=$$!; $(PY) -m pytest -q -n $(JOBS) --dist loadfile --durations=12; suite=$$?; wait $$variant; portable=$$?; \
+	  variant=$$!; $(PY) -m pytest -q --durations=12; suite=$$?; wait $$variant; portable=$$?; \
 	  cat build/portable-ci/run.log; test $$suite -eq 0 && test $$portable -eq 0
 
 # the tests not marked slow (under a minute, none over 5 s); `make test` runs them all
