@@ -44,20 +44,16 @@ INSULIN = "day_and_night:insulin_u_per_day"
 GAIN = "insulin gain (model {:.2f})"
 
 
+#: what names a run apart from its seed: a patient's runs with several seeds are one observation
+RUN_LABELS = ("patient", "controller", "scenario", "solver", "sensitivity", "faults", "meal_size", "model")
+
+
 def paired(summary: pd.DataFrame) -> pd.DataFrame:
     """One row per patient (and scenario/seed) with MPC and GP-MPC side by side."""
-    keys = [
-        k
-        for k in ("patient", "scenario", "seed", "solver", "sensitivity", "faults", "meal_size", "model")
-        if k in summary.columns
-    ]
+    keys = [k for k in (*RUN_LABELS, "seed") if k != "controller" and k in summary.columns]
     a = summary[summary.controller == "mpc"]
     b = summary[summary.controller == "gp-mpc"]
     return a.merge(b, on=keys, suffixes=("|mpc", "|gp-mpc"), how="inner")
-
-
-#: what names a run apart from its seed: a patient's runs with several seeds are one observation
-RUN_LABELS = ("patient", "controller", "scenario", "solver", "sensitivity", "faults", "meal_size", "model")
 
 
 def seed_means(frame: pd.DataFrame) -> pd.DataFrame:
