@@ -20,7 +20,7 @@ first by the patients meeting every target (more is better), then by the mean ti
 from __future__ import annotations
 
 import argparse
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -519,6 +519,43 @@ def timing_table(results: Path, runs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def run_walls(results: Path, runs: pd.DataFrame) -> list[float]:
+    """Each timed run's wall time (s), from ``results/timing/<key>.json``."""
+    paths = (results / "timing" / f"{key}.json" for key in runs.key)
+    return [float(load_json(p)["wall_s"]) for p in paths if p.is_file()]
+
+
+def projected_walls(walls: Sequence[float], workers: Sequence[int] = (1, 2, 8, 32)) -> pd.DataFrame:
+    """The sweep's wall time projected on ``n`` workers (local processes or a Dask cluster's), from
+    its runs' wall times: the longest-processing-time-first schedule's makespan (runs are
+    independent, so a worker free takes the longest run left; within 4/3 of the optimum, Graham
+    1969), beside the lower bound ``max(total / n, longest run)``. Why a schedule, not the bound
+    alone: with few long runs (oref1's weeks) the bound understates what a large cluster takes."""
+    ordered = sorted(walls, reverse=True)
+    rows = []
+    for n in workers:
+        loads = [0.0] * n
+        for w in ordered:
+            i = min(range(n), key=loads.__getitem__)
+            loads[i] += w
+        bound = max(sum(ordered) / n, ordered[0]) if ordered else 0.0
+        rows.append({"workers": n, "projected wall [min]": round(max(loads) / 60.0, 1),
+                     "lower bound [min]": round(bound / 60.0, 1)})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def projection_lines(walls: Sequence[float]) -> list[str]:
+    """The projection of :func:`projected_walls` as a paragraph and a table (none without timings)."""
+    if not walls:
+        return []
+    return [
+        f"The {len(walls)} timed runs took {sum(walls) / 3600.0:.2f} h of wall time in all, the longest"
+        f" {max(walls):.1f} s. On n workers (processes of one machine, or a Dask cluster's; each run"
+        " as long as it was here):", "",
+        markdown(projected_walls(walls)), "",
+    ]  # fmt: skip
+
+
 def report_text(
     results: Path, runs: pd.DataFrame, *, patients: pd.DataFrame, stats: pd.DataFrame, failed: int
 ) -> str:
@@ -547,6 +584,7 @@ def report_text(
         "## Where the time goes (summed over worker processes; a resumed run counts when it ran)", "",
         "Blocks may nest (oref0's server time is inside its call time); the rest is the loop itself.", "",
         markdown(timing) if len(timing) else "No timing stored (runs written before timings were kept).", "",
+        *projection_lines(run_walls(results, runs)),
         "## Figures", "",
         "![](heatmap_tir.png)", "",
         "Time in 70-180 mg/dl per patient and scenario, one panel per controller.", "",

@@ -121,6 +121,16 @@ def test_cohort_statistics_of_a_synthetic_table() -> None:
     assert sentence.startswith("- adult, everyday: mpc ranks first (4 of 4 patients")
 
 
+def test_projected_wall_is_the_longest_first_schedule_beside_its_bound() -> None:
+    # three 10-min runs and one of 1 min: on 2 workers the longest-first schedule ends at 20 min
+    # (10 + 10 on one worker), the bound says 15.5; on 32 the longest run alone sets both
+    table = br.projected_walls([600.0, 600.0, 600.0, 60.0], workers=(1, 2, 32)).set_index("workers")
+    assert table.loc[1].tolist() == [31.0, 31.0]
+    assert table.loc[2].tolist() == [20.0, 15.5]
+    assert table.loc[32].tolist() == [10.0, 10.0]
+    assert br.projection_lines([]) == []
+
+
 def test_the_benchmark_files_cover_every_controller_and_scenario() -> None:
     from study.sim.scenarios import SCENARIOS
 
@@ -252,3 +262,4 @@ def test_quick_tier_report_has_every_part(quick_tier: tuple[pd.DataFrame, Path])
     for ctrl in loop.CONTROLLERS:
         assert f"- {ctrl}: meets every target on" in text
         assert f"| {ctrl} | 9 |" in text  # the timing table: nine timed runs per controller
+    assert "The 45 timed runs took" in text and "| 32 |" in text  # the projection on n workers
