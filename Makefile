@@ -41,7 +41,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/fig6_unannounced_closeup.png $(OUT)/table1_hyperparameters.md \
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
-.PHONY: figures docs test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers bench-oref0 bench-gym golden \
+.PHONY: figures docs test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers bench-oref0 bench-gym bench-speed golden \
         population populations population-oref population-sensitivity prediction benchmark benchmark-quick \
         faults-population campaign clean qpset qpset-quick
 
@@ -250,12 +250,16 @@ qpset: $(BENCH_STAMP)
 qpset-quick: $(BENCH_STAMP)
 	$(PY) -m solvers_bench.qpset --quick --out build/qpset-quick
 
-# oref0 / oref1 per call and per closed loop beside basal-bolus (about 1 min)
 # the gymnasium environment's steps per second beside the open-loop simulator -> build/gym/
 bench-gym: $(STAMP)
 	$(PY) -m solvers_bench.gym_bench --out build/gym
+# oref0 / oref1 per call and per closed loop beside basal-bolus (about 1 min)
 bench-oref0: $(STAMP) $(NODE_STAMP)
 	$(PY) -m solvers_bench.oref0_bench --days 7 --profile --out build/oref0
+# the suite's speed against its targets: 7-day closed loops and PIQP's own time in them, the plant
+# alone, whole `study run` processes with and without bytecode caches -> build/speed/ (about 2 min)
+bench-speed: $(STAMP)
+	$(PY) -m solvers_bench.speed --out build/speed
 
 bench-quick: $(STAMP)
 	$(PY) -m solvers_bench.bench_solvers --quick --out build/bench-quick
