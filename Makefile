@@ -270,6 +270,13 @@ bench-solvers: $(STAMP)
 clean:
 	rm -rf build results
 
+# The plant's drop per unit of bolus insulin for the 30 patients (study/data/bolus_drops.csv, committed
+# data, read by the safety layer's guards instead of a second of simulation per patient and process);
+# `make gains` is the only writer, tests/test_gain.py measures patients again and compares.
+.PHONY: gains
+gains: | $(STAMP)
+	$(PY) -m paper_figures.make_drop_table
+
 # Identified controller models (one per patient, study/data/models/<patient>.json, committed data):
 # `make models` is the only writer; the reports and figures read the files and never re-identify.
 .PHONY: models identification-report

@@ -40,8 +40,6 @@ from pathlib import Path
 import pandas as pd
 
 import study
-from paper_figures.cli import parse_args, run_main
-from paper_figures.paths import ROOT
 from solvers_bench.bench_plant import seven_day_config
 from study.common.atomic import make_folder, write_csv, write_text
 from study.common.errors import InputError
@@ -49,6 +47,7 @@ from study.common.provenance import header_lines
 from study.common.report import markdown
 from study.sim.open_loop import simulate_open_loop
 
+ROOT = Path(__file__).resolve().parents[1]
 LOOP_CONTROLLERS = ("gp-mpc", "mpc", "basal-bolus")
 #: the targets this suite sets itself (s; ratio for ``loop_over_solver``)
 TARGETS = {
@@ -177,17 +176,25 @@ def report(frame: pd.DataFrame, repeats: int) -> str:
     ])  # fmt: skip
 
 
-def _options(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--repeats", type=int, default=5, metavar="N", help="runs to take the median of (>= 1)")
-    ap.add_argument("--out", type=Path, default=Path("build/speed"), help="folder of REPORT.md and speed.csv")
+class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """The docstring's line breaks kept, every option's default shown."""
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the script (see the module docstring); ``argv`` as on the command line."""
-    args = parse_args(__doc__, __file__, argv, outputs=[Path("build/speed")], add=_options)
-    if args.repeats < 1:
-        raise InputError("repeats", f"{args.repeats}: a whole number >= 1")
-    make_folder(args.out)  # before minutes of measuring: an --out that cannot be made fails at once
+    """Run the script (see the module docstring); ``argv`` as on the command line. Bad input
+    (:class:`InputError`) is one line on stderr and status 2, before anything is measured."""
+    ap = argparse.ArgumentParser(prog="python -m solvers_bench.speed", description=__doc__,
+                                 formatter_class=_Formatter)  # fmt: skip
+    ap.add_argument("--repeats", type=int, default=5, metavar="N", help="runs to take the median of (>= 1)")
+    ap.add_argument("--out", type=Path, default=Path("build/speed"), help="folder of REPORT.md and speed.csv")
+    args = ap.parse_args(argv)
+    try:
+        if args.repeats < 1:
+            raise InputError("repeats", f"{args.repeats}: a whole number >= 1")
+        make_folder(args.out)  # before minutes of measuring: an --out that cannot be made fails at once
+    except InputError as exc:
+        print(f"speed: error: {exc}", file=sys.stderr)
+        return 2
     frame = table([*loop_rows(args.repeats), *plant_rows(args.repeats), *process_rows(args.repeats)])
     write_csv(frame, args.out / "speed.csv")
     write_text(report(frame, args.repeats), args.out / "REPORT.md")
@@ -197,4 +204,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(run_main(main))
+    raise SystemExit(main())

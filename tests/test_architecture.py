@@ -111,7 +111,7 @@ if __name__ == "__main__":
 
 #: functions allowed past 60 lines, with the reason: the plant's right-hand side (13 coupled
 #: equations written out for speed) and argparse declarations (one call per option)
-LONG_ALLOWED = {("study/patient/plant.py", "make_rhs"), ("study/cli/run.py", "_add_controller_options")}
+LONG_ALLOWED = {("study/patient/plant.py", "_scalar_rhs"), ("study/cli/run.py", "_add_controller_options")}
 
 
 def test_no_function_is_longer_than_60_lines() -> None:

@@ -105,3 +105,31 @@ def test_solver_and_terminal_are_validated() -> None:
         CFTOC(MODEL, BASAL, CFTOCConfig(solver="NOPE"))
     with pytest.raises(InputError, match="terminal"):
         CFTOCConfig(terminal="firm")  # type: ignore[arg-type]
+
+
+def test_the_shipped_solvers_are_what_cvxpy_says_without_asking_it() -> None:
+    """The settings accept a shipped solver without importing cvxpy; that shortcut must agree with
+    cvxpy: each shipped solver found is one cvxpy lists as installed and one that solves the probe
+    QP, and the applied status is cvxpy's own OPTIMAL."""
+    import cvxpy as cp
+
+    from study.control.cftoc import APPLIED_STATUSES, SHIPPED_SOLVER_MODULES, solver_problem, solves_qps
+
+    assert frozenset({cp.OPTIMAL}) == APPLIED_STATUSES
+    found = [s for s in SHIPPED_SOLVER_MODULES if solver_problem(s) is None]
+    assert found == list(SHIPPED_SOLVER_MODULES)  # all five are in the lock
+    for solver in found:
+        assert solver in cp.installed_solvers() and solves_qps(solver), solver
+    assert "NOPE" in (solver_problem("NOPE") or "")
+
+
+def test_settings_and_the_loop_import_no_cvxpy() -> None:
+    """A run of basal-bolus or oref0, and every command that only builds settings, starts without
+    cvxpy (about a second of start-up) or scipy.stats."""
+    import subprocess
+    import sys
+
+    code = ("import sys, study.sim.loop, study.cli.main; study.sim.loop.ClosedLoopConfig();"
+            " print(sorted(m for m in ('cvxpy', 'scipy.stats') if m in sys.modules))")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -89,3 +89,29 @@ def test_a_unit_lowers_glucose_more_when_glucose_is_high(name: str) -> None:
     assert guard_drop_per_unit(load_patient(name), "measured") == basal
     with pytest.raises(ValueError, match="rule must be"):
         guard_drop_per_unit(load_patient(name), "table")
+
+
+@pytest.mark.parametrize("name", ["adolescent#003", "adult#009", "child#001"])
+def test_the_stored_drops_are_the_measured_ones(name: str) -> None:
+    """The table `make gains` writes is what the plant measures now. Tolerance 1e-12 relative: on
+    the machine that wrote the table the two are equal to the last bit; the plant is plain Python
+    floats, so another x86-64 machine differs only where its libm rounds tanh in the last bit,
+    and 1e-12 leaves room for that while any change of the plant or of the procedure fails."""
+    from study.patient.gain import (
+        bolus_drop_per_unit_high,
+        measure_bolus_drop_per_unit,
+        measure_bolus_drop_per_unit_high,
+    )
+
+    p = load_patient(name)
+    assert bolus_drop_per_unit(p) == pytest.approx(measure_bolus_drop_per_unit(p), rel=1e-12)
+    assert bolus_drop_per_unit_high(p) == pytest.approx(measure_bolus_drop_per_unit_high(p), rel=1e-12)
+
+
+def test_a_patient_changed_from_the_table_is_measured_not_read() -> None:
+    from study.patient.gain import measure_bolus_drop_per_unit
+
+    p = load_patient("adult#001")
+    changed = p.replace(Vmx=p.Vmx * 1.5)
+    assert changed.name == p.name
+    assert bolus_drop_per_unit(changed) == measure_bolus_drop_per_unit(changed) != bolus_drop_per_unit(p)

@@ -22,7 +22,7 @@ SCRIPTS = [
         "fig5_unannounced", "fig6_unannounced_closeup", "table1_hyperparameters", "table2_results",
         "table3_meals", "report", "make_golden", "make_golden_oref", "run_experiments", "population_report",
         "faults_population_report", "open_loop_demo", "columns", "identification_portability",
-        "benchmark_report", "make_golden_benchmark", "prediction_report")),
+        "benchmark_report", "make_golden_benchmark", "prediction_report", "make_drop_table")),
     *(f"solvers_bench.{m}" for m in ("bench_solvers", "bench_closed_loop", "bench_plant", "compare_solvers",
                                      "gym_bench", "oref0_bench", "speed")),
 ]  # fmt: skip

@@ -7,7 +7,6 @@ from __future__ import annotations
 import pytest
 
 from solvers_bench.speed import TARGETS, Row, main, report, table
-from study.common.errors import InputError
 
 
 def test_rows_are_judged_against_their_own_targets() -> None:
@@ -26,6 +25,9 @@ def test_rows_are_judged_against_their_own_targets() -> None:
 @pytest.mark.parametrize(
     ("argv", "field"), [(["--repeats", "0"], "repeats"), (["--out", "/proc/no/o", "--repeats", "1"], "out")]
 )
-def test_bad_options_stop_before_measuring(argv: list[str], field: str) -> None:
-    with pytest.raises(InputError, match=field):
-        main(argv)
+def test_bad_options_stop_before_measuring(
+    argv: list[str], field: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(argv) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("speed: error: ") and field in line

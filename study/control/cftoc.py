@@ -35,20 +35,28 @@ and finiteness), so that a fault injector can hand a real non-finite solution to
 from __future__ import annotations
 
 import functools
+import importlib.util
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol
 
-import cvxpy as cp
 import numpy as np
 
 from study.common.errors import InputError, check_choice, check_positive
 from study.control.lunze import NX, Array, DiscreteLunze, steady_state_input_gain
 
-#: cvxpy statuses after which the solution is applied. Anything else (including
-#: ``optimal_inaccurate`` and ``user_limit``, which cvxpy reports with a solution present) is not.
-APPLIED_STATUSES = frozenset({cp.OPTIMAL})
+if TYPE_CHECKING:
+    import cvxpy as cp
+
+# cvxpy is imported where a problem is built or solved, not with this module: its import is about a
+# second of every process's start-up, and a run of basal-bolus or oref0 (or `study scenarios`)
+# builds this module's settings but never a cvxpy problem.
+
+#: cvxpy statuses after which the solution is applied (``cvxpy.OPTIMAL``'s value; a test checks it).
+#: Anything else (including ``optimal_inaccurate`` and ``user_limit``, which cvxpy reports with a
+#: solution present) is not.
+APPLIED_STATUSES = frozenset({"optimal"})
 
 #: Solvers for which cvxpy's warm-start path is not used. cvxpy 1.9.3's PROXQP interface re-solves a
 #: cached problem with ``QP.update(ub=...)``, a keyword proxsuite 0.8 rejects (TypeError); without
@@ -99,10 +107,37 @@ FIRST_ORDER_SOLVERS = frozenset({"OSQP", "SCS"})
 NATIVE_OPTIONS = frozenset({"eps_abs", "eps_rel", "mu_in", "mu_eq", "bounds"})
 
 
+#: The QP solvers the suite ships (each in the lock, each with a native path) and the module each is
+#: imported as. One of these, asked for by name, is taken as installed when its module is found,
+#: without asking cvxpy (whose import is a second of start-up) or solving :func:`solves_qps`'s
+#: probe (they are QP solvers, measured on the CFTOC by the solver-agreement tests); a test checks
+#: that cvxpy lists each found one as installed and that each solves the probe.
+SHIPPED_SOLVER_MODULES = {"CLARABEL": "clarabel", "PIQP": "piqp", "PROXQP": "proxsuite", "OSQP": "osqp",
+                          "DAQP": "daqp"}  # fmt: skip
+
+
 @functools.cache
 def installed_solvers() -> tuple[str, ...]:
     """cvxpy's installed solvers (asked once per process)."""
+    import cvxpy as cp
+
     return tuple(cp.installed_solvers())
+
+
+def solver_problem(solver: str) -> str | None:
+    """Why ``solver`` (a cvxpy name, upper case) cannot solve the CFTOC here (one line), or None if
+    it can: a shipped solver whose module is found, or one cvxpy lists as installed that solves
+    :func:`solves_qps`'s probe."""
+    module = SHIPPED_SOLVER_MODULES.get(solver)
+    if module is not None and importlib.util.find_spec(module) is not None:
+        return None
+    installed = installed_solvers()
+    if solver not in installed:
+        return f"{solver!r}: installed cvxpy solvers are {', '.join(installed)}"
+    if not solves_qps(solver):
+        capable = [s for s in installed if solves_qps(s)]
+        return f"{solver} cannot solve this QP; solvers that can: {', '.join(capable)}"
+    return None
 
 
 @functools.cache
@@ -110,6 +145,8 @@ def solves_qps(solver: str) -> bool:
     """Whether ``solver`` solves a QP of the CFTOC's class (quadratic cost, an absolute-value
     term, bounds and an equality) through cvxpy: a tiny stand-in problem, solved once per process,
     so that the CFTOC's own problem keeps no state from the probe (a warm start, say)."""
+    import cvxpy as cp
+
     x = cp.Variable(3)
     prob = cp.Problem(
         cp.Minimize(cp.sum_squares(x) + cp.abs(x[0] - 1.0)), [x >= -1.0, x <= 1.0, cp.sum(x) == 0.5]
@@ -157,16 +194,11 @@ class CFTOCConfig:
         check_choice("cftoc.path", self.path, ("cvxpy", "native"))
         if isinstance(self.solver, str):  # names are case-insensitive for users; stored as cvxpy's
             object.__setattr__(self, "solver", self.solver.upper())
-        installed = installed_solvers()
-        if self.solver not in installed:
-            raise InputError(
-                "cftoc.solver", f"{self.solver!r}: installed cvxpy solvers are {', '.join(installed)}"
-            )
-        if not solves_qps(self.solver):
-            capable = [s for s in installed if solves_qps(s)]
-            raise InputError(
-                "cftoc.solver", f"{self.solver} cannot solve this QP; solvers that can: {', '.join(capable)}"
-            )
+        problem = (
+            solver_problem(self.solver) if isinstance(self.solver, str) else f"{self.solver!r}: not a name"
+        )
+        if problem is not None:
+            raise InputError("cftoc.solver", problem)
         if self.path == "native" and self.solver not in NATIVE_SOLVERS:
             raise InputError(
                 "cftoc.path", f"no native path for {self.solver}; native solvers: {', '.join(NATIVE_SOLVERS)}"
@@ -284,6 +316,8 @@ class CFTOC:
         cfg: CFTOCConfig | None = None,
         reference_offset_mg_dl: float = 0.0,
     ) -> None:
+        import cvxpy as cp
+
         cfg = CFTOCConfig() if cfg is None else cfg
         self._cfg = cfg
         self.model = model
@@ -305,6 +339,8 @@ class CFTOC:
 
     def _objective(self, u_off: float) -> tuple[cp.Expression, list[cp.Constraint]]:
         """Cost and constraints of eq. 5-6 in the configured form (module docstring)."""
+        import cvxpy as cp
+
         cfg, model, r, N = self._cfg, self.model, self.reference_offset, self._cfg.N
         cons = [self.u >= -self.u_basal, self.u <= cfg.u_max_mU_per_min - self.u_basal]
         if cfg.form == "condensed":
@@ -336,6 +372,8 @@ class CFTOC:
 
     def solve_raw(self, x0: Array, w: Array) -> RawSolve:
         """One cvxpy re-solve for state ``x0`` (12,) and disturbance prediction ``w`` (N,)."""
+        import cvxpy as cp
+
         self.x0.value = np.asarray(x0, dtype=float)
         self.w.value = np.asarray(w, dtype=float)
         t0 = time.perf_counter()

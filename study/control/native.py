@@ -32,15 +32,17 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
-import cvxpy as cp
 import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
 from study.common.errors import InputError
 from study.control.cftoc import CFTOC, NATIVE_SOLVERS, CFTOCConfig, CFTOCSolution, RawSolve, checked
+
+if TYPE_CHECKING:
+    import cvxpy as cp
 
 Array = npt.NDArray[np.float64]
 INF = 1e20
@@ -132,6 +134,9 @@ class StackedMap:
 
 
 def _data(problem: cp.Problem) -> dict[str, Any]:
+    # cvxpy imported here, where the problem is compiled, not with the module (see study.control.cftoc)
+    import cvxpy as cp
+
     data, _, _ = problem.get_problem_data(cp.OSQP)  # the QP form, shared by all QP solvers
     return dict(data)
 

@@ -32,6 +32,7 @@ from study.common.errors import InputError
 from study.common.progress import Progress
 from study.common.settings import apply_settings, flatten
 from study.common.workers import default_jobs
+from study.control.cftoc import solver_problem
 from study.control.mpc import MODELS, ControllerConfig
 from study.patient.patients import patient_names
 from study.patient.sensitivity import load_profile
@@ -130,11 +131,10 @@ def _axes(table: dict[str, Any]) -> dict[str, list[Any]]:
     if any(s < 0 for s in seeds):
         raise InputError("sweep.seeds", "seeds must be >= 0")
     solvers = [s.upper() for s in _list(table, "solvers", ["CLARABEL"], str)]
-    import cvxpy as cp
-
     for s in solvers:
-        if s not in cp.installed_solvers():
-            raise InputError("sweep.solvers", f"{s!r}: installed are {', '.join(cp.installed_solvers())}")
+        problem = solver_problem(s)
+        if problem is not None:
+            raise InputError("sweep.solvers", problem)
     profiles = _list(table, "sensitivity", ["paper"], str)
     for p in profiles:
         load_profile(p)

@@ -6,17 +6,26 @@ enough for the nonlinear model to answer linearly and large enough to dominate r
 the number the paper's model matches for adult#001 (-7.40) and that the population report compares.
 
 Each function takes the :class:`~study.patient.patients.Patient` itself (a user's as well as the
-table's) and caches its answer per patient (the object is frozen and hashable).
+table's) and caches its answer per patient (the object is frozen and hashable). The two drops per
+unit of the 30 table patients are also stored, in ``study/data/bolus_drops.csv`` (written by
+``make gains``, ``paper_figures/make_drop_table.py``, with these same functions, exact to the last
+bit): every run of a table patient with the safety layer on needs them, and measuring them takes
+about ten simulated two-day settles per patient and process (Brent's method on the basal rate),
+more than a simulated week of basal-bolus. A patient that differs from the table's in any
+parameter is measured, never read; a test measures table patients again and compares.
 """
 
 from __future__ import annotations
 
 import functools
 
-from scipy.optimize import brentq
-
-from study.patient.patients import Patient
+from study.common.tables import data_file, read_csv_table
+from study.patient.patients import Patient, table_name
 from study.patient.plant import Plant
+
+#: the stored drops per unit of the table patients (module docstring)
+DROP_TABLE = "bolus_drops.csv"
+DROP_COLUMNS = ("patient", "bolus_drop_per_unit_mg_dl_per_u", "bolus_drop_per_unit_high_mg_dl_per_u")
 
 STEP_MU_PER_MIN = 2.0
 MINUTES = 4 * 1440
@@ -33,14 +42,32 @@ def insulin_gain(p: Patient) -> float:
 
 
 @functools.cache
+def _stored_drops() -> dict[str, tuple[float, float]]:
+    table = read_csv_table(data_file(DROP_TABLE), field=DROP_TABLE, required=DROP_COLUMNS)
+    return {r[DROP_COLUMNS[0]]: (float(r[DROP_COLUMNS[1]]), float(r[DROP_COLUMNS[2]])) for r in table.rows}
+
+
+def _stored(p: Patient) -> tuple[float, float] | None:
+    """The stored drops of ``p`` if it is a table patient with the table's parameters, else None."""
+    return _stored_drops().get(p.name) if table_name(p) is not None else None
+
+
 def bolus_drop_per_unit(p: Patient) -> float:
     """Deepest glucose drop (mg/dl) after 1 U of bolus insulin with no food, from the basal steady
-    state, over 10 h: the correction factor measured on the plant (mg/dl/U).
+    state, over 10 h: the correction factor measured on the plant (mg/dl/U); stored for the table
+    patients (module docstring).
 
     Why measured, not the ``CF`` of simglucose's patient table: for child#001 the plant drops
     101 mg/dl per unit against a tabulated CF of 42.7 (adult#001: 9.4 vs 8.8), so a cap built on
     the table would let 2.4x too much insulin through for that child.
     """
+    stored = _stored(p)
+    return stored[0] if stored is not None else measure_bolus_drop_per_unit(p)
+
+
+@functools.cache
+def measure_bolus_drop_per_unit(p: Patient) -> float:
+    """:func:`bolus_drop_per_unit` measured on the plant, never read from the table."""
     plant = Plant(p)
     lowest = p.Gb
     for t in range(600):
@@ -63,8 +90,15 @@ def _settled(p: Patient, rate_u_per_min: float, minutes: int = 2 * 1440) -> Plan
     return plant
 
 
-@functools.cache
 def bolus_drop_per_unit_high(p: Patient, glucose_mg_dl: float = HIGH_MG_DL) -> float:
+    """:func:`measure_bolus_drop_per_unit_high`, read from the table for a table patient at
+    :data:`HIGH_MG_DL` (module docstring)."""
+    stored = _stored(p) if glucose_mg_dl == HIGH_MG_DL else None
+    return stored[1] if stored is not None else measure_bolus_drop_per_unit_high(p, glucose_mg_dl)
+
+
+@functools.cache
+def measure_bolus_drop_per_unit_high(p: Patient, glucose_mg_dl: float = HIGH_MG_DL) -> float:
     """Deepest glucose drop (mg/dl) after 1 U of bolus insulin with no food, over 10 h, from the
     steady state the plant settles at (2 days) with its basal rate lowered until glucose sits at
     ``glucose_mg_dl`` (Brent's method on the rate; where the plant settles below it even
@@ -73,6 +107,8 @@ def bolus_drop_per_unit_high(p: Patient, glucose_mg_dl: float = HIGH_MG_DL) -> f
     utilisation rises with tissue glucose, so a unit lowers glucose more when it is high
     (child#001: 192 mg/dl/U at 250 against 101 at basal).
     """
+
+    from scipy.optimize import brentq  # here, not at import: scipy.optimize is start-up time
 
     def above(rate: float) -> float:
         return _settled(p, rate).bg - glucose_mg_dl

@@ -61,7 +61,65 @@ Rhs = Callable[[Sequence[float], float, float, float, float], list[float]]
 def make_rhs(p: PatientParams) -> Rhs:
     """Build the model's right-hand side ``f(x, cho_mg_per_min, insulin_pmol_kg_min, Dbar, k_is)``:
     the equations of the module docstring, in plain floats (one closure over the patient's
-    constants; the hot path of every simulation)."""
+    constants)."""
+    f = _scalar_rhs(p)
+
+    def rhs(x: Sequence[float], d: float, u: float, dbar: float, k_is: float) -> list[float]:
+        return list(f(x, d, u, dbar, k_is))
+
+    return rhs
+
+
+def make_rk4(p: PatientParams) -> Callable[[Sequence[float], float, float, float, float, float], list[float]]:
+    """Build ``rk4(x, cho_mg_per_min, insulin_pmol_kg_min, Dbar, k_is, h)``: one classical RK4 step
+    of ``h`` min of :func:`make_rhs`'s equations, the hot path of every simulation. Written out
+    state by state, so that no stage builds a list: the same operations in the same order as
+    ``x + h/6 (k1 + 2 (k2 + k3) + k4)`` with ``k2 = f(x + h/2 k1)`` and so on, hence the same
+    floats to the last bit, with a tuple per stage where a list comprehension over ``zip`` per
+    stage cost more than half as much as the equations themselves."""
+    f = _scalar_rhs(p)
+
+    # fmt: off
+    def rk4(x: Sequence[float], d: float, u: float, dbar: float, k_is: float, h: float) -> list[float]:
+        h2 = h / 2.0
+        h6 = h / 6.0
+        x0, x1, x2, x3, x4, x5, x6, x7, x8, x9, x10, x11, x12 = x
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12 = f(x, d, u, dbar, k_is)
+        b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11, b12 = f((
+            x0 + h2 * a0, x1 + h2 * a1, x2 + h2 * a2, x3 + h2 * a3, x4 + h2 * a4,
+            x5 + h2 * a5, x6 + h2 * a6, x7 + h2 * a7, x8 + h2 * a8, x9 + h2 * a9,
+            x10 + h2 * a10, x11 + h2 * a11, x12 + h2 * a12,
+        ), d, u, dbar, k_is)
+        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12 = f((
+            x0 + h2 * b0, x1 + h2 * b1, x2 + h2 * b2, x3 + h2 * b3, x4 + h2 * b4,
+            x5 + h2 * b5, x6 + h2 * b6, x7 + h2 * b7, x8 + h2 * b8, x9 + h2 * b9,
+            x10 + h2 * b10, x11 + h2 * b11, x12 + h2 * b12,
+        ), d, u, dbar, k_is)
+        e0, e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12 = f((
+            x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3, x4 + h * c4,
+            x5 + h * c5, x6 + h * c6, x7 + h * c7, x8 + h * c8, x9 + h * c9,
+            x10 + h * c10, x11 + h * c11, x12 + h * c12,
+        ), d, u, dbar, k_is)
+        return [
+            x0 + h6 * (a0 + 2.0 * (b0 + c0) + e0), x1 + h6 * (a1 + 2.0 * (b1 + c1) + e1),
+            x2 + h6 * (a2 + 2.0 * (b2 + c2) + e2), x3 + h6 * (a3 + 2.0 * (b3 + c3) + e3),
+            x4 + h6 * (a4 + 2.0 * (b4 + c4) + e4), x5 + h6 * (a5 + 2.0 * (b5 + c5) + e5),
+            x6 + h6 * (a6 + 2.0 * (b6 + c6) + e6), x7 + h6 * (a7 + 2.0 * (b7 + c7) + e7),
+            x8 + h6 * (a8 + 2.0 * (b8 + c8) + e8), x9 + h6 * (a9 + 2.0 * (b9 + c9) + e9),
+            x10 + h6 * (a10 + 2.0 * (b10 + c10) + e10), x11 + h6 * (a11 + 2.0 * (b11 + c11) + e11),
+            x12 + h6 * (a12 + 2.0 * (b12 + c12) + e12),
+        ]
+    # fmt: on
+
+    return rk4
+
+
+def _scalar_rhs(
+    p: PatientParams,
+) -> Callable[[Sequence[float], float, float, float, float], tuple[float, ...]]:
+    """The equations of the module docstring as ``f(x, d, u, Dbar, k_is)`` returning the 13
+    derivatives as a tuple (one closure over the patient's constants, shared by :func:`make_rhs` and
+    :func:`make_rk4`)."""
     kmax, kmin, kabs, b, dd = p.kmax, p.kmin, p.kabs, p.b, p.d
     f_bw = p.f * p.kabs / p.BW
     kp1, kp2, kp3 = p.kp1, p.kp2, p.kp3
@@ -72,7 +130,7 @@ def make_rhs(p: PatientParams) -> Rhs:
     p2u, ki, ksc = p.p2u, p.ki, p.ksc
     half_span = (kmax - kmin) / 2.0
 
-    def rhs(x: Sequence[float], d: float, u: float, dbar: float, k_is: float) -> list[float]:
+    def f(x: Sequence[float], d: float, u: float, dbar: float, k_is: float) -> tuple[float, ...]:
         q1, q2, qg, gp, gt, ip, xx, i1, idd, il, isc1, isc2, gs = x
         if dbar > 0.0:
             qsto = q1 + q2
@@ -94,7 +152,7 @@ def make_rhs(p: PatientParams) -> Rhs:
         disc1 = u - (ka1 + kd) * isc1
         disc2 = kd * isc1 - ka2 * isc2
         dgs = ksc * (gp - gs)
-        return [
+        return (
             -kmax * q1 + d,
             kmax * q1 - kgut * q2,
             kgut * q2 - kabs * qg,
@@ -108,9 +166,9 @@ def make_rhs(p: PatientParams) -> Rhs:
             disc1 if isc1 >= 0.0 else 0.0,
             disc2 if isc2 >= 0.0 else 0.0,
             dgs if gs >= 0.0 else 0.0,
-        ]
+        )
 
-    return rhs
+    return f
 
 
 @dataclass(frozen=True)
@@ -143,7 +201,7 @@ class Plant:
         self, params: PatientParams, config: PlantConfig = PlantConfig(), x0: Sequence[float] | None = None
     ) -> None:
         self.params = params
-        self._rhs = make_rhs(params)
+        self._rk4 = make_rk4(params)
         self._h = 1.0 / config.substeps
         self._substeps = config.substeps
         self.x: list[float] = list(params.x0 if x0 is None else x0)
@@ -173,19 +231,10 @@ class Plant:
         dbar = self._last_qsto + self._food_taken_g * 1000.0
         d = cho_g_per_min * 1000.0
         u = insulin_u_per_min * self._u_scale
-        f, h = self._rhs, self._h
+        rk4, h = self._rk4, self._h
         x = self.x
-        h2 = h / 2.0
-        h6 = h / 6.0
         for _ in range(self._substeps):
-            k1 = f(x, d, u, dbar, k_is)
-            k2 = f([a + h2 * b for a, b in zip(x, k1, strict=True)], d, u, dbar, k_is)
-            k3 = f([a + h2 * b for a, b in zip(x, k2, strict=True)], d, u, dbar, k_is)
-            k4 = f([a + h * b for a, b in zip(x, k3, strict=True)], d, u, dbar, k_is)
-            x = [
-                a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
-                for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
-            ]
+            x = rk4(x, d, u, dbar, k_is, h)
         # The derivative guard cannot stop a discrete step from overshooting zero; clip to what the
         # guard intends (never active in the reference runs).
         for i in GUARDED:

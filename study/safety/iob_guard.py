@@ -42,6 +42,10 @@ import math
 
 from study.safety.config import SafetyConfig
 
+#: most ages :class:`IOBGuard` remembers (doses on the 5-min grid within the insulin duration need
+#: one per tick of it)
+MEMO_SIZE = 4096
+
 
 def iob_fraction(t_min: float, peak_min: float, duration_min: float) -> float:
     """Fraction of a dose given ``t_min`` ago still to act (module docstring; 1 at 0, 0 from
@@ -83,6 +87,9 @@ class IOBGuard:
         self.target = target_mg_dl
         self._doses: list[tuple[float, float]] = []
         self._meals: list[tuple[float, float]] = []
+        # iob_fraction by age (min): doses are given on the tick grid, so a week's ticks ask for a
+        # few dozen distinct ages, each computed once (bounded for doses off the grid)
+        self._fractions: dict[float, float] = {}
 
     def dose(self, time_min: float, units: float) -> None:
         """Insulin given at ``time_min`` beyond basal (U; negative for less than basal)."""
@@ -106,12 +113,20 @@ class IOBGuard:
     def on_board(self, time_min: float) -> tuple[float, float]:
         """Net insulin on board (U; negative after less than basal, which credits the insulin
         withheld, as OpenAPS does) and carbohydrate on board (g) at ``time_min``."""
-        cfg = self.cfg
-        iob = sum(u * iob_fraction(time_min - t, cfg.insulin_peak_min, cfg.insulin_duration_min)
-                  for t, u in self._doses)  # fmt: skip
-        span = cfg.carb_absorption_min
+        iob = sum(u * self._fraction(time_min - t) for t, u in self._doses)
+        span = self.cfg.carb_absorption_min
         cob = sum(g * (1.0 - min(max(time_min - t, 0.0) / span, 1.0)) for t, g in self._meals)
         return iob, cob
+
+    def _fraction(self, age_min: float) -> float:
+        """:func:`iob_fraction` at ``age_min`` with this guard's curve, remembered."""
+        fraction = self._fractions.get(age_min)
+        if fraction is None:
+            cfg = self.cfg
+            fraction = iob_fraction(age_min, cfg.insulin_peak_min, cfg.insulin_duration_min)
+            if len(self._fractions) < MEMO_SIZE:
+                self._fractions[age_min] = fraction
+        return fraction
 
     def rate_cap(self, time_min: float, cgm_mg_dl: float) -> float:
         """Largest rate (U/min) allowed over the next tick: basal plus the room left, spread over

@@ -26,7 +26,6 @@ from types import MappingProxyType
 from typing import ClassVar
 
 import numpy as np
-from scipy.stats import truncnorm
 
 from study.common.errors import InputError
 from study.sim.scenario import RANDOM_MEAL_RULES, Bolus, Meal, paper_meal_table
@@ -259,6 +258,10 @@ class Everyday(Scenario):
             raise InputError("scenario.slots", "at least one slot")
 
     def _slot(self, slot: MealSlot, day: int, gen: np.random.Generator, grams_scale: float) -> Meal | None:
+        # scipy.stats imported here, where simglucose's truncated normal is drawn: with the module
+        # it would cost every process two thirds of a second of start-up
+        from scipy.stats import truncnorm
+
         if not gen.random() < slot.probability:
             return None
         a = (slot.earliest_min - slot.mean_min) / slot.sd_min
