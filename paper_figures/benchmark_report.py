@@ -3,8 +3,9 @@
 A pure function of a benchmark sweep's results folder (``study sweep experiments/benchmark.toml
 --out results/benchmark``; ``make benchmark`` runs both). It writes ``REPORT.md``, the long table of
 every run (``runs.csv``: one row per patient x scenario x controller x seed, units in the column
-names), the per-patient table (``patients.csv``), the per-cohort table (``cohorts.csv``) and the
-figures (``heatmap_tir.png``, ``consensus.png``, ``agp.png``).
+names), the per-patient table (``patients.csv``), the per-cohort table (``cohorts.csv``), the
+per-cohort table with every scenario pooled (``pooled.csv``, :func:`pooled_stats`; README.md's
+generated block) and the figures (``heatmap_tir.png``, ``consensus.png``, ``agp.png``, ``cvga.png``).
 
 The consensus targets are those of Battelino et al., "Clinical Targets for Continuous Glucose
 Monitoring Data Interpretation: Recommendations From the International Consensus on Time in Range",
@@ -214,14 +215,12 @@ def paired_test(treated: np.ndarray, baseline: np.ndarray) -> tuple[float, float
     return float(d.mean()), float(wilcoxon(d, zero_method="pratt").pvalue)
 
 
-def rank_controllers(stats: pd.DataFrame) -> pd.Series:
-    """Rank (1 = best) of each row of one cohort x scenario: by ``patients_meeting_all`` (more is
-    better), then ``time_70_180_pct`` (higher), then ``time_lt_54_pct`` (lower); rows equal on all
-    three share a rank."""
-    order = stats.sort_values(
-        ["patients_meeting_all", "time_70_180_pct", "time_lt_54_pct"], ascending=[False, False, True]
-    )
-    keys = list(zip(order.patients_meeting_all, order.time_70_180_pct, order.time_lt_54_pct, strict=True))
+def rank_controllers(stats: pd.DataFrame, count: str = "patients_meeting_all") -> pd.Series:
+    """Rank (1 = best) of each row of one cohort x scenario: by ``count`` (the patients meeting every
+    target; more is better), then ``time_70_180_pct`` (higher), then ``time_lt_54_pct`` (lower);
+    rows equal on all three share a rank."""
+    order = stats.sort_values([count, "time_70_180_pct", "time_lt_54_pct"], ascending=[False, False, True])
+    keys = list(zip(order[count], order.time_70_180_pct, order.time_lt_54_pct, strict=True))
     ranks, rank = [], 0
     for i, k in enumerate(keys):
         if i == 0 or k != keys[i - 1]:
@@ -269,6 +268,68 @@ def cohort_stats(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     for _, idx in out.groupby(["cohort", "scenario", "sensitivity"]).groups.items():
         out.loc[idx, "rank"] = rank_controllers(out.loc[idx])
     return out
+
+
+def pooled_stats(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
+    """Per cohort (and ``all``) x controller, every scenario and sensitivity of the sweep pooled.
+
+    Each patient's days (its scenario x sensitivity cells, each the mean over its seeds) are first
+    averaged into one value per patient, so that the bootstrap CI and the paired Wilcoxon test
+    against basal-bolus are over patients, the independent unit; ``days_meeting_all`` counts the
+    patient x scenario cells meeting every consensus target, of ``days``; the worst cell is the one
+    with the most time below 54 mg/dl. Ranked as :func:`rank_controllers`, by the cells meeting
+    every target first.
+    """
+    cols = ("time_70_180_pct", "time_lt_54_pct", "mean_glucose_mg_dl", "insulin_u_per_day")
+    everyone = pd.concat([patients, patients.assign(cohort="all")])
+    rows = []
+    for cohort, cell in everyone.groupby("cohort", sort=True):
+        means = cell.groupby(["controller", "patient"])[list(cols)].mean()
+        for ctrl in controller_order(cell.controller.unique()):
+            mine, days = means.loc[ctrl], cell[cell.controller == ctrl]
+            worst = days.iloc[int(np.argmax(days.time_lt_54_pct.to_numpy()))]
+            row: dict[str, object] = {
+                "cohort": cohort, "controller": ctrl, "patients": len(mine), "days": len(days),
+                "days_meeting_all": int(days.meets_all_targets.sum()),
+                "worst_time_lt_54_pct": float(worst.time_lt_54_pct),
+                # no day is "worst" when none spends any time below 54
+                "worst_day": f"{worst.patient}, {worst.scenario}" if worst.time_lt_54_pct > 0 else "none",
+            }  # fmt: skip
+            for col in cols:
+                row[col], row[f"{col} ci_lo"], row[f"{col} ci_hi"] = bootstrap_ci(mine[col].to_numpy(), seed)
+            both = mine.join(means.loc[BASELINE], rsuffix="|base", how="inner")
+            for col in ("time_70_180_pct", "time_lt_54_pct"):
+                diff, pval = paired_test(both[col].to_numpy(), both[f"{col}|base"].to_numpy())
+                row[f"diff {col} vs {BASELINE}"], row[f"wilcoxon_p {col}"] = diff, pval
+            rows.append(row)
+    out = pd.DataFrame(rows)
+    out["rank"] = 0
+    for _, idx in out.groupby("cohort").groups.items():
+        out.loc[idx, "rank"] = rank_controllers(out.loc[idx], count="days_meeting_all")
+    return out
+
+
+def pooled_markdown(pooled: pd.DataFrame) -> pd.DataFrame:
+    """:func:`pooled_stats` as people read it (units in the column names)."""
+    base = f"vs {BASELINE}"
+    rows = list(pooled.iterrows())
+    return pd.DataFrame(
+        {
+            "cohort": pooled.cohort,
+            "controller": pooled.controller,
+            "rank": pooled["rank"],
+            "days meeting every target": [f"{r.days_meeting_all} of {r.days}" for _, r in rows],
+            "70-180 [%] mean [95 % CI]": [_fmt_ci(r, "time_70_180_pct") for _, r in rows],
+            "<54 [%] mean [95 % CI]": [_fmt_ci(r, "time_lt_54_pct", 2) for _, r in rows],
+            "worst day <54 [%] (patient, scenario)": [
+                f"{r.worst_time_lt_54_pct:.2f} ({r.worst_day})" for _, r in rows
+            ],
+            "mean [mg/dl]": pooled.mean_glucose_mg_dl.round(0).astype(int),
+            "insulin [U/day]": pooled.insulin_u_per_day.round(1),
+            f"70-180 {base} [pp]": pooled[f"diff time_70_180_pct {base}"].round(1),
+            "Wilcoxon p (70-180)": [f"{p:.3g}" for p in pooled["wilcoxon_p time_70_180_pct"]],
+        }
+    )
 
 
 def _fmt_ci(row: pd.Series, col: str, digits: int = 1) -> str:
@@ -557,7 +618,13 @@ def projection_lines(walls: Sequence[float]) -> list[str]:
 
 
 def report_text(
-    results: Path, runs: pd.DataFrame, *, patients: pd.DataFrame, stats: pd.DataFrame, failed: int
+    results: Path,
+    runs: pd.DataFrame,
+    *,
+    patients: pd.DataFrame,
+    stats: pd.DataFrame,
+    pooled: pd.DataFrame,
+    failed: int,
 ) -> str:
     """REPORT.md's text (every number generated from the tables)."""
     ctrls = controller_order(runs.controller.unique())
@@ -576,7 +643,11 @@ def report_text(
         "- rank: patients meeting every target, then mean time in 70-180; paired differences against"
         f" {BASELINE} (Wilcoxon signed-rank, two-sided); 95 % CIs: bootstrap over patients, {BOOT} resamples,"
         " seed 0",
-        "", "## Who wins where", "", *winner_sentences(stats), "",
+        "", "## Per cohort, every scenario pooled", "",
+        "Each patient's days (scenarios) averaged first: CIs (bootstrap) and the paired test against"
+        f" {BASELINE} are over patients; a day is one patient x scenario (mean over its seeds).", "",
+        markdown(pooled_markdown(pooled)), "",
+        "## Who wins where", "", *winner_sentences(stats), "",
         "## Which targets each controller misses", "", *failure_sentences(patients), "",
         "## Ranks at a glance (rank, and patients meeting every target)", "",
         markdown(rank_matrix(stats)), "",
@@ -616,13 +687,15 @@ def build_report(results: Path, out: Path) -> pd.DataFrame:
     runs = long_table(results)
     patients = per_patient(runs)
     stats = cohort_stats(patients)
+    pooled = pooled_stats(patients)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(runs, out / "runs.csv")
     write_csv(patients, out / "patients.csv")
     write_csv(stats, out / "cohorts.csv")
+    write_csv(pooled, out / "pooled.csv")
     write_figures(results, runs, patients, out)
     write_text(
-        report_text(results, runs, patients=patients, stats=stats, failed=failures(results)),
+        report_text(results, runs, patients=patients, stats=stats, pooled=pooled, failed=failures(results)),
         out / "REPORT.md",
     )
     return runs

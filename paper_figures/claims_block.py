@@ -8,15 +8,12 @@ that the committed block is what the results give.
 
 from __future__ import annotations
 
-import re
-
 import pandas as pd
 
+from paper_figures.blocks import Block
 from paper_figures.cli import parse_args, run_main
 from paper_figures.paths import BUILD, ROOT
 from paper_figures.table2_seeds import STUDY, claims_table
-from study.common.atomic import write_text
-from study.common.errors import InputError
 from study.common.report import markdown
 from study.common.tables import read_frame
 from study.experiments.analysis import infeasible_steps, unannounced_effect, zero_insulin_after_boluses
@@ -24,10 +21,8 @@ from study.experiments.paper import CONFIGURATIONS, FIGURE_SEED, SEEDS
 from study.sim.results import read_trace
 
 PAGE = ROOT / "docs" / "reproduction.md"
-BEGIN = "<!-- generated: paper-claims, by make figures (paper_figures/claims_block.py) -->"
-END = "<!-- /generated: paper-claims -->"
+BLOCK = Block(PAGE, "paper-claims", "make figures (paper_figures/claims_block.py)")
 LONG = BUILD / "table2_seeds_long.csv"
-_PATTERN = re.compile(re.escape(BEGIN) + r"\n(.*?)" + re.escape(END), re.S)
 
 
 def _facts(conf: str) -> dict[str, str]:
@@ -88,19 +83,14 @@ def block_from_results() -> str:
 
 def current_block() -> str:
     """The block as docs/reproduction.md has it."""
-    m = _PATTERN.search(PAGE.read_text())
-    if not m:
-        raise InputError(str(PAGE.relative_to(ROOT)), f"the markers {BEGIN} ... {END} are missing")
-    return m.group(1)
+    return BLOCK.current()
 
 
 def main(argv: list[str] | None = None) -> int:
     """Rewrite docs/reproduction.md's generated claims block (see the module docstring)."""
     parse_args(__doc__, __file__, argv, inputs=[LONG, STUDY], outputs=[PAGE])
-    current_block()  # the markers are there
-    text = PAGE.read_text()
-    new = block_from_results()
-    write_text(_PATTERN.sub(lambda _: f"{BEGIN}\n{new}{END}", text), PAGE)
+    current_block()  # the markers are there, before the results are read
+    BLOCK.write(block_from_results())
     return 0
 
 

@@ -121,6 +121,26 @@ def test_cohort_statistics_of_a_synthetic_table() -> None:
     assert sentence.startswith("- adult, everyday: mpc ranks first (4 of 4 patients")
 
 
+def test_pooled_statistics_average_each_patients_days_first() -> None:
+    # the synthetic table on a second scenario where mpc has 10 pp more in range than on the first
+    one = _patients()
+    two = one.assign(
+        scenario="fasting", time_70_180_pct=one.time_70_180_pct + 10.0 * (one.controller == "mpc")
+    )
+    pooled = br.pooled_stats(br.consensus(pd.concat([one, two], ignore_index=True)))
+    adult = pooled[pooled.cohort == "adult"].set_index("controller")
+    assert adult.patients.tolist() == [4, 4] and adult.days.tolist() == [8, 8]
+    # basal-bolus: adult#001's 70.0 % misses "> 70" on both days, adult#003's 2 % below 54 too
+    assert adult.days_meeting_all.to_dict() == {"basal-bolus": 4, "mpc": 8}
+    assert adult.loc["mpc", "time_70_180_pct"] == pytest.approx(81.5)  # (76.5 + 86.5) / 2
+    assert adult.loc["mpc", "diff time_70_180_pct vs basal-bolus"] == pytest.approx(10.0)  # (5 + 15) / 2
+    assert adult.loc["basal-bolus", "worst_day"] == "adult#003, everyday"  # the first of the tie
+    assert adult.loc["mpc", "worst_day"] == "none"
+    assert adult.loc["mpc", "rank"] == 1 and adult.loc["basal-bolus", "rank"] == 2
+    table = br.pooled_markdown(pooled)
+    assert table.loc[table.controller == "mpc", "days meeting every target"].tolist() == ["8 of 8"] * 2
+
+
 def test_projected_wall_is_the_longest_first_schedule_beside_its_bound() -> None:
     # three 10-min runs and one of 1 min: on 2 workers the longest-first schedule ends at 20 min
     # (10 + 10 on one worker), the bound says 15.5; on 32 the longest run alone sets both
@@ -257,6 +277,7 @@ def test_quick_tier_report_has_every_part(quick_tier: tuple[pd.DataFrame, Path])
         "## Who wins where",
         "## Which targets each controller misses",
         "## Per cohort and scenario",
+        "## Per cohort, every scenario pooled",
     ):
         assert part in text
     for ctrl in loop.CONTROLLERS:

@@ -16,11 +16,12 @@ from dataclasses import dataclass
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from study.common.errors import InputError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,8 @@ def read_frame(
     number, e.g. ``12e4...``). Raises :class:`InputError` naming the file if it is missing, not
     parseable as CSV, empty, or lacks a column of ``required``.
     """
+    import pandas as pd  # here, not with the module: the data tables are read without it (start-up)
+
     p = Path(path)
     try:
         frame = pd.read_csv(p, dtype=dict.fromkeys(text_columns, str) or None)
