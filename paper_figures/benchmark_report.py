@@ -273,39 +273,60 @@ def cohort_stats(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
 def pooled_stats(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Per cohort (and ``all``) x controller, every scenario and sensitivity of the sweep pooled.
 
-    Each patient's days (its scenario x sensitivity cells, each the mean over its seeds) are first
-    averaged into one value per patient, so that the bootstrap CI and the paired Wilcoxon test
-    against basal-bolus are over patients, the independent unit; ``days_meeting_all`` counts the
-    patient x scenario cells meeting every consensus target, of ``days``; the worst cell is the one
-    with the most time below 54 mg/dl. Ranked as :func:`rank_controllers`, by the cells meeting
-    every target first.
+    A run here is one patient x scenario x sensitivity cell (the mean over its seeds). Each
+    patient's runs are averaged into one value per patient, so that the bootstrap CI and the paired
+    Wilcoxon test against basal-bolus are over patients, the independent unit; the paired test uses
+    only the cells both controllers have (a failed run of either drops the cell from that pair, so
+    both averages cover the same days). ``runs_meeting_all`` counts the runs meeting every
+    consensus target, of ``runs``; the worst run is the one with the most time below 54 mg/dl.
+    Ranked as :func:`rank_controllers`, by the runs meeting every target first.
+
+    Parameters
+    ----------
+    patients : pandas.DataFrame
+        The per-patient table (:func:`per_patient`).
+    seed : int
+        Seed of the bootstrap resampling.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per cohort x controller: ``patients``, ``runs``, ``runs_meeting_all``, the worst
+        run, the means with their CIs (``<metric>``, ``<metric> ci_lo``, ``<metric> ci_hi``), the
+        paired differences and Wilcoxon p against basal-bolus (NaN without it) and ``rank``.
     """
-    cols = ("time_70_180_pct", "time_lt_54_pct", "mean_glucose_mg_dl", "insulin_u_per_day")
+    cols = ["time_70_180_pct", "time_lt_54_pct", "mean_glucose_mg_dl", "insulin_u_per_day"]
+    cell_keys = ["patient", "scenario", "sensitivity"]
     everyone = pd.concat([patients, patients.assign(cohort="all")])
     rows = []
     for cohort, cell in everyone.groupby("cohort", sort=True):
-        means = cell.groupby(["controller", "patient"])[list(cols)].mean()
+        base = cell[cell.controller == BASELINE]
         for ctrl in controller_order(cell.controller.unique()):
-            mine, days = means.loc[ctrl], cell[cell.controller == ctrl]
-            worst = days.iloc[int(np.argmax(days.time_lt_54_pct.to_numpy()))]
+            runs = cell[cell.controller == ctrl]
+            mine = runs.groupby("patient")[cols].mean()
+            worst = runs.iloc[int(np.argmax(runs.time_lt_54_pct.to_numpy()))]
+            label = f"{worst.patient}, {worst.scenario}"
+            label += "" if worst.sensitivity == "paper" else f" / {worst.sensitivity}"
             row: dict[str, object] = {
-                "cohort": cohort, "controller": ctrl, "patients": len(mine), "days": len(days),
-                "days_meeting_all": int(days.meets_all_targets.sum()),
+                "cohort": cohort, "controller": ctrl, "patients": len(mine), "runs": len(runs),
+                "runs_meeting_all": int(runs.meets_all_targets.sum()),
                 "worst_time_lt_54_pct": float(worst.time_lt_54_pct),
-                # no day is "worst" when none spends any time below 54
-                "worst_day": f"{worst.patient}, {worst.scenario}" if worst.time_lt_54_pct > 0 else "none",
+                # no run is "worst" when none spends any time below 54
+                "worst_run": label if worst.time_lt_54_pct > 0 else "none",
             }  # fmt: skip
             for col in cols:
                 row[col], row[f"{col} ci_lo"], row[f"{col} ci_hi"] = bootstrap_ci(mine[col].to_numpy(), seed)
-            both = mine.join(means.loc[BASELINE], rsuffix="|base", how="inner")
+            # paired over patients, each averaged over the cells both controllers ran
+            both = runs.merge(base, on=cell_keys, suffixes=("", "|base")).groupby("patient")
             for col in ("time_70_180_pct", "time_lt_54_pct"):
-                diff, pval = paired_test(both[col].to_numpy(), both[f"{col}|base"].to_numpy())
+                pair = both[[col, f"{col}|base"]].mean()
+                diff, pval = paired_test(pair[col].to_numpy(), pair[f"{col}|base"].to_numpy())
                 row[f"diff {col} vs {BASELINE}"], row[f"wilcoxon_p {col}"] = diff, pval
             rows.append(row)
     out = pd.DataFrame(rows)
     out["rank"] = 0
     for _, idx in out.groupby("cohort").groups.items():
-        out.loc[idx, "rank"] = rank_controllers(out.loc[idx], count="days_meeting_all")
+        out.loc[idx, "rank"] = rank_controllers(out.loc[idx], count="runs_meeting_all")
     return out
 
 
@@ -318,11 +339,11 @@ def pooled_markdown(pooled: pd.DataFrame) -> pd.DataFrame:
             "cohort": pooled.cohort,
             "controller": pooled.controller,
             "rank": pooled["rank"],
-            "days meeting every target": [f"{r.days_meeting_all} of {r.days}" for _, r in rows],
+            "runs meeting every target": [f"{r.runs_meeting_all} of {r.runs}" for _, r in rows],
             "70-180 [%] mean [95 % CI]": [_fmt_ci(r, "time_70_180_pct") for _, r in rows],
             "<54 [%] mean [95 % CI]": [_fmt_ci(r, "time_lt_54_pct", 2) for _, r in rows],
-            "worst day <54 [%] (patient, scenario)": [
-                f"{r.worst_time_lt_54_pct:.2f} ({r.worst_day})" for _, r in rows
+            "worst run <54 [%] (patient, scenario)": [
+                f"{r.worst_time_lt_54_pct:.2f} ({r.worst_run})" for _, r in rows
             ],
             "mean [mg/dl]": pooled.mean_glucose_mg_dl.round(0).astype(int),
             "insulin [U/day]": pooled.insulin_u_per_day.round(1),
@@ -644,8 +665,8 @@ def report_text(
         f" {BASELINE} (Wilcoxon signed-rank, two-sided); 95 % CIs: bootstrap over patients, {BOOT} resamples,"
         " seed 0",
         "", "## Per cohort, every scenario pooled", "",
-        "Each patient's days (scenarios) averaged first: CIs (bootstrap) and the paired test against"
-        f" {BASELINE} are over patients; a day is one patient x scenario (mean over its seeds).", "",
+        "A run is one patient x scenario (the mean over its seeds); each patient's runs are averaged"
+        f" first, so the CIs (bootstrap) and the paired test against {BASELINE} are over patients.", "",
         markdown(pooled_markdown(pooled)), "",
         "## Who wins where", "", *winner_sentences(stats), "",
         "## Which targets each controller misses", "", *failure_sentences(patients), "",

@@ -27,6 +27,7 @@ Usage: ``python -m solvers_bench.speed [--repeats 5] [--out build/speed]``.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import statistics
@@ -94,7 +95,8 @@ def loop_rows(repeats: int) -> list[Row]:
         rows.append(_stats("loop_s", ctrl, walls))
         if ctrl != "basal-bolus":
             rows.append(_stats("solver_s", ctrl, solver, "PIQP's own reported solve time, same runs"))
-            rows.append(_stats("loop_over_solver", ctrl, [w / s for w, s in zip(walls, solver, strict=True)]))
+            ratios = [w / s if s > 0 else math.nan for w, s in zip(walls, solver, strict=True)]
+            rows.append(_stats("loop_over_solver", ctrl, ratios, "NaN where PIQP reported no time"))
         for name in phases[0]:
             rows.append(_stats("block_s", f"{ctrl}: {name}", [p[name] for p in phases]))
     return rows
@@ -112,9 +114,12 @@ def plant_rows(repeats: int) -> list[Row]:
     return [_stats("plant_s", "open loop", walls)]
 
 
-def _process_s(args: list[str], env: dict[str, str]) -> float:
+def _process_s(args: list[str], env: dict[str, str], cwd: Path) -> float:
+    """Wall time (s) of ``python ARGS`` started in ``cwd`` (not the checkout: ``-m`` and ``-c`` put
+    the working folder first on the path, which would import the checkout's ``study``)."""
     t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, *args], env=env, capture_output=True, text=True, check=False)
+    done = subprocess.run([sys.executable, *args], env=env, cwd=cwd, capture_output=True, text=True,
+                          check=False)  # fmt: skip
     wall = time.perf_counter() - t0
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(args)} failed: {done.stderr.strip()[-300:]}")
@@ -137,15 +142,21 @@ def process_rows(repeats: int) -> list[Row]:
             "cached": dict(os.environ),
             "no bytecode written": {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPATH": fresh},
         }
+        where = "import study, sys; sys.stdout.write(study.__file__)"
         for how, env in envs.items():
+            # which copy of the package each environment imports, checked rather than assumed
+            origin = subprocess.run([sys.executable, "-c", where], env=env, cwd=tmp, capture_output=True,
+                                    text=True, check=True).stdout  # fmt: skip
+            if (how == "cached") == origin.startswith(tmp):
+                raise RuntimeError(f"{how}: imports study from {origin}")
             for name, extra in runs.items():
                 out = str(Path(tmp) / name)
                 args = ["-m", "study", "run", "--days", "1", *extra, "--out", out, "--force"]
-                _process_s(args, env)
-                walls = [_process_s(args, env) for _ in range(repeats)]
+                _process_s(args, env, Path(tmp))
+                walls = [_process_s(args, env, Path(tmp)) for _ in range(repeats)]
                 rows.append(_stats("process_s", f"{name}, {how}", walls, "study run --days 1, start to exit"))
             for module in ("study.sim.loop", "cvxpy"):
-                walls = [_process_s(["-c", f"import {module}"], env) for _ in range(repeats)]
+                walls = [_process_s(["-c", f"import {module}"], env, Path(tmp)) for _ in range(repeats)]
                 rows.append(_stats("import_s", f"{module}, {how}", walls, "a new process, start to exit"))
     return rows
 

@@ -121,24 +121,34 @@ def test_cohort_statistics_of_a_synthetic_table() -> None:
     assert sentence.startswith("- adult, everyday: mpc ranks first (4 of 4 patients")
 
 
-def test_pooled_statistics_average_each_patients_days_first() -> None:
+def test_pooled_statistics_average_each_patients_runs_first() -> None:
     # the synthetic table on a second scenario where mpc has 10 pp more in range than on the first
     one = _patients()
     two = one.assign(
         scenario="fasting", time_70_180_pct=one.time_70_180_pct + 10.0 * (one.controller == "mpc")
     )
-    pooled = br.pooled_stats(br.consensus(pd.concat([one, two], ignore_index=True)))
+    both = br.consensus(pd.concat([one, two], ignore_index=True))
+    pooled = br.pooled_stats(both)
     adult = pooled[pooled.cohort == "adult"].set_index("controller")
-    assert adult.patients.tolist() == [4, 4] and adult.days.tolist() == [8, 8]
+    assert adult.patients.tolist() == [4, 4] and adult.runs.tolist() == [8, 8]
     # basal-bolus: adult#001's 70.0 % misses "> 70" on both days, adult#003's 2 % below 54 too
-    assert adult.days_meeting_all.to_dict() == {"basal-bolus": 4, "mpc": 8}
+    assert adult.runs_meeting_all.to_dict() == {"basal-bolus": 4, "mpc": 8}
     assert adult.loc["mpc", "time_70_180_pct"] == pytest.approx(81.5)  # (76.5 + 86.5) / 2
     assert adult.loc["mpc", "diff time_70_180_pct vs basal-bolus"] == pytest.approx(10.0)  # (5 + 15) / 2
-    assert adult.loc["basal-bolus", "worst_day"] == "adult#003, everyday"  # the first of the tie
-    assert adult.loc["mpc", "worst_day"] == "none"
+    assert adult.loc["basal-bolus", "worst_run"] == "adult#003, everyday"  # the first of the tie
+    assert adult.loc["mpc", "worst_run"] == "none"
     assert adult.loc["mpc", "rank"] == 1 and adult.loc["basal-bolus", "rank"] == 2
     table = br.pooled_markdown(pooled)
-    assert table.loc[table.controller == "mpc", "days meeting every target"].tolist() == ["8 of 8"] * 2
+    assert table.loc[table.controller == "mpc", "runs meeting every target"].tolist() == ["8 of 8"] * 2
+    # a failed run (its cell missing) leaves the pair on the cells both have: adult#001 is paired
+    # on its everyday run alone (+5), the others on both (+10 each)
+    dropped = both.drop(both[(both.controller == "mpc") & (both.patient == "adult#001")
+                             & (both.scenario == "fasting")].index)  # fmt: skip
+    adult = br.pooled_stats(dropped).query("cohort == 'adult'").set_index("controller")
+    assert adult.loc["mpc", "diff time_70_180_pct vs basal-bolus"] == pytest.approx((5 + 10 * 3) / 4)
+    # without basal-bolus there is nothing to pair with
+    alone = br.pooled_stats(both[both.controller == "mpc"])
+    assert alone["diff time_70_180_pct vs basal-bolus"].isna().all()
 
 
 def test_projected_wall_is_the_longest_first_schedule_beside_its_bound() -> None:

@@ -124,12 +124,13 @@ def test_the_shipped_solvers_are_what_cvxpy_says_without_asking_it() -> None:
 
 
 def test_settings_and_the_loop_import_no_cvxpy() -> None:
-    """A run of basal-bolus or oref0, and every command that only builds settings, starts without
-    cvxpy (about a second of start-up) or scipy.stats."""
+    """Importing the closed loop and the command line, and building a run's settings, loads none of
+    cvxpy, scipy.stats or scipy.optimize (start-up time; make bench-speed measures it): a run
+    imports what it uses when it uses it, so basal-bolus and oref0 never load cvxpy."""
     import subprocess
     import sys
 
     code = ("import sys, study.sim.loop, study.cli.main; study.sim.loop.ClosedLoopConfig();"
-            " print(sorted(m for m in ('cvxpy', 'scipy.stats') if m in sys.modules))")  # fmt: skip
+            " print(sorted(m for m in ('cvxpy', 'scipy.stats', 'scipy.optimize') if m in sys.modules))")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

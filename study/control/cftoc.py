@@ -49,9 +49,9 @@ from study.control.lunze import NX, Array, DiscreteLunze, steady_state_input_gai
 if TYPE_CHECKING:
     import cvxpy as cp
 
-# cvxpy is imported where a problem is built or solved, not with this module: its import is about a
-# second of every process's start-up, and a run of basal-bolus or oref0 (or `study scenarios`)
-# builds this module's settings but never a cvxpy problem.
+# cvxpy is imported where a problem is built or solved, not with this module: its import is most
+# of a process's start-up (make bench-speed measures it), and a run of basal-bolus or oref0 (or
+# `study scenarios`) builds this module's settings but never a cvxpy problem.
 
 #: cvxpy statuses after which the solution is applied (``cvxpy.OPTIMAL``'s value; a test checks it).
 #: Anything else (including ``optimal_inaccurate`` and ``user_limit``, which cvxpy reports with a
@@ -109,9 +109,10 @@ NATIVE_OPTIONS = frozenset({"eps_abs", "eps_rel", "mu_in", "mu_eq", "bounds"})
 
 #: The QP solvers the suite ships (each in the lock, each with a native path) and the module each is
 #: imported as. One of these, asked for by name, is taken as installed when its module is found,
-#: without asking cvxpy (whose import is a second of start-up) or solving :func:`solves_qps`'s
-#: probe (they are QP solvers, measured on the CFTOC by the solver-agreement tests); a test checks
-#: that cvxpy lists each found one as installed and that each solves the probe.
+#: without importing cvxpy or solving :func:`solves_qps`'s probe (they are QP solvers, measured
+#: on the CFTOC by the solver-agreement tests); a test checks, in the locked environment, that
+#: cvxpy lists each found one as installed and that each solves the probe. In an environment of
+#: one's own, a module that is found but that cvxpy cannot use fails at the first solve instead.
 SHIPPED_SOLVER_MODULES = {"CLARABEL": "clarabel", "PIQP": "piqp", "PROXQP": "proxsuite", "OSQP": "osqp",
                           "DAQP": "daqp"}  # fmt: skip
 
@@ -125,9 +126,20 @@ def installed_solvers() -> tuple[str, ...]:
 
 
 def solver_problem(solver: str) -> str | None:
-    """Why ``solver`` (a cvxpy name, upper case) cannot solve the CFTOC here (one line), or None if
-    it can: a shipped solver whose module is found, or one cvxpy lists as installed that solves
-    :func:`solves_qps`'s probe."""
+    """Why a solver cannot solve the CFTOC here, or None if it can.
+
+    Parameters
+    ----------
+    solver : str
+        A cvxpy solver name, upper case (``"PIQP"``).
+
+    Returns
+    -------
+    str or None
+        One line naming the solver and what is allowed; None for a shipped solver whose module is
+        found (:data:`SHIPPED_SOLVER_MODULES`) or one cvxpy lists as installed that solves
+        :func:`solves_qps`'s probe.
+    """
     module = SHIPPED_SOLVER_MODULES.get(solver)
     if module is not None and importlib.util.find_spec(module) is not None:
         return None

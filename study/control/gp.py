@@ -30,7 +30,6 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import cho_solve
 from scipy.linalg.blas import dtrsv
-from scipy.optimize import minimize
 
 from study.common.errors import check_positive
 
@@ -211,6 +210,8 @@ def fit_theta_lp(t: Array, y: Array, hp: GPHyperparameters = GPHyperparameters()
     The other hyperparameters stay fixed. Optimised in log space with L-BFGS-B from ``hp``, bounds
     theta in [1e-3, 10], l_P in [0.05, 10]. Used only when asked (it refactorises: O(n^3)).
     """
+    from scipy.optimize import minimize  # here: scipy.optimize is start-up time for every other run
+
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
 

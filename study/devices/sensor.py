@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import CubicSpline
 
 from study.common.errors import InputError, check_positive, check_range
 from study.common.tables import data_file, read_csv_table
@@ -100,6 +99,10 @@ def noise_sequence(params: SensorParams, n_samples: int, seed: int) -> npt.NDArr
     for k in range(1, n_grid):
         e[k] = params.pacf * (e[k - 1] + w[k])
     eps = params.xi + params.lam * np.sinh((e - params.gamma) / params.delta)
+    # scipy.interpolate (and the scipy.optimize it loads) imported where the noise is drawn, not
+    # with the module: settings-only commands and a noise-free run never need it
+    from scipy.interpolate import CubicSpline
+
     spline = CubicSpline(np.arange(n_grid) * NOISE_GRID_MIN, eps)
     return np.asarray(spline(np.arange(n_samples) * float(params.sample_time_min)), dtype=float)
 

@@ -9,10 +9,11 @@ Each function takes the :class:`~study.patient.patients.Patient` itself (a user'
 table's) and caches its answer per patient (the object is frozen and hashable). The two drops per
 unit of the 30 table patients are also stored, in ``study/data/bolus_drops.csv`` (written by
 ``make gains``, ``paper_figures/make_drop_table.py``, with these same functions, exact to the last
-bit): every run of a table patient with the safety layer on needs them, and measuring them takes
-about ten simulated two-day settles per patient and process (Brent's method on the basal rate),
-more than a simulated week of basal-bolus. A patient that differs from the table's in any
-parameter is measured, never read; a test measures table patients again and compares.
+bit on the machine that wrote it): every run of a table patient with the safety layer on needs
+them, and measuring them takes about ten simulated two-day settles per patient and process
+(Brent's method on the basal rate), more than a simulated week of basal-bolus. A patient that
+differs from the table's in any parameter is measured, never read; a test measures table
+patients again and compares.
 """
 
 from __future__ import annotations

@@ -75,8 +75,8 @@ def make_rk4(p: PatientParams) -> Callable[[Sequence[float], float, float, float
     of ``h`` min of :func:`make_rhs`'s equations, the hot path of every simulation. Written out
     state by state, so that no stage builds a list: the same operations in the same order as
     ``x + h/6 (k1 + 2 (k2 + k3) + k4)`` with ``k2 = f(x + h/2 k1)`` and so on, hence the same
-    floats to the last bit, with a tuple per stage where a list comprehension over ``zip`` per
-    stage cost more than half as much as the equations themselves."""
+    floats to the last bit, with a tuple per stage instead of a list comprehension over ``zip``
+    (which profiled as a large share of the step; ``make bench-speed`` measures the plant)."""
     f = _scalar_rhs(p)
 
     # fmt: off

@@ -259,7 +259,7 @@ class Everyday(Scenario):
 
     def _slot(self, slot: MealSlot, day: int, gen: np.random.Generator, grams_scale: float) -> Meal | None:
         # scipy.stats imported here, where simglucose's truncated normal is drawn: with the module
-        # it would cost every process two thirds of a second of start-up
+        # it would be start-up time for every process (make bench-speed measures start-up)
         from scipy.stats import truncnorm
 
         if not gen.random() < slot.probability:
