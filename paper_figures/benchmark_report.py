@@ -144,6 +144,16 @@ def long_table(results: Path) -> pd.DataFrame:
     return pd.concat([out, traces], axis=1)
 
 
+def results_commit(results: Path, runs: pd.DataFrame) -> str | None:
+    """The commit that produced the runs (``run.json``'s ``git_commit``; several joined by commas if
+    the sweep was resumed across commits), for the report's provenance; None if none recorded."""
+    commits = sorted({
+        str(load_json(path).get("git_commit", ""))
+        for path in (results / "runs" / k / "run.json" for k in runs.key) if path.is_file()
+    } - {""})  # fmt: skip
+    return ", ".join(commits) or None
+
+
 def failures(results: Path) -> int:
     """How many runs of the sweep failed or were not stored."""
     summary = read_frame(results / "summary.csv", ("patient",), text_columns=("key",))
@@ -655,7 +665,7 @@ def report_text(
     days = ", ".join(str(d) for d in sorted(runs.days.unique()))
     lines = [
         "# Benchmark: every controller on the scenario library's days", "",
-        *header_lines(),
+        *header_lines(results_commit=results_commit(results, runs)),
         f"- results: `{results}`; {len(runs)} runs ({failed} failed or missing), {runs.patient.nunique()}"
         f" patients, scenarios {', '.join(sorted(runs.scenario.unique()))}, controllers {', '.join(ctrls)},"
         f" seeds {seeds}, {days} day(s) each, meal sizes {', '.join(sorted(runs.meal_size.unique()))}",
