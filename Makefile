@@ -169,8 +169,9 @@ prediction: build/prediction/REPORT.md
 # tests/golden/benchmark_quick.csv.
 results/benchmark/summary.csv: experiments/benchmark.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
 	$(PY) -m study sweep experiments/benchmark.toml --out results/benchmark --resume
-build/benchmark/REPORT.md: paper_figures/benchmark_report.py results/benchmark/summary.csv $(COMMON)
+build/benchmark/REPORT.md: paper_figures/benchmark_report.py paper_figures/benchmark_block.py results/benchmark/summary.csv $(COMMON)
 	$(PY) -m paper_figures.benchmark_report --results results/benchmark --out build/benchmark
+	$(PY) -m paper_figures.benchmark_block
 benchmark: build/benchmark/REPORT.md
 results/benchmark-quick/summary.csv: experiments/benchmark_quick.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
 	$(PY) -m study sweep experiments/benchmark_quick.toml --out results/benchmark-quick --resume
@@ -257,7 +258,7 @@ bench-gym: $(STAMP)
 bench-oref0: $(STAMP) $(NODE_STAMP)
 	$(PY) -m solvers_bench.oref0_bench --days 7 --profile --out build/oref0
 # the suite's speed against its targets: 7-day closed loops and PIQP's own time in them, the plant
-# alone, whole `study run` processes with and without bytecode caches -> build/speed/ (about 2 min)
+# alone, whole `study run` processes with and without bytecode caches -> build/speed/
 bench-speed: $(STAMP)
 	$(PY) -m solvers_bench.speed --out build/speed
 
@@ -271,7 +272,8 @@ clean:
 	rm -rf build results
 
 # The plant's drop per unit of bolus insulin for the 30 patients (study/data/bolus_drops.csv, committed
-# data, read by the safety layer's guards instead of a second of simulation per patient and process);
+# data, read by the safety layer's guards instead of about ten simulated two-day settles per patient
+# and process);
 # `make gains` is the only writer, tests/test_gain.py measures patients again and compares.
 .PHONY: gains
 gains: | $(STAMP)

@@ -294,3 +294,22 @@ def test_quick_tier_report_has_every_part(quick_tier: tuple[pd.DataFrame, Path])
         assert f"- {ctrl}: meets every target on" in text
         assert f"| {ctrl} | 9 |" in text  # the timing table: nine timed runs per controller
     assert "The 45 timed runs took" in text and "| 32 |" in text  # the projection on n workers
+
+
+def test_the_readme_block_is_a_pure_function_of_the_pooled_table(quick_tier: tuple[pd.DataFrame, Path]) -> None:
+    from paper_figures import benchmark_block
+
+    _, out = quick_tier
+    text = benchmark_block.block(pd.read_csv(out / "pooled.csv"))
+    assert text.splitlines()[0].startswith("| cohort | controller | rank | runs meeting every target |")
+    for ctrl in loop.CONTROLLERS:
+        assert f"| all | {ctrl} |" in text
+    assert isinstance(benchmark_block.BLOCK.current(), str)  # the README has the markers (else InputError)
+
+
+def test_the_readme_block_is_what_the_benchmark_gives() -> None:
+    from paper_figures import benchmark_block
+
+    if not benchmark_block.POOLED.exists():
+        pytest.skip("the benchmark's report is not generated here (make benchmark)")
+    assert benchmark_block.BLOCK.current() == benchmark_block.block_from_report()
