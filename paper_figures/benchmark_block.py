@@ -28,7 +28,7 @@ def block(pooled: pd.DataFrame) -> str:
 
 def block_from_report() -> str:
     """The block as the report gives it (see :func:`block`)."""
-    return block(read_frame(POOLED, ("cohort", "controller", "rank", "days_meeting_all", "days")))
+    return block(read_frame(POOLED, ("cohort", "controller", "rank", "runs_meeting_all", "runs")))
 
 
 def main(argv: list[str] | None = None) -> int:

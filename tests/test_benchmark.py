@@ -296,7 +296,9 @@ def test_quick_tier_report_has_every_part(quick_tier: tuple[pd.DataFrame, Path])
     assert "The 45 timed runs took" in text and "| 32 |" in text  # the projection on n workers
 
 
-def test_the_readme_block_is_a_pure_function_of_the_pooled_table(quick_tier: tuple[pd.DataFrame, Path]) -> None:
+def test_the_readme_block_is_a_pure_function_of_the_pooled_table(
+    quick_tier: tuple[pd.DataFrame, Path],
+) -> None:
     from paper_figures import benchmark_block
 
     _, out = quick_tier
