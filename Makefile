@@ -66,6 +66,14 @@ $(STAMP): pyproject.toml uv.lock | $(UV)
 	$(UV) sync --frozen $(EXTRAS) --quiet
 	touch $@
 
+# The project's own bytecode, compiled again whenever a source changes: with PYTHONDONTWRITEBYTECODE=1
+# (set on many machines and containers, and in CI here) every process, each CLI test's included,
+# would otherwise compile the package in memory at its start (make bench-speed measures both)
+COMPILED := $(VENV)/.compiled
+$(COMPILED): $(STUDY_SRC) $(wildcard paper_figures/*.py solvers_bench/*.py) | $(STAMP)
+	$(PY) -m compileall -q study paper_figures solvers_bench
+	touch $@
+
 # The oref0 / oref1 baseline (study/control/oref0): oref0 from the npm registry, exactly the versions
 # and integrity hashes of package-lock.json, into node_modules/ (no install scripts run). Node: the
 # one on PATH if it is >= 18 and has npm; otherwise Node from the Python package registry
@@ -105,7 +113,7 @@ docs: $(STAMP)
 	$(PY) -m sphinx -W -E -q -b html docs build/docs
 	@echo "wrote build/docs/index.html"
 
-figures: $(OUT)/REPORT.md
+figures: $(COMPILED) $(OUT)/REPORT.md
 
 results/%/trace.csv: $(STUDY_SRC) paper_figures/run_experiments.py | $(STAMP)
 	$(PY) -m paper_figures.run_experiments --only $*
@@ -201,7 +209,7 @@ golden: $(RESULTS) results/benchmark-quick/summary.csv paper_figures/make_golden
 	$(PY) -m paper_figures.make_golden_oref
 	$(PY) -m paper_figures.make_golden_benchmark --results results/benchmark-quick
 
-test: check-lock $(STAMP) $(NODE_STAMP)
+test: check-lock $(STAMP) $(COMPILED) $(NODE_STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
 	$(PY) -m mypy
@@ -216,7 +224,7 @@ test: check-lock $(STAMP) $(NODE_STAMP)
 	  cat build/portable-ci/run.log; test $$suite -eq 0 && test $$portable -eq 0
 
 # the tests not marked slow (under a minute, none over 5 s); `make test` runs them all
-test-fast: $(STAMP) $(NODE_STAMP)
+test-fast: $(STAMP) $(COMPILED) $(NODE_STAMP)
 	$(PY) -m pytest -q -m "not slow"
 
 # the numerically sensitive tests (marker `portable`) under every floating-point variant of
@@ -259,7 +267,7 @@ bench-oref0: $(STAMP) $(NODE_STAMP)
 	$(PY) -m solvers_bench.oref0_bench --days 7 --profile --out build/oref0
 # the suite's speed against its targets: 7-day closed loops and PIQP's own time in them, the plant
 # alone, whole `study run` processes with and without bytecode caches -> build/speed/
-bench-speed: $(STAMP)
+bench-speed: $(STAMP) $(COMPILED)
 	$(PY) -m solvers_bench.speed --out build/speed
 
 bench-quick: $(STAMP)

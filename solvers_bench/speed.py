@@ -11,11 +11,11 @@ What it measures (each a median of ``--repeats`` runs, after one warm-up run tha
 - the 7-day open-loop plant (``solvers_bench.bench_plant``'s configuration: three meals a day with
   their boluses, noisy CGM);
 - ``study run --days 1`` as a new process (``python -m study run``), wall time from start to exit,
-  for basal-bolus and for GP-MPC on the native path with PIQP: with this checkout's bytecode
-  caches (``cached``), and as on a fresh install that writes no bytecode (``no bytecode written``:
-  ``PYTHONDONTWRITEBYTECODE=1``, the dependencies' bytecode as the install compiled it, the
-  ``study`` package a copy without any, so each of its modules is compiled in memory at every
-  start);
+  for basal-bolus and for GP-MPC on the native path with PIQP: as ``make`` installs the checkout
+  (``cached``: the dependencies' bytecode compiled at install, the package's by ``make``'s
+  compile step, which this script runs first), and as an install that compiled none of the
+  package (``no bytecode written``: ``PYTHONDONTWRITEBYTECODE=1``, the ``study`` package a copy
+  without bytecode, so each of its modules is compiled in memory at every start);
 - the import of the closed loop (``import study.sim.loop``) and of cvxpy alone, as new processes.
 
 Each row carries its target where one is set and whether it is met. Timings mean something only on
@@ -142,6 +142,10 @@ def process_rows(repeats: int) -> list[Row]:
             "cached": dict(os.environ),
             "no bytecode written": {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPATH": fresh},
         }
+        # make's compile step (the Makefile's COMPILED rule), so that "cached" is what make installs
+        compiled = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        compile_all = [sys.executable, "-m", "compileall", "-q", str(ROOT / "study")]
+        subprocess.run(compile_all, env=compiled, check=True)
         where = "import study, sys; sys.stdout.write(study.__file__)"
         for how, env in envs.items():
             # which copy of the package each environment imports, checked rather than assumed
