@@ -24,7 +24,7 @@ SCRIPTS = [
         "faults_population_report", "open_loop_demo", "columns", "identification_portability",
         "benchmark_report", "make_golden_benchmark", "prediction_report", "make_drop_table")),
     *(f"solvers_bench.{m}" for m in ("bench_solvers", "bench_closed_loop", "bench_plant", "compare_solvers",
-                                     "gym_bench", "oref0_bench", "speed")),
+                                     "gym_bench", "oref0_bench", "speed", "trace_digests")),
 ]  # fmt: skip
 
 
