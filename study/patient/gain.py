@@ -50,7 +50,9 @@ def _stored_drops() -> dict[str, tuple[float, float]]:
 
 def _stored(p: Patient) -> tuple[float, float] | None:
     """The stored drops of ``p`` if it is a table patient with the table's parameters, else None."""
-    return _stored_drops().get(p.name) if table_name(p) is not None else None
+    drops = _stored_drops().get(p.name)
+    # a name the drop table lacks is a user's patient: measured, without reading the patient table
+    return drops if drops is not None and table_name(p) is not None else None
 
 
 def bolus_drop_per_unit(p: Patient) -> float:
