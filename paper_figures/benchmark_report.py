@@ -24,6 +24,7 @@ import argparse
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -583,19 +584,25 @@ def write_figures(results: Path, runs: pd.DataFrame, patients: pd.DataFrame, out
         plt.close(fig)
 
 
-def timing_table(results: Path, runs: pd.DataFrame) -> pd.DataFrame:
-    """Where the time goes, per controller, from ``results/timing/<key>.json`` (the sweep writes one
-    per run it ran; runs without one are not counted): runs timed, median and total wall time per
-    run (s), and each block's share of the timed wall time (%; the rest is the loop itself)."""
+def load_timings(results: Path, runs: pd.DataFrame) -> dict[str, dict[str, Any]]:
+    """Each run's ``results/timing/<key>.json`` (its wall time and time per block, s), by key; the
+    sweep writes one per run it ran, so runs without one are left out. Read once per report."""
+    paths = {key: results / "timing" / f"{key}.json" for key in runs.key}
+    return {key: load_json(path) for key, path in paths.items() if path.is_file()}
+
+
+def timing_table(timings: dict[str, dict[str, Any]], runs: pd.DataFrame) -> pd.DataFrame:
+    """Where the time goes, per controller, from :func:`load_timings`: runs timed, median and total
+    wall time per run (s), and each block's share of the timed wall time (%; the rest is the loop
+    itself)."""
     rows = []
     for ctrl in controller_order(runs.controller.unique()):
         walls: list[float] = []
         blocks: dict[str, float] = {}
         for key in runs[runs.controller == ctrl].key:
-            path = results / "timing" / f"{key}.json"
-            if not path.is_file():
+            t = timings.get(key)
+            if t is None:
                 continue
-            t = load_json(path)
             walls.append(float(t["wall_s"]))
             for name, sec in t["phase_time_s"].items():
                 blocks[name] = blocks.get(name, 0.0) + float(sec)
@@ -609,12 +616,6 @@ def timing_table(results: Path, runs: pd.DataFrame) -> pd.DataFrame:
                      "median wall per run [s]": round(float(np.median(walls)), 2),
                      "total wall [s]": round(total, 1), "share of wall time per block": shares})  # fmt: skip
     return pd.DataFrame(rows)
-
-
-def run_walls(results: Path, runs: pd.DataFrame) -> list[float]:
-    """Each timed run's wall time (s), from ``results/timing/<key>.json``."""
-    paths = (results / "timing" / f"{key}.json" for key in runs.key)
-    return [float(load_json(p)["wall_s"]) for p in paths if p.is_file()]
 
 
 def projected_walls(walls: Sequence[float], workers: Sequence[int] = (1, 2, 8, 32)) -> pd.DataFrame:
@@ -660,7 +661,8 @@ def report_text(
     """REPORT.md's text (every number generated from the tables)."""
     ctrls = controller_order(runs.controller.unique())
     targets = "; ".join(t.label for t in TARGETS)
-    timing = timing_table(results, runs)
+    timings = load_timings(results, runs)
+    timing = timing_table(timings, runs)
     seeds = ", ".join(str(s) for s in sorted(runs.seed.unique()))
     days = ", ".join(str(d) for d in sorted(runs.days.unique()))
     lines = [
@@ -686,7 +688,7 @@ def report_text(
         "## Where the time goes (summed over worker processes; a resumed run counts when it ran)", "",
         "Blocks may nest (oref0's server time is inside its call time); the rest is the loop itself.", "",
         markdown(timing) if len(timing) else "No timing stored (runs written before timings were kept).", "",
-        *projection_lines(run_walls(results, runs)),
+        *projection_lines([float(t["wall_s"]) for t in timings.values()]),
         "## Figures", "",
         "![](heatmap_tir.png)", "",
         "Time in 70-180 mg/dl per patient and scenario, one panel per controller.", "",

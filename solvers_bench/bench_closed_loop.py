@@ -12,20 +12,17 @@ import argparse
 import statistics
 import warnings
 
+from solvers_bench.bench_solvers import HelpFormatter
 from study.experiments.paper import experiment_config
 from study.sim.loop import run_closed_loop
 
 SOLVERS = ("CLARABEL", "PIQP", "PROXQP", "OSQP", "DAQP")
 
 
-class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    pass
-
-
 def parser() -> argparse.ArgumentParser:
     """The command line; ``--help`` describes every option and runs nothing."""
     ap = argparse.ArgumentParser(prog="python -m solvers_bench.bench_closed_loop", description=__doc__,
-                                 formatter_class=_Formatter)  # fmt: skip
+                                 formatter_class=HelpFormatter)  # fmt: skip
     ap.add_argument(
         "--repeats", type=int, default=5, metavar="N", help="closed-loop runs to take the median of"
     )

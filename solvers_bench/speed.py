@@ -42,6 +42,7 @@ import pandas as pd
 
 import study
 from solvers_bench.bench_plant import seven_day_config
+from solvers_bench.bench_solvers import HelpFormatter
 from study.common.atomic import make_folder, write_csv, write_text
 from study.common.errors import InputError
 from study.common.provenance import header_lines
@@ -191,15 +192,11 @@ def report(frame: pd.DataFrame, repeats: int) -> str:
     ])  # fmt: skip
 
 
-class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    """The docstring's line breaks kept, every option's default shown."""
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run the script (see the module docstring); ``argv`` as on the command line. Bad input
     (:class:`InputError`) is one line on stderr and status 2, before anything is measured."""
     ap = argparse.ArgumentParser(prog="python -m solvers_bench.speed", description=__doc__,
-                                 formatter_class=_Formatter)  # fmt: skip
+                                 formatter_class=HelpFormatter)  # fmt: skip
     ap.add_argument("--repeats", type=int, default=5, metavar="N", help="runs to take the median of (>= 1)")
     ap.add_argument("--out", type=Path, default=Path("build/speed"), help="folder of REPORT.md and speed.csv")
     args = ap.parse_args(argv)

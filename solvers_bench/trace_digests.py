@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 import study
+from solvers_bench.bench_solvers import HelpFormatter
 from study.common.atomic import write_text
 from study.common.errors import InputError
 
@@ -60,14 +61,10 @@ def differences(before: dict[str, str], after: dict[str, str]) -> list[str]:
     return sorted(n for n in before.keys() | after.keys() if before.get(n) != after.get(n))
 
 
-class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    """The docstring's line breaks kept, every option's default shown."""
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run the script (see the module docstring); ``argv`` as on the command line."""
     ap = argparse.ArgumentParser(prog="python -m solvers_bench.trace_digests", description=__doc__,
-                                 formatter_class=_Formatter)  # fmt: skip
+                                 formatter_class=HelpFormatter)  # fmt: skip
     ap.add_argument("--out", type=Path, default=None, help="also write the digests here (default: none)")
     ap.add_argument(
         "--compare",
