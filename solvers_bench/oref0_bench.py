@@ -32,9 +32,9 @@ from study.common.atomic import append_section, make_folder, write_csv, write_te
 from study.common.report import markdown
 from study.control.oref0 import NodeBridge, OrefController, find_node, find_oref0, unavailable_reason
 from study.control.oref0.bridge import BRIDGE_JS
-from study.experiments.sweep import with_settings
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
 from study.sim.metrics import insulin_per_day
+from study.sim.profiles import with_settings
 
 
 def _pct(values: list[float], q: float) -> float:

@@ -36,7 +36,7 @@ from study.control.oref0 import (
     unavailable_reason,
 )
 from study.control.oref0.controller import sim_ms
-from study.experiments.sweep import parse_sweep, with_settings
+from study.experiments.sweep import parse_sweep
 from study.patient.patients import load_patient
 from study.sim.loop import (
     ClosedLoopConfig,
@@ -45,6 +45,7 @@ from study.sim.loop import (
     patient_context,
     run_closed_loop,
 )
+from study.sim.profiles import with_settings
 
 HERE = Path(__file__).parent
 ANSWERS = HERE / "data" / "oref0_answers.json"

@@ -23,6 +23,8 @@ SECTIONS = (
     "oref (OrefConfig: isf_rule, target_mg_dl, dia_h, timeout_s...), "
     "and the top-level fields reference_mg_dl, model"
 )
+#: ``study run``'s controller profile when none is given (:mod:`study.sim.profiles`)
+DEFAULT_PROFILE = "paper"
 #: A run whose CFTOC gives its own command on fewer ticks (%) says so in its summary.
 OWN_COMMAND_PCT = 99.0
 FAULT_KINDS = (
@@ -53,13 +55,14 @@ def _run_config(args: argparse.Namespace) -> ClosedLoopConfig:
     from study.common.settings import parse_assignments
     from study.control.cftoc import CFTOCConfig
     from study.control.mpc import ControllerConfig
-    from study.experiments.sweep import with_settings
     from study.patient.sensitivity import load_profile
     from study.safety.layer import SafetyConfig
     from study.sim.faults import FaultSpec
     from study.sim.loop import ClosedLoopConfig
+    from study.sim.profiles import apply_profile, get_profile, with_settings
 
     patient = cli_patient(args.patient, args.patient_file)
+    get_profile(args.profile)
     load_profile(args.sensitivity)
     safety = SafetyConfig(
         enabled=args.safety == "on",
@@ -77,13 +80,14 @@ def _run_config(args: argparse.Namespace) -> ClosedLoopConfig:
         cgm_noise=args.cgm_noise == "on",
         faults=FaultSpec.parse(args.faults),
         controller_settings=ControllerConfig(
-            reference_mg_dl=_reference(args.reference),
             model=args.model,
             cftoc=CFTOCConfig(solver=args.solver.upper(), terminal=args.terminal, path=args.path),
         ),
         safety=safety,
     )
-    return with_settings(cfg, parse_assignments(args.set))
+    cfg = apply_profile(cfg, args.profile)
+    explicit = {} if args.reference is None else {"reference_mg_dl": _reference(args.reference)}
+    return with_settings(cfg, explicit | parse_assignments(args.set))
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -159,9 +163,18 @@ def _cmd_settings(args: argparse.Namespace) -> int:
     from study.common.settings import describe_settings
     from study.control.mpc import ControllerConfig
     from study.safety.config import SafetyConfig
+    from study.sim.profiles import PROFILES
 
     for line in describe_settings(ControllerConfig()) + describe_settings(SafetyConfig(), "safety."):
         print(line)
+    print("controller profiles (study run --profile NAME, sweep key profile), settings beside the above:")
+    for profile in PROFILES.values():
+        print(
+            f"  {profile.name}: {profile.summary}"
+            + (f"; departures from {profile.base}:" if profile.base else "")
+        )
+        for d in profile.own:
+            print(f"    {d.path} = {d.value!r}  ({d.reason})")
     return 0
 
 
@@ -323,6 +336,17 @@ def _add_controller_options(run: argparse.ArgumentParser) -> None:
 
 
 def _add_cftoc_options(run: argparse.ArgumentParser) -> None:
+    from study.sim.profiles import PROFILES
+
+    run.add_argument(
+        "--profile",
+        choices=list(PROFILES),
+        default=DEFAULT_PROFILE,
+        help="controller profile of the MPC and GP-MPC: "
+        + "; ".join(f"{p.name} ({p.summary})" for p in PROFILES.values())
+        + f"; `study settings` lists each departure (default {DEFAULT_PROFILE}). The options below "
+        "and --set are applied after it",
+    )
     run.add_argument(
         "--solver",
         default="CLARABEL",
@@ -342,9 +366,9 @@ def _add_cftoc_options(run: argparse.ArgumentParser) -> None:
     )
     run.add_argument(
         "--reference",
-        default="gb",
-        help="glucose set point in mg/dl, 40-300, or gb for the patient's fasting glucose (default gb, "
-        "the paper's rule)",
+        default=None,
+        help="glucose set point in mg/dl, 40-300, or gb for the patient's fasting glucose (default: "
+        "the profile's; gb, the paper's rule, in the paper profile)",
     )
     run.add_argument(
         "--model",

@@ -30,22 +30,25 @@ from typing import Any, TextIO
 from study.common.atomic import make_folder, write_json
 from study.common.errors import InputError
 from study.common.progress import Progress
-from study.common.settings import apply_settings, flatten
+from study.common.settings import flatten
 from study.common.workers import default_jobs
 from study.control.cftoc import solver_problem
-from study.control.mpc import MODELS, ControllerConfig
+from study.control.mpc import MODELS
 from study.patient.patients import patient_names
 from study.patient.sensitivity import load_profile
 from study.safety.layer import SafetyConfig
 from study.sim.faults import FaultSpec
 from study.sim.loop import MEAL_SIZES, ClosedLoopConfig, controller_names, run_closed_loop
+from study.sim.profiles import PROFILE_NAMES, apply_profile, with_settings
 from study.sim.results import claim, code_version, result_key, stored_key, write_run
 from study.sim.scenarios import SCENARIOS, get_scenario
 
 KEYS = {
     "patients", "controllers", "scenarios", "seeds", "solvers", "days", "sensitivity", "reference",
-    "model", "path", "safety", "faults", "bolus_floor", "bolus_split", "meal_sizes",
+    "model", "path", "safety", "faults", "bolus_floor", "bolus_split", "meal_sizes", "profile",
 }  # fmt: skip
+#: a sweep file's profile when it names none (the configuration the paper specifies)
+DEFAULT_PROFILE = "paper"
 GROUPS = ("adolescent", "adult", "child")
 #: tables of a sweep file besides [sweep]: the sections of ``ControllerConfig``
 SECTIONS = ("cftoc", "gp", "filter", "training", "safety", "oref")
@@ -147,6 +150,7 @@ def _axes(table: dict[str, Any]) -> dict[str, list[Any]]:
         "sensitivity": profiles,
         "faults": [FaultSpec.parse(f) for f in _list(table, "faults", ["none"], str)],
         "meal_size": _choices(table, "meal_sizes", ["paper"], MEAL_SIZES),
+        "profile": _choices(table, "profile", [DEFAULT_PROFILE], PROFILE_NAMES),
     }
 
 
@@ -171,34 +175,23 @@ def _safety(table: dict[str, Any]) -> SafetyConfig:
     )
 
 
-def _settings(table: dict[str, Any]) -> ControllerConfig:
-    reference = table.get("reference", "gb")
-    if reference == "gb":
-        ref: float | None = None
-    elif _is_number(reference, 40, 300):
-        ref = float(reference)
-    else:
-        raise InputError("sweep.reference", f"{reference!r}: 'gb' or a glucose in [40, 300] mg/dl")
-    model = table.get("model", "identified")
-    if model not in MODELS:
-        raise InputError("sweep.model", f"{model!r}: allowed are {', '.join(MODELS)}")
-    return ControllerConfig(reference_mg_dl=ref, model=model)
-
-
-def with_settings(cfg: ClosedLoopConfig, assignments: Mapping[str, Any]) -> ClosedLoopConfig:
-    """``cfg`` with settings (dotted paths, from ``--set`` or a sweep file's tables) applied:
-    ``safety.FIELD`` to the safety layer's configuration, every other path to the controller's
-    (``ControllerConfig``: ``cftoc.N``, ``gp.theta``, ``model``...). The configurations validate
-    the result themselves."""
-    safety = {k.split(".", 1)[1]: v for k, v in assignments.items() if k.startswith("safety.")}
-    if "safety" in assignments:
-        raise InputError("safety", "is a section: set its fields, e.g. safety.max_u_per_hour=3")
-    rest = {k: v for k, v in assignments.items() if not k.startswith("safety.")}
-    return replace(
-        cfg,
-        controller_settings=apply_settings(cfg.controller_settings, rest),
-        safety=apply_settings(cfg.safety, safety, "safety."),
-    )
+def _settings(table: dict[str, Any]) -> dict[str, Any]:
+    """The controller settings the ``[sweep]`` table gives explicitly (dotted paths), applied
+    after the run's profile."""
+    out: dict[str, Any] = {}
+    if "reference" in table:
+        reference = table["reference"]
+        if reference == "gb":
+            out["reference_mg_dl"] = None
+        elif _is_number(reference, 40, 300):
+            out["reference_mg_dl"] = float(reference)
+        else:
+            raise InputError("sweep.reference", f"{reference!r}: 'gb' or a glucose in [40, 300] mg/dl")
+    if "model" in table:
+        if table["model"] not in MODELS:
+            raise InputError("sweep.model", f"{table['model']!r}: allowed are {', '.join(MODELS)}")
+        out["model"] = table["model"]
+    return out
 
 
 def parse_sweep(text: str, source: str = "sweep", overrides: Mapping[str, Any] | None = None) -> SweepSpec:
@@ -219,15 +212,23 @@ def parse_sweep(text: str, source: str = "sweep", overrides: Mapping[str, Any] |
             get_scenario(name).check_days(days)
         except InputError as exc:
             raise InputError("sweep.days", str(exc).removeprefix("days: ")) from None
-    base = ClosedLoopConfig(
-        scenario=axes["scenario"][0], days=days, controller_settings=_settings(table), safety=_safety(table)
-    )
-    base = with_settings(with_settings(base, tables), overrides or {})
-    solvers = {s: base.with_cftoc(solver=s, path=path) for s in axes.pop("solver")}  # each checked once
-    configs = []
-    for solver, combo in itertools.product(solvers.values(), itertools.product(*axes.values())):
-        configs.append(replace(solver, **dict(zip(axes, combo, strict=True))))
-    return SweepSpec(tuple(configs))
+    base = ClosedLoopConfig(scenario=axes["scenario"][0], days=days, safety=_safety(table))
+    explicit = {**_settings(table), **tables}
+    with_settings(with_settings(base, explicit), overrides or {})  # refused here, once, if wrong
+    solvers = axes.pop("solver")
+    for s in solvers:
+        base.with_cftoc(solver=s, path=path)  # each solver checked once
+    configs: dict[str, ClosedLoopConfig] = {}
+    for solver, combo in itertools.product(solvers, itertools.product(*axes.values())):
+        labels = dict(zip(axes, combo, strict=True))
+        profile = labels.pop("profile")
+        cfg = apply_profile(replace(base, **labels), profile)
+        cfg = with_settings(with_settings(cfg, explicit), overrides or {}).with_cftoc(
+            solver=solver, path=path
+        )
+        # a baseline is the same run under every profile (study.sim.profiles): run it once
+        configs.setdefault(repr(cfg), cfg)
+    return SweepSpec(tuple(configs.values()))
 
 
 def load_sweep(path: str | Path, overrides: Mapping[str, Any] | None = None) -> SweepSpec:
@@ -408,6 +409,7 @@ def _labels(cfg: ClosedLoopConfig) -> dict[str, Any]:
         "patient": cfg.patient_name, "controller": cfg.controller, "scenario": cfg.scenario, "seed": cfg.seed,
         "solver": cfg.controller_settings.cftoc.solver, "sensitivity": cfg.sensitivity, "days": cfg.days,
         "faults": faults, "model": cfg.controller_settings.model, "meal_size": cfg.meal_size,
+        "profile": cfg.profile,
     }  # fmt: skip
 
 

@@ -61,6 +61,7 @@ from study.sim.faults import (
     faulted_meals,
 )
 from study.sim.metrics import metrics_table
+from study.sim.profiles import PROFILE_NAMES
 from study.sim.rig import PumpSpec, SensorSpec, build_rig, check_devices
 from study.sim.scenario import Meal, intake_per_minute
 from study.sim.scenarios import get_scenario
@@ -156,6 +157,10 @@ class ClosedLoopConfig:
         The plant's integration settings.
     faults : FaultSpec
         How many sensor, solver and meal faults to inject (none by default).
+    profile : str
+        The controller profile the settings were built from (:mod:`study.sim.profiles`:
+        ``paper`` or ``clinical``), a label for reports: the settings themselves are what the run
+        uses, so build a profiled configuration with :func:`~study.sim.profiles.apply_profile`.
     """
 
     patient: str | Patient = "adult#001"
@@ -172,8 +177,10 @@ class ClosedLoopConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
     faults: FaultSpec = field(default_factory=FaultSpec)
+    profile: str = "paper"
 
     def __post_init__(self) -> None:
+        check_choice("profile", self.profile, PROFILE_NAMES)
         if not isinstance(self.patient, str | Patient):
             raise InputError("patient", f"{self.patient!r}: a name of the table or a Patient")
         check_devices(self.sensor, self.pump)

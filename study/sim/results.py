@@ -50,7 +50,7 @@ RUN_FILES = ("trace.csv", "metrics.csv", "run.json")
 
 #: Settings added after results were first stored, with the value every earlier run had: left out
 #: of :func:`config_dict` at that value, so an earlier configuration keeps its dictionary.
-ADDED_DEFAULTS = {("controller_settings", "estimator"): "ukf"}
+ADDED_DEFAULTS = {("controller_settings", "estimator"): "ukf", (None, "profile"): "paper"}
 
 
 def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
@@ -73,8 +73,9 @@ def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
     raw = {k: dataclasses.asdict(v) if dataclasses.is_dataclass(v) and not isinstance(v, type) else v
            for k, v in fields.items()}  # fmt: skip
     for (section, name), old in ADDED_DEFAULTS.items():
-        if raw[section].get(name) == old:
-            del raw[section][name]
+        where = raw if section is None else raw[section]
+        if where.get(name) == old:
+            del where[name]
     out: dict[str, Any] = json.loads(json.dumps(raw, default=str))
     return out
 

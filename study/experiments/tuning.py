@@ -1,0 +1,185 @@
+"""The tuning protocol of the ``clinical`` profile: choices made on tuning data only.
+
+What is tuning data and what is not, fixed before any run:
+
+* tuning: the GP-MPC on all 30 patients, :data:`TUNING_SCENARIOS`, seeds of
+  :data:`TUNING_SEEDS`, 7 days, meals scaled by body weight, PIQP native, safety layer on (the
+  benchmark's set-up);
+* held out: the seeds of :data:`HELD_OUT_SEEDS` on every scenario of the benchmark, among them
+  kinds never used for tuning (``carb-errors``, ``late-bolus``, ``fasting`` and the paper's two
+  days). Their figures are measured once, after the choice is frozen in
+  :data:`study.sim.profiles.CLINICAL`, and are never an input of this module.
+
+The search: the levers of :data:`LEVERS`, one after another in that order (coordinate search):
+every candidate value of a lever is run with the other levers at their current choice, and the
+best one is kept before the next lever is examined. A candidate is *admissible* when every patient,
+in every tuning scenario, has a mean time below 54 mg/dl <= 1 % and below 70 mg/dl <= 4 % over the
+tuning seeds (two of the consensus targets, the ones the issue of safety is about); the best is the
+admissible candidate of highest pooled time in 70-180 mg/dl, and if none is admissible the one
+with the fewest inadmissible patient-scenario cells (then the highest pooled time in range). The
+starting point is the ``paper`` profile, so the first candidate of each lever is its paper value.
+
+Why coordinate search and not the full grid: 4 x 2 x 2 = 16 candidates of 90 runs or more each
+against 6 for the search, on a 2-core machine; the levers are examined in the order of their
+expected effect (the set point first), which the tuning data, not the held-out data, then judge.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from study.common.errors import InputError
+
+#: the scenarios tuned on; the held-out report adds every other scenario of the benchmark
+TUNING_SCENARIOS = ("random", "everyday", "missed-bolus")
+#: seeds of the tuning data; the held-out data are HELD_OUT_SEEDS, never tuned on
+TUNING_SEEDS = (1, 2, 3, 4, 5)
+HELD_OUT_SEEDS = (101, 102, 103, 104, 105)
+#: lever -> candidate values, the paper profile's value first; examined in this order
+LEVERS: tuple[tuple[str, tuple[Any, ...]], ...] = (
+    ("reference_mg_dl", (None, 120.0, 110.0, 100.0)),
+    ("training.post_meal_holdoff_min", (0.0, 360.0)),
+    ("safety.iob_limit", (True, False)),
+)
+#: admissibility: the most time (%) below 54 and below 70 mg/dl of any patient's tuning scenario
+MAX_PCT_LT_54 = 1.0
+MAX_PCT_LT_70 = 4.0
+
+
+def candidate_name(settings: dict[str, Any]) -> str:
+    """A short stable name of a candidate's settings (the folder its runs are stored in)."""
+    text = json.dumps(settings, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:10]
+
+
+def tuning_configs(
+    settings: dict[str, Any], seeds: Sequence[int], patients: Sequence[str] | None = None
+) -> list[Any]:
+    """The tuning runs of one candidate: the GP-MPC under the ``paper`` profile with ``settings``
+    (dotted paths) applied, on every patient, tuning scenario and seed."""
+    from study.patient.patients import patient_names
+    from study.safety.layer import SafetyConfig
+    from study.sim.loop import ClosedLoopConfig
+    from study.sim.profiles import apply_profile, with_settings
+
+    base = ClosedLoopConfig(
+        controller="gp-mpc", days=7, meal_size="weight", safety=SafetyConfig(enabled=True)
+    )
+    base = apply_profile(base, "paper").with_cftoc(solver="PIQP", path="native")
+    out = []
+    for patient in patients or patient_names():
+        for scenario in TUNING_SCENARIOS:
+            for seed in seeds:
+                cfg = replace(base, patient=patient, scenario=scenario, seed=seed)
+                out.append(with_settings(cfg, settings))
+    return out
+
+
+def score(summary: Any) -> dict[str, Any]:
+    """A candidate's figures on its tuning runs (``summary``: its sweep's ``summary.csv`` as a
+    DataFrame): pooled mean time in 70-180, the patient-scenario cells that break the limits,
+    and whether it is admissible."""
+    if (summary["failure_reason"].fillna("") != "").any():
+        raise InputError("tuning", "a tuning run failed: see its sweep's summary.csv")
+    cells = summary.groupby(["patient", "scenario"])[
+        ["day_and_night:pct_lt_54", "day_and_night:pct_lt_70", "day_and_night:pct_70_180"]
+    ].mean()
+    bad = cells[
+        (cells["day_and_night:pct_lt_54"] > MAX_PCT_LT_54)
+        | (cells["day_and_night:pct_lt_70"] > MAX_PCT_LT_70)
+    ]
+    return {
+        "runs": len(summary),
+        "pct_70_180": float(summary["day_and_night:pct_70_180"].mean()),
+        "worst_cell_pct_70_180": float(cells["day_and_night:pct_70_180"].min()),
+        "max_cell_pct_lt_54": float(cells["day_and_night:pct_lt_54"].max()),
+        "max_cell_pct_lt_70": float(cells["day_and_night:pct_lt_70"].max()),
+        "inadmissible_cells": [f"{p} {s}" for p, s in bad.index],
+        "admissible": bad.empty,
+    }
+
+
+def best(scored: list[dict[str, Any]]) -> dict[str, Any]:
+    """The best candidate by the module's rule (admissible first, then fewest bad cells, then the
+    highest pooled time in range; the earlier candidate on a tie)."""
+    return min(scored, key=lambda c: (len(c["inadmissible_cells"]), -round(c["pct_70_180"], 6)))
+
+
+def run_tuning(
+    out: Path, seeds: Sequence[int], jobs: int | None, patients: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """Run the coordinate search (module docstring) into ``out`` (one sweep folder per candidate,
+    ``tuning.json`` with every candidate's figures and the choice); returns that record."""
+    import pandas as pd
+
+    from study.common.atomic import write_json
+    from study.experiments.sweep import SweepSpec, run_sweep
+
+    for seed in seeds:
+        if seed not in TUNING_SEEDS:
+            raise InputError("seeds", f"{seed}: tuning seeds are {', '.join(map(str, TUNING_SEEDS))}")
+    current: dict[str, Any] = {path: values[0] for path, values in LEVERS}
+    steps = []
+    for path, values in LEVERS:
+        scored = []
+        for value in values:
+            settings = {**current, path: value}
+            name = candidate_name(settings)
+            folder = out / "candidates" / name
+            run_sweep(SweepSpec(tuple(tuning_configs(settings, seeds, patients))), folder, jobs)
+            figures = score(pd.read_csv(folder / "summary.csv"))
+            scored.append({"lever": path, "value": value, "settings": settings, "folder": name, **figures})
+            print(f"{path} = {value!r}: {figures['pct_70_180']:.2f} % in range, "
+                  f"{len(figures['inadmissible_cells'])} cells over the limits", file=sys.stderr)  # fmt: skip
+        chosen = best(scored)
+        current = chosen["settings"]
+        steps.append({"lever": path, "candidates": scored, "chosen": chosen["value"]})
+    record = {
+        "what": "coordinate search of the clinical profile on tuning data (study.experiments.tuning)",
+        "tuning_scenarios": list(TUNING_SCENARIOS),
+        "seeds": list(seeds),
+        "patients": list(patients) if patients else "all",
+        "limits": {"pct_lt_54": MAX_PCT_LT_54, "pct_lt_70": MAX_PCT_LT_70},
+        "steps": steps,
+        "choice": current,
+    }
+    write_json(record, out / "tuning.json")
+    return record
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m study.experiments.tuning``: run the search, print the choice; status 2 on bad input."""
+    parser = argparse.ArgumentParser(
+        prog="python -m study.experiments.tuning", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--out", default="results/tuning", help="results folder (default results/tuning)")
+    parser.add_argument("--seeds", default="1", help="comma-separated tuning seeds, of 1-5 (default 1)")
+    parser.add_argument("--patients", default="all", help="comma-separated patient names, or all (default)")
+    parser.add_argument(
+        "--jobs", type=int, default=None, help="worker processes (default: $JOBS or the cores)"
+    )
+    args = parser.parse_args(argv)
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError:
+        print(f"error: seeds: {args.seeds!r}: comma-separated whole numbers", file=sys.stderr)
+        return 2
+    patients = None if args.patients == "all" else args.patients.split(",")
+    try:
+        record = run_tuning(Path(args.out), seeds, args.jobs, patients)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(record["choice"]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

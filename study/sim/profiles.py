@@ -1,0 +1,136 @@
+"""Controller profiles: named sets of departures from the paper's configuration of the MPC.
+
+A profile is what a researcher picks with ``study run --profile`` or a sweep file's ``profile``
+key. ``paper`` is the configuration the paper specifies (and ``make figures`` uses): the identified
+model, the reference at the patient's fasting glucose, Table I's hyperparameters. ``clinical``
+lists each departure with the reason it is one; which values it holds is decided by the tuning
+protocol (:mod:`study.experiments.tuning`) on tuning data only, never on the held-out days it is
+reported on.
+
+A profile configures the MPC and the GP-MPC and the safety layer around them. The baselines
+(basal-bolus, oref0, oref1) have settings of their own that no profile touches: applied to them a
+profile changes nothing and their configuration keeps the label ``paper``, so a sweep over both
+profiles runs each baseline once.
+
+Settings are dotted paths as ``study run --set`` takes them (:func:`with_settings`):
+``safety.FIELD`` for the safety layer, every other path for the controller's
+:class:`~study.control.mpc.ControllerConfig`. A user's explicit settings are applied after the
+profile, so they win.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+from study.common.errors import InputError
+
+if TYPE_CHECKING:
+    from study.sim.loop import ClosedLoopConfig
+
+#: the controllers a profile configures
+PROFILED_CONTROLLERS = ("mpc", "gp-mpc")
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One setting of a profile: its dotted ``path`` (as ``--set``), its ``value`` and the
+    ``reason`` for it."""
+
+    path: str
+    value: Any
+    reason: str
+
+
+@dataclass(frozen=True)
+class ControllerProfile:
+    """A named configuration of the MPC: ``summary`` in one line, the profile it builds on
+    (``base``, None for the paper's) and its ``own`` settings, which for a profile built on
+    ``paper`` are its departures from the paper."""
+
+    name: str
+    summary: str
+    own: tuple[Setting, ...] = ()
+    base: str | None = None
+
+    def settings(self) -> dict[str, Any]:
+        """Every setting the profile applies, its base's first (dotted path -> value)."""
+        inherited = PROFILES[self.base].settings() if self.base else {}
+        return inherited | {s.path: s.value for s in self.own}
+
+
+#: Where the suite's defaults are not the paper's rule, the ``paper`` profile sets the rule.
+PAPER = ControllerProfile(
+    "paper",
+    "the configuration the paper specifies, as make figures runs it",
+    (
+        Setting(
+            "training.post_meal_holdoff_min",
+            0.0,
+            "the paper's two training-data rules only (TrainingConfig's 6-h hold-off is the "
+            "suite's extension for the printed model)",
+        ),
+    ),
+)
+
+#: The clinical profile's departures from ``paper``: the choice of the tuning protocol
+#: (:mod:`study.experiments.tuning`, which holds every candidate value) on its tuning data.
+CLINICAL = ControllerProfile(
+    "clinical",
+    "the paper's controller tuned on tuning days for clinical targets (study settings lists how)",
+    (),
+    base="paper",
+)
+
+PROFILES: dict[str, ControllerProfile] = {"paper": PAPER, "clinical": CLINICAL}
+PROFILE_NAMES = tuple(PROFILES)
+
+
+def get_profile(name: str) -> ControllerProfile:
+    """The profile called ``name``; :class:`InputError` (field ``profile``) naming the allowed ones."""
+    try:
+        return PROFILES[name]
+    except (KeyError, TypeError):
+        raise InputError("profile", f"{name!r}: allowed are {', '.join(PROFILE_NAMES)}") from None
+
+
+def with_settings(cfg: ClosedLoopConfig, assignments: Mapping[str, Any]) -> ClosedLoopConfig:
+    """``cfg`` with settings (dotted paths, from ``--set``, a sweep file's tables or a profile)
+    applied: ``safety.FIELD`` to the safety layer's configuration, every other path to the
+    controller's (``ControllerConfig``: ``cftoc.N``, ``gp.theta``, ``model``...). The
+    configurations validate the result themselves."""
+    from study.common.settings import apply_settings
+
+    safety = {k.split(".", 1)[1]: v for k, v in assignments.items() if k.startswith("safety.")}
+    if "safety" in assignments:
+        raise InputError("safety", "is a section: set its fields, e.g. safety.max_u_per_hour=3")
+    rest = {k: v for k, v in assignments.items() if not k.startswith("safety.")}
+    return replace(
+        cfg,
+        controller_settings=apply_settings(cfg.controller_settings, rest),
+        safety=apply_settings(cfg.safety, safety, "safety."),
+    )
+
+
+def apply_profile(cfg: ClosedLoopConfig, name: str) -> ClosedLoopConfig:
+    """``cfg`` with the departures of profile ``name`` applied and ``profile`` set to its name, for
+    the MPC and the GP-MPC; any other controller's configuration unchanged (label ``paper``: see
+    the module docstring).
+
+    Parameters
+    ----------
+    cfg : ClosedLoopConfig
+        A configuration at the paper's settings (a profile's departures replace those fields).
+    name : str
+        A name of :data:`PROFILES`.
+
+    Returns
+    -------
+    ClosedLoopConfig
+        The new configuration; ``cfg`` is unchanged.
+    """
+    profile = get_profile(name)
+    if cfg.controller not in PROFILED_CONTROLLERS:
+        return replace(cfg, profile="paper")
+    return replace(with_settings(cfg, profile.settings()), profile=profile.name)
