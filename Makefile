@@ -42,7 +42,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
 .PHONY: figures docs test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers bench-oref0 bench-gym bench-speed golden \
-        population populations population-oref population-sensitivity prediction benchmark benchmark-quick \
+        population populations population-oref population-sensitivity prediction benchmark benchmark-quick tuning heldout \
         faults-population campaign clean qpset qpset-quick
 
 $(UV):
@@ -188,6 +188,21 @@ build/benchmark-quick/REPORT.md: paper_figures/benchmark_report.py results/bench
 # fails (status 1) when a metric of the quick tier moves beyond its golden tolerance
 benchmark-quick: build/benchmark-quick/REPORT.md
 	$(PY) -m paper_figures.make_golden_benchmark --check --results results/benchmark-quick
+
+# The clinical profile: the tuning protocol's coordinate search on tuning seeds (TUNING_SEEDS, of
+# 1-5; study/experiments/tuning.py), then the held-out seeds (experiments/heldout.toml: every
+# controller, both profiles) and their report, which shows the tuning record apart, as seen while
+# tuning. The held-out sweep is run once the choice is frozen in study/sim/profiles.py.
+TUNING_SEEDS ?= 1,2
+results/tuning/tuning.json: $(STUDY_SRC) | $(STAMP)
+	$(PY) -m study.experiments.tuning --out results/tuning --seeds $(TUNING_SEEDS) --jobs $(JOBS)
+tuning: results/tuning/tuning.json
+results/heldout/summary.csv: experiments/heldout.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
+	$(PY) -m study sweep experiments/heldout.toml --out results/heldout --resume
+build/heldout/REPORT.md: paper_figures/heldout_report.py results/heldout/summary.csv $(COMMON)
+	$(PY) -m paper_figures.heldout_report --results results/heldout --out build/heldout \
+	  $(if $(wildcard results/tuning/tuning.json),--tuning results/tuning/tuning.json)
+heldout: build/heldout/REPORT.md
 
 # Fault robustness across all 30 patients (beyond the campaign's three)
 results/faults_population/summary.csv: experiments/faults_population.toml $(STUDY_SRC) | $(STAMP)

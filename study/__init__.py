@@ -20,7 +20,8 @@ Every name is defined in a submodule and documented there; ``study.__all__`` lis
   :class:`Estimator` protocol it is given (:class:`DisturbanceEstimator`, the UKF, by default, or
   :class:`TrueStateEstimator`);
   :class:`BasalBolusController` with :class:`BasalBolusConfig`; OpenAPS's :class:`OrefController`
-  with :class:`OrefConfig`;
+  with :class:`OrefConfig`; the controller profiles of the MPC (``paper``, ``clinical``):
+  :func:`get_profile` gives a :class:`ControllerProfile`, :func:`apply_profile` applies one;
 * safety: :class:`SafetyConfig`;
 * metrics: :func:`glucose_metrics`, :func:`metrics_table`, :func:`risk`, :func:`overnight_mask`.
 
@@ -57,6 +58,7 @@ if TYPE_CHECKING:
     from study.sim.loop import ClosedLoopConfig, ClosedLoopResult, register_controller, run_closed_loop
     from study.sim.metrics import glucose_metrics, metrics_table, overnight_mask, risk
     from study.sim.open_loop import OpenLoopConfig, OpenLoopRun, simulate_open_loop
+    from study.sim.profiles import ControllerProfile, apply_profile, get_profile
     from study.sim.rig import InsulinPump, Sensor
     from study.sim.scenario import Bolus, Meal
     from study.sim.scenarios import (
@@ -124,6 +126,9 @@ _LAZY: dict[str, str] = {
     "BasalBolusConfig": "study.control.basal_bolus",
     "OrefController": "study.control.oref0.controller",
     "OrefConfig": "study.control.oref0.profile",
+    "ControllerProfile": "study.sim.profiles",
+    "get_profile": "study.sim.profiles",
+    "apply_profile": "study.sim.profiles",
     # safety
     "SafetyConfig": "study.safety.config",
     # metrics
@@ -184,6 +189,9 @@ __all__ = [  # noqa: RUF022
     "BasalBolusConfig",
     "OrefController",
     "OrefConfig",
+    "ControllerProfile",
+    "get_profile",
+    "apply_profile",
     # safety
     "SafetyConfig",
     # metrics

@@ -45,9 +45,19 @@ class Setting:
 
 @dataclass(frozen=True)
 class ControllerProfile:
-    """A named configuration of the MPC: ``summary`` in one line, the profile it builds on
-    (``base``, None for the paper's) and its ``own`` settings, which for a profile built on
-    ``paper`` are its departures from the paper."""
+    """A named configuration of the MPC.
+
+    Parameters
+    ----------
+    name : str
+        What ``--profile`` and a sweep's ``profile`` key call it.
+    summary : str
+        What it is, in one line.
+    own : tuple of Setting
+        Its own settings; for a profile built on ``paper``, its departures from the paper.
+    base : str or None
+        The profile it builds on (its settings are applied first); None for the paper's.
+    """
 
     name: str
     summary: str
@@ -88,7 +98,23 @@ PROFILE_NAMES = tuple(PROFILES)
 
 
 def get_profile(name: str) -> ControllerProfile:
-    """The profile called ``name``; :class:`InputError` (field ``profile``) naming the allowed ones."""
+    """The profile called ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A name of :data:`PROFILES` (``paper``, ``clinical``).
+
+    Returns
+    -------
+    ControllerProfile
+        The profile.
+
+    Raises
+    ------
+    InputError
+        Field ``profile``, naming the allowed names, for any other name.
+    """
     try:
         return PROFILES[name]
     except (KeyError, TypeError):

@@ -1,0 +1,256 @@
+"""Held-out report of the controller profiles: does the GP-MPC earn its place on days it was not tuned on?
+
+A pure function of results folders of held-out sweeps (``study sweep experiments/heldout.toml``;
+folders of the same sweep run in parts, such as the baselines and the MPCs, may be given together)
+and of the tuning record (``study.experiments.tuning``'s ``tuning.json``). It refuses runs on a
+tuning seed: the figures here are of the held-out seeds only (``HELD_OUT_SEEDS``), and the tuning
+figures, which were seen while the clinical profile was chosen, are shown apart and marked so.
+
+Each MPC is labelled with its profile (``gp-mpc clinical``, ``mpc paper``...); the baselines keep
+their names. A patient is judged on the mean of its held-out seeds. Every check is one of the
+targets the profile is meant to reach, per scenario, and says met or not with the figures:
+
+1. GP-MPC clinical's time in 70-180 mg/dl >= each baseline's, in every cohort and pooled, on every
+   scenario but ``fasting``;
+2. pooled >= 95 % on ``random`` and ``everyday`` with every patient >= 85 %; pooled >= 85 % on
+   ``carb-errors``, ``missed-bolus`` and ``late-bolus`` with every patient >= 70 %;
+3. every patient <= 1 % below 54 and <= 4 % below 70 in every scenario;
+4. at least 29 of 30 patients meet all six consensus targets on ``everyday``, 25 on
+   ``missed-bolus``;
+5. GP-MPC minus MPC, same profile, every scenario pooled: the mean over patients and its bootstrap
+   95 % CI (the GP's contribution is measured, not assumed).
+
+A check whose data are missing (a baseline not run yet) says so instead of passing.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from paper_figures.benchmark_report import bootstrap_ci, long_table, per_patient, results_commit
+from paper_figures.cli import parse_args, run_main
+from study.common.atomic import write_csv, write_text
+from study.common.errors import InputError
+from study.common.provenance import header_lines
+from study.common.report import markdown
+from study.common.tables import load_json, read_frame
+from study.experiments.tuning import HELD_OUT_SEEDS, TUNING_SCENARIOS
+from study.sim.profiles import PROFILED_CONTROLLERS
+
+TREATED = "gp-mpc clinical"
+BASELINES = ("basal-bolus", "oref0", "oref1")
+COHORTS = ("adolescent", "adult", "child")
+#: scenario -> (pooled time in range at least, every patient at least), %
+TIR_TARGETS = {
+    "random": (95.0, 85.0), "everyday": (95.0, 85.0), "carb-errors": (85.0, 70.0),
+    "missed-bolus": (85.0, 70.0), "late-bolus": (85.0, 70.0),
+}  # fmt: skip
+#: scenario -> patients of 30 meeting all six consensus targets, at least (so at most 30 minus that miss)
+ALL_TARGETS = {"everyday": 29, "missed-bolus": 25}
+POPULATION = 30
+MAX_LT_54, MAX_LT_70 = 1.0, 4.0
+
+
+def labelled_runs(folders: Sequence[Path]) -> pd.DataFrame:
+    """The long table of every folder (:func:`~paper_figures.benchmark_report.long_table`), each MPC's
+    controller labelled with its profile, one row per run (a run stored in two folders counts once).
+    Raises :class:`InputError` (field ``results``) for a run on a seed that is not held out."""
+    frames = []
+    held = ", ".join(map(str, HELD_OUT_SEEDS))
+    for folder in folders:
+        summary = read_frame(folder / "summary.csv", ("key", "seed"), text_columns=("key",))
+        tuned = sorted(set(summary.seed.astype(int)) - set(HELD_OUT_SEEDS))
+        if tuned:
+            raise InputError(
+                "results",
+                f"{folder}: seeds {tuned} are not held out ({held}): this report is of held-out data",
+            )
+        runs = long_table(folder)
+        profile = summary.set_index("key")["profile"] if "profile" in summary else pd.Series(dtype=str)
+        runs["profile"] = runs.key.map(profile).fillna("paper")
+        runs["commit"] = results_commit(folder, runs) or "unknown"
+        frames.append(runs)
+    runs = pd.concat(frames, ignore_index=True)
+    mpc = runs.controller.isin(PROFILED_CONTROLLERS)
+    runs.loc[mpc, "controller"] = runs.loc[mpc, "controller"] + " " + runs.loc[mpc, "profile"]
+    return runs.drop_duplicates(["patient", "controller", "scenario", "sensitivity", "seed"]).reset_index(
+        drop=True
+    )
+
+
+def cohort_table(patients: pd.DataFrame) -> pd.DataFrame:
+    """Mean time in 70-180 (%) per scenario x cohort (and ``all``) x controller, over patients."""
+    everyone = pd.concat([patients, patients.assign(cohort="all")])
+    table = everyone.pivot_table(index=["scenario", "cohort"], columns="controller", values="time_70_180_pct")
+    return table.round(2)
+
+
+def _verdict(ok: bool | None) -> str:
+    return "not run" if ok is None else ("met" if ok else "NOT met")
+
+
+def _beats_baselines(patients: pd.DataFrame) -> list[dict[str, Any]]:
+    """Item 1: the treated controller's time in range against each baseline, per scenario."""
+    rows: list[dict[str, Any]] = []
+    everyone = pd.concat([patients, patients.assign(cohort="all")])
+    for scenario in sorted(set(patients.scenario) - {"fasting"}):
+        cell = everyone[everyone.scenario == scenario]
+        means = cell.groupby(["cohort", "controller"]).time_70_180_pct.mean()
+        for base in BASELINES:
+            row = {"item": 1, "scenario": scenario, "what": f"{TREATED} >= {base} in every cohort"}
+            if TREATED not in cell.controller.values or base not in cell.controller.values:
+                rows.append(row | {"figure": "", "verdict": _verdict(None)})
+                continue
+            gaps = {
+                c: means[(c, TREATED)] - means[(c, base)] for c in (*COHORTS, "all") if (c, base) in means
+            }
+            worst = min(gaps, key=lambda c: gaps[c])
+            rows.append(row | {"figure": f"smallest margin {gaps[worst]:+.2f} pp ({worst})",
+                               "verdict": _verdict(gaps[worst] >= 0)})  # fmt: skip
+    return rows
+
+
+def _targets(mine: pd.DataFrame) -> list[dict[str, Any]]:
+    """Items 2-4: the treated controller's own targets per scenario (``mine``: its patients)."""
+    rows: list[dict[str, Any]] = []
+    for scenario, (pooled_min, each_min) in TIR_TARGETS.items():
+        cell = mine[mine.scenario == scenario]
+        row = {
+            "item": 2,
+            "scenario": scenario,
+            "what": f"pooled >= {pooled_min:g} %, every patient >= {each_min:g} %",
+        }
+        if cell.empty:
+            rows.append(row | {"figure": "", "verdict": _verdict(None)})
+            continue
+        pooled, low = cell.time_70_180_pct.mean(), cell.time_70_180_pct.min()
+        worst = cell.patient.iloc[int(np.argmin(cell.time_70_180_pct.to_numpy()))]
+        rows.append(row | {"figure": f"pooled {pooled:.2f} %, worst {low:.2f} % ({worst})",
+                           "verdict": _verdict(pooled >= pooled_min and low >= each_min)})  # fmt: skip
+    for scenario in sorted(mine.scenario.unique()):
+        cell = mine[mine.scenario == scenario]
+        lt54, lt70 = cell.time_lt_54_pct.max(), cell.time_lt_70_pct.max()
+        rows.append({"item": 3, "scenario": scenario,
+                     "what": f"every patient <= {MAX_LT_54:g} % below 54, <= {MAX_LT_70:g} % below 70",
+                     "figure": f"worst {lt54:.2f} % below 54, {lt70:.2f} % below 70",
+                     "verdict": _verdict(lt54 <= MAX_LT_54 and lt70 <= MAX_LT_70)})  # fmt: skip
+    for scenario, need in ALL_TARGETS.items():
+        cell = mine[mine.scenario == scenario]
+        met = int(cell.meets_all_targets.sum())
+        ok = None if cell.empty else len(cell) - met <= POPULATION - need
+        rows.append({"item": 4, "scenario": scenario,
+                     "what": f">= {need} of {POPULATION} patients meet all six targets",
+                     "figure": f"{met} of {len(cell)}", "verdict": _verdict(ok)})  # fmt: skip
+    return rows
+
+
+def _gp_contribution(patients: pd.DataFrame, seed: int) -> list[dict[str, Any]]:
+    """Item 5: GP-MPC minus MPC under each profile, every scenario pooled, over patients."""
+    rows: list[dict[str, Any]] = []
+    for profile in ("paper", "clinical"):
+        gp, mpc = f"gp-mpc {profile}", f"mpc {profile}"
+        row = {"item": 5, "scenario": "all", "what": f"{gp} minus {mpc}, every scenario pooled"}
+        both = patients[patients.controller.isin((gp, mpc))]
+        wide = both.pivot_table(index=["patient", "scenario"], columns="controller", values="time_70_180_pct")
+        if gp not in wide or mpc not in wide:
+            rows.append(row | {"figure": "", "verdict": _verdict(None)})
+            continue
+        per = (wide[gp] - wide[mpc]).dropna().groupby("patient").mean().to_numpy()
+        mean, lo, hi = bootstrap_ci(per, seed)
+        rows.append(row | {"figure": f"{mean:+.2f} pp (95 % CI {lo:+.2f} to {hi:+.2f}, {len(per)} patients)",
+                           "verdict": "measured"})  # fmt: skip
+    return rows
+
+
+def checks(patients: pd.DataFrame, seed: int = 0) -> list[dict[str, Any]]:
+    """The checks of the module docstring, one row each: item, scenario, what, figure, verdict
+    (``seed``: of the bootstrap of item 5)."""
+    mine = patients[patients.controller == TREATED]
+    return [*_beats_baselines(patients), *_targets(mine), *_gp_contribution(patients, seed)]
+
+
+def tuning_lines(tuning: dict[str, Any] | None) -> list[str]:
+    """The tuning record as a table, marked as seen while tuning."""
+    if tuning is None:
+        return ["No tuning record was given (`--tuning`)."]
+    rows = []
+    for step in tuning["steps"]:
+        for c in step["candidates"]:
+            rows.append({
+                "lever": c["lever"], "value": "gb" if c["value"] is None else c["value"],
+                "chosen": "yes" if c["value"] == step["chosen"] else "",
+                "time_70_180_pct": round(c["pct_70_180"], 2),
+                "worst_cell_70_180_pct": round(c["worst_cell_pct_70_180"], 2),
+                "worst_cell_lt_54_pct": round(c["max_cell_pct_lt_54"], 2),
+                "worst_cell_lt_70_pct": round(c["max_cell_pct_lt_70"], 2),
+                "cells_over_limits": len(c["inadmissible_cells"]), "runs": c["runs"],
+            })  # fmt: skip
+    return [
+        f"Seen while tuning: GP-MPC on {tuning['patients']} patients, scenarios"
+        f" {', '.join(tuning['tuning_scenarios'])}, seeds {', '.join(map(str, tuning['seeds']))};"
+        f" a cell is a patient x scenario (mean over the seeds); limits per cell:"
+        f" <= {tuning['limits']['pct_lt_54']:g} % below 54, <= {tuning['limits']['pct_lt_70']:g} % below 70.",
+        "", markdown(pd.DataFrame(rows)), "",
+        "Choice: " + ", ".join(f"`{k} = {'gb' if v is None else v}`" for k, v in tuning["choice"].items()),
+    ]  # fmt: skip
+
+
+def report_text(runs: pd.DataFrame, patients: pd.DataFrame, tuning: dict[str, Any] | None) -> str:
+    """REPORT.md's text (every number generated)."""
+    seeds = ", ".join(str(s) for s in sorted(runs.seed.unique()))
+    commits = ", ".join(sorted(runs.commit.unique()))
+    held_kinds = sorted(set(runs.scenario) - set(TUNING_SCENARIOS))
+    lines = [
+        "# Held-out days: the controller profiles against the baselines", "",
+        *header_lines(results_commit=commits),
+        f"- held-out runs: {len(runs)}, {runs.patient.nunique()} patients, seeds {seeds} (of the held-out"
+        f" seeds {', '.join(map(str, HELD_OUT_SEEDS))})",
+        f"- controllers: {', '.join(sorted(runs.controller.unique()))}",
+        f"- scenarios never tuned on: {', '.join(held_kinds)}",
+        "- every figure below but the tuning table was measured after the clinical profile was frozen",
+        "", "## The checks", "", markdown(pd.DataFrame(checks(patients))), "",
+        "## Time in 70-180 mg/dl per scenario and cohort (mean over patients, %)", "",
+        markdown(cohort_table(patients).reset_index()), "",
+        "## The tuning (tuning data, not held out)", "", *tuning_lines(tuning), "",
+        "Per patient: `patients.csv`; every run: `runs.csv`.", "",
+    ]  # fmt: skip
+    return "\n".join(lines)
+
+
+def _options(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--results", type=Path, nargs="+", default=[Path("results/heldout")], metavar="FOLDER",
+                    help="held-out sweep results folders")  # fmt: skip
+    ap.add_argument("--tuning", type=Path, default=None, metavar="JSON",
+                    help="the tuning record (tuning.json); default: none, the report says so")  # fmt: skip
+    ap.add_argument("--out", type=Path, default=Path("build/heldout"), metavar="FOLDER",
+                    help="where to write REPORT.md, runs.csv and patients.csv")  # fmt: skip
+
+
+def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -> pd.DataFrame:
+    """Write the report of ``folders`` (and the tuning record) into ``out``; returns the per-patient table."""
+    runs = labelled_runs(folders)
+    patients = per_patient(runs)
+    tuning = load_json(tuning_path) if tuning_path else None
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(runs, out / "runs.csv")
+    write_csv(patients, out / "patients.csv")
+    write_text(report_text(runs, patients, tuning), out / "REPORT.md")
+    return patients
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the script (see the module docstring); ``argv`` as on the command line."""
+    args = parse_args(__doc__, __file__, argv, add=_options)
+    build_report(args.results, args.tuning, args.out)
+    print(f"wrote {args.out}/REPORT.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_main(main))

@@ -1,0 +1,83 @@
+"""The held-out report on a small held-out sweep run here: profiles as labels, checks that say
+"not run" for a missing baseline, and the refusal of tuning seeds."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from paper_figures.heldout_report import TREATED, build_report, checks, labelled_runs
+from study.common.errors import InputError
+from study.experiments.sweep import parse_sweep, run_sweep
+
+SWEEP = (
+    '[sweep]\npatients = ["adult#001"]\ncontrollers = ["basal-bolus", "mpc", "gp-mpc"]\n'
+    'scenarios = ["everyday"]\ndays = 1\npath = "native"\nsolvers = ["PIQP"]\nmeal_sizes = ["weight"]\n'
+    'safety = true\nprofile = ["paper", "clinical"]\nseeds = [SEED]\n'
+)
+
+
+@pytest.fixture(scope="module")
+def heldout(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("heldout")
+    run_sweep(parse_sweep(SWEEP.replace("SEED", "101")), out, jobs=1, stream=io.StringIO())
+    return out
+
+
+@pytest.mark.slow
+def test_each_mpc_is_labelled_with_its_profile_and_a_baseline_runs_once(heldout: Path) -> None:
+    runs = labelled_runs([heldout, heldout])  # the same folder twice: each run counts once
+    assert sorted(runs.controller) == [
+        "basal-bolus",
+        "gp-mpc clinical",
+        "gp-mpc paper",
+        "mpc clinical",
+        "mpc paper",
+    ]
+
+
+@pytest.mark.slow
+def test_the_report_checks_what_it_has_and_says_what_was_not_run(heldout: Path, tmp_path: Path) -> None:
+    tuning = {
+        "tuning_scenarios": ["random"], "seeds": [1], "patients": "all",
+        "limits": {"pct_lt_54": 1.0, "pct_lt_70": 4.0}, "choice": {"reference_mg_dl": 110.0},
+        "steps": [{"lever": "reference_mg_dl", "chosen": 110.0, "candidates": [
+            {"lever": "reference_mg_dl", "value": v, "pct_70_180": 90.0, "worst_cell_pct_70_180": 80.0,
+             "max_cell_pct_lt_54": 0.0, "max_cell_pct_lt_70": 1.0, "inadmissible_cells": [], "runs": 90}
+            for v in (None, 110.0)]}],
+    }  # fmt: skip
+    (tmp_path / "tuning.json").write_text(json.dumps(tuning))
+    patients = build_report([heldout], tmp_path / "tuning.json", tmp_path / "out")
+    rows = pd.DataFrame(checks(patients))
+    one = rows[rows.item == 1]
+    assert set(one[one.what.str.contains("oref")].verdict) == {"not run"}
+    bb = one[one.what.str.contains("basal-bolus")]
+    assert len(bb) == 1 and bb.verdict.iloc[0] in ("met", "NOT met")
+    mine = patients[patients.controller == TREATED]
+    margin = float(mine.time_70_180_pct.iloc[0]) - float(
+        patients[patients.controller == "basal-bolus"].time_70_180_pct.iloc[0]
+    )
+    assert bb.verdict.iloc[0] == ("met" if margin >= 0 else "NOT met")
+    assert f"{margin:+.2f} pp" in bb.figure.iloc[0]
+    assert set(rows[rows.item == 5].what) == {
+        "gp-mpc paper minus mpc paper, every scenario pooled",
+        "gp-mpc clinical minus mpc clinical, every scenario pooled",
+    }
+    text = (tmp_path / "out" / "REPORT.md").read_text()
+    assert "## The tuning (tuning data, not held out)" in text and "Choice: `reference_mg_dl = 110.0`" in text
+
+
+def test_a_tuning_seed_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path / "tuned"
+    folder.mkdir()
+    key = "0123456789abcdef"
+    (folder / "summary.csv").write_text(
+        "key,patient,controller,scenario,seed,sensitivity,meal_size,days,failure_reason\n"
+        f"{key},adult#001,gp-mpc,everyday,1,paper,weight,1,\n"
+    )
+    with pytest.raises(InputError, match=r"^results: .*seeds \[1\] are not held out \(101, 102"):
+        labelled_runs([folder])
