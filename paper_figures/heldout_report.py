@@ -18,7 +18,8 @@ targets the profile is meant to reach, per scenario, and says met or not with th
 4. at least 29 of 30 patients meet all six consensus targets on ``everyday``, 25 on
    ``missed-bolus``;
 5. GP-MPC minus MPC, same profile, every scenario pooled: the mean over patients and its bootstrap
-   95 % CI (the GP's contribution is measured, not assumed).
+   95 % CI (the GP's contribution is measured, not assumed), beside how well the GP predicts the
+   residual it is trained on (:func:`gp_fit_table`).
 
 A check whose data are missing (a baseline not run yet) says so instead of passing.
 """
@@ -75,6 +76,7 @@ def labelled_runs(folders: Sequence[Path]) -> pd.DataFrame:
         profile = summary.set_index("key")["profile"] if "profile" in summary else pd.Series(dtype=str)
         runs["profile"] = runs.key.map(profile).fillna("paper")
         runs["commit"] = results_commit(folder, runs) or "unknown"
+        runs["folder"] = str(folder)
         frames.append(runs)
     runs = pd.concat(frames, ignore_index=True)
     mpc = runs.controller.isin(PROFILED_CONTROLLERS)
@@ -175,6 +177,43 @@ def checks(patients: pd.DataFrame, seed: int = 0) -> list[dict[str, Any]]:
     return [*_beats_baselines(patients), *_targets(mine), *_gp_contribution(patients, seed)]
 
 
+def gp_points(trace: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """The GP's one-step prediction of each kept training point and the point's value (mg/dl/min).
+
+    At the tick of time ``t`` the GP predicts ``u_kIS`` over the horizon from the points formed
+    before it (``gp_mean_mg_dl_per_min`` is the first step, time ``t``); the point of time ``t``
+    itself is formed at the next tick (eq. 4 over the step that starts at ``t``). Only kept points:
+    the residual the GP is trained on."""
+    pred = trace.set_index("time_min").gp_mean_mg_dl_per_min
+    pts = trace.dropna(subset=["train_time_min"])
+    pts = pts[pts.train_kept.astype(str) == "True"]
+    mean = pred.reindex(pts.train_time_min.to_numpy()).to_numpy(dtype=float)
+    value = pts.train_value_mg_dl_per_min.to_numpy(dtype=float)
+    ok = np.isfinite(mean) & np.isfinite(value)
+    return mean[ok], value[ok]
+
+
+def gp_fit_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per GP-MPC profile and patient: R^2 of the GP's one-step prediction against the realised
+    residual (:func:`gp_points`), every held-out run of the patient pooled, and the points' count.
+    R^2 = 1 - sum (v - m)^2 / sum (v - mean v)^2: 0 is no better than the points' own mean, below
+    0 worse."""
+    rows = []
+    gp = runs[runs.controller.str.startswith("gp-mpc ")]
+    for (ctrl, patient), group in gp.groupby(["controller", "patient"], sort=True):
+        pairs = [
+            gp_points(pd.read_csv(Path(f) / "runs" / k / "trace.csv"))
+            for f, k in zip(group.folder, group.key, strict=True)
+        ]
+        mean = np.concatenate([m for m, _ in pairs])
+        value = np.concatenate([v for _, v in pairs])
+        r2 = 1.0 - float(np.sum((value - mean) ** 2)) / float(np.sum((value - value.mean()) ** 2))
+        rows.append({"controller": ctrl, "patient": patient, "points": len(value),
+                     "r2_one_step": round(r2, 3), "residual_sd_mg_dl_per_min": round(float(value.std()), 3),
+                     "prediction_sd_mg_dl_per_min": round(float(mean.std()), 3)})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
 def tuning_lines(tuning: dict[str, Any] | None) -> list[str]:
     """The tuning record as a table, marked as seen while tuning."""
     if tuning is None:
@@ -201,7 +240,18 @@ def tuning_lines(tuning: dict[str, Any] | None) -> list[str]:
     ]  # fmt: skip
 
 
-def report_text(runs: pd.DataFrame, patients: pd.DataFrame, tuning: dict[str, Any] | None) -> str:
+def gp_summary(gp_fit: pd.DataFrame) -> pd.DataFrame:
+    """Per GP-MPC profile: patients, the median, lowest and highest R^2 and the patients below 0."""
+    grouped = gp_fit.groupby("controller").r2_one_step
+    return pd.DataFrame({
+        "patients": grouped.size(), "median_r2": grouped.median(), "lowest_r2": grouped.min(),
+        "highest_r2": grouped.max(), "patients_below_0": grouped.apply(lambda r: int((r < 0).sum())),
+    }).reset_index()  # fmt: skip
+
+
+def report_text(
+    runs: pd.DataFrame, patients: pd.DataFrame, tuning: dict[str, Any] | None, gp_fit: pd.DataFrame
+) -> str:
     """REPORT.md's text (every number generated)."""
     seeds = ", ".join(str(s) for s in sorted(runs.seed.unique()))
     commits = ", ".join(sorted(runs.commit.unique()))
@@ -217,6 +267,11 @@ def report_text(runs: pd.DataFrame, patients: pd.DataFrame, tuning: dict[str, An
         "", "## The checks", "", markdown(pd.DataFrame(checks(patients))), "",
         "## Time in 70-180 mg/dl per scenario and cohort (mean over patients, %)", "",
         markdown(cohort_table(patients).reset_index()), "",
+        "## What the GP predicts (held out)", "",
+        "R^2 of the GP's prediction of each kept training point from the points before it (one step"
+        " ahead: the trace holds the first step of each horizon), against the residual realised;"
+        " per patient, every held-out run pooled (`gp_fit.csv`).", "",
+        markdown(gp_summary(gp_fit)) if len(gp_fit) else "No GP-MPC run.", "",
         "## The tuning (tuning data, not held out)", "", *tuning_lines(tuning), "",
         "Per patient: `patients.csv`; every run: `runs.csv`.", "",
     ]  # fmt: skip
@@ -240,7 +295,9 @@ def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -
     out.mkdir(parents=True, exist_ok=True)
     write_csv(runs, out / "runs.csv")
     write_csv(patients, out / "patients.csv")
-    write_text(report_text(runs, patients, tuning), out / "REPORT.md")
+    gp_fit = gp_fit_table(runs)
+    write_csv(gp_fit, out / "gp_fit.csv")
+    write_text(report_text(runs, patients, tuning, gp_fit), out / "REPORT.md")
     return patients
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from paper_figures.heldout_report import TREATED, build_report, checks, labelled_runs
+from paper_figures.heldout_report import TREATED, build_report, checks, gp_points, labelled_runs
 from study.common.errors import InputError
 from study.experiments.sweep import parse_sweep, run_sweep
 
@@ -81,3 +81,25 @@ def test_a_tuning_seed_is_refused(tmp_path: Path) -> None:
     )
     with pytest.raises(InputError, match=r"^results: .*seeds \[1\] are not held out \(101, 102"):
         labelled_runs([folder])
+
+
+def test_the_gp_is_judged_on_points_formed_after_its_prediction() -> None:
+    """The point of time t is formed at the tick after t; the prediction for t was made at t."""
+    trace = pd.DataFrame({
+        "time_min": [0.0, 5.0, 10.0, 15.0],
+        "gp_mean_mg_dl_per_min": [0.1, 0.2, 0.3, 0.4],
+        "train_time_min": [float("nan"), 0.0, 5.0, 10.0],
+        "train_value_mg_dl_per_min": [float("nan"), 1.0, 2.0, 3.0],
+        "train_kept": [False, True, False, True],
+    })  # fmt: skip
+    mean, value = gp_points(trace)
+    assert mean.tolist() == [0.1, 0.3] and value.tolist() == [1.0, 3.0]
+
+
+@pytest.mark.slow
+def test_the_report_holds_the_gps_fit_per_profile_and_patient(heldout: Path, tmp_path: Path) -> None:
+    build_report([heldout], None, tmp_path)
+    fit = pd.read_csv(tmp_path / "gp_fit.csv")
+    assert sorted(fit.controller) == ["gp-mpc clinical", "gp-mpc paper"]
+    assert (fit.points > 0).all() and (fit.r2_one_step <= 1.0).all()
+    assert "No tuning record was given" in (tmp_path / "REPORT.md").read_text()
