@@ -156,3 +156,35 @@ def test_tuning_runs_only_on_tuning_seeds_and_scenarios(tmp_path: object) -> Non
     assert all(c.controller == "gp-mpc" and c.meal_size == "weight" and c.safety.enabled for c in configs)
     assert all(c.controller_settings.reference_mg_dl == 110.0 for c in configs)
     assert all(c.controller_settings.training.post_meal_holdoff_min == 0.0 for c in configs)  # the paper base
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["mpc", "gp-mpc"])
+def test_the_offset_horizon_holds_the_filters_disturbance(controller: str) -> None:
+    """What the CFTOC is given as w: zero (MPC) or the GP's mean (GP-MPC) in the paper's form; the
+    filter's disturbance estimate at the horizon's start, as the trace records it, with "offset"."""
+    from study.experiments.prediction import _StateRecorder
+    from study.sim.loop import run_closed_loop
+    from study.sim.profiles import with_settings
+
+    seen: dict[str, tuple[list[tuple[object, object, object]], object]] = {}
+    for form in ("paper", "offset"):
+        store: list[tuple[object, object, object]] = []
+        cfg = with_settings(ClosedLoopConfig(controller=controller, days=1, scenario="everyday"),
+                            {"horizon_disturbance": form, "cftoc.solver": "PIQP", "cftoc.path": "native"})  # fmt: skip
+        res = run_closed_loop(cfg, wrap_cftoc=lambda b, store=store: _StateRecorder(b, store))  # type: ignore[misc]
+        seen[form] = (store, res.trace)
+    import numpy as np
+
+    for form, (store, trace) in seen.items():
+        solved = trace[~trace.solver_status.astype(str).str.startswith("no_cgm")]
+        w = np.array([s[1] for s in store[: len(solved)]])
+        d = solved.disturbance_est_mg_dl_per_min.to_numpy()[: len(w)]
+        gp = solved.gp_mean_mg_dl_per_min.to_numpy()[: len(w)]
+        if form == "offset":
+            np.testing.assert_allclose(w[:, 0], d, rtol=1e-9, atol=1e-12)
+            if controller == "mpc":
+                assert np.all(w == w[:, :1])  # held over the horizon
+        else:
+            np.testing.assert_allclose(w[:, 0], gp if controller == "gp-mpc" else 0.0, atol=1e-12)
+        assert np.any(d != 0.0)

@@ -53,6 +53,8 @@ MODELS = ("identified", "identified-nonlinear", "paper", "per-patient")
 #: State estimators: the UKF with the disturbance state (:class:`DisturbanceEstimator`) or the
 #: true-glucose one (:class:`~study.control.estimator.TrueStateEstimator`).
 ESTIMATORS = ("ukf", "true-state")
+#: what the CFTOC is told the sensitivity disturbance does over its horizon (ControllerConfig)
+HORIZON_DISTURBANCES = ("paper", "offset")
 
 #: A way to solve a CFTOC problem: given the cvxpy problem (the definition), the backend to use.
 BackendFactory = Callable[[CFTOC], CFTOCBackend]
@@ -87,6 +89,14 @@ class ControllerConfig:
     disturbance estimator; ``estimator``: ``"ukf"`` (the default, the paper's filter) or
     ``"true-state"`` (the model's state with the plant's true glucose,
     :class:`~study.control.estimator.TrueStateEstimator`; a simulation-only reference);
+    ``horizon_disturbance``: what the CFTOC is told the sensitivity disturbance ``w`` does over its
+    horizon: ``"paper"`` (the default) the GP's prediction for GP-MPC and zero for MPC, as eq. 8
+    has it; ``"offset"`` the filter's disturbance estimate now, held, plus for GP-MPC the GP's
+    predicted change from now (``w_j = d + mu(t_j) - mu(t_0)``): offset-free MPC (the estimated
+    disturbance persists, as the filter's random-walk model says), with the GP adding the daily
+    shape. Why an option: with ``w = 0`` a patient whose model needs a large persistent ``d`` to
+    follow the readings is predicted to fall far as soon as the horizon starts, and the CFTOC
+    holds insulin back (adolescent#005: 2-h predictions hundreds of mg/dl too low).
     ``training``: the thresholds that keep or discard a training point of
     the GP. ``plan_hold_max_min``: how long the last plan may
     be followed while the sensor is out (min). ``prediction_min``: horizon of the glucose
@@ -111,12 +121,14 @@ class ControllerConfig:
     prediction_min: float = 30.0
     forecast_min: float = 360.0
     estimator: Literal["ukf", "true-state"] = "ukf"
+    horizon_disturbance: Literal["paper", "offset"] = "paper"
 
     def __post_init__(self) -> None:
         if self.reference_mg_dl is not None:
             check_range("reference_mg_dl", self.reference_mg_dl, 40.0, 300.0)
         check_choice("model", self.model, MODELS)
         check_choice("estimator", self.estimator, ESTIMATORS)
+        check_choice("horizon_disturbance", self.horizon_disturbance, HORIZON_DISTURBANCES)
         check_range("plan_hold_max_min", self.plan_hold_max_min, 0.0, 1440.0)
         check_range("prediction_min", self.prediction_min, 0.0, 240.0)
         check_range("forecast_min", self.forecast_min, 0.0, 720.0)
@@ -334,10 +346,14 @@ class MPCController:
     def _prediction(self, time_min: float) -> tuple[Array, float, float]:
         """Step 5: the GP's ``u_kIS`` over the horizon, and its first mean and SD."""
         if not self.use_gp:
-            return np.zeros(self._N), 0.0, 0.0
+            held = self.estimator.disturbance if self.cfg.horizon_disturbance == "offset" else 0.0
+            return np.full(self._N, held), 0.0, 0.0
         times = time_min + self.ts * np.arange(self._N, dtype=float)
         pred = self.gp.predict(times, std_points=1)
-        return pred.mean, float(pred.mean[0]), float(pred.std[0])
+        w = pred.mean
+        if self.cfg.horizon_disturbance == "offset":
+            w = w - w[0] + self.estimator.disturbance
+        return w, float(pred.mean[0]), float(pred.std[0])
 
     def _guarded(self, backend: CFTOCBackend, x: Array, w: Array) -> CFTOCSolution:
         """A solve; any exception of a solver or its interface becomes a non-applied solution."""

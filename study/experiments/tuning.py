@@ -19,9 +19,11 @@ admissible candidate of highest pooled time in 70-180 mg/dl, and if none is admi
 with the fewest inadmissible patient-scenario cells (then the highest pooled time in range). The
 starting point is the ``paper`` profile, so the first candidate of each lever is its paper value.
 
-Why coordinate search and not the full grid: 4 x 2 x 2 = 16 candidates of 90 runs or more each
-against 6 for the search, on a 2-core machine; the levers are examined in the order of their
-expected effect (the set point first), which the tuning data, not the held-out data, then judge.
+Why coordinate search and not the full grid: 4 x 2 x 2 x 2 = 32 candidates of 90 runs or more
+each against 7 for the search, on a 2-core machine; the levers are examined in the order of their
+expected effect (the set point first, then what the CFTOC assumes of the disturbance, then the
+GP's training rule and the insulin-on-board limit), which the tuning data, not the held-out data,
+then judge.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ HELD_OUT_SEEDS = (101, 102, 103, 104, 105)
 #: lever -> candidate values, the paper profile's value first; examined in this order
 LEVERS: tuple[tuple[str, tuple[Any, ...]], ...] = (
     ("reference_mg_dl", (None, 120.0, 110.0, 100.0)),
+    ("horizon_disturbance", ("paper", "offset")),
     ("training.post_meal_holdoff_min", (0.0, 360.0)),
     ("safety.iob_limit", (True, False)),
 )

@@ -50,7 +50,11 @@ RUN_FILES = ("trace.csv", "metrics.csv", "run.json")
 
 #: Settings added after results were first stored, with the value every earlier run had: left out
 #: of :func:`config_dict` at that value, so an earlier configuration keeps its dictionary.
-ADDED_DEFAULTS = {("controller_settings", "estimator"): "ukf", (None, "profile"): "paper"}
+ADDED_DEFAULTS = {
+    ("controller_settings", "estimator"): "ukf",
+    ("controller_settings", "horizon_disturbance"): "paper",
+    (None, "profile"): "paper",
+}
 
 
 def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
