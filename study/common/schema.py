@@ -182,7 +182,7 @@ METRICS_CSV = Table("metrics.csv", "study run, study sweep, paper_figures.run_ex
 SWEEP_SUMMARY = Table("summary.csv (sweep)", "study sweep", "one row per configuration of a sweep", (
     _C("key", "text", "result key: hash of the configuration and code version (the run's folder runs/<key>)"),
     _C("patient", "text", "virtual patient, e.g. adult#001"),
-    _C("controller", "text", "mpc, gp-mpc or basal-bolus"),
+    _C("controller", "text", "mpc, gp-mpc, basal-bolus, oref0, oref1 or a registered one"),
     _C("scenario", "text", "meal scenario: a name of study scenarios (paper, random, everyday, ...)"),
     _C("seed", "1", "seed of the CGM noise and the random scenario"),
     _C("solver", "text", "QP solver of the CFTOC"),
@@ -192,6 +192,7 @@ SWEEP_SUMMARY = Table("summary.csv (sweep)", "study sweep", "one row per configu
     _C("failure_reason", "text", "why the run failed ('' if it did not; its metrics are then empty)"),
     _C("model", "text", "controller model: identified, paper or per-patient"),
     _C("meal_size", "text", "meal sizes: paper (as the scenario has them) or weight (scaled by body weight)"),
+    _C("profile", "text", "controller profile of an MPC: paper or clinical (paper for every baseline)"),
     _C("<window>:<metric>", "see metric", "the run's metric over the window"),
     _C("commands:<source>", "%", "share of the run's ticks whose command came from that source"),
 ))  # fmt: skip
