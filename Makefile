@@ -199,9 +199,10 @@ results/tuning/tuning.json: $(STUDY_SRC) | $(STAMP)
 tuning: results/tuning/tuning.json
 results/heldout/summary.csv: experiments/heldout.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
 	$(PY) -m study sweep experiments/heldout.toml --out results/heldout --resume
-build/heldout/REPORT.md: paper_figures/heldout_report.py results/heldout/summary.csv $(COMMON)
+build/heldout/REPORT.md: paper_figures/heldout_report.py paper_figures/heldout_block.py results/heldout/summary.csv $(COMMON)
 	$(PY) -m paper_figures.heldout_report --results results/heldout --out build/heldout \
 	  $(if $(wildcard results/tuning/tuning.json),--tuning results/tuning/tuning.json)
+	$(PY) -m paper_figures.heldout_block
 heldout: build/heldout/REPORT.md
 
 # Fault robustness across all 30 patients (beyond the campaign's three)

@@ -214,10 +214,8 @@ def gp_fit_table(runs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def tuning_lines(tuning: dict[str, Any] | None) -> list[str]:
-    """The tuning record as a table, marked as seen while tuning."""
-    if tuning is None:
-        return ["No tuning record was given (`--tuning`)."]
+def tuning_table(tuning: dict[str, Any]) -> pd.DataFrame:
+    """Every candidate of the tuning record, one row each, with its figures on the tuning data."""
     rows = []
     for step in tuning["steps"]:
         for c in step["candidates"]:
@@ -230,12 +228,19 @@ def tuning_lines(tuning: dict[str, Any] | None) -> list[str]:
                 "worst_cell_lt_70_pct": round(c["max_cell_pct_lt_70"], 2),
                 "cells_over_limits": len(c["inadmissible_cells"]), "runs": c["runs"],
             })  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def tuning_lines(tuning: dict[str, Any] | None) -> list[str]:
+    """The tuning record as a table, marked as seen while tuning."""
+    if tuning is None:
+        return ["No tuning record was given (`--tuning`)."]
     return [
         f"Seen while tuning: GP-MPC on {tuning['patients']} patients, scenarios"
         f" {', '.join(tuning['tuning_scenarios'])}, seeds {', '.join(map(str, tuning['seeds']))};"
         f" a cell is a patient x scenario (mean over the seeds); limits per cell:"
         f" <= {tuning['limits']['pct_lt_54']:g} % below 54, <= {tuning['limits']['pct_lt_70']:g} % below 70.",
-        "", markdown(pd.DataFrame(rows)), "",
+        "", markdown(tuning_table(tuning)), "",
         "Choice: " + ", ".join(f"`{k} = {'gb' if v is None else v}`" for k, v in tuning["choice"].items()),
     ]  # fmt: skip
 
@@ -283,8 +288,13 @@ def _options(ap: argparse.ArgumentParser) -> None:
                     help="held-out sweep results folders")  # fmt: skip
     ap.add_argument("--tuning", type=Path, default=None, metavar="JSON",
                     help="the tuning record (tuning.json); default: none, the report says so")  # fmt: skip
-    ap.add_argument("--out", type=Path, default=Path("build/heldout"), metavar="FOLDER",
-                    help="where to write REPORT.md, runs.csv and patients.csv")  # fmt: skip
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path("build/heldout"),
+        metavar="FOLDER",
+        help="where to write REPORT.md and its tables (runs, patients, gp_fit, checks, tuning)",
+    )
 
 
 def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -> pd.DataFrame:
@@ -297,6 +307,9 @@ def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -
     write_csv(patients, out / "patients.csv")
     gp_fit = gp_fit_table(runs)
     write_csv(gp_fit, out / "gp_fit.csv")
+    write_csv(pd.DataFrame(checks(patients)), out / "checks.csv")
+    if tuning is not None:
+        write_csv(tuning_table(tuning), out / "tuning.csv")
     write_text(report_text(runs, patients, tuning, gp_fit), out / "REPORT.md")
     return patients
 

@@ -103,3 +103,11 @@ def test_the_report_holds_the_gps_fit_per_profile_and_patient(heldout: Path, tmp
     assert sorted(fit.controller) == ["gp-mpc clinical", "gp-mpc paper"]
     assert (fit.points > 0).all() and (fit.r2_one_step <= 1.0).all()
     assert "No tuning record was given" in (tmp_path / "REPORT.md").read_text()
+
+
+def test_the_readme_block_is_what_the_heldout_report_gives() -> None:
+    from paper_figures import heldout_block
+
+    if not heldout_block.CHECKS.exists():
+        pytest.skip("the held-out report is not generated here (make heldout)")
+    assert heldout_block.BLOCK.current() == heldout_block.block_from_report()

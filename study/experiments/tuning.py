@@ -89,7 +89,8 @@ def score(summary: Any) -> dict[str, Any]:
     """A candidate's figures on its tuning runs (``summary``: its sweep's ``summary.csv`` as a
     DataFrame): pooled mean time in 70-180, the patient-scenario cells that break the limits,
     and whether it is admissible."""
-    if (summary["failure_reason"].fillna("") != "").any():
+    reason = summary["failure_reason"]
+    if (reason.notna() & (reason.astype(str) != "")).any():
         raise InputError("tuning", "a tuning run failed: see its sweep's summary.csv")
     cells = summary.groupby(["patient", "scenario"])[
         ["day_and_night:pct_lt_54", "day_and_night:pct_lt_70", "day_and_night:pct_70_180"]
