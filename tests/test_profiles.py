@@ -11,7 +11,16 @@ from study.cli.main import build_parser
 from study.cli.run import _run_config
 from study.common.errors import InputError
 from study.experiments.sweep import parse_sweep
-from study.experiments.tuning import LEVERS, MAX_PCT_LT_54, best, run_tuning, score, tuning_configs
+from study.experiments.tuning import (
+    JOINT,
+    LEVERS,
+    MAX_PCT_LT_54,
+    PAPER_VALUES,
+    best,
+    run_tuning,
+    score,
+    tuning_configs,
+)
 from study.sim.loop import ClosedLoopConfig
 from study.sim.profiles import PROFILES, apply_profile, get_profile
 from study.sim.results import config_dict, result_key
@@ -35,11 +44,14 @@ def test_clinical_builds_on_paper_and_lists_a_reason_for_each_departure() -> Non
     clinical = get_profile("clinical")
     assert clinical.base == "paper"
     assert set(PROFILES["paper"].settings()) <= set(clinical.settings())
+    candidates: dict[str, set[object]] = {path: set(values) for path, values in LEVERS}
+    for pair in JOINT:
+        for path, value in pair.items():
+            candidates.setdefault(path, set()).add(value)
     for setting in clinical.own:
         assert len(setting.reason) > 20, setting
-        # every departure is one of the tuning protocol's levers, at one of its candidate values
-        levers = dict(LEVERS)
-        assert setting.path in levers and setting.value in levers[setting.path]
+        # every departure is one the tuning protocol examined, at one of its candidate values
+        assert setting.path in PAPER_VALUES and setting.value in candidates[setting.path], setting
 
 
 def test_a_baseline_is_untouched_by_any_profile() -> None:
@@ -188,3 +200,25 @@ def test_the_offset_horizon_holds_the_filters_disturbance(controller: str) -> No
         else:
             np.testing.assert_allclose(w[:, 0], gp if controller == "gp-mpc" else 0.0, atol=1e-12)
         assert np.any(d != 0.0)
+
+
+def test_the_clinical_profile_holds_the_tuning_records_choice() -> None:
+    """Wherever the tuning has been run (make tuning), the committed profile is its choice."""
+    from pathlib import Path
+
+    from study.common.tables import load_json
+    from study.experiments.tuning import departures
+
+    record = Path(__file__).resolve().parent.parent / "results" / "tuning" / "tuning.json"
+    if not record.exists():
+        pytest.skip("the tuning has not been run here (make tuning)")
+    own = {s.path: s.value for s in get_profile("clinical").own}
+    assert own == departures(load_json(record)["choice"])
+
+
+def test_departures_are_the_levers_moved_from_the_paper() -> None:
+    from study.experiments.tuning import departures
+
+    paper = {path: values[0] for path, values in LEVERS}
+    assert departures(paper) == {}
+    assert departures(paper | {"horizon_disturbance": "offset"}) == {"horizon_disturbance": "offset"}

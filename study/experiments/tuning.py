@@ -12,7 +12,8 @@ What is tuning data and what is not, fixed before any run:
 
 The search: the levers of :data:`LEVERS`, one after another in that order (coordinate search):
 every candidate value of a lever is run with the other levers at their current choice, and the
-best one is kept before the next lever is examined. A candidate is *admissible* when every patient,
+best one is kept before the next lever is examined; then the pairs of :data:`JOINT` (stage 2),
+each from that choice, against it. A candidate is *admissible* when every patient,
 in every tuning scenario, has a mean time below 54 mg/dl <= 1 % and below 70 mg/dl <= 4 % over the
 tuning seeds (two of the consensus targets, the ones the issue of safety is about); the best is the
 admissible candidate of highest pooled time in 70-180 mg/dl, and if none is admissible the one
@@ -51,9 +52,31 @@ LEVERS: tuple[tuple[str, tuple[Any, ...]], ...] = (
     ("training.post_meal_holdoff_min", (0.0, 360.0)),
     ("safety.iob_limit", (True, False)),
 )
+#: Stage 2, declared after stage 1 had run on the tuning data (what tuning data are for): each set
+#: point below the fasting glucose, and the offset form, raised the time in range there but broke
+#: the hypoglycaemia limits in a few patient-scenario cells; the safety layer's low-glucose suspend
+#: threshold is the guard against exactly those lows, so each is examined together with a
+#: threshold of 80 mg/dl (users of Loop and AndroidAPS commonly set 70-85). Stage 1's choice, the
+#: incumbent, is the first candidate.
+JOINT: tuple[dict[str, Any], ...] = (
+    {"reference_mg_dl": 120.0, "safety.suspend_below_mg_dl": 80.0},
+    {"reference_mg_dl": 110.0, "safety.suspend_below_mg_dl": 80.0},
+    {"horizon_disturbance": "offset", "safety.suspend_below_mg_dl": 80.0},
+    {"reference_mg_dl": 120.0, "horizon_disturbance": "offset", "safety.suspend_below_mg_dl": 80.0},
+)
+#: the paper profile's value of every setting the search moves
+PAPER_VALUES: dict[str, Any] = {path: values[0] for path, values in LEVERS} | {
+    "safety.suspend_below_mg_dl": 70.0
+}
 #: admissibility: the most time (%) below 54 and below 70 mg/dl of any patient's tuning scenario
 MAX_PCT_LT_54 = 1.0
 MAX_PCT_LT_70 = 4.0
+
+
+def departures(choice: dict[str, Any]) -> dict[str, Any]:
+    """The settings of a choice whose value is not the ``paper`` profile's (:data:`PAPER_VALUES`):
+    what :data:`study.sim.profiles.CLINICAL` holds as its departures."""
+    return {path: value for path, value in choice.items() if value != PAPER_VALUES[path]}
 
 
 def candidate_name(settings: dict[str, Any]) -> str:
@@ -130,21 +153,30 @@ def run_tuning(
         if seed not in TUNING_SEEDS:
             raise InputError("seeds", f"{seed}: tuning seeds are {', '.join(map(str, TUNING_SEEDS))}")
     current: dict[str, Any] = {path: values[0] for path, values in LEVERS}
-    steps = []
+    steps: list[dict[str, Any]] = []
+
+    def evaluate(lever: str, value: Any, settings: dict[str, Any]) -> dict[str, Any]:
+        name = candidate_name(settings)
+        folder = out / "candidates" / name
+        run_sweep(SweepSpec(tuple(tuning_configs(settings, seeds, patients))), folder, jobs)
+        figures = score(pd.read_csv(folder / "summary.csv"))
+        print(f"{lever} = {value!r}: {figures['pct_70_180']:.2f} % in range, "
+              f"{len(figures['inadmissible_cells'])} cells over the limits", file=sys.stderr)  # fmt: skip
+        return {"lever": lever, "value": value, "settings": settings, "folder": name, **figures}
+
+    incumbent: dict[str, Any] = {}
     for path, values in LEVERS:
-        scored = []
-        for value in values:
-            settings = {**current, path: value}
-            name = candidate_name(settings)
-            folder = out / "candidates" / name
-            run_sweep(SweepSpec(tuple(tuning_configs(settings, seeds, patients))), folder, jobs)
-            figures = score(pd.read_csv(folder / "summary.csv"))
-            scored.append({"lever": path, "value": value, "settings": settings, "folder": name, **figures})
-            print(f"{path} = {value!r}: {figures['pct_70_180']:.2f} % in range, "
-                  f"{len(figures['inadmissible_cells'])} cells over the limits", file=sys.stderr)  # fmt: skip
-        chosen = best(scored)
-        current = chosen["settings"]
-        steps.append({"lever": path, "candidates": scored, "chosen": chosen["value"]})
+        scored = [evaluate(path, value, {**current, path: value}) for value in values]
+        incumbent = best(scored)
+        current = incumbent["settings"]
+        steps.append({"lever": path, "candidates": scored, "chosen": incumbent["value"]})
+    scored = [incumbent | {"lever": "joint", "value": "stage 1's choice"}]
+    for extra in JOINT:
+        label = ", ".join(f"{k}={v}" for k, v in extra.items())
+        scored.append(evaluate("joint", label, {**current, **extra}))
+    chosen = best(scored)
+    current = chosen["settings"]
+    steps.append({"lever": "joint", "candidates": scored, "chosen": chosen["value"]})
     record = {
         "what": "coordinate search of the clinical profile on tuning data (study.experiments.tuning)",
         "tuning_scenarios": list(TUNING_SCENARIOS),
