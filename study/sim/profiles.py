@@ -89,7 +89,17 @@ PAPER = ControllerProfile(
 CLINICAL = ControllerProfile(
     "clinical",
     "the paper's controller tuned on tuning days for clinical targets (study settings lists how)",
-    (),
+    (
+        Setting(
+            "training.post_meal_holdoff_min",
+            360.0,
+            "GP training points within 6 h of an announced meal left out, where the controller "
+            "model's meal response leaves a biased residual (study.control.training); the only "
+            "departure the tuning admitted: the lower set points, the offset horizon and the "
+            "insulin-on-board limit off each raised the time in range on the tuning days but "
+            "broke the hypoglycaemia limits for some patients (make tuning's record)",
+        ),
+    ),
     base="paper",
 )
 
