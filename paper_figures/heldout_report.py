@@ -73,8 +73,9 @@ def labelled_runs(folders: Sequence[Path]) -> pd.DataFrame:
                 f"{folder}: seeds {tuned} are not held out ({held}): this report is of held-out data",
             )
         runs = long_table(folder)
-        profile = summary.set_index("key")["profile"] if "profile" in summary else pd.Series(dtype=str)
-        runs["profile"] = runs.key.map(profile).fillna("paper")
+        # a sweep written before the profiles has no profile column: its runs are the paper's
+        profile = dict(zip(summary.key, summary.profile, strict=True)) if "profile" in summary else {}
+        runs["profile"] = [str(profile.get(k, "paper")) for k in runs.key]
         runs["commit"] = results_commit(folder, runs) or "unknown"
         runs["folder"] = str(folder)
         frames.append(runs)
