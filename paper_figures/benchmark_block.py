@@ -1,7 +1,7 @@
-"""The benchmark block of README.md, generated from the benchmark's report so that no number in it is
+"""The benchmark block of docs/benchmark.md, generated from the benchmark's report so that no number in it is
 typed by hand: per cohort and controller, every scenario pooled (the report's
 ``build/benchmark/pooled.csv``, :func:`paper_figures.benchmark_report.pooled_stats`). ``make
-benchmark`` rewrites the part of README.md between the two marker lines; ``tests/test_benchmark.py``
+benchmark`` rewrites the part of docs/benchmark.md between the two marker lines; ``tests/test_benchmark.py``
 checks that the committed block is what the report gives, where the report exists.
 """
 
@@ -16,7 +16,7 @@ from paper_figures.paths import ROOT
 from study.common.report import markdown
 from study.common.tables import read_frame
 
-PAGE = ROOT / "README.md"
+PAGE = ROOT / "docs" / "benchmark.md"
 BLOCK = Block(PAGE, "benchmark", "make benchmark (paper_figures/benchmark_block.py)")
 POOLED = ROOT / "build" / "benchmark" / "pooled.csv"
 
@@ -32,7 +32,7 @@ def block_from_report() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Rewrite README.md's generated benchmark block (see the module docstring)."""
+    """Rewrite docs/benchmark.md's generated benchmark block (see the module docstring)."""
     parse_args(__doc__, __file__, argv, inputs=[POOLED], outputs=[PAGE])
     BLOCK.current()  # the markers are there, before the report is read
     BLOCK.write(block_from_report())

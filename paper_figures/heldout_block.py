@@ -1,7 +1,7 @@
-"""The held-out block of README.md, generated from the held-out report so that no number in it is
+"""The held-out block of docs/profiles.md, generated from the held-out report so that no number in it is
 typed by hand: the checks of the clinical GP-MPC on the held-out days (``build/heldout/checks.csv``)
 and the tuning candidates it was chosen from (``build/heldout/tuning.csv``, figures on tuning data).
-``make heldout`` rewrites the part of README.md between the two marker lines;
+``make heldout`` rewrites the part of docs/profiles.md between the two marker lines;
 ``tests/test_heldout_report.py`` checks that the committed block is what the report gives, where
 the report exists.
 """
@@ -14,7 +14,7 @@ from paper_figures.paths import ROOT
 from study.common.report import markdown
 from study.common.tables import read_frame
 
-PAGE = ROOT / "README.md"
+PAGE = ROOT / "docs" / "profiles.md"
 BLOCK = Block(PAGE, "heldout", "make heldout (paper_figures/heldout_block.py)")
 CHECKS = ROOT / "build" / "heldout" / "checks.csv"
 TUNING = ROOT / "build" / "heldout" / "tuning.csv"
@@ -35,7 +35,7 @@ def block_from_report() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Rewrite README.md's generated held-out block (see the module docstring)."""
+    """Rewrite docs/profiles.md's generated held-out block (see the module docstring)."""
     parse_args(__doc__, __file__, argv, inputs=[CHECKS, TUNING], outputs=[PAGE])
     BLOCK.current()  # the markers are there, before the report is read
     BLOCK.write(block_from_report())

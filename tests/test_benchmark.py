@@ -306,7 +306,7 @@ def test_the_readme_block_is_a_pure_function_of_the_pooled_table(
     assert text.splitlines()[0].startswith("| cohort | controller | rank | runs meeting every target |")
     for ctrl in loop.CONTROLLERS:
         assert f"| all | {ctrl} |" in text
-    assert isinstance(benchmark_block.BLOCK.current(), str)  # the README has the markers (else InputError)
+    assert isinstance(benchmark_block.BLOCK.current(), str)  # the page has the markers (else InputError)
 
 
 def test_the_readme_block_is_what_the_benchmark_gives() -> None:
