@@ -19,7 +19,8 @@ targets the profile is meant to reach, per scenario, and says met or not with th
    ``missed-bolus``;
 5. GP-MPC minus MPC, same profile, every scenario pooled: the mean over patients and its bootstrap
    95 % CI (the GP's contribution is measured, not assumed), beside how well the GP predicts the
-   residual it is trained on (:func:`gp_fit_table`).
+   residual it is trained on (:func:`gp_fit_table`: one step ahead and at the horizon's end);
+6. the ablation: each departure of ``clinical`` alone (:func:`ablation_table`).
 
 A check whose data are missing (a baseline not run yet) says so instead of passing.
 """
@@ -42,7 +43,7 @@ from study.common.provenance import header_lines
 from study.common.report import markdown
 from study.common.tables import load_json, read_frame
 from study.experiments.tuning import HELD_OUT_SEEDS, TUNING_SCENARIOS
-from study.sim.profiles import PROFILED_CONTROLLERS
+from study.sim.profiles import PROFILED_CONTROLLERS, get_profile
 
 TREATED = "gp-mpc clinical"
 BASELINES = ("basal-bolus", "oref0", "oref1")
@@ -178,14 +179,18 @@ def checks(patients: pd.DataFrame, seed: int = 0) -> list[dict[str, Any]]:
     return [*_beats_baselines(patients), *_targets(mine), *_gp_contribution(patients, seed)]
 
 
-def gp_points(trace: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    """The GP's one-step prediction of each kept training point and the point's value (mg/dl/min).
+def gp_points(
+    trace: pd.DataFrame, column: str = "gp_mean_mg_dl_per_min", lead_min: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The GP's prediction of each kept training point ``lead_min`` ahead, and the point's value
+    (mg/dl/min).
 
     At the tick of time ``t`` the GP predicts ``u_kIS`` over the horizon from the points formed
-    before it (``gp_mean_mg_dl_per_min`` is the first step, time ``t``); the point of time ``t``
-    itself is formed at the next tick (eq. 4 over the step that starts at ``t``). Only kept points:
-    the residual the GP is trained on."""
-    pred = trace.set_index("time_min").gp_mean_mg_dl_per_min
+    before it: ``gp_mean_mg_dl_per_min`` is its first step (time ``t``, ``lead_min = 0``: one step
+    ahead, since the point of time ``t`` is formed at the next tick, eq. 4 over the step that
+    starts at ``t``), ``gp_mean_end_mg_dl_per_min`` its last (time ``t + Ts (N - 1)``, ``lead_min =
+    Ts (N - 1)``). Only kept points: the residual the GP is trained on."""
+    pred = pd.Series(trace[column].to_numpy(dtype=float), index=trace.time_min.to_numpy() + lead_min)
     pts = trace.dropna(subset=["train_time_min"])
     pts = pts[pts.train_kept.astype(str) == "True"]
     mean = pred.reindex(pts.train_time_min.to_numpy()).to_numpy(dtype=float)
@@ -194,23 +199,46 @@ def gp_points(trace: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     return mean[ok], value[ok]
 
 
+def _r2(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, np.ndarray, np.ndarray]:
+    """R^2 = 1 - sum (v - m)^2 / sum (v - mean v)^2 of pooled (prediction, value) pairs, and both."""
+    mean = np.concatenate([m for m, _ in pairs])
+    value = np.concatenate([v for _, v in pairs])
+    if len(value) < 2:
+        return float("nan"), mean, value
+    return 1.0 - float(np.sum((value - mean) ** 2)) / float(np.sum((value - value.mean()) ** 2)), mean, value
+
+
+def _horizon_end_pairs(run: Path, trace: pd.DataFrame) -> tuple[np.ndarray, np.ndarray] | None:
+    """The horizon-end pairs of one run (``Ts`` from the trace, ``N`` from ``run.json``), or None
+    for a run written before the trace held the horizon-end prediction."""
+    if "gp_mean_end_mg_dl_per_min" not in trace:
+        return None
+    horizon = int(load_json(run / "run.json")["config"]["controller_settings"]["cftoc"]["N"])
+    ts_min = float(trace.time_min.iloc[1] - trace.time_min.iloc[0])
+    return gp_points(trace, "gp_mean_end_mg_dl_per_min", ts_min * (horizon - 1))
+
+
 def gp_fit_table(runs: pd.DataFrame) -> pd.DataFrame:
-    """Per GP-MPC profile and patient: R^2 of the GP's one-step prediction against the realised
-    residual (:func:`gp_points`), every held-out run of the patient pooled, and the points' count.
-    R^2 = 1 - sum (v - m)^2 / sum (v - mean v)^2: 0 is no better than the points' own mean, below
-    0 worse."""
+    """Per GP-MPC profile and patient: R^2 (0 is no better than the points' own mean, below 0
+    worse) of the GP's prediction against the realised residual, every held-out run of the patient
+    pooled: one step ahead and at the horizon's end (:func:`gp_points`; NaN where the runs predate
+    the horizon-end column), and the points' count."""
     rows = []
     gp = runs[runs.controller.str.startswith("gp-mpc ")]
     for (ctrl, patient), group in gp.groupby(["controller", "patient"], sort=True):
-        pairs = [
-            gp_points(pd.read_csv(Path(f) / "runs" / k / "trace.csv"))
-            for f, k in zip(group.folder, group.key, strict=True)
-        ]
-        mean = np.concatenate([m for m, _ in pairs])
-        value = np.concatenate([v for _, v in pairs])
-        r2 = 1.0 - float(np.sum((value - mean) ** 2)) / float(np.sum((value - value.mean()) ** 2))
+        one, end = [], []
+        for folder, key in zip(group.folder, group.key, strict=True):
+            run = Path(folder) / "runs" / key
+            trace = pd.read_csv(run / "trace.csv")
+            one.append(gp_points(trace))
+            end.append(_horizon_end_pairs(run, trace))
+        r2, mean, value = _r2(one)
+        r2_end = (
+            _r2([e for e in end if e is not None])[0] if all(e is not None for e in end) else float("nan")
+        )
         rows.append({"controller": ctrl, "patient": patient, "points": len(value),
-                     "r2_one_step": round(r2, 3), "residual_sd_mg_dl_per_min": round(float(value.std()), 3),
+                     "r2_one_step": round(r2, 3), "r2_horizon_end": round(r2_end, 3),
+                     "residual_sd_mg_dl_per_min": round(float(value.std()), 3),
                      "prediction_sd_mg_dl_per_min": round(float(mean.std()), 3)})  # fmt: skip
     return pd.DataFrame(rows)
 
@@ -247,12 +275,49 @@ def tuning_lines(tuning: dict[str, Any] | None) -> list[str]:
 
 
 def gp_summary(gp_fit: pd.DataFrame) -> pd.DataFrame:
-    """Per GP-MPC profile: patients, the median, lowest and highest R^2 and the patients below 0."""
-    grouped = gp_fit.groupby("controller").r2_one_step
-    return pd.DataFrame({
-        "patients": grouped.size(), "median_r2": grouped.median(), "lowest_r2": grouped.min(),
-        "highest_r2": grouped.max(), "patients_below_0": grouped.apply(lambda r: int((r < 0).sum())),
-    }).reset_index()  # fmt: skip
+    """Per GP-MPC profile and lead (one step, horizon end): patients, the median, lowest and
+    highest R^2 and the patients below 0 (patients without the lead's figure left out)."""
+    frames = []
+    for lead, column in (("one step", "r2_one_step"), ("horizon end", "r2_horizon_end")):
+        if column not in gp_fit:
+            continue
+        grouped = gp_fit.dropna(subset=[column]).groupby("controller")[column]
+        frames.append(pd.DataFrame({
+            "lead": lead, "patients": grouped.size(), "median_r2": grouped.median(),
+            "lowest_r2": grouped.min(), "highest_r2": grouped.max(),
+            "patients_below_0": grouped.apply(lambda r: int((r < 0).sum())).astype(int),
+        }).reset_index())  # fmt: skip
+    return pd.concat(frames, ignore_index=True)
+
+
+def ablation_table(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
+    """Each departure of the ``clinical`` profile from ``paper``, with its effect alone on the
+    held-out days: GP-MPC with it minus GP-MPC without it, per scenario and every scenario pooled,
+    time in 70-180 and below 70 mg/dl, mean over patients and the bootstrap 95 % CI of the former.
+    Measured alone only when the profile has one departure (then the clinical runs are the paper's
+    with it); with several, each needs runs of its own, which the held-out sweep does not make, and
+    the row says so."""
+    clinical = get_profile("clinical")
+    departures = list(clinical.own)
+    rows: list[dict[str, Any]] = []
+    wide = patients[patients.controller.isin(("gp-mpc clinical", "gp-mpc paper"))].pivot_table(
+        index=["patient", "scenario"], columns="controller", values=["time_70_180_pct", "time_lt_70_pct"]
+    )
+    for setting in departures:
+        row: dict[str, Any] = {"departure": f"{setting.path} = {setting.value}"}
+        if len(departures) != 1 or wide.empty or ("time_70_180_pct", "gp-mpc clinical") not in wide:
+            rows.append(row | {"scenario": "all", "figure": "not run alone"})
+            continue
+        diff = wide.xs("gp-mpc clinical", axis=1, level=1) - wide.xs("gp-mpc paper", axis=1, level=1)
+        diff = diff.dropna().reset_index()
+        cells = [(str(s), d) for s, d in diff.groupby("scenario", sort=True)]
+        for scenario, cell in [*cells, ("all", diff.groupby("patient").mean(numeric_only=True))]:
+            mean, lo, hi = bootstrap_ci(cell["time_70_180_pct"].to_numpy(dtype=float), seed)
+            lt_70 = round(float(cell["time_lt_70_pct"].mean()), 2) + 0.0  # + 0.0: no "-0.0"
+            rows.append(row | {"scenario": scenario, "patients": len(cell),
+                               "delta_70_180_pp": round(mean, 2), "ci_low_pp": round(lo, 2),
+                               "ci_high_pp": round(hi, 2), "delta_lt_70_pp": lt_70})  # fmt: skip
+    return pd.DataFrame(rows)
 
 
 def report_text(
@@ -274,10 +339,13 @@ def report_text(
         "## Time in 70-180 mg/dl per scenario and cohort (mean over patients, %)", "",
         markdown(cohort_table(patients).reset_index()), "",
         "## What the GP predicts (held out)", "",
-        "R^2 of the GP's prediction of each kept training point from the points before it (one step"
-        " ahead: the trace holds the first step of each horizon), against the residual realised;"
-        " per patient, every held-out run pooled (`gp_fit.csv`).", "",
+        "R^2 of the GP's prediction of each kept training point from the points before it, one step"
+        " ahead and at the horizon's end (N - 1 steps ahead), against the residual realised; per"
+        " patient, every held-out run pooled (`gp_fit.csv`).", "",
         markdown(gp_summary(gp_fit)) if len(gp_fit) else "No GP-MPC run.", "",
+        "## What each departure of `clinical` does alone (held out, GP-MPC)", "",
+        *[f"- `{s.path} = {s.value}`: {s.reason}" for s in get_profile("clinical").own], "",
+        markdown(ablation_table(patients).fillna("")), "",
         "## The tuning (tuning data, not held out)", "", *tuning_lines(tuning), "",
         "Per patient: `patients.csv`; every run: `runs.csv`.", "",
     ]  # fmt: skip
@@ -309,6 +377,7 @@ def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -
     gp_fit = gp_fit_table(runs)
     write_csv(gp_fit, out / "gp_fit.csv")
     write_csv(pd.DataFrame(checks(patients)), out / "checks.csv")
+    write_csv(ablation_table(patients), out / "ablation.csv")
     if tuning is not None:
         write_csv(tuning_table(tuning), out / "tuning.csv")
     write_text(report_text(runs, patients, tuning, gp_fit), out / "REPORT.md")

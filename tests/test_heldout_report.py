@@ -96,12 +96,29 @@ def test_the_gp_is_judged_on_points_formed_after_its_prediction() -> None:
     assert mean.tolist() == [0.1, 0.3] and value.tolist() == [1.0, 3.0]
 
 
+def test_the_horizon_end_prediction_is_scored_against_the_point_formed_at_its_time() -> None:
+    """A prediction made at t for t + 10 min meets the point of time t + 10, formed at t + 15."""
+    trace = pd.DataFrame({
+        "time_min": [0.0, 5.0, 10.0, 15.0, 20.0],
+        "gp_mean_end_mg_dl_per_min": [0.1, 0.2, 0.3, 0.4, 0.5],
+        "train_time_min": [float("nan"), 0.0, 5.0, 10.0, 15.0],
+        "train_value_mg_dl_per_min": [float("nan"), 1.0, 2.0, 3.0, 4.0],
+        "train_kept": [False, True, True, True, True],
+    })  # fmt: skip
+    mean, value = gp_points(trace, "gp_mean_end_mg_dl_per_min", lead_min=10.0)
+    assert mean.tolist() == [0.1, 0.2] and value.tolist() == [3.0, 4.0]
+
+
 @pytest.mark.slow
 def test_the_report_holds_the_gps_fit_per_profile_and_patient(heldout: Path, tmp_path: Path) -> None:
     build_report([heldout], None, tmp_path)
     fit = pd.read_csv(tmp_path / "gp_fit.csv")
     assert sorted(fit.controller) == ["gp-mpc clinical", "gp-mpc paper"]
     assert (fit.points > 0).all() and (fit.r2_one_step <= 1.0).all()
+    assert fit.r2_horizon_end.notna().all() and (fit.r2_horizon_end <= 1.0).all()
+    ablation = pd.read_csv(tmp_path / "ablation.csv")  # clinical's one departure, alone
+    assert set(ablation.departure) == {"training.post_meal_holdoff_min = 360.0"}
+    assert ablation.scenario.tolist() == ["everyday", "all"] and (ablation.patients == 1).all()
     assert "No tuning record was given" in (tmp_path / "REPORT.md").read_text()
 
 

@@ -92,7 +92,15 @@ def test_the_users_own_settings_win_over_the_profile() -> None:
     assert cfg.controller_settings.reference_mg_dl == 130.0
     assert cfg.controller_settings.training.post_meal_holdoff_min == 120.0
     plain = _run_config(build_parser().parse_args(["run", "--controller", "gp-mpc", "--out", "x"]))
-    assert plain.controller_settings.reference_mg_dl is None  # gb: the paper profile's set point
+    assert plain.controller_settings.reference_mg_dl is None  # gb: the profiles' set point
+
+
+def test_study_run_and_a_sweep_without_a_profile_run_clinical() -> None:
+    plain = _run_config(build_parser().parse_args(["run", "--controller", "gp-mpc", "--out", "x"]))
+    assert plain.profile == "clinical" and plain == apply_profile(plain, "clinical")
+    swept = next(c for c in parse_sweep(SWEEP).configs if c.controller == "gp-mpc")
+    assert swept.profile == "clinical"
+    assert swept.controller_settings.training == apply_profile(swept, "clinical").controller_settings.training
 
 
 def test_a_sweep_over_both_profiles_runs_each_baseline_once() -> None:

@@ -23,8 +23,6 @@ SECTIONS = (
     "oref (OrefConfig: isf_rule, target_mg_dl, dia_h, timeout_s...), "
     "and the top-level fields reference_mg_dl, model"
 )
-#: ``study run``'s controller profile when none is given (:mod:`study.sim.profiles`)
-DEFAULT_PROFILE = "paper"
 #: A run whose CFTOC gives its own command on fewer ticks (%) says so in its summary.
 OWN_COMMAND_PCT = 99.0
 FAULT_KINDS = (
@@ -336,7 +334,7 @@ def _add_controller_options(run: argparse.ArgumentParser) -> None:
 
 
 def _add_cftoc_options(run: argparse.ArgumentParser) -> None:
-    from study.sim.profiles import PROFILES
+    from study.sim.profiles import DEFAULT_PROFILE, PROFILES
 
     run.add_argument(
         "--profile",

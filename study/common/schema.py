@@ -122,6 +122,9 @@ TRACE = Table("trace.csv", "study run, study sweep (runs/<key>/), paper_figures.
     _C("gp_mean_mg_dl_per_min", "mg/dl/min", "GP's predicted disturbance u_kIS for the tick's first "
        "horizon step (0 for MPC)", controller=True),
     _C("gp_std_mg_dl_per_min", "mg/dl/min", "GP's predictive standard deviation there", controller=True),
+    _C("gp_mean_end_mg_dl_per_min", "mg/dl/min", "GP's predicted u_kIS for the horizon's last step, "
+       "time_min + Ts (N - 1) (0 for MPC): what the held-out report scores against the point formed "
+       "then", controller=True),
     _C("train_time_min", "min", "time of the training point formed at this tick (eq. 4; NaN: none)",
        controller=True),
     _C("train_value_mg_dl_per_min", "mg/dl/min", "its value u_kIS", controller=True),

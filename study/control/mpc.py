@@ -343,17 +343,18 @@ class MPCController:
             self.gp.add(prev.time_min, value)
         return TrainingPoint(prev.time_min, value, reason)
 
-    def _prediction(self, time_min: float) -> tuple[Array, float, float]:
-        """Step 5: the GP's ``u_kIS`` over the horizon, and its first mean and SD."""
+    def _prediction(self, time_min: float) -> tuple[Array, float, float, float]:
+        """Step 5: the GP's ``u_kIS`` over the horizon, its first mean and SD, and its last mean
+        (the horizon-end prediction the held-out report scores)."""
         if not self.use_gp:
             held = self.estimator.disturbance if self.cfg.horizon_disturbance == "offset" else 0.0
-            return np.full(self._N, held), 0.0, 0.0
+            return np.full(self._N, held), 0.0, 0.0, 0.0
         times = time_min + self.ts * np.arange(self._N, dtype=float)
         pred = self.gp.predict(times, std_points=1)
         w = pred.mean
         if self.cfg.horizon_disturbance == "offset":
             w = w - w[0] + self.estimator.disturbance
-        return w, float(pred.mean[0]), float(pred.std[0])
+        return w, float(pred.mean[0]), float(pred.std[0]), float(pred.mean[-1])
 
     def _guarded(self, backend: CFTOCBackend, x: Array, w: Array) -> CFTOCSolution:
         """A solve; any exception of a solver or its interface becomes a non-applied solution."""
@@ -509,7 +510,7 @@ class MPCController:
         t1 = clock()
         point = self._training_point(tick)
         t2 = clock()
-        w, gp_mean, gp_std = self._prediction(tick.time_min)
+        w, gp_mean, gp_std, gp_end = self._prediction(tick.time_min)
         t3 = clock()
         sol = self._solve(tick, w)
         t4 = clock()
@@ -531,6 +532,7 @@ class MPCController:
             "iterations": sol.iterations,
             "gp_mean_mg_dl_per_min": gp_mean,
             "gp_std_mg_dl_per_min": gp_std,
+            "gp_mean_end_mg_dl_per_min": gp_end,
             "disturbance_est_mg_dl_per_min": est.disturbance,
             "glucose_est_mg_dl": float(est.x[0] + self.basal_glucose),
         }

@@ -39,7 +39,7 @@ from study.patient.sensitivity import load_profile
 from study.safety.layer import SafetyConfig
 from study.sim.faults import FaultSpec
 from study.sim.loop import MEAL_SIZES, ClosedLoopConfig, controller_names, run_closed_loop
-from study.sim.profiles import PROFILE_NAMES, apply_profile, with_settings
+from study.sim.profiles import DEFAULT_PROFILE, PROFILE_NAMES, apply_profile, with_settings
 from study.sim.results import claim, code_version, result_key, stored_key, write_run
 from study.sim.scenarios import SCENARIOS, get_scenario
 
@@ -47,8 +47,6 @@ KEYS = {
     "patients", "controllers", "scenarios", "seeds", "solvers", "days", "sensitivity", "reference",
     "model", "path", "safety", "faults", "bolus_floor", "bolus_split", "meal_sizes", "profile",
 }  # fmt: skip
-#: a sweep file's profile when it names none (the configuration the paper specifies)
-DEFAULT_PROFILE = "paper"
 GROUPS = ("adolescent", "adult", "child")
 #: tables of a sweep file besides [sweep]: the sections of ``ControllerConfig``
 SECTIONS = ("cftoc", "gp", "filter", "training", "safety", "oref")

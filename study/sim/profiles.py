@@ -105,6 +105,11 @@ CLINICAL = ControllerProfile(
 
 PROFILES: dict[str, ControllerProfile] = {"paper": PAPER, "clinical": CLINICAL}
 PROFILE_NAMES = tuple(PROFILES)
+#: The profile of ``study run`` and of a sweep file that names none: a user running the suite's
+#: controller for its own sake gets the tuned one; ``make figures`` builds the paper's
+#: configurations itself (``study.experiments.paper``) and a sweep reproducing the paper says
+#: ``profile = "paper"``.
+DEFAULT_PROFILE = "clinical"
 
 
 def get_profile(name: str) -> ControllerProfile:
