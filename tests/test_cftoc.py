@@ -4,6 +4,7 @@ exact, infeasibility is reported, and the steady state of eq. 7 is the optimum i
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ import pytest
 from study.common.errors import InputError
 from study.control.cftoc import CFTOC, CFTOCConfig
 from study.control.lunze import NX, discretise, steady_state_input_gain
+from study.control.native import NativeCFTOC
 
 MODEL = discretise()
 BASAL = 21.12  # adult#001, mU/min
@@ -134,3 +136,44 @@ def test_settings_and_the_loop_import_no_cvxpy() -> None:
             " print(sorted(m for m in ('cvxpy', 'scipy.stats', 'scipy.optimize') if m in sys.modules))")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def _predicted_glucose_dev(x0: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """x1 (mg/dl from basal) at steps 1..N of the model under plan ``u`` and disturbance ``w``."""
+    x, out = x0.copy(), []
+    for uk, wk in zip(u, w, strict=True):
+        x = MODEL.a @ x + MODEL.b * uk + MODEL.bk * wk
+        out.append(x[0])
+    return np.array(out)
+
+
+def test_the_low_penalty_is_the_slack_form_of_max_low_minus_g_squared() -> None:
+    """Both forms and the native path agree with it on, and its plans predict less glucose below
+    the threshold (sum of max(low - G_k, 0)^2, re-evaluated on each plan by the model) than the
+    paper's problem's plans on the same states."""
+    gb = 140.0
+    on = CFTOCConfig(Q_low=50.0, low_mg_dl=120.0, solver_options=HIGH_ACCURACY)
+    cond = CFTOC(MODEL, BASAL, on, -25.0, gb)
+    space = CFTOC(MODEL, BASAL, replace(on, form="state-space"), -25.0, gb)
+    plain = CFTOC(MODEL, BASAL, CFTOCConfig(solver_options=HIGH_ACCURACY), -25.0, gb)
+    native = NativeCFTOC(
+        CFTOC(MODEL, BASAL, replace(on, solver="PIQP", path="native", solver_options=()), -25.0, gb)
+    )
+    below_on = below_plain = 0.0
+    for x0, w in _states(10, 3, w_mean=-0.5):
+        a, b, p = cond.solve(x0, w), space.solve(x0, w), plain.solve(x0, w)
+        assert a.applied and b.applied and p.applied
+        np.testing.assert_allclose(a.u, b.u, atol=1e-5)
+        np.testing.assert_allclose(native.solve(x0, w).u, a.u, atol=1e-3)  # PIQP's default accuracy
+        below_on += float(np.sum(np.maximum(-20.0 - _predicted_glucose_dev(x0, a.u, w), 0.0) ** 2))
+        below_plain += float(np.sum(np.maximum(-20.0 - _predicted_glucose_dev(x0, p.u, w), 0.0) ** 2))
+    assert below_plain > 0.0 and below_on < below_plain
+
+
+def test_the_low_penalty_needs_the_basal_glucose_and_a_valid_weight() -> None:
+    with pytest.raises(InputError, match=r"^cftoc\.Q_low: "):
+        CFTOC(MODEL, BASAL, CFTOCConfig(Q_low=1.0))
+    with pytest.raises(InputError, match=r"^cftoc\.Q_low: -1.0: must be a number in \[0, 1e\+06\]"):
+        CFTOCConfig(Q_low=-1.0)
+    with pytest.raises(InputError, match=r"^cftoc\.low_mg_dl: "):
+        CFTOCConfig(low_mg_dl=20.0)

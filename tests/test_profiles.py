@@ -16,6 +16,7 @@ from study.experiments.tuning import (
     LEVERS,
     MAX_PCT_LT_54,
     PAPER_VALUES,
+    STAGE_3,
     best,
     run_tuning,
     score,
@@ -230,3 +231,15 @@ def test_departures_are_the_levers_moved_from_the_paper() -> None:
     paper = {path: values[0] for path, values in LEVERS}
     assert departures(paper) == {}
     assert departures(paper | {"horizon_disturbance": "offset"}) == {"horizon_disturbance": "offset"}
+
+
+def test_stage_3_reuses_stages_1_2_only_from_a_record_of_the_same_seeds(tmp_path: object) -> None:
+    from pathlib import Path
+
+    from study.common.atomic import write_json
+
+    out = Path(str(tmp_path))
+    write_json({"seeds": [1], "patients": "all", "steps": [], "choice": {}}, out / "tuning.json")
+    with pytest.raises(InputError, match=r"^tuning: .* was run on other seeds or patients"):
+        run_tuning(out, [1, 2], jobs=1, reuse_stages_1_2=True)
+    assert all(set(extra) - set(PAPER_VALUES) == set() for extra in STAGE_3)  # departures() knows them

@@ -497,3 +497,29 @@ def test_uncertain_meal_lets_the_filter_find_a_meal_not_eaten() -> None:
         results[cv] = (f.x[10] + f.x[11], abs(f.x[0]))
     assert results[0.3][0] < 0.7 * results[0.0][0]  # measured: 230 against 390 (gut states, mg/dl)
     assert results[0.3][1] < results[0.0][1]
+
+
+def test_the_bolus_calculator_subtracts_the_net_insulin_on_board() -> None:
+    """A second meal's CR dose 60 min after a 2 U bolus is reduced by what of it is still on board
+    (iob_fraction of 60 min times 2 U), never below 0; a suspension is not made up."""
+    from study.safety.iob_guard import iob_fraction
+
+    def layer(subtract: bool) -> SafetyLayer:
+        cfg = SafetyConfig(bolus_subtract_iob=subtract)
+        out = SafetyLayer(cfg, U_MAX, 5.0, drop_per_unit_mg_dl=50.0, fasting_mg_dl=120.0,
+                          basal_u_per_min=0.01, carb_ratio_g_per_u=10.0)  # fmt: skip
+        out.screen(0.0, 150.0)
+        return out
+
+    on, off = layer(True), layer(False)
+    assert on.meal_bolus(0, 2.0, 20.0) == pytest.approx(2.0) == off.meal_bolus(0, 2.0, 20.0)
+    left = 2.0 * iob_fraction(60.0, 75.0, 300.0)
+    assert on.meal_bolus(60, 3.0, 30.0) == pytest.approx(3.0 - left) and off.meal_bolus(60, 3.0, 30.0) == 3.0
+    assert on.meal_bolus(65, 0.5, 5.0) == 0.0  # on board exceeds the dose
+    suspended = layer(True)
+    for t in range(0, 60, 5):
+        suspended.screen(float(t), 150.0)
+        suspended.command(0.0, 150.0)  # net insulin on board negative: basal withheld
+    assert suspended.meal_bolus(60, 1.0, 10.0) == pytest.approx(1.0)
+    with pytest.raises(InputError, match=r"^safety\.bolus_subtract_iob: true needs safety\.iob_limit"):
+        SafetyConfig(bolus_subtract_iob=True, iob_limit=False)

@@ -98,7 +98,7 @@ def test_describe_lists_every_leaf_field() -> None:
     assert "cftoc.N = 30  (whole number)" in lines and "safety.max_u_per_hour = 4.0  (number)" in safety
     # reference, model, cftoc, gp, filter, training, basal_bolus, oref, plan_hold_max_min,
     # prediction_min, forecast_min, estimator, horizon_disturbance
-    assert len(lines) == 1 + 1 + 10 + 5 + 7 + 3 + 2 + 9 + 1 + 1 + 1 + 1 + 1
+    assert len(lines) == 1 + 1 + 12 + 5 + 7 + 3 + 2 + 9 + 1 + 1 + 1 + 1 + 1
     assert "estimator = 'ukf'  (one of 'ukf', 'true-state')" in lines
     assert "horizon_disturbance = 'paper'  (one of 'paper', 'offset')" in lines
-    assert len(safety) == 19
+    assert len(safety) == 20

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
 
-from study.common.errors import InputError, check_choice, check_positive
+from study.common.errors import InputError, check_choice, check_positive, check_range
 from study.control.lunze import NX, Array, DiscreteLunze, steady_state_input_gain
 
 if TYPE_CHECKING:
@@ -184,6 +184,13 @@ class CFTOCConfig:
     or ``"native"`` (the fast path compiled from the same problem); ``solver_options`` are the
     solver's own option names on the cvxpy path (:data:`CVXPY_OPTIONS`) and the generic
     :data:`NATIVE_OPTIONS` on the native one.
+
+    ``Q_low`` weighs the squared amount (mg/dl) by which predicted glucose falls below
+    ``low_mg_dl`` (absolute mg/dl) over steps ``1..N``: ``Q_low sum_k max(low - G_k, 0)^2``, written
+    with slacks ``s_k >= 0, s_k >= low - G_k`` (one more variable per step, still a QP). It makes
+    the cost asymmetric about the reference, as zone MPC does, so that a set point near the low
+    end of the range is not approached from below by the same plan that approaches it from above.
+    0 (the default) leaves the paper's problem exactly as it is, without the slacks.
     """
 
     N: int = 30
@@ -196,11 +203,15 @@ class CFTOCConfig:
     solver: str = "CLARABEL"
     path: Literal["cvxpy", "native"] = "cvxpy"
     solver_options: tuple[tuple[str, object], ...] = field(default_factory=tuple)
+    Q_low: float = 0.0
+    low_mg_dl: float = 100.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.N, int) and 1 <= self.N <= 500):
             raise InputError("cftoc.N", f"{self.N!r}: must be a whole number in [1, 500]")
         check_positive(self, "cftoc", ("Q", "R", "u_max_mU_per_min", "soft_weight"))
+        check_range("cftoc.Q_low", self.Q_low, 0.0, 1e6)
+        check_range("cftoc.low_mg_dl", self.low_mg_dl, 40.0, 400.0)
         check_choice("cftoc.terminal", self.terminal, ("soft", "hard"))
         check_choice("cftoc.form", self.form, ("condensed", "state-space"))
         check_choice("cftoc.path", self.path, ("cvxpy", "native"))
@@ -316,6 +327,9 @@ class CFTOC:
         Problem settings (default: the paper's).
     reference_offset_mg_dl : float
         ``r = reference - Gb`` (mg/dl).
+    basal_glucose_mg_dl : float
+        ``Gb`` (mg/dl), which places ``cfg.low_mg_dl`` in the model's deviations; needed only when
+        ``cfg.Q_low > 0``.
 
     The solver is checked by the configuration (:class:`CFTOCConfig`): installed, able to solve
     this class of QP, and with a native adapter where the native path is asked for.
@@ -327,6 +341,7 @@ class CFTOC:
         u_basal_mU_per_min: float,
         cfg: CFTOCConfig | None = None,
         reference_offset_mg_dl: float = 0.0,
+        basal_glucose_mg_dl: float = math.nan,
     ) -> None:
         import cvxpy as cp
 
@@ -336,6 +351,9 @@ class CFTOC:
         self.u_basal = u_basal_mU_per_min
         self.g_ss, h_ss = steady_state_input_gain(model)
         self.reference_offset = reference_offset_mg_dl
+        self.low_offset = cfg.low_mg_dl - basal_glucose_mg_dl
+        if cfg.Q_low > 0.0 and not math.isfinite(self.low_offset):
+            raise InputError("cftoc.Q_low", "needs the patient's basal glucose (basal_glucose_mg_dl)")
         self.x0 = cp.Parameter(NX, name="x0")
         self.w = cp.Parameter(cfg.N, name="w")
         self.u = cp.Variable(cfg.N, name="u")
@@ -368,6 +386,7 @@ class CFTOC:
             hess_sym = cp.psd_wrap(0.5 * (hess + hess.T))
             running = cp.quad_form(self.u, hess_sym) + (m_x @ self.x0 + m_w @ self.w + m_0) @ self.u
             y_term = phi[N] @ self.x0 + gu[N] @ self.u + gw[N] @ self.w - r
+            x1_future = phi[1:] @ self.x0 + gu[1:] @ self.u + gw[1:] @ self.w
         else:
             x = cp.Variable((NX, N + 1), name="x")
             cons += [x[:, 0] == self.x0]
@@ -378,6 +397,11 @@ class CFTOC:
             u_ss = self.g_ss * self.w + u_off
             y_run, y_term = model.c @ x[:, :N] - r, model.c @ x[:, N] - r
             running = cfg.Q * cp.sum_squares(y_run) + cfg.R * cp.sum_squares(self.u - u_ss)
+            x1_future = model.c @ x[:, 1:]
+        if cfg.Q_low > 0.0:
+            s = cp.Variable(N, name="s_low")
+            cons += [s >= 0, s >= self.low_offset - x1_future]
+            running = running + cfg.Q_low * cp.sum_squares(s)
         if cfg.terminal == "hard":
             return running, [*cons, y_term == 0]
         return running + cfg.soft_weight * cp.abs(y_term), cons

@@ -13,7 +13,8 @@ What is tuning data and what is not, fixed before any run:
 The search: the levers of :data:`LEVERS`, one after another in that order (coordinate search):
 every candidate value of a lever is run with the other levers at their current choice, and the
 best one is kept before the next lever is examined; then the pairs of :data:`JOINT` (stage 2),
-each from that choice, against it. A candidate is *admissible* when every patient,
+each from that choice, against it; then the candidates of :data:`STAGE_3` (declared later, as
+its comment says), each from stage 2's choice, against it. A candidate is *admissible* when every patient,
 in every tuning scenario, has a mean time below 54 mg/dl <= 1 % and below 70 mg/dl <= 4 % over the
 tuning seeds (two of the consensus targets, the ones the issue of safety is about); the best is the
 admissible candidate of highest pooled time in 70-180 mg/dl, and if none is admissible the one
@@ -64,10 +65,25 @@ JOINT: tuple[dict[str, Any], ...] = (
     {"horizon_disturbance": "offset", "safety.suspend_below_mg_dl": 80.0},
     {"reference_mg_dl": 120.0, "horizon_disturbance": "offset", "safety.suspend_below_mg_dl": 80.0},
 )
+#: Stage 3, declared after stages 1-2 had chosen and after that choice's held-out figures (seed
+#: 101) had been seen: so stage 3 is judged on held-out seeds other than 101. Stage 2 left every
+#: set point below the fasting glucose out for a few patient-scenario cells (at 120 mg/dl one:
+#: child#001 on ``random``, just over the limit below 70 mg/dl, its lows 2.5-3.5 h after its
+#: evening meal boluses with the CFTOC already suspending). Two levers aimed at exactly such lows,
+#: each new in the suite: the meal bolus less the insulin on board (as bolus calculators dose) and a cost on
+#: predicted glucose below 100 mg/dl (zone MPC's asymmetric cost), each with the 120 and 110 mg/dl
+#: set points. The incumbent is run again first, at the code that runs the others.
+STAGE_3: tuple[dict[str, Any], ...] = (
+    {"reference_mg_dl": 120.0, "safety.bolus_subtract_iob": True},
+    {"reference_mg_dl": 120.0, "safety.bolus_subtract_iob": True, "cftoc.Q_low": 10.0},
+    {"reference_mg_dl": 110.0, "safety.bolus_subtract_iob": True, "cftoc.Q_low": 10.0},
+    {"reference_mg_dl": 110.0, "safety.bolus_subtract_iob": True, "cftoc.Q_low": 10.0,
+     "safety.suspend_below_mg_dl": 80.0},
+)  # fmt: skip
 #: the paper profile's value of every setting the search moves
 PAPER_VALUES: dict[str, Any] = {path: values[0] for path, values in LEVERS} | {
-    "safety.suspend_below_mg_dl": 70.0
-}
+    "safety.suspend_below_mg_dl": 70.0, "safety.bolus_subtract_iob": False, "cftoc.Q_low": 0.0,
+}  # fmt: skip
 #: admissibility: the most time (%) below 54 and below 70 mg/dl of any patient's tuning scenario
 MAX_PCT_LT_54 = 1.0
 MAX_PCT_LT_70 = 4.0
@@ -139,21 +155,11 @@ def best(scored: list[dict[str, Any]]) -> dict[str, Any]:
     return min(scored, key=lambda c: (len(c["inadmissible_cells"]), -round(c["pct_70_180"], 6)))
 
 
-def run_tuning(
-    out: Path, seeds: Sequence[int], jobs: int | None, patients: Sequence[str] | None = None
-) -> dict[str, Any]:
-    """Run the coordinate search (module docstring) into ``out`` (one sweep folder per candidate,
-    ``tuning.json`` with every candidate's figures and the choice); returns that record."""
+def _evaluator(out: Path, seeds: Sequence[int], jobs: int | None, patients: Sequence[str] | None) -> Any:
+    """``evaluate(lever, value, settings)``: run one candidate's tuning sweep and score it."""
     import pandas as pd
 
-    from study.common.atomic import write_json
     from study.experiments.sweep import SweepSpec, run_sweep
-
-    for seed in seeds:
-        if seed not in TUNING_SEEDS:
-            raise InputError("seeds", f"{seed}: tuning seeds are {', '.join(map(str, TUNING_SEEDS))}")
-    current: dict[str, Any] = {path: values[0] for path, values in LEVERS}
-    steps: list[dict[str, Any]] = []
 
     def evaluate(lever: str, value: Any, settings: dict[str, Any]) -> dict[str, Any]:
         name = candidate_name(settings)
@@ -164,6 +170,13 @@ def run_tuning(
               f"{len(figures['inadmissible_cells'])} cells over the limits", file=sys.stderr)  # fmt: skip
         return {"lever": lever, "value": value, "settings": settings, "folder": name, **figures}
 
+    return evaluate
+
+
+def _stages_1_2(evaluate: Any) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The coordinate search over :data:`LEVERS`, then :data:`JOINT`: the steps and the choice."""
+    current: dict[str, Any] = {path: values[0] for path, values in LEVERS}
+    steps: list[dict[str, Any]] = []
     incumbent: dict[str, Any] = {}
     for path, values in LEVERS:
         scored = [evaluate(path, value, {**current, path: value}) for value in values]
@@ -175,17 +188,52 @@ def run_tuning(
         label = ", ".join(f"{k}={v}" for k, v in extra.items())
         scored.append(evaluate("joint", label, {**current, **extra}))
     chosen = best(scored)
-    current = chosen["settings"]
     steps.append({"lever": "joint", "candidates": scored, "chosen": chosen["value"]})
+    return steps, chosen["settings"]
+
+
+def _stage_3(evaluate: Any, current: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """:data:`STAGE_3` from ``current`` (run again first): the step and the choice."""
+    scored = [evaluate("stage 3", "stages 1-2's choice", current)]
+    for extra in STAGE_3:
+        label = ", ".join(f"{k}={v}" for k, v in extra.items())
+        scored.append(evaluate("stage 3", label, {**current, **extra}))
+    chosen = best(scored)
+    return {"lever": "stage 3", "candidates": scored, "chosen": chosen["value"]}, chosen["settings"]
+
+
+def run_tuning(
+    out: Path, seeds: Sequence[int], jobs: int | None, patients: Sequence[str] | None = None,
+    *, reuse_stages_1_2: bool = False,
+) -> dict[str, Any]:  # fmt: skip
+    """Run the search (module docstring) into ``out`` (one sweep folder per candidate,
+    ``tuning.json`` with every candidate's figures and the choice); returns that record.
+    ``reuse_stages_1_2``: take stages 1-2 from ``out/tuning.json`` (same seeds and patients, else
+    :class:`InputError`) and run stage 3 only, as when stage 3 was added after they had run."""
+    from study.common.atomic import write_json
+    from study.common.tables import load_json
+
+    for seed in seeds:
+        if seed not in TUNING_SEEDS:
+            raise InputError("seeds", f"{seed}: tuning seeds are {', '.join(map(str, TUNING_SEEDS))}")
+    evaluate = _evaluator(out, seeds, jobs, patients)
+    who = list(patients) if patients else "all"
+    if reuse_stages_1_2:
+        old = load_json(out / "tuning.json")
+        if old["seeds"] != list(seeds) or old["patients"] != who:
+            raise InputError("tuning", f"{out / 'tuning.json'} was run on other seeds or patients")
+        steps = [s for s in old["steps"] if s["lever"] != "stage 3"]
+        current = dict(old.get("choice_stages_1_2", old["choice"]))
+    else:
+        steps, current = _stages_1_2(evaluate)
+    stages_1_2 = current
+    step, current = _stage_3(evaluate, current)
     record = {
         "what": "coordinate search of the clinical profile on tuning data (study.experiments.tuning)",
-        "tuning_scenarios": list(TUNING_SCENARIOS),
-        "seeds": list(seeds),
-        "patients": list(patients) if patients else "all",
+        "tuning_scenarios": list(TUNING_SCENARIOS), "seeds": list(seeds), "patients": who,
         "limits": {"pct_lt_54": MAX_PCT_LT_54, "pct_lt_70": MAX_PCT_LT_70},
-        "steps": steps,
-        "choice": current,
-    }
+        "steps": [*steps, step], "choice_stages_1_2": stages_1_2, "choice": current,
+    }  # fmt: skip
     write_json(record, out / "tuning.json")
     return record
 
@@ -201,6 +249,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--jobs", type=int, default=None, help="worker processes (default: $JOBS or the cores)"
     )
+    parser.add_argument(
+        "--reuse-stages-1-2", action="store_true",
+        help="take stages 1-2 from the folder's tuning.json and run stage 3 only",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     try:
         seeds = [int(s) for s in args.seeds.split(",")]
@@ -209,7 +261,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     patients = None if args.patients == "all" else args.patients.split(",")
     try:
-        record = run_tuning(Path(args.out), seeds, args.jobs, patients)
+        record = run_tuning(
+            Path(args.out), seeds, args.jobs, patients, reuse_stages_1_2=args.reuse_stages_1_2
+        )
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

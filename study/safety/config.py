@@ -52,6 +52,9 @@ class SafetyConfig:
     iob_limit : bool
         Insulin above basal only while the net insulin on board stays within what the reading
         and the carbohydrate on board justify.
+    bolus_subtract_iob : bool
+        A meal bolus is the carbohydrate's CR dose less the net insulin on board (not below 0),
+        as a pump's bolus calculator and Loop dose it; needs ``iob_limit`` (its bookkeeping).
     forecast_suspend : bool
         Suspend also while the controller's low-glucose forecast (over
         ``ControllerConfig.forecast_min``) falls below ``suspend_below_mg_dl``.
@@ -85,6 +88,7 @@ class SafetyConfig:
     insulin_peak_min: float = 75.0
     insulin_duration_min: float = 300.0
     carb_absorption_min: float = 180.0
+    bolus_subtract_iob: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -99,9 +103,11 @@ class SafetyConfig:
         check_range("safety.bolus_confirm_rise_mg_dl", self.bolus_confirm_rise_mg_dl, 0.0, 200.0)
         if self.drop_rule not in DROP_RULES:
             raise InputError("safety.drop_rule", f"{self.drop_rule!r}: one of {', '.join(DROP_RULES)}")
-        for name in ("iob_limit", "no_cgm_above_basal", "forecast_suspend"):
+        for name in ("iob_limit", "no_cgm_above_basal", "forecast_suspend", "bolus_subtract_iob"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"safety.{name}", f"{getattr(self, name)!r}: true or false")
+        if self.bolus_subtract_iob and not self.iob_limit:
+            raise InputError("safety.bolus_subtract_iob", "true needs safety.iob_limit = true")
         check_range("safety.insulin_duration_min", self.insulin_duration_min, 120.0, 600.0)
         check_range("safety.insulin_peak_min", self.insulin_peak_min, 30.0, self.insulin_duration_min / 2.5)
         check_range("safety.carb_absorption_min", self.carb_absorption_min, 30.0, 480.0)

@@ -173,7 +173,11 @@ class SafetyLayer:
         return self._screened
 
     def meal_bolus(self, time_min: int, units: float, grams: float) -> float:
-        """Units to deliver now of a meal bolus of ``units`` announced with ``grams``."""
+        """Units to deliver now of a meal bolus of ``units`` announced with ``grams``; with
+        ``bolus_subtract_iob`` the dose is first reduced by the net insulin on board (positive
+        part: a suspension is not made up by the meal's dose)."""
+        if self.cfg.bolus_subtract_iob and self.iob is not None:
+            units = max(units - max(self.iob.on_board(time_min)[0], 0.0), 0.0)
         now = self.bolus.announce(time_min, units, self._screened.value, grams)
         if self.iob is not None:
             self.iob.meal(time_min, grams)

@@ -54,6 +54,9 @@ ADDED_DEFAULTS = {
     ("controller_settings", "estimator"): "ukf",
     ("controller_settings", "horizon_disturbance"): "paper",
     (None, "profile"): "paper",
+    ("safety", "bolus_subtract_iob"): False,
+    ("controller_settings.cftoc", "Q_low"): 0.0,
+    ("controller_settings.cftoc", "low_mg_dl"): 100.0,
 }
 
 
@@ -77,7 +80,9 @@ def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
     raw = {k: dataclasses.asdict(v) if dataclasses.is_dataclass(v) and not isinstance(v, type) else v
            for k, v in fields.items()}  # fmt: skip
     for (section, name), old in ADDED_DEFAULTS.items():
-        where = raw if section is None else raw[section]
+        where = raw
+        for part in [] if section is None else section.split("."):
+            where = where[part]
         if where.get(name) == old:
             del where[name]
     out: dict[str, Any] = json.loads(json.dumps(raw, default=str))
