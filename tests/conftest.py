@@ -37,9 +37,9 @@ from study.sim.loop import ClosedLoopResult, run_closed_loop  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
 
-#: Fixtures that run 7-day closed loops or an identification: a test using one is ``slow``
+#: Fixtures that run 7-day closed loops, an identification or a sweep: a test using one is ``slow``
 #: (``make test-fast`` skips it).
-SLOW_FIXTURES = frozenset({"paper_results", "record"})
+SLOW_FIXTURES = frozenset({"paper_results", "record", "quick_tier"})
 
 # CI: derandomised (the examples follow from each test's source, the same on every run), no
 # example database carried between runs, no deadline (a shared CI machine's timing is not a test).
