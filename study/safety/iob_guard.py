@@ -39,6 +39,7 @@ and carbohydrate on board is absorbed linearly over ``carb_absorption_min`` (Loo
 from __future__ import annotations
 
 import math
+from operator import mul
 
 from study.safety.config import SafetyConfig
 
@@ -60,6 +61,23 @@ def iob_fraction(t_min: float, peak_min: float, duration_min: float) -> float:
     s = 1.0 / (1.0 - a + (1.0 + a) * math.exp(-td / tau))
     inner = (t_min**2 / (tau * td * (1.0 - a)) - t_min / tau - 1.0) * math.exp(-t_min / tau) + 1.0
     return 1.0 - s * (1.0 - a) * inner
+
+
+class _FractionMemo(dict[float, float]):
+    """:func:`iob_fraction` by age (min) for one curve, computed on first look-up and remembered
+    (at most :data:`MEMO_SIZE` ages). A dict with ``__missing__`` so that :meth:`IOBGuard.on_board`
+    looks ages up through ``dict.__getitem__``, a C call per dose instead of a Python one."""
+
+    def __init__(self, peak_min: float, duration_min: float) -> None:
+        super().__init__()
+        self.peak = peak_min
+        self.duration = duration_min
+
+    def __missing__(self, age_min: float) -> float:
+        fraction = iob_fraction(age_min, self.peak, self.duration)
+        if len(self) < MEMO_SIZE:
+            self[age_min] = fraction
+        return fraction
 
 
 class IOBGuard:
@@ -85,16 +103,26 @@ class IOBGuard:
         self.drop = drop_per_unit_mg_dl
         self.cr = carb_ratio_g_per_u
         self.target = target_mg_dl
-        self._doses: list[tuple[float, float]] = []
+        # the doses as two parallel lists (times, units), in the order given, so that on_board sums
+        # them with C-level iterators in that order (the same floats as a sum over (t, u) pairs)
+        self._dose_t: list[float] = []
+        self._dose_u: list[float] = []
+        # whether the dose times never decreased: then the doses that have finished acting are a
+        # prefix of the lists and forget drops them without rebuilding the lists every tick
+        self._in_order = True
         self._meals: list[tuple[float, float]] = []
         # iob_fraction by age (min): doses are given on the tick grid, so a week's ticks ask for a
         # few dozen distinct ages, each computed once (bounded for doses off the grid)
-        self._fractions: dict[float, float] = {}
+        self._fractions = _FractionMemo(cfg.insulin_peak_min, cfg.insulin_duration_min)
 
     def dose(self, time_min: float, units: float) -> None:
         """Insulin given at ``time_min`` beyond basal (U; negative for less than basal)."""
         if units != 0.0 and math.isfinite(units):
-            self._doses.append((time_min, units))
+            times = self._dose_t
+            if times and not time_min >= times[-1]:  # also a NaN time: filtered in full from now on
+                self._in_order = False
+            times.append(time_min)
+            self._dose_u.append(units)
 
     def meal(self, time_min: float, grams: float) -> None:
         """An announced meal."""
@@ -107,26 +135,33 @@ class IOBGuard:
 
     def forget(self, time_min: float) -> None:
         """Drop the doses that have finished acting and the meals absorbed by ``time_min``."""
-        self._doses = [(t, u) for t, u in self._doses if time_min - t < self.cfg.insulin_duration_min]
-        self._meals = [(t, g) for t, g in self._meals if time_min - t < self.cfg.carb_absorption_min]
+        duration = self.cfg.insulin_duration_min
+        times, units = self._dose_t, self._dose_u
+        if self._in_order:
+            # times ascending: ``time_min - t < duration`` fails on a prefix only (float
+            # subtraction is monotone), which is exactly what the filter below would drop
+            gone = 0
+            for t in times:
+                if time_min - t < duration:
+                    break
+                gone += 1
+            if gone:
+                del times[:gone], units[:gone]
+        else:
+            keep = [i for i, t in enumerate(times) if time_min - t < duration]
+            self._dose_t = [times[i] for i in keep]
+            self._dose_u = [units[i] for i in keep]
+        if self._meals:
+            self._meals = [(t, g) for t, g in self._meals if time_min - t < self.cfg.carb_absorption_min]
 
     def on_board(self, time_min: float) -> tuple[float, float]:
         """Net insulin on board (U; negative after less than basal, which credits the insulin
         withheld, as OpenAPS does) and carbohydrate on board (g) at ``time_min``."""
-        iob = sum(u * self._fraction(time_min - t) for t, u in self._doses)
+        ages = [time_min - t for t in self._dose_t]
+        iob = sum(map(mul, self._dose_u, map(self._fractions.__getitem__, ages)))
         span = self.cfg.carb_absorption_min
         cob = sum(g * (1.0 - min(max(time_min - t, 0.0) / span, 1.0)) for t, g in self._meals)
         return iob, cob
-
-    def _fraction(self, age_min: float) -> float:
-        """:func:`iob_fraction` at ``age_min`` with this guard's curve, remembered."""
-        fraction = self._fractions.get(age_min)
-        if fraction is None:
-            cfg = self.cfg
-            fraction = iob_fraction(age_min, cfg.insulin_peak_min, cfg.insulin_duration_min)
-            if len(self._fractions) < MEMO_SIZE:
-                self._fractions[age_min] = fraction
-        return fraction
 
     def rate_cap(self, time_min: float, cgm_mg_dl: float) -> float:
         """Largest rate (U/min) allowed over the next tick: basal plus the room left, spread over
