@@ -17,12 +17,34 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
 BatchFn = Callable[[Array], Array]
+
+# numpy's own Cholesky kernel, the one np.linalg.cholesky runs: called directly it computes the same
+# factor bit for bit without the wrapper's checks and conversions (about half the cost of a call on
+# the filter's 13 x 13 covariance, twice a tick); np.linalg.cholesky where numpy does not have it
+_CHOLESKY_LO = getattr(getattr(np.linalg, "_umath_linalg", None), "cholesky_lo", None)
+
+
+def _not_positive_definite(err: object, flag: int) -> None:
+    raise np.linalg.LinAlgError("Matrix is not positive definite")
+
+
+def _cholesky(a: Array) -> Array:
+    """Lower Cholesky factor of a float64 matrix ``a``: what ``np.linalg.cholesky(a)`` returns
+    (the same kernel, the same floats), raising :class:`numpy.linalg.LinAlgError` as it does when
+    ``a`` is not positive definite."""
+    if _CHOLESKY_LO is None or a.dtype != np.float64 or a.ndim != 2 or a.shape[0] != a.shape[1]:
+        return cast(Array, np.linalg.cholesky(a))
+    with np.errstate(call=_not_positive_definite, invalid="call", over="ignore", divide="ignore",
+                     under="ignore"):  # fmt: skip
+        out: Array = _CHOLESKY_LO(a, signature="d->d")
+    return out
 
 
 @dataclass(frozen=True)
@@ -82,7 +104,7 @@ class UnscentedKalmanFilter:
 
     def sigma_points(self, state: GaussianState) -> Array:
         """The 2n+1 sigma points, shape (2n+1, n). ``P`` is kept symmetric by every update here."""
-        root = np.linalg.cholesky(self._scale * state.P).T
+        root = _cholesky(self._scale * state.P).T
         n = self.n
         pts = np.empty((2 * n + 1, n))
         pts[0] = state.x
