@@ -40,6 +40,8 @@ from study.control.lunze import NX, Array, DiscreteLunze
 from study.control.lunze_nonlinear import step as nonlinear_step
 from study.control.ukf import GaussianState, SigmaWeights, UnscentedKalmanFilter
 
+_add = np.add.reduce
+
 
 @dataclass(frozen=True)
 class FilterConfig:
@@ -126,10 +128,11 @@ class DisturbanceEstimator:
     @staticmethod
     def _valid(state: GaussianState) -> bool:
         # one reduction per array: a NaN or inf anywhere makes the sum non-finite (as does a sum past
-        # 1e308, which no usable covariance reaches); four times cheaper than isfinite + all
+        # 1e308, which no usable covariance reaches); four times cheaper than isfinite + all. The
+        # ufunc's reduce itself, the sum ndarray.sum computes, without its Python-level wrapper
         return (
-            math.isfinite(state.x.sum())
-            and math.isfinite(state.P.sum())
+            math.isfinite(_add(state.x, axis=None))
+            and math.isfinite(_add(state.P, axis=None))
             and bool((state.P.diagonal() > 0).all())
         )
 
