@@ -14,11 +14,20 @@ and so is ``z = L^-1 y``: O(n^2) per point, never a refactorisation. A predictio
 ``alpha = L^-T z`` (one O(n^2) triangular solve) for the mean and ``V = L^-1 K_*`` for the
 variance, which is computed only for the points asked for (the controller asks for the first).
 
-Storage: ``L`` lives in a C-ordered (capacity x capacity) array, zero beyond ``n`` rows and with a
+Storage: ``L`` lives in a C-ordered (size x size) array, zero beyond ``n`` rows and with a
 unit diagonal there, so that triangular solves run on the whole block through BLAS ``dtrsv`` on the
 Fortran view ``L.T`` without copying a sub-block (a copy of the n x n slice costs more than the
-solve). The padded unknowns solve to zero and do not couple to the first ``n``. Capacity doubles when
-full, so the work per solve stays O(n^2).
+solve). The padded unknowns solve to zero and do not couple to the first ``n``.
+
+The size: the floats of a solve depend on the size it runs on, not only on the first ``n`` rows,
+for OpenBLAS solves in blocks of ``DTB_ENTRIES`` (64 on x86-64) rows, the backward solve's blocks
+counted from the last row; a solve on any size that is a whole number of blocks gives the first
+``n`` unknowns the same floats (the padded blocks add exact zeros; checked for every ``n`` up to
+512 against the 512 x 512 solve with the locked OpenBLAS, and by identical closed-loop traces).
+So with a ``capacity`` that is a multiple of :data:`SOLVE_BLOCK` (the default, 512) the array
+holds ``n`` rounded up to :data:`SOLVE_BLOCK` and grows by one block when full: the results of
+the ``capacity`` x ``capacity`` array doubled when full, at about a quarter of the work and
+memory over a week (412 points). Any other ``capacity`` is kept as given and doubled, as before.
 """
 
 from __future__ import annotations
@@ -34,6 +43,10 @@ from scipy.linalg.blas import dtrsv
 from study.common.errors import check_positive
 
 Array = npt.NDArray[np.float64]
+
+#: rows the triangular solves' size is rounded up to (module docstring): a multiple of OpenBLAS's
+#: trsv blocking (64 on x86-64), with a margin for builds that block by 128
+SOLVE_BLOCK = 128
 
 
 @dataclass(frozen=True)
@@ -76,15 +89,19 @@ class IncrementalGP:
     hp : GPHyperparameters
         Kernel hyperparameters.
     capacity : int
-        Initial storage; grows by doubling when exceeded.
+        The storage the results are those of, doubled when exceeded: a multiple of
+        :data:`SOLVE_BLOCK` is held as the points rounded up to it (the same floats, module
+        docstring), any other as given.
     """
 
     def __init__(self, hp: GPHyperparameters = GPHyperparameters(), capacity: int = 512) -> None:
         self.hp = hp
-        self._L = np.eye(capacity)
-        self._t = np.zeros(capacity)
-        self._y = np.zeros(capacity)
-        self._z = np.zeros(capacity)
+        self._blocked = capacity % SOLVE_BLOCK == 0
+        size = SOLVE_BLOCK if self._blocked else capacity
+        self._L = np.eye(size)
+        self._t = np.zeros(size)
+        self._y = np.zeros(size)
+        self._z = np.zeros(size)
         self.n = 0
         self._alpha = np.zeros(0)
         self._alpha_n = -1
@@ -101,7 +118,7 @@ class IncrementalGP:
         return self._y[: self.n].copy()
 
     def _grow(self) -> None:
-        cap = 2 * len(self._t)
+        cap = len(self._t) + SOLVE_BLOCK if self._blocked else 2 * len(self._t)
         L = np.eye(cap)
         L[: self.n, : self.n] = self._L[: self.n, : self.n]
         self._L = L
