@@ -171,6 +171,15 @@ def _scalar_rhs(
     return f
 
 
+def _plain(v: float) -> float:
+    """``v`` as a Python float if it is a subclass of one (``numpy.float64``: the same double, so
+    the same arithmetic to the last bit), else as it is. Why: arithmetic on a numpy scalar costs
+    several times a float's, and one numpy input (a meal bolus of grams over the table's
+    carbohydrate ratio, say) turns every state into one for the rest of the run: 31 against 12 us
+    a step, measured in the closed loop, where it took the plant from 0.09 to 0.3 s a week."""
+    return float(v) if isinstance(v, float) else v
+
+
 @dataclass(frozen=True)
 class PlantConfig:
     """Integration settings: ``substeps`` RK4 steps per one-minute input interval."""
@@ -204,8 +213,8 @@ class Plant:
         self._rk4 = make_rk4(params)
         self._h = 1.0 / config.substeps
         self._substeps = config.substeps
-        self.x: list[float] = list(params.x0 if x0 is None else x0)
-        self._u_scale = 6000.0 / params.BW  # U/min -> pmol/(kg min)
+        self.x: list[float] = [_plain(v) for v in (params.x0 if x0 is None else x0)]
+        self._u_scale = _plain(6000.0 / params.BW)  # U/min -> pmol/(kg min)
         self._last_qsto = self.x[0] + self.x[1]
         self._food_taken_g = 0.0
         self._last_cho = 0.0
@@ -222,6 +231,8 @@ class Plant:
 
     def step(self, cho_g_per_min: float, insulin_u_per_min: float, k_is: float = 1.0) -> None:
         """Advance one minute with carbohydrate (g/min), insulin (U/min) and k_IS held constant."""
+        cho_g_per_min, k_is = _plain(cho_g_per_min), _plain(k_is)
+        insulin_u_per_min = _plain(insulin_u_per_min)
         if cho_g_per_min > 0.0 and self._last_cho <= 0.0:
             self._last_qsto = self.x[0] + self.x[1]
             self._food_taken_g = 0.0
