@@ -45,6 +45,7 @@ from study.control.mpc import BackendFactory, ControllerConfig, MPCController, c
 from study.control.native import native_backend
 from study.control.oref0.bridge import NodeBridge, unavailable_reason
 from study.control.oref0.controller import OrefController
+from study.devices.pump import Pump
 from study.patient.gain import guard_drop_per_unit, insulin_gain
 from study.patient.patients import Patient, mean_adult_weight_kg, resolve_patient
 from study.patient.plant import PlantConfig
@@ -473,13 +474,17 @@ class ClosedLoop:
         rate, bolus, delivered, last_bolus = self.params.basal_u_per_min, 0.0, 0.0, 0.0
         n_ticks = self.minutes // TS_MIN
         sched, pump = self.schedule, self.pump
+        # the suite's own pump is a function of its inputs alone, and the rate changes only at a
+        # tick: its basal delivery is asked once a tick (a pump of one's own, every minute)
+        pure = type(pump) is Pump
         for t in range(self.minutes):
             on_tick = t % TS_MIN == 0
             if on_tick:
                 rate, bolus = self.tick(t, delivered, last_bolus)
                 if progress is not None:
                     progress(t // TS_MIN + 1, n_ticks)
-            delivered = pump.deliver(rate)
+            if on_tick or not pure:
+                delivered = pump.deliver(rate)
             delivered_bolus = pump.deliver(0.0, bolus) if on_tick else 0.0
             if on_tick:
                 last_bolus = delivered_bolus
