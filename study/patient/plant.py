@@ -174,9 +174,9 @@ def _scalar_rhs(
 def _plain(v: float) -> float:
     """``v`` as a Python float if it is a subclass of one (``numpy.float64``: the same double, so
     the same arithmetic to the last bit), else as it is. Why: arithmetic on a numpy scalar costs
-    several times a float's, and one numpy input (a meal bolus of grams over the table's
-    carbohydrate ratio, say) turns every state into one for the rest of the run: 31 against 12 us
-    a step, measured in the closed loop, where it took the plant from 0.09 to 0.3 s a week."""
+    several times a float's, and one numpy input (in the closed loop, a rate held at the
+    insulin-on-board cap, computed from the CGM reading, a numpy scalar) turns every state into one
+    for the rest of the run: 31 against 12 us a step, the plant's week from 0.1 to 0.3 s."""
     return float(v) if isinstance(v, float) else v
 
 
@@ -231,8 +231,13 @@ class Plant:
 
     def step(self, cho_g_per_min: float, insulin_u_per_min: float, k_is: float = 1.0) -> None:
         """Advance one minute with carbohydrate (g/min), insulin (U/min) and k_IS held constant."""
-        cho_g_per_min, k_is = _plain(cho_g_per_min), _plain(k_is)
-        insulin_u_per_min = _plain(insulin_u_per_min)
+        if (
+            type(cho_g_per_min) is not float
+            or type(insulin_u_per_min) is not float
+            or type(k_is) is not float
+        ):
+            cho_g_per_min, k_is = _plain(cho_g_per_min), _plain(k_is)
+            insulin_u_per_min = _plain(insulin_u_per_min)
         if cho_g_per_min > 0.0 and self._last_cho <= 0.0:
             self._last_qsto = self.x[0] + self.x[1]
             self._food_taken_g = 0.0
