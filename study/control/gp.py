@@ -159,17 +159,19 @@ class IncrementalGP:
         """``k(t_train, times)``, reusing the previous call's matrix when the horizon has moved
         on by one point (the controller's case: the same grid one step later) or not at all, so
         that only the new column and the rows of newly added points are evaluated. Every entry is
-        computed by the same formula as a fresh evaluation, so the result is identical."""
+        computed by the same formula as a fresh evaluation, so the result is identical, and the
+        times are compared by their bytes (a tenth of ``np.array_equal``'s cost): equal bytes are
+        equal times (NaN aside, whose entries are NaN either way), and a miss only recomputes."""
         n = self.n
         cache = self._ks_cache
         if cache is not None:
             old_times, old_n, old = cache
             m = len(times)
             if len(old_times) == m and old_n <= n:
-                if np.array_equal(old_times, times):
+                if old_times.tobytes() == times.tobytes():
                     ks = np.empty((n, m))
                     ks[:old_n] = old
-                elif m > 1 and np.array_equal(old_times[1:], times[:-1]):
+                elif m > 1 and old_times[1:].tobytes() == times[:-1].tobytes():
                     ks = np.empty((n, m))
                     ks[:old_n, :-1] = old[:, 1:]
                     ks[:old_n, -1:] = kernel(self._t[:old_n], times[-1:], self.hp)
