@@ -127,3 +127,24 @@ def test_moving_horizon_cache_gives_identical_predictions() -> None:
             want = fresh.predict(horizon, std_points=1)
             np.testing.assert_array_equal(got.mean, want.mean)
             np.testing.assert_array_equal(got.std[:1], want.std[:1])
+
+
+@pytest.mark.parametrize("capacity", [512, 100])
+def test_storage_grown_by_blocks_or_doubled_predicts_what_sklearn_does(capacity: int) -> None:
+    """Past several growths of the storage (300 points: two 128-row blocks added, or 100 doubled
+    twice) the posterior is scikit-learn's. Bitwise equality across storage sizes depends on the
+    BLAS's blocking (the module docstring), which differs between machines, so it is not asserted:
+    the tolerance is that of the other sklearn comparison here."""
+    hp = GPHyperparameters()
+    gp = IncrementalGP(hp, capacity=capacity)
+    rng = np.random.default_rng(9)
+    t = np.sort(rng.uniform(0.0, 7 * 1440.0, 300))
+    y = rng.normal(0.0, 0.1, 300)
+    for a, b in zip(t, y, strict=True):
+        gp.add(float(a), float(b))
+    query = np.linspace(0.0, 7 * 1440.0, 40)
+    ours = gp.predict(query)
+    ref = _sklearn(hp).fit(t[:, None], y)
+    mean, std = ref.predict(query[:, None], return_std=True)
+    np.testing.assert_allclose(ours.mean, mean, atol=1e-8, rtol=0)
+    np.testing.assert_allclose(ours.std**2 + hp.sigma_n**2, std**2, atol=1e-8, rtol=0)
