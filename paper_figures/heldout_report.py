@@ -287,7 +287,7 @@ def gp_summary(gp_fit: pd.DataFrame) -> pd.DataFrame:
             "lowest_r2": grouped.min(), "highest_r2": grouped.max(),
             "patients_below_0": grouped.apply(lambda r: int((r < 0).sum())).astype(int),
         }).reset_index())  # fmt: skip
-    return pd.concat(frames, ignore_index=True)
+    return pd.concat(frames, ignore_index=True).round(3)
 
 
 def ablation_table(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
