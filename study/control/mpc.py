@@ -314,6 +314,16 @@ class MPCController:
             est.predict(u_delivered)
             self.meal_ra.advance()
         self._advance_shadow(tick, u_delivered)
+        if tick.announced_g > 0 or tick.bolus_u > 0:  # most ticks have neither: no arrays built
+            self._add_impulses(tick)
+        if tick.sensor == "ok":
+            est.update(tick.cgm_mg_dl)
+            self._last_good_min = tick.time_min
+
+    def _add_impulses(self, tick: Tick) -> None:
+        """Step 2: this tick's announced meal into the gut state, with its size's uncertainty, and
+        its bolus into the insulin depot."""
+        est = self.estimator
         impulse = np.zeros(len(est.x))
         variance = np.zeros(len(est.x))
         if tick.announced_g > 0:
@@ -325,9 +335,6 @@ class MPCController:
             impulse += self.model.bolus_impulse * tick.bolus_u
         if np.any(impulse):
             est.add_impulse(impulse, variance if variance.any() else None)
-        if tick.sensor == "ok":
-            est.update(tick.cgm_mg_dl)
-            self._last_good_min = tick.time_min
 
     def _training_point(self, tick: Tick) -> TrainingPoint | None:
         """Step 4: eq. 4 over the last step, postprocessed; added to the GP if kept. A step that
@@ -402,7 +409,8 @@ class MPCController:
             u, source = self._fallback(glucose if math.isfinite(self._last_good_min) else math.nan)
         else:
             u, source = self._fallback(glucose)
-        return (float(np.clip(u, self._u_lo, self._u_hi)) if math.isfinite(u) else self._u_lo), source
+        # min/max: np.clip's result for a finite float, without a numpy call each tick
+        return (min(max(u, self._u_lo), self._u_hi) if math.isfinite(u) else self._u_lo), source
 
     def _power_rows(self, steps: int) -> Array:
         """The first rows of ``A^j``, ``j = 0 .. steps`` (row ``j``): ``x1`` ``j`` steps ahead of
@@ -481,7 +489,7 @@ class MPCController:
             return math.nan
         x = self.estimator.x
         start = cgm_mg_dl if math.isfinite(cgm_mg_dl) else float(x[0]) + self.basal_glucose
-        return float(np.min(self._forecast_rows @ x)) - float(x[0]) + start
+        return float((self._forecast_rows @ x).min()) - float(x[0]) + start
 
     def _predict_glucose(self, u: float) -> float:
         """The filter's glucose (mg/dl) ``prediction_min`` ahead with ``u`` held and the disturbance
