@@ -97,7 +97,9 @@ CLINICAL = ControllerProfile(
             "model's meal response leaves a biased residual (study.control.training); the only "
             "departure the tuning admitted: the lower set points, the offset horizon and the "
             "insulin-on-board limit off each raised the time in range on the tuning days but "
-            "broke the hypoglycaemia limits for some patients (make tuning's record)",
+            "broke the hypoglycaemia limits for some patients, and neither the bolus "
+            "calculator's insulin-on-board subtraction nor the CFTOC's low-glucose cost (stage 3) "
+            "made a lower set point pass them (make tuning's record)",
         ),
     ),
     base="paper",
