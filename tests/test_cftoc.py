@@ -153,11 +153,17 @@ def test_the_low_penalty_is_the_slack_form_of_max_low_minus_g_squared() -> None:
     paper's problem's plans on the same states."""
     gb = 140.0
     on = CFTOCConfig(Q_low=50.0, low_mg_dl=120.0, solver_options=HIGH_ACCURACY)
-    cond = CFTOC(MODEL, BASAL, on, -25.0, gb)
-    space = CFTOC(MODEL, BASAL, replace(on, form="state-space"), -25.0, gb)
-    plain = CFTOC(MODEL, BASAL, CFTOCConfig(solver_options=HIGH_ACCURACY), -25.0, gb)
+    cond = CFTOC(MODEL, BASAL, on, -25.0, basal_glucose_mg_dl=gb)
+    space = CFTOC(MODEL, BASAL, replace(on, form="state-space"), -25.0, basal_glucose_mg_dl=gb)
+    plain = CFTOC(MODEL, BASAL, CFTOCConfig(solver_options=HIGH_ACCURACY), -25.0, basal_glucose_mg_dl=gb)
     native = NativeCFTOC(
-        CFTOC(MODEL, BASAL, replace(on, solver="PIQP", path="native", solver_options=()), -25.0, gb)
+        CFTOC(
+            MODEL,
+            BASAL,
+            replace(on, solver="PIQP", path="native", solver_options=()),
+            -25.0,
+            basal_glucose_mg_dl=gb,
+        )
     )
     below_on = below_plain = 0.0
     for x0, w in _states(10, 3, w_mean=-0.5):

@@ -341,6 +341,7 @@ class CFTOC:
         u_basal_mU_per_min: float,
         cfg: CFTOCConfig | None = None,
         reference_offset_mg_dl: float = 0.0,
+        *,
         basal_glucose_mg_dl: float = math.nan,
     ) -> None:
         import cvxpy as cp

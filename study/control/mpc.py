@@ -200,11 +200,13 @@ class MPCController:
         )
         self.gp = IncrementalGP(cfg.gp)
         offset = reference_mg_dl - basal_glucose_mg_dl
-        self.cftoc = backend(CFTOC(model, self.basal_mU, cfg.cftoc, offset, basal_glucose_mg_dl))
+        self.cftoc = backend(
+            CFTOC(model, self.basal_mU, cfg.cftoc, offset, basal_glucose_mg_dl=basal_glucose_mg_dl)
+        )
         # (1) of the solver-fault chain: the softened problem, when the primary one is the hard one
         soft = replace(cfg.cftoc, terminal="soft")
         self.soft_cftoc = (
-            backend(CFTOC(model, self.basal_mU, soft, offset, basal_glucose_mg_dl))
+            backend(CFTOC(model, self.basal_mU, soft, offset, basal_glucose_mg_dl=basal_glucose_mg_dl))
             if cfg.cftoc.terminal == "hard"
             else None
         )
