@@ -4,6 +4,7 @@ bad input to a paper_figures script is one line and exit status 2."""
 from __future__ import annotations
 
 import importlib
+import os
 import re
 import subprocess
 import sys
@@ -28,13 +29,16 @@ SCRIPTS = [
 ]  # fmt: skip
 
 
-def _snapshot() -> dict[Path, float]:
-    """Modification times of every output a script could write."""
-    out: dict[Path, float] = {}
+def _snapshot() -> dict[str, int]:
+    """Modification times of every output a script could write (``os.walk``: a results folder of
+    a developer's holds tens of thousands of files, which ``Path.rglob`` takes about three times as
+    long to list, twice per script)."""
+    out: dict[str, int] = {}
     for folder in ("build", "results", "tests/golden", "docs"):
-        for p in (ROOT / folder).rglob("*"):
-            if p.is_file():
-                out[p] = p.stat().st_mtime_ns
+        for root, _, files in os.walk(ROOT / folder):
+            for name in files:
+                path = os.path.join(root, name)
+                out[path] = os.stat(path).st_mtime_ns
     return out
 
 
