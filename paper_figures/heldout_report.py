@@ -154,18 +154,28 @@ def _targets(mine: pd.DataFrame) -> list[dict[str, Any]]:
     return rows
 
 
+def _paired(patients: pd.DataFrame, treated: str, control: str, values: Sequence[str]) -> pd.DataFrame | None:
+    """``treated`` minus ``control`` per patient and scenario (columns ``patient``, ``scenario`` and
+    ``values``), the cells both ran; None if either has no run."""
+    both = patients[patients.controller.isin((treated, control))]
+    wide = both.pivot_table(index=["patient", "scenario"], columns="controller", values=list(values))
+    if wide.empty or (values[0], treated) not in wide or (values[0], control) not in wide:
+        return None
+    diff = wide.xs(treated, axis=1, level=1) - wide.xs(control, axis=1, level=1)
+    return diff.dropna().reset_index()
+
+
 def _gp_contribution(patients: pd.DataFrame, seed: int) -> list[dict[str, Any]]:
     """Item 5: GP-MPC minus MPC under each profile, every scenario pooled, over patients."""
     rows: list[dict[str, Any]] = []
     for profile in ("paper", "clinical"):
         gp, mpc = f"gp-mpc {profile}", f"mpc {profile}"
         row = {"item": 5, "scenario": "all", "what": f"{gp} minus {mpc}, every scenario pooled"}
-        both = patients[patients.controller.isin((gp, mpc))]
-        wide = both.pivot_table(index=["patient", "scenario"], columns="controller", values="time_70_180_pct")
-        if gp not in wide or mpc not in wide:
+        diff = _paired(patients, gp, mpc, ["time_70_180_pct"])
+        if diff is None:
             rows.append(row | {"figure": "", "verdict": _verdict(None)})
             continue
-        per = (wide[gp] - wide[mpc]).dropna().groupby("patient").mean().to_numpy()
+        per = diff.groupby("patient")["time_70_180_pct"].mean().to_numpy()
         mean, lo, hi = bootstrap_ci(per, seed)
         rows.append(row | {"figure": f"{mean:+.2f} pp (95 % CI {lo:+.2f} to {hi:+.2f}, {len(per)} patients)",
                            "verdict": "measured"})  # fmt: skip
@@ -297,19 +307,14 @@ def ablation_table(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     Measured alone only when the profile has one departure (then the clinical runs are the paper's
     with it); with several, each needs runs of its own, which the held-out sweep does not make, and
     the row says so."""
-    clinical = get_profile("clinical")
-    departures = list(clinical.own)
+    departures = list(get_profile("clinical").own)
     rows: list[dict[str, Any]] = []
-    wide = patients[patients.controller.isin(("gp-mpc clinical", "gp-mpc paper"))].pivot_table(
-        index=["patient", "scenario"], columns="controller", values=["time_70_180_pct", "time_lt_70_pct"]
-    )
+    diff = _paired(patients, "gp-mpc clinical", "gp-mpc paper", ["time_70_180_pct", "time_lt_70_pct"])
     for setting in departures:
         row: dict[str, Any] = {"departure": f"{setting.path} = {setting.value}"}
-        if len(departures) != 1 or wide.empty or ("time_70_180_pct", "gp-mpc clinical") not in wide:
+        if len(departures) != 1 or diff is None:
             rows.append(row | {"scenario": "all", "figure": "not run alone"})
             continue
-        diff = wide.xs("gp-mpc clinical", axis=1, level=1) - wide.xs("gp-mpc paper", axis=1, level=1)
-        diff = diff.dropna().reset_index()
         cells = [(str(s), d) for s, d in diff.groupby("scenario", sort=True)]
         for scenario, cell in [*cells, ("all", diff.groupby("patient").mean(numeric_only=True))]:
             mean, lo, hi = bootstrap_ci(cell["time_70_180_pct"].to_numpy(dtype=float), seed)
