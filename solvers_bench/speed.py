@@ -15,7 +15,11 @@ What it measures (each a median of ``--repeats`` runs, after one warm-up run tha
   (``cached``: the dependencies' bytecode compiled at install, the package's by ``make``'s
   compile step, which this script runs first), and as an install that compiled none of the
   package (``no bytecode written``: ``PYTHONDONTWRITEBYTECODE=1``, the ``study`` package a copy
-  without bytecode, so each of its modules is compiled in memory at every start);
+  without bytecode, so each of its modules is compiled in memory at every start). Both read the
+  compiled QP from a cache folder of this script's own (``STUDY_CACHE_DIR``), which the warm-up
+  run fills, as a checkout's ``build/cache`` is filled by its first run; one more row, ``gp-mpc,
+  cached, QP compiled``, gives every run an empty cache folder: a first run, which imports cvxpy
+  to compile its QP;
 - the import of the closed loop (``import study.sim.loop``) and of cvxpy alone, as new processes.
 
 Each row carries its target where one is set and whether it is met. Timings mean something only on
@@ -154,12 +158,22 @@ def process_rows(repeats: int) -> list[Row]:
                                     text=True, check=True).stdout  # fmt: skip
             if (how == "cached") == origin.startswith(tmp):
                 raise RuntimeError(f"{how}: imports study from {origin}")
+            env = {**env, "STUDY_CACHE_DIR": str(Path(tmp) / f"cache-{how}")}
             for name, extra in runs.items():
                 out = str(Path(tmp) / name)
                 args = ["-m", "study", "run", "--days", "1", *extra, "--out", out, "--force"]
                 _process_s(args, env, Path(tmp))
                 walls = [_process_s(args, env, Path(tmp)) for _ in range(repeats)]
                 rows.append(_stats("process_s", f"{name}, {how}", walls, "study run --days 1, start to exit"))
+            if how == "cached":
+                cold_out = str(Path(tmp) / "cold")
+                args = ["-m", "study", "run", "--days", "1", *runs["gp-mpc"], "--out", cold_out, "--force"]
+                walls = []
+                for i in range(repeats):
+                    cold = {**env, "STUDY_CACHE_DIR": str(Path(tmp) / f"cold-{i}")}
+                    walls.append(_process_s(args, cold, Path(tmp)))
+                rows.append(_stats("process_s", "gp-mpc, cached, QP compiled", walls,
+                                   "study run --days 1 with an empty QP cache"))  # fmt: skip
             for module in ("study.sim.loop", "cvxpy"):
                 walls = [_process_s(["-c", f"import {module}"], env, Path(tmp)) for _ in range(repeats)]
                 rows.append(_stats("import_s", f"{module}, {how}", walls, "a new process, start to exit"))

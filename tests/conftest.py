@@ -18,6 +18,16 @@ if "numpy" in sys.modules:
 
     threadpool_limits(limits=int(os.environ["OPENBLAS_NUM_THREADS"]), user_api="blas")
 
+# Compiled QPs (study.control.qp_cache) in a folder of this session's own, unless the caller names
+# one: the tests then never read what an earlier checkout or a developer's runs compiled, and the
+# CLI's subprocesses share this session's compilations as the session's own runs do.
+_QP_CACHE = None
+if "STUDY_CACHE_DIR" not in os.environ:
+    import tempfile
+
+    _QP_CACHE = tempfile.mkdtemp(prefix="study-test-cache-")
+    os.environ["STUDY_CACHE_DIR"] = _QP_CACHE
+
 # PIQP ships an AVX-512 and an AVX2 build and loads the first its ``instruction_set`` module allows;
 # a stand-in module that reports no AVX-512 loads the AVX2 build, as on a CPU without AVX-512
 # (``tests/variants.py``'s ``piqp-avx2`` variant). Only this process: the CLI's subprocesses load
@@ -99,6 +109,10 @@ def floating_point_environment() -> dict[str, object]:
 
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
+    if _QP_CACHE is not None:
+        import shutil
+
+        shutil.rmtree(_QP_CACHE, ignore_errors=True)
     target = os.environ.get("STUDY_DRIFT_FILE")
     if target:
         import json

@@ -63,7 +63,11 @@ def test_a_package_version_changes_the_code_version(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(
         provenance.metadata, "version", lambda name: "99.0" if name == "clarabel" else real(name)
     )
-    assert code_version(copy) != base
+    provenance._package_versions.cache_clear()  # the versions are read once per process
+    try:
+        assert code_version(copy) != base
+    finally:
+        provenance._package_versions.cache_clear()
 
 
 _PROBE = """

@@ -42,3 +42,32 @@ def test_noise_free_sampling_hold_and_clipping() -> None:
     assert cgm.read(3, 999.0) == 120.0  # held between samples
     assert cgm.read(5, 20.0) == 39.0
     assert cgm.read(10, 900.0) == 600.0
+
+
+@pytest.mark.parametrize("even", [True, False], ids=["sensor-grid", "uneven-knots"])
+def test_spline_is_scipys_cubic_spline(even: bool) -> None:
+    """The noise's spline (written out so that a run need not import scipy.interpolate) against
+    scipy's own not-a-knot ``CubicSpline``: on the sensor's 15-min grid read every 5 min, and on
+    uneven knots read anywhere, ends extrapolated (uneven knots make the tridiagonal elimination
+    interchange rows, the other branch of LAPACK's dgtsv). Equal to the last digit on the machines
+    tried; allowed 1e-12 relative, a few units in the last place of noise values of about 10 mg/dl,
+    because another LAPACK build may fuse a multiply and an add where this one does not."""
+    from scipy.interpolate import CubicSpline
+
+    from study.devices.cubic_spline import not_a_knot_spline
+
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        n = int(rng.integers(4, 700))
+        x = np.arange(n) * 15.0 if even else np.cumsum(rng.uniform(0.05, 5.0, n))
+        y = 10.0 * rng.standard_normal(n)
+        at = np.arange(0.0, x[-1], 5.0) if even else np.sort(rng.uniform(x[0] - 2.0, x[-1] + 2.0, 300))
+        np.testing.assert_allclose(not_a_knot_spline(x, y, at), CubicSpline(x, y)(at), rtol=1e-12, atol=1e-12)
+
+
+def test_spline_refuses_too_few_or_unordered_knots() -> None:
+    from study.devices.cubic_spline import not_a_knot_spline
+
+    for x in (np.arange(3.0), np.array([0.0, 2.0, 1.0, 3.0])):
+        with pytest.raises(ValueError, match="strictly increasing"):
+            not_a_knot_spline(x, np.zeros(len(x)), np.zeros(1))

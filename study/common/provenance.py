@@ -4,6 +4,7 @@ report carries."""
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import hashlib
 import os
 import platform
@@ -27,13 +28,20 @@ PACKAGES = (
 
 def package_versions() -> dict[str, str]:
     """Installed versions of the suite and its numerical dependencies (absent ones omitted)."""
-    out = {"python": platform.python_version()}
+    return dict(_package_versions())
+
+
+@functools.cache
+def _package_versions() -> tuple[tuple[str, str], ...]:
+    # once per process: each lookup scans the installed distributions (about 5 ms), and a run asks
+    # for them in its key, its metadata and its compiled QP's key
+    out = [("python", platform.python_version())]
     for name in PACKAGES:
         try:
-            out[name] = metadata.version(name)
+            out.append((name, metadata.version(name)))
         except metadata.PackageNotFoundError:
             continue
-    return out
+    return tuple(out)
 
 
 def git_commit(outputs: Path | None = None) -> str:

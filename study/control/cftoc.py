@@ -35,10 +35,12 @@ and finiteness), so that a fault injector can hand a real non-finite solution to
 from __future__ import annotations
 
 import functools
+import hashlib
 import importlib.util
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
@@ -314,6 +316,16 @@ def prediction_matrices(model: DiscreteLunze, N: int) -> tuple[Array, Array, Arr
     return phi, gu, gw
 
 
+@dataclass(kw_only=True)
+class _CvxProblem:
+    """The cvxpy objects of a :class:`CFTOC`: its parameters, its variable and the problem."""
+
+    x0: cp.Parameter
+    w: cp.Parameter
+    u: cp.Variable
+    problem: cp.Problem = field(init=False)
+
+
 class CFTOC:
     """The parametric CFTOC problem, built once; also the cvxpy path (a :class:`CFTOCBackend`).
 
@@ -344,36 +356,88 @@ class CFTOC:
         *,
         basal_glucose_mg_dl: float = math.nan,
     ) -> None:
-        import cvxpy as cp
-
         cfg = CFTOCConfig() if cfg is None else cfg
         self._cfg = cfg
         self.model = model
         self.u_basal = u_basal_mU_per_min
-        self.g_ss, h_ss = steady_state_input_gain(model)
+        self.g_ss, self._h_ss = steady_state_input_gain(model)
         self.reference_offset = reference_offset_mg_dl
         self.low_offset = cfg.low_mg_dl - basal_glucose_mg_dl
         if cfg.Q_low > 0.0 and not math.isfinite(self.low_offset):
             raise InputError("cftoc.Q_low", "needs the patient's basal glucose (basal_glucose_mg_dl)")
-        self.x0 = cp.Parameter(NX, name="x0")
-        self.w = cp.Parameter(cfg.N, name="w")
-        self.u = cp.Variable(cfg.N, name="u")
-        cost, cons = self._objective(h_ss * reference_offset_mg_dl)
-        self.problem = cp.Problem(cp.Minimize(cost), cons)
         self._options = dict(cfg.solver_options)
         self._warm = cfg.solver not in NO_CVXPY_WARM_START
+
+    @functools.cached_property
+    def _cvx(self) -> _CvxProblem:
+        """The cvxpy problem, built on first use: the native path reads a compiled problem from
+        :mod:`study.control.qp_cache` when it has one and then never imports cvxpy."""
+        import cvxpy as cp
+
+        parts = _CvxProblem(
+            x0=cp.Parameter(NX, name="x0"), w=cp.Parameter(self._cfg.N, name="w"),
+            u=cp.Variable(self._cfg.N, name="u"),
+        )  # fmt: skip
+        cost, cons = self._objective(parts, self._h_ss * self.reference_offset)
+        parts.problem = cp.Problem(cp.Minimize(cost), cons)
+        return parts
+
+    @property
+    def problem(self) -> cp.Problem:
+        """The parametric cvxpy problem (eq. 5-6) in the parameters :attr:`x0` and :attr:`w`."""
+        return self._cvx.problem
+
+    @property
+    def x0(self) -> cp.Parameter:
+        """The parameter of the initial state (12,)."""
+        return self._cvx.x0
+
+    @property
+    def w(self) -> cp.Parameter:
+        """The parameter of the GP's disturbance prediction (N,), mg/dl/min."""
+        return self._cvx.w
+
+    @property
+    def u(self) -> cp.Variable:
+        """The decision variable: the input plan (N,), mU/min above basal."""
+        return self._cvx.u
+
+    def definition_digest(self) -> str:
+        """A hex digest of everything the canonicalised QP is a function of: the model's matrices,
+        the basal rate, the offsets, the problem's settings (not the solver's, which leave the QP
+        as it is), the source of this module and of :mod:`study.control.native` (which build and
+        compile it) and the versions of cvxpy, numpy and scipy. The key of the compiled-QP cache
+        (:mod:`study.control.qp_cache`)."""
+        from study.common.provenance import package_versions
+
+        cfg, m = self._cfg, self.model
+        low = self.low_offset if cfg.Q_low > 0.0 else None
+        settings = (cfg.N, cfg.Q, cfg.R, cfg.u_max_mU_per_min, cfg.terminal, cfg.soft_weight, cfg.form,
+                    cfg.Q_low, low, self.u_basal, self.reference_offset)  # fmt: skip
+        versions = package_versions()
+        libraries = [(name, versions.get(name)) for name in ("cvxpy", "numpy", "scipy")]
+        digest = hashlib.sha256(repr((settings, libraries)).encode())
+        for array in (m.a, m.b, m.bk, m.c):
+            digest.update(repr((array.dtype.str, array.shape)).encode())
+            digest.update(np.ascontiguousarray(array).tobytes())
+        here = Path(__file__).parent
+        for module in ("cftoc.py", "native.py"):
+            digest.update((here / module).read_bytes())
+        return digest.hexdigest()
 
     @property
     def cfg(self) -> CFTOCConfig:
         """The problem's settings."""
         return self._cfg
 
-    def _objective(self, u_off: float) -> tuple[cp.Expression, list[cp.Constraint]]:
-        """Cost and constraints of eq. 5-6 in the configured form (module docstring)."""
+    def _objective(self, v: _CvxProblem, u_off: float) -> tuple[cp.Expression, list[cp.Constraint]]:
+        """Cost and constraints of eq. 5-6 in the configured form (module docstring), in the
+        parameters and the variable of ``v``."""
         import cvxpy as cp
 
         cfg, model, r, N = self._cfg, self.model, self.reference_offset, self._cfg.N
-        cons = [self.u >= -self.u_basal, self.u <= cfg.u_max_mU_per_min - self.u_basal]
+        x0, w, u = v.x0, v.w, v.u
+        cons = [u >= -self.u_basal, u <= cfg.u_max_mU_per_min - self.u_basal]
         if cfg.form == "condensed":
             # y = Phi x0 + G_u U + G_w W; the running cost expanded in U so that cvxpy sees a fixed
             # Hessian and a linear term affine in the parameters (no auxiliary variables):
@@ -385,19 +449,16 @@ class CFTOC:
             m_w = 2.0 * (cfg.Q * gr.T @ gw[:N] - cfg.R * self.g_ss * np.eye(N))
             m_0 = 2.0 * (-cfg.Q * r * gr.sum(axis=0) - cfg.R * u_off * np.ones(N))
             hess_sym = cp.psd_wrap(0.5 * (hess + hess.T))
-            running = cp.quad_form(self.u, hess_sym) + (m_x @ self.x0 + m_w @ self.w + m_0) @ self.u
-            y_term = phi[N] @ self.x0 + gu[N] @ self.u + gw[N] @ self.w - r
-            x1_future = phi[1:] @ self.x0 + gu[1:] @ self.u + gw[1:] @ self.w
+            running = cp.quad_form(u, hess_sym) + (m_x @ x0 + m_w @ w + m_0) @ u
+            y_term = phi[N] @ x0 + gu[N] @ u + gw[N] @ w - r
+            x1_future = phi[1:] @ x0 + gu[1:] @ u + gw[1:] @ w
         else:
             x = cp.Variable((NX, N + 1), name="x")
-            cons += [x[:, 0] == self.x0]
-            cons += [
-                x[:, k + 1] == model.a @ x[:, k] + model.b * self.u[k] + model.bk * self.w[k]
-                for k in range(N)
-            ]
-            u_ss = self.g_ss * self.w + u_off
+            cons += [x[:, 0] == x0]
+            cons += [x[:, k + 1] == model.a @ x[:, k] + model.b * u[k] + model.bk * w[k] for k in range(N)]
+            u_ss = self.g_ss * w + u_off
             y_run, y_term = model.c @ x[:, :N] - r, model.c @ x[:, N] - r
-            running = cfg.Q * cp.sum_squares(y_run) + cfg.R * cp.sum_squares(self.u - u_ss)
+            running = cfg.Q * cp.sum_squares(y_run) + cfg.R * cp.sum_squares(u - u_ss)
             x1_future = model.c @ x[:, 1:]
         if cfg.Q_low > 0.0:
             s = cp.Variable(N, name="s_low")

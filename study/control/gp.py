@@ -37,8 +37,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import cho_solve
-from scipy.linalg.blas import dtrsv
 
 from study.common.errors import check_positive
 
@@ -95,6 +93,11 @@ class IncrementalGP:
     """
 
     def __init__(self, hp: GPHyperparameters = GPHyperparameters(), capacity: int = 512) -> None:
+        # scipy.linalg imported where a GP is made, not with the module: a basal-bolus or oref run
+        # imports the controller package and never loads scipy
+        from scipy.linalg.blas import dtrsv
+
+        self._dtrsv = dtrsv
         self.hp = hp
         self._blocked = capacity % SOLVE_BLOCK == 0
         size = SOLVE_BLOCK if self._blocked else capacity
@@ -149,11 +152,11 @@ class IncrementalGP:
 
     def _forward(self, b: Array) -> Array:
         """``L^-1 b`` for a right-hand side padded to the capacity."""
-        return np.asarray(dtrsv(self._L.T, b, lower=0, trans=1))
+        return np.asarray(self._dtrsv(self._L.T, b, lower=0, trans=1))
 
     def _backward(self, b: Array) -> Array:
         """``L^-T b`` for a right-hand side padded to the capacity."""
-        return np.asarray(dtrsv(self._L.T, b, lower=0, trans=0))
+        return np.asarray(self._dtrsv(self._L.T, b, lower=0, trans=0))
 
     def _cross_kernel(self, times: Array) -> Array:
         """``k(t_train, times)``, reusing the previous call's matrix when the horizon has moved
@@ -217,6 +220,8 @@ class IncrementalGP:
 
 def log_marginal_likelihood(t: Array, y: Array, hp: GPHyperparameters) -> float:
     """``log p(y | t, hp) = -y^T K^-1 y / 2 - log|K| / 2 - n log(2 pi) / 2`` with ``K = k_C(t, t)``."""
+    from scipy.linalg import cho_solve
+
     K = kernel(t, t, hp) + hp.sigma_n**2 * np.eye(len(t))
     L = np.linalg.cholesky(K)
     a = cho_solve((L, True), y)

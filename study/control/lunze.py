@@ -26,7 +26,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import expm
 
 Array = npt.NDArray[np.float64]
 
@@ -166,6 +165,10 @@ def discretise_matrices(
     m[:NX, :NX] = a
     m[:NX, NX] = b
     m[:NX, NX + 1] = bk
+    # scipy.linalg imported where a model is discretised, not with the module: a basal-bolus or
+    # oref run imports this module's constants and never loads scipy
+    from scipy.linalg import expm
+
     e = expm(m * ts_min)
     return DiscreteLunze(
         ts_min=ts_min,

@@ -89,7 +89,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import expm
 
 from study.control.lunze import GUT_IN, GUT_OUT, NX, ROW_KIS
 
@@ -400,6 +399,8 @@ def substep_matrices(
     m[:NX, NX] = b
     m[ROW_KIS, NX + 1] = 1.0
     m[:NX, NX + 2] = gut_direction(a, form)
+    from scipy.linalg import expm  # here, not with the module (see study.control.lunze.discretise_matrices)
+
     e = expm(m * h_min)
     return e[:NX, :NX], e[:NX, NX], e[:NX, NX + 1], e[:NX, NX + 2]
 

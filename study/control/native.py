@@ -28,7 +28,6 @@ z'(Fx - g)`` with ``z >= 0``.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from collections.abc import Callable
@@ -37,10 +36,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse as sp
 
 from study.common.errors import InputError
+from study.control import qp_cache
 from study.control.cftoc import CFTOC, NATIVE_SOLVERS, CFTOCConfig, CFTOCSolution, RawSolve, checked
+from study.control.lunze import NX
 
 if TYPE_CHECKING:
     import cvxpy as cp
@@ -143,52 +143,42 @@ def _data(problem: cp.Problem) -> dict[str, Any]:
 
 
 def _dense(m: Any) -> Array:
+    import scipy.sparse as sp
+
     out: Array = np.asarray(m.toarray() if sp.issparse(m) else m, dtype=np.float64)  # type: ignore[attr-defined]
     return out
 
 
-#: compiled QPs by the fingerprint of the problem cvxpy canonicalised (see :func:`compile_qp`); a
-#: few, for a process that runs patients or settings one after another
-_COMPILED: dict[bytes, CompiledQP] = {}
+#: compiled QPs by the digest of the problem's definition (see :func:`compile_qp`); a few, for a
+#: process that runs patients or settings one after another
+_COMPILED: dict[str, CompiledQP] = {}
 _COMPILED_MAX = 64
 
 
 def compile_qp(cftoc: CFTOC, seed: int = 0) -> CompiledQP:
     """Read the QP and its affine parameter map out of ``cftoc.problem`` (see module docstring).
 
-    Once per distinct problem in a process: the 1 + dim p calls to cvxpy cost about 0.15 s, a tenth
-    of a 7-day GP-MPC run, and every run builds its CFTOC anew. The first call (the one that
-    canonicalises) is always made; its parametrised problem (cvxpy's parameter-to-data tensors,
-    the layout of ``x0``, ``w`` and ``u``, the cones) and its data at ``p = 0`` are the key, and
-    the rest of the compilation is a deterministic function of them, so a problem with the same
-    key gets the same arrays (a copy), bit for bit. The parameters are left at the values a
-    compilation leaves them at (the affine check's random point).
+    Once per distinct problem: the 1 + dim p calls to cvxpy cost about 0.15 s, a tenth of a 7-day
+    GP-MPC run, and every run builds its CFTOC anew; importing cvxpy to make them costs a new
+    process about 1.1 s more. The answer is a deterministic function of the problem's definition
+    (:meth:`study.control.cftoc.CFTOC.definition_digest`, with ``seed``, the affine check's
+    point) and of the process's floating point (:func:`study.control.qp_cache.key`), so it is
+    kept under that key in this process and on disk
+    (:mod:`study.control.qp_cache`), and a problem with the same key gets the same arrays (a
+    copy), bit for bit, without cvxpy. A problem compiled afresh leaves its parameters at the
+    affine check's random point.
     """
-    params = [cftoc.x0, cftoc.w]
-    sizes = [p.size for p in params]
-    k = sum(sizes)
-
-    def assign(p: Array) -> None:
-        off = 0
-        for par, size in zip(params, sizes, strict=True):
-            par.value = p[off : off + size].reshape(par.shape)
-            off += size
-
-    def at(p: Array) -> dict[str, Any]:
-        assign(p)
-        return _data(cftoc.problem)
-
-    base = at(np.zeros(k))
-    key = _fingerprint(base, cftoc, seed)
-    cached = _COMPILED.get(key) if key is not None else None
+    key = qp_cache.key(cftoc.definition_digest(), seed)
+    cached = _COMPILED.get(key)
     if cached is None:
-        cached = _read_map(cftoc, at, base, k, seed)
-        if key is not None:
-            if len(_COMPILED) >= _COMPILED_MAX:
-                _COMPILED.pop(next(iter(_COMPILED)))
-            _COMPILED[key] = cached
-    else:
-        assign(np.random.default_rng(seed).normal(size=k))
+        stored = qp_cache.load(key)
+        cached = _from_arrays(stored) if stored is not None else None
+        if cached is None:
+            cached = _read_map(cftoc, seed)
+            qp_cache.store(key, _to_arrays(cached))
+        if len(_COMPILED) >= _COMPILED_MAX:
+            _COMPILED.pop(next(iter(_COMPILED)))
+        _COMPILED[key] = cached
     arrays = {f: getattr(cached, f).copy() for f in _ARRAY_FIELDS}
     return CompiledQP(n_params=cached.n_params, **arrays)
 
@@ -196,46 +186,35 @@ def compile_qp(cftoc: CFTOC, seed: int = 0) -> CompiledQP:
 _ARRAY_FIELDS = ("P", "A", "F", "q0", "Mq", "b0", "Mb", "g0", "Mg", "u_index", "lb", "ub")
 
 
-def _fingerprint(base: dict[str, Any], cftoc: CFTOC, seed: int) -> bytes | None:
-    """The key of :func:`compile_qp`'s cache: a digest of everything its answer is computed from,
-    or None (no caching) if cvxpy's parametrised problem is not of the form known here."""
-    pp: Any = base.get("param_prob")
-    try:
-        layout = (
-            [pp.param_id_to_col[par.id] for par in (cftoc.x0, cftoc.w)],
-            [pp.param_id_to_size[par.id] for par in (cftoc.x0, cftoc.w)],
-            pp.total_param_size, pp.var_id_to_col[cftoc.u.id], pp.x.size, pp.constr_size,
-            sorted(vars(pp.cone_dims).items()), seed, type(cftoc).__qualname__,
-        )  # fmt: skip
-        tensors: list[Any] = [pp.q, pp.A, pp.P, pp.lower_bounds, pp.upper_bounds, pp.lb_tensor, pp.ub_tensor]
-        tensors += [base[key] for key in ("P", "A", "F", "q", "b", "G")]
-    except (AttributeError, KeyError, TypeError):
+def _to_arrays(qp: CompiledQP) -> dict[str, npt.NDArray[np.generic]]:
+    return {**{f: getattr(qp, f) for f in _ARRAY_FIELDS}, "n_params": np.asarray(qp.n_params)}
+
+
+def _from_arrays(stored: dict[str, npt.NDArray[np.generic]]) -> CompiledQP | None:
+    """The compiled QP of a cache file, or None if the file does not hold one (a miss)."""
+    if set(stored) != {*_ARRAY_FIELDS, "n_params"}:
         return None
-    digest = hashlib.sha256(repr(layout).encode())
-
-    def update(a: npt.NDArray[Any]) -> None:
-        digest.update(repr((a.dtype.str, a.shape)).encode())
-        digest.update(np.ascontiguousarray(a).tobytes())
-
-    for t in tensors:
-        if t is None:
-            digest.update(b"none")
-        elif sp.issparse(t):
-            m: Any = t if hasattr(t, "indptr") else t.tocsc()  # type: ignore[attr-defined]
-            digest.update(m.format.encode())
-            for part in (m.data, m.indices, m.indptr, np.asarray(m.shape)):
-                update(part)
-        elif isinstance(t, np.ndarray):
-            update(t)
-        else:
-            return None
-    return digest.digest()
+    arrays: dict[str, Any] = {f: stored[f] for f in _ARRAY_FIELDS}
+    if arrays["u_index"].dtype != np.int64 or any(arrays[f].dtype != np.float64 for f in _ARRAY_FIELDS[:-3]):
+        return None
+    return CompiledQP(n_params=int(stored["n_params"]), **arrays)
 
 
-def _read_map(cftoc: CFTOC, at: Callable[[Array], dict[str, Any]], base: dict[str, Any], k: int,
-              seed: int) -> CompiledQP:  # fmt: skip
-    """:func:`compile_qp`'s work: the matrices at ``p = 0`` (``base``) and the map column by
-    column (``at(p)`` sets the parameters to ``p`` and returns cvxpy's data)."""
+def _read_map(cftoc: CFTOC, seed: int) -> CompiledQP:
+    """:func:`compile_qp`'s work, through cvxpy: the matrices at ``p = 0`` and the map column by
+    column (cvxpy's problem data with the parameters set to each unit vector)."""
+    params = [cftoc.x0, cftoc.w]
+    sizes = [p.size for p in params]
+    k = sum(sizes)
+
+    def at(p: Array) -> dict[str, Any]:
+        off = 0
+        for par, size in zip(params, sizes, strict=True):
+            par.value = p[off : off + size].reshape(par.shape)
+            off += size
+        return _data(cftoc.problem)
+
+    base = at(np.zeros(k))
     P, A, F = _dense(base["P"]), _dense(base["A"]), _dense(base["F"])
     q0, b0, g0 = (np.asarray(base[key], dtype=float) for key in ("q", "b", "G"))
     Mq, Mb, Mg = np.zeros((len(q0), k)), np.zeros((len(b0), k)), np.zeros((len(g0), k))
@@ -517,6 +496,7 @@ class ClarabelAdapter(NativeAdapter):
         """Set the solver up once for ``qp`` with the generic ``settings``."""
         self.reported_solve_time_s = math.nan
         import clarabel
+        import scipy.sparse as sp
 
         self._clarabel = clarabel
         st = clarabel.DefaultSettings()
@@ -567,6 +547,7 @@ class OSQPAdapter(NativeAdapter):
     def setup(self, qp: CompiledQP, settings: dict[str, Any]) -> None:
         """Set the solver up once for ``qp`` with the generic ``settings``."""
         import osqp
+        import scipy.sparse as sp
 
         C, low, up, up_rows, lo_rows = qp.two_sided()
         self._p, self._mg = qp.A.shape[0], len(qp.g0)
@@ -762,7 +743,7 @@ class NativeCFTOC:
         self.adapter = ADAPTERS[self.solver]()
         self.adapter.setup(self.qp, self.settings)
         self._warm: Array | None = None
-        self._nx = int(cftoc.x0.size)
+        self._nx = NX
         self._k = self.qp.n_params
         n_u = len(self.qp.u_index)
         self._shift = np.arange(self.qp.n)

@@ -23,6 +23,7 @@ import numpy.typing as npt
 
 from study.common.errors import InputError, check_positive, check_range
 from study.common.tables import data_file, read_csv_table
+from study.devices.cubic_spline import not_a_knot_spline
 
 NOISE_GRID_MIN = 15.0
 
@@ -99,12 +100,9 @@ def noise_sequence(params: SensorParams, n_samples: int, seed: int) -> npt.NDArr
     for k in range(1, n_grid):
         e[k] = params.pacf * (e[k - 1] + w[k])
     eps = params.xi + params.lam * np.sinh((e - params.gamma) / params.delta)
-    # scipy.interpolate (and the scipy.optimize it loads) imported where the noise is drawn, not
-    # with the module: settings-only commands and a noise-free run never need it
-    from scipy.interpolate import CubicSpline
-
-    spline = CubicSpline(np.arange(n_grid) * NOISE_GRID_MIN, eps)
-    return np.asarray(spline(np.arange(n_samples) * float(params.sample_time_min)), dtype=float)
+    # simglucose's cubic spline (scipy's CubicSpline, not-a-knot), by study.devices.cubic_spline
+    grid = np.arange(n_grid) * NOISE_GRID_MIN
+    return not_a_knot_spline(grid, eps, np.arange(n_samples) * float(params.sample_time_min))
 
 
 class CGM:
