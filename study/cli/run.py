@@ -7,7 +7,7 @@ import argparse
 import sys
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 from study.cli.main import add_patient_options, cli_patient, parse_number
 from study.common.errors import InputError
@@ -79,13 +79,22 @@ def _run_config(args: argparse.Namespace) -> ClosedLoopConfig:
         faults=FaultSpec.parse(args.faults),
         controller_settings=ControllerConfig(
             model=args.model,
-            cftoc=CFTOCConfig(solver=args.solver.upper(), terminal=args.terminal, path=args.path),
+            cftoc=CFTOCConfig(solver=args.solver.upper(), terminal=args.terminal, path=_qp_path(args)),
         ),
         safety=safety,
     )
     cfg = apply_profile(cfg, args.profile)
     explicit = {} if args.reference is None else {"reference_mg_dl": _reference(args.reference)}
     return with_settings(cfg, explicit | parse_assignments(args.set))
+
+
+def _qp_path(args: argparse.Namespace) -> Literal["cvxpy", "native"]:
+    """``--path``, or where it is not given the native path for a solver that has one, else cvxpy."""
+    from study.control.cftoc import NATIVE_SOLVERS
+
+    if args.path == "cvxpy" or (args.path is None and args.solver.upper() not in NATIVE_SOLVERS):
+        return "cvxpy"
+    return "native"
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -347,14 +356,17 @@ def _add_cftoc_options(run: argparse.ArgumentParser) -> None:
     )
     run.add_argument(
         "--solver",
-        default="CLARABEL",
-        help="cvxpy QP solver: CLARABEL, PIQP, PROXQP, OSQP, DAQP or any installed one (default CLARABEL)",
+        default="PIQP",
+        help="QP solver: CLARABEL, PIQP, PROXQP, OSQP, DAQP or any cvxpy solver installed (default PIQP, "
+        "the study's: the same closed loop as CLARABEL, tested)",
     )
     run.add_argument(
         "--path",
         choices=["cvxpy", "native"],
-        default="cvxpy",
-        help="QP path: through cvxpy (default) or the native fast path compiled from the same problem",
+        default=None,
+        help="QP path: the native fast path compiled from the cvxpy problem (the default for the five "
+        "solvers above: several times faster, and a run that finds its compiled problem cached never "
+        "imports cvxpy) or through cvxpy (the default for any other solver)",
     )
     run.add_argument(
         "--terminal",
