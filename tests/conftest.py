@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import warnings
 from pathlib import Path
@@ -49,7 +50,7 @@ DATA = Path(__file__).parent / "data"
 
 #: Fixtures that run 7-day closed loops, an identification or a sweep: a test using one is ``slow``
 #: (``make test-fast`` skips it).
-SLOW_FIXTURES = frozenset({"paper_results", "record", "quick_tier"})
+SLOW_FIXTURES = frozenset({"paper_results", "record", "identification_job", "quick_tier"})
 
 # CI: derandomised (the examples follow from each test's source, the same on every run), no
 # example database carried between runs, no deadline (a shared CI machine's timing is not a test).
@@ -109,9 +110,14 @@ def floating_point_environment() -> dict[str, object]:
 
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
-    if _QP_CACHE is not None:
-        import shutil
+    import shutil
 
+    for job in _JOBS.values():
+        if job.process.poll() is None:  # a session ended early (-x, ^C): no job outlives it
+            job.process.kill()
+        job.wait()
+        shutil.rmtree(job.out, ignore_errors=True)
+    if _QP_CACHE is not None:
         shutil.rmtree(_QP_CACHE, ignore_errors=True)
     target = os.environ.get("STUDY_DRIFT_FILE")
     if target:
@@ -123,6 +129,62 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
             target, index=False, float_format="%.10g"
         )
         Path(target).with_suffix(".env.json").write_text(json.dumps(floating_point_environment(), indent=1))
+
+
+class BackgroundJob:
+    """A command a fixture waits for, run as a subprocess of its own (its output folder ``out``)."""
+
+    def __init__(self, argv: list[str], out: Path) -> None:
+        self.out = out
+        root = Path(__file__).resolve().parents[1]
+        self.process = subprocess.Popen(
+            argv, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+
+    def wait(self) -> tuple[int, str]:
+        """Its exit status and standard error, once it has ended."""
+        _, err = self.process.communicate()
+        return self.process.returncode, err
+
+
+#: the patient the identification tests re-identify, by the command `make models` runs
+IDENTIFIED_PATIENT = "adult#001"
+_JOBS: dict[str, BackgroundJob] = {}
+
+
+def _identification_job() -> BackgroundJob:
+    """adult#001's identification, started on first call. It is a single process of about 100 s,
+    so it is started as soon as collection shows a selected test needs it
+    (:func:`pytest_collection_finish`): it then runs on the second core while this process runs
+    the other tests, instead of on the suite's critical path (`make test`'s other process, the
+    AVX2 variant, ends after about four minutes and leaves that core idle). The job inherits this
+    process's environment, so it computes with the same floating point."""
+    if "identification" not in _JOBS:
+        import tempfile
+
+        out = Path(tempfile.mkdtemp(prefix="study-test-identification-"))
+        argv = [
+            sys.executable,
+            "-m",
+            "study.identification",
+            "--patient",
+            IDENTIFIED_PATIENT,
+            "--out",
+            str(out),
+        ]
+        _JOBS["identification"] = BackgroundJob(argv, out)
+    return _JOBS["identification"]
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    if any("identification_job" in getattr(item, "fixturenames", ()) for item in session.items):
+        _identification_job()
+
+
+@pytest.fixture(scope="session")
+def identification_job() -> BackgroundJob:
+    """:func:`_identification_job`: the re-identification of :data:`IDENTIFIED_PATIENT`."""
+    return _identification_job()
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

@@ -4,16 +4,13 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 
 if TYPE_CHECKING:
-    from conftest import DriftLog
+    from conftest import BackgroundJob, DriftLog
 
 from study.common.errors import InputError
 from study.control.lunze import discretise, discretise_matrices
@@ -43,15 +40,14 @@ P = load_patient(PATIENT)
 
 
 @pytest.fixture(scope="module")
-def record(tmp_path_factory: pytest.TempPathFactory) -> dict:
+def record(identification_job: BackgroundJob) -> dict:
     """adult#001 re-identified with the default (stored) settings by the command `make models` runs,
     in a fresh process with this process's floating-point environment (BLAS threads and kernel,
-    numpy's SIMD paths: what ``tests/variants.py`` varies)."""
-    out = tmp_path_factory.mktemp("models")
-    cmd = [sys.executable, "-m", "study.identification", "--patient", PATIENT, "--out", str(out)]
-    run = subprocess.run(cmd, cwd=Path(__file__).parents[1], capture_output=True, text=True)
-    assert run.returncode == 0, run.stderr
-    data: dict = json.loads(model_path(PATIENT, out).read_text())
+    numpy's SIMD paths: what ``tests/variants.py`` varies); started in the background at collection
+    (``tests/conftest.py``)."""
+    status, err = identification_job.wait()
+    assert status == 0, err
+    data: dict = json.loads(model_path(PATIENT, identification_job.out).read_text())
     return data
 
 
