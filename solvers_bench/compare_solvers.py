@@ -99,7 +99,7 @@ def report(frame: pd.DataFrame) -> str:
         f"GP-MPC, adult#001, `paper` scenario, {int(frame.days.iloc[0])} days. Target: the CFTOC's own "
         f"command on >= {OWN_COMMAND_PCT:g} % of ticks and 70-180, < 70, > 180 within {METRIC_PTS:g} points "
         "of CLARABEL's through cvxpy. `paper`: the paper study as `make figures` runs it; `cli-default`: "
-        "`study run`'s defaults (identified model, safety layer on).",
+        "`study run`'s other defaults (identified model, safety layer on), with each row's solver and path.",
         "",
         "| configuration | solver | path | own command % | d 70-180 | d < 70 | d > 180 | not optimal | "
         "median solve ms | meets |",

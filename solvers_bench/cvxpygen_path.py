@@ -220,6 +220,9 @@ def build(problem: CFTOC, solver: str, root: Path = BUILD_ROOT) -> Build:
     root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     out = io.StringIO()
+    # the parameters' values become the generated code's defaults: zeros, not whatever the problem
+    # last held (cvxpygen draws unseeded random values for parameters that hold none)
+    problem.x0.value, problem.w.value = np.zeros(problem.x0.size), np.zeros(problem.w.size)
     try:
         with contextlib.redirect_stdout(out):
             cpg.generate_code(

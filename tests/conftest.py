@@ -155,10 +155,13 @@ _JOBS: dict[str, BackgroundJob] = {}
 def _identification_job() -> BackgroundJob:
     """adult#001's identification, started on first call. It is a single process of about 100 s,
     so it is started as soon as collection shows a selected test needs it
-    (:func:`pytest_collection_finish`): it then runs on the second core while this process runs
-    the other tests, instead of on the suite's critical path (`make test`'s other process, the
-    AVX2 variant, ends after about four minutes and leaves that core idle). The job inherits this
-    process's environment, so it computes with the same floating point."""
+    (:func:`pytest_collection_finish`): it then runs beside this process while this one runs the
+    other tests, instead of on the suite's critical path. In `make test` the AVX2 variant starts
+    its own as well, so for its first minutes four processes share two cores; the variant ends
+    after about four minutes, and the main process's job then has the second core to itself
+    (measured: pytest 542 s before, 442 s after, on a fresh clone). The job inherits this
+    process's environment, so it computes with the same floating point. A session killed by a
+    signal leaves it running to its end (about 100 s) and its temporary folder behind."""
     if "identification" not in _JOBS:
         import tempfile
 
@@ -177,6 +180,8 @@ def _identification_job() -> BackgroundJob:
 
 
 def pytest_collection_finish(session: pytest.Session) -> None:
+    if session.config.option.collectonly:
+        return
     if any("identification_job" in getattr(item, "fixturenames", ()) for item in session.items):
         _identification_job()
 

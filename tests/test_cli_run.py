@@ -58,12 +58,33 @@ def test_a_folder_being_written_refuses_a_second_writer(tmp_path: Path) -> None:
 def test_set_reaches_the_controller_and_run_json(tmp_path: Path) -> None:
     out = tmp_path / "n12"
     r = study([*ONE_DAY, "--set", "cftoc.N=12", "--set", "cftoc.R=50", "--set", "gp.theta=0.08",
-               "--set", "cftoc.solver=piqp", "--out", str(out)])  # fmt: skip
+               "--set", "cftoc.solver=clarabel", "--out", str(out)])  # fmt: skip
     assert r.returncode == 0, r.stderr
     config = json.loads((out / "run.json").read_text())["config"]
     cftoc = config["controller_settings"]["cftoc"]
     assert (cftoc["N"], cftoc["R"], config["controller_settings"]["gp"]["theta"]) == (12, 50.0, 0.08)
-    assert cftoc["solver"] == "PIQP"  # one source of truth for the solver: the CFTOC settings
+    assert cftoc["solver"] == "CLARABEL"  # one source of truth for the solver: the CFTOC settings
+    assert cftoc["path"] == "native"  # the path chosen for the solver --set named
+
+
+@pytest.mark.parametrize(
+    ("argv", "solver", "path"),
+    [
+        ([], "PIQP", "native"),
+        (["--solver", "clarabel"], "CLARABEL", "native"),
+        (["--path", "cvxpy"], "PIQP", "cvxpy"),
+        (["--set", "cftoc.solver=SCS"], "SCS", "cvxpy"),  # no native adapter
+        (["--set", "cftoc.path=cvxpy"], "PIQP", "cvxpy"),
+        (["--set", "cftoc.solver_options.max_iter=50"], "PIQP", "cvxpy"),  # the solver's own option names
+    ],
+)
+def test_the_qp_path_follows_the_solver_unless_named(argv: list[str], solver: str, path: str) -> None:
+    from study.cli.main import build_parser
+    from study.cli.run import _run_config
+
+    args = build_parser().parse_args(["run", "--controller", "gp-mpc", "--out", "unused", *argv])
+    cftoc = _run_config(args).controller_settings.cftoc
+    assert (cftoc.solver, cftoc.path) == (solver, path)
 
 
 @pytest.mark.parametrize(

@@ -71,10 +71,11 @@ def test_the_key_follows_the_definition_and_the_floating_point(monkeypatch: pyte
     for changed in (_problem(Q=2.0), _problem(N=20), _problem(Q_low=1.0),
                     CFTOC(MODEL, 21.13, CFTOCConfig(), -16.56), CFTOC(MODEL, 21.12, CFTOCConfig(), 0.0)):  # fmt: skip
         assert changed.definition_digest() != base
-    key = qp_cache.key(base, 0)
-    assert qp_cache.key(base, 1) != key
+    key = qp_cache.key(base, 0, compiler=native.SOURCE_DIGEST)
+    assert qp_cache.key(base, 1, compiler=native.SOURCE_DIGEST) != key
+    assert qp_cache.key(base, 0, compiler="another compiler") != key
     monkeypatch.setenv("OPENBLAS_CORETYPE", "Sandybridge")
-    assert qp_cache.key(base, 0) != key
+    assert qp_cache.key(base, 0, compiler=native.SOURCE_DIGEST) != key
 
 
 def test_a_damaged_file_is_a_miss_and_an_unwritable_folder_no_error(cache: Path,

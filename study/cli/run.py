@@ -7,7 +7,7 @@ import argparse
 import sys
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 from study.cli.main import add_patient_options, cli_patient, parse_number
 from study.common.errors import InputError
@@ -79,22 +79,28 @@ def _run_config(args: argparse.Namespace) -> ClosedLoopConfig:
         faults=FaultSpec.parse(args.faults),
         controller_settings=ControllerConfig(
             model=args.model,
-            cftoc=CFTOCConfig(solver=args.solver.upper(), terminal=args.terminal, path=_qp_path(args)),
+            cftoc=CFTOCConfig(solver=args.solver.upper(), terminal=args.terminal, path=args.path or "cvxpy"),
         ),
         safety=safety,
     )
     cfg = apply_profile(cfg, args.profile)
     explicit = {} if args.reference is None else {"reference_mg_dl": _reference(args.reference)}
-    return with_settings(cfg, explicit | parse_assignments(args.set))
+    assignments = parse_assignments(args.set)
+    cfg = with_settings(cfg, explicit | assignments)
+    return cfg if args.path is not None or "cftoc.path" in assignments else _default_path(cfg)
 
 
-def _qp_path(args: argparse.Namespace) -> Literal["cvxpy", "native"]:
-    """``--path``, or where it is not given the native path for a solver that has one, else cvxpy."""
+def _default_path(cfg: ClosedLoopConfig) -> ClosedLoopConfig:
+    """The QP path of a run that names none (neither ``--path`` nor ``--set cftoc.path``): the
+    native one for a solver that has an adapter, unless the run names solver options (those are
+    the solver's own names, which only the cvxpy path takes); else cvxpy, as built. Chosen after
+    every setting, so that ``--set cftoc.solver=...`` is the solver it is chosen for."""
     from study.control.cftoc import NATIVE_SOLVERS
 
-    if args.path == "cvxpy" or (args.path is None and args.solver.upper() not in NATIVE_SOLVERS):
-        return "cvxpy"
-    return "native"
+    cftoc = cfg.controller_settings.cftoc
+    if cftoc.solver in NATIVE_SOLVERS and not cftoc.solver_options:
+        return cfg.with_cftoc(path="native")
+    return cfg
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -366,7 +372,8 @@ def _add_cftoc_options(run: argparse.ArgumentParser) -> None:
         default=None,
         help="QP path: the native fast path compiled from the cvxpy problem (the default for the five "
         "solvers above: several times faster, and a run that finds its compiled problem cached never "
-        "imports cvxpy) or through cvxpy (the default for any other solver)",
+        "imports cvxpy) or through cvxpy (the default for any other solver, and where --set names "
+        "cftoc.solver_options, which are the solver's own option names)",
     )
     run.add_argument(
         "--terminal",

@@ -55,6 +55,10 @@ if TYPE_CHECKING:
 # of a process's start-up (make bench-speed measures it), and a run of basal-bolus or oref0 (or
 # `study scenarios`) builds this module's settings but never a cvxpy problem.
 
+#: the digest of this module's source as imported (not as the file reads later: a process that
+#: imported it and then saw the file edited must not store its QPs under the new code's key)
+SOURCE_DIGEST = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+
 #: cvxpy statuses after which the solution is applied (``cvxpy.OPTIMAL``'s value; a test checks it).
 #: Anything else (including ``optimal_inaccurate`` and ``user_limit``, which cvxpy reports with a
 #: solution present) is not.
@@ -403,26 +407,23 @@ class CFTOC:
         return self._cvx.u
 
     def definition_digest(self) -> str:
-        """A hex digest of everything the canonicalised QP is a function of: the model's matrices,
-        the basal rate, the offsets, the problem's settings (not the solver's, which leave the QP
-        as it is), the source of this module and of :mod:`study.control.native` (which build and
-        compile it) and the versions of cvxpy, numpy and scipy. The key of the compiled-QP cache
-        (:mod:`study.control.qp_cache`)."""
+        """A hex digest of everything the QP cvxpy canonicalises is a function of: the model's
+        matrices, the basal rate, the offsets, the steady-state gains of eq. 7, the problem's
+        settings (not the solver's, which leave the QP as it is), this module's source as it was
+        imported, and the versions of cvxpy, numpy and scipy. With the compiler's source and the
+        floating point, the key of the compiled-QP cache (:mod:`study.control.qp_cache`)."""
         from study.common.provenance import package_versions
 
         cfg, m = self._cfg, self.model
         low = self.low_offset if cfg.Q_low > 0.0 else None
         settings = (cfg.N, cfg.Q, cfg.R, cfg.u_max_mU_per_min, cfg.terminal, cfg.soft_weight, cfg.form,
-                    cfg.Q_low, low, self.u_basal, self.reference_offset)  # fmt: skip
+                    cfg.Q_low, low, self.u_basal, self.reference_offset, self.g_ss, self._h_ss)  # fmt: skip
         versions = package_versions()
         libraries = [(name, versions.get(name)) for name in ("cvxpy", "numpy", "scipy")]
-        digest = hashlib.sha256(repr((settings, libraries)).encode())
+        digest = hashlib.sha256(repr((settings, libraries, SOURCE_DIGEST)).encode())
         for array in (m.a, m.b, m.bk, m.c):
             digest.update(repr((array.dtype.str, array.shape)).encode())
             digest.update(np.ascontiguousarray(array).tobytes())
-        here = Path(__file__).parent
-        for module in ("cftoc.py", "native.py"):
-            digest.update((here / module).read_bytes())
         return digest.hexdigest()
 
     @property

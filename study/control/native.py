@@ -6,11 +6,12 @@ Compilation: cvxpy canonicalises the DPP problem once into the QP
 
 whose vectors are affine in the parameter values ``p = [x0; w]`` (cvxpy's parameter-to-problem-data
 map) and whose matrices do not depend on ``p``. :func:`compile_qp` reads that map out of cvxpy
-itself: it asks cvxpy for the problem data at ``p = 0`` and at every unit vector (``1 + dim p``
-calls to ``Problem.get_problem_data``, once), checks that the matrices stay fixed and that the map is
-affine at a random point, and keeps ``q0 + M_q p`` etc. as dense arrays, plus where the variable
-``u`` sits in ``x``. Every step then costs three small mat-vecs and the solver's own update and
-solve through its Python API, with no cvxpy in the loop.
+itself: it asks cvxpy for the problem data at ``p = 0``, at every unit vector and at a random
+point (``2 + dim p`` calls to ``Problem.get_problem_data``, once), checks that the matrices stay
+fixed and that the map is affine at the random point, and keeps ``q0 + M_q p`` etc. as dense
+arrays, plus where the variable ``u`` sits in ``x`` (and stores them: :mod:`study.control.qp_cache`).
+Every step then costs one stacked mat-vec and the solver's own update and solve through its Python
+API, with no cvxpy in the loop.
 
 Adapters (one per solver, behind a registry, guarded imports):
 
@@ -28,10 +29,12 @@ z'(Fx - g)`` with ``z >= 0``.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -47,6 +50,8 @@ if TYPE_CHECKING:
 
 Array = npt.NDArray[np.float64]
 INF = 1e20
+#: the digest of this module's source as imported: part of a compiled QP's key (see compile_qp)
+SOURCE_DIGEST = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -158,17 +163,18 @@ _COMPILED_MAX = 64
 def compile_qp(cftoc: CFTOC, seed: int = 0) -> CompiledQP:
     """Read the QP and its affine parameter map out of ``cftoc.problem`` (see module docstring).
 
-    Once per distinct problem: the 1 + dim p calls to cvxpy cost about 0.15 s, a tenth of a 7-day
+    Once per distinct problem: the 2 + dim p calls to cvxpy cost about 0.15 s, a tenth of a 7-day
     GP-MPC run, and every run builds its CFTOC anew; importing cvxpy to make them costs a new
     process about 1.1 s more. The answer is a deterministic function of the problem's definition
     (:meth:`study.control.cftoc.CFTOC.definition_digest`, with ``seed``, the affine check's
-    point) and of the process's floating point (:func:`study.control.qp_cache.key`), so it is
+    point), of this module's source and of the process's floating point
+    (:func:`study.control.qp_cache.key`), so it is
     kept under that key in this process and on disk
     (:mod:`study.control.qp_cache`), and a problem with the same key gets the same arrays (a
     copy), bit for bit, without cvxpy. A problem compiled afresh leaves its parameters at the
     affine check's random point.
     """
-    key = qp_cache.key(cftoc.definition_digest(), seed)
+    key = qp_cache.key(cftoc.definition_digest(), seed, compiler=SOURCE_DIGEST)
     cached = _COMPILED.get(key)
     if cached is None:
         stored = qp_cache.load(key)
@@ -194,10 +200,15 @@ def _from_arrays(stored: dict[str, npt.NDArray[np.generic]]) -> CompiledQP | Non
     """The compiled QP of a cache file, or None if the file does not hold one (a miss)."""
     if set(stored) != {*_ARRAY_FIELDS, "n_params"}:
         return None
-    arrays: dict[str, Any] = {f: stored[f] for f in _ARRAY_FIELDS}
-    if arrays["u_index"].dtype != np.int64 or any(arrays[f].dtype != np.float64 for f in _ARRAY_FIELDS[:-3]):
+    a: dict[str, Any] = {f: stored[f] for f in _ARRAY_FIELDS}
+    floats = [f for f in _ARRAY_FIELDS if f != "u_index"]
+    if a["u_index"].dtype != np.int64 or any(a[f].dtype != np.float64 for f in floats):
         return None
-    return CompiledQP(n_params=int(stored["n_params"]), **arrays)
+    n, k = a["P"].shape[0], int(stored["n_params"])
+    shapes = [a["P"].shape == (n, n), a["lb"].shape == a["ub"].shape == (n,)]
+    shapes += [a[m].shape == (len(a[v]), k) for m, v in (("Mq", "q0"), ("Mb", "b0"), ("Mg", "g0"))]
+    shapes += [a["A"].shape[1:] == a["F"].shape[1:] == (n,), len(a["q0"]) == n]
+    return CompiledQP(n_params=k, **a) if all(shapes) else None
 
 
 def _read_map(cftoc: CFTOC, seed: int) -> CompiledQP:

@@ -40,9 +40,10 @@ _FLOATING_POINT_ENV = ("NPY_DISABLE_CPU_FEATURES", "NPY_ENABLE_CPU_FEATURES", "O
                        "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "MKL_CBWR")  # fmt: skip
 
 
-def key(definition_digest: str, seed: int) -> str:
-    """The file name (without suffix) of a compiled problem: its definition's digest and the
-    affine check's seed, with this file format and this process's floating point.
+def key(definition_digest: str, seed: int, *, compiler: str) -> str:
+    """The file name (without suffix) of a compiled problem: its definition's digest, the affine
+    check's seed and the digest of the compiler's source (``compiler``), with this file format,
+    this Python and this process's floating point.
 
     The floating point is part of the key because the QP's matrices are computed in numpy (the
     condensed form's Hessian is a BLAS product), so another CPU, another BLAS kernel or numpy with
@@ -51,12 +52,16 @@ def key(definition_digest: str, seed: int) -> str:
     floating point is read as the CPU's model, numpy's enabled SIMD features and the variables
     that choose kernels and threads.
     """
-    from numpy._core._multiarray_umath import __cpu_features__  # type: ignore[import-not-found]
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__  # type: ignore[import-not-found]
+    except ImportError:  # numpy 1.x
+        from numpy.core._multiarray_umath import __cpu_features__  # type: ignore[import-not-found,no-redef]
 
     simd = sorted(name for name, on in __cpu_features__.items() if on)
     env = [(name, os.environ.get(name)) for name in _FLOATING_POINT_ENV]
-    fp = repr((platform.machine(), _cpu_model(), simd, env, np.__version__)).encode()
-    return f"{definition_digest[:40]}-{hashlib.sha256(fp).hexdigest()[:16]}-{seed}-{FORMAT}"
+    where = repr((platform.python_version(), platform.machine(), _cpu_model(), simd, env, np.__version__))
+    part = hashlib.sha256(f"{compiler}{where}".encode()).hexdigest()[:16]
+    return f"{definition_digest[:40]}-{part}-{seed}-{FORMAT}"
 
 
 def _cpu_model() -> str:

@@ -92,10 +92,10 @@ def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
 def code_version(root: Path | None = None) -> str:
     """SHA-256 (16 hex digits) of every file of the ``study`` package (``root``, by default the
     installed one), code and data, by path, and of the versions of Python and the numerical
-    packages: everything a run executes (a run imports nothing else of the repository). Read
-    afresh at each call (about 16 ms): a data file such as a controller model may change while
-    a process lives; a caller that keys many runs at once computes it once (:func:`result_key`'s
-    ``code``)."""
+    packages: everything a run executes (a run imports nothing else of the repository). The files
+    are read afresh at each call (about 16 ms): a data file such as a controller model may change
+    while a process lives (the package versions, which cannot, are read once per process); a caller
+    that keys many runs at once computes it once (:func:`result_key`'s ``code``)."""
     root = Path(__file__).resolve().parent.parent if root is None else root
     h = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
