@@ -10,11 +10,12 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
-
-import pandas as pd
+from typing import IO, TYPE_CHECKING, Any
 
 from study.common.errors import InputError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def umask() -> int:
@@ -51,15 +52,18 @@ def make_folder(folder: str | Path, field: str = "out") -> Path:
     return path
 
 
-def _atomic(path: Path, write: Callable[[IO[str]], None], replace: bool = True) -> None:
-    """Write through ``write`` into a temporary file beside ``path``, then put it in place: renamed
-    over an existing file if ``replace``, else hard-linked, which fails with ``FileExistsError``
-    if ``path`` exists by then (two writers: the second is refused, never the first overwritten)."""
+def _atomic(
+    path: Path, write: Callable[[IO[Any]], None], replace: bool = True, *, binary: bool = False
+) -> None:
+    """Write through ``write`` into a temporary file beside ``path`` (opened for text, or for
+    bytes if ``binary``), then put it in place: renamed over an existing file if ``replace``, else
+    hard-linked, which fails with ``FileExistsError`` if ``path`` exists by then (two writers: the
+    second is refused, never the first overwritten)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         os.fchmod(fd, file_mode())
-        with os.fdopen(fd, "w", newline="") as fh:
+        with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="") as fh:
             write(fh)
         if replace:
             os.replace(tmp, path)
@@ -82,6 +86,15 @@ def write_text(text: str, path: str | Path) -> None:
         fh.write(text)
 
     _atomic(Path(path), put)
+
+
+def write_bytes(data: bytes, path: str | Path) -> None:
+    """Write ``data`` atomically."""
+
+    def put(fh: IO[bytes]) -> None:
+        fh.write(data)
+
+    _atomic(Path(path), put, binary=True)
 
 
 def append_section(text: str, report: str | Path | None) -> None:

@@ -168,9 +168,8 @@ def compile_qp(cftoc: CFTOC, seed: int = 0) -> CompiledQP:
     process about 1.1 s more. The answer is a deterministic function of the problem's definition
     (:meth:`study.control.cftoc.CFTOC.definition_digest`, with ``seed``, the affine check's
     point), of this module's source and of the process's floating point
-    (:func:`study.control.qp_cache.key`), so it is
-    kept under that key in this process and on disk
-    (:mod:`study.control.qp_cache`), and a problem with the same key gets the same arrays (a
+    (:func:`study.control.qp_cache.key`), so it is kept under that key in this process and on
+    disk (:mod:`study.control.qp_cache`), and a problem with the same key gets the same arrays (a
     copy), bit for bit, without cvxpy. A problem compiled afresh leaves its parameters at the
     affine check's random point.
     """

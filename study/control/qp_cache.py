@@ -19,15 +19,18 @@ two worker processes compiling the same problem at once leave one whole file.
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import io
 import os
 import platform
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
+
+from study.common.atomic import write_bytes
 
 #: the environment variable that names the cache folder (empty: no disk cache)
 CACHE_ENV = "STUDY_CACHE_DIR"
@@ -64,6 +67,7 @@ def key(definition_digest: str, seed: int, *, compiler: str) -> str:
     return f"{definition_digest[:40]}-{part}-{seed}-{FORMAT}"
 
 
+@functools.cache
 def _cpu_model() -> str:
     """The CPU's model name (Linux's ``/proc/cpuinfo``; ``platform.processor()`` elsewhere)."""
     try:
@@ -81,6 +85,12 @@ def cache_folder() -> Path | None:
     named = os.environ.get(CACHE_ENV)
     if named is not None:
         return Path(named) if named else None
+    return _checkout_cache()
+
+
+@functools.cache
+def _checkout_cache() -> Path | None:
+    """``build/cache`` of the checkout the package runs from, or None if it runs from elsewhere."""
     checkout = Path(__file__).resolve().parents[2]
     project = checkout / "pyproject.toml"
     try:
@@ -113,17 +123,10 @@ def store(key: str, arrays: dict[str, npt.NDArray[np.generic]]) -> bool:
     path = _path(key)
     if path is None:
         return False
-    tmp = None
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)  # type: ignore[arg-type]
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz", dir=path.parent)
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)  # type: ignore[arg-type]
-        os.replace(tmp, path)
-        tmp = None
+        write_bytes(buffer.getvalue(), path)
     except OSError:
         return False
-    finally:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
     return True
