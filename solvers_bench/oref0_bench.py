@@ -92,7 +92,7 @@ def call_stats(ctl: OrefController) -> dict[str, float]:
     return {"calls": len(rt), "median": statistics.median(rt), "p95": _pct(rt, 0.95), "max": max(rt), **own}
 
 
-def report_section(rows: list[dict[str, Any]], startup_ms: float) -> str:
+def report_section(rows: list[dict[str, Any]], startup_ms: float, node: str) -> str:
     """The Markdown section appended to the solver report."""
     frame = pd.DataFrame(rows)
     return "\n".join(
@@ -102,7 +102,7 @@ def report_section(rows: list[dict[str, Any]], startup_ms: float) -> str:
             "adult#001, `paper` meals, seed 1, safety layer on, one process, measured in one run of "
             "`python -m solvers_bench.oref0_bench`: the wall time of each closed loop and, per call to "
             "oref0 through the Node bridge, the round trip (median, 95th percentile, max) and oref0's own "
-            f"`determine-basal` time. Node start-up with oref0 loaded: {startup_ms:.0f} ms.",
+            f"`determine-basal` time. Node {node}, start-up with oref0 loaded: {startup_ms:.0f} ms.",
             "",
             markdown(frame.astype(object).where(frame.notna(), "")),
             "",
@@ -190,9 +190,10 @@ def main(argv: list[str] | None = None) -> None:
     if why is not None:
         ap.exit(2, f"oref0_bench: {why}\n")
     t0 = time.perf_counter()
-    NodeBridge().close()
-    startup_ms = (time.perf_counter() - t0) * 1000
-    print(f"Node process start-up with oref0 loaded: {startup_ms:.0f} ms")
+    with NodeBridge() as bridge:
+        startup_ms = (time.perf_counter() - t0) * 1000
+        node = bridge.node_version
+    print(f"Node {node} ({find_node()}), process start-up with oref0 loaded: {startup_ms:.0f} ms")
     print("1 day, adult#001, paper meals, seed 1:")
     rows = []
     for controller in ("basal-bolus", "oref0", "oref1"):
@@ -217,7 +218,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.out is not None:
         make_folder(args.out)
         write_csv(pd.DataFrame(rows), args.out / "oref0_latency.csv")
-        text = report_section(rows, startup_ms)
+        text = report_section(rows, startup_ms, node)
         write_text(text, args.out / "oref0.md")
         append_section(text, args.append)
         print(f"report section -> {args.out / 'oref0.md'}")

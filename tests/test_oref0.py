@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import time
@@ -354,6 +355,8 @@ def test_one_day_closed_loop_is_sane(controller: str, golden_runs: dict[str, Clo
     assert tr.iob_u.notna().all() and tr.eventual_bg_mg_dl.notna().mean() > 0.8
     assert (tr.controller_reason.str.len() > 0).all()
     assert result.controller_record["profile"]["smb"] is (controller == "oref1")
+    # the record names the Node that ran oref0, as its process reported it
+    assert re.fullmatch(r"\d+\.\d+\.\d+", result.controller_record["node"])
     if controller == "oref1":
         assert (tr.bolus_asked_u > 0).sum() > 0  # SMBs were given
     else:
@@ -522,5 +525,6 @@ def test_bench_report_section_gives_call_latency_beside_basal_bolus() -> None:
     assert "calls" not in rows[0] and rows[1]["calls"] == 288
     assert rows[1]["call_max_ms"] >= rows[1]["call_p95_ms"] >= rows[1]["call_median_ms"] > 0.0
     assert rows[1]["call_median_ms"] >= rows[1]["determine_basal_median_ms"] > 0.0
-    text = report_section(rows, startup_ms=100.0)
+    text = report_section(rows, startup_ms=100.0, node="24.19.0")
     assert text.startswith("## oref0 and oref1") and "call_p95_ms" in text and "basal-bolus" in text
+    assert "Node 24.19.0" in text

@@ -248,6 +248,7 @@ class FaultyCFTOC:
         self.inner = inner
         self.plan = plan
         self.now = now
+        self.node_version = getattr(inner, "node_version", None)
 
     @property
     def cfg(self) -> CFTOCConfig:
@@ -284,6 +285,7 @@ class FaultyBridge:
         self.inner = inner
         self.plan = plan
         self.now = now
+        self.node_version = getattr(inner, "node_version", None)
 
     def call(self, request: dict[str, Any]) -> dict[str, Any]:
         """The wrapped bridge's answer, with this tick's fault applied."""

@@ -13,7 +13,7 @@
 //   {"op": "determine", "args": [...], "now_ms": T}   determine-basal called with these arguments
 //                                        as given (the string "tempBasalFunctions" stands for oref0's
 //                                        own, null for an argument left out), the clock at T
-//   {"op": "ping"}                                                     -> {"pong": true}
+//   {"op": "ping"}                                     -> {"pong": true, "node": "24.19.0"}
 // Errors are answers too: {"id": ..., "error": "message"}.
 
 const path = require('path');
@@ -156,7 +156,9 @@ function determine(req) {
     return {rate: rT.rate, duration: rT.duration, units: rT.units, reason: rT.reason, error: rT.error};
 }
 
-const OPS = {init: init, step: step, determine: determine, ping: function () { return {pong: true}; }};
+const OPS = {init: init, step: step, determine: determine, ping: function () {
+    return {pong: true, node: process.versions.node};
+}};
 
 function answer(line) {
     let req;

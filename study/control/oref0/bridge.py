@@ -11,9 +11,11 @@ object asked for raises :class:`BridgeFault`; the caller decides what the loop d
 
 Where Node and oref0 are looked for (the first that exists): the environment variables
 ``STUDY_NODE`` (the ``node`` executable) and ``STUDY_OREF0_DIR`` (the ``oref0`` package folder);
-else ``node`` on ``PATH`` if it is version 18 or newer, then the Node that ``make`` provisions
-into ``.tools/node`` from the Python package registry when there is none; and
-``node_modules/oref0`` in the checkout that holds this package.
+else the Node that ``make`` provisions into ``.tools/node`` (the version pinned in the
+``Makefile``, from the Python package registry), then ``node`` on ``PATH`` if it is version 18 or
+newer; and ``node_modules/oref0`` in the checkout that holds this package. The pinned Node comes
+first so that every machine set up by ``make`` runs oref0 on the same V8, whatever ``node`` its
+``PATH`` holds.
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ def _node_major(node: str) -> int:
 def find_node() -> str | None:
     """The ``node`` executable to use (module docstring), or None if there is none new enough."""
     given = os.environ.get("STUDY_NODE")
-    candidates = [given] if given else [shutil.which("node"), str(LOCAL_NODE)]
+    candidates = [given] if given else [str(LOCAL_NODE), shutil.which("node")]
     for node in candidates:
         if node and Path(node).exists() and _node_major(node) >= NODE_MIN_MAJOR:
             return node
@@ -81,7 +83,7 @@ def find_oref0() -> Path | None:
 def unavailable_reason() -> str | None:
     """Why the oref0 bridge cannot start here (one line), or None if it can."""
     if find_node() is None:
-        where = f"PATH, STUDY_NODE or {LOCAL_NODE}"
+        where = f"STUDY_NODE, {LOCAL_NODE} or PATH"
         return f"no Node >= {NODE_MIN_MAJOR} ({where}); run make node_modules/.installed"
     if find_oref0() is None:
         return "oref0 is not installed (node_modules/oref0); run make node_modules/.installed"
@@ -140,7 +142,8 @@ class NodeBridge:
         # a bridge dropped without close() still takes its process with it
         self._finalizer = weakref.finalize(self, _kill, self.process)
         try:
-            self.call({"op": "ping"})
+            #: the version of the Node that runs oref0 (e.g. ``24.19.0``), for the run's record
+            self.node_version = str(self.call({"op": "ping"}).get("node", ""))
         except BridgeFault:
             self.close()
             raise

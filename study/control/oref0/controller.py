@@ -102,8 +102,12 @@ class OrefController:
         self._bridge: Any = None
         self.restarts = 0
         self._started = False
+        #: the version of the Node process that answered (None before the first start)
+        self.node_version: str | None = None
         self.faults: list[tuple[float, str]] = []
-        self._glucose: list[tuple[float, float]] = []  # (minute, mg/dl), oldest first
+        # (minute, the reading's record as lib/glucose-get-last reads it), oldest first: each record
+        # is made once, when its reading arrives, and sent as it is for every tick that needs it
+        self._glucose: list[tuple[float, dict[str, Any]]] = []
         self._temps: list[list[float]] = []  # [start_min, duration_min, rate_u_per_h], oldest first
         self._boluses: dict[float, float] = {}  # minute -> U delivered
         self._carbs: dict[float, float] = {}  # minute -> g announced
@@ -119,8 +123,9 @@ class OrefController:
         return dict(self._times)
 
     def record(self) -> dict[str, Any]:
-        """The profile with its rules, the restarts and the faults, for the run's record."""
-        return {"profile": self.profile.record(), "restarts": self.restarts,
+        """The profile with its rules, the Node version, the restarts and the faults, for the
+        run's record."""
+        return {"profile": self.profile.record(), "node": self.node_version, "restarts": self.restarts,
                 "faults": [f"{t:g}: {k}" for t, k in self.faults]}  # fmt: skip
 
     # -- the Node process ------------------------------------------------------------------
@@ -132,6 +137,7 @@ class OrefController:
         except BridgeFault:
             bridge.close()
             raise
+        self.node_version = getattr(bridge, "node_version", None)
         return bridge
 
     def _ensure_bridge(self) -> Any:
@@ -180,7 +186,7 @@ class OrefController:
         if tick.not_eaten_g > 0:
             self._carbs.pop(tick.not_eaten_announced_min, None)  # the user deletes the entry
         if math.isfinite(tick.cgm_mg_dl):
-            self._glucose.append((t, tick.cgm_mg_dl))
+            self._glucose.append((t, {"glucose": tick.cgm_mg_dl, "date": sim_ms(t), "dateString": _iso(t)}))
         self._last_tick = t
 
     def _request(self, t: float) -> dict[str, Any]:
@@ -203,8 +209,7 @@ class OrefController:
                     if h_from <= m <= t]  # fmt: skip
         # oref0 reads pump history newest first and skips records out of that order
         history.sort(key=lambda r: -int(r["timestamp"]))
-        glucose = [{"glucose": g, "date": sim_ms(m), "dateString": _iso(m)}
-                   for m, g in reversed(self._glucose) if m >= g_from]  # fmt: skip
+        glucose = [record for m, record in reversed(self._glucose) if m >= g_from]
         temp = self._temp
         current = {"duration": 0, "rate": 0, "temp": "absolute"}
         if temp is not None:
