@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.lines import Line2D
 
-from solvers_bench.profiles import PROFILES, cvxpy_options, native_settings
+from solvers_bench.profiles import PROFILES, cvxpy_options, native_settings, same_as_default
 from study.common.atomic import write_csv, write_text
 from study.common.plotstyle import save_figure, use_style
 from study.common.progress import Progress
@@ -310,6 +310,8 @@ def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> s
     lines = [
         "# QP solvers inside the GP-MPC closed loop", "", *header_lines(),
         f"- mode: {'quick (1 day, random seed 1)' if quick else 'full (paper GP-MPC + MPC, random seeds 2, 3; 7 days each)'}",
+        "- `tuned` is `default` for every solver but PROXQP (solvers_bench/profiles.py): those rows are the"
+        " default run's, reported under both names, not a second measurement",
         f"- success: status optimal and, natively, scaled primal/dual residual and gap <= {RES_TOL:g}; through cvxpy"
         f" (no duals in one convention) |u - u_ref| <= {U_TOL:g} mU/min against a high-accuracy Clarabel solve",
         "- times: wall time of the whole solve call (cvxpy: `Problem.solve`; native: parameter map + update + solve);"
@@ -365,19 +367,39 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _default_twin(job: Job) -> Job | None:
+    """The ``default``-profile job that solves exactly as ``job`` does, or None
+    (:func:`~solvers_bench.profiles.same_as_default`)."""
+    solver, path, profile, *rest = job
+    return (solver, path, "default", *rest) if same_as_default(solver, profile) else None  # type: ignore[return-value]
+
+
 def run_jobs(jobs: list[Job], n_jobs: int) -> list[tuple[pd.DataFrame, dict[str, Any]]]:
-    """Run every job (in ``n_jobs`` processes), reporting progress to stderr; results in job order."""
-    progress = Progress(len(jobs), "bench")
-    results: dict[int, tuple[pd.DataFrame, dict[str, Any]]] = {}
+    """Run every job (in ``n_jobs`` processes), reporting progress to stderr; results in job order.
+
+    A job whose settings are the ``default`` profile's (:func:`_default_twin`) is not run again:
+    its rows are the twin's, under its own profile's name (the same closed loop, to the last
+    digit; its timings are the twin's measurement, not a second one)."""
+    twins = {i: _default_twin(j) for i, j in enumerate(jobs)}
+    todo = [j for i, j in enumerate(jobs) if twins[i] is None or twins[i] not in jobs]
+    progress = Progress(len(todo), "bench")
+    done: dict[Job, tuple[pd.DataFrame, dict[str, Any]]] = {}
     with ProcessPoolExecutor(n_jobs) as pool:
-        futures = {pool.submit(_job, j): i for i, j in enumerate(jobs)}
+        futures = {pool.submit(_job, j): j for j in todo}
         for f in as_completed(futures):
-            i = futures[f]
-            results[i] = f.result()
-            solver, path, profile, scenario, controller, seed, _, terminal = jobs[i]
+            job = futures[f]
+            done[job] = f.result()
+            solver, path, profile, scenario, controller, seed, _, terminal = job
             progress.update(note=f"{solver} {path} {profile} {scenario}/{controller}/s{seed} {terminal}")
     progress.close()
-    return [results[i] for i in range(len(jobs))]
+    out = []
+    for i, job in enumerate(jobs):
+        if job in done:
+            out.append(done[job])
+            continue
+        steps, run = done[twins[i]]  # type: ignore[index]
+        out.append((steps.assign(profile=job[2]), {**run, "profile": job[2]}))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -393,7 +415,11 @@ def main(argv: list[str] | None = None) -> int:
     write_csv(steps, args.out / "steps.csv")
     write_csv(runs.drop(columns=["insulin"]), args.out / "runs.csv")
     report(steps, runs, args.out, args.quick)
-    print(f"{len(jobs)} closed-loop runs in {time.perf_counter() - t0:.0f} s -> {args.out}/REPORT.md")
+    shared = sum(_default_twin(j) in jobs for j in jobs)
+    print(
+        f"{len(jobs) - shared} closed-loop runs ({shared} more profiles with the default's settings share "
+        f"their default run) in {time.perf_counter() - t0:.0f} s -> {args.out}/REPORT.md"
+    )
     return 0
 
 

@@ -57,6 +57,13 @@ def cvxpy_options(solver: str, profile: str) -> tuple[tuple[str, object], ...]:
     return ()
 
 
+def same_as_default(solver: str, profile: str) -> bool:
+    """Whether ``profile`` gives ``solver`` exactly the ``default`` settings on both paths: ``tuned``
+    for every solver but ProxQP (its only change is ProxQP's proximal start; the native adapters of
+    the others ignore ``mu_in`` / ``mu_eq``). The benchmark runs such a pair once."""
+    return profile == "tuned" and solver != "PROXQP"
+
+
 def native_settings(profile: str) -> tuple[tuple[str, float], ...]:
     """Settings passed to the native adapters under ``profile`` (adapters ignore keys not theirs)."""
     if profile == "high":

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from solvers_bench.profiles import cvxpy_options, native_settings
+from solvers_bench.profiles import cvxpy_options, native_settings, same_as_default
 from study.control.cftoc import CFTOC, CFTOCConfig
 from study.control.lunze import discretise
 from study.control.mpc import ControllerConfig
@@ -250,3 +250,24 @@ def test_check_still_rejects_nonfinite_plans() -> None:
         checked(RawSolve(np.r_[good[:-1], np.nan], True, "optimal", 0.0, 0.0, 1), 30).status
         == "optimal:nonfinite"
     )
+
+
+@pytest.mark.parametrize("solver", [s for s in ("CLARABEL", "PIQP", "OSQP", "DAQP") if s in available()])
+def test_a_profile_the_benchmark_shares_with_default_solves_as_default(
+    solver: str, recorded: list[tuple[np.ndarray, np.ndarray]]
+) -> None:
+    """``tuned`` is run once with ``default`` by the solver benchmark where
+    :func:`~solvers_bench.profiles.same_as_default` says so: natively the adapter is handed ProxQP's
+    proximal settings, which it must ignore, so every step's plan is the default's to the last digit
+    (through cvxpy both profiles pass the same options)."""
+    assert same_as_default(solver, "tuned") and not same_as_default("PROXQP", "tuned")
+    assert cvxpy_options(solver, "tuned") == cvxpy_options(solver, "default")
+    plain, tuned = (
+        NativeCFTOC(CFTOC(MODEL, 21.12, CFTOCConfig(solver=solver), -16.56), solver, dict(native_settings(p)))
+        for p in ("default", "tuned")
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for x0, w in recorded[:96]:
+            a, b = plain.solve(x0, w), tuned.solve(x0, w)
+            assert a.status == b.status and np.array_equal(a.u, b.u)
