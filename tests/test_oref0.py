@@ -232,6 +232,33 @@ def test_delivered_insulin_not_the_request_goes_into_the_history() -> None:
     assert seen[-1]["currenttemp"]["rate"] == 3.0 and seen[-1]["currenttemp"]["duration"] == 25.0
 
 
+def test_the_pinned_node_comes_before_the_one_on_path(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """find_node: STUDY_NODE, then the Node make pins into .tools/node, then PATH's (any >= 18);
+    a Node older than 18 is passed over."""
+    import study.control.oref0.bridge as bridge_mod
+
+    def fake(name: str, major: int) -> Path:
+        exe = tmp_path / name / "node"
+        exe.parent.mkdir()
+        exe.write_text(f"#!/bin/sh\necho v{major}.1.0\n")
+        exe.chmod(0o755)
+        return exe
+
+    pinned, on_path, old = fake("pinned", 24), fake("path", 20), fake("old", 16)
+    monkeypatch.delenv("STUDY_NODE", raising=False)
+    monkeypatch.setenv("PATH", str(on_path.parent))
+    for local, want in ((pinned, pinned), (tmp_path / "absent" / "node", on_path), (old, on_path)):
+        monkeypatch.setattr(bridge_mod, "LOCAL_NODE", local)
+        find_node.cache_clear()
+        assert find_node() == str(want)
+    monkeypatch.setenv("STUDY_NODE", str(old))  # named, but too old: no Node
+    find_node.cache_clear()
+    assert find_node() is None
+    find_node.cache_clear()
+
+
 # -- live: oref0's own test cases through the bridge -------------------------------------------
 
 
