@@ -618,12 +618,19 @@ def timing_table(timings: dict[str, dict[str, Any]], runs: pd.DataFrame) -> pd.D
     return pd.DataFrame(rows)
 
 
-def projected_walls(walls: Sequence[float], workers: Sequence[int] = (1, 2, 8, 32)) -> pd.DataFrame:
+def projected_walls(
+    walls: Sequence[float], workers: Sequence[int] = (1, 2, 8, 32), oref0_s: float = 0.0
+) -> pd.DataFrame:
     """The sweep's wall time projected on ``n`` workers (local processes or a Dask cluster's), from
     its runs' wall times: the longest-processing-time-first schedule's makespan (runs are
     independent, so a worker free takes the longest run left; within 4/3 of the optimum, Graham
     1969), beside the lower bound ``max(total / n, longest run)``. Why a schedule, not the bound
-    alone: with few long runs (oref1's weeks) the bound understates what a large cluster takes."""
+    alone: with few long runs (oref1's weeks) the bound understates what a large cluster takes.
+
+    ``oref0_s`` (s): oref0's own code's time summed over the runs (its server time, inside the
+    calls to Node); when positive, the column ``oref0's own code alone [min]`` is that time shared
+    by the ``n`` workers: a floor of the wall time that no change to this suite lowers, since that
+    JavaScript is oref0's, run as published."""
     ordered = sorted(walls, reverse=True)
     rows = []
     for n in workers:
@@ -632,20 +639,29 @@ def projected_walls(walls: Sequence[float], workers: Sequence[int] = (1, 2, 8, 3
             i = min(range(n), key=loads.__getitem__)
             loads[i] += w
         bound = max(sum(ordered) / n, ordered[0]) if ordered else 0.0
-        rows.append({"workers": n, "projected wall [min]": round(max(loads) / 60.0, 1),
-                     "lower bound [min]": round(bound / 60.0, 1)})  # fmt: skip
+        row = {"workers": n, "projected wall [min]": round(max(loads) / 60.0, 1),
+               "lower bound [min]": round(bound / 60.0, 1)}  # fmt: skip
+        if oref0_s > 0.0:
+            row["oref0's own code alone [min]"] = round(oref0_s / n / 60.0, 1)
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
-def projection_lines(walls: Sequence[float]) -> list[str]:
+def projection_lines(walls: Sequence[float], oref0_s: float = 0.0) -> list[str]:
     """The projection of :func:`projected_walls` as a paragraph and a table (none without timings)."""
     if not walls:
         return []
+    floor = (
+        f"; the last column: oref0's own code ({oref0_s / 3600.0:.2f} h in all) shared by the workers,"
+        " a floor that no change to this suite lowers"
+        if oref0_s > 0.0
+        else ""
+    )
     return [
         f"The {len(walls)} timed runs took {sum(walls) / 3600.0:.2f} h of wall time in all, the longest"
         f" {max(walls):.1f} s. On n workers (processes of one machine, or a Dask cluster's; each run"
-        " as long as it was here):", "",
-        markdown(projected_walls(walls)), "",
+        f" as long as it was here{floor}):", "",
+        markdown(projected_walls(walls, oref0_s=oref0_s)), "",
     ]  # fmt: skip
 
 
@@ -688,7 +704,8 @@ def report_text(
         "## Where the time goes (summed over worker processes; a resumed run counts when it ran)", "",
         "Blocks may nest (oref0's server time is inside its call time); the rest is the loop itself.", "",
         markdown(timing) if len(timing) else "No timing stored (runs written before timings were kept).", "",
-        *projection_lines([float(t["wall_s"]) for t in timings.values()]),
+        *projection_lines([float(t["wall_s"]) for t in timings.values()],
+                          sum(float(t["phase_time_s"].get("oref0_server", 0.0)) for t in timings.values())),
         "## Figures", "",
         "![](heatmap_tir.png)", "",
         "Time in 70-180 mg/dl per patient and scenario, one panel per controller.", "",
