@@ -230,9 +230,11 @@ test: check-lock $(STAMP) $(COMPILED) $(NODE_STAMP)
 	$(MAKE) --no-print-directory docs
 	@# the whole suite, its 12 slowest tests listed (where the time goes), and beside it on the other
 	@# core the numerically sensitive tests again as an AVX2 machine computes them (tests/variants.py
-	@# avx2-cpu; its report is printed after pytest's)
+	@# avx2-cpu; its report is printed after pytest's). The variant runs at the lowest priority: the
+	@# suite alone keeps the second core busy only part of the time (its sweeps and background
+	@# identification), and the variant fills the rest instead of slowing the suite's serial stretches
 	@mkdir -p build/portable-ci
-	@$(PY) tests/variants.py --variants avx2-cpu --out build/portable-ci > build/portable-ci/run.log 2>&1 & \
+	@nice -n 19 $(PY) tests/variants.py --variants avx2-cpu --out build/portable-ci > build/portable-ci/run.log 2>&1 & \
 	  variant=$$!; $(PY) -m pytest -q --durations=12; suite=$$?; wait $$variant; portable=$$?; \
 	  cat build/portable-ci/run.log; test $$suite -eq 0 && test $$portable -eq 0
 
