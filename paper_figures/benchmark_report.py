@@ -627,10 +627,11 @@ def projected_walls(
     1969), beside the lower bound ``max(total / n, longest run)``. Why a schedule, not the bound
     alone: with few long runs (oref1's weeks) the bound understates what a large cluster takes.
 
-    ``oref0_s`` (s): oref0's own code's time summed over the runs (its server time, inside the
-    calls to Node); when positive, the column ``oref0's own code alone [min]`` is that time shared
-    by the ``n`` workers: a floor of the wall time that no change to this suite lowers, since that
-    JavaScript is oref0's, run as published."""
+    ``oref0_s`` (s): the oref bridge's server time summed over the runs (each step's work in Node:
+    oref0's libraries, run as published, and the bridge's copies of their inputs); when positive,
+    the column ``oref0 server time alone [min]`` is that time shared by the ``n`` workers: a floor
+    of the wall time for the Node, the history sent and the bridge the runs had, which no change
+    to the Python side lowers."""
     ordered = sorted(walls, reverse=True)
     rows = []
     for n in workers:
@@ -642,18 +643,20 @@ def projected_walls(
         row = {"workers": n, "projected wall [min]": round(max(loads) / 60.0, 1),
                "lower bound [min]": round(bound / 60.0, 1)}  # fmt: skip
         if oref0_s > 0.0:
-            row["oref0's own code alone [min]"] = round(oref0_s / n / 60.0, 1)
+            row["oref0 server time alone [min]"] = round(oref0_s / n / 60.0, 1)
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def projection_lines(walls: Sequence[float], oref0_s: float = 0.0) -> list[str]:
-    """The projection of :func:`projected_walls` as a paragraph and a table (none without timings)."""
+    """The projection of :func:`projected_walls` (``walls``: the runs' wall times, s; ``oref0_s``:
+    their oref bridge's server time, s) as a paragraph and a table (none without timings)."""
     if not walls:
         return []
     floor = (
-        f"; the last column: oref0's own code ({oref0_s / 3600.0:.2f} h in all) shared by the workers,"
-        " a floor that no change to this suite lowers"
+        f"; the last column: the oref bridge's time in Node ({oref0_s / 3600.0:.2f} h in all, oref0's"
+        " libraries and the bridge's copies of their inputs) shared by the workers, a floor that no"
+        " change to the Python side lowers"
         if oref0_s > 0.0
         else ""
     )

@@ -292,6 +292,17 @@ def hard_table(runs: pd.DataFrame, steps: pd.DataFrame) -> list[dict[str, Any]]:
     return hard_rows
 
 
+def shared_note(steps: pd.DataFrame) -> str:
+    """The report's line naming the (solver, profile) pairs whose rows are the default run's."""
+    pairs = sorted({(str(s), str(p)) for s, p in zip(steps.solver, steps.profile, strict=True)
+                    if same_as_default(str(s), str(p))})  # fmt: skip
+    if not pairs:
+        return "every solver and profile ran its own closed loops"
+    named = ", ".join(f"{p} {s}" for s, p in pairs)
+    return (f"same settings as `default` (solvers_bench/profiles.py), so the default run's rows under"
+            f" the profile's name, not a second measurement: {named}")  # fmt: skip
+
+
 def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> str:
     """Write ``REPORT.md``, ``summary.csv`` and ``ecdf.png`` into ``out``; returns the report text."""
     soft, table = per_step_table(steps)
@@ -310,8 +321,7 @@ def report(steps: pd.DataFrame, runs: pd.DataFrame, out: Path, quick: bool) -> s
     lines = [
         "# QP solvers inside the GP-MPC closed loop", "", *header_lines(),
         f"- mode: {'quick (1 day, random seed 1)' if quick else 'full (paper GP-MPC + MPC, random seeds 2, 3; 7 days each)'}",
-        "- `tuned` is `default` for every solver but PROXQP (solvers_bench/profiles.py): those rows are the"
-        " default run's, reported under both names, not a second measurement",
+        f"- {shared_note(steps)}",
         f"- success: status optimal and, natively, scaled primal/dual residual and gap <= {RES_TOL:g}; through cvxpy"
         f" (no duals in one convention) |u - u_ref| <= {U_TOL:g} mU/min against a high-accuracy Clarabel solve",
         "- times: wall time of the whole solve call (cvxpy: `Problem.solve`; native: parameter map + update + solve);"
@@ -367,39 +377,44 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _default_twin(job: Job) -> Job | None:
-    """The ``default``-profile job that solves exactly as ``job`` does, or None
+def shared_runs(jobs: list[Job]) -> dict[int, int]:
+    """``{i: j}``: job ``i`` is not run, its rows are job ``j``'s, a ``default``-profile job of the
+    list with the same solver, path and run whose settings are job ``i``'s
     (:func:`~solvers_bench.profiles.same_as_default`)."""
-    solver, path, profile, *rest = job
-    return (solver, path, "default", *rest) if same_as_default(solver, profile) else None  # type: ignore[return-value]
+    index = {job: i for i, job in enumerate(jobs)}
+    out = {}
+    for i, (solver, path, profile, scenario, controller, seed, days, terminal) in enumerate(jobs):
+        twin = (solver, path, "default", scenario, controller, seed, days, terminal)
+        if same_as_default(solver, profile) and twin in index:
+            out[i] = index[twin]
+    return out
 
 
 def run_jobs(jobs: list[Job], n_jobs: int) -> list[tuple[pd.DataFrame, dict[str, Any]]]:
     """Run every job (in ``n_jobs`` processes), reporting progress to stderr; results in job order.
 
-    A job whose settings are the ``default`` profile's (:func:`_default_twin`) is not run again:
-    its rows are the twin's, under its own profile's name (the same closed loop, to the last
-    digit; its timings are the twin's measurement, not a second one)."""
-    twins = {i: _default_twin(j) for i, j in enumerate(jobs)}
-    todo = [j for i, j in enumerate(jobs) if twins[i] is None or twins[i] not in jobs]
+    A job of :func:`shared_runs` is not run: its rows are its twin's, under its own profile's name
+    (the same closed loop, to the last digit; its timings are the twin's measurement, not a
+    second one)."""
+    shared = shared_runs(jobs)
+    todo = [i for i in range(len(jobs)) if i not in shared]
     progress = Progress(len(todo), "bench")
-    done: dict[Job, tuple[pd.DataFrame, dict[str, Any]]] = {}
+    done: dict[int, tuple[pd.DataFrame, dict[str, Any]]] = {}
     with ProcessPoolExecutor(n_jobs) as pool:
-        futures = {pool.submit(_job, j): j for j in todo}
+        futures = {pool.submit(_job, jobs[i]): i for i in todo}
         for f in as_completed(futures):
-            job = futures[f]
-            done[job] = f.result()
-            solver, path, profile, scenario, controller, seed, _, terminal = job
+            i = futures[f]
+            done[i] = f.result()
+            solver, path, profile, scenario, controller, seed, _, terminal = jobs[i]
             progress.update(note=f"{solver} {path} {profile} {scenario}/{controller}/s{seed} {terminal}")
     progress.close()
-    out = []
-    for i, job in enumerate(jobs):
-        if job in done:
-            out.append(done[job])
-            continue
-        steps, run = done[twins[i]]  # type: ignore[index]
-        out.append((steps.assign(profile=job[2]), {**run, "profile": job[2]}))
-    return out
+    return [done[i] if i in done else relabel(done[shared[i]], jobs[i][2]) for i in range(len(jobs))]
+
+
+def relabel(result: tuple[pd.DataFrame, dict[str, Any]], profile: str) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """A job's rows (its steps and its run) under another setting profile's name."""
+    steps, run = result
+    return steps.assign(profile=profile), {**run, "profile": profile}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -415,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
     write_csv(steps, args.out / "steps.csv")
     write_csv(runs.drop(columns=["insulin"]), args.out / "runs.csv")
     report(steps, runs, args.out, args.quick)
-    shared = sum(_default_twin(j) in jobs for j in jobs)
+    shared = len(shared_runs(jobs))
     print(
         f"{len(jobs) - shared} closed-loop runs ({shared} more profiles with the default's settings share "
         f"their default run) in {time.perf_counter() - t0:.0f} s -> {args.out}/REPORT.md"

@@ -125,10 +125,10 @@ class RecordingBridge(NodeBridge):
 
     requests: ClassVar[list[dict[str, Any]]] = []
 
-    def call(self, request: dict[str, Any]) -> dict[str, Any]:
+    def call(self, request: dict[str, Any], *, timeout_s: float | None = None) -> dict[str, Any]:
         """Keep the request, then send it."""
         RecordingBridge.requests.append(request)
-        return super().call(request)
+        return super().call(request, timeout_s=timeout_s)
 
 
 def cpu_profile(top: int = 12) -> list[str]:

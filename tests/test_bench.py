@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from solvers_bench.bench_solvers import SOLVERS, U_TOL, main
+from solvers_bench.bench_solvers import SOLVERS, U_TOL, build_jobs, main, relabel, shared_note, shared_runs
 from solvers_bench.cvxpygen_bench import cvxpygen_rows, section
 from solvers_bench.profiles import PROFILES
 from study.common.schema import (
@@ -108,3 +108,28 @@ def test_generators_that_did_not_build_are_report_rows_with_their_reason() -> No
     assert list(table.solver) == ["OSQP", "QOCO"] and list(table.path) == ["cvxpygen"] * 2
     text = section(table, quick=True)
     assert "the build failed: see build.log" in text and "neither pip nor uv is available" in text
+
+
+def test_a_profile_with_the_defaults_settings_shares_the_default_run() -> None:
+    """tuned is default's settings for every solver but ProxQP: those jobs take their default
+    twin's rows under their own name, ProxQP's tuned and every high run its own; a tuned job whose
+    twin is not in the list runs itself."""
+    jobs = build_jobs(True, ["CLARABEL", "PROXQP"])
+    shared = shared_runs(jobs)
+    assert {(jobs[i][0], jobs[i][1], jobs[i][2]) for i in shared} == {("CLARABEL", "cvxpy", "tuned"),
+                                                                      ("CLARABEL", "native", "tuned")}  # fmt: skip
+    for i, j in shared.items():
+        assert jobs[j] == (jobs[i][0], jobs[i][1], "default", *jobs[i][3:])
+    assert shared_runs([j for j in jobs if j[2] != "default"]) == {}
+    steps, run = relabel(
+        (pd.DataFrame({"profile": ["default"], "wall_s": [1e-4]}), {"profile": "default"}), "tuned"
+    )
+    assert (
+        steps.profile.tolist() == ["tuned"]
+        and steps.wall_s.tolist() == [1e-4]
+        and run == {"profile": "tuned"}
+    )
+    assert "tuned CLARABEL" in shared_note(
+        pd.DataFrame({"solver": ["CLARABEL", "PROXQP"], "profile": ["tuned"] * 2})
+    )
+    assert "tuned PROXQP" not in shared_note(pd.DataFrame({"solver": ["PROXQP"], "profile": ["tuned"]}))

@@ -159,11 +159,11 @@ def test_projected_wall_is_the_longest_first_schedule_beside_its_bound() -> None
     assert table.loc[2].tolist() == [20.0, 15.5]
     assert table.loc[32].tolist() == [10.0, 10.0]
     assert br.projection_lines([]) == []
-    # oref0's own code is a floor: 1800 s of it is 15 min on two workers; without oref0, no column
+    # oref0's server time is a floor: 1800 s of it is 15 min on two workers; without oref0, no column
     floor = br.projected_walls([600.0, 60.0], workers=(1, 2), oref0_s=1800.0).set_index("workers")
-    assert floor["oref0's own code alone [min]"].tolist() == [30.0, 15.0]
-    assert "oref0's own code" in "\n".join(br.projection_lines([600.0], oref0_s=1800.0))
-    assert "oref0's own code" not in "\n".join(br.projection_lines([600.0]))
+    assert floor["oref0 server time alone [min]"].tolist() == [30.0, 15.0]
+    assert "oref0 server time" in "\n".join(br.projection_lines([600.0], oref0_s=1800.0))
+    assert "oref0 server time" not in "\n".join(br.projection_lines([600.0]))
 
 
 def test_the_benchmark_files_cover_every_controller_and_scenario() -> None:

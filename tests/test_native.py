@@ -252,15 +252,15 @@ def test_check_still_rejects_nonfinite_plans() -> None:
     )
 
 
-@pytest.mark.parametrize("solver", [s for s in ("CLARABEL", "PIQP", "OSQP", "DAQP") if s in available()])
+@pytest.mark.parametrize("solver", [s for s in ADAPTERS if same_as_default(s, "tuned") and s in available()])
 def test_a_profile_the_benchmark_shares_with_default_solves_as_default(
     solver: str, recorded: list[tuple[np.ndarray, np.ndarray]]
 ) -> None:
     """``tuned`` is run once with ``default`` by the solver benchmark where
     :func:`~solvers_bench.profiles.same_as_default` says so: natively the adapter is handed ProxQP's
-    proximal settings, which it must ignore, so every step's plan is the default's to the last digit
-    (through cvxpy both profiles pass the same options)."""
-    assert same_as_default(solver, "tuned") and not same_as_default("PROXQP", "tuned")
+    proximal settings, which it must ignore, so each recorded step's plan is the default's to the
+    last digit (through cvxpy both profiles pass the same options)."""
+    assert not same_as_default("PROXQP", "tuned")
     assert cvxpy_options(solver, "tuned") == cvxpy_options(solver, "default")
     plain, tuned = (
         NativeCFTOC(CFTOC(MODEL, 21.12, CFTOCConfig(solver=solver), -16.56), solver, dict(native_settings(p)))

@@ -236,7 +236,7 @@ def test_the_pinned_node_comes_before_the_one_on_path(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """find_node: STUDY_NODE, then the Node make pins into .tools/node, then PATH's (any >= 18);
-    a Node older than 18 is passed over."""
+    a Node older than 18 is passed over, and a STUDY_NODE older than 18 means none."""
     import study.control.oref0.bridge as bridge_mod
 
     def fake(name: str, major: int) -> Path:
@@ -246,17 +246,23 @@ def test_the_pinned_node_comes_before_the_one_on_path(
         exe.chmod(0o755)
         return exe
 
-    pinned, on_path, old = fake("pinned", 24), fake("path", 20), fake("old", 16)
+    pinned, on_path, old, given = fake("pinned", 24), fake("path", 20), fake("old", 16), fake("given", 22)
     monkeypatch.delenv("STUDY_NODE", raising=False)
     monkeypatch.setenv("PATH", str(on_path.parent))
-    for local, want in ((pinned, pinned), (tmp_path / "absent" / "node", on_path), (old, on_path)):
-        monkeypatch.setattr(bridge_mod, "LOCAL_NODE", local)
+    try:
+        for local, want in ((pinned, pinned), (tmp_path / "absent" / "node", on_path), (old, on_path)):
+            monkeypatch.setattr(bridge_mod, "LOCAL_NODE", local)
+            find_node.cache_clear()
+            assert find_node() == str(want)
+        monkeypatch.setattr(bridge_mod, "LOCAL_NODE", pinned)
+        monkeypatch.setenv("STUDY_NODE", str(given))  # named: it wins over the pinned one
         find_node.cache_clear()
-        assert find_node() == str(want)
-    monkeypatch.setenv("STUDY_NODE", str(old))  # named, but too old: no Node
-    find_node.cache_clear()
-    assert find_node() is None
-    find_node.cache_clear()
+        assert find_node() == str(given)
+        monkeypatch.setenv("STUDY_NODE", str(old))  # named, but too old: no Node
+        find_node.cache_clear()
+        assert find_node() is None
+    finally:
+        find_node.cache_clear()  # the live tests look again, in the real environment
 
 
 # -- live: oref0's own test cases through the bridge -------------------------------------------

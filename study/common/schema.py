@@ -204,7 +204,8 @@ BENCH_SUMMARY = Table("summary.csv (benchmark)", "solvers_bench.bench_solvers",
                       "per solver, path and profile, over every soft-terminal step of every run", (
     _C("solver", "text", "QP solver"),
     _C("path", "text", "cvxpy (Problem.solve) or native (QP matrices built once, solver called directly)"),
-    _C("profile", "text", "setting profile: default, high (eps 1e-9), tuned"),
+    _C("profile", "text", "setting profile: default, high (eps 1e-9), tuned (where its settings are "
+       "default's, the default run's rows again)"),
     _C("median_us", "us", "median wall time of the solve call per step"),
     _C("p95_us", "us", "95th percentile of it"),
     _C("max_us", "us", "largest"),

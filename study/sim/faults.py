@@ -248,7 +248,6 @@ class FaultyCFTOC:
         self.inner = inner
         self.plan = plan
         self.now = now
-        self.node_version = getattr(inner, "node_version", None)
 
     @property
     def cfg(self) -> CFTOCConfig:
