@@ -234,20 +234,22 @@ golden: $(RESULTS) results/benchmark-quick/summary.csv paper_figures/make_golden
 test: check-lock $(STAMP) $(COMPILED) $(NODE_STAMP)
 	$(PY) -m ruff check study solvers_bench paper_figures tests
 	$(PY) -m ruff format --check study solvers_bench paper_figures tests
-	$(PY) -m mypy
-	@# the API reference site, warnings as errors (a malformed docstring fails the tests)
-	$(MAKE) --no-print-directory docs
-	@# the whole suite, its 12 slowest tests listed (where the time goes), and beside it on the other
-	@# core the numerically sensitive tests again as an AVX2 machine computes them (tests/variants.py
-	@# avx2-cpu; its report is printed after pytest's). The variant runs at a low priority: the
-	@# suite alone keeps the second core busy only part of the time (its sweeps and background
-	@# identification), and the variant fills the rest instead of slowing the suite's serial
-	@# stretches. Not the lowest (19): there a Node process of the variant's oref runs could wait
-	@# for a core longer than an answer's timeout while the suite keeps both busy
+	@# the whole suite, its 12 slowest tests listed (where the time goes); beside it, at lower
+	@# priorities, mypy and the API reference site (warnings as errors: a malformed docstring fails
+	@# the tests), then on the other core the numerically sensitive tests again as an AVX2 machine
+	@# computes them (tests/variants.py avx2-cpu); their output is printed after pytest's. Lower
+	@# priorities because the suite alone keeps the second core busy only part of the time (its
+	@# sweeps and background identification): the others fill the rest instead of slowing the
+	@# suite's serial stretches. Not the lowest (19) for the variant: there a Node process of its
+	@# oref runs could wait for a core longer than an answer's timeout while the suite keeps both busy
 	@mkdir -p build/portable-ci
 	@nice -n 10 $(PY) tests/variants.py --variants avx2-cpu --out build/portable-ci > build/portable-ci/run.log 2>&1 & \
-	  variant=$$!; $(PY) -m pytest -q --durations=12; suite=$$?; wait $$variant; portable=$$?; \
-	  cat build/portable-ci/run.log; test $$suite -eq 0 && test $$portable -eq 0
+	  variant=$$!; \
+	  { nice -n 5 $(PY) -m mypy && nice -n 5 $(MAKE) --no-print-directory docs; } > build/portable-ci/checks.log 2>&1 & \
+	  checks=$$!; $(PY) -m pytest -q --durations=12; suite=$$?; \
+	  wait $$checks; checked=$$?; echo "$(PY) -m mypy; make docs"; cat build/portable-ci/checks.log; \
+	  wait $$variant; portable=$$?; cat build/portable-ci/run.log; \
+	  test $$suite -eq 0 && test $$checked -eq 0 && test $$portable -eq 0
 
 # the tests not marked slow (under a minute, none over 5 s); `make test` runs them all
 test-fast: $(STAMP) $(COMPILED) $(NODE_STAMP)
