@@ -114,9 +114,10 @@ $(BENCH_STAMP): $(STAMP)
 # errors (-W), and every page is read again (-E: a warning of an unchanged page is not skipped).
 # The module pages are generated into docs/api/generated/ at each build (not committed); removed
 # first, so that the page of a module that no longer exists does not linger and fail the build.
+SPHINX := $(PY) -m sphinx -W -E -q -b html docs build/docs
 docs: $(STAMP)
 	rm -rf docs/api/generated
-	$(PY) -m sphinx -W -E -q -b html docs build/docs
+	$(SPHINX)
 	@echo "wrote build/docs/index.html"
 
 figures: $(COMPILED) $(OUT)/REPORT.md
@@ -241,13 +242,15 @@ test: check-lock $(STAMP) $(COMPILED) $(NODE_STAMP)
 	@# priorities because the suite alone keeps the second core busy only part of the time (its
 	@# sweeps and background identification): the others fill the rest instead of slowing the
 	@# suite's serial stretches. Not the lowest (19) for the variant: there a Node process of its
-	@# oref runs could wait for a core longer than an answer's timeout while the suite keeps both busy
+	@# oref runs could wait for a core longer than an answer's timeout while the suite keeps both busy.
+	@# No recursive make in it: make -n (the README's commands test) would run such a line
 	@mkdir -p build/portable-ci
 	@nice -n 10 $(PY) tests/variants.py --variants avx2-cpu --out build/portable-ci > build/portable-ci/run.log 2>&1 & \
 	  variant=$$!; \
-	  { nice -n 5 $(PY) -m mypy && nice -n 5 $(MAKE) --no-print-directory docs; } > build/portable-ci/checks.log 2>&1 & \
+	  { nice -n 5 $(PY) -m mypy && rm -rf docs/api/generated && nice -n 5 $(SPHINX); } \
+	    > build/portable-ci/checks.log 2>&1 & \
 	  checks=$$!; $(PY) -m pytest -q --durations=12; suite=$$?; \
-	  wait $$checks; checked=$$?; echo "$(PY) -m mypy; make docs"; cat build/portable-ci/checks.log; \
+	  wait $$checks; checked=$$?; echo "$(PY) -m mypy; $(SPHINX)"; cat build/portable-ci/checks.log; \
 	  wait $$variant; portable=$$?; cat build/portable-ci/run.log; \
 	  test $$suite -eq 0 && test $$checked -eq 0 && test $$portable -eq 0
 
