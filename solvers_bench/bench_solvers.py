@@ -294,8 +294,10 @@ def hard_table(runs: pd.DataFrame, steps: pd.DataFrame) -> list[dict[str, Any]]:
 
 def shared_note(steps: pd.DataFrame) -> str:
     """The report's line naming the (solver, profile) pairs whose rows are the default run's."""
-    pairs = sorted({(str(s), str(p)) for s, p in zip(steps.solver, steps.profile, strict=True)
-                    if same_as_default(str(s), str(p))})  # fmt: skip
+    runs = steps[["solver", "profile"]].drop_duplicates()  # a few dozen pairs, not every step
+    pairs = sorted(
+        (str(s), str(p)) for s, p in runs.itertuples(index=False) if same_as_default(str(s), str(p))
+    )
     if not pairs:
         return "every solver and profile ran its own closed loops"
     named = ", ".join(f"{p} {s}" for s, p in pairs)
