@@ -21,6 +21,7 @@ from study.identification.evaluate import nrmse_fit
 from study.identification.experiment import DesignConfig, design, designed_experiment
 from study.identification.fit import (
     N_PARAMS,
+    FitResult,
     LunzeModel,
     TickInputs,
     build,
@@ -28,8 +29,10 @@ from study.identification.fit import (
     impulse_responses,
     printed_model,
     simulate,
+    simulate_many,
     tick_inputs,
 )
+from study.identification.identify import choose_start
 from study.identification.jacobian import linearise, simulate_linearisation
 from study.patient.gain import insulin_gain
 from study.patient.patients import load_patient
@@ -80,7 +83,9 @@ def test_printed_model_reproduces_the_controller_discretisation() -> None:
     assert math.isclose(mine.ra_mg_per_min_per_x11, ref.ra_mg_per_min_per_x11, rel_tol=1e-12)
 
 
-def test_modal_simulation_equals_state_stepping() -> None:
+def test_block_simulation_equals_state_stepping() -> None:
+    """The blocked simulation of several models at once is each model stepped tick by tick (the
+    controller's own discretisation), to rounding; a batch of one is the same as in a batch."""
     p = load_patient(PATIENT)
     inp = tick_inputs(designed_experiment(P, DesignConfig(days=1, seed=3)))
     m = printed_model(p.Vg, p.BW)
@@ -92,6 +97,29 @@ def test_modal_simulation_equals_state_stepping() -> None:
         x = x + ad.meal_scale * inp.meal_g[k] * np.eye(12)[11] + ad.bolus_impulse * inp.bolus_u[k]
         x = ad.a @ x + ad.b * inp.u[k]
     np.testing.assert_allclose(simulate(m, inp), y, rtol=0, atol=1e-9)
+    # a model with slower insulin action beside it, and a length that is no whole number of blocks
+    slow = build(np.r_[np.zeros(3), -0.5, np.zeros(N_PARAMS - 4)], p.Vg, p.BW, None)
+    short = TickInputs(inp.u[:281], inp.meal_g[:281], inp.bolus_u[:281], inp.bg[:281], inp.gb)
+    both = simulate_many([m, slow], short)
+    np.testing.assert_allclose(both[0], y[:281], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(both[1], simulate(slow, short), rtol=0, atol=1e-9)
+    assert np.abs(both[1] - both[0]).max() > 1.0
+
+
+def test_choose_start_prefers_converged_fits_then_breaks_ties_by_cost() -> None:
+    """A fit stopped at its cap is chosen only if no fit converged; of two converged fits within
+    the tie tolerance on validation, the one of lower training cost."""
+    m = printed_model(P.Vg, P.BW)
+
+    def cand(start: str, cost: float, converged: bool) -> FitResult:
+        return FitResult(s=np.zeros(N_PARAMS), model=m, cost=cost, nfev=1, start=start, converged=converged)
+
+    capped, done = cand("fir", 0.01, False), cand("printed", 0.02, True)
+    assert choose_start([capped, done], {"fir": 80.0, "printed": 70.0}) is done
+    assert choose_start([capped, cand("printed", 0.02, False)], {"fir": 80.0, "printed": 70.0}) is capped
+    tie_a, tie_b = cand("fir", 0.03, True), cand("printed", 0.02, True)
+    assert choose_start([tie_a, tie_b], {"fir": 70.1, "printed": 70.0}) is tie_b
+    assert choose_start([tie_a, tie_b], {"fir": 71.0, "printed": 70.0}) is tie_a
 
 
 def test_fir_recovers_the_responses_of_a_linear_model() -> None:

@@ -25,7 +25,7 @@ Stability: the feed-forward chains are stable by their negative diagonals; the c
 block is held Hurwitz by a penalty on the largest real part of ``eig(A)`` above ``-MARGIN``, and the
 fitted model is checked.
 
-Fit (``scipy.optimize.least_squares``, trust-region reflective, finite-difference Jacobian;
+Fit (``scipy.optimize.least_squares``, trust-region reflective, forward-difference Jacobian;
 deterministic), two candidates from two starts, chosen between by the caller on validation data:
 
 * ``printed``: the simulated (not one-step-ahead) BG every 5 min against the plant's, normalised
@@ -38,6 +38,18 @@ deterministic), two candidates from two starts, chosen between by the caller on 
   same time-domain refinement.
 
 Both parametric stages add ``ridge * s``.
+
+Smoothness: the residuals are computed by products of powers of ``A_d`` (:func:`simulate_many`,
+:func:`impulse_responses`), smooth in the parameters to rounding. The modal form
+``V diag(lambda^k) V^-1`` used before was faster for one model, but its rounding grows with the
+condition number of ``V`` (up to 1e8 for fitted models): it differed from stepping by 3e-7 mg/dl on
+child#003's training days, a noise of about 1e-9 relative, the size of the finite-difference steps
+(``sqrt(eps)`` relative). The Jacobians were then noise in the flat directions, the fits stalled
+where that noise stopped them, and the noise, hence the stopping point, was the machine's:
+child#003 re-identified with numpy's AVX-512 paths off and OpenBLAS's Haswell kernels ended at a
+training cost of 0.04169 against the stored model's 0.04104 (predictions 1.4-1.6 mg/dl RMSE
+apart). The time-domain stage's Jacobian is one batched simulation of the point and its forward
+neighbours (``study.identification.lsq``).
 
 Termination: the time-domain refinement runs until ``least_squares`` converges (its relative
 tolerances ``tol`` on the cost, the step and the gradient); the evaluation budget ``nfev_time`` is
@@ -62,11 +74,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import expm
 from scipy.optimize import least_squares
-from scipy.signal import lfilter
 
 from study.common.errors import InputError
 from study.control.lunze import GUT_IN, GUT_OUT, NX, continuous_model
 from study.identification.experiment import TICK_MIN, Experiment
+from study.identification.lsq import BatchedResiduals
 
 Array = npt.NDArray[np.float64]
 
@@ -178,8 +190,16 @@ def discrete(model: LunzeModel, ts_min: float = TICK_MIN) -> tuple[Array, Array]
     return e[:NX, :NX], e[:NX, NX]
 
 
-#: Largest condition number of the eigenvector matrix for the modal simulation.
-MODAL_COND = 1e8
+#: ``x @ A`` for a stack of row vectors and matrices: ``numpy.vecmat`` (numpy >= 2.2) is about 40 %
+#: faster than ``matmul`` on the (P, 13) x (P, 13, 12) products of the stepped simulations, their
+#: largest cost; ``matmul`` on a row vector is the same product on older numpy.
+_vecmat = getattr(np, "vecmat", None)
+
+
+def vecmat(v: Array, m: Array) -> Array:
+    """``v[p] @ m[p]`` for each ``p``: ``v`` (P, n), ``m`` (P, n, k) -> (P, k)."""
+    out: Array = _vecmat(v, m) if _vecmat is not None else np.matmul(v[:, None, :], m)[:, 0, :]
+    return out
 
 
 def _input_columns(model: LunzeModel, bd: Array) -> Array:
@@ -187,50 +207,98 @@ def _input_columns(model: LunzeModel, bd: Array) -> Array:
     return np.column_stack([model.meal_scale * np.eye(NX)[GUT_IN], model.b * 1000.0, bd])
 
 
+def impulse_responses_many(models: list[LunzeModel], n: int) -> Array:
+    """BG responses (mg/dl), shape (P, n, 3), of ``P`` models at lags ``0..n-1`` ticks to a 1 g
+    meal, a 1 U bolus (impulses at lag 0) and 1 mU/min held over the tick at lag 0: ``C A_d^i v``
+    (the last lagged by one tick: the held input acts from the next tick).
+
+    The powers ``A_d^i v`` come by doubling (``[v, A_d v, ..., A_d^(2m-1) v]`` is the first ``m``
+    columns and ``A_d^m`` times them): products only, smooth in the parameters to rounding (see the
+    module docstring on the modal form).
+    """
+    power = np.empty((len(models), NX, NX))
+    cols = np.empty((len(models), NX, 3))
+    for i, model in enumerate(models):
+        power[i], bd = discrete(model)
+        cols[i] = _input_columns(model, bd)
+    blocks = cols[None]  # (lags, P, NX, 3)
+    while len(blocks) < n:
+        blocks = np.concatenate([blocks, np.matmul(power, blocks)])
+        power = np.matmul(power, power)
+    h = np.transpose(blocks[:n, :, 0, :], (1, 0, 2)).copy()
+    h[:, :, 2] = np.concatenate([np.zeros((len(models), 1)), h[:, : n - 1, 2]], axis=1)
+    return h
+
+
 def impulse_responses(model: LunzeModel, n: int) -> tuple[Array, Array, Array]:
-    """BG responses (mg/dl) at lags ``0..n-1`` ticks to a 1 g meal, a 1 U bolus (impulses at lag 0)
-    and 1 mU/min held over the tick at lag 0: ``C A_d^i v`` in modal form ``A_d = V diag(lambda) V^-1``."""
-    ad, bd = discrete(model)
-    lam, v = np.linalg.eig(ad)
-    powers = np.exp(np.arange(n)[:, None] * np.log(lam.astype(complex))[None, :])
-    row = v[0, :]
-    coeff = np.linalg.solve(v, _input_columns(model, bd))
-    h = (powers @ (row[:, None] * coeff)).real
-    h_u = np.r_[0.0, h[: n - 1, 2]]
-    return h[:, 0], h[:, 1], h_u
+    """One model's meal, bolus and insulin responses (:func:`impulse_responses_many`)."""
+    h = impulse_responses_many([model], n)[0]
+    return h[:, 0], h[:, 1], h[:, 2]
+
+
+#: Ticks per block of :func:`simulate_many`: the recursion runs over blocks, the ticks inside a block
+#: are products (16 measured fastest of 8, 16 and 32 for 38 models and 10 days).
+BLOCK_TICKS = 16
+
+
+def simulate_many(models: list[LunzeModel], inp: TickInputs) -> Array:
+    """Simulated BG (mg/dl), shape (P, n_ticks), of ``P`` models together:
+    ``x[k+1] = A_d x[k] + d[k]`` with ``d[k] = A_d (impulses at k) + B_d u[k]``, ``BG = Gb + x1``.
+
+    By products of powers of ``A_d``, not in modal form, so that the result is smooth in the
+    parameters to rounding (see :func:`impulse_responses`), and by blocks of ``L =``
+    :data:`BLOCK_TICKS` ticks, so that the Python-level recursion has ``n / L`` steps: with
+    ``X_b = x[bL]``,
+
+    ``X_{b+1} = A_d^L X_b + sum_j A_d^(L-1-j) d[bL+j]`` and
+    ``x1[bL+i] = r_i X_b + sum_{j<i} r_(i-1-j) d[bL+j]`` (``r_m``: the first row of ``A_d^m``),
+
+    the sums being one batched matrix product each over all blocks. It equals stepping tick by tick
+    to rounding (the tests compare the two to 1e-9 mg/dl), and a batch of the 38 points of a
+    finite-difference Jacobian costs about twice what one model does.
+    """
+    n, p, size = len(inp.u), len(models), BLOCK_TICKS
+    blocks = -(-n // size)
+    aug = np.zeros((p, NX + 1, NX + 1))
+    kick = np.zeros((p, 3, NX))  # the state kicks of 1 mU/min over a tick, 1 g of meal, 1 U of bolus
+    for i, model in enumerate(models):
+        aug[i, :NX, :NX], aug[i, :NX, NX] = model.a, model.b
+        kick[i, 1, GUT_IN], kick[i, 2] = model.meal_scale, model.b * 1000.0
+    e = expm(aug * TICK_MIN)
+    a = e[:, :NX, :NX]
+    kick[:, 0] = e[:, :NX, NX]
+    kick[:, 1:] = np.matmul(kick[:, 1:], np.transpose(a, (0, 2, 1)))  # impulses enter before A_d
+    power = np.empty((size + 1, p, NX, NX))
+    power[0] = np.eye(NX)
+    for m in range(size):
+        power[m + 1] = np.matmul(a, power[m])
+    rows = power[:size, :, 0, :]  # rows[m] = first row of A_d^m, (L, P, NX)
+    # The drive d[k] = sum_c w_c[k] kick_c is rank one per input, so both block sums are products
+    # of the inputs (shared by all models) with small per-model matrices: the responses
+    # h_c[m] = r_m kick_c as a Toeplitz block, and A_d^(L-1-j) kick_c.
+    h = np.einsum("mpk,pck->pcm", rows, kick)
+    toeplitz = np.zeros((p, 3, size, size))
+    for j in range(size - 1):
+        toeplitz[:, :, j, j + 1 :] = h[:, :, : size - 1 - j]
+    tail = np.einsum("jpmk,pck->pcjm", power[size - 1 :: -1][:size], kick)
+    w = np.zeros((3, blocks * size))
+    w[0, :n], w[1, :n], w[2, :n] = inp.u, inp.meal_g, inp.bolus_u
+    w = w.reshape(3, blocks, size).transpose(1, 0, 2).reshape(blocks, 3 * size)
+    y = np.matmul(w, toeplitz.reshape(p, 3 * size, size))
+    inflow = np.matmul(w, tail.reshape(p, 3 * size, NX))
+    x = np.zeros((blocks, p, NX))
+    step = np.transpose(power[size], (0, 2, 1))
+    for b in range(blocks - 1):
+        np.add(vecmat(x[b], step), inflow[:, b], out=x[b + 1])
+    y += np.matmul(np.ascontiguousarray(np.transpose(x, (1, 0, 2))), np.transpose(rows, (1, 2, 0)))
+    out: Array = y.reshape(p, blocks * size)[:, :n] + inp.gb
+    return out
 
 
 def simulate(model: LunzeModel, inp: TickInputs) -> Array:
-    """Simulated BG (mg/dl) at each tick: ``x+ = A_d (x + impulses) + B_d u``, ``BG = Gb + x1``.
-
-    Computed in the modal form ``A_d = V diag(lambda) V^-1``: each mode ``z_j`` is a first-order
-    recursion ``z_j[k] = lambda_j z_j[k-1] + d_j[k]`` driven by ``d = V^-1 (meal_scale e_12 G[k] +
-    1000 B U[k] + B_d u[k-1])`` (``scipy.signal.lfilter``, one call per mode), and ``BG - Gb =
-    Re(V_1. z)``: exact up to rounding for a diagonalisable ``A_d``, and about 3.5 times faster than
-    the superposition of the three impulse responses by FFT convolution (3.2 against 11.2 ms for
-    10 days, 2880 ticks), the fit's inner cost. A model with an ill-conditioned eigenbasis is
-    stepped directly.
-    """
-    n = len(inp.u)
-    ad, bd = discrete(model)
-    lam, v = np.linalg.eig(ad)
-    if np.linalg.cond(v) < MODAL_COND:
-        coeff = np.linalg.solve(v, _input_columns(model, bd))
-        drive = np.column_stack([inp.meal_g, inp.bolus_u, np.r_[0.0, inp.u[: n - 1]]]) @ coeff.T
-        y = np.zeros(n)
-        for j in range(NX):
-            y += (v[0, j] * lfilter([1.0], [1.0, -lam[j]], drive[:, j])).real
-        return y + inp.gb
-    imp = np.outer(inp.meal_g, np.eye(NX)[GUT_IN] * model.meal_scale) + np.outer(
-        inp.bolus_u, model.b * 1000.0
-    )
-    drive = imp @ ad.T + np.outer(inp.u, bd)
-    x = np.zeros(NX)
-    y = np.empty(n)
-    for k in range(n):
-        y[k] = x[0]
-        x = ad @ x + drive[k]
-    return y + inp.gb
+    """Simulated BG (mg/dl) of one model at each tick (:func:`simulate_many`)."""
+    out: Array = simulate_many([model], inp)[0]
+    return out
 
 
 #: Relative cost reduction below which a restart of the time-domain fit ends it (see ``_time_fit``).
@@ -308,38 +376,43 @@ def simulate_fir(resp: Responses, inp: TickInputs) -> Array:
     return y + inp.gb
 
 
-def _unstable(model: LunzeModel, cfg: FitConfig) -> float:
-    return max(model.max_real_eig + MARGIN, 0.0) * cfg.stability_weight
-
-
-def _bla_residuals(s: Array, fir: Responses, vg: float, bw: float, dc: float, cfg: FitConfig) -> Array:
-    """Stage 2 residuals: the model's meal and bolus impulse responses and insulin step response
-    against the FIR's, each normalised by its own norm (so each counts as a fit)."""
-    model = build(s, vg, bw, dc)
+def _bla_rows(ss: Array, fir: Responses, vg: float, bw: float, dc: float, cfg: FitConfig) -> Array:
+    """Stage 2 residuals, one row per parameter vector of ``ss`` (P, N_PARAMS): the model's meal and
+    bolus impulse responses and insulin step response against the FIR's, each normalised by its own
+    norm (so each counts as a fit); an unstable trial gets a large constant residual."""
+    models = [build(s, vg, bw, dc) for s in ss]
+    eig = np.array([m.max_real_eig for m in models])
+    stable = eig < 0.0
     lags = len(fir.meal)
-    if model.max_real_eig >= 0.0:
-        return np.concatenate([np.ones(3 * lags), cfg.ridge * s, [_unstable(model, cfg)]])
-    h_m, h_b, h_u = impulse_responses(model, lags + 1)
-    parts = []
-    for mine, ref in (
-        (h_m[1:], fir.meal),
-        (h_b[1:], fir.bolus),
-        (np.cumsum(h_u[1:]), np.cumsum(fir.insulin)),
-    ):
-        parts.append((mine - ref) / np.linalg.norm(ref))
-    return np.concatenate([*parts, cfg.ridge * s, [_unstable(model, cfg)]])
+    parts = np.ones((len(ss), 3, lags))
+    if stable.any():
+        h = impulse_responses_many([m for m, ok in zip(models, stable, strict=True) if ok], lags + 1)[:, 1:]
+        h[:, :, 2] = np.cumsum(h[:, :, 2], axis=1)
+        for c, ref in enumerate((fir.meal, fir.bolus, np.cumsum(fir.insulin))):
+            parts[stable, c] = (h[:, :, c] - ref) / np.linalg.norm(ref)
+    penalty = np.maximum(eig + MARGIN, 0.0)[:, None] * cfg.stability_weight
+    return np.hstack([parts.reshape(len(ss), 3 * lags), cfg.ridge * ss, penalty])
 
 
-def _residuals(s: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig) -> Array:
-    """Stage 3 residuals: simulated BG against the plant's, normalised to ``(1 - fit)``."""
-    model = build(s, vg, bw, dc)
-    if model.max_real_eig >= 0.0:  # unstable trial step: no simulation, a large constant residual
-        return np.concatenate([np.ones(sum(len(d.u) for d in data)), cfg.ridge * s, [_unstable(model, cfg)]])
+def _residual_rows(
+    ss: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig
+) -> Array:
+    """Stage 3 residuals, one row per parameter vector of ``ss`` (P, N_PARAMS): simulated BG against
+    the plant's, normalised to ``(1 - fit)``; an unstable trial gets a large constant residual
+    (no simulation)."""
+    models = [build(s, vg, bw, dc) for s in ss]
+    eig = np.array([m.max_real_eig for m in models])
+    stable = eig < 0.0
     parts = []
     for inp in data:
-        denom = np.linalg.norm(inp.bg - inp.bg.mean())
-        parts.append((simulate(model, inp) - inp.bg) / denom)
-    return np.concatenate([*parts, cfg.ridge * s, [_unstable(model, cfg)]])
+        sim = np.ones((len(ss), len(inp.u)))
+        if stable.any():
+            denom = np.linalg.norm(inp.bg - inp.bg.mean())
+            y = simulate_many([m for m, ok in zip(models, stable, strict=True) if ok], inp)
+            sim[stable] = (y - inp.bg) / denom
+        parts.append(sim)
+    penalty = np.maximum(eig + MARGIN, 0.0)[:, None] * cfg.stability_weight
+    return np.hstack([*parts, cfg.ridge * ss, penalty])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -356,7 +429,12 @@ class FitResult:
 
 
 def _converged(
-    fun: Callable[..., Array], x0: Array, args: tuple[Any, ...], cap: int, tol: float
+    fun: Callable[..., Array],
+    x0: Array,
+    args: tuple[Any, ...],
+    cap: int,
+    tol: float,
+    jac: Any = "2-point",
 ) -> tuple[Array, int, bool]:
     """``least_squares`` of ``fun`` from ``x0`` run to convergence: the parameters, the evaluations
     and whether it converged within ``cap`` evaluations.
@@ -368,7 +446,7 @@ def _converged(
     """
     x, nfev, cost = x0, 0, math.inf
     while nfev < cap:
-        r = least_squares(fun, x, args=args, max_nfev=cap - nfev, ftol=tol, xtol=tol, gtol=tol)
+        r = least_squares(fun, x, jac=jac, args=args, max_nfev=cap - nfev, ftol=tol, xtol=tol, gtol=tol)
         nfev += int(r.nfev)
         gain = cost - float(r.cost)
         x, cost = r.x, min(cost, float(r.cost))
@@ -380,10 +458,12 @@ def _converged(
 def _time_fit(
     s0: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: FitConfig
 ) -> tuple[Array, int, bool]:
-    """Stage 3 from ``s0``: the parameters, evaluations and whether it converged."""
+    """Stage 3 from ``s0`` (a batched forward-difference Jacobian, ``study.identification.lsq``):
+    the parameters, evaluations and whether it converged."""
     if not cfg.nfev_time:
         return s0, 0, False
-    return _converged(_residuals, s0, (data, vg, bw, dc, cfg), cfg.nfev_time, cfg.tol)
+    res = BatchedResiduals(lambda ss: _residual_rows(ss, data, vg, bw, dc, cfg))
+    return _converged(res.fun, s0, (), cfg.nfev_time, cfg.tol, jac=res.jac)
 
 
 def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, *, cfg: FitConfig) -> list[FitResult]:
@@ -396,13 +476,12 @@ def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, *, cfg: 
     if cfg.nfev_bla:
         fir = fir_responses(data[0], cfg.lags)
         # the start of the fir fit is a fit too: converged, so that it is the same on every machine
-        s1, n1, ok1 = _converged(
-            _bla_residuals, np.zeros(N_PARAMS), (fir, vg, bw, dc_target, cfg), cfg.nfev_bla, cfg.tol
-        )
+        res = BatchedResiduals(lambda ss: _bla_rows(ss, fir, vg, bw, dc_target, cfg))
+        s1, n1, ok1 = _converged(res.fun, np.zeros(N_PARAMS), (), cfg.nfev_bla, cfg.tol, jac=res.jac)
         s_fir, n_fir, ok_fir = _time_fit(s1, data, vg, bw, dc_target, cfg)
         starts.append(("fir", s_fir, n_fir + n1, ok_fir and ok1))
     for label, s, nfev, ok in starts:
-        cost = float(0.5 * np.sum(_residuals(s, data, vg, bw, dc_target, cfg) ** 2))
+        cost = float(0.5 * np.sum(_residual_rows(s[None, :], data, vg, bw, dc_target, cfg)[0] ** 2))
         model = build(s, vg, bw, dc_target)
         out.append(FitResult(s=s, model=model, cost=cost, nfev=nfev, start=label, converged=ok))
     return out

@@ -45,7 +45,8 @@ from study.control.lunze_nonlinear import (
     substep_matrices,
 )
 from study.identification.experiment import TICK_MIN
-from study.identification.fit import MARGIN, N_PARAMS, LunzeModel, TickInputs, build
+from study.identification.fit import MARGIN, N_PARAMS, LunzeModel, TickInputs, build, vecmat
+from study.identification.lsq import BatchedResiduals
 
 Array = npt.NDArray[np.float64]
 
@@ -302,12 +303,6 @@ def batch(
     )
 
 
-#: ``x @ A`` for a stack of states and matrices: ``numpy.vecmat`` (numpy >= 2.2) is about 40 % faster
-#: than ``matmul`` on the (P, 12) x (P, 12, 15) products of :func:`simulate_batch`, the step's largest
-#: cost; ``matmul`` on a row vector is the same product on older numpy.
-_vecmat = getattr(np, "vecmat", None)
-
-
 def simulate_batch(bt: Batch, inp: TickInputs, cfg: NonlinearFitConfig) -> Array:
     """Simulated BG (mg/dl), shape (P, n_ticks), of the ``P`` models stepped together
     (``study.control.lunze_nonlinear.step`` with per-model matrices).
@@ -360,7 +355,7 @@ def simulate_batch(bt: Batch, inp: TickInputs, cfg: NonlinearFitConfig) -> Array
                 v[:, NX + 2] = x11 * (h - 1.0)
             elif gut_on:
                 v[:, NX + 2] = gut_term(v[:, :NX], bt.k_empty, bt.inv_q, cfg.gut, r=bt.r, b=bt.b, d=bt.d)
-            v[:, :NX] = _vecmat(v, m) if _vecmat is not None else np.matmul(v[:, None, :], m)[:, 0, :]
+            v[:, :NX] = vecmat(v, m)
             if floor is not None:
                 for i in {0, state}:
                     np.maximum(v[:, i], floor, out=v[:, i])
@@ -458,39 +453,12 @@ def _refine(
         t[free] = z
         return t
 
-    def points(z: Array) -> tuple[Array, Array]:
-        """``z`` and its forward-difference neighbours (rows), and the steps actually taken."""
-        eps = np.sqrt(np.finfo(float).eps)
-        pts = np.repeat(z[None, :], len(z) + 1, axis=0)
-        diag = np.arange(len(z))
-        pts[1:][diag, diag] += eps * np.maximum(1.0, np.abs(z))
-        return np.array([full(p) for p in pts]), pts[1:][diag, diag] - z
-
-    # A batch of P models costs little more than one (the simulation's cost is numpy's per-call
-    # overhead: 20 ms for P = 44 against 16 ms for P = 1 on adult#001's validation days), so each
-    # residual evaluation also simulates the neighbours of its point, and the Jacobian least_squares
-    # asks for after an accepted step (at the point just evaluated) is read back: one batch per
-    # iteration instead of two.
-    last: dict[bytes, tuple[Array, Array]] = {}
-
-    def fun(z: Array) -> Array:
-        pts, h = points(z)
-        rows = _residual_rows(pts, data, vg, bw, dc, cfg)
-        last.clear()
-        last[z.tobytes()] = (rows, h)
-        out: Array = rows[0]
-        return out
-
-    def jac(z: Array) -> Array:
-        if z.tobytes() not in last:
-            fun(z)
-        rows, h = last[z.tobytes()]
-        out: Array = ((rows[1:] - rows[0]) / h[:, None]).T
-        return out
-
+    res = BatchedResiduals(
+        lambda pts: _residual_rows(np.array([full(p) for p in pts]), data, vg, bw, dc, cfg)
+    )
     if not nfev or not len(free):
         return base, 0
-    r = least_squares(fun, base[free], jac=jac, max_nfev=nfev)
+    r = least_squares(res.fun, base[free], jac=res.jac, max_nfev=nfev)
     return full(r.x), int(r.nfev)
 
 

@@ -187,15 +187,20 @@ START_TIE_PTS = SAME_FIT_PTS
 
 
 def choose_start(candidates: list[FitResult], val_fit: dict[str, float]) -> FitResult:
-    """The candidate with the best validation fit, unless another is within :data:`START_TIE_PTS`
-    of it: then, among those, the one of lowest training cost. Converged fits from the two starts
-    often end within a few hundredths of a point of each other on validation (adult#001: 74.22
-    and 74.27 %), where which one validates better is the machine's rounding (the printed start's
-    fit moved by 0.03 points between two CPU variants and the choice flipped); the training cost
-    of the fir start's fit was the same to 1e-6 on both, so the tie rule makes the choice, and the
-    nonlinear fit's start, the same on every machine."""
-    best = max(val_fit[c.start] for c in candidates)
-    tied = [c for c in candidates if val_fit[c.start] >= best - START_TIE_PTS]
+    """Among the converged candidates (all of them if none converged), the one with the best
+    validation fit, unless another is within :data:`START_TIE_PTS` of it: then, among those, the one
+    of lowest training cost.
+
+    Why converged first: a fit stopped by its evaluation cap ends where the machine's rounding put
+    its path, so a choice that could fall on it would make the stored model the machine's. Why the
+    tie rule: converged fits from the two starts can end within a few hundredths of a point of each
+    other on validation (adult#001: 74.22 and 74.27 %), where which one validates better is the
+    machine's rounding (the printed start's fit moved by 0.03 points between two CPU variants and
+    the choice flipped); the training costs were the same to 1e-6 on both, so the tie rule makes the
+    choice, and the nonlinear fit's start, the same on every machine."""
+    pool = [c for c in candidates if c.converged] or candidates
+    best = max(val_fit[c.start] for c in pool)
+    tied = [c for c in pool if val_fit[c.start] >= best - START_TIE_PTS]
     return min(tied, key=lambda c: c.cost)
 
 
