@@ -37,7 +37,8 @@ deterministic), two candidates from two starts, chosen between by the caller on 
   short smooth problem that moves the slow time constants far from the printed ones; then the
   same time-domain refinement.
 
-Both parametric stages add ``ridge * s``.
+Both parametric stages add a ridge on ``s``: ``ridge_bla * s`` the response stage, ``ridge * s`` the
+time-domain stage (:class:`FitConfig`).
 
 Smoothness: the residuals are computed by products of powers of ``A_d`` (:func:`simulate_many`,
 :func:`impulse_responses`), smooth in the parameters to rounding. The modal form
@@ -314,14 +315,25 @@ class FitConfig:
     """Fit settings.
 
     ``lags``: length (ticks) of the non-parametric impulse responses of stage 1; ``ridge``: weight
-    of the pull of the log-multipliers towards the printed model; ``nfev_bla`` / ``nfev_time``:
-    function-evaluation budgets of stage 2 (responses) and stage 3 (time domain; a cap, see the
-    module docstring); ``tol``: ``ftol = xtol = gtol`` of stage 3 (scipy's default, explicit here
-    because the stored models are defined by it).
+    of the pull of the log-multipliers towards the printed model in stage 3, ``ridge_bla`` in stage
+    2; ``nfev_bla`` / ``nfev_time``: function-evaluation budgets of stage 2 (responses) and stage 3
+    (time domain; caps, see the module docstring); ``tol``: ``ftol = xtol = gtol`` of both (scipy's
+    default, explicit here because the stored models are defined by it).
+
+    Why stage 2 has its own, ten times stronger ridge: it only makes the ``fir`` start, and with the
+    time-domain stage's ridge its minimum was flat. Run to convergence from the same data on two
+    CPU variants (this machine's defaults; numpy's AVX-512 paths off with OpenBLAS's Haswell
+    kernels), adolescent#009's start ended 0.125 apart in ``s`` at costs 2e-5 relative apart
+    (tightening the tolerances to 1e-12 still left 0.05), and the time-domain fits from the two
+    starts ended in different minima (validation 86.04 against 86.44 %). With 0.02 the two starts
+    agree to 7.5e-4 (adult#002: 2e-4) and the stage converges in 72 instead of 539 evaluations.
+    Not cured by it: child#004, whose response fit wants a slower mode than the stability margin
+    allows, ends on the penalty's edge, where its starts still differ by 0.015.
     """
 
     lags: int = 288
     ridge: float = 0.002
+    ridge_bla: float = 0.02
     nfev_bla: int = NFEV_TIME_CAP
     nfev_time: int = NFEV_TIME_CAP
     tol: float = 1e-8
@@ -330,8 +342,9 @@ class FitConfig:
     def __post_init__(self) -> None:
         if not (12 <= self.lags <= 1152):
             raise InputError("lags", f"{self.lags}: must be in [12, 1152] ticks")
-        if not (0.0 <= self.ridge <= 10.0):
-            raise InputError("ridge", f"{self.ridge}: must be in [0, 10]")
+        for name in ("ridge", "ridge_bla"):
+            if not (0.0 <= getattr(self, name) <= 10.0):
+                raise InputError(name, f"{getattr(self, name)}: must be in [0, 10]")
         for name in ("nfev_bla", "nfev_time"):
             if not (0 <= getattr(self, name) <= 10000):
                 raise InputError(name, f"{getattr(self, name)}: must be in [0, 10000]")
@@ -391,7 +404,7 @@ def _bla_rows(ss: Array, fir: Responses, vg: float, bw: float, dc: float, cfg: F
         for c, ref in enumerate((fir.meal, fir.bolus, np.cumsum(fir.insulin))):
             parts[stable, c] = (h[:, :, c] - ref) / np.linalg.norm(ref)
     penalty = np.maximum(eig + MARGIN, 0.0)[:, None] * cfg.stability_weight
-    return np.hstack([parts.reshape(len(ss), 3 * lags), cfg.ridge * ss, penalty])
+    return np.hstack([parts.reshape(len(ss), 3 * lags), cfg.ridge_bla * ss, penalty])
 
 
 def _residual_rows(

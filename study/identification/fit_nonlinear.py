@@ -135,8 +135,12 @@ class NonlinearFitConfig:
 
     These figures were measured from the linear fit at its former 120-evaluation budget; the linear
     fit now converges (``study.identification.fit``), and the fits the stored variants reach from it
-    are in the identification report. The stages keep these budgets: run to convergence on adult#001
-    they took about 4.5 times the evaluations and fitted validation less well.
+    are in the identification report. The stages keep these budgets, though a budget's end is where
+    the machine's rounding put the path: run to convergence instead (relative tolerances 1e-6, each
+    stage capped at 3000), adult#001's variant took 3478 evaluations against 375 (415 s of CPU
+    against 40), fitted validation better (93.3 against 91.7 %) and predicted the same to 0.01
+    mg/dl under numpy's AVX-512 paths off with OpenBLAS's Haswell kernels (the budgeted fit: 0.05).
+    At ten times the cost for each of 30 patients, that is not the default yet.
     """
 
     term: bool = True
