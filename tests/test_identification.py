@@ -160,14 +160,15 @@ def test_identified_model_is_stable_gains_right_and_beats_baselines(record: dict
 
 #: How far a re-identification may predict from the stored model (RMSE between the two
 #: predictions, mg/dl; difference of fits, points) on the validation and fixed tests. The linear
-#: fit runs to convergence and the starts' tie rule is the training cost, so another machine's
-#: rounding moves the result only within the minimum's flatness; the nonlinear variant's stages
-#: keep their budgets, from that start. Measured for adult#001 between this machine's defaults and
-#: numpy's AVX-512 paths off with OpenBLAS's Haswell kernels: 0.009 mg/dl and 0.004 points for the
-#: linear model, 0.062 mg/dl and 0.04 points for the variant (before convergence: 0.43 mg/dl and
-#: 0.45 points); every variant's drift is in build/portable/REPORT.md, all 30 patients' in
-#: build/portable/IDENTIFICATION.md. The tolerance is the tolerance of "the same model"
-#: (``study.identification.compare``) with a margin of 2.5 for the 2-thread BLAS variant.
+#: fit's residuals are smooth in its parameters, it runs to convergence, and its response stage's
+#: ridge makes the second start unique, so another machine's rounding moves the linear model only
+#: within the minimum's flatness; the nonlinear variant's stages keep their budgets, from that
+#: start. Measured for adult#001 between this machine's defaults and numpy's AVX-512 paths off with
+#: OpenBLAS's Haswell kernels (the ``avx2-cpu`` variant of ``make test``): 0.0009 mg/dl and 0.000
+#: points for the linear model, 0.24 mg/dl and 0.016 points for the variant (a budget's end: the
+#: variant is what comes near the tolerance); every variant's drift is in build/portable/REPORT.md,
+#: all 30 patients' in build/portable/IDENTIFICATION.md. The tolerance is the tolerance of "the
+#: same model" (``study.identification.compare``) with a margin of 2.5 for the 2-thread BLAS variant.
 REIDENTIFY_RMSE_MG_DL = 0.25
 REIDENTIFY_FIT_PTS = 0.5
 
@@ -194,9 +195,10 @@ def test_reidentified_model_predicts_as_the_stored_model(record: dict, drift: Dr
 
 
 #: Stored models whose time-domain fit reached its evaluation cap (``fit.NFEV_TIME_CAP``) before
-#: converging, as `make models` wrote them: adult#006 and adult#010 (both from the fir start, 2427
-#: and 2120 evaluations with the response stage). A change that leaves more fits unconverged fails.
-NOT_CONVERGED = {"adult#006", "adult#010"}
+#: converging, as `make models` wrote them: adult#003 (fir start, 2155 evaluations with the
+#: response stage) and adult#008 (printed start, 2000): neither start of theirs converged. A change
+#: that leaves more fits unconverged fails.
+NOT_CONVERGED = {"adult#003", "adult#008"}
 
 
 def test_stored_models_converged_and_name_a_commit() -> None:
