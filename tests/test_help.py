@@ -29,13 +29,21 @@ SCRIPTS = [
 ]  # fmt: skip
 
 
+#: What ``make test`` writes beside the suite while it runs (the AVX2 variant's report, the docs
+#: site and its generated module pages): not a script's doing, and written at any moment.
+BESIDE = tuple(str(ROOT / p) + os.sep for p in ("build/portable-ci", "build/docs", "docs/api/generated"))
+
+
 def _snapshot() -> dict[str, int]:
     """Modification times of every output a script could write (``os.walk``: a results folder of
     a developer's holds tens of thousands of files, which ``Path.rglob`` takes about three times as
-    long to list, twice per script)."""
+    long to list, twice per script), but what ``make test`` writes beside the suite
+    (:data:`BESIDE`)."""
     out: dict[str, int] = {}
     for folder in ("build", "results", "tests/golden", "docs"):
         for root, _, files in os.walk(ROOT / folder):
+            if (root + os.sep).startswith(BESIDE):
+                continue
             for name in files:
                 path = os.path.join(root, name)
                 out[path] = os.stat(path).st_mtime_ns

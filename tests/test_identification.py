@@ -16,7 +16,7 @@ from study.common.errors import InputError
 from study.control.lunze import discretise, discretise_matrices
 from study.control.models import controller_model, model_path
 from study.identification.cli import main
-from study.identification.compare import compare
+from study.identification.compare import SAME_FIT_PTS, SAME_RMSE_MG_DL, compare
 from study.identification.evaluate import nrmse_fit
 from study.identification.experiment import DesignConfig, design, designed_experiment
 from study.identification.fit import (
@@ -159,18 +159,19 @@ def test_identified_model_is_stable_gains_right_and_beats_baselines(record: dict
 
 
 #: How far a re-identification may predict from the stored model (RMSE between the two
-#: predictions, mg/dl; difference of fits, points) on the validation and fixed tests. The linear
-#: fit's residuals are smooth in its parameters, it runs to convergence, and its response stage's
-#: ridge makes the second start unique, so another machine's rounding moves the linear model only
-#: within the minimum's flatness; the nonlinear variant's stages keep their budgets, from that
-#: start. Measured for adult#001 between this machine's defaults and numpy's AVX-512 paths off with
-#: OpenBLAS's Haswell kernels (the ``avx2-cpu`` variant of ``make test``): 0.0009 mg/dl and 0.000
-#: points for the linear model, 0.24 mg/dl and 0.016 points for the variant (a budget's end: the
-#: variant is what comes near the tolerance); every variant's drift is in build/portable/REPORT.md,
-#: all 30 patients' in build/portable/IDENTIFICATION.md. The tolerance is the tolerance of "the
-#: same model" (``study.identification.compare``) with a margin of 2.5 for the 2-thread BLAS variant.
-REIDENTIFY_RMSE_MG_DL = 0.25
-REIDENTIFY_FIT_PTS = 0.5
+#: predictions, mg/dl; difference of fits, points) on the validation and fixed tests, per model
+#: kind. The linear fit's residuals are smooth in its parameters, it runs to convergence, and its
+#: response stage's ridge makes the second start unique, so another machine's rounding moves the
+#: linear model only within its minimum's flatness: it must be the same model
+#: (``study.identification.compare``). Measured for adult#001 between this machine's defaults and
+#: numpy's AVX-512 paths off with OpenBLAS's Haswell kernels (the ``avx2-cpu`` variant of ``make
+#: test``): 0.0009 mg/dl and 0.000 points. The nonlinear variant's stages stop at their budgets,
+#: from that start, so they end where the path is: 0.24 mg/dl and 0.016 points measured the same
+#: way (all 30 patients: median 0.08 mg/dl, and far more for some, build/portable/IDENTIFICATION.md);
+#: its tolerance is 2.5 times that measurement, for the 2-thread BLAS variant and other CPUs.
+#: Every variant's drift is in build/portable/REPORT.md.
+REIDENTIFY_RMSE_MG_DL = {"identified": SAME_RMSE_MG_DL, "nonlinear": 0.6}
+REIDENTIFY_FIT_PTS = {"identified": SAME_FIT_PTS, "nonlinear": 0.5}
 
 
 @pytest.mark.portable
@@ -185,9 +186,14 @@ def test_reidentified_model_predicts_as_the_stored_model(record: dict, drift: Dr
     }
     for d in diffs:
         name = f"{d.patient}/{d.model}/{d.test}"
-        drift("re-identified prediction RMSE (mg/dl)", name, d.rmse_mg_dl, 0.0, REIDENTIFY_RMSE_MG_DL)
-        drift("re-identified fit (points)", name, d.fit_b_pct, d.fit_a_pct, REIDENTIFY_FIT_PTS)
-    off = [d for d in diffs if d.rmse_mg_dl > REIDENTIFY_RMSE_MG_DL or d.fit_diff_pts > REIDENTIFY_FIT_PTS]
+        tol_rmse, tol_fit = REIDENTIFY_RMSE_MG_DL[d.model], REIDENTIFY_FIT_PTS[d.model]
+        drift("re-identified prediction RMSE (mg/dl)", name, d.rmse_mg_dl, 0.0, tol_rmse)
+        drift("re-identified fit (points)", name, d.fit_b_pct, d.fit_a_pct, tol_fit)
+    off = [
+        d
+        for d in diffs
+        if d.rmse_mg_dl > REIDENTIFY_RMSE_MG_DL[d.model] or d.fit_diff_pts > REIDENTIFY_FIT_PTS[d.model]
+    ]
     assert not off, off
     # what must not move at all: the structure and the stored settings
     assert record["fit"]["config"] == stored["fit"]["config"]
@@ -222,7 +228,7 @@ def test_compare_sees_a_changed_model() -> None:
     other = json.loads(json.dumps(stored))
     other["b"] = [1.05 * v for v in stored["b"]]
     d = {(x.model, x.test): x for x in compare(stored, other, P)}
-    assert d["identified", "fixed"].rmse_mg_dl > REIDENTIFY_RMSE_MG_DL
+    assert d["identified", "fixed"].rmse_mg_dl > REIDENTIFY_RMSE_MG_DL["nonlinear"]
     assert d["nonlinear", "fixed"].rmse_mg_dl == 0.0  # its own block untouched
 
 
