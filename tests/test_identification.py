@@ -25,8 +25,10 @@ from study.identification.fit import (
     LunzeModel,
     TickInputs,
     build,
+    discrete,
     fir_responses,
     impulse_responses,
+    impulse_responses_many,
     printed_model,
     simulate,
     simulate_many,
@@ -34,6 +36,7 @@ from study.identification.fit import (
 )
 from study.identification.identify import choose_start
 from study.identification.jacobian import linearise, simulate_linearisation
+from study.identification.lsq import BatchedResiduals
 from study.patient.gain import insulin_gain
 from study.patient.patients import load_patient
 
@@ -102,8 +105,38 @@ def test_block_simulation_equals_state_stepping() -> None:
     short = TickInputs(inp.u[:281], inp.meal_g[:281], inp.bolus_u[:281], inp.bg[:281], inp.gb)
     both = simulate_many([m, slow], short)
     np.testing.assert_allclose(both[0], y[:281], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(both[1], simulate(slow, short), rtol=0, atol=1e-9)
+    ad_s, bd_s = discrete(slow)
+    x, y_slow = np.zeros(12), []
+    for k in range(281):
+        y_slow.append(x[0] + inp.gb)
+        x = ad_s @ (x + slow.meal_scale * inp.meal_g[k] * np.eye(12)[11] + slow.b * 1000.0 * inp.bolus_u[k])
+        x = x + bd_s * inp.u[k]
+    np.testing.assert_allclose(both[1], y_slow, rtol=0, atol=1e-9)
     assert np.abs(both[1] - both[0]).max() > 1.0
+    # the impulse responses of the two in one batch are each one's alone, and what the simulation
+    # of a single meal gives
+    h = impulse_responses_many([m, slow], 100)
+    for i, model in enumerate((m, slow)):
+        np.testing.assert_allclose(h[i].T, np.array(impulse_responses(model, 100)), rtol=0, atol=1e-12)
+    meal = TickInputs(np.zeros(100), np.r_[1.0, np.zeros(99)], np.zeros(100), np.zeros(100), 0.0)
+    np.testing.assert_allclose(simulate(slow, meal)[1:], h[1, 1:, 0], rtol=0, atol=1e-12)
+
+
+def test_batched_jacobian_is_a_forward_difference() -> None:
+    """``BatchedResiduals`` gives ``least_squares`` the residuals of the point and a forward-difference
+    Jacobian from the same batch (scipy's own scheme, forward steps, as the reference)."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    def rows(z: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.sin(z[:, 0]) * z[:, 1], z[:, 0] ** 2 + np.exp(z[:, 1]), z[:, 1]])
+
+    res = BatchedResiduals(rows)
+    z = np.array([0.3, -1.2])
+    np.testing.assert_array_equal(res.fun(z), rows(z[None])[0])
+    ref = approx_derivative(lambda v: rows(v[None])[0], z, method="2-point", bounds=(z, np.inf))
+    np.testing.assert_allclose(res.jac(z), ref, rtol=1e-6, atol=1e-7)
+    exact = np.array([[np.cos(0.3) * -1.2, np.sin(0.3)], [0.6, np.exp(-1.2)], [0.0, 1.0]])
+    np.testing.assert_allclose(res.jac(z), exact, rtol=0, atol=1e-6)
 
 
 def test_choose_start_prefers_converged_fits_then_breaks_ties_by_cost() -> None:
@@ -165,13 +198,15 @@ def test_identified_model_is_stable_gains_right_and_beats_baselines(record: dict
 #: linear model only within its minimum's flatness: it must be the same model
 #: (``study.identification.compare``). Measured for adult#001 between this machine's defaults and
 #: numpy's AVX-512 paths off with OpenBLAS's Haswell kernels (the ``avx2-cpu`` variant of ``make
-#: test``): 0.0009 mg/dl and 0.000 points. The nonlinear variant's stages stop at their budgets,
+#: test``): 0.0009 mg/dl and 0.000 points (of all 30 patients 28 are the same model there;
+#: child#007, whose fit ends on the stability margin, and adult#007 are not). The nonlinear variant's stages stop at their budgets,
 #: from that start, so they end where the path is: 0.24 mg/dl and 0.016 points measured the same
 #: way (all 30 patients: median 0.08 mg/dl, and far more for some, build/portable/IDENTIFICATION.md);
-#: its tolerance is 2.5 times that measurement, for the 2-thread BLAS variant and other CPUs.
+#: its RMSE tolerance is 2.5 times that measurement, for the 2-thread BLAS variant and other CPUs,
+#: its fit tolerance that of the same fit (12 times the measurement).
 #: Every variant's drift is in build/portable/REPORT.md.
 REIDENTIFY_RMSE_MG_DL = {"identified": SAME_RMSE_MG_DL, "nonlinear": 0.6}
-REIDENTIFY_FIT_PTS = {"identified": SAME_FIT_PTS, "nonlinear": 0.5}
+REIDENTIFY_FIT_PTS = {"identified": SAME_FIT_PTS, "nonlinear": SAME_FIT_PTS}
 
 
 @pytest.mark.portable
@@ -228,7 +263,7 @@ def test_compare_sees_a_changed_model() -> None:
     other = json.loads(json.dumps(stored))
     other["b"] = [1.05 * v for v in stored["b"]]
     d = {(x.model, x.test): x for x in compare(stored, other, P)}
-    assert d["identified", "fixed"].rmse_mg_dl > REIDENTIFY_RMSE_MG_DL["nonlinear"]
+    assert d["identified", "fixed"].rmse_mg_dl > REIDENTIFY_RMSE_MG_DL["identified"]
     assert d["nonlinear", "fixed"].rmse_mg_dl == 0.0  # its own block untouched
 
 

@@ -49,20 +49,20 @@ child#003's training days, a noise of about 1e-9 relative, the size of the finit
 where that noise stopped them, and the noise, hence the stopping point, was the machine's:
 child#003 re-identified with numpy's AVX-512 paths off and OpenBLAS's Haswell kernels ended at a
 training cost of 0.04169 against the stored model's 0.04104 (predictions 1.4-1.6 mg/dl RMSE
-apart). The time-domain stage's Jacobian is one batched simulation of the point and its forward
-neighbours (``study.identification.lsq``).
+apart). The response and time-domain stages' Jacobians are one batched evaluation of the point
+and its forward neighbours (``study.identification.lsq``).
 
 Termination: the time-domain refinement runs until ``least_squares`` converges (its relative
 tolerances ``tol`` on the cost, the step and the gradient); the evaluation budget ``nfev_time`` is
-a cap above what the fits need, not the rule. A fit stopped by a budget ends wherever its path is
-at that count, and the path depends on the machine's floating point (numpy's vector code paths,
-the BLAS kernel): the same data gave models whose predicted glucose differed by 0.4 mg/dl RMSE
-across two CPU variants. Converged fits end at the same minimum to within that minimum's flatness,
-which is what a model is compared by (``study.identification.compare``). The response fit (stage
-2) gives the ``fir`` start, so it converges too: with its former 100-evaluation budget the start,
-and then the time-domain fit's minimum, depended on the machine (adolescent#001's converged
-``fir`` fit ended at a training cost of 0.0274 on one CPU variant and 0.0177 on another).
-"""
+a cap, not the rule (two of the stored fits reach it: adult#003 and adult#008). A fit stopped by a
+budget ends wherever its path is at that count, and the path depends on the machine's floating
+point (numpy's vector code paths, the BLAS kernel): the same data gave models whose predicted
+glucose differed by 0.4 mg/dl RMSE across two CPU variants. Converged fits end at the same minimum
+to within that minimum's flatness, which is what a model is compared by
+(``study.identification.compare``). The response fit (stage 2) gives the ``fir`` start, so it
+converges too: with its former 100-evaluation budget the start, and then the time-domain fit's
+minimum, depended on the machine (adolescent#001's converged ``fir`` fit ended at a training cost
+of 0.0274 on one CPU variant and 0.0177 on another)."""
 
 from __future__ import annotations
 
@@ -192,7 +192,8 @@ def discrete(model: LunzeModel, ts_min: float = TICK_MIN) -> tuple[Array, Array]
 
 
 #: ``x @ A`` for a stack of row vectors and matrices: ``numpy.vecmat`` (numpy >= 2.2) is about 40 %
-#: faster than ``matmul`` on the (P, 13) x (P, 13, 12) products of the stepped simulations, their
+#: faster than ``matmul`` on the (P, n) x (P, n, 12) products of the stepped simulations (n = 12 here,
+#: 15 in the nonlinear variant's), their
 #: largest cost; ``matmul`` on a row vector is the same product on older numpy.
 _vecmat = getattr(np, "vecmat", None)
 
@@ -247,7 +248,7 @@ def simulate_many(models: list[LunzeModel], inp: TickInputs) -> Array:
     ``x[k+1] = A_d x[k] + d[k]`` with ``d[k] = A_d (impulses at k) + B_d u[k]``, ``BG = Gb + x1``.
 
     By products of powers of ``A_d``, not in modal form, so that the result is smooth in the
-    parameters to rounding (see :func:`impulse_responses`), and by blocks of ``L =``
+    parameters to rounding (see the module docstring on the modal form), and by blocks of ``L =``
     :data:`BLOCK_TICKS` ticks, so that the Python-level recursion has ``n / L`` steps: with
     ``X_b = x[bL]``,
 
@@ -305,8 +306,9 @@ def simulate(model: LunzeModel, inp: TickInputs) -> Array:
 #: Relative cost reduction below which a restart of the time-domain fit ends it (see ``_time_fit``).
 RESTART_GAIN = 1e-6
 
-#: Cap of the time-domain stage's evaluations: converged fits need fewer (adult#001: 792 with the
-#: response stage, from the ``fir`` start); a fit that reaches the cap is recorded as not converged.
+#: Cap of each stage's evaluations (batched, see ``study.identification.lsq``): most converged fits
+#: need fewer (adult#001's stored fit: 447 for the response stage and 1726 for the time-domain
+#: stage from its ``fir`` start); a fit that reaches it is recorded as not converged.
 NFEV_TIME_CAP = 2000
 
 
@@ -392,7 +394,8 @@ def simulate_fir(resp: Responses, inp: TickInputs) -> Array:
 def _bla_rows(ss: Array, fir: Responses, vg: float, bw: float, dc: float, cfg: FitConfig) -> Array:
     """Stage 2 residuals, one row per parameter vector of ``ss`` (P, N_PARAMS): the model's meal and
     bolus impulse responses and insulin step response against the FIR's, each normalised by its own
-    norm (so each counts as a fit); an unstable trial gets a large constant residual."""
+    norm (so each counts as a fit); an unstable trial gets residuals of one (no simulation) and
+    the stability penalty."""
     models = [build(s, vg, bw, dc) for s in ss]
     eig = np.array([m.max_real_eig for m in models])
     stable = eig < 0.0

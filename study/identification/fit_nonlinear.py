@@ -139,7 +139,8 @@ class NonlinearFitConfig:
     the machine's rounding put the path: run to convergence instead (relative tolerances 1e-6, each
     stage capped at 3000), adult#001's variant took 3478 evaluations against 375 (415 s of CPU
     against 40), fitted validation better (93.3 against 91.7 %) and predicted the same to 0.01
-    mg/dl under numpy's AVX-512 paths off with OpenBLAS's Haswell kernels (the budgeted fit: 0.05).
+    mg/dl under numpy's AVX-512 paths off with OpenBLAS's Haswell kernels (the budgeted fit: 0.05
+    from that linear start, 0.24 from the stored one).
     At ten times the cost for each of 30 patients, that is not the default yet.
     """
 

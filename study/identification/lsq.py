@@ -3,9 +3,10 @@
 The fits' residuals are simulations, and a batch of ``P`` models stepped together costs little more
 than one (numpy's per-call overhead, not arithmetic, is a step's cost), so the residual function
 here takes a stack of parameter vectors. Each evaluation at ``z`` also evaluates the forward
-neighbours ``z + h_i e_i`` (``h_i = sqrt(eps) max(1, |z_i|)``, the step of scipy's ``2-point``
-scheme), and the Jacobian ``least_squares`` asks for after an accepted step, at the point just
-evaluated, is read back: one batch per iteration instead of ``1 + len(z)`` evaluations.
+neighbours ``z + h_i e_i`` (``h_i = sqrt(eps) max(1, |z_i|)``, the size of scipy's ``2-point``
+step, always forward), and the Jacobian ``least_squares`` asks for after an accepted step, at the
+point just evaluated, is read back: one batch per accepted step instead of ``1 + len(z)``
+evaluations (a rejected trial's neighbours are evaluated and not used).
 """
 
 from __future__ import annotations
