@@ -199,14 +199,15 @@ def test_identified_model_is_stable_gains_right_and_beats_baselines(record: dict
 #: (``study.identification.compare``). Measured for adult#001 between this machine's defaults and
 #: numpy's AVX-512 paths off with OpenBLAS's Haswell kernels (the ``avx2-cpu`` variant of ``make
 #: test``): 0.0009 mg/dl and 0.000 points (of all 30 patients 28 are the same model there;
-#: child#007, whose fit ends on the stability margin, and adult#007 are not). The nonlinear variant's stages stop at their budgets,
-#: from that start, so they end where the path is: 0.24 mg/dl and 0.016 points measured the same
-#: way (all 30 patients: median 0.08 mg/dl, and far more for some, build/portable/IDENTIFICATION.md);
-#: its RMSE tolerance is 2.5 times that measurement, for the 2-thread BLAS variant and other CPUs,
-#: its fit tolerance that of the same fit (12 times the measurement).
-#: Every variant's drift is in build/portable/REPORT.md.
-REIDENTIFY_RMSE_MG_DL = {"identified": SAME_RMSE_MG_DL, "nonlinear": 0.6}
-REIDENTIFY_FIT_PTS = {"identified": SAME_FIT_PTS, "nonlinear": SAME_FIT_PTS}
+#: child#007, whose fit ends on the stability margin, and adult#007 are not); it is the same model
+#: under the two-thread variants too. The nonlinear variant's stages stop at their budgets, from
+#: that start, so they end where the path is: 0.24 mg/dl and 0.016 points on ``avx2-cpu``, 0.24 and
+#: 0.026 on ``other-cpu``, 0.34 and 0.27 with the two-threaded AVX-512 BLAS (``blas-2-threads``);
+#: all 30 patients on ``avx2-cpu``: median 0.08 mg/dl, far more for some
+#: (build/portable/IDENTIFICATION.md). Its tolerances are 2.5 times the worst of those three, for
+#: the CPUs not imitated here. Every variant's drift is in build/portable/REPORT.md.
+REIDENTIFY_RMSE_MG_DL = {"identified": SAME_RMSE_MG_DL, "nonlinear": 0.85}
+REIDENTIFY_FIT_PTS = {"identified": SAME_FIT_PTS, "nonlinear": 0.7}
 
 
 @pytest.mark.portable
