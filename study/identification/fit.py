@@ -67,9 +67,7 @@ of 0.0274 on one CPU variant and 0.0177 on another)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -204,6 +202,15 @@ def vecmat(v: Array, m: Array) -> Array:
     return out
 
 
+def discrete_many(models: list[LunzeModel], ts_min: float = TICK_MIN) -> tuple[Array, Array]:
+    """:func:`discrete` of ``P`` models in one call: ``A_d`` (P, 12, 12) and ``B_d`` (P, 12)."""
+    aug = np.zeros((len(models), NX + 1, NX + 1))
+    for i, model in enumerate(models):
+        aug[i, :NX, :NX], aug[i, :NX, NX] = model.a, model.b
+    e = expm(aug * ts_min)
+    return e[:, :NX, :NX], e[:, :NX, NX]
+
+
 def _input_columns(model: LunzeModel, bd: Array) -> Array:
     """The state kicks (12, 3) of a 1 g meal, a 1 U bolus and 1 mU/min held over a tick."""
     return np.column_stack([model.meal_scale * np.eye(NX)[GUT_IN], model.b * 1000.0, bd])
@@ -218,11 +225,8 @@ def impulse_responses_many(models: list[LunzeModel], n: int) -> Array:
     columns and ``A_d^m`` times them): products only, smooth in the parameters to rounding (see the
     module docstring on the modal form).
     """
-    power = np.empty((len(models), NX, NX))
-    cols = np.empty((len(models), NX, 3))
-    for i, model in enumerate(models):
-        power[i], bd = discrete(model)
-        cols[i] = _input_columns(model, bd)
+    power, bd = discrete_many(models)
+    cols = np.array([_input_columns(model, b) for model, b in zip(models, bd, strict=True)])
     blocks = cols[None]  # (lags, P, NX, 3)
     while len(blocks) < n:
         blocks = np.concatenate([blocks, np.matmul(power, blocks)])
@@ -261,14 +265,11 @@ def simulate_many(models: list[LunzeModel], inp: TickInputs) -> Array:
     """
     n, p, size = len(inp.u), len(models), BLOCK_TICKS
     blocks = -(-n // size)
-    aug = np.zeros((p, NX + 1, NX + 1))
+    a, bd = discrete_many(models)
     kick = np.zeros((p, 3, NX))  # the state kicks of 1 mU/min over a tick, 1 g of meal, 1 U of bolus
     for i, model in enumerate(models):
-        aug[i, :NX, :NX], aug[i, :NX, NX] = model.a, model.b
         kick[i, 1, GUT_IN], kick[i, 2] = model.meal_scale, model.b * 1000.0
-    e = expm(aug * TICK_MIN)
-    a = e[:, :NX, :NX]
-    kick[:, 0] = e[:, :NX, NX]
+    kick[:, 0] = bd
     kick[:, 1:] = np.matmul(kick[:, 1:], np.transpose(a, (0, 2, 1)))  # impulses enter before A_d
     power = np.empty((size + 1, p, NX, NX))
     power[0] = np.eye(NX)
@@ -391,13 +392,24 @@ def simulate_fir(resp: Responses, inp: TickInputs) -> Array:
     return y + inp.gb
 
 
+def trial_models(ss: Array, vg: float, bw: float, dc: float) -> tuple[list[LunzeModel], Array]:
+    """The models of parameter vectors ``ss`` (P, N_PARAMS) and their largest real eigenvalues."""
+    models = [build(s, vg, bw, dc) for s in ss]
+    return models, np.array([m.max_real_eig for m in models])
+
+
+def stability_penalty(eig: Array, weight: float) -> Array:
+    """The residual (P, 1) of the largest real eigenvalues ``eig`` above ``-MARGIN``."""
+    out: Array = np.maximum(eig + MARGIN, 0.0)[:, None] * weight
+    return out
+
+
 def _bla_rows(ss: Array, fir: Responses, vg: float, bw: float, dc: float, cfg: FitConfig) -> Array:
     """Stage 2 residuals, one row per parameter vector of ``ss`` (P, N_PARAMS): the model's meal and
     bolus impulse responses and insulin step response against the FIR's, each normalised by its own
     norm (so each counts as a fit); an unstable trial gets residuals of one (no simulation) and
     the stability penalty."""
-    models = [build(s, vg, bw, dc) for s in ss]
-    eig = np.array([m.max_real_eig for m in models])
+    models, eig = trial_models(ss, vg, bw, dc)
     stable = eig < 0.0
     lags = len(fir.meal)
     parts = np.ones((len(ss), 3, lags))
@@ -406,7 +418,7 @@ def _bla_rows(ss: Array, fir: Responses, vg: float, bw: float, dc: float, cfg: F
         h[:, :, 2] = np.cumsum(h[:, :, 2], axis=1)
         for c, ref in enumerate((fir.meal, fir.bolus, np.cumsum(fir.insulin))):
             parts[stable, c] = (h[:, :, c] - ref) / np.linalg.norm(ref)
-    penalty = np.maximum(eig + MARGIN, 0.0)[:, None] * cfg.stability_weight
+    penalty = stability_penalty(eig, cfg.stability_weight)
     return np.hstack([parts.reshape(len(ss), 3 * lags), cfg.ridge_bla * ss, penalty])
 
 
@@ -416,8 +428,7 @@ def _residual_rows(
     """Stage 3 residuals, one row per parameter vector of ``ss`` (P, N_PARAMS): simulated BG against
     the plant's, normalised to ``(1 - fit)``; an unstable trial gets a large constant residual
     (no simulation)."""
-    models = [build(s, vg, bw, dc) for s in ss]
-    eig = np.array([m.max_real_eig for m in models])
+    models, eig = trial_models(ss, vg, bw, dc)
     stable = eig < 0.0
     parts = []
     for inp in data:
@@ -427,8 +438,7 @@ def _residual_rows(
             y = simulate_many([m for m, ok in zip(models, stable, strict=True) if ok], inp)
             sim[stable] = (y - inp.bg) / denom
         parts.append(sim)
-    penalty = np.maximum(eig + MARGIN, 0.0)[:, None] * cfg.stability_weight
-    return np.hstack([*parts, cfg.ridge * ss, penalty])
+    return np.hstack([*parts, cfg.ridge * ss, stability_penalty(eig, cfg.stability_weight)])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -444,15 +454,8 @@ class FitResult:
     converged: bool
 
 
-def _converged(
-    fun: Callable[..., Array],
-    x0: Array,
-    args: tuple[Any, ...],
-    cap: int,
-    tol: float,
-    jac: Any = "2-point",
-) -> tuple[Array, int, bool]:
-    """``least_squares`` of ``fun`` from ``x0`` run to convergence: the parameters, the evaluations
+def _converged(res: BatchedResiduals, x0: Array, cap: int, tol: float) -> tuple[Array, int, bool]:
+    """``least_squares`` of ``res`` from ``x0`` run to convergence: the parameters, the evaluations
     and whether it converged within ``cap`` evaluations.
 
     ``least_squares`` stops when one step reduces the cost by less than ``tol`` of it, which in a
@@ -462,7 +465,7 @@ def _converged(
     """
     x, nfev, cost = x0, 0, math.inf
     while nfev < cap:
-        r = least_squares(fun, x, jac=jac, args=args, max_nfev=cap - nfev, ftol=tol, xtol=tol, gtol=tol)
+        r = least_squares(res.fun, x, jac=res.jac, max_nfev=cap - nfev, ftol=tol, xtol=tol, gtol=tol)
         nfev += int(r.nfev)
         gain = cost - float(r.cost)
         x, cost = r.x, min(cost, float(r.cost))
@@ -479,7 +482,7 @@ def _time_fit(
     if not cfg.nfev_time:
         return s0, 0, False
     res = BatchedResiduals(lambda ss: _residual_rows(ss, data, vg, bw, dc, cfg))
-    return _converged(res.fun, s0, (), cfg.nfev_time, cfg.tol, jac=res.jac)
+    return _converged(res, s0, cfg.nfev_time, cfg.tol)
 
 
 def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, *, cfg: FitConfig) -> list[FitResult]:
@@ -493,7 +496,7 @@ def fit(data: list[TickInputs], vg: float, bw: float, dc_target: float, *, cfg: 
         fir = fir_responses(data[0], cfg.lags)
         # the start of the fir fit is a fit too: converged, so that it is the same on every machine
         res = BatchedResiduals(lambda ss: _bla_rows(ss, fir, vg, bw, dc_target, cfg))
-        s1, n1, ok1 = _converged(res.fun, np.zeros(N_PARAMS), (), cfg.nfev_bla, cfg.tol, jac=res.jac)
+        s1, n1, ok1 = _converged(res, np.zeros(N_PARAMS), cfg.nfev_bla, cfg.tol)
         s_fir, n_fir, ok_fir = _time_fit(s1, data, vg, bw, dc_target, cfg)
         starts.append(("fir", s_fir, n_fir + n1, ok_fir and ok1))
     for label, s, nfev, ok in starts:

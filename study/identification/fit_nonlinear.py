@@ -45,7 +45,15 @@ from study.control.lunze_nonlinear import (
     substep_matrices,
 )
 from study.identification.experiment import TICK_MIN
-from study.identification.fit import MARGIN, N_PARAMS, LunzeModel, TickInputs, build, vecmat
+from study.identification.fit import (
+    N_PARAMS,
+    LunzeModel,
+    TickInputs,
+    build,
+    stability_penalty,
+    trial_models,
+    vecmat,
+)
 from study.identification.lsq import BatchedResiduals
 
 Array = npt.NDArray[np.float64]
@@ -392,9 +400,8 @@ def _residual_rows(
     thetas: Array, data: list[TickInputs], vg: float, bw: float, dc: float, cfg: NonlinearFitConfig
 ) -> Array:
     """Residual vectors, one row per parameter vector of ``thetas`` (P, N_THETA)."""
-    models = [build(t[:N_PARAMS], vg, bw, dc) for t in thetas]
+    models, eig = trial_models(thetas[:, :N_PARAMS], vg, bw, dc)
     prm = NonlinearParams.of(thetas, cfg)
-    eig = np.array([m.max_real_eig for m in models])
     parts = []
     for inp in data:
         with np.errstate(over="ignore", invalid="ignore"):
@@ -404,7 +411,6 @@ def _residual_rows(
     sim = np.concatenate(parts, axis=1)
     # unstable or overflowing trial: a large constant residual
     sim[(eig >= 0.0) | ~np.all(np.isfinite(sim), axis=1)] = 1.0
-    penalty = np.maximum(eig + MARGIN, 0.0) * cfg.stability_weight
     dev = thetas[:, N_PARAMS:] - cfg.start()
     return np.column_stack(
         [
@@ -412,7 +418,7 @@ def _residual_rows(
             cfg.ridge * thetas[:, :N_PARAMS],
             cfg.ridge_gamma * dev[:, :2],
             cfg.ridge_gut * dev[:, 2:],
-            penalty,
+            stability_penalty(eig, cfg.stability_weight),
         ]
     )
 
