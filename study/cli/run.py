@@ -125,11 +125,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
             warnings.simplefilter("ignore", RuntimeWarning)
             result = run_closed_loop(cfg)
         write_run(result, cfg, out, replace=args.force)
-    m = result.metrics.set_index(["window", "metric"]).value
+    m = result.metric
     print(
-        f"{cfg.controller} {cfg.scenario} {cfg.patient_name}: <70 {m['day_and_night', 'pct_lt_70']:.1f} %, "
-        f"70-180 {m['day_and_night', 'pct_70_180']:.1f} %, mean {m['day_and_night', 'mean']:.1f}, "
-        f"SD {m['day_and_night', 'sd']:.1f} mg/dl; overnight <70 {m['overnight', 'pct_lt_70']:.1f} %; "
+        f"{cfg.controller} {cfg.scenario} {cfg.patient_name}: <70 {m('pct_lt_70'):.1f} %, "
+        f"70-180 {m('pct_70_180'):.1f} %, mean {m('mean'):.1f}, "
+        f"SD {m('sd'):.1f} mg/dl; overnight <70 {m('pct_lt_70', 'overnight'):.1f} %; "
         f"commands: {', '.join(f'{k} {v:.1f} %' for k, v in result.command_shares.items())} "
         f"({result.wall_time_s:.1f} s) -> {out}"
     )

@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections import Counter
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from functools import cached_property
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import pandas as pd
 
 from study.common.errors import InputError, check_choice
 from study.control.basal_bolus import BasalBolusController
@@ -61,12 +62,15 @@ from study.sim.faults import (
     draw_plan,
     faulted_meals,
 )
-from study.sim.metrics import metrics_table
+from study.sim.metrics import metrics_frame, metrics_rows
 from study.sim.profiles import PROFILE_NAMES
 from study.sim.rig import PumpSpec, SensorSpec, build_rig, check_devices
 from study.sim.scenario import Meal, intake_per_minute
 from study.sim.scenarios import get_scenario
-from study.sim.trace import TraceRecorder
+from study.sim.trace import TraceRecorder, trace_frame
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 TS_MIN = 5
 CONTROLLERS = ("mpc", "gp-mpc", "basal-bolus", "oref0", "oref1")
@@ -226,14 +230,15 @@ class ClosedLoopConfig:
 
 @dataclass(frozen=True)
 class ClosedLoopResult:
-    """What a closed-loop run gives.
+    """What a closed-loop run gives: the trace and the metrics as tables (:attr:`trace`,
+    :attr:`metrics`), built from the rows the run recorded when first read.
 
     Parameters
     ----------
-    trace : pandas.DataFrame
-        One row per control tick: the columns of ``trace.csv`` (the outputs page).
-    metrics : pandas.DataFrame
-        The long table of :func:`~study.sim.metrics.metrics_table` on the plasma glucose.
+    trace_rows : list of dict
+        One row per control tick, each with every column of ``trace.csv`` (the outputs page).
+    metrics_rows : list of dict
+        The rows of :func:`~study.sim.metrics.metrics_table` on the plasma glucose.
     meals : tuple of Meal
         The meals of the run, after meal faults.
     wall_time_s : float
@@ -247,16 +252,58 @@ class ClosedLoopResult:
         others).
     patient : Patient or None
         The patient the run simulated (the configuration's, looked up if it was a name).
+
+    Notes
+    -----
+    The tables are pandas frames made on first use, not by the run: ``study run`` writes the rows
+    as CSV without pandas (:mod:`study.common.csv_rows`, the same bytes), whose import is about a
+    fifth of a one-day run's process.
     """
 
-    trace: pd.DataFrame
-    metrics: pd.DataFrame
+    trace_rows: list[dict[str, Any]]
+    metrics_rows: list[dict[str, Any]]
     meals: tuple[Meal, ...]
     wall_time_s: float
     phase_time_s: dict[str, float] = field(default_factory=dict)
     command_shares: dict[str, float] = field(default_factory=dict)
     controller_record: dict[str, Any] = field(default_factory=dict)
     patient: Patient | None = None
+
+    @cached_property
+    def trace(self) -> pd.DataFrame:
+        """One row per control tick: the columns of ``trace.csv`` (the outputs page), in order."""
+        return trace_frame(self.trace_rows)
+
+    @cached_property
+    def metrics(self) -> pd.DataFrame:
+        """The long table of :func:`~study.sim.metrics.metrics_table` on the plasma glucose."""
+        return metrics_frame(self.metrics_rows)
+
+    def metric(self, metric: str, window: str = "day_and_night") -> float:
+        """One value of :attr:`metrics`, e.g. ``metric("pct_70_180")`` (%), without building the
+        table.
+
+        Parameters
+        ----------
+        metric : str
+            A metric's name (:data:`~study.sim.metrics.METRICS`).
+        window : str
+            ``day_and_night`` (the default) or ``overnight``.
+
+        Returns
+        -------
+        float
+            The value, in the metric's unit.
+
+        Raises
+        ------
+        KeyError
+            For a name or window that is not one of the table's rows.
+        """
+        for row in self.metrics_rows:
+            if row["window"] == window and row["metric"] == metric:
+                return float(row["value"])
+        raise KeyError(f"no metric {metric!r} in window {window!r}")
 
 
 @dataclass(frozen=True)
@@ -531,14 +578,21 @@ def run_closed_loop(
     finally:
         if callable(close):
             close()
-    trace = loop.recorder.frame()
-    if len(trace) != loop.minutes // TS_MIN:
+    rows = loop.recorder.rows()
+    if len(rows) != loop.minutes // TS_MIN:
         raise RuntimeError("the trace must have one row per tick")
-    metrics = metrics_table(trace.time_min.to_numpy(), trace.bg_mg_dl.to_numpy())
+    metrics = metrics_rows(np.array([r["time_min"] for r in rows]), np.array([r["bg_mg_dl"] for r in rows]))
     phases = {"plant": loop.plant_s, **loop.controller.phase_time_s}
-    shares = (trace.command_source.value_counts(normalize=True) * 100.0).round(4).to_dict()
     record = getattr(loop.controller, "record", None)
-    return ClosedLoopResult(trace, metrics, loop.schedule.meals, time.perf_counter() - t_start, phases,
-                            {str(k): float(v) for k, v in sorted(shares.items())},
+    return ClosedLoopResult(rows, metrics, loop.schedule.meals, time.perf_counter() - t_start, phases,
+                            command_shares(r["command_source"] for r in rows),
                             controller_record=record() if callable(record) else {},
                             patient=loop.params)  # fmt: skip
+
+
+def command_shares(sources: Iterable[Any]) -> dict[str, float]:
+    """Share of ticks by command source (%, to 4 decimals), by source name: ``count / ticks 100``
+    rounded as numpy rounds (``np.round``, the rule of the pandas ``value_counts`` it replaces)."""
+    counts = Counter(map(str, sources))
+    total = sum(counts.values())
+    return {k: float(np.round(counts[k] / total * 100.0, 4)) for k in sorted(counts)}

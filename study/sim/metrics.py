@@ -13,11 +13,13 @@ samples. Windows: day-and-night (all samples) and overnight (00:00 <= time of da
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
-import pandas as pd
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 Array = npt.NDArray[Any]
 
@@ -129,6 +131,23 @@ def overnight_mask(time_min: Array) -> Array:
     return (np.asarray(time_min) % 1440) < 6 * 60
 
 
+#: the columns of :func:`metrics_table` and of ``metrics.csv``
+METRICS_COLUMNS = ("window", "metric", "value")
+
+
+def metrics_rows(time_min: Array, g: Array) -> list[dict[str, Any]]:
+    """The rows of :func:`metrics_table` (same arguments), as dicts: what ``study run`` writes
+    without importing pandas (:mod:`study.common.csv_rows`)."""
+    time_min = np.asarray(time_min)
+    g = np.asarray(g, dtype=float)
+    night = overnight_mask(time_min)
+    rows = []
+    for window, sel in (("day_and_night", np.ones_like(night)), ("overnight", night)):
+        values = glucose_metrics(g[sel], time_min[sel] if window == "day_and_night" else None)
+        rows += [{"window": window, "metric": k, "value": v} for k, v in values.items()]
+    return rows
+
+
 def metrics_table(time_min: Array, g: Array) -> pd.DataFrame:
     """Long table ``window, metric, value`` for day-and-night and overnight.
 
@@ -145,14 +164,15 @@ def metrics_table(time_min: Array, g: Array) -> pd.DataFrame:
         Columns ``window`` (``day_and_night``, ``overnight``), ``metric`` (:data:`METRICS`'s
         names) and ``value``.
     """
-    time_min = np.asarray(time_min)
-    g = np.asarray(g, dtype=float)
-    night = overnight_mask(time_min)
-    rows = []
-    for window, sel in (("day_and_night", np.ones_like(night)), ("overnight", night)):
-        values = glucose_metrics(g[sel], time_min[sel] if window == "day_and_night" else None)
-        rows += [{"window": window, "metric": k, "value": v} for k, v in values.items()]
-    return pd.DataFrame(rows)
+    return metrics_frame(metrics_rows(time_min, g))
+
+
+def metrics_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
+    """:func:`metrics_rows`'s rows as the table :func:`metrics_table` returns (pandas imported
+    here, not with the module: ``study run`` writes the rows without it)."""
+    import pandas as pd
+
+    return pd.DataFrame(rows, columns=list(METRICS_COLUMNS))
 
 
 def insulin_per_day(trace: pd.DataFrame, tick_min: float = 5.0) -> float:

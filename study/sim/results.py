@@ -25,17 +25,21 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
-
-from study.common.atomic import folder_mode, make_folder, write_csv, write_json
+from study.common.atomic import folder_mode, make_folder, write_json, write_text
+from study.common.csv_rows import csv_text
 from study.common.errors import InputError
 from study.common.provenance import git_commit, package_versions
 from study.common.tables import read_frame
 from study.patient.patients import table_name
 from study.sim.loop import ClosedLoopConfig, ClosedLoopResult
+from study.sim.metrics import METRICS_COLUMNS
 from study.sim.rig import device_record
+from study.sim.trace import COLUMNS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 #: Columns that every trace must have (units and meanings: ``study.common.schema``).
 TRACE_COLUMNS = (
@@ -224,8 +228,9 @@ def write_run(
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
     try:
         os.chmod(tmp, folder_mode())
-        write_csv(result.trace, tmp / "trace.csv")
-        write_csv(result.metrics, tmp / "metrics.csv")
+        # the rows as pandas would write the frames (the same bytes), without importing pandas
+        write_text(csv_text(result.trace_rows, COLUMNS), tmp / "trace.csv")
+        write_text(csv_text(result.metrics_rows, METRICS_COLUMNS), tmp / "metrics.csv")
         write_json(run_metadata(result, cfg), tmp / "run.json")
         _move_into_place(tmp, folder, replace)
     except BaseException:

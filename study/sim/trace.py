@@ -8,11 +8,15 @@ and each controller the columns the schema marks as the controller's, through it
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 
 from study.common.schema import TRACE
 from study.control.interface import Command, Diagnostic, Forecast
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 #: The trace's columns, in order (units and meanings: the output schema, docs/columns.md).
 COLUMNS = tuple(c.name for c in TRACE.columns)
@@ -40,10 +44,13 @@ class TraceRecorder:
         self._insulin = 0.0
         self._bolus = 0.0
         self._cho = 0.0
+        self._open = False
 
     def _close(self) -> None:
-        if self._rows:
+        # once per row: closing it again (rows(), then frame()) must not overwrite its sums
+        if self._open:
             self._rows[-1] |= {"insulin_u_per_min": self._insulin, "bolus_u": self._bolus, "cho_g": self._cho}
+            self._open = False
         self._insulin = self._bolus = self._cho = 0.0
 
     def tick(self, t: int, *, bg: float, reading: float, announced_g: float, unannounced_g: float,
@@ -75,6 +82,7 @@ class TraceRecorder:
             "glucose_forecast_low_mg_dl": forecast.low_mg_dl, "sensor": sensor, "safety": safety,
             "fault": fault, "bolus_asked_u": cmd.bolus_u,
         })  # fmt: skip
+        self._open = True
 
     def minute(self, insulin_per_tick: float, bolus_u: float, cho_g: float) -> None:
         """Add one minute: basal-channel insulin (U/min over the minute, divided by the minutes of
@@ -83,10 +91,22 @@ class TraceRecorder:
         self._bolus += bolus_u
         self._cho += cho_g
 
-    def frame(self) -> pd.DataFrame:
-        """The trace as a table with :data:`COLUMNS`."""
+    def rows(self) -> list[dict[str, Diagnostic]]:
+        """The rows, one per tick, each with every name of :data:`COLUMNS` (the recorder's own
+        list: the caller must not change it)."""
         self._close()
-        frame = pd.DataFrame(self._rows)
-        if frame.empty:
-            return pd.DataFrame(columns=list(COLUMNS))
-        return frame[list(COLUMNS)]
+        return self._rows
+
+    def frame(self) -> pd.DataFrame:
+        """The trace as a table with :data:`COLUMNS` (:func:`trace_frame` of :meth:`rows`)."""
+        return trace_frame(self.rows())
+
+
+def trace_frame(rows: list[dict[str, Diagnostic]]) -> pd.DataFrame:
+    """Trace rows as a table with :data:`COLUMNS`, in order (pandas imported here, not with the
+    module: ``study run`` writes the rows without it, :mod:`study.common.csv_rows`)."""
+    import pandas as pd
+
+    if not rows:
+        return pd.DataFrame(columns=list(COLUMNS))
+    return pd.DataFrame(rows)[list(COLUMNS)]
