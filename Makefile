@@ -183,7 +183,8 @@ prediction: build/prediction/REPORT.md
 # (one patient per cohort, three scenarios, one day) is what the tests check against
 # tests/golden/benchmark_quick.csv.
 results/benchmark/summary.csv: experiments/benchmark.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
-	$(PY) -m study sweep experiments/benchmark.toml --out results/benchmark --resume
+	$(PY) -m study sweep experiments/benchmark.toml --out results/benchmark --resume \
+	  $(if $(wildcard results/heldout/runs),--reuse results/heldout)
 build/benchmark/REPORT.md: paper_figures/benchmark_report.py paper_figures/benchmark_block.py results/benchmark/summary.csv $(COMMON)
 	$(PY) -m paper_figures.benchmark_report --results results/benchmark --out build/benchmark
 	$(PY) -m paper_figures.benchmark_block
@@ -205,7 +206,8 @@ results/tuning/tuning.json: $(STUDY_SRC) | $(STAMP)
 	$(PY) -m study.experiments.tuning --out results/tuning --seeds $(TUNING_SEEDS) --jobs $(JOBS)
 tuning: results/tuning/tuning.json
 results/heldout/summary.csv: experiments/heldout.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
-	$(PY) -m study sweep experiments/heldout.toml --out results/heldout --resume
+	$(PY) -m study sweep experiments/heldout.toml --out results/heldout --resume \
+	  $(if $(wildcard results/benchmark/runs),--reuse results/benchmark)
 build/heldout/REPORT.md: paper_figures/heldout_report.py paper_figures/heldout_block.py results/heldout/summary.csv $(COMMON)
 	$(PY) -m paper_figures.heldout_report --results results/heldout --out build/heldout \
 	  $(if $(wildcard results/tuning/tuning.json),--tuning results/tuning/tuning.json)

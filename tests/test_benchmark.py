@@ -180,6 +180,20 @@ def test_the_benchmark_files_cover_every_controller_and_scenario() -> None:
     assert {c.controller for c in quick.configs} == set(loop.CONTROLLERS)
 
 
+@pytest.mark.slow
+def test_the_benchmark_runs_are_held_out_runs_of_make_heldout() -> None:
+    """The benchmark's days are held out from the clinical profile's tuning, and its runs are
+    make heldout's own (the same keys), which make benchmark takes instead of running them."""
+    from study.experiments.tuning import HELD_OUT_SEEDS
+    from study.sim.results import code_version, result_key
+
+    full = load_sweep(ROOT / "experiments" / "benchmark.toml")
+    assert {c.seed for c in full.configs} <= set(HELD_OUT_SEEDS)
+    code = code_version()
+    heldout = {result_key(c, code=code) for c in load_sweep(ROOT / "experiments" / "heldout.toml").configs}
+    assert {result_key(c, code=code) for c in full.configs} <= heldout
+
+
 def test_bad_sweep_and_missing_results_are_one_line_errors(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text('[sweep]\npatients = ["adult#001"]\ncontrollers = ["nope"]\n')

@@ -177,7 +177,43 @@ def test_cli_sweep_bad_input(tmp_path: Path) -> None:
         study_here(["sweep", str(good), "--dask", "nowhere", "--out", str(tmp_path / "o")]), "dask"
     )
     assert_bad_input(study_here(["sweep", str(good), "--jobs", "0", "--out", str(tmp_path / "o")]), "jobs")
+    assert_bad_input(
+        study_here(["sweep", str(good), "--reuse", str(tmp_path), "--out", str(tmp_path / "o")]), "reuse"
+    )
     assert not (tmp_path / "o").exists()
+
+
+BASAL = """
+[sweep]
+patients = ["adult#001"]
+controllers = ["basal-bolus"]
+scenarios = ["random", "everyday"]
+seeds = [2]
+days = 1
+"""
+
+
+@pytest.mark.slow
+def test_a_sweep_takes_the_runs_another_holds_instead_of_running_them(tmp_path: Path) -> None:
+    """``reuse``: the runs of another sweep's folder with the same key (configuration and code)
+    arrive whole, timing record included, and only the rest run; the summary is the same as if
+    all had run here."""
+    first = run_sweep(parse_sweep(BASAL), tmp_path / "a", jobs=1)
+    assert first["ran"] == 2 and first["reused"] == 0
+    wider = parse_sweep(BASAL.replace('["random", "everyday"]', '["random", "everyday", "paper"]'))
+    res = run_sweep(wider, tmp_path / "b", jobs=1, reuse=[tmp_path / "a"])
+    assert res["reused"] == 2 and res["ran"] == 1 and not res["failed"]
+    for run in (tmp_path / "a" / "runs").iterdir():
+        twin = tmp_path / "b" / "runs" / run.name
+        assert {f.name: f.read_bytes() for f in run.iterdir()} == {
+            f.name: f.read_bytes() for f in twin.iterdir()
+        }
+        assert (tmp_path / "b" / "timing" / f"{run.name}.json").is_file()
+    again = run_sweep(wider, tmp_path / "c", jobs=1)  # all three run here
+    frame = pd.read_csv(tmp_path / "b" / "summary.csv")
+    assert frame.equals(pd.read_csv(tmp_path / "c" / "summary.csv")) and again["ran"] == 3
+    with pytest.raises(InputError, match="reuse"):
+        run_sweep(wider, tmp_path / "d", jobs=1, reuse=[tmp_path / "nowhere"])
 
 
 def _summary_row(patient: str, faults: str, lt54: float) -> dict[str, object]:

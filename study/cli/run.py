@@ -145,8 +145,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from study.common.settings import parse_assignments
-    from study.experiments.sweep import check_sweep_out, is_done, load_sweep, run_sweep
-    from study.sim.results import result_key
+    from study.experiments.sweep import check_reuse, check_sweep_out, is_done, load_sweep, run_sweep
+    from study.sim.results import code_version, result_key
 
     spec = load_sweep(args.config, parse_assignments(args.set))
     jobs = _int_arg(args.jobs, "jobs", 1, 256) if args.jobs is not None else None
@@ -154,17 +154,26 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise InputError("dask", f"{args.dask!r}: use tcp://HOST:PORT or local:N")
     out = Path(args.out)
     check_sweep_out(out, args.resume)
+    reuse = check_reuse(args.reuse)
     if args.dry_run:
-        stored = sum(is_done(out / "runs" / k, k) for k in map(result_key, spec.configs))
-        print(f"sweep: {len(spec.configs)} runs, {stored} already stored in {out}; nothing run (--dry-run)")
+        code = code_version()
+        keys = [result_key(c, code=code) for c in spec.configs]
+        stored = [k for k in keys if is_done(out / "runs" / k, k)]
+        more = sum(any(is_done(r / "runs" / k, k) for r in reuse) for k in set(keys) - set(stored))
+        print(
+            f"sweep: {len(spec.configs)} runs, {len(stored)} already stored in {out}"
+            + (f", {more} more in the --reuse folders" if reuse else "")
+            + "; nothing run (--dry-run)"
+        )
         return 0
-    res = run_sweep(spec, out, jobs=jobs, dask=args.dask)
+    res = run_sweep(spec, out, jobs=jobs, dask=args.dask, reuse=reuse)
     if res["ran"]:
         timing = f"in {res['wall_s']:.1f} s (median {res['median_run_s']:.2f} s per run)"
     else:
         timing = "(nothing to run: all stored)"
     print(
-        f"sweep: {res['total']} runs, {res['ran']} ran now, {res['total'] - res['ran']} already stored, "
+        f"sweep: {res['total']} runs, {res['ran']} ran now, {res['reused']} taken from --reuse, "
+        f"{res['total'] - res['ran'] - res['reused']} already stored, "
         f"{len(res['failed'])} failed {timing} -> {out}"
     )
     for key, err in res["failed"].items():
@@ -206,6 +215,29 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_stored_run_options(sw: argparse.ArgumentParser) -> None:
+    """The options of ``study sweep`` about runs already stored: --resume, --reuse, --dry-run."""
+    sw.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue in a folder that already holds this sweep: runs already stored are kept and "
+        "skipped (default: such a folder is refused)",
+    )
+    sw.add_argument(
+        "--reuse",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="another sweep's folder: a run it holds with the same key (the same configuration and "
+        "code) is taken from it instead of run; repeatable (default: none)",
+    )
+    sw.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="check the file and --out, count the runs and those already stored, run nothing",
+    )
+
+
 def _add_sweep(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     sw = sub.add_parser(
         "sweep",
@@ -235,17 +267,7 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "(names as for study run --set; default: none)",
     )
     sw.add_argument("--out", required=True, metavar="DIR", help="results folder, created with its parents")
-    sw.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue in a folder that already holds this sweep: runs already stored are kept and "
-        "skipped (default: such a folder is refused)",
-    )
-    sw.add_argument(
-        "--dry-run",
-        action="store_true",
-        help="check the file and --out, count the runs and those already stored, run nothing",
-    )
+    _add_stored_run_options(sw)
     sw.set_defaults(func=_cmd_sweep)
     st = sub.add_parser(
         "settings",

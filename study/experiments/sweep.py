@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
+import shutil
 import sys
 import time
 import tomllib
@@ -292,6 +294,53 @@ def execute(cfg: ClosedLoopConfig, out: str) -> tuple[str, str, float]:
 Report = Callable[[str, str, float], None]
 
 
+def _link_or_copy(src: str, dst: str) -> None:
+    # a hard link where the file system allows it: a week's trace is half a megabyte, and a run's
+    # files are never changed in place (write_run replaces the folder), so a link is a copy
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+def check_reuse(folders: Iterable[str | Path]) -> list[Path]:
+    """The folders of ``--reuse``, each a sweep's folder (with its ``runs``), or
+    :class:`InputError` naming the field ``reuse``."""
+    out = []
+    for folder in map(Path, folders):
+        if not (folder / "runs").is_dir():
+            raise InputError("reuse", f"{folder}: not a sweep's folder (it has no runs/)")
+        out.append(folder)
+    return out
+
+
+def reuse_stored(out: Path, keys: Iterable[str], reuse: Iterable[Path]) -> int:
+    """Take into ``out/runs`` every run of ``keys`` that ``out`` lacks and a folder of ``reuse``
+    holds complete with the same key (the same configuration and code, hence the same files),
+    with its timing record; returns how many were taken. Each run arrives as a whole: copied into a
+    temporary folder beside its place, then renamed into it."""
+    taken = 0
+    for key in keys:
+        folder = out / "runs" / key
+        if is_done(folder, key):
+            continue
+        source = next((r for r in reuse if is_done(r / "runs" / key, key)), None)
+        if source is None:
+            continue
+        make_folder(folder.parent)
+        tmp = folder.parent / f".{key}.reuse.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(source / "runs" / key, tmp, copy_function=_link_or_copy)
+        shutil.rmtree(folder, ignore_errors=True)  # an incomplete earlier attempt
+        os.rename(tmp, folder)
+        timing = source / "timing" / f"{key}.json"
+        if timing.is_file():
+            make_folder(out / "timing")
+            _link_or_copy(str(timing), str(out / "timing" / f"{key}.json"))
+        taken += 1
+    return taken
+
+
 def _local(configs: Iterable[ClosedLoopConfig], out: str, jobs: int, report: Report) -> None:
     with ProcessPoolExecutor(max(1, jobs)) as pool:
         futures = [pool.submit(execute, c, out) for c in configs]
@@ -350,17 +399,21 @@ def run_sweep(
     jobs: int | None = None,
     dask: str | None = None,
     *,
+    reuse: Iterable[str | Path] = (),
     stream: TextIO = sys.stderr,
 ) -> dict[str, Any]:
     """Run every configuration of ``spec`` not yet stored in ``out`` (created with its parents;
     held with :func:`study.sim.results.claim` so that two sweeps cannot write into it at once);
     write ``out/sweep.json`` and ``out/summary.csv``; progress goes to ``stream``. Returns counts
-    and the failures."""
+    (``reused``: runs taken from the sweep folders ``reuse`` by :func:`reuse_stored`, not run) and
+    the failures."""
     out = Path(out)
+    folders = check_reuse(reuse)
     with claim(out):
         make_folder(out)
         code = code_version()  # once for every key: the package as it is when the sweep starts
         keys = [result_key(c, code=code) for c in spec.configs]
+        reused = reuse_stored(out, keys, folders)
         todo = interleave([(c, k) for c, k in zip(spec.configs, keys, strict=True)
                            if not is_done(out / "runs" / k, k)])  # fmt: skip
         kind_of = {k: run_kind(c) for c, k in todo}
@@ -394,6 +447,7 @@ def run_sweep(
     ran = sorted(v for v in walls.values() if v > 0)
     return {
         "total": len(spec.configs),
+        "reused": reused,
         "ran": len(todo),
         "failed": failures,
         "wall_s": wall,
