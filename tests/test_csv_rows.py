@@ -105,11 +105,14 @@ def test_command_shares_round_as_numpy_does() -> None:
 
 
 def test_a_run_from_the_command_line_loads_no_pandas(tmp_path: Path) -> None:
-    """``study run`` (basal-bolus, one day) writes its files and ends without pandas imported:
-    its import is a fifth of the process (make bench-speed measures the process)."""
+    """``study run`` (basal-bolus, one day) writes its files and ends without pandas imported (its
+    import is a fifth of the process; make bench-speed measures the process), nor importlib.metadata
+    (the package versions are read from the installs' folder names) or numpy.ma (the median)."""
+    heavy = ("pandas", "importlib.metadata", "numpy.ma")
     code = ("import sys; from study.cli.main import main; code = main(['run', '--controller', 'basal-bolus',"
-            f" '--days', '1', '--out', {str(tmp_path / 'run')!r}]); print('pandas' in sys.modules); sys.exit(code)")  # fmt: skip
+            f" '--days', '1', '--out', {str(tmp_path / 'run')!r}]);"
+            f" print([m for m in {heavy!r} if m in sys.modules]); sys.exit(code)")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=os.environ.copy())
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip().splitlines()[-1] == "False"
+    assert out.stdout.strip().splitlines()[-1] == "[]"
     assert (tmp_path / "run" / "trace.csv").exists()

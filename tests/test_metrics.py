@@ -6,8 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from study.sim.metrics import glucose_metrics, metrics_table, overnight_mask, risk
+from study.sim.metrics import glucose_metrics, median, metrics_table, overnight_mask, risk
 
 
 def test_hand_computed_percentages_and_moments() -> None:
@@ -48,3 +50,11 @@ def test_windows_and_seven_am() -> None:
     assert table["day_and_night", "pct_lt_70"] == 25.0
     assert table["day_and_night", "mean_at_0700"] == 120.0
     assert math.isnan(table["overnight", "mean_at_0700"])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(min_value=-1e6, max_value=1e6) | st.just(math.nan), min_size=1, max_size=40))
+def test_median_is_numpys_to_the_bit(values: list[float]) -> None:
+    g = np.array(values)
+    expected = float(np.median(g))
+    assert median(g) == expected or (math.isnan(median(g)) and math.isnan(expected))

@@ -59,10 +59,8 @@ def test_any_changed_file_changes_the_code_version(copy: Path) -> None:
 
 def test_a_package_version_changes_the_code_version(monkeypatch: pytest.MonkeyPatch, copy: Path) -> None:
     base = code_version(copy)
-    real = provenance.metadata.version
-    monkeypatch.setattr(
-        provenance.metadata, "version", lambda name: "99.0" if name == "clarabel" else real(name)
-    )
+    real = provenance._dist_info_versions()
+    monkeypatch.setattr(provenance, "_dist_info_versions", lambda: {**real, "clarabel": "99.0"})
     provenance._package_versions.cache_clear()  # the versions are read once per process
     try:
         assert code_version(copy) != base
@@ -93,3 +91,20 @@ def test_a_run_executes_nothing_of_the_repository_outside_study() -> None:
     ]  # fmt: skip
     assert not outside, outside
     assert any(f.is_relative_to(STUDY / "control") for f in files)  # the probe did run the controller
+
+
+def test_package_versions_are_those_importlib_metadata_reads(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The versions in every key and record come from the dist-info folders' names; they are what
+    importlib.metadata reads from the same installs, and a folder's version is taken from its name
+    (first on sys.path wins, as importlib.metadata's search goes)."""
+    from importlib import metadata
+
+    versions = provenance.package_versions()
+    assert versions.pop("python") == sys.version.split()[0]
+    assert versions == {p: metadata.version(p) for p in provenance.PACKAGES}
+    for where, version in (("a", "9.9.9"), ("b", "1.0")):
+        (tmp_path / where / f"Some_Pkg-{version}.dist-info").mkdir(parents=True)
+    monkeypatch.setattr(sys, "path", [str(tmp_path / "a"), str(tmp_path / "missing"), str(tmp_path / "b")])
+    assert provenance._dist_info_versions() == {"some-pkg": "9.9.9"}

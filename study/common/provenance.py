@@ -8,8 +8,9 @@ import functools
 import hashlib
 import os
 import platform
+import re
 import subprocess
-from importlib import metadata
+import sys
 from pathlib import Path
 
 PACKAGES = (
@@ -36,12 +37,42 @@ def _package_versions() -> tuple[tuple[str, str], ...]:
     # once per process: each lookup scans the installed distributions (about 5 ms), and a run asks
     # for them in its key, its metadata and its compiled QP's key
     out = [("python", platform.python_version())]
+    folders = _dist_info_versions()
     for name in PACKAGES:
-        try:
-            out.append((name, metadata.version(name)))
-        except metadata.PackageNotFoundError:
-            continue
+        version = folders.get(_normalise(name))
+        if version is None:  # not installed, or installed without a dist-info folder (an egg)
+            from importlib import metadata
+
+            try:
+                version = metadata.version(name)
+            except metadata.PackageNotFoundError:
+                continue
+        out.append((name, version))
     return tuple(out)
+
+
+def _normalise(name: str) -> str:
+    """A distribution's name as the packaging specs compare names (PEP 503)."""
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def _dist_info_versions() -> dict[str, str]:
+    """Normalised name -> version of each distribution installed on ``sys.path`` with a
+    ``{name}-{version}.dist-info`` folder (the wheel and PEP 376 layout that pip and uv install),
+    the first on ``sys.path`` winning, as :mod:`importlib.metadata` finds them. Why not that
+    module: importing it (and the email parser it reads each METADATA file with) is about a
+    twentieth of a one-day ``study run``; the folder names give the same versions (tested)."""
+    found: dict[str, str] = {}
+    for entry in sys.path:
+        try:
+            names = [n for n in os.listdir(entry or ".") if n.endswith(".dist-info")]
+        except OSError:
+            continue
+        for folder in sorted(names):
+            name, _, version = folder.removesuffix(".dist-info").rpartition("-")
+            if name and version:
+                found.setdefault(_normalise(name), version)
+    return found
 
 
 def git_commit(outputs: Path | None = None) -> str:

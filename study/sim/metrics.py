@@ -63,6 +63,17 @@ def risk(g: Array) -> tuple[float, float]:
     return float(np.mean(np.where(f < 0, r, 0.0))), float(np.mean(np.where(f > 0, r, 0.0)))
 
 
+def median(g: Array) -> float:
+    """``np.median(g)`` of a 1-D float array, the same value (tested): the middle of the sorted
+    values, or the mean of the two middle ones, NaN if any value is NaN. Why not ``np.median``: its
+    NaN check imports ``numpy.ma``, a fiftieth of a one-day ``study run``'s process."""
+    if len(g) == 0 or bool(np.isnan(g).any()):
+        return float("nan")
+    s = np.sort(g)
+    k = len(s) // 2
+    return float(s[k]) if len(s) % 2 else float((s[k - 1] + s[k]) / 2.0)
+
+
 def glucose_metrics(g: Array, time_min: Array | None = None) -> dict[str, float]:
     """All metrics of one window of glucose ``g`` (mg/dl); ``time_min`` locates 07:00 samples.
 
@@ -105,7 +116,7 @@ def glucose_metrics(g: Array, time_min: Array | None = None) -> dict[str, float]
         "pct_gt_250": pct(g > 250),
         "pct_gt_300": pct(g > 300),
         "mean": mean,
-        "median": float(np.median(g)),
+        "median": median(g),
         "sd": float(np.std(g)),
         "cv": float(np.std(g) / mean),
         "mean_at_0700": at7,
