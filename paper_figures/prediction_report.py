@@ -3,7 +3,7 @@
 For every patient, the MPC's and GP-MPC's closed loops as the benchmark runs them (identified
 model, native PIQP, safety layer on, meals scaled by body weight), over 7 days of the ``everyday``
 scenario with a seed (:data:`HELD_OUT_SEED`) that neither the identification (open-loop designed
-experiments) nor the benchmark (seeds 1-3) uses. At every tick the model's 2-h prediction from
+experiments) nor the benchmark and the tuning (seeds 1-5 and 101-105) use. At every tick the model's 2-h prediction from
 the filter's state is scored against persistence (the tick's CGM reading), both against the
 plant's glucose 2 h later (:mod:`study.experiments.prediction`): as the CFTOC predicts (its own
 plan, nothing announced after the tick; the target's figure) and, beside it, with the inputs the
@@ -39,7 +39,8 @@ from study.safety.config import SafetyConfig
 from study.sim.loop import ClosedLoopConfig
 from study.sim.results import code_version, result_key
 
-#: the seed of the held-out days: the benchmark's are 1-3, the identification's designs are open loop
+#: the seed of the held-out days: the tuning's are 1-5, the held-out sweeps' (the benchmark's
+#: among them) 101-105, the identification's designs are open loop
 HELD_OUT_SEED = 11
 HORIZON_MIN = 120.0
 #: a model worth predicting with: its error at most this share of persistence's

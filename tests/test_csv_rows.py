@@ -55,13 +55,36 @@ def test_csv_text_is_what_pandas_writes(cells: list[list[Any]]) -> None:
 
 
 def test_column_kinds_are_pandas_dtypes() -> None:
-    cases: dict[str, list[Any]] = {"float": [1, 2.5], "int": [1, np.int64(2)], "bool": [True, np.bool_(False)],
-             "object": ["a", 1.5]}  # fmt: skip
-    for kind, values in cases.items():
-        dtype = pd.DataFrame({"c": values}).c.dtype
-        assert column_kind(values) == kind, (kind, dtype)
-    assert column_kind([1, None]) == "float" and pd.DataFrame([{"c": 1}, {"c": None}]).c.dtype == np.float64
-    assert column_kind([True, None]) == "object" == pd.DataFrame([{"c": True}, {"c": None}]).c.dtype
+    dtypes = {"float": "float64", "int": "int64", "bool": "bool", "object": "object"}
+    cases: list[list[Any]] = [[1, 2.5], [1, np.int64(2)], [True, np.bool_(False)], [True, None], [1, None],
+                              [None, None], [np.float32(1.5), 2], [2**63 - 1, 0]]  # fmt: skip
+    for values in cases:
+        dtype = str(pd.DataFrame([{"c": v} for v in values]).c.dtype)
+        assert dtypes[column_kind(values)] == dtype, values
+    assert str(pd.DataFrame([{"c": "a"}, {"c": 1.5}]).c.dtype) == "object" == column_kind(["a", 1.5])
+
+
+@pytest.mark.parametrize("cell", [1 + 2j, np.complex128(1.5), 2**64, pd.NA, pd.Timestamp(0)])
+def test_cells_pandas_writes_otherwise_are_refused(cell: Any) -> None:
+    with pytest.raises(TypeError, match="column c"):
+        csv_text([{"c": 1.5}, {"c": cell}], ["c"])
+
+
+def test_a_trace_row_is_closed_once() -> None:
+    from study.control.interface import NO_FORECAST, Command
+    from study.sim.trace import TraceRecorder
+
+    rec = TraceRecorder()
+    with pytest.raises(RuntimeError, match="no open row"):
+        rec.minute(0.1, 0.0, 0.0)
+    rec.tick(0, bg=120.0, reading=118.0, announced_g=0.0, unannounced_g=0.0, k_is=1.0,
+             cmd=Command(rate_u_per_min=0.02, source="basal"), forecast=NO_FORECAST, sensor="ok",
+             safety="", fault="")  # fmt: skip
+    rec.minute(0.1, 0.5, 3.0)
+    rows = rec.rows()
+    assert rec.frame().bolus_u.tolist() == [0.5] == [r["bolus_u"] for r in rows]  # read twice, same sums
+    with pytest.raises(RuntimeError, match="no open row"):
+        rec.minute(0.1, 0.0, 0.0)
 
 
 RUNS = {

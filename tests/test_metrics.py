@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -53,8 +54,13 @@ def test_windows_and_seven_am() -> None:
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(st.floats(min_value=-1e6, max_value=1e6) | st.just(math.nan), min_size=1, max_size=40))
+@given(
+    st.lists(st.floats() | st.sampled_from([0.0, -0.0, math.inf, -math.inf, 1e308]), min_size=1, max_size=40)
+)
 def test_median_is_numpys_to_the_bit(values: list[float]) -> None:
     g = np.array(values)
-    expected = float(np.median(g))
-    assert median(g) == expected or (math.isnan(median(g)) and math.isnan(expected))
+    with np.errstate(over="ignore", invalid="ignore"):
+        expected = float(np.median(g))
+        got = median(g)
+    # the same bits (a NaN is any NaN): the sign of a zero counts
+    assert struct.pack("<d", got) == struct.pack("<d", expected) or (math.isnan(got) and math.isnan(expected))

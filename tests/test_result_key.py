@@ -60,7 +60,7 @@ def test_any_changed_file_changes_the_code_version(copy: Path) -> None:
 def test_a_package_version_changes_the_code_version(monkeypatch: pytest.MonkeyPatch, copy: Path) -> None:
     base = code_version(copy)
     real = provenance._dist_info_versions()
-    monkeypatch.setattr(provenance, "_dist_info_versions", lambda: {**real, "clarabel": "99.0"})
+    monkeypatch.setattr(provenance, "_dist_info_versions", lambda wanted=(): {**real, "clarabel": "99.0"})
     provenance._package_versions.cache_clear()  # the versions are read once per process
     try:
         assert code_version(copy) != base
@@ -96,15 +96,41 @@ def test_a_run_executes_nothing_of_the_repository_outside_study() -> None:
 def test_package_versions_are_those_importlib_metadata_reads(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The versions in every key and record come from the dist-info folders' names; they are what
-    importlib.metadata reads from the same installs, and a folder's version is taken from its name
-    (first on sys.path wins, as importlib.metadata's search goes)."""
+    """The versions in every key and record are read from the installs' metadata folders in
+    sys.path's order; they are what importlib.metadata reads from the same installs (an egg-info
+    of the checkout first on sys.path included), and a name held twice by one folder is left to it."""
     from importlib import metadata
 
     versions = provenance.package_versions()
     assert versions.pop("python") == sys.version.split()[0]
     assert versions == {p: metadata.version(p) for p in provenance.PACKAGES}
-    for where, version in (("a", "9.9.9"), ("b", "1.0")):
-        (tmp_path / where / f"Some_Pkg-{version}.dist-info").mkdir(parents=True)
-    monkeypatch.setattr(sys, "path", [str(tmp_path / "a"), str(tmp_path / "missing"), str(tmp_path / "b")])
-    assert provenance._dist_info_versions() == {"some-pkg": "9.9.9"}
+    for where, folder, version in (("a", "Some_Pkg-9.9.9.dist-info", "9.9.9"), ("b", "Some_Pkg-1.0.dist-info", "1.0"),
+                                   ("b", "other-2.0.dist-info", "2.0"), ("c", "other.egg-info", "2.1"),
+                                   ("d", "twice-1.0.dist-info", "1.0"), ("d", "twice-1.1.dist-info", "1.1")):  # fmt: skip
+        (tmp_path / where / folder).mkdir(parents=True)
+        meta = "PKG-INFO" if folder.endswith("egg-info") else "METADATA"
+        (tmp_path / where / folder / meta).write_text(
+            f"Metadata-Version: 2.1\nName: x\nVersion: {version}\n\nbody\n"
+        )
+    path = [str(tmp_path / w) for w in ("c", "a", "missing", "b", "d")]
+    monkeypatch.setattr(sys, "path", path)
+    got = provenance._dist_info_versions(["some-pkg", "other", "twice"])
+    assert got == {"some-pkg": "9.9.9", "other": "2.1", "twice": None}
+    import importlib
+
+    importlib.invalidate_caches()
+    assert provenance._dist_info_versions(["some-pkg", "other", "twice"]) == {
+        n: metadata.version(n) if n != "twice" else None for n in ("some-pkg", "other", "twice")
+    }
+
+
+def test_an_oref_runs_key_names_the_oref0_and_node_that_run_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    from study.control.oref0 import bridge
+    from study.sim.loop import ClosedLoopConfig
+    from study.sim.results import result_key
+
+    oref, mpc = ClosedLoopConfig(controller="oref1"), ClosedLoopConfig(controller="mpc")
+    before = result_key(oref, code="c"), result_key(mpc, code="c")
+    monkeypatch.setattr(bridge, "runtime_versions", lambda: {"oref0": "0.7.2", "node": "24.19.0"})
+    assert result_key(oref, code="c") != before[0]
+    assert result_key(mpc, code="c") == before[1]

@@ -196,24 +196,49 @@ days = 1
 @pytest.mark.slow
 def test_a_sweep_takes_the_runs_another_holds_instead_of_running_them(tmp_path: Path) -> None:
     """``reuse``: the runs of another sweep's folder with the same key (configuration and code)
-    arrive whole, timing record included, and only the rest run; the summary is the same as if
-    all had run here."""
+    arrive whole, timing record included, and only the rest run; they are the files the same runs
+    give when run here, and the summary is the same as if all had run here."""
     first = run_sweep(parse_sweep(BASAL), tmp_path / "a", jobs=1)
     assert first["ran"] == 2 and first["reused"] == 0
     wider = parse_sweep(BASAL.replace('["random", "everyday"]', '["random", "everyday", "paper"]'))
-    res = run_sweep(wider, tmp_path / "b", jobs=1, reuse=[tmp_path / "a"])
-    assert res["reused"] == 2 and res["ran"] == 1 and not res["failed"]
-    for run in (tmp_path / "a" / "runs").iterdir():
-        twin = tmp_path / "b" / "runs" / run.name
-        assert {f.name: f.read_bytes() for f in run.iterdir()} == {
-            f.name: f.read_bytes() for f in twin.iterdir()
-        }
-        assert (tmp_path / "b" / "timing" / f"{run.name}.json").is_file()
+    (tmp_path / "b" / "runs").mkdir(parents=True)
+    stale = tmp_path / "b" / "runs" / f".{next((tmp_path / 'a' / 'runs').iterdir()).name}.reuse.tmp"
+    stale.mkdir()  # a copy interrupted earlier
+    (stale / "trace.csv").write_text("half")
+    res = run_sweep(wider, tmp_path / "b", jobs=1, reuse=(p for p in [tmp_path / "a"]))
+    assert res["reused"] == 2 and res["ran"] == 1 and not res["failed"] and not stale.exists()
     again = run_sweep(wider, tmp_path / "c", jobs=1)  # all three run here
-    frame = pd.read_csv(tmp_path / "b" / "summary.csv")
-    assert frame.equals(pd.read_csv(tmp_path / "c" / "summary.csv")) and again["ran"] == 3
+    assert again["ran"] == 3
+    for run in (tmp_path / "a" / "runs").iterdir():
+        for name in ("trace.csv", "metrics.csv"):
+            assert (tmp_path / "b" / "runs" / run.name / name).read_bytes() == (
+                tmp_path / "c" / "runs" / run.name / name
+            ).read_bytes()
+        assert (tmp_path / "b" / "timing" / f"{run.name}.json").is_file()
+    assert pd.read_csv(tmp_path / "b" / "summary.csv").equals(pd.read_csv(tmp_path / "c" / "summary.csv"))
+    # a reuse interrupted after the run was in place: the next sweep takes its timing record
+    lost = next((tmp_path / "b" / "timing").iterdir())
+    lost.unlink()
+    assert run_sweep(wider, tmp_path / "b", jobs=1, reuse=[tmp_path / "a"])["reused"] == 0
+    assert lost.is_file()
     with pytest.raises(InputError, match="reuse"):
         run_sweep(wider, tmp_path / "d", jobs=1, reuse=[tmp_path / "nowhere"])
+
+
+def test_a_run_that_cannot_be_copied_is_left_to_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from study.experiments import sweep
+
+    source = tmp_path / "a" / "runs" / "k1"
+    source.mkdir(parents=True)
+    (source / "run.json").write_text('{"key": "k1"}')
+    monkeypatch.setattr(sweep, "is_done", lambda folder, key: (folder / "run.json").is_file())
+
+    def broken(src: str, dst: str) -> None:
+        raise PermissionError(src)
+
+    monkeypatch.setattr(sweep, "_link_or_copy", broken)
+    assert sweep.reuse_stored(tmp_path / "b", ["k1"], [tmp_path / "a"]) == 0
+    assert list((tmp_path / "b" / "runs").iterdir()) == []
 
 
 def _summary_row(patient: str, faults: str, lt54: float) -> dict[str, object]:

@@ -19,6 +19,11 @@ values (:func:`column_kind`), and a value is written by its column's dtype:
   field; a float here is written by ``str`` (pandas' ``float_format`` applies to float columns only).
 
 Quoting is the ``csv`` module's minimal quoting with ``\\n`` line ends, which pandas uses too.
+
+Only the cells a trace or metrics table holds are taken: None, flags, whole numbers within int64,
+real floats (Python's and numpy's) and text; anything else (complex numbers, larger integers,
+pandas' own missing markers, dates) raises ``TypeError`` naming the column, as pandas would write
+those differently.
 """
 
 from __future__ import annotations
@@ -35,24 +40,30 @@ Kind = Literal["float", "int", "bool", "object"]
 Row = Mapping[str, Any]
 
 
+INT64 = (-(2**63), 2**63 - 1)
+
+
 def _is_nan(v: object) -> bool:
-    return isinstance(v, float) and math.isnan(v)
+    return isinstance(v, (float, np.floating)) and math.isnan(v)
 
 
-def column_kind(values: Sequence[Any]) -> Kind:
-    """The dtype pandas gives a column built from ``values`` (module docstring)."""
+def column_kind(values: Sequence[Any], name: str = "") -> Kind:
+    """The dtype pandas gives a column built from ``values`` (module docstring); ``TypeError``
+    naming column ``name`` for a cell of any other type."""
     seen_float = seen_int = seen_bool = seen_null = seen_other = False
     for v in values:
         if v is None:
             seen_null = True
         elif isinstance(v, (bool, np.bool_)):
             seen_bool = True
-        elif isinstance(v, (int, np.integer)):
+        elif isinstance(v, (int, np.integer)) and INT64[0] <= v <= INT64[1]:
             seen_int = True
         elif isinstance(v, (float, np.floating)):
             seen_float = True
-        else:
+        elif isinstance(v, str):
             seen_other = True
+        else:
+            raise TypeError(f"column {name}: {v!r} ({type(v).__name__}) is not a cell csv_text writes")
     if seen_other or (seen_bool and (seen_int or seen_float or seen_null)):
         return "object"
     if seen_bool:
@@ -100,7 +111,7 @@ def csv_text(rows: Sequence[Row], columns: Sequence[str]) -> str:
     cells = []
     for name in columns:
         values = [row[name] for row in rows]
-        cell = _CELL[column_kind(values)]
+        cell = _CELL[column_kind(values, name)]
         cells.append([cell(v) for v in values])
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")

@@ -11,6 +11,7 @@ import platform
 import re
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 PACKAGES = (
@@ -40,7 +41,7 @@ def _package_versions() -> tuple[tuple[str, str], ...]:
     folders = _dist_info_versions()
     for name in PACKAGES:
         version = folders.get(_normalise(name))
-        if version is None:  # not installed, or installed without a dist-info folder (an egg)
+        if version is None:  # not installed, or not only as one dist-info folder (an egg, two)
             from importlib import metadata
 
             try:
@@ -56,23 +57,53 @@ def _normalise(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
-def _dist_info_versions() -> dict[str, str]:
-    """Normalised name -> version of each distribution installed on ``sys.path`` with a
-    ``{name}-{version}.dist-info`` folder (the wheel and PEP 376 layout that pip and uv install),
-    the first on ``sys.path`` winning, as :mod:`importlib.metadata` finds them. Why not that
-    module: importing it (and the email parser it reads each METADATA file with) is about a
-    twentieth of a one-day ``study run``; the folder names give the same versions (tested)."""
-    found: dict[str, str] = {}
-    for entry in sys.path:
+def _metadata_version(folder: Path) -> str | None:
+    """The ``Version`` field of an install's metadata folder (``METADATA`` of a ``.dist-info``,
+    ``PKG-INFO`` of an ``.egg-info``; its header lines come first), or None."""
+    for name in ("METADATA", "PKG-INFO"):
         try:
-            names = [n for n in os.listdir(entry or ".") if n.endswith(".dist-info")]
+            with open(folder / name, encoding="utf-8") as fh:
+                for line in fh:
+                    if line.startswith("Version:"):
+                        return line.removeprefix("Version:").strip()
+                    if not line.strip():  # the headers end at the first empty line
+                        break
         except OSError:
             continue
-        for folder in sorted(names):
-            name, _, version = folder.removesuffix(".dist-info").rpartition("-")
-            if name and version:
-                found.setdefault(_normalise(name), version)
-    return found
+    return None
+
+
+def _dist_info_versions(wanted: Sequence[str] = PACKAGES) -> dict[str, str | None]:
+    """Normalised name -> version of each distribution installed on ``sys.path``, from the first
+    ``sys.path`` folder that holds its ``.dist-info`` or ``.egg-info`` folder, as
+    :mod:`importlib.metadata` finds them, read from that folder's metadata; None where that
+    ``sys.path`` folder holds the name twice, which the caller then asks :mod:`importlib.metadata`
+    about; only the names ``wanted`` are read. Why not that module always: importing it (and the
+    email parser it reads every metadata file with) is about a twentieth of a one-day
+    ``study run``; the versions are the same (tested)."""
+    seen: dict[str, Path | None] = {}
+    for entry in sys.path:
+        if not isinstance(entry, str):
+            continue
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        here: dict[str, list[str]] = {}
+        for folder in names:
+            stem, dot, kind = folder.rpartition(".")
+            if dot and kind in ("dist-info", "egg-info"):
+                name = stem.rpartition("-")[0] if kind == "dist-info" else stem.split("-")[0]
+                here.setdefault(_normalise(name or stem), []).append(folder)
+        for name, folders in here.items():
+            if name not in seen:
+                seen[name] = Path(entry or ".") / folders[0] if len(folders) == 1 else None
+    keep = {_normalise(n) for n in wanted}
+    return {
+        name: None if folder is None else _metadata_version(folder)
+        for name, folder in seen.items()
+        if name in keep
+    }
 
 
 def git_commit(outputs: Path | None = None) -> str:

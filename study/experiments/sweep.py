@@ -314,30 +314,55 @@ def check_reuse(folders: Iterable[str | Path]) -> list[Path]:
     return out
 
 
+def _put_timing(source: Path, out: Path, key: str) -> None:
+    """The timing record of run ``key`` from the sweep folder ``source`` into ``out``'s, if it has
+    one and ``out`` has not: into a temporary name, then renamed (never half a file, never a
+    second link to the same file)."""
+    timing, target = source / "timing" / f"{key}.json", out / "timing" / f"{key}.json"
+    if not timing.is_file() or target.is_file():
+        return
+    make_folder(target.parent)
+    tmp = target.with_name(f".{key}.json.reuse.tmp")
+    tmp.unlink(missing_ok=True)
+    _link_or_copy(str(timing), str(tmp))
+    os.replace(tmp, target)
+
+
+def _take(source: Path, out: Path, key: str) -> bool:
+    """Copy the complete run ``key`` of the sweep folder ``source`` into ``out`` (module function
+    :func:`reuse_stored`); False, with nothing left behind, if the copy fails (the run then runs)."""
+    folder = out / "runs" / key
+    make_folder(folder.parent)
+    tmp = folder.parent / f".{key}.reuse.tmp"
+    try:
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(source / "runs" / key, tmp, copy_function=_link_or_copy)
+        _put_timing(source, out, key)  # before the run: a run in place always has its record
+        shutil.rmtree(folder, ignore_errors=True)  # an incomplete earlier attempt
+        os.rename(tmp, folder)
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)
+        return False
+    return True
+
+
 def reuse_stored(out: Path, keys: Iterable[str], reuse: Iterable[Path]) -> int:
     """Take into ``out/runs`` every run of ``keys`` that ``out`` lacks and a folder of ``reuse``
     holds complete with the same key (the same configuration and code, hence the same files),
     with its timing record; returns how many were taken. Each run arrives as a whole: copied into a
-    temporary folder beside its place, then renamed into it."""
+    temporary folder beside its place, its timing record put in place, then the folder renamed
+    into place; a copy that fails leaves nothing and the run is run instead. A run ``out`` already
+    holds gets the timing record it lacks (a reuse interrupted before it)."""
+    folders = list(reuse)
     taken = 0
     for key in keys:
-        folder = out / "runs" / key
-        if is_done(folder, key):
+        source = next((r for r in folders if is_done(r / "runs" / key, key)), None)
+        if is_done(out / "runs" / key, key):
+            if source is not None and source.resolve() != out.resolve():
+                _put_timing(source, out, key)
             continue
-        source = next((r for r in reuse if is_done(r / "runs" / key, key)), None)
-        if source is None:
-            continue
-        make_folder(folder.parent)
-        tmp = folder.parent / f".{key}.reuse.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        shutil.copytree(source / "runs" / key, tmp, copy_function=_link_or_copy)
-        shutil.rmtree(folder, ignore_errors=True)  # an incomplete earlier attempt
-        os.rename(tmp, folder)
-        timing = source / "timing" / f"{key}.json"
-        if timing.is_file():
-            make_folder(out / "timing")
-            _link_or_copy(str(timing), str(out / "timing" / f"{key}.json"))
-        taken += 1
+        if source is not None and _take(source, out, key):
+            taken += 1
     return taken
 
 

@@ -74,6 +74,8 @@ if TYPE_CHECKING:
 
 TS_MIN = 5
 CONTROLLERS = ("mpc", "gp-mpc", "basal-bolus", "oref0", "oref1")
+#: the controllers computed by oref0's JavaScript in Node
+OREF_CONTROLLERS = ("oref0", "oref1")
 MEAL_SIZES = ("paper", "weight")
 
 #: ``wrap_cftoc``: wraps each CFTOC backend the controller builds (e.g. to record its steps)
@@ -228,7 +230,7 @@ class ClosedLoopConfig:
         return replace(self, controller_settings=replace(cs, cftoc=replace(cs.cftoc, **changes)))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ClosedLoopResult:
     """What a closed-loop run gives: the trace and the metrics as tables (:attr:`trace`,
     :attr:`metrics`), built from the rows the run recorded when first read.
@@ -257,7 +259,9 @@ class ClosedLoopResult:
     -----
     The tables are pandas frames made on first use, not by the run: ``study run`` writes the rows
     as CSV without pandas (:mod:`study.common.csv_rows`, the same bytes), whose import is about a
-    fifth of a one-day run's process.
+    fifth of a one-day run's process. A pickled result carries the rows only (the frames are made
+    again on first use). Results compare by identity (``eq=False``): rows hold NaN, which equals
+    nothing, so field-wise equality would call a result unequal to its own copy.
     """
 
     trace_rows: list[dict[str, Any]]
@@ -268,6 +272,9 @@ class ClosedLoopResult:
     command_shares: dict[str, float] = field(default_factory=dict)
     controller_record: dict[str, Any] = field(default_factory=dict)
     patient: Patient | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k not in ("trace", "metrics")}
 
     @cached_property
     def trace(self) -> pd.DataFrame:
@@ -400,7 +407,7 @@ def build_controller(ctx: PatientContext, cfg: ClosedLoopConfig, backend: Backen
     settings = cfg.controller_settings
     if cfg.controller == "basal-bolus":
         return BasalBolusController(ctx, settings.basal_bolus)
-    if cfg.controller in ("oref0", "oref1"):
+    if cfg.controller in OREF_CONTROLLERS:
         why = unavailable_reason()
         if why is not None:
             raise InputError("controller", f"{cfg.controller}: {why}")

@@ -71,7 +71,8 @@ def median(g: Array) -> float:
         return float("nan")
     s = np.sort(g)
     k = len(s) // 2
-    return float(s[k]) if len(s) % 2 else float((s[k - 1] + s[k]) / 2.0)
+    # numpy's mean starts its sum at 0.0, which turns a -0.0 into 0.0: the same here
+    return float(0.0 + s[k]) if len(s) % 2 else float((0.0 + s[k - 1] + s[k]) / 2.0)
 
 
 def glucose_metrics(g: Array, time_min: Array | None = None) -> dict[str, float]:

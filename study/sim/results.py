@@ -33,7 +33,7 @@ from study.common.errors import InputError
 from study.common.provenance import git_commit, package_versions
 from study.common.tables import read_frame
 from study.patient.patients import table_name
-from study.sim.loop import ClosedLoopConfig, ClosedLoopResult
+from study.sim.loop import OREF_CONTROLLERS, ClosedLoopConfig, ClosedLoopResult
 from study.sim.metrics import METRICS_COLUMNS
 from study.sim.rig import device_record
 from study.sim.trace import COLUMNS
@@ -110,8 +110,10 @@ def code_version(root: Path | None = None) -> str:
 
 
 def result_key(cfg: ClosedLoopConfig, code: str | None = None) -> str:
-    """Hash (16 hex digits) of the run's full configuration and the code version: the name under
-    which its results are stored, so that a rerun of an unchanged configuration recomputes nothing.
+    """Hash (16 hex digits) of the run's full configuration and the code version (for oref0 and
+    oref1 also the versions of oref0 and Node that would run it,
+    :func:`study.control.oref0.bridge.runtime_versions`): the name under which its results are
+    stored, so that a rerun of an unchanged configuration recomputes nothing.
 
     Parameters
     ----------
@@ -127,7 +129,12 @@ def result_key(cfg: ClosedLoopConfig, code: str | None = None) -> str:
         The key.
     """
     code = code_version() if code is None else code
-    blob = json.dumps({"config": config_dict(cfg), "code": code}, sort_keys=True)
+    content: dict[str, Any] = {"config": config_dict(cfg), "code": code}
+    if cfg.controller in OREF_CONTROLLERS:  # oref0's JavaScript and Node compute its answers
+        from study.control.oref0.bridge import runtime_versions
+
+        content["oref"] = runtime_versions()
+    blob = json.dumps(content, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

@@ -24,7 +24,11 @@ COLUMNS = tuple(c.name for c in TRACE.columns)
 CONTROLLER_DEFAULTS = {c.name: c.empty() for c in TRACE.columns if c.controller}
 #: What each controller column holds: its unit's kind of value
 _KINDS: dict[str, tuple[type, ...]] = {
-    c.name: (str,) if c.unit == "text" else (bool, np.bool_) if c.unit == "bool" else (int, float, np.number)
+    c.name: (str,)
+    if c.unit == "text"
+    else (bool, np.bool_)
+    if c.unit == "bool"
+    else (int, float, np.integer, np.floating)
     for c in TRACE.columns
     if c.controller
 }
@@ -86,7 +90,15 @@ class TraceRecorder:
 
     def minute(self, insulin_per_tick: float, bolus_u: float, cho_g: float) -> None:
         """Add one minute: basal-channel insulin (U/min over the minute, divided by the minutes of
-        a tick, so that the row holds the tick's mean rate), bolus (U) and carbohydrate (g)."""
+        a tick, so that the row holds the tick's mean rate), bolus (U) and carbohydrate (g).
+
+        Raises
+        ------
+        RuntimeError
+            Before the first tick, or after the rows were read (the last row is closed then).
+        """
+        if not self._open:
+            raise RuntimeError("TraceRecorder.minute: no open row (before the first tick, or after rows())")
         self._insulin += insulin_per_tick
         self._bolus += bolus_u
         self._cho += cho_g

@@ -56,11 +56,19 @@ class BridgeFault(RuntimeError):
         self.restart = kind in ("crash", "timeout", "malformed")
 
 
-def _node_major(node: str) -> int:
+def _node_version(node: str) -> str:
+    """``node --version`` without its ``v`` (empty if it does not run)."""
     try:
         out = subprocess.run([node, "--version"], capture_output=True, text=True, timeout=10, check=False)
-        return int(out.stdout.strip().lstrip("v").split(".")[0])
-    except (OSError, ValueError, subprocess.TimeoutExpired):
+    except (OSError, subprocess.TimeoutExpired):
+        return ""
+    return out.stdout.strip().lstrip("v")
+
+
+def _node_major(node: str) -> int:
+    try:
+        return int(_node_version(node).split(".")[0])
+    except ValueError:
         return -1
 
 
@@ -80,6 +88,22 @@ def find_oref0() -> Path | None:
     given = os.environ.get("STUDY_OREF0_DIR")
     folder = Path(given) if given else ROOT / "node_modules" / "oref0"
     return folder if (folder / "lib" / "determine-basal" / "determine-basal.js").is_file() else None
+
+
+@lru_cache(maxsize=1)
+def runtime_versions() -> dict[str, str]:
+    """The versions of what computes an oref run's answers besides the ``study`` package: the
+    ``oref0`` package (its ``package.json``) and Node, as :func:`find_oref0` and :func:`find_node`
+    find them (empty strings where missing). Part of an oref run's result key, so that a stored run
+    is never taken for one made with another oref0 or Node."""
+    folder, node = find_oref0(), find_node()
+    oref0 = ""
+    if folder is not None:
+        try:
+            oref0 = str(json.loads((folder / "package.json").read_text()).get("version", ""))
+        except (OSError, ValueError):
+            oref0 = ""
+    return {"oref0": oref0, "node": _node_version(node) if node else ""}
 
 
 def unavailable_reason() -> str | None:
