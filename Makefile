@@ -204,6 +204,8 @@ benchmark-quick: build/benchmark-quick/REPORT.md
 TUNING_SEEDS ?= 1,2
 results/tuning/tuning.json: $(STUDY_SRC) | $(STAMP)
 	$(PY) -m study.experiments.tuning --out results/tuning --seeds $(TUNING_SEEDS) --jobs $(JOBS)
+	@# the candidates' table, committed with the profile the search chose (the held-out report's record)
+	$(PY) -m paper_figures.tuning_record --tuning results/tuning/tuning.json --out experiments/tuning_record.csv
 tuning: results/tuning/tuning.json
 results/heldout/summary.csv: experiments/heldout.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
 	$(PY) -m study sweep experiments/heldout.toml --out results/heldout --resume \

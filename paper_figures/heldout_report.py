@@ -2,7 +2,8 @@
 
 A pure function of results folders of held-out sweeps (``study sweep experiments/heldout.toml``;
 folders of the same sweep run in parts, such as the baselines and the MPCs, may be given together)
-and of the tuning record (``study.experiments.tuning``'s ``tuning.json``). It refuses runs on a
+and of the tuning record (``study.experiments.tuning``'s ``tuning.json``, or without it the table
+committed from it, ``experiments/tuning_record.csv``). It refuses runs on a
 tuning seed: the figures here are of the held-out seeds only (``HELD_OUT_SEEDS``), and the tuning
 figures, which were seen while the clinical profile was chosen, are shown apart and marked so.
 
@@ -37,6 +38,7 @@ import pandas as pd
 
 from paper_figures.benchmark_report import bootstrap_ci, long_table, per_patient, results_commit
 from paper_figures.cli import parse_args, run_main
+from paper_figures.paths import ROOT, TUNING_RECORD
 from study.common.atomic import write_csv, write_text
 from study.common.errors import InputError
 from study.common.provenance import header_lines
@@ -270,10 +272,17 @@ def tuning_table(tuning: dict[str, Any]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def tuning_lines(tuning: dict[str, Any] | None) -> list[str]:
-    """The tuning record as a table, marked as seen while tuning."""
+def tuning_lines(tuning: dict[str, Any] | None, record: pd.DataFrame | None = None) -> list[str]:
+    """The tuning record as a table, marked as seen while tuning: from ``tuning`` (``tuning.json``),
+    else the committed table ``record``."""
     if tuning is None:
-        return ["No tuning record was given (`--tuning`)."]
+        if record is None:
+            return ["No tuning record was given (`--tuning`), and none is committed."]
+        return [
+            f"Seen while tuning: the committed record of the tuning that chose the profile"
+            f" (`{TUNING_RECORD.relative_to(ROOT)}`, written by `make tuning`; its full record is that"
+            f" run's `tuning.json`).", "", markdown(record.fillna("")),
+        ]  # fmt: skip
     return [
         f"Seen while tuning: GP-MPC on {tuning['patients']} patients, scenarios"
         f" {', '.join(tuning['tuning_scenarios'])}, seeds {', '.join(map(str, tuning['seeds']))};"
@@ -326,7 +335,11 @@ def ablation_table(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
 
 
 def report_text(
-    runs: pd.DataFrame, patients: pd.DataFrame, tuning: dict[str, Any] | None, gp_fit: pd.DataFrame
+    runs: pd.DataFrame,
+    patients: pd.DataFrame,
+    tuning: dict[str, Any] | None,
+    gp_fit: pd.DataFrame,
+    record: pd.DataFrame | None = None,
 ) -> str:
     """REPORT.md's text (every number generated)."""
     seeds = ", ".join(str(s) for s in sorted(runs.seed.unique()))
@@ -351,7 +364,7 @@ def report_text(
         "## What each departure of `clinical` does alone (held out, GP-MPC)", "",
         *[f"- `{s.path} = {s.value}`: {s.reason}" for s in get_profile("clinical").own], "",
         markdown(ablation_table(patients).fillna("")), "",
-        "## The tuning (tuning data, not held out)", "", *tuning_lines(tuning), "",
+        "## The tuning (tuning data, not held out)", "", *tuning_lines(tuning, record), "",
         "Per patient: `patients.csv`; every run: `runs.csv`.", "",
     ]  # fmt: skip
     return "\n".join(lines)
@@ -361,7 +374,8 @@ def _options(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--results", type=Path, nargs="+", default=[Path("results/heldout")], metavar="FOLDER",
                     help="held-out sweep results folders")  # fmt: skip
     ap.add_argument("--tuning", type=Path, default=None, metavar="JSON",
-                    help="the tuning record (tuning.json); default: none, the report says so")  # fmt: skip
+                    help="the tuning record (tuning.json); default: the table committed from it,"
+                         " experiments/tuning_record.csv, if there is one")  # fmt: skip
     ap.add_argument(
         "--out",
         type=Path,
@@ -376,6 +390,9 @@ def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -
     runs = labelled_runs(folders)
     patients = per_patient(runs)
     tuning = load_json(tuning_path) if tuning_path else None
+    record = tuning_table(tuning) if tuning is not None else None
+    if record is None and TUNING_RECORD.is_file():
+        record = read_frame(TUNING_RECORD, ("lever", "value", "chosen"), field="tuning")
     out.mkdir(parents=True, exist_ok=True)
     write_csv(runs, out / "runs.csv")
     write_csv(patients, out / "patients.csv")
@@ -383,9 +400,9 @@ def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -
     write_csv(gp_fit, out / "gp_fit.csv")
     write_csv(pd.DataFrame(checks(patients)), out / "checks.csv")
     write_csv(ablation_table(patients), out / "ablation.csv")
-    if tuning is not None:
-        write_csv(tuning_table(tuning), out / "tuning.csv")
-    write_text(report_text(runs, patients, tuning, gp_fit), out / "REPORT.md")
+    if record is not None:
+        write_csv(record, out / "tuning.csv")
+    write_text(report_text(runs, patients, tuning, gp_fit, record), out / "REPORT.md")
     return patients
 
 

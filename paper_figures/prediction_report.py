@@ -1,14 +1,14 @@
 """build/prediction/REPORT.md: does the controller's model predict glucose better than persistence?
 
-For every patient, the MPC's and GP-MPC's closed loops as the benchmark runs them (identified
-model, native PIQP, safety layer on, meals scaled by body weight), over 7 days of the ``everyday``
-scenario with a seed (:data:`HELD_OUT_SEED`) that neither the identification (open-loop designed
-experiments) nor the benchmark and the tuning (seeds 1-5 and 101-105) use. At every tick the model's 2-h prediction from
-the filter's state is scored against persistence (the tick's CGM reading), both against the
-plant's glucose 2 h later (:mod:`study.experiments.prediction`): as the CFTOC predicts (its own
-plan, nothing announced after the tick; the target's figure) and, beside it, with the inputs the
-loop really applied (meals and boluses known in advance: how much of the error is the unknown
-future). A model is useful over the horizon when its RMSE is at most :data:`RATIO_TARGET` of
+For every patient, the MPC's and GP-MPC's closed loops as the benchmark runs them (identified model,
+native PIQP, safety layer on, meals scaled by body weight), over 7 days of the ``everyday`` scenario
+with a seed (:data:`HELD_OUT_SEED`) that neither the identification (open-loop designed experiments)
+nor the benchmark and the tuning (seeds 1-5 and 101-105) use. At every tick the model's 2-h
+prediction from the filter's state is scored against persistence (the tick's CGM reading), both
+against the plant's glucose 2 h later (:mod:`study.experiments.prediction`): as the CFTOC predicts
+(its own plan, nothing announced after the tick; the target's figure) and, beside it, with the
+inputs the loop really applied (meals and boluses known in advance: how much of the error is the
+unknown future). A model is useful over the horizon when its RMSE is at most :data:`RATIO_TARGET` of
 persistence's.
 
 The runs write ``results/prediction/rmse.csv`` (one row per patient and controller, with the run's

@@ -10,7 +10,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from paper_figures import tuning_record
 from paper_figures.heldout_report import TREATED, build_report, checks, gp_points, labelled_runs
+from paper_figures.paths import TUNING_RECORD
 from study.common.errors import InputError
 from study.experiments.sweep import parse_sweep, run_sweep
 
@@ -69,6 +71,13 @@ def test_the_report_checks_what_it_has_and_says_what_was_not_run(heldout: Path, 
     }
     text = (tmp_path / "out" / "REPORT.md").read_text()
     assert "## The tuning (tuning data, not held out)" in text and "Choice: `reference_mg_dl = 110.0`" in text
+    # make tuning's table of the same record, which is committed with the profile
+    assert (
+        tuning_record.main(["--tuning", str(tmp_path / "tuning.json"), "--out", str(tmp_path / "r.csv")]) == 0
+    )
+    written = pd.read_csv(tmp_path / "r.csv")
+    assert written.value.tolist() == ["gb", "110.0"] and written.chosen.fillna("").tolist() == ["", "yes"]
+    assert pd.read_csv(tmp_path / "out" / "tuning.csv").equals(written)
 
 
 def test_a_tuning_seed_is_refused(tmp_path: Path) -> None:
@@ -119,7 +128,11 @@ def test_the_report_holds_the_gps_fit_per_profile_and_patient(heldout: Path, tmp
     ablation = pd.read_csv(tmp_path / "ablation.csv")  # clinical's one departure, alone
     assert set(ablation.departure) == {"training.post_meal_holdoff_min = 360.0"}
     assert ablation.scenario.tolist() == ["everyday", "all"] and (ablation.patients == 1).all()
-    assert "No tuning record was given" in (tmp_path / "REPORT.md").read_text()
+    # no tuning.json: the committed record of the tuning that chose the profile
+    text = (tmp_path / "REPORT.md").read_text()
+    assert "the committed record of the tuning" in text and "tuning_record.csv" in text
+    record = pd.read_csv(tmp_path / "tuning.csv")
+    assert record.equals(pd.read_csv(TUNING_RECORD)) and (record.chosen == "yes").any()
 
 
 def test_the_readme_block_is_what_the_heldout_report_gives() -> None:
