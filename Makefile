@@ -266,7 +266,7 @@ test-fast: $(STAMP) $(COMPILED) $(NODE_STAMP)
 # tests/variants.py and on every Python the project allows that this machine has (3.11-3.13);
 # the table goes to build/portable/REPORT.md
 PYTHONS_ALLOWED := 3.12 3.13
-test-portable: $(STAMP)
+test-portable: $(STAMP) $(NODE_STAMP)
 	$(PY) tests/variants.py --out build/portable \
 	  --pythons $(PYTHONS_ALLOWED)
 
