@@ -23,7 +23,7 @@ import pandas as pd
 import pytest
 
 from paper_figures.make_golden_oref import golden_config, golden_rows
-from paper_figures.paths import GOLDEN_OREF
+from paper_figures.paths import GOLDEN_OREF, ROOT
 from study.common.errors import InputError
 from study.control.interface import Command, PatientContext, Tick
 from study.control.oref0 import (
@@ -321,6 +321,24 @@ def test_recorded_answers_are_what_oref0_answers_now() -> None:
             answer = bridge.call(e["request"])
             for key in ("rate", "duration", "units", "reason", "eventualBG", "IOB", "COB"):
                 assert answer.get(key) == e["answer"].get(key), key
+
+
+@live
+def test_an_error_of_oref0_names_its_file_inside_oref0_not_the_checkout() -> None:
+    """An answer (and so a trace's fault text) must not depend on where the checkout is: an error
+    thrown inside oref0 (no CGM reading at all: lib/glucose-get-last reads the first) names
+    ``oref0/lib/...``, not the absolute folder."""
+    doc = _recorded()
+    step = next(e["request"] for e in doc["exchanges"] if e["request"]["op"] == "step")
+    with NodeBridge(timeout_s=30.0) as bridge:
+        for e in doc["exchanges"]:
+            if e["request"]["op"] == "init":
+                bridge.call(e["request"])
+                break
+        with pytest.raises(BridgeFault) as fault:
+            bridge.call({**step, "glucose": []})
+    message = str(fault.value)
+    assert "oref0/lib/glucose-get-last.js" in message and str(ROOT) not in message, message
 
 
 @live

@@ -24,6 +24,7 @@ if (!OREF0) {
     process.stderr.write('usage: node bridge.js OREF0_DIR\n');
     process.exit(2);
 }
+const OREF0_PREFIX = path.resolve(OREF0) + path.sep;
 
 // Simulated time. oref0 reads the clock with `new Date()` and `Date.now()` (lib/profile's
 // schedules, determine-basal's deliverAt when no currentTime is given, moment's now): every such
@@ -178,7 +179,10 @@ function answer(line) {
         out.server_ms = ms(t0);
         return out;
     } catch (e) {
-        return {id: req.id, error: String(e && e.stack ? e.stack.split('\n').slice(0, 2).join(' ') : e)};
+        // the message and its first stack line, with oref0's folder written as "oref0/": the answer,
+        // and the trace that records it, must not depend on where the checkout is
+        const text = String(e && e.stack ? e.stack.split('\n').slice(0, 2).join(' ') : e);
+        return {id: req.id, error: text.split(OREF0_PREFIX).join('oref0/')};
     }
 }
 
