@@ -339,6 +339,7 @@ def report_text(
     patients: pd.DataFrame,
     tuning: dict[str, Any] | None,
     gp_fit: pd.DataFrame,
+    *,
     record: pd.DataFrame | None = None,
 ) -> str:
     """REPORT.md's text (every number generated)."""
@@ -402,7 +403,7 @@ def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -
     write_csv(ablation_table(patients), out / "ablation.csv")
     if record is not None:
         write_csv(record, out / "tuning.csv")
-    write_text(report_text(runs, patients, tuning, gp_fit, record), out / "REPORT.md")
+    write_text(report_text(runs, patients, tuning, gp_fit, record=record), out / "REPORT.md")
     return patients
 
 
