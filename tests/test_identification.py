@@ -237,15 +237,14 @@ def test_reidentified_model_predicts_as_the_stored_model(record: dict, drift: Dr
 
 
 #: Stored models whose time-domain fit reached its evaluation cap (``fit.NFEV_TIME_CAP``) before
-#: converging, as `make models` wrote them: adult#003 (fir start, 2155 evaluations with the
-#: response stage) and adult#008 (printed start, 2000): neither start of theirs converged. A change
-#: that leaves more fits unconverged fails.
-NOT_CONVERGED = {"adult#003", "adult#008"}
+#: converging, as `make models` wrote them: none (the cap was raised so that every fit converges).
+#: A change that leaves a fit unconverged fails.
+NOT_CONVERGED: set[str] = set()
 
 
 def test_stored_models_converged_and_name_a_commit() -> None:
     """Every stored model's time-domain fit converged (a fit stopped by its budget ends where the
-    machine's rounding put it), except the two listed, and names the commit that wrote it, not a
+    machine's rounding put it), except those listed, and names the commit that wrote it, not a
     dirty tree."""
     from study.identification.store import read_model
     from study.patient.patients import patient_names

@@ -54,7 +54,8 @@ and its forward neighbours (``study.identification.lsq``).
 
 Termination: the time-domain refinement runs until ``least_squares`` converges (its relative
 tolerances ``tol`` on the cost, the step and the gradient); the evaluation budget ``nfev_time`` is
-a cap, not the rule (two of the stored fits reach it: adult#003 and adult#008). A fit stopped by a
+a cap, not the rule (no stored fit reaches it; the slowest, adult#008's ``fir`` start, took 5522
+evaluations). A fit stopped by a
 budget ends wherever its path is at that count, and the path depends on the machine's floating
 point (numpy's vector code paths, the BLAS kernel): the same data gave models whose predicted
 glucose differed by 0.4 mg/dl RMSE across two CPU variants. Converged fits end at the same minimum
@@ -308,9 +309,15 @@ def simulate(model: LunzeModel, inp: TickInputs) -> Array:
 RESTART_GAIN = 1e-6
 
 #: Cap of each stage's evaluations (batched, see ``study.identification.lsq``): most converged fits
-#: need fewer (adult#001's stored fit: 447 for the response stage and 1726 for the time-domain
-#: stage from its ``fir`` start); a fit that reaches it is recorded as not converged.
-NFEV_TIME_CAP = 2000
+#: need fewer than 2000 (adult#001's stored fit: 447 for the response stage and 1726 for the
+#: time-domain stage from its ``fir`` start); a fit that reaches it is recorded as not converged.
+#: Why 10000, not the 2000 it was: at 2000 four fits stopped unconverged (adult#003's ``fir``
+#: start, 2155 evaluations with the response stage; adult#008's printed start; and the printed
+#: starts of adult#009 and child#007, which the choice then passed over for the converged
+#: ``fir`` fits, validating worse: 46.2 against 49.8 % and 1.7 against 20.9 %). Run on, they
+#: converged within 2697-5522 evaluations (adult#008's ``fir`` start the slowest), at a cost of
+#: about a minute of CPU each.
+NFEV_TIME_CAP = 10000
 
 
 @dataclass(frozen=True)
@@ -349,8 +356,8 @@ class FitConfig:
             if not (0.0 <= getattr(self, name) <= 10.0):
                 raise InputError(name, f"{getattr(self, name)}: must be in [0, 10]")
         for name in ("nfev_bla", "nfev_time"):
-            if not (0 <= getattr(self, name) <= 10000):
-                raise InputError(name, f"{getattr(self, name)}: must be in [0, 10000]")
+            if not (0 <= getattr(self, name) <= 100_000):
+                raise InputError(name, f"{getattr(self, name)}: must be in [0, 100000]")
         if not (1e-15 <= self.tol <= 1e-2):
             raise InputError("tol", f"{self.tol}: must be in [1e-15, 1e-2]")
 

@@ -192,11 +192,12 @@ def choose_start(candidates: list[FitResult], val_fit: dict[str, float]) -> FitR
     of lowest training cost.
 
     Why converged first: a fit stopped by its evaluation cap ends where the machine's rounding put
-    its path, so a choice that could fall on it would make the stored model the machine's. What it
-    cost in the stored models: child#007 keeps the converged ``fir`` fit at 1.7 % validation fit
-    against the capped ``printed`` fit's 21.1 % (that fit sits at the stability margin, where the
-    penalty has a kink), adult#009 46.2 against 49.8 %. Whether a fit ends just under the cap is
-    itself the machine's, and the record keeps the convergence of the chosen fit only. Why the
+    its path, so a choice that could fall on it would make the stored model the machine's. The cap
+    (:data:`~study.identification.fit.NFEV_TIME_CAP`) is set so that every stored patient's fits
+    converge, both starts: at a cap of 2000 this rule passed over the better capped fits of
+    child#007 (20.9 against 1.7 % validation fit) and adult#009 (49.8 against 46.2 %). Whether a fit
+    ends just under the cap is itself the machine's, and the record keeps the convergence of the
+    chosen fit only. Why the
     tie rule: converged fits from the two starts can end within a few hundredths of a point of each
     other on validation (adult#001: 74.22 and 74.27 %), where which one validates better is the
     machine's rounding (the printed start's fit moved by 0.03 points between two CPU variants and
