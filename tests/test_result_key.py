@@ -1,9 +1,11 @@
 """The result key (configuration + code version) changes when anything a run executes changes:
-every file of the ``study`` package, and the versions of the numerical packages; and a run
-executes no file of the repository outside ``study``."""
+every file of the ``study`` package, the identified model the run reads (and no other run's), and
+the versions of the numerical packages; and a run executes no file of the repository outside
+``study``."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -39,7 +41,7 @@ def test_any_changed_file_changes_the_code_version(copy: Path) -> None:
     assert {"control/native.py", "sim/loop.py", "data/paper_meals.csv"} <= {
         str(p.relative_to(copy)) for p in files
     }
-    unchanged = []
+    unchanged, models = [], []
     for path in files:
         original = path.read_bytes()
         path.write_bytes(original + b"\n")
@@ -48,7 +50,10 @@ def test_any_changed_file_changes_the_code_version(copy: Path) -> None:
                 unchanged.append(str(path.relative_to(copy)))
         finally:
             path.write_bytes(original)
-    assert not unchanged
+        if path.parent == copy / "data" / "models":
+            models.append(str(path.relative_to(copy)))
+    # the identified models are keyed per run instead (test_a_changed_model_changes_the_keys_...)
+    assert len(models) == 30 and sorted(unchanged) == sorted(models)
     assert code_version(copy) == base
     (copy / "common" / "new_module.py").write_text("X = 1\n")  # a new file counts too
     try:
@@ -134,3 +139,41 @@ def test_an_oref_runs_key_names_the_oref0_and_node_that_run_it(monkeypatch: pyte
     monkeypatch.setattr(bridge, "runtime_versions", lambda: {"oref0": "0.7.2", "node": "24.19.0"})
     assert result_key(oref, code="c") != before[0]
     assert result_key(mpc, code="c") == before[1]
+
+
+def test_a_changed_model_changes_the_keys_of_the_runs_that_read_it_only(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A re-identified model changes the key of every MPC and GP-MPC run on the identified models
+    of that patient, and of no other run: not another patient's, not the baselines', not the
+    printed model's."""
+    from study.control import models
+    from study.sim import results
+    from study.sim.loop import ClosedLoopConfig
+
+    def on(model: str) -> ClosedLoopConfig:
+        return dataclasses.replace(
+            base, controller_settings=dataclasses.replace(base.controller_settings, model=model)
+        )
+
+    for name in ("adult#001", "adult#002"):
+        shutil.copy(models.model_path(name), tmp_path / f"{name}.json")
+    monkeypatch.setattr(results, "model_path", lambda name: models.model_path(name, tmp_path))
+    base = ClosedLoopConfig(patient="adult#001", controller="gp-mpc")
+    configs = [
+        base,
+        on("identified-nonlinear"),
+        ClosedLoopConfig(patient="adult#001", controller="mpc"),
+        ClosedLoopConfig(patient="adult#002", controller="gp-mpc"),
+        on("paper"),
+        ClosedLoopConfig(patient="adult#001", controller="basal-bolus"),
+        ClosedLoopConfig(patient="adult#001", controller="oref0"),
+    ]
+    before = [results.result_key(c, code="c") for c in configs]
+    record = json.loads((tmp_path / "adult#001.json").read_text())
+    record["b"][0] *= 1.01
+    (tmp_path / "adult#001.json").write_text(json.dumps(record))
+    after = [results.result_key(c, code="c") for c in configs]
+    assert [b != a for b, a in zip(before, after, strict=True)] == [True, True, True] + [False] * 4
+    (tmp_path / "adult#001.json").unlink()
+    assert results.model_digest(base) == "absent"  # the run will refuse; its key is still made

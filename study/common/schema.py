@@ -183,7 +183,8 @@ METRICS_CSV = Table("metrics.csv", "study run, study sweep, paper_figures.run_ex
 ))  # fmt: skip
 
 SWEEP_SUMMARY = Table("summary.csv (sweep)", "study sweep", "one row per configuration of a sweep", (
-    _C("key", "text", "result key: hash of the configuration and code version (the run's folder runs/<key>)"),
+    _C("key", "text", "result key: hash of the configuration, code version and the identified model read "
+                      "(the run's folder runs/<key>)"),
     _C("patient", "text", "virtual patient, e.g. adult#001"),
     _C("controller", "text", "mpc, gp-mpc, basal-bolus, oref0, oref1 or a registered one"),
     _C("scenario", "text", "meal scenario: a name of study scenarios (paper, random, everyday, ...)"),

@@ -21,6 +21,8 @@ from study.control.lunze import DiscreteLunze, discretise, discretise_matrices
 from study.control.lunze_nonlinear import LINEAR_GUT, PRODUCTION_SHARE, GutEmptying, discretise_nonlinear
 
 KINDS = ("paper", "identified", "identified-nonlinear")
+#: the kinds read from a stored file (``study/data/models/<patient>.json``)
+STORED_KINDS = ("identified", "identified-nonlinear")
 
 
 def model_path(patient: str, models_dir: str | Path | None = None) -> Path:

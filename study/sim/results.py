@@ -32,8 +32,9 @@ from study.common.csv_rows import csv_text
 from study.common.errors import InputError
 from study.common.provenance import git_commit, package_versions
 from study.common.tables import read_frame
+from study.control.models import STORED_KINDS, model_path
 from study.patient.patients import table_name
-from study.sim.loop import OREF_CONTROLLERS, ClosedLoopConfig, ClosedLoopResult
+from study.sim.loop import MPC_CONTROLLERS, OREF_CONTROLLERS, ClosedLoopConfig, ClosedLoopResult
 from study.sim.metrics import METRICS_COLUMNS
 from study.sim.rig import device_record
 from study.sim.trace import COLUMNS
@@ -93,26 +94,48 @@ def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
     return out
 
 
+#: The identified models' folder in the package (``study/data/models``), left out of
+#: :func:`code_version`: a run's key takes the one file of it that the run reads
+#: (:func:`model_digest`), so that re-identifying the patients re-runs only the MPC runs whose
+#: model changed, not the baselines (whose oref0 runs are most of a benchmark's cost).
+MODELS_FOLDER = ("data", "models")
+
+
 def code_version(root: Path | None = None) -> str:
     """SHA-256 (16 hex digits) of every file of the ``study`` package (``root``, by default the
-    installed one), code and data, by path, and of the versions of Python and the numerical
+    installed one), code and data, by path, except the identified models (:data:`MODELS_FOLDER`,
+    keyed per run by :func:`model_digest`), and of the versions of Python and the numerical
     packages: everything a run executes (a run imports nothing else of the repository). The files
-    are read afresh at each call (about 16 ms): a data file such as a controller model may change
-    while a process lives (the package versions, which cannot, are read once per process); a caller
-    that keys many runs at once computes it once (:func:`result_key`'s ``code``)."""
+    are read afresh at each call (about 16 ms): a data file may change while a process lives (the
+    package versions, which cannot, are read once per process); a caller that keys many runs at
+    once computes it once (:func:`result_key`'s ``code``)."""
     root = Path(__file__).resolve().parent.parent if root is None else root
     h = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
+        if path.relative_to(root).parts[: len(MODELS_FOLDER)] == MODELS_FOLDER:
+            continue
         h.update(str(path.relative_to(root)).encode())
         h.update(path.read_bytes())
     h.update(json.dumps(package_versions(), sort_keys=True).encode())
     return h.hexdigest()[:16]
 
 
+def model_digest(cfg: ClosedLoopConfig) -> str | None:
+    """SHA-256 (16 hex digits) of the stored identified model that run ``cfg`` reads (an MPC or
+    GP-MPC on the ``identified`` or ``identified-nonlinear`` model: the file of the patient's
+    name, ``study.control.models.model_path``), ``"absent"`` if there is none (the run will
+    refuse), None for a run that reads no model file."""
+    if cfg.controller not in MPC_CONTROLLERS or cfg.controller_settings.model not in STORED_KINDS:
+        return None
+    path = model_path(cfg.patient_name)
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else "absent"
+
+
 def result_key(cfg: ClosedLoopConfig, code: str | None = None) -> str:
-    """Hash (16 hex digits) of the run's full configuration and the code version (for oref0 and
-    oref1 also the versions of oref0 and Node that would run it,
-    :func:`study.control.oref0.bridge.runtime_versions`): the name under which its results are
+    """Hash (16 hex digits) of the run's full configuration and the code version, with the
+    digest of the identified model the run reads (:func:`model_digest`) and, for oref0 and oref1,
+    the versions of oref0 and Node that would run it
+    (:func:`study.control.oref0.bridge.runtime_versions`): the name under which its results are
     stored, so that a rerun of an unchanged configuration recomputes nothing.
 
     Parameters
@@ -130,6 +153,9 @@ def result_key(cfg: ClosedLoopConfig, code: str | None = None) -> str:
     """
     code = code_version() if code is None else code
     content: dict[str, Any] = {"config": config_dict(cfg), "code": code}
+    digest = model_digest(cfg)
+    if digest is not None:
+        content["model"] = digest
     if cfg.controller in OREF_CONTROLLERS:  # oref0's JavaScript and Node compute its answers
         from study.control.oref0.bridge import runtime_versions
 
