@@ -31,8 +31,9 @@ class Run:
     metrics: pd.DataFrame
     meta: dict[str, Any]
 
-    def metric(self, window: str, name: str) -> float:
-        """The value of ``name`` over ``window``."""
+    def metric(self, name: str, window: str = "day_and_night") -> float:
+        """The value of ``name`` over ``window``, in the order of
+        :meth:`study.sim.loop.ClosedLoopResult.metric`."""
         m = self.metrics.set_index(["window", "metric"]).value
         return float(m[window, name])
 

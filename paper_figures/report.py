@@ -34,7 +34,7 @@ def _claims(mpc: Run, gp: Run) -> list[tuple[str, bool, str]]:
     """Each claim of :data:`CLAIMS` on the announced-meal runs: text, whether it holds, the values."""
     out = []
     for claim in CLAIMS:
-        a, b = mpc.metric(claim.window, claim.metric), gp.metric(claim.window, claim.metric)
+        a, b = mpc.metric(claim.metric, claim.window), gp.metric(claim.metric, claim.window)
         out.append((claim.text, claim.holds(a, b), f"{b:.1f} vs {a:.1f} {claim.unit}"))
     return out
 

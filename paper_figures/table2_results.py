@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> None:
         digits = 2 if metric == "cv" else 1
         row = {"Metric": labels[metric]}
         for (window, ctrl), header, ref in zip(COLUMNS, HEADERS, paper, strict=True):
-            ours = runs[ctrl].metric(window, metric)
+            ours = runs[ctrl].metric(metric, window)
             row[header] = "---" if ref is None else f"{ours:.{digits}f} ({ref:g})"
             raw.append({"metric": metric, "window": window, "controller": ctrl, "ours": ours, "paper": ref})
         rows.append(row)

@@ -202,3 +202,15 @@ def test_captions_cover_every_figure() -> None:
         assert "The paper has no such figure." in caption(name)
     with pytest.raises(InputError, match="figure"):
         caption("fig9")
+
+
+def test_a_stored_runs_metric_reads_as_a_results_does() -> None:
+    """``Run.metric`` (a stored run, as the figures read it) takes its arguments in the order of
+    ``ClosedLoopResult.metric`` and gives the value of the same window and metric."""
+    from study.sim.loop import ClosedLoopConfig, run_closed_loop
+
+    result = run_closed_loop(ClosedLoopConfig(controller="basal-bolus", days=1))
+    run = plotting.Run(trace=result.trace, metrics=result.metrics, meta={})
+    for window in ("day_and_night", "overnight"):
+        assert run.metric("pct_70_180", window) == result.metric("pct_70_180", window)
+    assert run.metric("mean") == result.metric("mean") != run.metric("mean", "overnight")
