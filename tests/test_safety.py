@@ -48,6 +48,25 @@ def test_sensor_guard_verdicts() -> None:
     assert g.check(85, 150.0) == STUCK
 
 
+def test_a_flat_low_reading_is_a_low_not_a_stuck_sensor() -> None:
+    """A CGM at its floor (39 mg/dl) for two hours stays accepted, so the low-glucose suspend holds
+    through it (oref0 checks for unchanged readings above 60 mg/dl only); the same flatness above
+    ``stuck_above_mg_dl`` is rejected after the stuck window."""
+    g, rate = SensorGuard(SafetyConfig()), RateGuard(SafetyConfig(), U_MAX, 5.0)
+    verdicts = [g.check(t, 39.0) for t in range(0, 125, 5)]
+    assert set(verdicts) == {OK}
+    assert rate.apply(0.05, 39.0, 120) == (0.0, "low_glucose_suspend")
+    for level in (60.0, 60.5):
+        g = SensorGuard(SafetyConfig())
+        verdicts = [g.check(t, level) for t in range(0, 125, 5)]
+        assert (STUCK in verdicts) == (level > 60.0), level
+    higher = SensorGuard(SafetyConfig(stuck_above_mg_dl=30.0))
+    assert [higher.check(t, 39.0) for t in range(0, 125, 5)][-1] == STUCK
+    for bad in (-1.0, 250.0, math.nan):
+        with pytest.raises(InputError, match=r"^safety\.stuck_above_mg_dl"):
+            SafetyConfig(stuck_above_mg_dl=bad)
+
+
 def test_sensor_guard_off_only_drops_nonfinite() -> None:
     g = SensorGuard(SafetyConfig(enabled=False))
     assert g.check(0, -5.0) == OK and g.check(5, math.inf) == MISSING

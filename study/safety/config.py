@@ -29,6 +29,15 @@ class SafetyConfig:
         is rejected (``jump``).
     stuck_window_min : float
         A reading unchanged (within 0.01 mg/dl) for this long (min) is rejected (``stuck``).
+    stuck_above_mg_dl : float
+        Only readings above this (mg/dl) can be rejected as stuck; a flat reading at or below it is
+        a low, accepted. Why: below the sensor's range a CGM reads its floor (39 mg/dl, Dexcom's
+        ``LOW``) for as long as glucose stays there, and rejecting those readings left the loop
+        without a reading, hence at basal, through the deepest lows (in a held-out sweep of 1680
+        runs, 103 had such ticks: 24 MPC, 26 oref0 or oref1, 53 basal-bolus runs); accepted, they
+        keep the low-glucose suspend acting. 60 is oref0's own rule (its unchanged-CGM check
+        applies above 60 mg/dl; below, it zero-temps), and a sensor truly frozen low then suspends
+        insulin, the fail-safe direction.
     suspend_below_mg_dl : float
         Low-glucose suspend threshold (mg/dl): no insulin while the accepted reading, the
         controller's short prediction or (with ``forecast_suspend``) its forecast is below it.
@@ -74,6 +83,7 @@ class SafetyConfig:
     plausible_hi_mg_dl: float = 400.0
     max_jump_mg_dl_per_5min: float = 30.0
     stuck_window_min: float = 45.0
+    stuck_above_mg_dl: float = 60.0
     suspend_below_mg_dl: float = 70.0
     max_u_per_hour: float = 4.0
     bolus_upfront_fraction: float = 1.0
@@ -95,6 +105,7 @@ class SafetyConfig:
             raise InputError("safety.enabled", f"{self.enabled!r}: true or false")
         check_range("safety.plausible_lo_mg_dl", self.plausible_lo_mg_dl, 1.0, 100.0)
         check_range("safety.plausible_hi_mg_dl", self.plausible_hi_mg_dl, 200.0, 1000.0)
+        check_range("safety.stuck_above_mg_dl", self.stuck_above_mg_dl, 0.0, 200.0)
         check_positive(
             self, "safety", ("max_jump_mg_dl_per_5min", "stuck_window_min", "max_u_per_hour",
                              "bolus_confirm_min", "bolus_release_window_min"),

@@ -7,7 +7,9 @@
 * ``range``: outside the plausible [39, 400] mg/dl;
 * ``jump``: more than 30 mg/dl away from the last accepted reading 5 min earlier (the limit grows by
   30 mg/dl per 5 min of gap; glucose cannot change faster than about 4 mg/dl/min);
-* ``stuck``: the same value (within 0.01 mg/dl) for 45 min: flagged and not used.
+* ``stuck``: the same value (within 0.01 mg/dl) for 45 min, above 60 mg/dl: flagged and not used
+  (a flat reading at or below 60 is a low, as oref0 reads it: a CGM reads its floor, 39 mg/dl,
+  for as long as glucose is below its range).
 
 :class:`RateGuard` and :meth:`SafetyLayer.command` turn the controller's request into the pump
 command:

@@ -30,7 +30,7 @@ class SensorGuard:
         if not (cfg.plausible_lo_mg_dl <= value <= cfg.plausible_hi_mg_dl):
             return RANGE
         if abs(value - self._flat_value) <= 0.01:
-            if time_min - self._flat_since >= cfg.stuck_window_min:
+            if time_min - self._flat_since >= cfg.stuck_window_min and value > cfg.stuck_above_mg_dl:
                 return STUCK
         else:
             self._flat_value, self._flat_since = value, time_min
