@@ -540,5 +540,20 @@ def test_the_bolus_calculator_subtracts_the_net_insulin_on_board() -> None:
         suspended.screen(float(t), 150.0)
         suspended.command(0.0, 150.0)  # net insulin on board negative: basal withheld
     assert suspended.meal_bolus(60, 1.0, 10.0) == pytest.approx(1.0)
-    with pytest.raises(InputError, match=r"^safety\.bolus_subtract_iob: true needs safety\.iob_limit"):
-        SafetyConfig(bolus_subtract_iob=True, iob_limit=False)
+    # without the insulin-on-board limit the calculator subtracts the same, and no rate is held
+    free = SafetyLayer(SafetyConfig(bolus_subtract_iob=True, iob_limit=False), U_MAX, 5.0,
+                       drop_per_unit_mg_dl=50.0, fasting_mg_dl=120.0, basal_u_per_min=0.01,
+                       carb_ratio_g_per_u=10.0)  # fmt: skip
+    free.screen(0.0, 150.0)
+    assert free.meal_bolus(0, 2.0, 20.0) == pytest.approx(2.0)
+    assert free.meal_bolus(60, 3.0, 30.0) == pytest.approx(3.0 - left)
+    limited, unlimited = layer(True), SafetyLayer(SafetyConfig(bolus_subtract_iob=True, iob_limit=False), U_MAX,
+                                                  5.0, drop_per_unit_mg_dl=50.0, fasting_mg_dl=120.0,
+                                                  basal_u_per_min=0.01, carb_ratio_g_per_u=10.0)  # fmt: skip
+    for guard in (limited, unlimited):
+        guard.screen(0.0, 150.0)
+        guard.extra_bolus(2.0)  # on board: 2 U against the 0.6 U that 150 mg/dl justifies
+    assert limited.command(U_MAX, 150.0) == (0.01, "iob_limit") and unlimited.command(U_MAX, 150.0) == (
+        U_MAX,
+        "",
+    )

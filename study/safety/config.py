@@ -63,7 +63,8 @@ class SafetyConfig:
         and the carbohydrate on board justify.
     bolus_subtract_iob : bool
         A meal bolus is the carbohydrate's CR dose less the net insulin on board (not below 0),
-        as a pump's bolus calculator and Loop dose it; needs ``iob_limit`` (its bookkeeping).
+        as a pump's bolus calculator and Loop dose it; with or without ``iob_limit`` (the
+        insulin-on-board bookkeeping is kept for either).
     forecast_suspend : bool
         Suspend also while the controller's low-glucose forecast (over
         ``ControllerConfig.forecast_min``) falls below ``suspend_below_mg_dl``.
@@ -117,8 +118,6 @@ class SafetyConfig:
         for name in ("iob_limit", "no_cgm_above_basal", "forecast_suspend", "bolus_subtract_iob"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"safety.{name}", f"{getattr(self, name)!r}: true or false")
-        if self.bolus_subtract_iob and not self.iob_limit:
-            raise InputError("safety.bolus_subtract_iob", "true needs safety.iob_limit = true")
         check_range("safety.insulin_duration_min", self.insulin_duration_min, 120.0, 600.0)
         check_range("safety.insulin_peak_min", self.insulin_peak_min, 30.0, self.insulin_duration_min / 2.5)
         check_range("safety.carb_absorption_min", self.carb_absorption_min, 30.0, 480.0)

@@ -138,13 +138,15 @@ class SafetyLayer:
             raise ValueError(
                 "basal_u_per_min must be > 0 with the bolus gate on (its budget is insulin above basal)"
             )
-        iob_on = cfg.enabled and cfg.iob_limit
+        # the bookkeeping of insulin on board serves the limit and the bolus calculator alike
+        iob_on = cfg.enabled and (cfg.iob_limit or cfg.bolus_subtract_iob)
         given = (drop_per_unit_mg_dl, carb_ratio_g_per_u, basal_u_per_min, fasting_mg_dl)
         if iob_on and not all(math.isfinite(v) and v > 0 for v in given):
             raise ValueError(
-                "the insulin-on-board limit (safety.iob_limit) needs the patient's drop per unit, "
-                "carbohydrate ratio, fasting glucose and basal rate, all finite and > 0 (or "
-                "safety.iob_limit = false)"
+                "the insulin-on-board limit and bolus calculator (safety.iob_limit, "
+                "safety.bolus_subtract_iob) need the patient's drop per unit, carbohydrate ratio, "
+                "fasting glucose and basal rate, all finite and > 0 (or safety.iob_limit = false "
+                "and safety.bolus_subtract_iob = false)"
             )
         self.cfg = cfg
         self.basal = basal_u_per_min
@@ -219,7 +221,7 @@ class SafetyLayer:
         within the insulin-on-board room (``iob_limit``), and at basal without an accepted reading
         (``no_cgm_basal``)."""
         caps = [(self.basal + self.bolus.rate_cap(self._screened.value), "meal_unconfirmed")]
-        if self.iob is not None:
+        if self.iob is not None and self.cfg.iob_limit:
             caps.append((self.iob.rate_cap(self._now, self._screened.value), "iob_limit"))
         if self.cfg.enabled and self.cfg.no_cgm_above_basal and not self._screened.ok and self.basal > 0:
             caps.insert(0, (self.basal, "no_cgm_basal"))  # first: the reason when caps tie
