@@ -3,6 +3,8 @@ field's annotation and validated by the configuration itself."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from study.common.errors import InputError
@@ -101,4 +103,4 @@ def test_describe_lists_every_leaf_field() -> None:
     assert len(lines) == 1 + 1 + 12 + 5 + 7 + 3 + 2 + 9 + 1 + 1 + 1 + 1 + 1
     assert "estimator = 'ukf'  (one of 'ukf', 'true-state')" in lines
     assert "horizon_disturbance = 'paper'  (one of 'paper', 'offset')" in lines
-    assert len(safety) == 20
+    assert len(safety) == len(dataclasses.fields(SafetyConfig))

@@ -217,7 +217,8 @@ def test_a_sweep_takes_the_runs_another_holds_instead_of_running_them(tmp_path: 
         assert (tmp_path / "b" / "timing" / f"{run.name}.json").is_file()
     assert pd.read_csv(tmp_path / "b" / "summary.csv").equals(pd.read_csv(tmp_path / "c" / "summary.csv"))
     # a reuse interrupted after the run was in place: the next sweep takes its timing record
-    lost = next((tmp_path / "b" / "timing").iterdir())
+    # (a record of a run taken from ``a``: the one that ran in ``b`` has no record there to take)
+    lost = tmp_path / "b" / "timing" / f"{next((tmp_path / 'a' / 'runs').iterdir()).name}.json"
     lost.unlink()
     assert run_sweep(wider, tmp_path / "b", jobs=1, reuse=[tmp_path / "a"])["reused"] == 0
     assert lost.is_file()
