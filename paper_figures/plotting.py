@@ -31,11 +31,11 @@ class Run:
     metrics: pd.DataFrame
     meta: dict[str, Any]
 
-    def metric(self, name: str, window: str = "day_and_night") -> float:
-        """The value of ``name`` over ``window``, in the order of
+    def metric(self, metric: str, window: str = "day_and_night") -> float:
+        """The value of ``metric`` over ``window``, with the arguments of
         :meth:`study.sim.loop.ClosedLoopResult.metric`."""
         m = self.metrics.set_index(["window", "metric"]).value
-        return float(m[window, name])
+        return float(m[window, metric])
 
 
 def load_run(experiment: str, controller: str) -> Run:

@@ -12,7 +12,9 @@ import subprocess
 import sys
 import sysconfig
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
 import study
@@ -144,36 +146,79 @@ def test_an_oref_runs_key_names_the_oref0_and_node_that_run_it(monkeypatch: pyte
 def test_a_changed_model_changes_the_keys_of_the_runs_that_read_it_only(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A re-identified model changes the key of every MPC and GP-MPC run on the identified models
-    of that patient, and of no other run: not another patient's, not the baselines', not the
-    printed model's."""
+    """A re-identified model changes the key of every run that reads that part of that patient's
+    record (the linear model: the MPC and GP-MPC on ``identified``; the nonlinear variant: those on
+    ``identified-nonlinear``), and of no other run: not another patient's, not the baselines', not
+    the printed model's; the record's provenance, timings and scores change no key."""
     from study.control import models
+    from study.control.mpc import ControllerConfig
     from study.sim import results
     from study.sim.loop import ClosedLoopConfig
 
-    def on(model: str) -> ClosedLoopConfig:
-        return dataclasses.replace(
-            base, controller_settings=dataclasses.replace(base.controller_settings, model=model)
-        )
+    base = ClosedLoopConfig(patient="adult#001", controller="gp-mpc")
+
+    def on(model: Any) -> ClosedLoopConfig:
+        settings: ControllerConfig = dataclasses.replace(base.controller_settings, model=model)
+        return dataclasses.replace(base, controller_settings=settings)
 
     for name in ("adult#001", "adult#002"):
         shutil.copy(models.model_path(name), tmp_path / f"{name}.json")
     monkeypatch.setattr(results, "model_path", lambda name: models.model_path(name, tmp_path))
-    base = ClosedLoopConfig(patient="adult#001", controller="gp-mpc")
     configs = [
         base,
-        on("identified-nonlinear"),
         ClosedLoopConfig(patient="adult#001", controller="mpc"),
+        on("identified-nonlinear"),
         ClosedLoopConfig(patient="adult#002", controller="gp-mpc"),
         on("paper"),
         ClosedLoopConfig(patient="adult#001", controller="basal-bolus"),
         ClosedLoopConfig(patient="adult#001", controller="oref0"),
     ]
-    before = [results.result_key(c, code="c") for c in configs]
-    record = json.loads((tmp_path / "adult#001.json").read_text())
-    record["b"][0] *= 1.01
-    (tmp_path / "adult#001.json").write_text(json.dumps(record))
-    after = [results.result_key(c, code="c") for c in configs]
-    assert [b != a for b, a in zip(before, after, strict=True)] == [True, True, True] + [False] * 4
+
+    def changed(edit: Any) -> list[bool]:
+        before = [results.result_key(c, code="c") for c in configs]
+        record = json.loads((tmp_path / "adult#001.json").read_text())
+        edit(record)
+        (tmp_path / "adult#001.json").write_text(json.dumps(record))
+        return [
+            b != a for b, a in zip(before, [results.result_key(c, code="c") for c in configs], strict=True)
+        ]
+
+    def bookkeeping(r: dict[str, Any]) -> None:
+        r["provenance"]["git_commit"], r["fit"]["seconds"] = "0" * 40, 1.0
+        r["nonlinear"]["fit"]["seconds"] = 2.0
+        r["scores"] = {}
+
+    def linear(r: dict[str, Any]) -> None:
+        b = r["b"]
+        b[max(range(len(b)), key=lambda k: abs(b[k]))] *= 1.01  # an entry that is not 0
+
+    def nonlinear(r: dict[str, Any]) -> None:
+        r["nonlinear"]["gamma"] *= 1.01
+
+    assert changed(bookkeeping) == [False] * 7
+    assert changed(linear) == [True, True] + [False] * 5
+    assert changed(nonlinear) == [False, False, True] + [False] * 4
     (tmp_path / "adult#001.json").unlink()
     assert results.model_digest(base) == "absent"  # the run will refuse; its key is still made
+
+
+@pytest.mark.parametrize("kind", ["identified", "identified-nonlinear"])
+def test_the_loader_reads_nothing_of_a_record_but_its_stored_fields(kind: Any, tmp_path: Path) -> None:
+    """A record cut down to ``stored_fields`` loads as the same model as the whole record: what the
+    key holds of a record is all the run reads of it."""
+    from study.control import models
+    from study.patient.patients import load_patient
+
+    p = load_patient("adult#001")
+    record = json.loads(models.model_path("adult#001").read_text())
+    (tmp_path / "adult#001.json").write_text(json.dumps(models.stored_fields(kind, record)))
+    whole = models.controller_model(kind, "adult#001", p.Vg, p.BW)
+    cut = models.controller_model(kind, "adult#001", p.Vg, p.BW, models_dir=tmp_path)
+    np.testing.assert_array_equal(cut.a, whole.a)
+    np.testing.assert_array_equal(cut.b, whole.b)
+    assert (cut.nonlinear is None) == (whole.nonlinear is None) == (kind == "identified")
+    if whole.nonlinear is not None and cut.nonlinear is not None:
+        for field in dataclasses.fields(whole.nonlinear):
+            np.testing.assert_array_equal(
+                getattr(cut.nonlinear, field.name), getattr(whole.nonlinear, field.name)
+            )

@@ -52,10 +52,17 @@ def test_a_flat_low_reading_is_a_low_not_a_stuck_sensor() -> None:
     """A CGM at its floor (39 mg/dl) for two hours stays accepted, so the low-glucose suspend holds
     through it (oref0 checks for unchanged readings above 60 mg/dl only); the same flatness above
     ``stuck_above_mg_dl`` is rejected after the stuck window."""
-    g, rate = SensorGuard(SafetyConfig()), RateGuard(SafetyConfig(), U_MAX, 5.0)
-    verdicts = [g.check(t, 39.0) for t in range(0, 125, 5)]
-    assert set(verdicts) == {OK}
-    assert rate.apply(0.05, 39.0, 120) == (0.0, "low_glucose_suspend")
+    g = SensorGuard(SafetyConfig())
+    assert {g.check(t, 39.0) for t in range(0, 125, 5)} == {OK}
+    # the layer: the suspend holds for the whole two hours; with every flat reading a stuck one
+    # (the rule before), the loop fell back to basal once the stuck window had passed
+    for above, last in ((60.0, (0.0, "low_glucose_suspend")), (0.0, (0.01, "no_cgm_basal"))):
+        layer = SafetyLayer(SafetyConfig(stuck_above_mg_dl=above, iob_limit=False), U_MAX, 5.0,
+                            basal_u_per_min=0.01)  # fmt: skip
+        for t in range(0, 125, 5):
+            layer.screen(float(t), 39.0)
+            command = layer.command(0.05, math.nan)
+        assert command == last, above
     for level in (60.0, 60.5):
         g = SensorGuard(SafetyConfig())
         verdicts = [g.check(t, level) for t in range(0, 125, 5)]
@@ -520,40 +527,47 @@ def test_uncertain_meal_lets_the_filter_find_a_meal_not_eaten() -> None:
 
 def test_the_bolus_calculator_subtracts_the_net_insulin_on_board() -> None:
     """A second meal's CR dose 60 min after a 2 U bolus is reduced by what of it is still on board
-    (iob_fraction of 60 min times 2 U), never below 0; a suspension is not made up."""
+    (iob_fraction of 60 min times 2 U), never below 0; a suspension is not made up. Without the
+    insulin-on-board limit the calculator subtracts the same, and no rate is held."""
     from study.safety.iob_guard import iob_fraction
 
-    def layer(subtract: bool) -> SafetyLayer:
-        cfg = SafetyConfig(bolus_subtract_iob=subtract)
-        out = SafetyLayer(cfg, U_MAX, 5.0, drop_per_unit_mg_dl=50.0, fasting_mg_dl=120.0,
+    def layer(subtract: bool, limit: bool = True, drop: float = 50.0) -> SafetyLayer:
+        cfg = SafetyConfig(bolus_subtract_iob=subtract, iob_limit=limit)
+        out = SafetyLayer(cfg, U_MAX, 5.0, drop_per_unit_mg_dl=drop, fasting_mg_dl=120.0,
                           basal_u_per_min=0.01, carb_ratio_g_per_u=10.0)  # fmt: skip
         out.screen(0.0, 150.0)
         return out
 
-    on, off = layer(True), layer(False)
-    assert on.meal_bolus(0, 2.0, 20.0) == pytest.approx(2.0) == off.meal_bolus(0, 2.0, 20.0)
     left = 2.0 * iob_fraction(60.0, 75.0, 300.0)
-    assert on.meal_bolus(60, 3.0, 30.0) == pytest.approx(3.0 - left) and off.meal_bolus(60, 3.0, 30.0) == 3.0
-    assert on.meal_bolus(65, 0.5, 5.0) == 0.0  # on board exceeds the dose
+    # the limit off: the patient's drop per unit is not needed (the loop passes none then)
+    for on in (layer(True), layer(True, limit=False), layer(True, limit=False, drop=math.inf)):
+        off = layer(False)
+        assert on.meal_bolus(0, 2.0, 20.0) == pytest.approx(2.0) == off.meal_bolus(0, 2.0, 20.0)
+        assert on.meal_bolus(60, 3.0, 30.0) == pytest.approx(3.0 - left)
+        assert off.meal_bolus(60, 3.0, 30.0) == 3.0
+        assert on.meal_bolus(65, 0.5, 5.0) == 0.0  # on board exceeds the dose
     suspended = layer(True)
     for t in range(0, 60, 5):
         suspended.screen(float(t), 150.0)
         suspended.command(0.0, 150.0)  # net insulin on board negative: basal withheld
     assert suspended.meal_bolus(60, 1.0, 10.0) == pytest.approx(1.0)
-    # without the insulin-on-board limit the calculator subtracts the same, and no rate is held
-    free = SafetyLayer(SafetyConfig(bolus_subtract_iob=True, iob_limit=False), U_MAX, 5.0,
-                       drop_per_unit_mg_dl=50.0, fasting_mg_dl=120.0, basal_u_per_min=0.01,
-                       carb_ratio_g_per_u=10.0)  # fmt: skip
-    free.screen(0.0, 150.0)
-    assert free.meal_bolus(0, 2.0, 20.0) == pytest.approx(2.0)
-    assert free.meal_bolus(60, 3.0, 30.0) == pytest.approx(3.0 - left)
-    limited, unlimited = layer(True), SafetyLayer(SafetyConfig(bolus_subtract_iob=True, iob_limit=False), U_MAX,
-                                                  5.0, drop_per_unit_mg_dl=50.0, fasting_mg_dl=120.0,
-                                                  basal_u_per_min=0.01, carb_ratio_g_per_u=10.0)  # fmt: skip
+    limited, unlimited = layer(True), layer(True, limit=False)
     for guard in (limited, unlimited):
-        guard.screen(0.0, 150.0)
         guard.extra_bolus(2.0)  # on board: 2 U against the 0.6 U that 150 mg/dl justifies
-    assert limited.command(U_MAX, 150.0) == (0.01, "iob_limit") and unlimited.command(U_MAX, 150.0) == (
-        U_MAX,
-        "",
+    assert limited.command(U_MAX, 150.0) == (0.01, "iob_limit")
+    assert unlimited.command(U_MAX, 150.0) == (U_MAX, "")
+
+
+def test_a_closed_loop_runs_the_bolus_calculator_without_the_iob_limit() -> None:
+    """A run with the calculator on and the limit off gives smaller meal boluses than without the
+    calculator, where meals come while insulin is on board, and never larger ones."""
+    runs = {}
+    for subtract in (False, True):
+        cfg = ClosedLoopConfig(controller="basal-bolus", days=1, scenario="random",
+                               safety=SafetyConfig(bolus_subtract_iob=subtract, iob_limit=False))  # fmt: skip
+        runs[subtract] = run_closed_loop(cfg).trace
+    plain, subtracted = runs[False].bolus_u.to_numpy(), runs[True].bolus_u.to_numpy()
+    given = plain > 0
+    assert np.all(subtracted[given] <= plain[given] + 1e-12) and np.any(
+        subtracted[given] < plain[given] - 0.05
     )

@@ -72,7 +72,7 @@ def controller_model(
             "patient of one's own, the paper or per-patient model (--model, ControllerConfig(model=...)), "
             "or the name of the table patient whose model it takes",
         )
-    data = json.loads(path.read_text())
+    data = stored_fields(kind, json.loads(path.read_text()))
     for key, given in (("vg_dl_per_kg", vg_dl_per_kg), ("bw_kg", bw_kg)):
         if not math.isclose(float(data[key]), given, rel_tol=1e-9):
             raise InputError(key, f"{given}: the model of {patient!r} was identified with {data[key]}")
@@ -86,6 +86,32 @@ def controller_model(
             bw_kg=bw_kg,
         )
     return _with_nonlinear_variant(data, patient, path, ts_min, vg_dl_per_kg, bw_kg)
+
+
+#: the fields of a stored record that each kind reads (the nonlinear variant's inside ``nonlinear``)
+_READ = {"identified": ("vg_dl_per_kg", "bw_kg", "a", "b", "meal_scale"),
+         "identified-nonlinear": ("vg_dl_per_kg", "bw_kg", "gb_mg_dl")}  # fmt: skip
+_READ_NONLINEAR = ("a", "b", "meal_scale", "gamma", "rho", "gut", "stable", "production_floor_mg_dl_min")
+
+
+def stored_fields(kind: str, record: dict[str, Any]) -> dict[str, Any]:
+    """The part of a stored model record that :func:`controller_model` reads for ``kind``
+    (``identified`` or ``identified-nonlinear``), with the record's own nesting; the loader reads
+    nothing else of the record, so this is also what a run's key holds of it
+    (``study.sim.results.model_digest``). Why not the whole file: ``make models`` rewrites every
+    record's provenance, timings and scores, also where the model is the same to the digit, and a
+    run keyed on those would be rerun for nothing."""
+    out = {k: record[k] for k in _READ[kind] if k in record}
+    nl = record.get("nonlinear")
+    if kind == "identified-nonlinear" and isinstance(nl, dict):
+        block = {k: nl[k] for k in _READ_NONLINEAR if k in nl}
+        fit = nl.get("fit")
+        if isinstance(fit, dict) and "config" in fit:
+            block["fit"] = {"config": fit["config"]}
+        out["nonlinear"] = block
+    elif kind == "identified-nonlinear" and "nonlinear" in record:
+        out["nonlinear"] = nl
+    return out
 
 
 def _gut(block: Any) -> GutEmptying:

@@ -311,12 +311,12 @@ RESTART_GAIN = 1e-6
 #: Cap of each stage's evaluations (batched, see ``study.identification.lsq``): most converged fits
 #: need fewer than 2000 (adult#001's stored fit: 447 for the response stage and 1726 for the
 #: time-domain stage from its ``fir`` start); a fit that reaches it is recorded as not converged.
-#: Why 10000, not the 2000 it was: at 2000 four fits stopped unconverged (adult#003's ``fir``
-#: start, 2155 evaluations with the response stage; adult#008's printed start; and the printed
-#: starts of adult#009 and child#007, which the choice then passed over for the converged
-#: ``fir`` fits, validating worse: 46.2 against 49.8 % and 1.7 against 20.9 %). Run on, they
-#: converged within 2697-5522 evaluations (adult#008's ``fir`` start the slowest), at a cost of
-#: about a minute of CPU each.
+#: Why 10000, not the 2000 it was: at 2000 the fits of ten patients stopped unconverged (both
+#: starts of adult#003 and adult#008; the printed starts of adult#009 and child#007, which the
+#: choice then passed over for the converged ``fir`` fits, validating worse: 46.2 against 49.8 %
+#: and 1.7 against 21.1 %; the ``fir`` starts of adolescent#002, #004, #008, adult#005, #006 and
+#: child#008). Run on, every one converged, within 2351-5522 evaluations (adult#008's ``fir``
+#: start the slowest), at a cost of up to two minutes of CPU each.
 NFEV_TIME_CAP = 10000
 
 

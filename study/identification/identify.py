@@ -195,7 +195,8 @@ def choose_start(candidates: list[FitResult], val_fit: dict[str, float]) -> FitR
     its path, so a choice that could fall on it would make the stored model the machine's. The cap
     (:data:`~study.identification.fit.NFEV_TIME_CAP`) is set so that every stored patient's fits
     converge, both starts: at a cap of 2000 this rule passed over the better capped fits of
-    child#007 (20.9 against 1.7 % validation fit) and adult#009 (49.8 against 46.2 %). Whether a fit
+    child#007 (21.1 against 1.7 % validation fit; 20.9 % once converged) and adult#009 (49.8
+    against 46.2 %). Whether a fit
     ends just under the cap is itself the machine's, and the record keeps the convergence of the
     chosen fit only. Why the
     tie rule: converged fits from the two starts can end within a few hundredths of a point of each

@@ -31,13 +31,13 @@ class SafetyConfig:
         A reading unchanged (within 0.01 mg/dl) for this long (min) is rejected (``stuck``).
     stuck_above_mg_dl : float
         Only readings above this (mg/dl) can be rejected as stuck; a flat reading at or below it is
-        a low, accepted. Why: below the sensor's range a CGM reads its floor (39 mg/dl, Dexcom's
-        ``LOW``) for as long as glucose stays there, and rejecting those readings left the loop
-        without a reading, hence at basal, through the deepest lows (in a held-out sweep of 1680
-        runs, 103 had such ticks: 24 MPC, 26 oref0 or oref1, 53 basal-bolus runs); accepted, they
-        keep the low-glucose suspend acting. 60 is oref0's own rule (its unchanged-CGM check
-        applies above 60 mg/dl; below, it zero-temps), and a sensor truly frozen low then suspends
-        insulin, the fail-safe direction.
+        a low, accepted. Why: below its range the sensor reads its floor
+        (``study.devices.sensor``'s 39 mg/dl) for as long as glucose stays there, and rejecting
+        those readings left the loop without a reading, hence at basal, through the deepest lows;
+        accepted, they keep the low-glucose suspend acting. 60 is the rule of the oref0 the suite
+        pins (``package-lock.json``; its determine-basal calls the CGM unchanged only when
+        ``bg > 60`` and its deltas are flat, and zero-temps below), and a sensor truly frozen low
+        then suspends insulin, the fail-safe direction.
     suspend_below_mg_dl : float
         Low-glucose suspend threshold (mg/dl): no insulin while the accepted reading, the
         controller's short prediction or (with ``forecast_suspend``) its forecast is below it.

@@ -138,15 +138,15 @@ class SafetyLayer:
             raise ValueError(
                 "basal_u_per_min must be > 0 with the bolus gate on (its budget is insulin above basal)"
             )
-        # the bookkeeping of insulin on board serves the limit and the bolus calculator alike
+        # the bookkeeping of insulin on board serves the limit and the bolus calculator alike; the
+        # patient's figures below only the limit's room (IOBGuard.rate_cap) reads
         iob_on = cfg.enabled and (cfg.iob_limit or cfg.bolus_subtract_iob)
         given = (drop_per_unit_mg_dl, carb_ratio_g_per_u, basal_u_per_min, fasting_mg_dl)
-        if iob_on and not all(math.isfinite(v) and v > 0 for v in given):
+        if cfg.enabled and cfg.iob_limit and not all(math.isfinite(v) and v > 0 for v in given):
             raise ValueError(
-                "the insulin-on-board limit and bolus calculator (safety.iob_limit, "
-                "safety.bolus_subtract_iob) need the patient's drop per unit, carbohydrate ratio, "
-                "fasting glucose and basal rate, all finite and > 0 (or safety.iob_limit = false "
-                "and safety.bolus_subtract_iob = false)"
+                "the insulin-on-board limit (safety.iob_limit) needs the patient's drop per unit, "
+                "carbohydrate ratio, fasting glucose and basal rate, all finite and > 0 (or "
+                "safety.iob_limit = false)"
             )
         self.cfg = cfg
         self.basal = basal_u_per_min

@@ -76,8 +76,8 @@ TS_MIN = 5
 CONTROLLERS = ("mpc", "gp-mpc", "basal-bolus", "oref0", "oref1")
 #: the controllers computed by oref0's JavaScript in Node
 OREF_CONTROLLERS = ("oref0", "oref1")
-#: the controllers that are the paper's MPC (with or without its GP)
-MPC_CONTROLLERS = ("mpc", "gp-mpc")
+#: the controllers that read no controller model: standard therapy and oref0's
+BASELINE_CONTROLLERS = ("basal-bolus", *OREF_CONTROLLERS)
 MEAL_SIZES = ("paper", "weight")
 
 #: ``wrap_cftoc``: wraps each CFTOC backend the controller builds (e.g. to record its steps)

@@ -32,9 +32,9 @@ from study.common.csv_rows import csv_text
 from study.common.errors import InputError
 from study.common.provenance import git_commit, package_versions
 from study.common.tables import read_frame
-from study.control.models import STORED_KINDS, model_path
+from study.control.models import STORED_KINDS, model_path, stored_fields
 from study.patient.patients import table_name
-from study.sim.loop import MPC_CONTROLLERS, OREF_CONTROLLERS, ClosedLoopConfig, ClosedLoopResult
+from study.sim.loop import BASELINE_CONTROLLERS, OREF_CONTROLLERS, ClosedLoopConfig, ClosedLoopResult
 from study.sim.metrics import METRICS_COLUMNS
 from study.sim.rig import device_record
 from study.sim.trace import COLUMNS
@@ -95,7 +95,7 @@ def config_dict(cfg: ClosedLoopConfig) -> dict[str, Any]:
 
 
 #: The identified models' folder in the package (``study/data/models``), left out of
-#: :func:`code_version`: a run's key takes the one file of it that the run reads
+#: :func:`code_version`: a run's key takes what the run reads of its patient's file
 #: (:func:`model_digest`), so that re-identifying the patients re-runs only the MPC runs whose
 #: model changed, not the baselines (whose oref0 runs are most of a benchmark's cost).
 MODELS_FOLDER = ("data", "models")
@@ -121,14 +121,19 @@ def code_version(root: Path | None = None) -> str:
 
 
 def model_digest(cfg: ClosedLoopConfig) -> str | None:
-    """SHA-256 (16 hex digits) of the stored identified model that run ``cfg`` reads (an MPC or
-    GP-MPC on the ``identified`` or ``identified-nonlinear`` model: the file of the patient's
-    name, ``study.control.models.model_path``), ``"absent"`` if there is none (the run will
-    refuse), None for a run that reads no model file."""
-    if cfg.controller not in MPC_CONTROLLERS or cfg.controller_settings.model not in STORED_KINDS:
+    """SHA-256 (16 hex digits) of what run ``cfg`` reads of its stored identified model (a
+    controller other than the baselines on the ``identified`` or ``identified-nonlinear`` model:
+    the file of the patient's name, ``study.control.models.model_path``, of which
+    :func:`~study.control.models.stored_fields` is the part read), ``"absent"`` if there is none
+    (the run will refuse), None for a run that reads no model file. A controller registered with
+    ``register_controller`` may build an MPC on the configured model, so it is keyed on it too."""
+    if cfg.controller in BASELINE_CONTROLLERS or cfg.controller_settings.model not in STORED_KINDS:
         return None
     path = model_path(cfg.patient_name)
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else "absent"
+    if not path.is_file():
+        return "absent"
+    read = stored_fields(cfg.controller_settings.model, json.loads(path.read_text()))
+    return hashlib.sha256(json.dumps(read, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def result_key(cfg: ClosedLoopConfig, code: str | None = None) -> str:
