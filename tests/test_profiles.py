@@ -55,6 +55,18 @@ def test_clinical_builds_on_paper_and_lists_a_reason_for_each_departure() -> Non
         assert setting.path in PAPER_VALUES and setting.value in candidates[setting.path], setting
 
 
+def test_each_ablation_profile_is_paper_with_one_departure_of_clinical() -> None:
+    from study.sim.profiles import ABLATIONS, ablation_name
+
+    clinical = get_profile("clinical")
+    assert set(ABLATIONS) == {ablation_name(s) for s in clinical.own}
+    paper = PROFILES["paper"].settings()
+    for setting in clinical.own:
+        assert get_profile(ablation_name(setting)).settings() == paper | {setting.path: setting.value}
+    cfg = apply_profile(ClosedLoopConfig(controller="gp-mpc"), ablation_name(clinical.own[-1]))
+    assert cfg.profile == ablation_name(clinical.own[-1])  # its own label, so its own key
+
+
 def test_a_baseline_is_untouched_by_any_profile() -> None:
     base = ClosedLoopConfig(controller="basal-bolus")
     for name in PROFILES:

@@ -94,18 +94,41 @@ CLINICAL = ControllerProfile(
             "training.post_meal_holdoff_min",
             360.0,
             "GP training points within 6 h of an announced meal left out, where the controller "
-            "model's meal response leaves a biased residual (study.control.training); the only "
-            "departure the tuning admitted: the lower set points, the offset horizon and the "
-            "insulin-on-board limit off each raised the time in range on the tuning days but "
-            "broke the hypoglycaemia limits for some patients, and neither the bolus "
-            "calculator's insulin-on-board subtraction nor the CFTOC's low-glucose cost (stage 3) "
-            "made a lower set point pass them (make tuning's record)",
+            "model's meal response leaves a biased residual (study.control.training): more time "
+            "in range on the tuning days with no patient's lows worse (make tuning's record)",
+        ),
+        Setting(
+            "safety.iob_limit",
+            False,
+            "no cap on the insulin on board beyond what the CFTOC plans: the cap clipped the "
+            "CFTOC's correction after meals; off, the tuning days had more time in range with the "
+            "same single patient-scenario cell over the hypoglycaemia limits as with it on (no "
+            "candidate of the search had none, so the rule's fallback chose: fewest such cells, "
+            "then most time in range); the low-glucose suspend and the hourly cap stay. The "
+            "lower set points, the offset horizon, the bolus calculator's insulin-on-board "
+            "subtraction and the CFTOC's low-glucose cost each left more cells over the limits "
+            "(make tuning's record)",
         ),
     ),
     base="paper",
 )
 
-PROFILES: dict[str, ControllerProfile] = {"paper": PAPER, "clinical": CLINICAL}
+
+def ablation_name(setting: Setting) -> str:
+    """The name of the profile that is ``paper`` with one departure of ``clinical`` alone."""
+    return f"paper+{setting.path}"
+
+
+#: Each departure of ``clinical`` alone on ``paper`` (``paper+PATH``), the runs of its ablation:
+#: the held-out report measures each departure's effect as GP-MPC under it minus GP-MPC under
+#: ``paper``. With a single departure that profile is ``clinical`` under another name.
+ABLATIONS: dict[str, ControllerProfile] = {
+    ablation_name(s): ControllerProfile(
+        ablation_name(s), f"paper with clinical's {s.path} alone (its ablation)", (s,), base="paper"
+    )
+    for s in CLINICAL.own
+}
+PROFILES: dict[str, ControllerProfile] = {"paper": PAPER, "clinical": CLINICAL} | ABLATIONS
 PROFILE_NAMES = tuple(PROFILES)
 #: The profile of ``study run`` and of a sweep file that names none: a user running the suite's
 #: controller for its own sake gets the tuned one; ``make figures`` builds the paper's
