@@ -199,8 +199,8 @@ benchmark-quick: build/benchmark-quick/REPORT.md
 
 # The clinical profile: the tuning protocol's coordinate search on tuning seeds (TUNING_SEEDS, of
 # 1-5; study/experiments/tuning.py), then the held-out seeds (experiments/heldout.toml: every
-# controller, both profiles) and their report, which shows the tuning record apart, as seen while
-# tuning. The held-out sweep is run once the choice is frozen in study/sim/profiles.py.
+# controller, both profiles; experiments/heldout_ablation.toml: the GP-MPC under each departure
+# alone) and their report, which shows the tuning record apart, as seen while tuning. The held-out sweep is run once the choice is frozen in study/sim/profiles.py.
 TUNING_SEEDS ?= 1,2
 results/tuning/tuning.json: $(STUDY_SRC) | $(STAMP)
 	$(PY) -m study.experiments.tuning --out results/tuning --seeds $(TUNING_SEEDS) --jobs $(JOBS)
@@ -210,8 +210,12 @@ tuning: results/tuning/tuning.json
 results/heldout/summary.csv: experiments/heldout.toml $(STUDY_SRC) | $(STAMP) $(NODE_STAMP)
 	$(PY) -m study sweep experiments/heldout.toml --out results/heldout --resume \
 	  $(if $(wildcard results/benchmark/runs),--reuse results/benchmark)
-build/heldout/REPORT.md: paper_figures/heldout_report.py paper_figures/heldout_block.py results/heldout/summary.csv $(COMMON)
-	$(PY) -m paper_figures.heldout_report --results results/heldout --out build/heldout \
+# the ablation: the GP-MPC under each of clinical's departures alone, on the same days
+results/heldout-ablation/summary.csv: experiments/heldout_ablation.toml $(STUDY_SRC) | $(STAMP)
+	$(PY) -m study sweep experiments/heldout_ablation.toml --out results/heldout-ablation --resume
+build/heldout/REPORT.md: paper_figures/heldout_report.py paper_figures/heldout_block.py results/heldout/summary.csv \
+        results/heldout-ablation/summary.csv $(COMMON)
+	$(PY) -m paper_figures.heldout_report --results results/heldout results/heldout-ablation --out build/heldout \
 	  $(if $(wildcard results/tuning/tuning.json),--tuning results/tuning/tuning.json)
 	$(PY) -m paper_figures.heldout_block
 heldout: build/heldout/REPORT.md

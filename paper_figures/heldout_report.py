@@ -21,7 +21,8 @@ targets the profile is meant to reach, per scenario, and says met or not with th
 5. GP-MPC minus MPC, same profile, every scenario pooled: the mean over patients and its bootstrap
    95 % CI (the GP's contribution is measured, not assumed), beside how well the GP predicts the
    residual it is trained on (:func:`gp_fit_table`: one step ahead and at the horizon's end);
-6. the ablation: each departure of ``clinical`` alone (:func:`ablation_table`).
+6. the ablation: each departure of ``clinical`` alone (:func:`ablation_table`; its runs, of
+   ``experiments/heldout_ablation.toml``, are one more results folder).
 
 A check whose data are missing (a baseline not run yet) says so instead of passing.
 """
@@ -45,7 +46,7 @@ from study.common.provenance import header_lines
 from study.common.report import markdown
 from study.common.tables import load_json, read_frame
 from study.experiments.tuning import HELD_OUT_SEEDS, TUNING_SCENARIOS
-from study.sim.profiles import PROFILED_CONTROLLERS, get_profile
+from study.sim.profiles import PROFILED_CONTROLLERS, ablation_name, get_profile
 
 TREATED = "gp-mpc clinical"
 BASELINES = ("basal-bolus", "oref0", "oref1")
@@ -313,15 +314,21 @@ def ablation_table(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Each departure of the ``clinical`` profile from ``paper``, with its effect alone on the
     held-out days: GP-MPC with it minus GP-MPC without it, per scenario and every scenario pooled,
     time in 70-180 and below 70 mg/dl, mean over patients and the bootstrap 95 % CI of the former.
-    Measured alone only when the profile has one departure (then the clinical runs are the paper's
-    with it); with several, each needs runs of its own, which the held-out sweep does not make, and
-    the row says so."""
+
+    "With it" is the GP-MPC under the profile ``paper+PATH`` (``study.sim.profiles.ABLATIONS``:
+    the paper's with that departure alone, ``experiments/heldout_ablation.toml``), or, for a
+    profile of one departure whose ablation runs are not given, ``clinical`` itself (the same
+    settings); a departure with neither is a row "not run alone"."""
     departures = list(get_profile("clinical").own)
     rows: list[dict[str, Any]] = []
-    diff = _paired(patients, "gp-mpc clinical", "gp-mpc paper", ["time_70_180_pct", "time_lt_70_pct"])
+    values = ["time_70_180_pct", "time_lt_70_pct"]
     for setting in departures:
         row: dict[str, Any] = {"departure": f"{setting.path} = {setting.value}"}
-        if len(departures) != 1 or diff is None:
+        treated = f"gp-mpc {ablation_name(setting)}"
+        diff = _paired(patients, treated, "gp-mpc paper", values)
+        if diff is None and len(departures) == 1:
+            diff = _paired(patients, TREATED, "gp-mpc paper", values)
+        if diff is None:
             rows.append(row | {"scenario": "all", "figure": "not run alone"})
             continue
         cells = [(str(s), d) for s, d in diff.groupby("scenario", sort=True)]

@@ -15,6 +15,7 @@ from paper_figures.heldout_report import TREATED, build_report, checks, gp_point
 from paper_figures.paths import TUNING_RECORD
 from study.common.errors import InputError
 from study.experiments.sweep import parse_sweep, run_sweep
+from study.sim.profiles import ABLATIONS, ablation_name, get_profile
 
 SWEEP = (
     '[sweep]\npatients = ["adult#001"]\ncontrollers = ["basal-bolus", "mpc", "gp-mpc"]\n'
@@ -27,6 +28,17 @@ SWEEP = (
 def heldout(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("heldout")
     run_sweep(parse_sweep(SWEEP.replace("SEED", "101")), out, jobs=1, stream=io.StringIO())
+    return out
+
+
+@pytest.fixture(scope="module")
+def ablation(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The GP-MPC under each departure of clinical alone, on the days of ``heldout``."""
+    out = tmp_path_factory.mktemp("ablation")
+    profiles = ", ".join(f'"{name}"' for name in ABLATIONS)
+    text = SWEEP.replace("SEED", "101").replace('["paper", "clinical"]', f"[{profiles}]")
+    text = text.replace('["basal-bolus", "mpc", "gp-mpc"]', '["gp-mpc"]')
+    run_sweep(parse_sweep(text), out, jobs=1, stream=io.StringIO())
     return out
 
 
@@ -125,9 +137,9 @@ def test_the_report_holds_the_gps_fit_per_profile_and_patient(heldout: Path, tmp
     assert sorted(fit.controller) == ["gp-mpc clinical", "gp-mpc paper"]
     assert (fit.points > 0).all() and (fit.r2_one_step <= 1.0).all()
     assert fit.r2_horizon_end.notna().all() and (fit.r2_horizon_end <= 1.0).all()
-    ablation = pd.read_csv(tmp_path / "ablation.csv")  # clinical's one departure, alone
-    assert set(ablation.departure) == {"training.post_meal_holdoff_min = 360.0"}
-    assert ablation.scenario.tolist() == ["everyday", "all"] and (ablation.patients == 1).all()
+    table = pd.read_csv(tmp_path / "ablation.csv")  # several departures, none run alone here
+    departures = [f"{s.path} = {s.value}" for s in get_profile("clinical").own]
+    assert table.departure.tolist() == departures and set(table.figure) == {"not run alone"}
     # no tuning.json: the committed record of the tuning that chose the profile
     text = (tmp_path / "REPORT.md").read_text()
     assert "the committed record of the tuning" in text and "tuning_record.csv" in text
@@ -141,3 +153,17 @@ def test_the_readme_block_is_what_the_heldout_report_gives() -> None:
     if not heldout_block.CHECKS.exists():
         pytest.skip("the held-out report is not generated here (make heldout)")
     assert heldout_block.BLOCK.current() == heldout_block.block_from_report()
+
+
+@pytest.mark.slow
+def test_the_ablation_is_each_departure_alone_minus_the_paper(
+    heldout: Path, ablation: Path, tmp_path: Path
+) -> None:
+    patients = build_report([heldout, ablation], None, tmp_path)
+    table = pd.read_csv(tmp_path / "ablation.csv")
+    for setting in get_profile("clinical").own:
+        rows = table[table.departure == f"{setting.path} = {setting.value}"]
+        assert rows.scenario.tolist() == ["everyday", "all"] and (rows.patients == 1).all()
+        gp = patients.set_index("controller").time_70_180_pct
+        delta = gp[f"gp-mpc {ablation_name(setting)}"] - gp["gp-mpc paper"]
+        assert rows.delta_70_180_pp.iloc[0] == pytest.approx(delta, abs=0.006)  # table rounds to 0.01
