@@ -200,7 +200,8 @@ benchmark-quick: build/benchmark-quick/REPORT.md
 # The clinical profile: the tuning protocol's coordinate search on tuning seeds (TUNING_SEEDS, of
 # 1-5; study/experiments/tuning.py), then the held-out seeds (experiments/heldout.toml: every
 # controller, both profiles; experiments/heldout_ablation.toml: the GP-MPC under each departure
-# alone) and their report, which shows the tuning record apart, as seen while tuning. The held-out sweep is run once the choice is frozen in study/sim/profiles.py.
+# alone) and their report, which shows the tuning record apart, as seen while tuning. The
+# held-out sweeps are run once the choice is frozen in study/sim/profiles.py.
 TUNING_SEEDS ?= 1,2
 results/tuning/tuning.json: $(STUDY_SRC) | $(STAMP)
 	$(PY) -m study.experiments.tuning --out results/tuning --seeds $(TUNING_SEEDS) --jobs $(JOBS)

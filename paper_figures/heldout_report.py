@@ -46,7 +46,7 @@ from study.common.provenance import header_lines
 from study.common.report import markdown
 from study.common.tables import load_json, read_frame
 from study.experiments.tuning import HELD_OUT_SEEDS, TUNING_SCENARIOS
-from study.sim.profiles import PROFILED_CONTROLLERS, ablation_name, get_profile
+from study.sim.profiles import ABLATIONS, PROFILED_CONTROLLERS, ablation_name, get_profile
 
 TREATED = "gp-mpc clinical"
 BASELINES = ("basal-bolus", "oref0", "oref1")
@@ -60,6 +60,12 @@ TIR_TARGETS = {
 ALL_TARGETS = {"everyday": 29, "missed-bolus": 25}
 POPULATION = 30
 MAX_LT_54, MAX_LT_70 = 1.0, 4.0
+#: Held-out seeds whose figures were seen while tuning, refused here: stage 3 of the tuning
+#: (``study.experiments.tuning.STAGE_3``) was declared after seed 101's figures of stages 1-2's
+#: choice had been looked at, so those days are no longer held out from the profile's choice.
+SEEN_SEEDS = (101,)
+#: the folders of ``make heldout``: the held-out sweep's and the ablation's
+DEFAULT_RESULTS = (Path("results/heldout"), Path("results/heldout-ablation"))
 
 
 def labelled_runs(folders: Sequence[Path]) -> pd.DataFrame:
@@ -75,6 +81,13 @@ def labelled_runs(folders: Sequence[Path]) -> pd.DataFrame:
             raise InputError(
                 "results",
                 f"{folder}: seeds {tuned} are not held out ({held}): this report is of held-out data",
+            )
+        seen = sorted(set(summary.seed.astype(int)) & set(SEEN_SEEDS))
+        if seen:
+            raise InputError(
+                "results",
+                f"{folder}: seeds {seen} were seen while tuning (stage 3 was declared after their"
+                f" figures): this report is of held-out seeds no one has looked at",
             )
         runs = long_table(folder)
         # a sweep written before the profiles has no profile column: its runs are the paper's
@@ -164,8 +177,8 @@ def _paired(patients: pd.DataFrame, treated: str, control: str, values: Sequence
     wide = both.pivot_table(index=["patient", "scenario"], columns="controller", values=list(values))
     if wide.empty or (values[0], treated) not in wide or (values[0], control) not in wide:
         return None
-    diff = wide.xs(treated, axis=1, level=1) - wide.xs(control, axis=1, level=1)
-    return diff.dropna().reset_index()
+    diff = (wide.xs(treated, axis=1, level=1) - wide.xs(control, axis=1, level=1)).dropna()
+    return None if diff.empty else diff.reset_index()
 
 
 def _gp_contribution(patients: pd.DataFrame, seed: int) -> list[dict[str, Any]]:
@@ -310,7 +323,12 @@ def gp_summary(gp_fit: pd.DataFrame) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True).round(3)
 
 
-def ablation_table(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
+def is_ablation(label: str) -> bool:
+    """Whether a controller label is an ablation profile's (``gp-mpc paper+PATH``)."""
+    return label.split(" ", 1)[-1] in ABLATIONS
+
+
+def ablation_table(runs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """Each departure of the ``clinical`` profile from ``paper``, with its effect alone on the
     held-out days: GP-MPC with it minus GP-MPC without it, per scenario and every scenario pooled,
     time in 70-180 and below 70 mg/dl, mean over patients and the bootstrap 95 % CI of the former.
@@ -318,18 +336,21 @@ def ablation_table(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     "With it" is the GP-MPC under the profile ``paper+PATH`` (``study.sim.profiles.ABLATIONS``:
     the paper's with that departure alone, ``experiments/heldout_ablation.toml``), or, for a
     profile of one departure whose ablation runs are not given, ``clinical`` itself (the same
-    settings); a departure with neither is a row "not run alone"."""
+    settings); a departure with neither is a row "not run alone". Only the days both sides ran
+    (patient, scenario and seed) are compared, so a seed added to one sweep and not yet to the
+    other does not enter one side's means alone."""
     departures = list(get_profile("clinical").own)
     rows: list[dict[str, Any]] = []
     values = ["time_70_180_pct", "time_lt_70_pct"]
     for setting in departures:
         row: dict[str, Any] = {"departure": f"{setting.path} = {setting.value}"}
         treated = f"gp-mpc {ablation_name(setting)}"
-        diff = _paired(patients, treated, "gp-mpc paper", values)
-        if diff is None and len(departures) == 1:
-            diff = _paired(patients, TREATED, "gp-mpc paper", values)
+        if treated not in set(runs.controller) and len(departures) == 1:
+            treated = TREATED
+        both = per_patient(_common_days(runs, treated, "gp-mpc paper"))
+        diff = _paired(both, treated, "gp-mpc paper", values)
         if diff is None:
-            rows.append(row | {"scenario": "all", "figure": "not run alone"})
+            rows.append(row | {"scenario": "all", "patients": 0, "figure": "not run alone"})
             continue
         cells = [(str(s), d) for s, d in diff.groupby("scenario", sort=True)]
         for scenario, cell in [*cells, ("all", diff.groupby("patient").mean(numeric_only=True))]:
@@ -341,6 +362,15 @@ def ablation_table(patients: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _common_days(runs: pd.DataFrame, *labels: str) -> pd.DataFrame:
+    """The runs of ``labels`` on the days (patient, scenario, sensitivity, seed) every one of them ran."""
+    days = ["patient", "scenario", "sensitivity", "seed"]
+    mine = runs[runs.controller.isin(labels)]
+    counts = mine.groupby(days).controller.nunique()
+    shared = counts[counts == len(set(labels))].index
+    return mine.set_index(days).loc[lambda f: f.index.isin(shared)].reset_index()
+
+
 def report_text(
     runs: pd.DataFrame,
     patients: pd.DataFrame,
@@ -348,8 +378,11 @@ def report_text(
     gp_fit: pd.DataFrame,
     *,
     record: pd.DataFrame | None = None,
+    ablation: pd.DataFrame | None = None,
 ) -> str:
-    """REPORT.md's text (every number generated)."""
+    """REPORT.md's text (every number generated); ``ablation`` is :func:`ablation_table`'s, by
+    default of ``runs``."""
+    ablation = ablation_table(runs) if ablation is None else ablation
     seeds = ", ".join(str(s) for s in sorted(runs.seed.unique()))
     commits = ", ".join(sorted(runs.commit.unique()))
     held_kinds = sorted(set(runs.scenario) - set(TUNING_SCENARIOS))
@@ -371,7 +404,7 @@ def report_text(
         markdown(gp_summary(gp_fit)) if len(gp_fit) else "No GP-MPC run.", "",
         "## What each departure of `clinical` does alone (held out, GP-MPC)", "",
         *[f"- `{s.path} = {s.value}`: {s.reason}" for s in get_profile("clinical").own], "",
-        markdown(ablation_table(patients).fillna("")), "",
+        markdown(ablation.fillna("")), "",
         "## The tuning (tuning data, not held out)", "", *tuning_lines(tuning, record), "",
         "Per patient: `patients.csv`; every run: `runs.csv`.", "",
     ]  # fmt: skip
@@ -379,8 +412,9 @@ def report_text(
 
 
 def _options(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--results", type=Path, nargs="+", default=[Path("results/heldout")], metavar="FOLDER",
-                    help="held-out sweep results folders")  # fmt: skip
+    ap.add_argument("--results", type=Path, nargs="+", default=None, metavar="FOLDER",
+                    help="held-out sweep results folders (default: results/heldout and, if it"
+                         " exists, results/heldout-ablation, the ablation's runs)")  # fmt: skip
     ap.add_argument("--tuning", type=Path, default=None, metavar="JSON",
                     help="the tuning record (tuning.json); default: the table committed from it,"
                          " experiments/tuning_record.csv, if there is one")  # fmt: skip
@@ -395,7 +429,11 @@ def _options(ap: argparse.ArgumentParser) -> None:
 
 def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -> pd.DataFrame:
     """Write the report of ``folders`` (and the tuning record) into ``out``; returns the per-patient table."""
-    runs = labelled_runs(folders)
+    every = labelled_runs(folders)
+    ablation = ablation_table(every)
+    # the ablation profiles' runs serve the ablation alone: the checks, the cohorts and the GP's
+    # fit are of the profiles a user runs
+    runs = every[~every.controller.map(is_ablation)].reset_index(drop=True)
     patients = per_patient(runs)
     tuning = load_json(tuning_path) if tuning_path else None
     record = tuning_table(tuning) if tuning is not None else None
@@ -407,17 +445,19 @@ def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -
     gp_fit = gp_fit_table(runs)
     write_csv(gp_fit, out / "gp_fit.csv")
     write_csv(pd.DataFrame(checks(patients)), out / "checks.csv")
-    write_csv(ablation_table(patients), out / "ablation.csv")
+    write_csv(ablation, out / "ablation.csv")
     if record is not None:
         write_csv(record, out / "tuning.csv")
-    write_text(report_text(runs, patients, tuning, gp_fit, record=record), out / "REPORT.md")
+    text = report_text(runs, patients, tuning, gp_fit, record=record, ablation=ablation)
+    write_text(text, out / "REPORT.md")
     return patients
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the script (see the module docstring); ``argv`` as on the command line."""
     args = parse_args(__doc__, __file__, argv, add=_options)
-    build_report(args.results, args.tuning, args.out)
+    folders = args.results or [f for f in DEFAULT_RESULTS if f == DEFAULT_RESULTS[0] or f.is_dir()]
+    build_report(folders, args.tuning, args.out)
     print(f"wrote {args.out}/REPORT.md")
     return 0
 

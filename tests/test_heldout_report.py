@@ -27,7 +27,7 @@ SWEEP = (
 @pytest.fixture(scope="module")
 def heldout(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("heldout")
-    run_sweep(parse_sweep(SWEEP.replace("SEED", "101")), out, jobs=1, stream=io.StringIO())
+    run_sweep(parse_sweep(SWEEP.replace("SEED", "102")), out, jobs=1, stream=io.StringIO())
     return out
 
 
@@ -36,7 +36,7 @@ def ablation(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The GP-MPC under each departure of clinical alone, on the days of ``heldout``."""
     out = tmp_path_factory.mktemp("ablation")
     profiles = ", ".join(f'"{name}"' for name in ABLATIONS)
-    text = SWEEP.replace("SEED", "101").replace('["paper", "clinical"]', f"[{profiles}]")
+    text = SWEEP.replace("SEED", "102").replace('["paper", "clinical"]', f"[{profiles}]")
     text = text.replace('["basal-bolus", "mpc", "gp-mpc"]', '["gp-mpc"]')
     run_sweep(parse_sweep(text), out, jobs=1, stream=io.StringIO())
     return out
@@ -140,6 +140,7 @@ def test_the_report_holds_the_gps_fit_per_profile_and_patient(heldout: Path, tmp
     table = pd.read_csv(tmp_path / "ablation.csv")  # several departures, none run alone here
     departures = [f"{s.path} = {s.value}" for s in get_profile("clinical").own]
     assert table.departure.tolist() == departures and set(table.figure) == {"not run alone"}
+    assert table.patients.tolist() == [0] * len(departures)
     # no tuning.json: the committed record of the tuning that chose the profile
     text = (tmp_path / "REPORT.md").read_text()
     assert "the committed record of the tuning" in text and "tuning_record.csv" in text
@@ -156,14 +157,34 @@ def test_the_readme_block_is_what_the_heldout_report_gives() -> None:
 
 
 @pytest.mark.slow
-def test_the_ablation_is_each_departure_alone_minus_the_paper(
+def test_the_ablation_is_each_departure_alone_minus_the_paper_on_the_days_both_ran(
     heldout: Path, ablation: Path, tmp_path: Path
 ) -> None:
-    patients = build_report([heldout, ablation], None, tmp_path)
-    table = pd.read_csv(tmp_path / "ablation.csv")
+    """A seed the paper profile ran and the ablation did not (103 here) stays out of the difference."""
+    extra = tmp_path / "extra"
+    text = SWEEP.replace("SEED", "103").replace('["paper", "clinical"]', '["paper"]')
+    run_sweep(parse_sweep(text.replace('["basal-bolus", "mpc", "gp-mpc"]', '["gp-mpc"]')), extra, jobs=1,
+              stream=io.StringIO())  # fmt: skip
+    patients = build_report([heldout, ablation, extra], None, tmp_path / "out")
+    table = pd.read_csv(tmp_path / "out" / "ablation.csv")
+    runs = labelled_runs([heldout, ablation])
     for setting in get_profile("clinical").own:
         rows = table[table.departure == f"{setting.path} = {setting.value}"]
         assert rows.scenario.tolist() == ["everyday", "all"] and (rows.patients == 1).all()
-        gp = patients.set_index("controller").time_70_180_pct
-        delta = gp[f"gp-mpc {ablation_name(setting)}"] - gp["gp-mpc paper"]
+        tir = runs.set_index("controller").time_70_180_pct  # seed 102 alone
+        delta = tir[f"gp-mpc {ablation_name(setting)}"] - tir["gp-mpc paper"]
         assert rows.delta_70_180_pp.iloc[0] == pytest.approx(delta, abs=0.006)  # table rounds to 0.01
+    # the ablation's runs are in its table only: the checks and cohorts are of the profiles run
+    assert not any("+" in c for c in patients.controller)
+    assert int(patients[patients.controller == "gp-mpc paper"].seeds.iloc[0]) == 2  # 102 and 103
+
+
+def test_a_seed_seen_while_tuning_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path / "seen"
+    folder.mkdir()
+    (folder / "summary.csv").write_text(
+        "key,patient,controller,scenario,seed,sensitivity,meal_size,days,failure_reason\n"
+        "0123456789abcdef,adult#001,gp-mpc,everyday,101,paper,weight,1,\n"
+    )
+    with pytest.raises(InputError, match=r"^results: .*seeds \[101\] were seen while tuning"):
+        labelled_runs([folder])

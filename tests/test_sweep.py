@@ -55,6 +55,13 @@ def test_faults_are_a_sweep_axis() -> None:
     assert [bool(c.faults) for c in spec.configs] == [False, True]
 
 
+def test_both_fault_population_files_run_the_campaigns_safety_layer() -> None:
+    """The campaign's layer has the insulin-on-board limit; the default profile has it off."""
+    for name in ("faults_population.toml", "faults_population_per_patient.toml"):
+        spec = parse_sweep(Path("experiments", name).read_text())
+        assert {(c.safety.enabled, c.safety.iob_limit) for c in spec.configs} == {(True, True)}, name
+
+
 def test_fault_population_file_pairs_every_patient_with_and_without_faults() -> None:
     spec = parse_sweep(Path("experiments/faults_population.toml").read_text())
     assert len(spec.configs) == 60
