@@ -85,7 +85,8 @@ def claim_stats(pairs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
         p = float(wilcoxon(d, zero_method="pratt").pvalue) if np.any(d != 0) else 1.0
         fails = pairs.patient[sign * d < 0].tolist()
         ties = int((d == 0).sum())
-        holds = bool(sign * d.mean() > 0 and (sign * hi > 0 if sign > 0 else sign * lo > 0) and p < 0.05)
+        # the whole interval on the claim's side: above 0 for a higher claim, below for a lower one
+        holds = bool(min(sign * lo, sign * hi) > 0 and p < 0.05)
         rows.append({"claim": text, "mean diff": round(float(d.mean()), 3), "95 % CI": f"[{lo:.3f}, {hi:.3f}]",
                      "Wilcoxon p": f"{p:.3g}", "holds (p < 0.05, CI excludes 0)": "yes" if holds else "no",
                      "ties (no difference)": ties,

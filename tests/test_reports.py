@@ -58,6 +58,22 @@ def test_claim_stats_judge_known_differences() -> None:
     assert by["more_in_range"]["holds (p < 0.05, CI excludes 0)"] == "no"
 
 
+def test_a_claim_whose_interval_reaches_zero_does_not_hold() -> None:
+    """Most patients a little better, one much worse: the signed ranks say better (p < 0.05), the
+    mean's bootstrap interval reaches below 0, so the claim does not hold (it did, when the
+    interval's far end was checked instead of its near one)."""
+    n = 26
+    d = [1.0] * (n - 1) + [-20.0]
+    pairs = _pairs({c.name: ([x * c.sign for x in d] if c.name in ("more_in_range", "lower_sd") else [0.0] * n)
+                    for c in CLAIMS})  # fmt: skip
+    stats = claim_stats(pairs).set_index("claim")
+    for name in ("more_in_range", "lower_sd"):
+        row = stats.loc[next(c.text for c in CLAIMS if c.name == name)]
+        lo, hi = (float(x) for x in row["95 % CI"].strip("[]").split(","))
+        assert float(row["Wilcoxon p"]) < 0.05 and lo < 0.0 < hi, row
+        assert row["holds (p < 0.05, CI excludes 0)"] == "no"
+
+
 def test_a_claim_holds_only_strictly_in_its_direction() -> None:
     lower = Claim(name="x", text="GP-MPC lower x", experiment="paper", window="overnight", metric="sd",
                   direction="lower", unit="mg/dl")  # fmt: skip
