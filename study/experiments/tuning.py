@@ -67,12 +67,13 @@ JOINT: tuple[dict[str, Any], ...] = (
 )
 #: Stage 3, declared after stages 1-2 had chosen and after that choice's held-out figures (seed
 #: 101) had been seen: so stage 3 is judged on held-out seeds other than 101. Stage 2 left every
-#: set point below the fasting glucose out for a few patient-scenario cells (at 120 mg/dl one:
-#: child#001 on ``random``, just over the limit below 70 mg/dl, its lows 2.5-3.5 h after its
-#: evening meal boluses with the CFTOC already suspending). Two levers aimed at exactly such lows,
-#: each new in the suite: the meal bolus less the insulin on board (as bolus calculators dose) and a cost on
-#: predicted glucose below 100 mg/dl (zone MPC's asymmetric cost), each with the 120 and 110 mg/dl
-#: set points. The incumbent is run again first, at the code that runs the others.
+#: set point below the fasting glucose out for a few patient-scenario cells (at 120 mg/dl, in the
+#: record of the models then stored, one: child#001 on ``random``, just over the limit below 70
+#: mg/dl, its lows 2.5-3.5 h after its evening meal boluses with the CFTOC already suspending).
+#: Two levers aimed at exactly such lows, each new in the suite: the meal bolus less the insulin
+#: on board (as bolus calculators dose) and a cost on predicted glucose below 100 mg/dl (zone
+#: MPC's asymmetric cost), each with the 120 and 110 mg/dl set points. The incumbent is run again
+#: first, at the code that runs the others.
 STAGE_3: tuple[dict[str, Any], ...] = (
     {"reference_mg_dl": 120.0, "safety.bolus_subtract_iob": True},
     {"reference_mg_dl": 120.0, "safety.bolus_subtract_iob": True, "cftoc.Q_low": 10.0},

@@ -95,7 +95,8 @@ CLINICAL = ControllerProfile(
             360.0,
             "GP training points within 6 h of an announced meal left out, where the controller "
             "model's meal response leaves a biased residual (study.control.training): more time "
-            "in range on the tuning days with no patient's lows worse (make tuning's record)",
+            "in range on the tuning days with the same cells over the hypoglycaemia limits (make "
+            "tuning's record)",
         ),
         Setting(
             "safety.iob_limit",
@@ -143,7 +144,8 @@ def get_profile(name: str) -> ControllerProfile:
     Parameters
     ----------
     name : str
-        A name of :data:`PROFILES` (``paper``, ``clinical``).
+        A name of :data:`PROFILES` (``paper``, ``clinical``, and ``paper+PATH`` for each departure
+        of ``clinical``, :data:`ABLATIONS`).
 
     Returns
     -------
