@@ -19,7 +19,8 @@ targets the profile is meant to reach, per scenario, and says met or not with th
 4. at least 29 of 30 patients meet all six consensus targets on ``everyday``, 25 on
    ``missed-bolus``;
 5. GP-MPC minus MPC, same profile, every scenario pooled: the mean over patients and its bootstrap
-   95 % CI (the GP's contribution is measured, not assumed), beside how well the GP predicts the
+   95 % CI, at least ``GP_GAIN_PP`` with the interval above 0 (the GP's contribution is measured,
+   not assumed), beside how well the GP predicts the
    residual it is trained on (:func:`gp_fit_table`: one step ahead and at the horizon's end);
 6. the ablation: each departure of ``clinical`` alone (:func:`ablation_table`; its runs, of
    ``experiments/heldout_ablation.toml``, are one more results folder).
@@ -60,6 +61,10 @@ TIR_TARGETS = {
 ALL_TARGETS = {"everyday": 29, "missed-bolus": 25}
 POPULATION = 30
 MAX_LT_54, MAX_LT_70 = 1.0, 4.0
+#: the GP's contribution asked of the GP-MPC: its time in range minus the MPC's (same profile), pooled
+#: over every scenario (each of which follows the 24-h sensitivity rhythm), pp, with the bootstrap
+#: interval above 0
+GP_GAIN_PP = 1.0
 #: Held-out seeds whose figures were seen while tuning, refused here: stage 3 of the tuning
 #: (``study.experiments.tuning.STAGE_3``) was declared after seed 101's figures of stages 1-2's
 #: choice had been looked at, so those days are no longer held out from the profile's choice.
@@ -186,7 +191,8 @@ def _gp_contribution(patients: pd.DataFrame, seed: int) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
     for profile in ("paper", "clinical"):
         gp, mpc = f"gp-mpc {profile}", f"mpc {profile}"
-        row = {"item": 5, "scenario": "all", "what": f"{gp} minus {mpc}, every scenario pooled"}
+        what = f"{gp} minus {mpc}, every scenario pooled: >= {GP_GAIN_PP:+g} pp, CI above 0"
+        row = {"item": 5, "scenario": "all", "what": what}
         diff = _paired(patients, gp, mpc, ["time_70_180_pct"])
         if diff is None:
             rows.append(row | {"figure": "", "verdict": _verdict(None)})
@@ -194,7 +200,7 @@ def _gp_contribution(patients: pd.DataFrame, seed: int) -> list[dict[str, Any]]:
         per = diff.groupby("patient")["time_70_180_pct"].mean().to_numpy()
         mean, lo, hi = bootstrap_ci(per, seed)
         rows.append(row | {"figure": f"{mean:+.2f} pp (95 % CI {lo:+.2f} to {hi:+.2f}, {len(per)} patients)",
-                           "verdict": "measured"})  # fmt: skip
+                           "verdict": _verdict(mean >= GP_GAIN_PP and lo > 0)})  # fmt: skip
     return rows
 
 

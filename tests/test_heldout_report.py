@@ -77,10 +77,14 @@ def test_the_report_checks_what_it_has_and_says_what_was_not_run(heldout: Path, 
     )
     assert bb.verdict.iloc[0] == ("met" if margin >= 0 else "NOT met")
     assert f"{margin:+.2f} pp" in bb.figure.iloc[0]
-    assert set(rows[rows.item == 5].what) == {
-        "gp-mpc paper minus mpc paper, every scenario pooled",
-        "gp-mpc clinical minus mpc clinical, every scenario pooled",
+    five = rows[rows.item == 5]
+    assert set(five.what) == {
+        "gp-mpc paper minus mpc paper, every scenario pooled: >= +1 pp, CI above 0",
+        "gp-mpc clinical minus mpc clinical, every scenario pooled: >= +1 pp, CI above 0",
     }
+    for figure, verdict in zip(five.figure, five.verdict, strict=True):  # one patient: the CI is the mean
+        mean = float(figure.split(" pp")[0])
+        assert verdict == ("met" if mean >= 1.0 and mean > 0 else "NOT met"), figure
     text = (tmp_path / "out" / "REPORT.md").read_text()
     assert "## The tuning (tuning data, not held out)" in text and "Choice: `reference_mg_dl = 110.0`" in text
     # make tuning's table of the same record, which is committed with the profile
