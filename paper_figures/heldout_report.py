@@ -160,11 +160,9 @@ def _targets(mine: pd.DataFrame) -> list[dict[str, Any]]:
                            "verdict": _verdict(pooled >= pooled_min and low >= each_min)})  # fmt: skip
     for scenario in sorted(mine.scenario.unique()):
         cell = mine[mine.scenario == scenario]
-        lt54, lt70 = cell.time_lt_54_pct.max(), cell.time_lt_70_pct.max()
         rows.append({"item": 3, "scenario": scenario,
                      "what": f"every patient <= {MAX_LT_54:g} % below 54, <= {MAX_LT_70:g} % below 70",
-                     "figure": f"worst {lt54:.2f} % below 54, {lt70:.2f} % below 70",
-                     "verdict": _verdict(lt54 <= MAX_LT_54 and lt70 <= MAX_LT_70)})  # fmt: skip
+                     **_lows(cell)})  # fmt: skip
     for scenario, need in ALL_TARGETS.items():
         cell = mine[mine.scenario == scenario]
         met = int(cell.meets_all_targets.sum())
@@ -173,6 +171,20 @@ def _targets(mine: pd.DataFrame) -> list[dict[str, Any]]:
                      "what": f">= {need} of {POPULATION} patients meet all six targets",
                      "figure": f"{met} of {len(cell)}", "verdict": _verdict(ok)})  # fmt: skip
     return rows
+
+
+def _lows(cell: pd.DataFrame) -> dict[str, str]:
+    """Item 3's figure and verdict for one scenario's patients: the worst time below 54 and 70
+    mg/dl, each with its patient, and the patients over either limit."""
+    at54 = cell.iloc[int(np.argmax(cell.time_lt_54_pct.to_numpy()))]
+    at70 = cell.iloc[int(np.argmax(cell.time_lt_70_pct.to_numpy()))]
+    over = cell[(cell.time_lt_54_pct > MAX_LT_54) | (cell.time_lt_70_pct > MAX_LT_70)]
+    names = f": {', '.join(sorted(over.patient))}" if len(over) else ""
+    who54 = at54.patient if at54.time_lt_54_pct > 0 else "none"
+    who70 = at70.patient if at70.time_lt_70_pct > 0 else "none"
+    figure = (f"worst {at54.time_lt_54_pct:.2f} % below 54 ({who54}), {at70.time_lt_70_pct:.2f} %"
+              f" below 70 ({who70}); {len(over)} of {len(cell)} patients over{names}")  # fmt: skip
+    return {"figure": figure, "verdict": _verdict(over.empty)}
 
 
 def _paired(patients: pd.DataFrame, treated: str, control: str, values: Sequence[str]) -> pd.DataFrame | None:

@@ -77,6 +77,11 @@ def test_the_report_checks_what_it_has_and_says_what_was_not_run(heldout: Path, 
     )
     assert bb.verdict.iloc[0] == ("met" if margin >= 0 else "NOT met")
     assert f"{margin:+.2f} pp" in bb.figure.iloc[0]
+    for figure, verdict in zip(rows[rows.item == 3].figure, rows[rows.item == 3].verdict, strict=True):
+        assert figure.count("(adult#001)") + figure.count("(none)") == 2, (
+            figure
+        )  # each worst names its patient
+        assert (verdict == "met") == ("; 0 of 1 patients over" in figure), figure
     five = rows[rows.item == 5]
     assert set(five.what) == {
         "gp-mpc paper minus mpc paper, every scenario pooled: >= +1 pp, CI above 0",
