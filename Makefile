@@ -42,7 +42,7 @@ ARTEFACTS := $(OUT)/fig1_block_diagram.png $(OUT)/fig2_training_data.png $(OUT)/
              $(OUT)/table2_results.md $(OUT)/table3_meals.md
 
 .PHONY: figures docs test test-fast test-portable lint lock check-lock bench bench-quick bench-solvers bench-oref0 bench-gym bench-speed golden \
-        population populations population-oref population-sensitivity prediction benchmark benchmark-quick tuning heldout \
+        population populations population-oref population-sensitivity population-safety prediction benchmark benchmark-quick tuning heldout \
         faults-population campaign clean qpset qpset-quick
 
 $(UV):
@@ -173,6 +173,9 @@ populations: build/population/REPORT.md $(POPULATION_MORE:%=build/%/REPORT.md)
 population-oref: build/population_oref/REPORT.md
 # does the GP help: MPC against GP-MPC on held-out days, two k_IS profiles (docs/population.md)
 population-sensitivity: build/population_sensitivity/REPORT.md build/population_sensitivity_strong/REPORT.md
+# the safety layer across the population: as shipped, with the glucose gate, on two more seeds
+population-safety: build/population_safety_nogate/REPORT.md build/population_safety/REPORT.md \
+        build/population_safety_seeds/REPORT.md
 # the controller's model against persistence: 2-h predictions on held-out days, all 30 patients
 build/prediction/REPORT.md: paper_figures/prediction_report.py $(STUDY_SRC) | $(STAMP)
 	$(PY) -m paper_figures.prediction_report --jobs $(JOBS)
