@@ -103,7 +103,9 @@ def script_help_checks(make_output: str) -> list[list[str]]:
         source = ROOT / (module.replace(".", "/") + ".py")
         if not source.is_file():  # a package run as a script (python -m study.identification)
             package = ROOT / module.replace(".", "/")
-            source = package / "__main__.py" if (package / "__main__.py").is_file() else package / "__init__.py"
+            source = (
+                package / "__main__.py" if (package / "__main__.py").is_file() else package / "__init__.py"
+            )
         if "argparse" in source.read_text():
             checks.append([".venv/bin/python", "-m", module, "--help"])
     return checks
