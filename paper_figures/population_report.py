@@ -517,9 +517,12 @@ def main(argv: list[str] | None = None) -> int:
     child = gains[one.patient.str.startswith("child")]
     if child.empty:
         child = gains
+    # here, not at the top: benchmark_report imports this module
+    from paper_figures.benchmark_report import results_commit
+
     lines = [
         f"# Population study: all virtual patients, {', '.join(controller_names(summary))}", "",
-        *header_lines(),
+        *header_lines(results_commit=results_commit(args.results, summary)),
         f"- {pairs.patient.nunique()} patients, {len(summary)} runs (results: `{args.results}`)",
         f"- each patient's own fasting glucose as reference, own basal and carbohydrate ratio; controller model: {', '.join(sorted(set(summary.get('model', pd.Series(['paper'])))))}",
         "- meals: `paper` (the paper's sizes, an adult's) and, where run, `weight` (scaled by body weight over the mean adult weight)",
