@@ -34,6 +34,7 @@ from paper_figures.cli import parse_args, run_main
 from paper_figures.population_report import _cvga_axes as cvga_axes
 from paper_figures.population_report import _zone as cvga_zone
 from paper_figures.population_report import failure_reasons
+from paper_figures.provenance import results_commit
 from study.common.atomic import write_csv, write_text
 from study.common.errors import InputError
 from study.common.plotstyle import use_style
@@ -143,16 +144,6 @@ def long_table(results: Path) -> pd.DataFrame:
         ]
     )
     return pd.concat([out, traces], axis=1)
-
-
-def results_commit(results: Path, runs: pd.DataFrame) -> str | None:
-    """The commit that produced the runs (``run.json``'s ``git_commit``; several joined by commas if
-    the sweep was resumed across commits), for the report's provenance; None if none recorded."""
-    commits = sorted({
-        str(load_json(path).get("git_commit", ""))
-        for path in (results / "runs" / k / "run.json" for k in runs.key) if path.is_file()
-    } - {""})  # fmt: skip
-    return ", ".join(commits) or None
 
 
 def failures(results: Path) -> int:

@@ -38,9 +38,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from paper_figures.benchmark_report import bootstrap_ci, long_table, per_patient, results_commit
+from paper_figures.benchmark_report import bootstrap_ci, long_table, per_patient
 from paper_figures.cli import parse_args, run_main
 from paper_figures.paths import ROOT, TUNING_RECORD
+from paper_figures.provenance import results_commit
 from study.common.atomic import write_csv, write_text
 from study.common.errors import InputError
 from study.common.provenance import header_lines
@@ -474,7 +475,8 @@ def build_report(folders: Sequence[Path], tuning_path: Path | None, out: Path) -
 def main(argv: list[str] | None = None) -> int:
     """Run the script (see the module docstring); ``argv`` as on the command line."""
     args = parse_args(__doc__, __file__, argv, add=_options)
-    folders = args.results or [f for f in DEFAULT_RESULTS if f == DEFAULT_RESULTS[0] or f.is_dir()]
+    held_out, ablation = DEFAULT_RESULTS
+    folders = args.results or [held_out, *([ablation] if ablation.is_dir() else [])]
     build_report(folders, args.tuning, args.out)
     print(f"wrote {args.out}/REPORT.md")
     return 0

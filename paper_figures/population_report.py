@@ -23,6 +23,7 @@ from scipy.stats import wilcoxon
 
 from paper_figures.captions import caption
 from paper_figures.cli import parse_args, run_main
+from paper_figures.provenance import results_commit
 from study.common.atomic import write_text
 from study.common.errors import InputError
 from study.common.plotstyle import COLORS, use_style
@@ -517,9 +518,6 @@ def main(argv: list[str] | None = None) -> int:
     child = gains[one.patient.str.startswith("child")]
     if child.empty:
         child = gains
-    # here, not at the top: benchmark_report imports this module
-    from paper_figures.benchmark_report import results_commit
-
     lines = [
         f"# Population study: all virtual patients, {', '.join(controller_names(summary))}", "",
         *header_lines(results_commit=results_commit(args.results, summary)),
