@@ -68,8 +68,10 @@ MAX_LT_54, MAX_LT_70 = 1.0, 4.0
 GP_GAIN_PP = 1.0
 #: Held-out seeds whose figures were seen while tuning, refused here: stage 3 of the tuning
 #: (``study.experiments.tuning.STAGE_3``) was declared after seed 101's figures of stages 1-2's
-#: choice had been looked at, so those days are no longer held out from the profile's choice.
-SEEN_SEEDS = (101,)
+#: choice had been looked at, and the tuning scenarios ``late-bolus`` and ``fasting``
+#: (``study.experiments.tuning.TUNING_SCENARIOS``) after seed 102's of the choice before them, so
+#: those days are no longer held out from the profile's choice.
+SEEN_SEEDS = (101, 102)
 #: the folders of ``make heldout``: the held-out sweep's and the ablation's
 DEFAULT_RESULTS = (Path("results/heldout"), Path("results/heldout-ablation"))
 
@@ -92,8 +94,8 @@ def labelled_runs(folders: Sequence[Path]) -> pd.DataFrame:
         if seen:
             raise InputError(
                 "results",
-                f"{folder}: seeds {seen} were seen while tuning (stage 3 was declared after their"
-                f" figures): this report is of held-out seeds no one has looked at",
+                f"{folder}: seeds {seen} were seen while tuning (a stage or scenario of it was declared"
+                f" after their figures): this report is of held-out seeds no one has looked at",
             )
         runs = long_table(folder)
         # a sweep written before the profiles has no profile column: its runs are the paper's

@@ -27,7 +27,7 @@ SWEEP = (
 @pytest.fixture(scope="module")
 def heldout(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("heldout")
-    run_sweep(parse_sweep(SWEEP.replace("SEED", "102")), out, jobs=1, stream=io.StringIO())
+    run_sweep(parse_sweep(SWEEP.replace("SEED", "103")), out, jobs=1, stream=io.StringIO())
     return out
 
 
@@ -36,7 +36,7 @@ def ablation(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The GP-MPC under each departure of clinical alone, on the days of ``heldout``."""
     out = tmp_path_factory.mktemp("ablation")
     profiles = ", ".join(f'"{name}"' for name in ABLATIONS)
-    text = SWEEP.replace("SEED", "102").replace('["paper", "clinical"]', f"[{profiles}]")
+    text = SWEEP.replace("SEED", "103").replace('["paper", "clinical"]', f"[{profiles}]")
     text = text.replace('["basal-bolus", "mpc", "gp-mpc"]', '["gp-mpc"]')
     run_sweep(parse_sweep(text), out, jobs=1, stream=io.StringIO())
     return out
@@ -169,9 +169,9 @@ def test_the_readme_block_is_what_the_heldout_report_gives() -> None:
 def test_the_ablation_is_each_departure_alone_minus_the_paper_on_the_days_both_ran(
     heldout: Path, ablation: Path, tmp_path: Path
 ) -> None:
-    """A seed the paper profile ran and the ablation did not (103 here) stays out of the difference."""
+    """A seed the paper profile ran and the ablation did not (104 here) stays out of the difference."""
     extra = tmp_path / "extra"
-    text = SWEEP.replace("SEED", "103").replace('["paper", "clinical"]', '["paper"]')
+    text = SWEEP.replace("SEED", "104").replace('["paper", "clinical"]', '["paper"]')
     run_sweep(parse_sweep(text.replace('["basal-bolus", "mpc", "gp-mpc"]', '["gp-mpc"]')), extra, jobs=1,
               stream=io.StringIO())  # fmt: skip
     patients = build_report([heldout, ablation, extra], None, tmp_path / "out")
@@ -180,12 +180,12 @@ def test_the_ablation_is_each_departure_alone_minus_the_paper_on_the_days_both_r
     for setting in get_profile("clinical").own:
         rows = table[table.departure == f"{setting.path} = {setting.value}"]
         assert rows.scenario.tolist() == ["everyday", "all"] and (rows.patients == 1).all()
-        tir = runs.set_index("controller").time_70_180_pct  # seed 102 alone
+        tir = runs.set_index("controller").time_70_180_pct  # seed 103 alone
         delta = tir[f"gp-mpc {ablation_name(setting)}"] - tir["gp-mpc paper"]
         assert rows.delta_70_180_pp.iloc[0] == pytest.approx(delta, abs=0.006)  # table rounds to 0.01
     # the ablation's runs are in its table only: the checks and cohorts are of the profiles run
     assert not any("+" in c for c in patients.controller)
-    assert int(patients[patients.controller == "gp-mpc paper"].seeds.iloc[0]) == 2  # 102 and 103
+    assert int(patients[patients.controller == "gp-mpc paper"].seeds.iloc[0]) == 2  # 103 and 104
 
 
 def test_a_seed_seen_while_tuning_is_refused(tmp_path: Path) -> None:
@@ -194,6 +194,7 @@ def test_a_seed_seen_while_tuning_is_refused(tmp_path: Path) -> None:
     (folder / "summary.csv").write_text(
         "key,patient,controller,scenario,seed,sensitivity,meal_size,days,failure_reason\n"
         "0123456789abcdef,adult#001,gp-mpc,everyday,101,paper,weight,1,\n"
+        "0123456789abcdf0,adult#001,gp-mpc,everyday,102,paper,weight,1,\n"
     )
-    with pytest.raises(InputError, match=r"^results: .*seeds \[101\] were seen while tuning"):
+    with pytest.raises(InputError, match=r"^results: .*seeds \[101, 102\] were seen while tuning"):
         labelled_runs([folder])

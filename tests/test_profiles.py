@@ -185,6 +185,8 @@ def test_tuning_runs_only_on_tuning_seeds_and_scenarios(tmp_path: object) -> Non
         "random",
         "everyday",
         "missed-bolus",
+        "late-bolus",
+        "fasting",
     }
     assert all(c.controller == "gp-mpc" and c.meal_size == "weight" and c.safety.enabled for c in configs)
     assert all(c.controller_settings.reference_mg_dl == 110.0 for c in configs)
