@@ -95,20 +95,13 @@ CLINICAL = ControllerProfile(
             360.0,
             "GP training points within 6 h of an announced meal left out, where the controller "
             "model's meal response leaves a biased residual (study.control.training): more time "
-            "in range on the tuning days with the same cells over the hypoglycaemia limits (make "
-            "tuning's record)",
-        ),
-        Setting(
-            "safety.iob_limit",
-            False,
-            "no cap on the insulin on board beyond what the CFTOC plans: the cap clipped the "
-            "CFTOC's correction after meals; off, the tuning days had more time in range with the "
-            "same single patient-scenario cell over the hypoglycaemia limits as with it on (no "
-            "candidate of the search had none, so the rule's fallback chose: fewest such cells, "
-            "then most time in range); the low-glucose suspend and the hourly cap stay. The "
-            "lower set points, the offset horizon, the bolus calculator's insulin-on-board "
-            "subtraction and the CFTOC's low-glucose cost each left more cells over the limits "
-            "(make tuning's record)",
+            "in range on the tuning days with the same patient-scenario cells over the "
+            "hypoglycaemia limits (no candidate of the search had none, so the rule's fallback "
+            "chose: fewest such cells, then most time in range). Every other lever left more "
+            "cells over the limits, the insulin-on-board limit off, the lower set points, the "
+            "offset horizon, the bolus calculator's insulin-on-board subtraction and the CFTOC's "
+            "low-glucose cost among them, so the safety layer keeps the paper's insulin-on-board "
+            "limit (make tuning's record)",
         ),
     ),
     base="paper",
