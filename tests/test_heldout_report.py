@@ -146,10 +146,14 @@ def test_the_report_holds_the_gps_fit_per_profile_and_patient(heldout: Path, tmp
     assert sorted(fit.controller) == ["gp-mpc clinical", "gp-mpc paper"]
     assert (fit.points > 0).all() and (fit.r2_one_step <= 1.0).all()
     assert fit.r2_horizon_end.notna().all() and (fit.r2_horizon_end <= 1.0).all()
-    table = pd.read_csv(tmp_path / "ablation.csv")  # several departures, none run alone here
+    table = pd.read_csv(tmp_path / "ablation.csv")  # no ablation runs given
     departures = [f"{s.path} = {s.value}" for s in get_profile("clinical").own]
-    assert table.departure.tolist() == departures and set(table.figure) == {"not run alone"}
-    assert table.patients.tolist() == [0] * len(departures)
+    if len(departures) > 1:  # none run alone here
+        assert table.departure.tolist() == departures and set(table.figure) == {"not run alone"}
+        assert table.patients.tolist() == [0] * len(departures)
+    else:  # one departure: clinical is paper with it alone, so its own runs are the ablation's
+        assert set(table.departure) == set(departures) and table.scenario.tolist() == ["everyday", "all"]
+        assert (table.patients == 1).all() and table.delta_70_180_pp.notna().all()
     # no tuning.json: the committed record of the tuning that chose the profile
     text = (tmp_path / "REPORT.md").read_text()
     assert "the committed record of the tuning" in text and "tuning_record.csv" in text
