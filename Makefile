@@ -205,7 +205,8 @@ benchmark-quick: build/benchmark-quick/REPORT.md
 # controller, both profiles; experiments/heldout_ablation.toml: the GP-MPC under each departure
 # alone) and their report, which shows the tuning record apart, as seen while tuning. The
 # held-out sweeps are run once the choice is frozen in study/sim/profiles.py.
-TUNING_SEEDS ?= 1,2
+# seed 1: the committed record's (experiments/tuning_record.csv); more seeds are a new record
+TUNING_SEEDS ?= 1
 results/tuning/tuning.json: $(STUDY_SRC) | $(STAMP)
 	$(PY) -m study.experiments.tuning --out results/tuning --seeds $(TUNING_SEEDS) --jobs $(JOBS)
 	@# the candidates' table, committed with the profile the search chose (the held-out report's record)

@@ -10,12 +10,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from paper_figures import tuning_record
+from paper_figures import heldout_report, tuning_record
 from paper_figures.heldout_report import TREATED, build_report, checks, gp_points, labelled_runs
 from paper_figures.paths import TUNING_RECORD
 from study.common.errors import InputError
 from study.experiments.sweep import parse_sweep, run_sweep
-from study.sim.profiles import ABLATIONS, ablation_name, get_profile
+from study.sim.profiles import ABLATIONS, ControllerProfile, Setting, ablation_name, get_profile
 
 SWEEP = (
     '[sweep]\npatients = ["adult#001"]\ncontrollers = ["basal-bolus", "mpc", "gp-mpc"]\n'
@@ -146,14 +146,25 @@ def test_the_report_holds_the_gps_fit_per_profile_and_patient(heldout: Path, tmp
     assert sorted(fit.controller) == ["gp-mpc clinical", "gp-mpc paper"]
     assert (fit.points > 0).all() and (fit.r2_one_step <= 1.0).all()
     assert fit.r2_horizon_end.notna().all() and (fit.r2_horizon_end <= 1.0).all()
-    table = pd.read_csv(tmp_path / "ablation.csv")  # no ablation runs given
-    departures = [f"{s.path} = {s.value}" for s in get_profile("clinical").own]
-    if len(departures) > 1:  # none run alone here
-        assert table.departure.tolist() == departures and set(table.figure) == {"not run alone"}
-        assert table.patients.tolist() == [0] * len(departures)
-    else:  # one departure: clinical is paper with it alone, so its own runs are the ablation's
-        assert set(table.departure) == set(departures) and table.scenario.tolist() == ["everyday", "all"]
-        assert (table.patients == 1).all() and table.delta_70_180_pp.notna().all()
+    # no ablation runs given: with several departures each is a row "not run alone"; with one,
+    # clinical is paper with it alone, so its own runs are the ablation's
+    runs = labelled_runs([heldout])
+    two = ControllerProfile("clinical", "two departures", (*get_profile("clinical").own, Setting(
+        "reference_mg_dl", 120.0, "a second departure")), base="paper")  # fmt: skip
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(
+            heldout_report, "get_profile", lambda name: two if name == "clinical" else get_profile(name)
+        )
+        several = heldout_report.ablation_table(runs)
+    assert several.departure.tolist() == [f"{s.path} = {s.value}" for s in two.own]
+    assert set(several.figure) == {"not run alone"} and several.patients.tolist() == [0, 0]
+    table = pd.read_csv(tmp_path / "ablation.csv")
+    if len(get_profile("clinical").own) == 1:
+        tir = runs.set_index("controller").time_70_180_pct
+        assert table.scenario.tolist() == ["everyday", "all"] and (table.patients == 1).all()
+        assert table.delta_70_180_pp.iloc[0] == pytest.approx(
+            tir["gp-mpc clinical"] - tir["gp-mpc paper"], abs=0.006
+        )
     # no tuning.json: the committed record of the tuning that chose the profile
     text = (tmp_path / "REPORT.md").read_text()
     assert "the committed record of the tuning" in text and "tuning_record.csv" in text

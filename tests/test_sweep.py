@@ -56,7 +56,7 @@ def test_faults_are_a_sweep_axis() -> None:
 
 
 def test_both_fault_population_files_run_the_campaigns_safety_layer() -> None:
-    """The campaign's layer has the insulin-on-board limit; the default profile has it off."""
+    """The campaign's layer has the insulin-on-board limit, whatever the default profile holds."""
     for name in ("faults_population.toml", "faults_population_per_patient.toml"):
         spec = parse_sweep(Path("experiments", name).read_text())
         assert {(c.safety.enabled, c.safety.iob_limit) for c in spec.configs} == {(True, True)}, name

@@ -1,6 +1,6 @@
 """The tuning protocol of the ``clinical`` profile: choices made on tuning data only.
 
-What is tuning data and what is not, fixed before any run:
+What is tuning data and what is not, fixed before any run and amended only as recorded here:
 
 * tuning: the GP-MPC on all 30 patients, :data:`TUNING_SCENARIOS`, seeds of
   :data:`TUNING_SEEDS`, 7 days, meals scaled by body weight, PIQP native, safety layer on (the
@@ -43,11 +43,12 @@ from study.common.errors import InputError
 
 #: The scenarios tuned on; the held-out report adds every other scenario of the benchmark.
 #: ``late-bolus`` and ``fasting`` were added after the held-out figures of seed 102 had been seen
-#: (so that seed is judged no more, and the held-out seeds start at 103): the choice made on the
-#: first three alone left 12 patient-scenario cells over the hypoglycaemia limits there, all on
-#: kinds it had never been tuned on (a late bolus in five children, adult#001's nights on
-#: ``fasting`` and on the paper's days), i.e. the tuning data did not hold the hazards the
-#: limits are about. ``carb-errors`` and the paper's two days stay kinds never tuned on.
+#: (so the held-out report judges that seed no more, ``SEEN_SEEDS``): the choice made on the first
+#: three alone left 12 patient-scenario cells over the hypoglycaemia limits there, 9 of them on
+#: kinds it had never been tuned on (``late-bolus`` 6: five children and adult#001; adult#001 on
+#: ``fasting`` and on the paper's two days) against 3 on its tuning kinds (adult#001 on ``random``,
+#: child#001 and child#004 on ``missed-bolus``), i.e. the tuning data did not hold most of the
+#: hazards the limits are about. ``carb-errors`` and the paper's two days stay kinds never tuned on.
 TUNING_SCENARIOS = ("random", "everyday", "missed-bolus", "late-bolus", "fasting")
 #: seeds of the tuning data; the held-out data are HELD_OUT_SEEDS, never tuned on
 TUNING_SEEDS = (1, 2, 3, 4, 5)

@@ -33,8 +33,8 @@ command:
   OpenAPS and Loop drop a high temporary basal when the CGM data go stale (a stuck sensor at
   201 mg/dl while glucose fell to 100 had the kept plan deliver four times child#005's basal for
   30 min);
-* insulin on board (``iob_limit``, on in :class:`SafetyConfig`'s defaults and the ``paper``
-  profile, off in ``clinical``; :class:`IOBGuard`): insulin above basal only
+* insulin on board (``iob_limit``, on in :class:`SafetyConfig`'s defaults and in both profiles;
+  :class:`IOBGuard`): insulin above basal only
   while the net insulin on board stays within ``(CGM - target) / drop per unit + COB / CR``.
 
 :class:`BolusGuard` guards meal boluses (opt-in; the fault campaign uses the gate):
